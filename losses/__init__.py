@@ -1,0 +1,1 @@
+"""The SfMLearner++ objective and the SfMLearner baseline's terms, as pure functions."""

@@ -1,0 +1,1 @@
+"""Networks: the depth net (DispNet) and the pose nets (PoseNet, PoseExpNet)."""

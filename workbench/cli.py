@@ -1,0 +1,63 @@
+"""The `sfmwb` command: one entry point, a subcommand per module in workbench.commands."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+from workbench import __version__, commands
+from workbench.errors import WorkbenchError
+
+# The order in `sfmwb --help`: the pipeline from data to inspection.
+COMMAND_ORDER = [
+    "synth",
+    "prepare",
+    "essential",
+    "train",
+    "predict",
+    "eval",
+    "import_checkpoint",
+    "view",
+    "app",
+    "demo",
+]
+
+
+def _command_modules():
+    present = {m.name for m in pkgutil.iter_modules(commands.__path__)}
+    names = [n for n in COMMAND_ORDER if n in present] + sorted(present - set(COMMAND_ORDER))
+    return [importlib.import_module(f"workbench.commands.{n}") for n in names]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sfmwb",
+        description="SfM Workbench: train, record and inspect SfMLearner++ and SfMLearner.",
+    )
+    parser.add_argument("--version", action="version", version=f"sfmwb {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for module in _command_modules():
+        p = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except WorkbenchError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,265 @@
+"""Sequence folders (the SfmLearner-Pytorch format, method.md section 7), read and written.
+
+Layout of a dataset root::
+
+    root/train.txt, root/val.txt     scene folder names, one a line
+    root/<scene>/000000.png ...      RGB frames (.png or .jpg), sorted by name
+    root/<scene>/cam.txt             3x3 K, whitespace separated
+    root/<scene>/poses.txt           optional, N lines of 12 numbers: 3x4 row-major camera-to-world
+    root/<scene>/depth/000000.npy    optional ground truth: float32 (H, W) metres, 0 = no surface
+    root/<scene>/motion/000000.png   optional ground truth: uint16 (H, W) moving-object id, 0 = static
+    root/<scene>/flow/000000_next.npy  optional ground truth: float32 (H, W, 2) [du, dv] to frame i+1
+    root/<scene>/flow/000000_prev.npy  and to frame i-1 (absent at the sequence ends)
+
+The ground-truth subfolders are this project's extension; every other tool ignores them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from workbench.errors import WorkbenchError
+
+__all__ = [
+    "IMAGE_SUFFIXES",
+    "SceneData",
+    "read_matrix",
+    "read_poses_file",
+    "format_poses",
+    "read_image",
+    "load_scene",
+    "read_split",
+    "list_scenes",
+    "SceneWriter",
+    "write_split",
+]
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneData:
+    """One scene folder, as read from disk (paths only; images load lazily).
+
+    image_paths: N frame paths, sorted by name
+    K: (3, 3) float64 intrinsics of those frames
+    poses: (N, 4, 4) float64 T_world_cam, or None
+    """
+
+    path: Path
+    image_paths: tuple[Path, ...]
+    K: np.ndarray
+    poses: np.ndarray | None
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    def __len__(self) -> int:
+        return len(self.image_paths)
+
+    def frame_stem(self, i: int) -> str:
+        return self.image_paths[i].stem
+
+    def depth_path(self, i: int) -> Path:
+        return self.path / "depth" / f"{self.frame_stem(i)}.npy"
+
+    def motion_path(self, i: int) -> Path:
+        return self.path / "motion" / f"{self.frame_stem(i)}.png"
+
+    def flow_path(self, i: int, direction: str) -> Path:
+        if direction not in ("next", "prev"):
+            raise ValueError(f"direction must be 'next' or 'prev', got {direction!r}")
+        return self.path / "flow" / f"{self.frame_stem(i)}_{direction}.npy"
+
+    @property
+    def has_depth(self) -> bool:
+        return bool(self.image_paths) and self.depth_path(0).is_file()
+
+    @property
+    def has_motion(self) -> bool:
+        return bool(self.image_paths) and self.motion_path(0).is_file()
+
+    def read_image(self, i: int) -> np.ndarray:
+        return read_image(self.image_paths[i])
+
+    def read_depth(self, i: int) -> np.ndarray:
+        """(H, W) float32 metres, 0 where there is no surface."""
+        path = self.depth_path(i)
+        try:
+            depth = np.load(path)
+        except (OSError, ValueError) as e:
+            raise WorkbenchError(f"{path}: cannot read depth ({e})") from None
+        if depth.ndim != 2:
+            raise WorkbenchError(f"{path}: depth must be (H, W), got shape {depth.shape}")
+        return depth.astype(np.float32, copy=False)
+
+    def read_motion(self, i: int) -> np.ndarray:
+        """(H, W) int32 moving-object ids, 0 = static."""
+        path = self.motion_path(i)
+        mask = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if mask is None:
+            raise WorkbenchError(f"{path}: cannot read motion mask")
+        return mask.astype(np.int32)
+
+    def read_flow(self, i: int, direction: str) -> np.ndarray:
+        """(H, W, 2) float32 displacement [du, dv] from frame i to frame i+1 ('next') or i-1 ('prev')."""
+        path = self.flow_path(i, direction)
+        try:
+            return np.load(path).astype(np.float32, copy=False)
+        except (OSError, ValueError) as e:
+            raise WorkbenchError(f"{path}: cannot read flow ({e})") from None
+
+
+def read_matrix(path: Path, shape: tuple[int, int]) -> np.ndarray:
+    """A whitespace-separated matrix file (cam.txt) as float64 of `shape`, or a WorkbenchError."""
+    path = Path(path)
+    if not path.is_file():
+        raise WorkbenchError(f"{path}: missing")
+    try:
+        values = np.array(path.read_text().split(), dtype=np.float64)
+    except ValueError:
+        raise WorkbenchError(f"{path}: not a whitespace-separated list of numbers") from None
+    if values.size != shape[0] * shape[1]:
+        raise WorkbenchError(f"{path}: expected {shape[0] * shape[1]} numbers, found {values.size}")
+    M = values.reshape(shape)
+    if not np.all(np.isfinite(M)):
+        raise WorkbenchError(f"{path}: holds non-finite values")
+    return M
+
+
+def read_poses_file(path: Path, expected: int | None = None) -> np.ndarray:
+    """N lines of 12 numbers (3x4 row-major) -> (N, 4, 4) float64. KITTI odometry and poses.txt."""
+    path = Path(path)
+    rows = []
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            vals = [float(x) for x in line.split()]
+        except ValueError:
+            raise WorkbenchError(f"{path}:{lineno}: not numbers") from None
+        if len(vals) != 12:
+            raise WorkbenchError(f"{path}:{lineno}: expected 12 numbers, found {len(vals)}")
+        rows.append(vals)
+    if expected is not None and len(rows) != expected:
+        raise WorkbenchError(f"{path}: {len(rows)} poses for {expected} frames")
+    poses = np.tile(np.eye(4), (len(rows), 1, 1))
+    if rows:
+        poses[:, :3, :] = np.array(rows).reshape(-1, 3, 4)
+    return poses
+
+
+def format_poses(poses: np.ndarray) -> str:
+    """(N, 4, 4) -> text, one 3x4 row-major pose a line."""
+    return "".join(" ".join(f"{v:.9e}" for v in T[:3].reshape(-1)) + "\n" for T in poses)
+
+
+def read_image(path: Path) -> np.ndarray:
+    """An image file as (H, W, 3) uint8 RGB, or a WorkbenchError naming the file."""
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        reason = "missing" if not Path(path).exists() else "unreadable or not an image"
+        raise WorkbenchError(f"{path}: {reason}")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def load_scene(path: str | Path) -> SceneData:
+    """Read one scene folder's index: frames, K and (if present) poses."""
+    path = Path(path)
+    if not path.is_dir():
+        raise WorkbenchError(f"{path}: scene folder missing")
+    images = tuple(sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()))
+    K = read_matrix(path / "cam.txt", (3, 3))
+    poses = None
+    if (path / "poses.txt").is_file():
+        poses = read_poses_file(path / "poses.txt", expected=len(images))
+    return SceneData(path=path, image_paths=images, K=K, poses=poses)
+
+
+def read_split(root: Path, split: str) -> list[str]:
+    """Scene names listed in root/<split>.txt."""
+    f = Path(root) / f"{split}.txt"
+    if not f.is_file():
+        raise WorkbenchError(f"{f}: missing (a sequence-folder dataset lists its scenes in train.txt and val.txt)")
+    return [line.strip() for line in f.read_text().splitlines() if line.strip()]
+
+
+def list_scenes(root: str | Path, split: str | None = None) -> list[SceneData]:
+    """The scenes of a dataset root: those of `split` ('train', 'val'), or all scene folders
+    (folders with a cam.txt) when `split` is None."""
+    root = Path(root)
+    if not root.is_dir():
+        raise WorkbenchError(f"{root}: dataset folder missing")
+    if split is None:
+        names = sorted(p.name for p in root.iterdir() if (p / "cam.txt").is_file())
+    else:
+        names = read_split(root, split)
+    if not names:
+        raise WorkbenchError(f"{root}: no scenes" + (f" in {split}.txt" if split else " (no folder with a cam.txt)"))
+    return [load_scene(root / n) for n in names]
+
+
+def write_split(root: Path, split: str, names: Sequence[str]) -> None:
+    from workbench.atomic import atomic_write_text
+
+    atomic_write_text(Path(root) / f"{split}.txt", "".join(f"{n}\n" for n in names))
+
+
+class SceneWriter:
+    """Writes one scene folder frame by frame (into whatever folder it is given; callers use
+    :func:`workbench.atomic.atomic_directory` so the scene appears only when complete)."""
+
+    def __init__(self, path: Path, K: np.ndarray, image_ext: str = "png", jpeg_quality: int = 95):
+        if image_ext not in ("png", "jpg"):
+            raise ValueError(f"image_ext must be 'png' or 'jpg', got {image_ext!r}")
+        self.path = Path(path)
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.image_ext = image_ext
+        self.jpeg_quality = jpeg_quality
+        self.poses: list[np.ndarray] = []
+        self.count = 0
+        np.savetxt(self.path / "cam.txt", np.asarray(K, dtype=np.float64).reshape(3, 3), fmt="%.9f")
+
+    def add_frame(
+        self,
+        rgb: np.ndarray,
+        pose: np.ndarray | None = None,
+        depth: np.ndarray | None = None,
+        motion: np.ndarray | None = None,
+        flow_next: np.ndarray | None = None,
+        flow_prev: np.ndarray | None = None,
+    ) -> int:
+        """Write frame `count`: rgb (H, W, 3) uint8, pose (4, 4) T_world_cam, depth (H, W) float32,
+        motion (H, W) ids, flows (H, W, 2) float32. Returns its index."""
+        i = self.count
+        stem = f"{i:06d}"
+        bgr = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)
+        params = [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality] if self.image_ext == "jpg" else []
+        if not cv2.imwrite(str(self.path / f"{stem}.{self.image_ext}"), bgr, params):
+            raise WorkbenchError(f"{self.path / stem}.{self.image_ext}: cannot write")
+        if pose is not None:
+            self.poses.append(np.asarray(pose, dtype=np.float64))
+        if depth is not None:
+            (self.path / "depth").mkdir(exist_ok=True)
+            np.save(self.path / "depth" / f"{stem}.npy", depth.astype(np.float32))
+        if motion is not None:
+            (self.path / "motion").mkdir(exist_ok=True)
+            cv2.imwrite(str(self.path / "motion" / f"{stem}.png"), motion.astype(np.uint16))
+        for name, flow in (("next", flow_next), ("prev", flow_prev)):
+            if flow is not None:
+                (self.path / "flow").mkdir(exist_ok=True)
+                np.save(self.path / "flow" / f"{stem}_{name}.npy", flow.astype(np.float32))
+        self.count += 1
+        return i
+
+    def close(self) -> None:
+        if self.poses:
+            if len(self.poses) != self.count:
+                raise ValueError(f"{self.path}: {len(self.poses)} poses for {self.count} frames")
+            (self.path / "poses.txt").write_text(format_poses(np.stack(self.poses)))
