@@ -1,0 +1,453 @@
+"""The five-point step (method.md section 4): SIFT, ratio test, Nister's five-point algorithm in
+RANSAC, per (target, source) pair, and the per-scene cache that training reads.
+
+Conventions (method.md section 2): ``E = [t]x R`` with ``p~_s^T E p~_t = 0``, so OpenCV's
+``findEssentialMat(points1, points2, K)`` (which returns E with ``points2^T E points1 = 0``) gets
+the TARGET points first and the SOURCE points second. ``recoverPose`` then returns R, t with
+``X_s = R X_t + t``: the pose ``T_src_tgt`` up to the scale of t (|t| = 1). Every E is scaled to
+singular values (1, 1, 0), Frobenius norm sqrt(2); its sign is arbitrary (only |residual| is used).
+
+Status per pair (``STATUS_*``):
+
+- 0 ok: E, R, t are usable.
+- 1 too few matches: fewer than ``min_matches`` ratio-test matches (textureless, blurred, or the
+  views do not overlap).
+- 2 degenerate: the camera translation is not observable, so E is undefined and any E RANSAC
+  returns would be a confident wrong answer. Flagged when the median match displacement is
+  under ``min_motion_px`` (no camera motion), when RANSAC keeps fewer than ``min_inliers``, or
+  when the median parallax left after removing the recovered rotation (``|p_s - K R K^-1 p_t|``)
+  is under ``min_parallax_px`` (pure rotation: the points move, but not along epipolar lines).
+- 3 unreadable: one of the two images could not be read.
+
+Any status other than 0 means "no usable E": the cache stores E = 0 there and training gives the
+pair an epipolar weight of 1 (``EssentialCache.for_snippet`` returns ``E_valid = False``).
+
+The cache of a scene is ``<scene>/essential_L{length}_s{stride}.npz`` (written atomically) with
+arrays ``targets (P,)``, ``sources (P,)``, ``E (P,3,3)``, ``R (P,3,3)``, ``t (P,3)``,
+``inliers (P,)``, ``status (P,) int8`` and ``meta``, a JSON string with the fingerprint of the
+dataset it was computed from (frame names, image size, K, snippet options, five-point settings).
+A cache whose fingerprint does not match the scene on disk is refused.
+
+This module imports only numpy and OpenCV (no torch), so the worker processes of
+``sfmwb essential`` start fast.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from workbench.atomic import atomic_save_npz
+from workbench.data.folders import SceneData, read_image
+from workbench.data.snippets import check_snippet_options, snippet_pairs, snippet_targets
+from workbench.errors import WorkbenchError
+
+__all__ = [
+    "STATUS_OK",
+    "STATUS_TOO_FEW_MATCHES",
+    "STATUS_DEGENERATE",
+    "STATUS_UNREADABLE",
+    "STATUS_NAMES",
+    "CACHE_FORMAT",
+    "FivePointConfig",
+    "Features",
+    "EssentialEstimate",
+    "EssentialCache",
+    "detect_features",
+    "estimate_from_features",
+    "estimate_essential",
+    "normalize_essential_np",
+    "cache_path",
+    "scene_fingerprint",
+    "compute_pairs",
+    "write_essential_cache",
+    "load_essential_cache",
+    "check_cache",
+]
+
+STATUS_OK = 0
+STATUS_TOO_FEW_MATCHES = 1
+STATUS_DEGENERATE = 2
+STATUS_UNREADABLE = 3
+STATUS_NAMES = {0: "ok", 1: "too few matches", 2: "degenerate", 3: "unreadable"}
+
+CACHE_FORMAT = "sfmwb-essential"
+CACHE_VERSION = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class FivePointConfig:
+    """Settings of the five-point step (all distances in pixels of the images as stored)."""
+
+    ratio: float = 0.8
+    """Lowe's ratio test: keep a match if its distance is below ratio x the second best."""
+    max_features: int = 0
+    """Cap on SIFT keypoints per image (0 = no cap)."""
+    ransac_threshold_px: float = 1.0
+    """RANSAC inlier threshold of findEssentialMat (pixels)."""
+    ransac_prob: float = 0.999
+    """RANSAC confidence."""
+    min_matches: int = 20
+    """Fewer ratio-test matches than this: status 1 (too few matches)."""
+    min_inliers: int = 15
+    """Fewer RANSAC inliers than this: status 2 (degenerate)."""
+    min_motion_px: float = 0.75
+    """Median match displacement below this: no camera motion, status 2 (degenerate)."""
+    min_parallax_px: float = 0.5
+    """Median rotation-compensated displacement of the inliers below this: the translation is
+    not observable (pure rotation), status 2 (degenerate)."""
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class Features:
+    """SIFT keypoints of one image: xy (N, 2) float32 pixel coordinates, desc (N, 128) float32."""
+
+    xy: np.ndarray
+    desc: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+
+@dataclasses.dataclass(frozen=True)
+class EssentialEstimate:
+    """The five-point result of one (target, source) pair.
+
+    E: (3, 3) float64, singular values (1, 1, 0), ``p~_s^T E p~_t = 0``; zeros unless status is 0
+    R: (3, 3), t: (3,) unit vector: ``T_src_tgt`` up to scale (identity / zeros unless status 0)
+    inliers: RANSAC inliers that also pass recoverPose's cheirality check (0 unless estimated)
+    matches: ratio-test matches; median_motion_px: median match displacement;
+    parallax_px: median rotation-compensated displacement of the inliers (NaN if not estimated)
+    """
+
+    status: int
+    E: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    inliers: int = 0
+    matches: int = 0
+    median_motion_px: float = float("nan")
+    parallax_px: float = float("nan")
+
+    @property
+    def ok(self) -> bool:
+        return self.status == STATUS_OK
+
+    @property
+    def status_name(self) -> str:
+        return STATUS_NAMES[self.status]
+
+    @property
+    def T_src_tgt(self) -> np.ndarray:
+        """(4, 4) target-to-source pose with |t| = 1 (the five-point pose has no scale)."""
+        T = np.eye(4)
+        T[:3, :3] = self.R
+        T[:3, 3] = self.t
+        return T
+
+
+def _failed(status: int, matches: int = 0, motion: float = float("nan"), inliers: int = 0,
+            parallax: float = float("nan")) -> EssentialEstimate:
+    return EssentialEstimate(status, np.zeros((3, 3)), np.eye(3), np.zeros(3), inliers, matches, motion, parallax)
+
+
+def normalize_essential_np(E: np.ndarray) -> np.ndarray:
+    """Scale E (3, 3) to singular values (1, 1, 0): project onto the essential manifold by SVD.
+    A (near) zero matrix stays zero."""
+    E = np.asarray(E, dtype=np.float64)
+    if not np.all(np.isfinite(E)) or np.linalg.norm(E) < 1e-12:
+        return np.zeros((3, 3))
+    U, _, Vt = np.linalg.svd(E)
+    return U @ np.diag([1.0, 1.0, 0.0]) @ Vt
+
+
+def _check_image(name: str, img: np.ndarray) -> np.ndarray:
+    img = np.asarray(img)
+    if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
+        raise WorkbenchError(f"{name}: expected an (H, W, 3) uint8 RGB image, got {img.dtype} {img.shape}")
+    if img.ndim == 3:
+        img = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2GRAY)
+    return img
+
+
+def _check_K(K: np.ndarray) -> np.ndarray:
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise WorkbenchError(f"K: expected a finite (3, 3) intrinsics matrix with fx, fy > 0, got {K.tolist()}")
+    return K
+
+
+_SIFT_CACHE: dict[int, cv2.SIFT] = {}
+
+
+def detect_features(img: np.ndarray, config: FivePointConfig = FivePointConfig()) -> Features:
+    """SIFT keypoints and descriptors of an (H, W, 3) uint8 RGB (or (H, W) grey) image."""
+    gray = _check_image("image", img)
+    sift = _SIFT_CACHE.get(config.max_features)
+    if sift is None:
+        sift = _SIFT_CACHE[config.max_features] = cv2.SIFT_create(nfeatures=config.max_features)
+    kps, desc = sift.detectAndCompute(gray, None)
+    if desc is None or not kps:
+        return Features(np.zeros((0, 2), np.float32), np.zeros((0, 128), np.float32))
+    xy = np.array([k.pt for k in kps], dtype=np.float32)
+    return Features(xy, desc.astype(np.float32, copy=False))
+
+
+_MATCHER = None
+_DISTANCE_THRESH = 1000.0
+
+
+def _match(f_t: Features, f_s: Features, ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ratio-test matches -> (pts_t (M, 2), pts_s (M, 2)) float64."""
+    global _MATCHER
+    if len(f_t) < 2 or len(f_s) < 2:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    if _MATCHER is None:
+        _MATCHER = cv2.BFMatcher(cv2.NORM_L2)
+    knn = _MATCHER.knnMatch(f_t.desc, f_s.desc, k=2)
+    it, is_ = [], []
+    for m in knn:
+        if len(m) == 2 and m[0].distance < ratio * m[1].distance:
+            it.append(m[0].queryIdx)
+            is_.append(m[0].trainIdx)
+    return f_t.xy[it].astype(np.float64), f_s.xy[is_].astype(np.float64)
+
+
+def estimate_from_features(f_t: Features, f_s: Features, K: np.ndarray,
+                           config: FivePointConfig = FivePointConfig()) -> EssentialEstimate:
+    """The five-point step on precomputed features of the target and the source."""
+    K = _check_K(K)
+    pts_t, pts_s = _match(f_t, f_s, config.ratio)
+    n = len(pts_t)
+    if n < max(config.min_matches, 5):
+        return _failed(STATUS_TOO_FEW_MATCHES, n)
+    motion = float(np.median(np.linalg.norm(pts_s - pts_t, axis=1)))
+    if motion < config.min_motion_px:
+        # No camera motion: every E fits points that do not move; RANSAC would return noise.
+        return _failed(STATUS_DEGENERATE, n, motion)
+    # Target points FIRST: OpenCV's E satisfies points2^T E points1 = 0 = p~_s^T E p~_t.
+    E_all, mask = cv2.findEssentialMat(pts_t, pts_s, K, method=cv2.RANSAC, prob=config.ransac_prob,
+                                       threshold=config.ransac_threshold_px)
+    if E_all is None or mask is None or E_all.shape[0] < 3 or int(mask.sum()) < config.min_inliers:
+        return _failed(STATUS_DEGENERATE, n, motion, 0 if mask is None else int(mask.sum()))
+    best = None
+    for k in range(E_all.shape[0] // 3):  # several solutions may come stacked: keep recoverPose's best
+        E_k = E_all[3 * k: 3 * k + 3]
+        # distanceThresh: points beyond this many baselines count as at infinity. OpenCV's default
+        # (50) rejects most points of a small baseline (TUM at 30 Hz); 1000 keeps them.
+        good, R, t, pose_mask, _ = cv2.recoverPose(E_k, pts_t, pts_s, K, distanceThresh=_DISTANCE_THRESH,
+                                                   mask=mask.copy())
+        if best is None or good > best[0]:
+            best = (int(good), E_k, R, t.reshape(3), pose_mask)
+    good, E, R, t, pose_mask = best
+    if good < config.min_inliers:
+        return _failed(STATUS_DEGENERATE, n, motion, good)
+    inl = pose_mask.ravel() > 0
+    # Parallax left after removing the rotation: zero for pure rotation (t unobservable).
+    H = K @ R @ np.linalg.inv(K)
+    ph = np.c_[pts_t[inl], np.ones(int(inl.sum()))] @ H.T
+    rotated = ph[:, :2] / ph[:, 2:3]
+    parallax = float(np.median(np.linalg.norm(pts_s[inl] - rotated, axis=1)))
+    if not np.isfinite(parallax) or parallax < config.min_parallax_px:
+        return _failed(STATUS_DEGENERATE, n, motion, good, parallax)
+    t = t / max(np.linalg.norm(t), 1e-12)
+    return EssentialEstimate(STATUS_OK, normalize_essential_np(E), R.astype(np.float64), t.astype(np.float64),
+                             good, n, motion, parallax)
+
+
+def estimate_essential(img_tgt: np.ndarray, img_src: np.ndarray, K: np.ndarray,
+                       config: FivePointConfig = FivePointConfig()) -> EssentialEstimate:
+    """SIFT + ratio test + five-point RANSAC + recoverPose on two images.
+
+    img_tgt, img_src: (H, W, 3) uint8 RGB, K: (3, 3) intrinsics of those images.
+    -> EssentialEstimate (E with p~_s^T E p~_t = 0, R, t = T_src_tgt up to scale, status).
+    """
+    return estimate_from_features(detect_features(img_tgt, config), detect_features(img_src, config), K, config)
+
+
+# --------------------------------------------------------------------------------------------
+# The per-scene cache
+# --------------------------------------------------------------------------------------------
+
+
+def cache_path(scene: SceneData | Path, length: int, stride: int) -> Path:
+    folder = scene.path if isinstance(scene, SceneData) else Path(scene)
+    return folder / f"essential_L{length}_s{stride}.npz"
+
+
+def _image_size(scene: SceneData) -> list[int] | None:
+    """(H, W) of the first frame that can be read, or None."""
+    for p in scene.image_paths[:3]:
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        if img is not None:
+            return [int(img.shape[0]), int(img.shape[1])]
+    return None
+
+
+def scene_fingerprint(scene: SceneData, length: int, stride: int,
+                      config: FivePointConfig = FivePointConfig()) -> dict:
+    """What a cache must match to be used: frame names, image size, K, snippet options, settings."""
+    return {
+        "format": CACHE_FORMAT,
+        "version": CACHE_VERSION,
+        "scene": scene.name,
+        "frames": [p.name for p in scene.image_paths],
+        "image_size": _image_size(scene),
+        "K": np.round(np.asarray(scene.K, dtype=np.float64), 6).tolist(),
+        "length": length,
+        "stride": stride,
+        "config": config.as_dict(),
+    }
+
+
+def compute_pairs(scene: SceneData, pairs: Sequence[tuple[int, int]],
+                  config: FivePointConfig = FivePointConfig()) -> tuple[list[EssentialEstimate], list[str]]:
+    """Five-point estimates of `pairs` (target, source) of a scene; SIFT runs once per frame.
+    Returns the estimates and warnings (unreadable images, named by file)."""
+    features: dict[int, Features | None] = {}
+    warnings: list[str] = []
+
+    def feats(i: int) -> Features | None:
+        if i not in features:
+            try:
+                features[i] = detect_features(read_image(scene.image_paths[i]), config)
+            except WorkbenchError as e:
+                warnings.append(f"{e}; its pairs get status 3 (unreadable, epipolar weight 1)")
+                features[i] = None
+        return features[i]
+
+    out = []
+    for t, s in pairs:
+        f_t, f_s = feats(t), feats(s)
+        if f_t is None or f_s is None:
+            out.append(_failed(STATUS_UNREADABLE))
+        else:
+            out.append(estimate_from_features(f_t, f_s, scene.K, config))
+    return out, warnings
+
+
+def write_essential_cache(scene: SceneData, length: int, stride: int, pairs: Sequence[tuple[int, int]],
+                          estimates: Sequence[EssentialEstimate],
+                          config: FivePointConfig = FivePointConfig()) -> Path:
+    """Write the cache of one scene atomically. pairs and estimates in the same order."""
+    if len(pairs) != len(estimates):
+        raise ValueError(f"{len(pairs)} pairs but {len(estimates)} estimates")
+    P = len(pairs)
+    pairs_a = np.asarray(pairs, dtype=np.int64).reshape(P, 2)
+    meta = scene_fingerprint(scene, length, stride, config)
+    return atomic_save_npz(
+        cache_path(scene, length, stride),
+        targets=pairs_a[:, 0],
+        sources=pairs_a[:, 1],
+        E=np.array([e.E for e in estimates], dtype=np.float64).reshape(P, 3, 3),
+        R=np.array([e.R for e in estimates], dtype=np.float64).reshape(P, 3, 3),
+        t=np.array([e.t for e in estimates], dtype=np.float64).reshape(P, 3),
+        inliers=np.array([e.inliers for e in estimates], dtype=np.int32).reshape(P),
+        status=np.array([e.status for e in estimates], dtype=np.int8).reshape(P),
+        meta=np.array(json.dumps(meta)),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class EssentialCache:
+    """The five-point results of one scene, as read from its cache file.
+
+    targets, sources: (P,) int64; E, R: (P, 3, 3) float64; t: (P, 3); inliers: (P,); status: (P,) int8
+    """
+
+    path: Path
+    length: int
+    stride: int
+    num_frames: int
+    targets: np.ndarray
+    sources: np.ndarray
+    E: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    inliers: np.ndarray
+    status: np.ndarray
+    meta: dict
+    _index: dict = dataclasses.field(repr=False, compare=False, default_factory=dict)
+
+    def __post_init__(self):
+        self._index.update({(int(a), int(b)): k for k, (a, b) in enumerate(zip(self.targets, self.sources))})
+
+    def __len__(self) -> int:
+        return len(self.targets)
+
+    def pair_index(self, target: int, source: int) -> int:
+        k = self._index.get((int(target), int(source)))
+        if k is None:
+            valid = snippet_targets(self.num_frames, self.length, self.stride)
+            span = f"targets {valid[0]}..{valid[-1]}" if valid else "no complete snippet"
+            raise WorkbenchError(
+                f"{self.path}: no pair (target {target}, source {source}); snippets of length {self.length} "
+                f"and stride {self.stride} in this {self.num_frames}-frame scene have {span} "
+                "(a snippet at the edge of the sequence has no sources there)"
+            )
+        return k
+
+    def for_snippet(self, target: int, sources: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """-> (E (S, 3, 3) float32, zeros where not usable; E_valid (S,) bool, status == ok)."""
+        idx = [self.pair_index(target, s) for s in sources]
+        valid = self.status[idx] == STATUS_OK
+        E = self.E[idx].astype(np.float32)
+        E[~valid] = 0.0
+        return E, valid
+
+
+def check_cache(scene: SceneData, length: int, stride: int, config: FivePointConfig | None = None) -> str | None:
+    """None when the scene's cache exists and matches the scene (and `config`, if given);
+    otherwise the reason it cannot be used."""
+    try:
+        load_essential_cache(scene, length, stride, config)
+    except WorkbenchError as e:
+        return str(e)
+    return None
+
+
+def load_essential_cache(scene: SceneData, length: int, stride: int,
+                         config: FivePointConfig | None = None) -> EssentialCache:
+    """Read and check a scene's cache. Raises WorkbenchError (naming the file) when it is missing,
+    unreadable, or was computed from another version of the dataset (or other settings)."""
+    check_snippet_options(length, stride)
+    path = cache_path(scene, length, stride)
+    if not path.is_file():
+        raise WorkbenchError(
+            f"{path}: five-point cache missing; run `sfmwb essential {scene.path.parent} "
+            f"--length {length} --stride {stride}` first"
+        )
+    keys = ("targets", "sources", "E", "R", "t", "inliers", "status", "meta")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in keys if k not in z.files]
+            if missing:
+                raise WorkbenchError(f"{path}: not a five-point cache (arrays {missing} missing); "
+                                     "rerun `sfmwb essential DATA --force`")
+            arrays = {k: z[k] for k in keys}
+        meta = json.loads(str(arrays.pop("meta")))
+    except WorkbenchError:
+        raise
+    except Exception as e:  # zipfile/pickle/json errors of a damaged file
+        raise WorkbenchError(f"{path}: unreadable five-point cache ({e}); rerun `sfmwb essential DATA --force`") from None
+    want = scene_fingerprint(scene, length, stride, config or FivePointConfig())
+    fields = ["format", "version", "frames", "image_size", "K", "length", "stride"] + (["config"] if config else [])
+    differ = [f for f in fields if meta.get(f) != want[f]]
+    if differ:
+        raise WorkbenchError(
+            f"{path}: written for another version of the dataset or other settings ({', '.join(differ)} differ "
+            f"from the scene on disk); rerun `sfmwb essential {scene.path.parent} --force`"
+        )
+    P = len(arrays["targets"])
+    expected = snippet_pairs(len(scene), length, stride)
+    if P != len(expected) or arrays["E"].shape != (P, 3, 3) or arrays["status"].shape != (P,):
+        raise WorkbenchError(f"{path}: inconsistent array shapes; rerun `sfmwb essential DATA --force`")
+    return EssentialCache(path=path, length=length, stride=stride, num_frames=len(scene), meta=meta, **arrays)
