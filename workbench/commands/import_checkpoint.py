@@ -1,0 +1,32 @@
+"""`sfmwb import-checkpoint`: SfmLearner-Pytorch weights -> an sfmwb checkpoint."""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "import-checkpoint"
+HELP = "convert SfmLearner-Pytorch's dispnet/exp_pose .pth.tar files into an sfmwb checkpoint"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dispnet", required=True, help="dispnet_model_best.pth.tar ({'epoch', 'state_dict'})")
+    p.add_argument("--posenet", required=True, help="exp_pose_model_best.pth.tar (with or without the mask)")
+    p.add_argument("--out", required=True, help="the checkpoint to write (e.g. sfmlearner.pt)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from models.sfmlearner_import import import_sfmlearner
+    from workbench.errors import WorkbenchError
+    from workbench.training.checkpoint import save_checkpoint
+
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise WorkbenchError(f"{out}: exists (pass --force to overwrite)")
+    ckpt = import_sfmlearner(args.dispnet, args.posenet)
+    save_checkpoint(out, ckpt)
+    print(f"wrote {out}: variant {ckpt['variant']}, pose net {ckpt['arch']['pose_net']} "
+          f"with {ckpt['arch']['num_views']} views")
+    return 0

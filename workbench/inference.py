@@ -1,0 +1,187 @@
+"""Load a checkpoint and predict depth and poses (used by `sfmwb predict`, eval and the app).
+
+    model = load_model("run/best.pt")          # also an imported SfmLearner-Pytorch checkpoint
+    depth = model.predict_depth(images)        # list of (H, W, 3) uint8 RGB -> (N, h, w) float32
+    T = model.predict_poses(snippet)           # L images, target in the middle -> (L-1, 4, 4) T_src_tgt
+
+Images of any size are resized (area) to the model's input size ``model.height x model.width``;
+callers that need another aspect crop first (:func:`center_crop_to_aspect`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from workbench.errors import WorkbenchError
+
+__all__ = [
+    "LoadedModel",
+    "load_model",
+    "images_to_tensor",
+    "center_crop_to_aspect",
+    "rotation_to_quaternion",
+    "snippet_poses_from_first",
+]
+
+
+def images_to_tensor(images: Sequence[np.ndarray], height: int, width: int) -> torch.Tensor:
+    """List of (H, W, 3) uint8 RGB -> (N, 3, height, width) float32 in [-1, 1] (area resize)."""
+    out = []
+    for i, img in enumerate(images):
+        img = np.asarray(img)
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise WorkbenchError(f"image {i}: expected (H, W, 3) uint8 RGB, got {img.shape} {img.dtype}")
+        if img.shape[:2] != (height, width):
+            interp = cv2.INTER_AREA if img.shape[0] >= height else cv2.INTER_LINEAR
+            img = cv2.resize(img, (width, height), interpolation=interp)
+        out.append(torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1))
+    return torch.stack(out).float() / 127.5 - 1.0
+
+
+def center_crop_to_aspect(img: np.ndarray, height: int, width: int) -> np.ndarray:
+    """The largest centred crop of img (H, W, ...) with aspect width / height (the Make3D protocol)."""
+    H, W = img.shape[:2]
+    target = width / height
+    if W / H > target:  # too wide: cut columns
+        w = int(round(H * target))
+        x0 = (W - w) // 2
+        return img[:, x0 : x0 + w]
+    h = int(round(W / target))
+    y0 = (H - h) // 2
+    return img[y0 : y0 + h]
+
+
+def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation -> [qx, qy, qz, qw] (unit, qw >= 0)."""
+    m = np.asarray(R, dtype=np.float64)
+    tr = np.trace(m)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
+    q = np.array(q)
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
+
+
+def snippet_poses_from_first(T_src_tgt: np.ndarray) -> np.ndarray:
+    """Poses of every frame of a snippet in the first frame's camera coordinates.
+
+    T_src_tgt: (L-1, 4, 4) for the sources in temporal order (target in the middle)
+    -> (L, 4, 4) T_first_frame: maps frame-i camera points to first-frame camera points
+    (SfMLearner's snippet convention; frame 0 is the identity).
+    """
+    S = T_src_tgt.shape[0]
+    half = S // 2
+    T_f_tgt = np.concatenate([T_src_tgt[:half], np.eye(4)[None], T_src_tgt[half:]], 0)  # (L, 4, 4) T_i_tgt
+    T_first_tgt = T_f_tgt[0]
+    return np.stack([T_first_tgt @ np.linalg.inv(T) for T in T_f_tgt])
+
+
+@dataclasses.dataclass
+class LoadedModel:
+    """The networks of a checkpoint, in eval mode, with what is needed to use them."""
+
+    depth_net: torch.nn.Module
+    pose_net: torch.nn.Module
+    variant: str
+    arch: dict[str, Any]
+    config: dict[str, Any]
+    step: int
+    path: Path
+    device: torch.device
+
+    @property
+    def height(self) -> int:
+        return int(self.config.get("height", 128))
+
+    @property
+    def width(self) -> int:
+        return int(self.config.get("width", 416))
+
+    @property
+    def num_views(self) -> int:
+        return int(self.arch["num_views"])
+
+    @property
+    def has_explainability(self) -> bool:
+        return self.arch["pose_net"] == "PoseExpNet"
+
+    @torch.no_grad()
+    def predict_disparity(self, images: Sequence[np.ndarray], batch_size: int = 8) -> np.ndarray:
+        """List of (H, W, 3) uint8 RGB -> (N, height, width) float32 scale-0 disparity."""
+        out = []
+        for i in range(0, len(images), batch_size):
+            x = images_to_tensor(images[i : i + batch_size], self.height, self.width).to(self.device)
+            out.append(self.depth_net(x)[0][:, 0].float().cpu())
+        if not out:
+            return np.zeros((0, self.height, self.width), np.float32)
+        return torch.cat(out).numpy()
+
+    def predict_depth(self, images: Sequence[np.ndarray], batch_size: int = 8) -> np.ndarray:
+        """List of (H, W, 3) uint8 RGB -> (N, height, width) float32 depth = 1 / disparity
+        (up to scale: evaluation scales it by the median ratio)."""
+        return (1.0 / self.predict_disparity(images, batch_size)).astype(np.float32)
+
+    @torch.no_grad()
+    def predict_pose_vecs(self, snippet: Sequence[np.ndarray]) -> np.ndarray:
+        """L images in temporal order, target in the middle -> (L-1, 6) pose vectors of T_src_tgt."""
+        if len(snippet) != self.num_views:
+            raise WorkbenchError(f"the pose net takes {self.num_views} views, got a snippet of {len(snippet)}")
+        x = images_to_tensor(snippet, self.height, self.width).to(self.device)  # (L, 3, h, w)
+        mid = len(snippet) // 2
+        tgt = x[mid : mid + 1]
+        srcs = torch.cat([x[:mid], x[mid + 1 :]]).unsqueeze(0)  # (1, S, 3, h, w)
+        out = self.pose_net(tgt, srcs)
+        pose = out[0] if isinstance(out, tuple) else out
+        return pose[0].double().cpu().numpy()
+
+    def predict_poses(self, snippet: Sequence[np.ndarray]) -> np.ndarray:
+        """L images, target in the middle -> (L-1, 4, 4) float64 T_src_tgt, sources in temporal order."""
+        from workbench.geometry import pose_vec_to_mat
+
+        return pose_vec_to_mat(torch.from_numpy(self.predict_pose_vecs(snippet))).numpy()
+
+
+def _pick_device(device: str | torch.device | None) -> torch.device:
+    if device is None or device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+def load_model(path: str | Path, device: str | torch.device | None = None) -> LoadedModel:
+    """Rebuild the networks of an sfmwb checkpoint (trained or imported), in eval mode."""
+    from models.arch import build_networks
+    from workbench.training.checkpoint import load_checkpoint
+
+    path = Path(path)
+    ckpt = load_checkpoint(path)
+    try:
+        depth, pose = build_networks(ckpt["arch"])
+    except ValueError as e:
+        raise WorkbenchError(f"{path}: {e}") from None
+    for name, net in (("depth_net", depth), ("pose_net", pose)):
+        try:
+            net.load_state_dict(ckpt[name])
+        except RuntimeError as e:
+            raise WorkbenchError(f"{path}: {name} does not fit its architecture: {str(e)[:300]}") from None
+    dev = _pick_device(device)
+    depth.to(dev).eval()
+    pose.to(dev).eval()
+    return LoadedModel(depth, pose, ckpt["variant"], dict(ckpt["arch"]), dict(ckpt["config"]),
+                       int(ckpt["step"]), path, dev)

@@ -1,0 +1,107 @@
+"""The typed training configuration (saved as config.json beside every checkpoint).
+
+One frozen dataclass; every field carries its help text in ``metadata["help"]``, from which
+``sfmwb train``'s options are generated (``batch_size`` -> ``--batch-size``), so the CLI, the
+saved config and the code never drift apart.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from workbench.errors import WorkbenchError
+
+__all__ = ["TrainConfig", "Precision", "BatchNormChoice", "arch_for"]
+
+Precision = Literal["fp32", "bf16"]
+BatchNormChoice = Literal["auto", "on", "off"]
+
+# Variants whose networks follow SfMLearner's own layout (no batch norm, as SfmLearner-Pytorch).
+_SFMLEARNER_FAMILY = ("sfmlearner", "sfmlearner-noexp")
+
+
+def _f(default: Any, help: str, **kw: Any) -> Any:
+    return field(default=default, metadata={"help": help, **kw})
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run."""
+
+    data: str = _f("", "sequence-folder dataset root (train.txt, val.txt, scene folders)", cli=False)
+    out: str = _f("", "run folder: checkpoints last.pt / best.pt and config.json", cli=False)
+    variant: str = _f("ours", "objective preset: ours, epi-only, norm-only, sfmlearner-noexp, sfmlearner")
+    steps: int = _f(100_000, "number of optimiser steps")
+    batch_size: int = _f(4, "snippets per step (per process under torchrun)")
+    lr: float = _f(2e-4, "Adam learning rate")
+    beta1: float = _f(0.9, "Adam beta1")
+    beta2: float = _f(0.999, "Adam beta2")
+    height: int = _f(128, "network input height (divisible by 8); images are resized to it")
+    width: int = _f(416, "network input width (divisible by 8); images are resized to it")
+    length: int = _f(3, "snippet length (odd); the middle frame is the target")
+    stride: int = _f(1, "frame stride inside a snippet")
+    augment: bool = _f(True, "random scale 1..scale_max and crop back, K updated")
+    scale_max: float = _f(1.15, "largest random scale factor of the augmentation")
+    batch_norm: BatchNormChoice = _f(
+        "auto", "batch norm in both nets: auto = on for ours/epi-only/norm-only, off for the SfMLearner variants"
+    )
+    checkpoint_every: int = _f(1000, "write last.pt every N steps (and at the end)")
+    val_every: int = _f(1000, "validation loss every N steps (and at the end); best.pt follows it")
+    val_batches: int = _f(20, "validation batches per evaluation (0 = the whole val split)")
+    seed: int = _f(0, "seed of weights, data order and augmentation")
+    precision: Precision = _f("fp32", "fp32, or bf16 autocast for the networks (the objective stays fp32)")
+    max_nonfinite: int = _f(10, "stop after this many non-finite losses in a row (each one skips its step)")
+    workers: int = _f(2, "DataLoader worker processes")
+    device: str = _f("auto", "auto (cuda if available), cpu or cuda")
+    record: str | None = _f(None, "write a Rerun recording of training to this .rrd file")
+    log_images_every: int = _f(100, "with --record: log images, depth and warps every N steps")
+    progress: bool = _f(True, "show a progress bar")
+
+    def __post_init__(self) -> None:
+        if self.height % 8 or self.width % 8 or self.height <= 0 or self.width <= 0:
+            raise WorkbenchError(f"--height/--width must be positive multiples of 8, got {self.height}x{self.width}")
+        for name in ("steps", "batch_size", "checkpoint_every", "val_every", "max_nonfinite", "log_images_every"):
+            if getattr(self, name) < 1:
+                raise WorkbenchError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
+        if self.workers < 0 or self.val_batches < 0:
+            raise WorkbenchError("--workers and --val-batches must be >= 0")
+        if not self.scale_max >= 1.0:
+            raise WorkbenchError(f"--scale-max must be >= 1, got {self.scale_max}")
+        if self.precision not in typing.get_args(Precision):
+            raise WorkbenchError(f"--precision must be one of {typing.get_args(Precision)}, got {self.precision!r}")
+        if self.batch_norm not in typing.get_args(BatchNormChoice):
+            raise WorkbenchError(f"--batch-norm must be one of {typing.get_args(BatchNormChoice)}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise WorkbenchError(f"--device must be auto, cpu or cuda, got {self.device!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def use_batch_norm(self) -> bool:
+        if self.batch_norm == "auto":
+            return self.variant not in _SFMLEARNER_FAMILY
+        return self.batch_norm == "on"
+
+
+def arch_for(cfg: TrainConfig, explainability: bool, normalize_output: bool) -> dict[str, Any]:
+    """The architecture record stored in a checkpoint (see models.arch)."""
+    return {
+        "depth_net": "DispNet",
+        "depth_batch_norm": cfg.use_batch_norm,
+        "normalize_output": normalize_output,
+        "pose_net": "PoseExpNet" if explainability else "PoseNet",
+        "pose_batch_norm": cfg.use_batch_norm,
+        "num_views": cfg.length,
+    }
