@@ -1,0 +1,200 @@
+"""`sfmwb essential DATA`: the five-point step for every (target, source) pair of every snippet.
+
+Writes ``<scene>/essential_L{length}_s{stride}.npz`` per scene (see workbench.fivepoint), in
+parallel over processes, with a progress bar. Scenes whose cache is valid (it matches the frames,
+image size and K on disk and the settings) are skipped unless ``--force``. ``--json OUT`` also
+writes one record per pair: scene, target, source, status, inliers, E, R, t.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "essential"
+HELP = "Five-point essential matrices (SIFT + RANSAC) for every snippet pair, cached per scene."
+
+_CHUNK_TARGETS = 48  # targets per work unit: big enough to share SIFT between pairs, small for balance
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("data", metavar="DATA", help="sequence-folder dataset root (or one scene folder)")
+    p.add_argument("--length", type=int, default=3, help="snippet length (odd, default 3)")
+    p.add_argument("--stride", type=int, default=1, help="frame stride inside a snippet (default 1)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 = in this process)")
+    p.add_argument("--force", action="store_true", help="recompute scenes whose cache is valid")
+    p.add_argument("--json", metavar="OUT", default=None, help="also write a per-pair JSON report to OUT")
+    p.add_argument("--ratio", type=float, default=0.8, help="SIFT ratio test (default 0.8)")
+    p.add_argument("--threshold", type=float, default=1.0, help="RANSAC threshold in pixels (default 1.0)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def find_scenes(root):
+    """The scene folders of a dataset root: those listed in train.txt / val.txt if present, else
+    every sub-folder with a cam.txt or image frames; a folder with a cam.txt is itself one scene."""
+    from pathlib import Path
+
+    from workbench.data.folders import IMAGE_SUFFIXES, load_scene, read_split
+    from workbench.errors import WorkbenchError
+
+    root = Path(root)
+    if not root.is_dir():
+        raise WorkbenchError(f"{root}: dataset folder missing")
+    if (root / "cam.txt").is_file():
+        return [load_scene(root)]
+    names: list[str] = []
+    for split in ("train", "val"):
+        if (root / f"{split}.txt").is_file():
+            names += [n for n in read_split(root, split) if n not in names]
+    if not names:
+        names = sorted(
+            d.name for d in root.iterdir()
+            if d.is_dir() and not d.name.startswith(".")
+            and ((d / "cam.txt").is_file() or any(f.suffix.lower() in IMAGE_SUFFIXES for f in d.iterdir()))
+        )
+    if not names:
+        raise WorkbenchError(f"{root}: no scenes (no train.txt / val.txt, no folder with a cam.txt or images)")
+    return [load_scene(root / n) for n in names]  # raises naming a missing cam.txt
+
+
+def _work(scene, pairs, config):
+    """Worker: five-point estimates of some pairs of one scene (picklable in, picklable out)."""
+    import cv2
+
+    from workbench.fivepoint import compute_pairs
+
+    cv2.setNumThreads(1)
+    return compute_pairs(scene, pairs, config)
+
+
+def _records(scene, cache):
+    return [
+        {
+            "scene": scene.name,
+            "target": int(t),
+            "source": int(s),
+            "status": int(st),
+            "status_name": _status_name(int(st)),
+            "inliers": int(n),
+            "E": E.tolist(),
+            "R": R.tolist(),
+            "t": tv.tolist(),
+        }
+        for t, s, st, n, E, R, tv in zip(cache.targets, cache.sources, cache.status, cache.inliers,
+                                         cache.E, cache.R, cache.t)
+    ]
+
+
+def _status_name(code: int) -> str:
+    from workbench.fivepoint import STATUS_NAMES
+
+    return STATUS_NAMES.get(code, "unknown")
+
+
+def run(args) -> int:
+    import multiprocessing as mp
+    import sys
+    from collections import Counter
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from workbench.atomic import atomic_write_json
+    from workbench.data.snippets import check_snippet_options, snippet_pairs
+    from workbench.errors import WorkbenchError
+    from workbench.fivepoint import (
+        STATUS_NAMES,
+        FivePointConfig,
+        check_cache,
+        load_essential_cache,
+        write_essential_cache,
+    )
+
+    check_snippet_options(args.length, args.stride)
+    if args.workers < 1:
+        raise WorkbenchError(f"--workers must be at least 1, got {args.workers}")
+    config = FivePointConfig(ratio=args.ratio, ransac_threshold_px=args.threshold)
+    scenes = find_scenes(args.data)
+
+    todo, skipped = [], []
+    for scene in scenes:
+        reason = None if args.force else check_cache(scene, args.length, args.stride, config)
+        if args.force or reason is not None:
+            todo.append(scene)
+        else:
+            skipped.append(scene)
+
+    # Work units: chunks of consecutive targets of one scene (SIFT runs once per frame per chunk).
+    units, results = [], {}
+    for si, scene in enumerate(todo):
+        pairs = snippet_pairs(len(scene), args.length, args.stride)
+        results[si] = {}
+        if not pairs:
+            print(f"warning: {scene.path}: {len(scene)} frames, no complete snippet of length {args.length} "
+                  f"and stride {args.stride}; its cache holds no pairs", file=sys.stderr)
+        per_target = (args.length - 1)
+        step = _CHUNK_TARGETS * per_target
+        for k, start in enumerate(range(0, len(pairs), step)):
+            units.append((si, k, pairs[start:start + step]))
+        results[si]["n_chunks"] = -(-len(pairs) // step) if pairs else 0
+
+    counts: Counter = Counter()
+    done_chunks: dict[int, dict[int, list]] = {si: {} for si in results}
+
+    def finish(si):
+        scene = todo[si]
+        chunks = done_chunks[si]
+        pairs, estimates = [], []
+        for k in sorted(chunks):
+            pairs += chunks[k][0]
+            estimates += chunks[k][1]
+        write_essential_cache(scene, args.length, args.stride, pairs, estimates, config)
+        counts.update(e.status for e in estimates)
+
+    for si in results:
+        if results[si]["n_chunks"] == 0:
+            finish(si)
+
+    total = sum(len(u[2]) for u in units)
+    bar = tqdm(total=total, unit="pair", desc="five-point", disable=args.no_progress or total == 0,
+               file=sys.stderr, dynamic_ncols=True)
+
+    def accept(si, k, pairs, out):
+        estimates, warnings = out
+        for w in warnings:
+            tqdm.write(f"warning: {w}", file=sys.stderr)
+        done_chunks[si][k] = (pairs, estimates)
+        bar.update(len(pairs))
+        if len(done_chunks[si]) == results[si]["n_chunks"]:
+            finish(si)
+
+    try:
+        if args.workers == 1 or len(units) <= 1:
+            for si, k, pairs in units:
+                accept(si, k, pairs, _work(todo[si], pairs, config))
+        else:
+            ctx = mp.get_context("spawn")  # no fork of a process that may hold OpenCV or torch threads
+            with ProcessPoolExecutor(max_workers=min(args.workers, len(units)), mp_context=ctx) as pool:
+                futures = {pool.submit(_work, todo[si], pairs, config): (si, k, pairs) for si, k, pairs in units}
+                for fut in as_completed(futures):
+                    si, k, pairs = futures[fut]
+                    accept(si, k, pairs, fut.result())
+    finally:
+        bar.close()
+
+    if args.json:
+        records = []
+        for scene in scenes:
+            records += _records(scene, load_essential_cache(scene, args.length, args.stride, config))
+        atomic_write_json(Path(args.json), {
+            "data": str(Path(args.data).resolve()),
+            "length": args.length,
+            "stride": args.stride,
+            "status_names": {str(k): v for k, v in STATUS_NAMES.items()},
+            "pairs": records,
+        })
+
+    summary = ", ".join(f"{STATUS_NAMES[s]} {counts.get(s, 0)}" for s in sorted(STATUS_NAMES))
+    print(f"{len(todo)} scene(s) computed, {len(skipped)} skipped (cache valid); "
+          f"{sum(counts.values())} pairs computed: {summary}")
+    return 0
