@@ -1,0 +1,164 @@
+"""SnippetDataset: batch keys, augmentation consistent with K, the five-point join, bad input."""
+
+import numpy as np
+import pytest
+import torch
+
+from workbench.data.dataset import ResumableSampler, SnippetDataset
+from workbench.data.folders import SceneWriter, write_split
+from workbench.errors import WorkbenchError
+from workbench.fivepoint import EssentialEstimate, write_essential_cache
+from workbench.geometry import essential_from_pose, pose_vec_to_mat
+from workbench.data.snippets import snippet_pairs
+
+H0, W0 = 40, 120  # stored images; the network size below is 32x96 (a resize happens)
+K0 = np.array([[70.0, 0, 59.5], [0, 68.0, 19.5], [0, 0, 1]])
+
+
+def ramp_image(seed: int) -> np.ndarray:
+    """R encodes the column (2 per pixel), G the row (5 per pixel), B noise."""
+    v, u = np.mgrid[0:H0, 0:W0]
+    b = np.random.default_rng(seed).integers(0, 255, (H0, W0))
+    return np.stack([2 * u, 5 * v, b], -1).astype(np.uint8)
+
+
+def poses(n: int) -> np.ndarray:
+    """T_world_cam of a camera driving forward and turning a little."""
+    vec = torch.tensor([[0.05 * i, 0.01 * i, 0.5 * i, 0.0, 0.02 * i, 0.0] for i in range(n)], dtype=torch.float64)
+    return pose_vec_to_mat(vec).numpy()
+
+
+def make_dataset(root, scenes=("a", "b", "c"), frames=6, val=("c",), cache=False):
+    for k, name in enumerate(scenes):
+        w = SceneWriter(root / name, K0)
+        P = poses(frames)
+        for i in range(frames):
+            depth = np.full((H0, W0), 5.0 + i, np.float32)
+            w.add_frame(ramp_image(100 * k + i), pose=P[i], depth=depth)
+        w.close()
+        if cache:
+            from workbench.data.folders import load_scene
+            from workbench.geometry import relative_pose
+
+            sc = load_scene(root / name)
+            pairs = snippet_pairs(frames, 3, 1)
+            Pt = torch.from_numpy(P)
+            est = []
+            for t, s in pairs:
+                T = relative_pose(Pt[t], Pt[s])
+                E = essential_from_pose(T).numpy()
+                est.append(EssentialEstimate(0, E, T[:3, :3].numpy(), T[:3, 3].numpy() / T[:3, 3].norm().item(), 100))
+            write_essential_cache(sc, 3, 1, pairs, est)
+    write_split(root, "train", [s for s in scenes if s not in val])
+    write_split(root, "val", list(val))
+    return root
+
+
+def decode(img: torch.Tensor) -> np.ndarray:
+    """(3, H, W) in [-1, 1] -> (H, W, 2) original [u, v] encoded by ramp_image."""
+    x = (img.numpy() + 1.0) * 127.5
+    return np.stack([x[0] / 2.0, x[1] / 5.0], -1)
+
+
+def test_batch_keys_and_shapes(tmp_path):
+    ds = SnippetDataset(make_dataset(tmp_path), "train", 32, 96, augment=True)
+    assert len(ds) == 2 * 4
+    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=3)))
+    assert batch["tgt_img"].shape == (3, 3, 32, 96) and batch["tgt_img"].dtype == torch.float32
+    assert batch["src_imgs"].shape == (3, 2, 3, 32, 96)
+    assert -1.0 <= batch["tgt_img"].min() and batch["tgt_img"].max() <= 1.0
+    assert batch["K"].shape == (3, 3, 3)
+    assert batch["E_ts"].shape == (3, 2, 3, 3) and not batch["E_valid"].any()
+    assert batch["gt_depth"].shape == (3, 1, 32, 96)
+    assert batch["gt_T_src_tgt"].shape == (3, 2, 4, 4)
+    assert batch["scene_index"].dtype == torch.int64 and batch["tgt_index"].tolist() == [1, 2, 3]
+
+
+@pytest.mark.parametrize("augment", [False, True])
+def test_pixels_agree_with_K_after_resize_and_crop(tmp_path, augment):
+    """The original pixel each output pixel shows (decoded from the ramp) is K0 K_aug^-1 p'."""
+    ds = SnippetDataset(make_dataset(tmp_path), "train", 32, 96, augment=augment, scale_max=1.15)
+    Ks = []
+    for key in [(0, 0), (3, 1), (5, 7)]:
+        item = ds[key]
+        Ks.append(item["K"])
+        K = item["K"].double().numpy()
+        v, u = np.mgrid[0:32, 0:96]
+        p = np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3).T  # (3, N)
+        expect = (K0 @ np.linalg.inv(K) @ p)[:2].T.reshape(32, 96, 2)
+        for img in [item["tgt_img"], *item["src_imgs"]]:
+            got = decode(img)
+            inner = (slice(2, -2), slice(2, -2))
+            np.testing.assert_allclose(got[inner], expect[inner], atol=0.6)
+    if augment:  # the crops differ between items and epochs
+        assert not torch.allclose(Ks[0], Ks[1]) or not torch.allclose(Ks[1], Ks[2])
+
+
+def test_ground_truth_E_stays_valid_after_augmentation(tmp_path):
+    ds = SnippetDataset(make_dataset(tmp_path, cache=True), "train", 32, 96, augment=True, essential=True)
+    item = ds[(2, 3)]
+    assert item["E_valid"].all()
+    T = item["gt_T_src_tgt"].double()
+    torch.testing.assert_close(item["E_ts"].double(), essential_from_pose(T), atol=1e-5, rtol=0)
+    K = item["K"].double()
+    # true correspondences: points in front of the target, projected into both original images
+    rng = np.random.default_rng(0)
+    X = np.concatenate([rng.uniform(-3, 3, (50, 2)), rng.uniform(4, 20, (50, 1))], 1).T  # (3, 50)
+    K0t = torch.from_numpy(K0)
+    for s in range(2):
+        R, t = T[s, :3, :3].numpy(), T[s, :3, 3].numpy()
+        p_t = K0 @ X
+        p_s = K0 @ (R @ X + t[:, None])
+        p_t, p_s = p_t / p_t[2], p_s / p_s[2]
+        # the same points in the augmented images (the mapping the pixel test checks)
+        A = K.numpy() @ np.linalg.inv(K0)
+        q_t, q_s = A @ p_t, A @ p_s
+        E = item["E_ts"][s].double().numpy()
+        res = np.abs(np.sum((np.linalg.inv(K.numpy()) @ q_s) * (E @ (np.linalg.inv(K.numpy()) @ q_t)), 0))
+        assert res.max() < 1e-5
+        # normalising with the stale K (not updated by the augmentation) breaks the constraint
+        stale = np.linalg.inv(K0t.numpy())
+        bad = np.abs(np.sum((stale @ q_s) * (E @ (stale @ q_t)), 0))
+        assert bad.max() > 1e-3
+
+
+def test_augmentation_is_a_function_of_seed_epoch_index(tmp_path):
+    ds = SnippetDataset(make_dataset(tmp_path), "train", 32, 96, augment=True, seed=3)
+    a, b = ds[(1, 2)], ds[(1, 2)]
+    torch.testing.assert_close(a["tgt_img"], b["tgt_img"])
+    torch.testing.assert_close(a["K"], b["K"])
+
+
+def test_sampler_resumes_and_splits(tmp_path):
+    s = ResumableSampler(10, batch_size=2, seed=1)
+    s.set_epoch(4)
+    full = list(s)
+    s.set_epoch(4, start_batch=3)
+    assert list(s) == full[6:]
+    assert sorted(i for i, _ in full) == list(range(10)) and all(e == 4 for _, e in full)
+    r0, r1 = ResumableSampler(10, 2, 1, rank=0, world_size=2), ResumableSampler(10, 2, 1, rank=1, world_size=2)
+    a, b = {i for i, _ in r0}, {i for i, _ in r1}
+    assert not (a & b) and len(a) == len(b) == 4
+    with pytest.raises(WorkbenchError, match="fewer than one batch"):
+        ResumableSampler(3, batch_size=4)
+
+
+def test_no_snippets_is_a_clear_error(tmp_path):
+    make_dataset(tmp_path, frames=2)
+    with pytest.raises(WorkbenchError, match="no snippets of length 3"):
+        SnippetDataset(tmp_path, "train", 32, 96)
+
+
+def test_mixed_image_sizes_name_the_file(tmp_path):
+    make_dataset(tmp_path)
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "a" / "000003.png"), np.zeros((48, 120, 3), np.uint8))
+    with pytest.raises(WorkbenchError, match=r"a/000003.png: image size 120x48 differs"):
+        SnippetDataset(tmp_path, "train", 32, 96)
+
+
+def test_missing_cache_says_run_essential(tmp_path):
+    make_dataset(tmp_path)
+    with pytest.raises(WorkbenchError, match="sfmwb essential"):
+        SnippetDataset(tmp_path, "train", 32, 96, essential=True)

@@ -1,0 +1,258 @@
+"""The torch dataset of training snippets (batch keys in DEVELOPERS.md), with augmentation.
+
+Each item is one snippet of a sequence-folder scene (``workbench.data.snippets``): the target,
+its sources in temporal order, K, the five-point E of every (target, source) pair (from the
+per-scene cache, ``workbench.fivepoint``) and, where the scenes have them, ground-truth depth,
+moving-object ids and relative poses.
+
+Images are resized to the network size (``height x width``) and K with them. With ``augment``
+the whole snippet is scaled by one random factor in ``[1, scale_max]`` and cropped back to
+``height x width`` at one random offset (SfMLearner's scale-and-crop), K updated with
+``scale_intrinsics`` / ``crop_intrinsics``. Normalised coordinates ``K^-1 p`` of a scene point do
+not change under that, so a five-point E (and a ground-truth E) stays valid as it is.
+
+Randomness: an item is addressed either by its index (no augmentation randomness: the
+crop is drawn from ``(seed, index)``) or by ``(index, epoch)`` from :class:`ResumableSampler`;
+the augmentation is drawn from ``(seed, epoch, index)``, so it does not depend on worker
+processes, their number, or where a resumed run picks up.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+import torch.utils.data
+
+from workbench.data.folders import SceneData, list_scenes, read_image
+from workbench.data.snippets import check_snippet_options, source_offsets, snippet_targets
+from workbench.errors import WorkbenchError
+
+__all__ = ["AugmentParams", "draw_augmentation", "SnippetDataset", "ResumableSampler", "image_size_of"]
+
+
+def image_size_of(path: Path) -> tuple[int, int]:
+    """(H, W) of an image file, read from its header only."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            w, h = im.size
+    except Exception as e:  # PIL raises many types for damaged files
+        raise WorkbenchError(f"{path}: unreadable image ({e})") from None
+    return h, w
+
+
+@dataclasses.dataclass(frozen=True)
+class AugmentParams:
+    """Resize the original (H0, W0) image to (scaled_h, scaled_w), then crop (height, width) at (x0, y0)."""
+
+    scaled_h: int
+    scaled_w: int
+    x0: int
+    y0: int
+
+
+def draw_augmentation(rng: np.random.Generator | None, height: int, width: int, scale_max: float) -> AugmentParams:
+    """One random scale in [1, scale_max] and a crop offset; rng None: no augmentation."""
+    if rng is None or scale_max <= 1.0:
+        return AugmentParams(height, width, 0, 0)
+    s = float(rng.uniform(1.0, scale_max))
+    sh, sw = int(round(height * s)), int(round(width * s))
+    x0 = int(rng.integers(0, sw - width + 1))
+    y0 = int(rng.integers(0, sh - height + 1))
+    return AugmentParams(sh, sw, x0, y0)
+
+
+def _intrinsics_after(K: np.ndarray, h0: int, w0: int, p: AugmentParams) -> np.ndarray:
+    from workbench.geometry import crop_intrinsics, scale_intrinsics
+
+    Kt = torch.as_tensor(K, dtype=torch.float64)
+    Kt = scale_intrinsics(Kt, p.scaled_w / w0, p.scaled_h / h0)
+    return crop_intrinsics(Kt, p.x0, p.y0).numpy()
+
+
+def _apply(img: np.ndarray, p: AugmentParams, height: int, width: int, nearest: bool = False) -> np.ndarray:
+    """Resize (half-pixel aligned, as scale_intrinsics assumes) then crop."""
+    if img.shape[:2] != (p.scaled_h, p.scaled_w):
+        if nearest:
+            interp = cv2.INTER_NEAREST
+        else:
+            interp = cv2.INTER_AREA if p.scaled_h < img.shape[0] else cv2.INTER_LINEAR
+        img = cv2.resize(img, (p.scaled_w, p.scaled_h), interpolation=interp)
+    return img[p.y0 : p.y0 + height, p.x0 : p.x0 + width]
+
+
+class SnippetDataset(torch.utils.data.Dataset):
+    """Snippets of the scenes of `root`'s `split` (train.txt / val.txt; None: every scene folder).
+
+    essential: join the five-point cache (the epipolar variants); a missing cache raises a
+        WorkbenchError telling the user to run `sfmwb essential`. False: E_ts zeros, E_valid False.
+    ground_truth: add gt_depth / gt_motion / gt_T_src_tgt where every scene has them.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        split: str | None,
+        height: int,
+        width: int,
+        length: int = 3,
+        stride: int = 1,
+        augment: bool = False,
+        scale_max: float = 1.15,
+        essential: bool = False,
+        ground_truth: bool = True,
+        seed: int = 0,
+        scenes: Sequence[SceneData] | None = None,
+    ):
+        check_snippet_options(length, stride)
+        self.root = Path(root)
+        self.split = split
+        self.height, self.width = int(height), int(width)
+        self.length, self.stride = length, stride
+        self.offsets = source_offsets(length, stride)
+        self.augment, self.scale_max = augment, float(scale_max)
+        self.seed = int(seed)
+        self.scenes: list[SceneData] = list(scenes) if scenes is not None else list_scenes(self.root, split)
+        self.sizes: list[tuple[int, int]] = []
+        for scene in self.scenes:
+            self.sizes.append(self._scene_size(scene))
+        self.items: list[tuple[int, int]] = [
+            (si, t) for si, sc in enumerate(self.scenes) for t in snippet_targets(len(sc), length, stride)
+        ]
+        if not self.items:
+            counts = ", ".join(f"{sc.name}: {len(sc)}" for sc in self.scenes[:5])
+            where = f"{self.root}" + (f" ({split}.txt)" if split else "")
+            raise WorkbenchError(
+                f"{where}: no snippets of length {length} and stride {stride} "
+                f"(each needs {(length - 1) * stride + 1} frames; frames per scene: {counts})"
+            )
+        self.caches = None
+        if essential:
+            from workbench.fivepoint import load_essential_cache
+
+            self.caches = [load_essential_cache(sc, length, stride) for sc in self.scenes]
+        self.has_depth = ground_truth and all(sc.has_depth for sc in self.scenes)
+        self.has_motion = ground_truth and all(sc.has_motion for sc in self.scenes)
+        self.has_poses = ground_truth and all(sc.poses is not None for sc in self.scenes)
+
+    @staticmethod
+    def _scene_size(scene: SceneData) -> tuple[int, int]:
+        """The one image size of a scene (its K holds for it); mixed sizes are refused."""
+        if not scene.image_paths:
+            return (0, 0)
+        first = image_size_of(scene.image_paths[0])
+        # Header reads are cheap; check every frame so a bad one is named before training starts.
+        for p in scene.image_paths[1:]:
+            size = image_size_of(p)
+            if size != first:
+                raise WorkbenchError(
+                    f"{p}: image size {size[1]}x{size[0]} differs from {scene.image_paths[0].name} "
+                    f"({first[1]}x{first[0]}); a scene's frames must share one size (its cam.txt)"
+                )
+        return first
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def describe(self, i: int) -> tuple[str, str]:
+        """(scene name, target frame stem) of item i."""
+        si, t = self.items[i]
+        return self.scenes[si].name, self.scenes[si].frame_stem(t)
+
+    def _read(self, scene: SceneData, i: int, size: tuple[int, int]) -> np.ndarray:
+        img = read_image(scene.image_paths[i])
+        if img.shape[:2] != size:
+            raise WorkbenchError(f"{scene.image_paths[i]}: image size {img.shape[1]}x{img.shape[0]} differs "
+                                 f"from the scene's {size[1]}x{size[0]}")
+        return img
+
+    def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Any]:
+        if isinstance(key, (tuple, list)):
+            index, epoch = int(key[0]), int(key[1])
+        else:
+            index, epoch = int(key), 0
+        si, t = self.items[index]
+        scene = self.scenes[si]
+        h0, w0 = self.sizes[si]
+        rng = np.random.default_rng([self.seed, epoch, index]) if self.augment else None
+        p = draw_augmentation(rng, self.height, self.width, self.scale_max)
+        sources = [t + o for o in self.offsets]
+
+        def image(i: int) -> torch.Tensor:
+            img = _apply(self._read(scene, i, (h0, w0)), p, self.height, self.width)
+            return torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1).float() / 127.5 - 1.0
+
+        K = _intrinsics_after(scene.K, h0, w0, p)
+        out: dict[str, Any] = {
+            "tgt_img": image(t),
+            "src_imgs": torch.stack([image(s) for s in sources]),
+            "K": torch.from_numpy(K).float(),
+        }
+        S = len(sources)
+        if self.caches is not None:
+            E, valid = self.caches[si].for_snippet(t, sources)
+            out["E_ts"] = torch.from_numpy(np.ascontiguousarray(E, dtype=np.float32))
+            out["E_valid"] = torch.from_numpy(np.asarray(valid, dtype=bool))
+        else:
+            out["E_ts"] = torch.zeros(S, 3, 3)
+            out["E_valid"] = torch.zeros(S, dtype=torch.bool)
+        if self.has_depth:
+            d = _apply(scene.read_depth(t), p, self.height, self.width, nearest=True)
+            out["gt_depth"] = torch.from_numpy(np.ascontiguousarray(d, dtype=np.float32))[None]
+        if self.has_motion:
+            m = _apply(scene.read_motion(t).astype(np.int32), p, self.height, self.width, nearest=True)
+            out["gt_motion"] = torch.from_numpy(np.ascontiguousarray(m, dtype=np.int64))[None]
+        if self.has_poses:
+            from workbench.geometry import relative_pose
+
+            P = torch.from_numpy(scene.poses)
+            out["gt_T_src_tgt"] = relative_pose(P[t].expand(S, 4, 4), P[sources]).float()
+        out["scene_index"] = torch.tensor(si, dtype=torch.int64)
+        out["tgt_index"] = torch.tensor(t, dtype=torch.int64)
+        return out
+
+
+class ResumableSampler(torch.utils.data.Sampler):
+    """Shuffled data order that a resumed run continues exactly, split across processes.
+
+    Each epoch's order is torch's DistributedSampler permutation for (seed, epoch) (one process:
+    num_replicas=1), so every process sees its own share. :meth:`set_epoch` with `start_batch`
+    skips the batches a run already consumed. Yields ``(index, epoch)`` keys for
+    :class:`SnippetDataset` (the epoch seeds the augmentation).
+    """
+
+    def __init__(self, n: int, batch_size: int, seed: int = 0, rank: int = 0, world_size: int = 1):
+        self.n, self.batch_size, self.seed = n, batch_size, seed
+        self.rank, self.world_size = rank, world_size
+        self.epoch, self.start_batch = 0, 0
+        per_rank = -(-n // world_size)
+        self.batches_per_epoch = per_rank // batch_size
+        if self.batches_per_epoch == 0:
+            raise WorkbenchError(
+                f"{n} training snippets are fewer than one batch of {batch_size} per process "
+                f"({world_size} process{'es' if world_size > 1 else ''}); lower --batch-size or add data"
+            )
+
+    def set_epoch(self, epoch: int, start_batch: int = 0) -> None:
+        self.epoch, self.start_batch = int(epoch), int(start_batch)
+
+    def _order(self) -> list[int]:
+        ds = torch.utils.data.distributed.DistributedSampler(
+            range(self.n), num_replicas=self.world_size, rank=self.rank, shuffle=True, seed=self.seed
+        )
+        ds.set_epoch(self.epoch)
+        return list(ds)[: self.batches_per_epoch * self.batch_size]
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        order = self._order()[self.start_batch * self.batch_size :]
+        return iter([(i, self.epoch) for i in order])
+
+    def __len__(self) -> int:
+        return (self.batches_per_epoch - self.start_batch) * self.batch_size
