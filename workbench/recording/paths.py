@@ -1,0 +1,299 @@
+"""Every Rerun entity path and timeline name of the project, and the default blueprints.
+
+Only this module spells entity paths: a typo elsewhere would silently create a new entity.
+The camera tree follows Rerun's own examples (and method.md's conventions):
+
+- ``world`` is the frame of the snippet's TARGET camera (x right, y down, z forward, RDF).
+- ``world/<camera>`` holds the camera's ``Transform3D`` (camera-to-world, ``T_world_cam``),
+  ``world/<camera>/image`` its ``Pinhole`` (``camera_xyz=RDF``), and the images of that camera
+  sit below it (``world/<camera>/image/rgb``), so 2D and 3D views link up.
+- Maps defined on the target's pixel grid but belonging to one source (the warped source, its
+  photometric error, epipolar weight, validity and explainability masks) live under
+  ``maps/src<i>/...``; maps of the target alone under ``maps/target/...``.
+- Scalars live under ``train/...`` (training) or ``eval/metrics/...`` (evaluation).
+
+Timelines: ``step`` (sequence, training), ``wall`` (duration in seconds since the run started),
+``frame`` (sequence, evaluation).
+
+This module imports rerun only inside the blueprint builders, so the path functions can be
+used without it.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover
+    import rerun.blueprint as rrb
+
+__all__ = [
+    "STEP",
+    "WALL",
+    "FRAME",
+    "APP_ID",
+    "WORLD",
+    "TARGET",
+    "TARGET_IMAGE",
+    "TARGET_RGB",
+    "TARGET_DEPTH",
+    "TARGET_GT_DEPTH",
+    "TARGET_GT_MOTION",
+    "TARGET_GRID",
+    "TARGET_POINTS",
+    "INV_DEPTH",
+    "TRAJ_PRED",
+    "TRAJ_GT",
+    "LOSS_TOTAL",
+    "LR",
+    "GRAD_NORM",
+    "STEP_TIME",
+    "SAMPLES_PER_S",
+    "VAL_LOSS",
+    "RUN_INFO",
+    "term_path",
+    "src_camera",
+    "src_image",
+    "src_rgb",
+    "src_epilines",
+    "src_warped_pixels",
+    "gt_src_camera",
+    "gt_src_image",
+    "src_map",
+    "SRC_MAPS",
+    "EVAL_CAMERA",
+    "EVAL_IMAGE",
+    "EVAL_RGB",
+    "EVAL_DEPTH",
+    "EVAL_GT_DEPTH",
+    "EVAL_ERROR",
+    "EVAL_EPI_WEIGHT",
+    "EVAL_MOTION",
+    "EVAL_POINTS_PRED",
+    "EVAL_POINTS_GT",
+    "EVAL_TRAJ_PRED",
+    "EVAL_TRAJ_GT",
+    "EVAL_SUMMARY",
+    "eval_metric_path",
+    "training_blueprint",
+    "evaluation_blueprint",
+]
+
+APP_ID = "sfmwb"
+
+# Timelines
+STEP = "step"
+WALL = "wall"
+FRAME = "frame"
+
+# --------------------------------------------------------------------------------------------
+# Training: 3D tree
+# --------------------------------------------------------------------------------------------
+WORLD = "world"
+TARGET = "world/target"  # Transform3D: identity (the world is the target camera's frame)
+TARGET_IMAGE = "world/target/image"  # Pinhole
+TARGET_RGB = "world/target/image/rgb"  # EncodedImage (JPEG)
+TARGET_DEPTH = "world/target/image/depth"  # EncodedDepthImage (PNG uint16), predicted depth
+TARGET_GT_DEPTH = "world/target/image/gt_depth"  # EncodedDepthImage (PNG uint16), metres
+TARGET_GT_MOTION = "world/target/image/gt_motion"  # SegmentationImage, moving-object ids
+TARGET_GRID = "world/target/image/epipolar_grid"  # Points2D: the target pixels of the lines
+TARGET_POINTS = "world/target_points"  # Points3D, predicted depth, coloured by the image
+INV_DEPTH = "maps/target/inv_depth"  # EncodedImage (JPEG, colour-mapped), predicted disparity
+TRAJ_PRED = "world/trajectory/pred"  # LineStrips3D, camera centres in temporal order
+TRAJ_GT = "world/trajectory/gt"
+
+
+def src_camera(i: int) -> str:
+    """Source camera i (temporal order) at its PREDICTED pose: Transform3D T_world_src."""
+    return f"world/src{i}"
+
+
+def src_image(i: int) -> str:
+    return f"{src_camera(i)}/image"  # Pinhole
+
+
+def src_rgb(i: int) -> str:
+    return f"{src_image(i)}/rgb"  # EncodedImage (JPEG)
+
+
+def src_epilines(i: int) -> str:
+    """LineStrips2D: the epipolar lines (five-point E) of the grid's target pixels."""
+    return f"{src_image(i)}/epipolar_lines"
+
+
+def src_warped_pixels(i: int) -> str:
+    """Points2D: where the warp put each grid pixel (objective.maps['src_pixels'])."""
+    return f"{src_image(i)}/warped_pixels"
+
+
+def gt_src_camera(i: int) -> str:
+    """Source camera i at its GROUND-TRUTH pose (from poses.txt)."""
+    return f"world/gt/src{i}"
+
+
+def gt_src_image(i: int) -> str:
+    return f"{gt_src_camera(i)}/image"  # Pinhole (no images)
+
+
+# Per-source maps on the target's pixel grid.
+SRC_MAPS = ("warped", "photometric_error", "epipolar_weight", "valid", "explainability")
+
+
+def src_map(i: int, name: str) -> str:
+    """maps/src<i>/<name> for name in SRC_MAPS: warped (JPEG RGB), photometric_error and
+    epipolar_weight and explainability (JPEG, colour-mapped), valid (PNG, 0/255)."""
+    if name not in SRC_MAPS:
+        raise ValueError(f"unknown source map {name!r}; known: {SRC_MAPS}")
+    return f"maps/src{i}/{name}"
+
+
+# --------------------------------------------------------------------------------------------
+# Training: scalars
+# --------------------------------------------------------------------------------------------
+LOSS_TOTAL = "train/loss/total"
+LR = "train/optim/lr"
+GRAD_NORM = "train/optim/grad_norm"
+STEP_TIME = "train/speed/step_time_s"
+SAMPLES_PER_S = "train/speed/samples_per_s"
+VAL_LOSS = "train/val/loss"
+RUN_INFO = "run_info"  # TextDocument (static): the run's configuration
+
+_SAFE = re.compile(r"[^A-Za-z0-9_/]")
+
+
+def term_path(key: str) -> str:
+    """Entity path of one entry of ``ObjectiveOutput.terms``.
+
+    ``photometric/0`` -> ``train/loss/photometric/0``; ``epipolar_weight_mean`` ->
+    ``train/epipolar/weight_mean`` (the epipolar statistics are not losses).
+    """
+    key = _SAFE.sub("_", key.strip("/"))
+    if key.startswith("epipolar_"):
+        return f"train/epipolar/{key[len('epipolar_'):]}"
+    return f"train/loss/{key}"
+
+
+# --------------------------------------------------------------------------------------------
+# Evaluation (a recording of its own, `frame` timeline)
+# --------------------------------------------------------------------------------------------
+EVAL_CAMERA = "world/camera"  # Transform3D: T_world_cam of the frame (aligned prediction, or GT)
+EVAL_IMAGE = "world/camera/image"  # Pinhole
+EVAL_RGB = "world/camera/image/rgb"  # EncodedImage (JPEG)
+EVAL_DEPTH = "world/camera/image/depth"  # EncodedDepthImage (PNG), predicted (scaled) depth
+EVAL_GT_DEPTH = "world/camera/image/gt_depth"  # EncodedDepthImage (PNG), metres
+EVAL_ERROR = "maps/abs_rel_error"  # EncodedImage (JPEG, colour-mapped) |d - d*| / d*
+EVAL_EPI_WEIGHT = "maps/epipolar_weight"  # EncodedImage (JPEG, colour-mapped)
+EVAL_MOTION = "maps/epipolar_weight/motion"  # SegmentationImage over the weight
+EVAL_POINTS_PRED = "world/points/pred"  # Points3D in world, predicted depth
+EVAL_POINTS_GT = "world/points/gt"  # Points3D in world, GT depth
+EVAL_TRAJ_PRED = "world/trajectory/pred"  # LineStrips3D (static), aligned to GT
+EVAL_TRAJ_GT = "world/trajectory/gt"
+EVAL_SUMMARY = "eval/summary"  # TextDocument (markdown)
+
+
+def eval_metric_path(name: str) -> str:
+    """``abs_rel`` -> ``eval/metrics/abs_rel``."""
+    return "eval/metrics/" + _SAFE.sub("_", name.strip("/"))
+
+
+# --------------------------------------------------------------------------------------------
+# Blueprints
+# --------------------------------------------------------------------------------------------
+
+
+def training_blueprint(num_sources: int = 2) -> rrb.Blueprint:
+    """The default layout of a training recording.
+
+    Left: the 3D scene (target point cloud, cameras at predicted and GT poses, trajectories).
+    Middle: target image with the epipolar grid, predicted depth, inverse depth, GT depth and
+    motion; per source: the source with its epipolar lines, the warped source, its photometric
+    error and epipolar weight. Right: the loss curves, epipolar statistics and optimiser.
+    """
+    import rerun.blueprint as rrb
+
+    def view2d(origin: str, name: str, extra: list[str] | None = None) -> rrb.Spatial2DView:
+        return rrb.Spatial2DView(origin=origin, name=name, contents=["$origin"] + (extra or []))
+
+    target_views = [
+        rrb.Spatial2DView(
+            origin=TARGET_IMAGE, name="target", contents=["$origin/rgb", "$origin/epipolar_grid"]
+        ),
+        rrb.Spatial2DView(origin=TARGET_IMAGE, name="depth (pred)", contents=["$origin/depth"]),
+        view2d(INV_DEPTH, "inverse depth (pred)"),
+        rrb.Spatial2DView(origin=TARGET_IMAGE, name="depth (GT)", contents=["$origin/gt_depth"]),
+        rrb.Spatial2DView(origin=TARGET_IMAGE, name="motion (GT)", contents=["$origin/gt_motion"]),
+    ]
+    source_rows = []
+    for i in range(num_sources):
+        source_rows.append(
+            rrb.Horizontal(
+                rrb.Spatial2DView(
+                    origin=src_image(i),
+                    name=f"source {i} + epipolar lines",
+                    contents=["$origin/rgb", "$origin/epipolar_lines", "$origin/warped_pixels"],
+                ),
+                view2d(src_map(i, "warped"), f"warped {i}"),
+                view2d(src_map(i, "photometric_error"), f"photometric error {i}"),
+                view2d(src_map(i, "epipolar_weight"), f"epipolar weight {i}"),
+                view2d(src_map(i, "valid"), f"valid {i}"),
+                view2d(src_map(i, "explainability"), f"explainability {i}"),
+            )
+        )
+    scene = rrb.Spatial3DView(
+        origin=WORLD,
+        name="scene (target frame)",
+        contents=[
+            "+ $origin/**",
+            # depth images under a Pinhole would be drawn a second time as point clouds
+            f"- /{TARGET_DEPTH}",
+            f"- /{TARGET_GT_DEPTH}",
+            f"- /{TARGET_GT_MOTION}",
+        ],
+    )
+    plots = rrb.Vertical(
+        rrb.TimeSeriesView(origin="train/loss", name="losses"),
+        rrb.TimeSeriesView(origin="train/epipolar", name="epipolar weight"),
+        rrb.TimeSeriesView(origin="train/optim", name="optimiser"),
+        rrb.TimeSeriesView(origin="train/speed", name="speed"),
+        rrb.TimeSeriesView(origin="train/val", name="validation"),
+    )
+    middle = rrb.Vertical(rrb.Horizontal(*target_views), *source_rows)
+    return rrb.Blueprint(
+        rrb.Horizontal(scene, middle, plots, column_shares=[2, 4, 2]),
+        rrb.TimePanel(state="collapsed"),
+        collapse_panels=False,
+    )
+
+
+def evaluation_blueprint() -> rrb.Blueprint:
+    """The default layout of an evaluation recording (frame timeline)."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(
+                origin=WORLD,
+                name="point clouds and trajectories",
+                contents=["+ $origin/**", f"- /{EVAL_DEPTH}", f"- /{EVAL_GT_DEPTH}"],
+            ),
+            rrb.Vertical(
+                rrb.Horizontal(
+                    rrb.Spatial2DView(origin=EVAL_IMAGE, name="image", contents=["$origin/rgb"]),
+                    rrb.Spatial2DView(origin=EVAL_IMAGE, name="depth (pred)", contents=["$origin/depth"]),
+                    rrb.Spatial2DView(origin=EVAL_IMAGE, name="depth (GT)", contents=["$origin/gt_depth"]),
+                ),
+                rrb.Horizontal(
+                    rrb.Spatial2DView(origin=EVAL_ERROR, name="abs rel error", contents=["$origin"]),
+                    rrb.Spatial2DView(
+                        origin=EVAL_EPI_WEIGHT, name="epipolar weight vs motion", contents=["$origin/**"]
+                    ),
+                ),
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="eval/metrics", name="per-frame metrics"),
+                rrb.TextDocumentView(origin=EVAL_SUMMARY, name="summary"),
+            ),
+            column_shares=[2, 4, 2],
+        ),
+        rrb.TimePanel(state="collapsed"),
+    )

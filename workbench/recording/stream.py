@@ -1,0 +1,90 @@
+"""Opening a RecordingStream on a file or a live viewer, with the default blueprint stored.
+
+Targets: a path ending in ``.rrd`` (streamed to disk as it is logged, so a killed run keeps the
+steps it wrote; the reader copes with a truncated tail), or a live viewer's gRPC address:
+``rerun+http://HOST:PORT/proxy`` (Rerun's own form) or the short ``grpc://HOST:PORT``.
+Start a viewer with ``rerun`` (native) or ``rerun --serve-web`` and pass its address.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import uuid
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from workbench.errors import WorkbenchError
+from workbench.recording import paths
+
+if TYPE_CHECKING:  # pragma: no cover
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+__all__ = ["is_live_target", "grpc_url", "check_writable", "open_stream"]
+
+
+def is_live_target(target: str | os.PathLike) -> bool:
+    s = str(target)
+    return s.startswith(("grpc://", "rerun+http://", "rerun+https://", "rerun://"))
+
+
+def grpc_url(target: str) -> str:
+    """``grpc://HOST:PORT`` -> ``rerun+http://HOST:PORT/proxy``; Rerun URLs pass through."""
+    if target.startswith("grpc://"):
+        rest = target[len("grpc://") :].rstrip("/")
+        if not rest:
+            raise WorkbenchError(f"{target}: expected grpc://HOST:PORT")
+        return f"rerun+http://{rest}/proxy"
+    return target
+
+
+def check_writable(path: str | os.PathLike) -> Path:
+    """Fail now, before any training, if a recording cannot be written at `path`.
+
+    Creates the parent folder if needed and writes (then removes) a probe file beside `path`.
+    Raises WorkbenchError naming the path otherwise.
+    """
+    path = Path(path)
+    if path.suffix != ".rrd":
+        raise WorkbenchError(f"{path}: a recording file must end in .rrd")
+    if path.is_dir():
+        raise WorkbenchError(f"{path}: is a folder, not a recording file")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=path.parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise WorkbenchError(f"{path}: cannot write a recording there ({e.strerror or e})") from e
+    if path.exists() and not os.access(path, os.W_OK):
+        raise WorkbenchError(f"{path}: exists and is not writable")
+    return path
+
+
+def open_stream(
+    target: str | os.PathLike,
+    run_name: str,
+    blueprint: rrb.Blueprint,
+    recording_id: str | None = None,
+) -> rr.RecordingStream:
+    """A new RecordingStream (never the global one) writing to `target`, blueprint stored.
+
+    target: ``.rrd`` path or live viewer address (module docstring); run_name: the recording's
+    name shown in the viewer.
+    """
+    live = is_live_target(target)
+    if not live:
+        target = check_writable(target)
+    import rerun as rr
+
+    rec = rr.RecordingStream(paths.APP_ID, recording_id=recording_id or uuid.uuid4().hex)
+    try:
+        if live:
+            rec.connect_grpc(grpc_url(str(target)), default_blueprint=blueprint)
+        else:
+            rec.save(target, default_blueprint=blueprint)
+    except Exception as e:  # rerun raises plain exceptions for sink failures
+        raise WorkbenchError(f"{target}: cannot open the recording ({e})") from e
+    rec.send_recording_name(run_name)
+    return rec

@@ -1,0 +1,444 @@
+"""TrainingRecorder: a trainer observer that records every step to Rerun.
+
+Every step (``step`` timeline, plus ``wall``: seconds since ``on_start``): the total loss, each
+term of ``ObjectiveOutput.terms`` (per scale), the epipolar weight statistics, learning rate,
+gradient norm, step time and samples/s. Every ``log_images_every`` steps, for sample
+``config.sample`` of the batch: the target and source views, each warped source, photometric
+error maps, epipolar weight heatmaps, validity and explainability masks, predicted inverse depth
+and depth, GT depth and motion where the batch has them, the epipolar lines of a grid of target
+pixels in each source view under the five-point E with the warped position of each of those
+pixels on its line, and in 3D the target point cloud, the cameras at predicted and GT poses and
+the snippet trajectory. Entity paths: :mod:`workbench.recording.paths`.
+
+Nothing is recomputed: the maps come from ``ObjectiveOutput.maps`` and the poses from
+``ModelOutputs``. The recorder runs in the trainer's main process (it refuses to run inside a
+DataLoader worker, where rows would be silently lost).
+
+3D scale: the world is the target camera's frame. Where the batch has GT poses, the predicted
+scene (depth, point cloud and predicted camera translations, which share one unknown scale) is
+multiplied by the least-squares factor that fits the predicted source translations to the GT
+ones, so predicted and GT cameras can be compared; without GT poses it is shown as predicted.
+The 2D depth image is the network's own depth, 1 / disparity, unscaled.
+
+Usage::
+
+    recorder = TrainingRecorder.open("recordings/run.rrd", run_name="run", log_images_every=100)
+    trainer.add_observer(recorder)  # on_start / on_step / on_validation / on_end
+
+``open`` checks the path is writable before anything else happens and stores the default
+blueprint in the file; ``grpc://HOST:PORT`` (or ``rerun+http://HOST:PORT/proxy``) streams to a
+live viewer instead (start one with ``rerun``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from workbench.recording import paths
+from workbench.recording.colormaps import (
+    colorize,
+    encode_depth_png,
+    encode_jpeg,
+    encode_png,
+    rgb_uint8,
+    to_numpy,
+)
+
+if TYPE_CHECKING:  # pragma: no cover
+    import rerun as rr
+
+__all__ = [
+    "DEFAULT_LOG_IMAGES_EVERY",
+    "TrainingRecorderConfig",
+    "TrainingRecorder",
+    "grid_pixels",
+    "epipolar_line_segments",
+    "target_index_in_snippet",
+]
+
+DEFAULT_LOG_IMAGES_EVERY = 100  # about 0.3 MB per image step: 1000 image steps per 100k steps
+
+
+@dataclass(frozen=True)
+class TrainingRecorderConfig:
+    """What a TrainingRecorder logs and how often."""
+
+    log_images_every: int = DEFAULT_LOG_IMAGES_EVERY
+    """Log images, maps and 3D every N steps (scalars are logged every step); 0 = never."""
+    sample: int = 0
+    """Which sample of the batch the images show."""
+    grid: tuple[int, int] = (4, 5)
+    """Rows x columns of the target pixels whose epipolar lines are drawn (4 x 5 = 20)."""
+    max_points: int = 6000
+    """At most this many points in the target point cloud (a regular subsampling)."""
+    jpeg_quality: int = 85
+    """JPEG quality of RGB images and colour-mapped maps."""
+
+    def __post_init__(self):
+        if self.log_images_every < 0:
+            raise ValueError(f"log_images_every must be >= 0, got {self.log_images_every}")
+        if self.grid[0] < 1 or self.grid[1] < 1:
+            raise ValueError(f"grid must be at least 1 x 1, got {self.grid}")
+
+
+# --------------------------------------------------------------------------------------------
+# Pure helpers (numpy)
+# --------------------------------------------------------------------------------------------
+
+
+def grid_pixels(height: int, width: int, rows: int, cols: int) -> np.ndarray:
+    """A regular grid of integer target pixels, away from the border.
+
+    -> (rows * cols, 2) int64 [u, v], row-major
+    """
+    vs = np.rint(np.linspace(0, height - 1, rows + 2)[1:-1]).astype(np.int64)
+    us = np.rint(np.linspace(0, width - 1, cols + 2)[1:-1]).astype(np.int64)
+    uu, vv = np.meshgrid(us, vs)
+    return np.stack([uu.ravel(), vv.ravel()], 1)
+
+
+def epipolar_line_segments(E: np.ndarray, K: np.ndarray, pix_t: np.ndarray, height: int, width: int) -> list:
+    """Epipolar lines in the source image of target pixels, clipped to the image.
+
+    E: (3, 3) with ``p~_s^T E p~_t = 0``; K: (3, 3) (same for both views); pix_t: (N, 2) [u, v]
+    -> list of N arrays, each (2, 2) [[u0, v0], [u1, v1]] or (0, 2) where the line misses the image.
+    In pixels the line of p_t is ``l = K^-T E K^-1 p_t``: ``l . [u, v, 1] = 0``.
+    """
+    Kinv = np.linalg.inv(K.astype(np.float64))
+    F = Kinv.T @ E.astype(np.float64) @ Kinv
+    homog = np.concatenate([pix_t.astype(np.float64), np.ones((len(pix_t), 1))], 1)
+    lines = homog @ F.T  # (N, 3) [a, b, c]
+    x0, x1, y0, y1 = 0.0, float(width - 1), 0.0, float(height - 1)
+    out = []
+    for a, b, c in lines:
+        pts = []
+        if abs(b) > 1e-12:
+            for x in (x0, x1):
+                y = -(a * x + c) / b
+                if y0 - 1e-6 <= y <= y1 + 1e-6:
+                    pts.append((x, y))
+        if abs(a) > 1e-12:
+            for y in (y0, y1):
+                x = -(b * y + c) / a
+                if x0 - 1e-6 <= x <= x1 + 1e-6:
+                    pts.append((x, y))
+        if len(pts) < 2:
+            out.append(np.zeros((0, 2), np.float32))
+            continue
+        p = np.array(pts)
+        # the two intersections farthest apart (corners can appear twice)
+        d = ((p[:, None] - p[None]) ** 2).sum(-1)
+        i, j = np.unravel_index(np.argmax(d), d.shape)
+        out.append(p[[i, j]].astype(np.float32))
+    return out
+
+
+def target_index_in_snippet(num_sources: int) -> int:
+    """Position of the target among the snippet's frames in temporal order: sources
+    ``0..S//2-1`` come before it, ``S//2..S-1`` after (the centred snippets of SfMLearner)."""
+    return num_sources // 2
+
+
+def _fit_scale(pred_t: np.ndarray, gt_t: np.ndarray) -> float:
+    """Least-squares s with s * pred_t ~ gt_t. pred_t, gt_t: (S, 3) -> float (1 if degenerate)."""
+    den = float((pred_t * pred_t).sum())
+    if den < 1e-12 or not np.isfinite(den):
+        return 1.0
+    s = float((pred_t * gt_t).sum()) / den
+    return s if np.isfinite(s) and s > 1e-9 else 1.0
+
+
+def _inv_rigid(T: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) -> (..., 4, 4) exact rigid inverse."""
+    out = np.zeros_like(T)
+    R = T[..., :3, :3]
+    t = T[..., :3, 3]
+    Rt = np.swapaxes(R, -1, -2)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -(Rt @ t[..., None])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out
+
+
+_PALETTE = np.array(
+    [[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180],
+     [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212], [0, 128, 128], [220, 190, 255],
+     [170, 110, 40], [255, 250, 200], [128, 0, 0], [170, 255, 195], [128, 128, 0], [255, 215, 180],
+     [0, 0, 128], [128, 128, 128]],
+    np.uint8,
+)  # fmt: skip
+
+
+def _colors(n: int) -> np.ndarray:
+    return _PALETTE[np.arange(n) % len(_PALETTE)]
+
+
+def _as_dict(run_info: Any) -> Any:
+    if run_info is None:
+        return None
+    if dataclasses.is_dataclass(run_info) and not isinstance(run_info, type):
+        return dataclasses.asdict(run_info)
+    if isinstance(run_info, Mapping):
+        return dict(run_info)
+    if hasattr(run_info, "to_dict"):
+        return run_info.to_dict()
+    if hasattr(run_info, "__dict__"):
+        return dict(vars(run_info))
+    return str(run_info)
+
+
+# --------------------------------------------------------------------------------------------
+# The recorder
+# --------------------------------------------------------------------------------------------
+
+
+class TrainingRecorder:
+    """A TrainObserver (``workbench.training.observers``) that records to a RecordingStream.
+
+    rec: the stream to log to (never the global recording); config: cadence and sizes;
+    owns_stream: flush and disconnect the stream in ``on_end`` (set by :meth:`open`).
+    """
+
+    def __init__(self, rec: rr.RecordingStream, config: TrainingRecorderConfig | None = None, *, owns_stream=False):
+        import rerun as rr  # a recorder exists only when recording was asked for
+
+        self._rr = rr
+        self.rec = rec
+        self.config = config or TrainingRecorderConfig()
+        self._owns_stream = owns_stream
+        self._t0: float | None = None
+        self._static_done = False
+        self.image_steps: list[int] = []  # the steps at which images were logged
+
+    # -- construction --------------------------------------------------------------------------
+
+    @classmethod
+    def open(
+        cls,
+        target: str | os.PathLike,
+        run_name: str = "train",
+        log_images_every: int = DEFAULT_LOG_IMAGES_EVERY,
+        num_sources: int = 2,
+        **config: Any,
+    ) -> TrainingRecorder:
+        """Open a recording at `target` (a ``.rrd`` path, or ``grpc://HOST:PORT`` for a live
+        viewer), store the default training blueprint in it, and return a recorder that owns it.
+
+        Raises WorkbenchError naming the path when it cannot be written (call this before
+        training starts). num_sources: S, for the blueprint's per-source rows.
+        """
+        from workbench.recording.stream import open_stream
+
+        cfg = TrainingRecorderConfig(log_images_every=log_images_every, **config)
+        rec = open_stream(target, run_name, paths.training_blueprint(num_sources))
+        return cls(rec, cfg, owns_stream=True)
+
+    # -- TrainObserver protocol ---------------------------------------------------------------
+
+    def on_start(self, run_info: Any = None) -> None:
+        rr = self._rr
+        self._t0 = time.perf_counter()
+        self.rec.log(paths.WORLD, rr.ViewCoordinates.RDF, static=True)
+        self.rec.log(paths.TARGET, rr.Transform3D(translation=[0.0, 0.0, 0.0]), static=True)
+        info = _as_dict(run_info)
+        if info is not None:
+            text = json.dumps(info, indent=2, default=str, sort_keys=True)
+            self.rec.log(paths.RUN_INFO, rr.TextDocument(f"```json\n{text}\n```", media_type="text/markdown"), static=True)
+        self._static_done = True
+
+    def on_step(self, info: Any, batch: Mapping[str, Any], model_out: Any, objective: Any) -> None:
+        _refuse_in_worker()
+        if not self._static_done:
+            self.on_start(None)
+        step = int(info.step)
+        self._set_time(step)
+        self._log_scalars(info, objective)
+        n = self.config.log_images_every
+        if n and step % n == 0:
+            self.log_images(step, batch, model_out, objective)
+
+    def on_validation(self, step: int, val_loss: float) -> None:
+        self._set_time(int(step))
+        self.rec.log(paths.VAL_LOSS, self._rr.Scalars(float(val_loss)))
+
+    def on_end(self) -> None:
+        self.rec.flush()
+        if self._owns_stream:
+            self.rec.disconnect()  # closes the file sink: the footer is written
+
+    # -- logging ------------------------------------------------------------------------------
+
+    def _set_time(self, step: int) -> None:
+        if self._t0 is None:
+            self._t0 = time.perf_counter()
+        self.rec.set_time(paths.STEP, sequence=step)
+        self.rec.set_time(paths.WALL, duration=time.perf_counter() - self._t0)
+
+    def _log_scalars(self, info: Any, objective: Any) -> None:
+        rr = self._rr
+        log = self.rec.log
+        terms = getattr(objective, "terms", {}) or {}
+        keys = list(terms)
+        values = [objective.total] + [terms[k] for k in keys]
+        nums = [_scalar(v) for v in values]
+        log(paths.LOSS_TOTAL, rr.Scalars(nums[0]))
+        for k, v in zip(keys, nums[1:]):
+            log(paths.term_path(k), rr.Scalars(v))
+        for path, attr in (
+            (paths.LR, "lr"),
+            (paths.GRAD_NORM, "grad_norm"),
+            (paths.STEP_TIME, "step_time"),
+            (paths.SAMPLES_PER_S, "samples_per_s"),
+        ):
+            v = getattr(info, attr, None)
+            if v is not None:
+                log(path, rr.Scalars(_scalar(v)))
+
+    def log_images(self, step: int, batch: Mapping[str, Any], model_out: Any, objective: Any) -> None:
+        """Images, maps and 3D of sample ``config.sample`` at `step` (time already set by on_step)."""
+        rr = self._rr
+        rec = self.rec
+        cfg = self.config
+        q = cfg.jpeg_quality
+        b = min(cfg.sample, int(batch["tgt_img"].shape[0]) - 1)
+
+        tgt = rgb_uint8(batch["tgt_img"][b])  # (H, W, 3)
+        H, W = tgt.shape[:2]
+        srcs = batch["src_imgs"][b]  # (S, 3, H, W)
+        S = int(srcs.shape[0])
+        K = to_numpy(batch["K"][b]).astype(np.float64)  # (3, 3)
+        maps = getattr(objective, "maps", {}) or {}
+
+        disp = to_numpy(model_out.disps[0][b, 0]).astype(np.float32)  # (H, W)
+        depth = 1.0 / np.maximum(disp, 1e-6)
+
+        T_src_tgt = getattr(model_out, "T_src_tgt", None)
+        if T_src_tgt is None:
+            from workbench.geometry import pose_vec_to_mat
+
+            T_src_tgt = pose_vec_to_mat(model_out.pose_vec)
+        T_src_tgt = to_numpy(T_src_tgt[b]).astype(np.float64)  # (S, 4, 4)
+        T_world_src = _inv_rigid(T_src_tgt)  # the world is the target frame
+        gt_T = batch.get("gt_T_src_tgt")
+        T_world_src_gt = _inv_rigid(to_numpy(gt_T[b]).astype(np.float64)) if gt_T is not None else None
+        scale = 1.0
+        if T_world_src_gt is not None:
+            scale = _fit_scale(T_world_src[:, :3, 3], T_world_src_gt[:, :3, 3])
+        T_world_src_scaled = T_world_src.copy()
+        T_world_src_scaled[:, :3, 3] *= scale
+
+        # --- target camera and its images
+        plane = float(np.clip(0.15 * np.median(depth) * scale, 1e-3, 1e3))
+        pinhole = rr.Pinhole(
+            image_from_camera=K, resolution=[W, H], camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=plane
+        )
+        rec.log(paths.TARGET_IMAGE, pinhole)
+        rec.log(paths.TARGET_RGB, rr.EncodedImage(contents=encode_jpeg(tgt, q), media_type="image/jpeg"))
+        png, meter = encode_depth_png(depth)
+        rec.log(paths.TARGET_DEPTH, rr.EncodedDepthImage(blob=png, media_type="image/png", meter=meter, colormap="turbo"))
+        inv = colorize(disp, vmin=0.0, cmap="magma")
+        rec.log(paths.INV_DEPTH, rr.EncodedImage(contents=encode_jpeg(inv, q), media_type="image/jpeg"))
+        if batch.get("gt_depth") is not None:
+            gtd = to_numpy(batch["gt_depth"][b, 0]).astype(np.float32)
+            png, meter = encode_depth_png(gtd)
+            rec.log(
+                paths.TARGET_GT_DEPTH,
+                rr.EncodedDepthImage(blob=png, media_type="image/png", meter=meter, colormap="turbo"),
+            )
+        if batch.get("gt_motion") is not None:
+            mot = to_numpy(batch["gt_motion"][b, 0])
+            rec.log(paths.TARGET_GT_MOTION, rr.SegmentationImage(np.ascontiguousarray(mot.astype(np.uint16))))
+
+        # --- point cloud of the target, coloured by the image
+        stride = max(1, int(math.ceil(math.sqrt(H * W / max(cfg.max_points, 1)))))
+        vs, us = np.mgrid[0:H:stride, 0:W:stride]
+        d = depth[vs, us] * scale
+        ok = np.isfinite(d) & (d > 0)
+        rays = np.stack([us[ok], vs[ok], np.ones(ok.sum())], 0).astype(np.float64)
+        pts = (np.linalg.inv(K) @ rays * d[ok]).T.astype(np.float32)  # (N, 3)
+        rec.log(paths.TARGET_POINTS, rr.Points3D(pts, colors=tgt[vs[ok], us[ok]], radii=rr.Radius.ui_points(2.0)))
+
+        # --- epipolar grid in the target
+        grid = grid_pixels(H, W, *cfg.grid)  # (N, 2)
+        colors = _colors(len(grid))
+        rec.log(paths.TARGET_GRID, rr.Points2D(grid.astype(np.float32), colors=colors, radii=rr.Radius.ui_points(4.0)))
+
+        E_ts = batch.get("E_ts")
+        E_valid = batch.get("E_valid")
+        src_pixels = maps.get("src_pixels")
+        for i in range(S):
+            # the source camera at its predicted pose
+            rec.log(paths.src_camera(i), rr.Transform3D(translation=T_world_src_scaled[i, :3, 3], mat3x3=T_world_src[i, :3, :3]))
+            rec.log(paths.src_image(i), pinhole)
+            rec.log(paths.src_rgb(i), rr.EncodedImage(contents=encode_jpeg(rgb_uint8(srcs[i]), q), media_type="image/jpeg"))
+            if T_world_src_gt is not None:
+                rec.log(paths.gt_src_camera(i), rr.Transform3D(translation=T_world_src_gt[i, :3, 3], mat3x3=T_world_src_gt[i, :3, :3]))
+                rec.log(
+                    paths.gt_src_image(i),
+                    rr.Pinhole(
+                        image_from_camera=K, resolution=[W, H], camera_xyz=rr.ViewCoordinates.RDF,
+                        image_plane_distance=plane, color=[80, 220, 80],
+                    ),
+                )  # fmt: skip
+            # epipolar lines (five-point E) and the warped grid pixels
+            usable = E_ts is not None and (E_valid is None or bool(E_valid[b, i]))
+            if usable:
+                segs = epipolar_line_segments(to_numpy(E_ts[b, i]), K, grid, H, W)
+                rec.log(paths.src_epilines(i), rr.LineStrips2D(segs, colors=colors, radii=rr.Radius.ui_points(1.0)))
+            else:
+                rec.log(paths.src_epilines(i), rr.Clear(recursive=False))
+            if src_pixels is not None:
+                sp = to_numpy(src_pixels[b, i]).astype(np.float32)  # (2, H, W)
+                warped_uv = sp[:, grid[:, 1], grid[:, 0]].T  # (N, 2)
+                rec.log(paths.src_warped_pixels(i), rr.Points2D(warped_uv, colors=colors, radii=rr.Radius.ui_points(4.0)))
+            # maps on the target grid
+            valid = to_numpy(maps["valid"][b, i, 0]).astype(bool) if "valid" in maps else None
+            if "warped" in maps:
+                img = encode_jpeg(rgb_uint8(maps["warped"][b, i]), q)
+                rec.log(paths.src_map(i, "warped"), rr.EncodedImage(contents=img, media_type="image/jpeg"))
+            if "photometric_error" in maps:
+                err = colorize(maps["photometric_error"][b, i, 0], vmin=0.0, cmap="magma", invalid=None if valid is None else ~valid)
+                rec.log(paths.src_map(i, "photometric_error"), rr.EncodedImage(contents=encode_jpeg(err, q), media_type="image/jpeg"))
+            if "epipolar_weight" in maps:
+                w = colorize(maps["epipolar_weight"][b, i, 0], vmin=1.0, cmap="inferno")
+                rec.log(paths.src_map(i, "epipolar_weight"), rr.EncodedImage(contents=encode_jpeg(w, q), media_type="image/jpeg"))
+            if valid is not None:
+                png = encode_png(valid.astype(np.uint8) * 255)
+                rec.log(paths.src_map(i, "valid"), rr.EncodedImage(contents=png, media_type="image/png"))
+            if maps.get("explainability") is not None:
+                e = colorize(maps["explainability"][b, i, 0], vmin=0.0, vmax=1.0, cmap="viridis")
+                rec.log(paths.src_map(i, "explainability"), rr.EncodedImage(contents=encode_jpeg(e, q), media_type="image/jpeg"))
+
+        # --- the snippet trajectory (camera centres in temporal order)
+        k = target_index_in_snippet(S)
+        centres = list(T_world_src_scaled[:k, :3, 3]) + [np.zeros(3)] + list(T_world_src_scaled[k:, :3, 3])
+        rec.log(paths.TRAJ_PRED, rr.LineStrips3D([np.array(centres, np.float32)], colors=[[255, 140, 0]]))
+        if T_world_src_gt is not None:
+            c = list(T_world_src_gt[:k, :3, 3]) + [np.zeros(3)] + list(T_world_src_gt[k:, :3, 3])
+            rec.log(paths.TRAJ_GT, rr.LineStrips3D([np.array(c, np.float32)], colors=[[80, 220, 80]]))
+        self.image_steps.append(step)
+
+
+def _scalar(v: Any) -> float:
+    if hasattr(v, "detach"):
+        return float(v.detach().float().item())
+    return float(v)
+
+
+def _refuse_in_worker() -> None:
+    """Rows logged from a DataLoader worker (a forked process) are silently dropped: refuse."""
+    try:
+        from torch.utils.data import get_worker_info
+    except ImportError:  # pragma: no cover
+        return
+    if get_worker_info() is not None:
+        raise RuntimeError("TrainingRecorder must not be used inside a DataLoader worker; log from the main process")
