@@ -1,0 +1,77 @@
+"""Configuration of the synthetic driving world (`sfmwb synth`)."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+from workbench.data.sizes import check_image_size
+from workbench.errors import WorkbenchError
+
+__all__ = ["LAYOUTS", "SynthConfig"]
+
+LAYOUTS = ("folders", "kitti-raw", "kitti-odometry")
+
+
+@dataclasses.dataclass(frozen=True)
+class SynthConfig:
+    """What to generate. Every scene is drawn from ``(seed, scene index)``: same config, same bytes."""
+
+    scenes: int = 4
+    """Number of scenes (sequences, drives)."""
+    frames: int = 100
+    """Frames per scene (10 frames per second, as KITTI)."""
+    height: int = 128
+    """Image height in pixels (divisible by 8, at least 32)."""
+    width: int = 416
+    """Image width in pixels (divisible by 8, at least 32)."""
+    moving: int = 3
+    """Independently moving objects per scene (cars along and against the ego direction, people
+    crossing the road, in that rotation)."""
+    seed: int = 0
+    """Seed of everything random."""
+    layout: Literal["folders", "kitti-raw", "kitti-odometry"] = "folders"
+    """On-disk layout: sequence folders with ground truth, KITTI raw, or KITTI odometry."""
+    val_scenes: int | None = None
+    """Scenes held out for validation (the last ones; val.txt). None: 1 when there are at least
+    two scenes, else 0."""
+    lidar: bool | None = None
+    """Simulate the 64-beam LiDAR. None: only for the KITTI layouts (folders has no place for it)."""
+    lidar_azimuths: int = 1024
+    """LiDAR columns per revolution (points per scan = 64 x this, before misses)."""
+
+    @property
+    def num_val(self) -> int:
+        if self.val_scenes is None:
+            return 1 if self.scenes >= 2 else 0
+        return self.val_scenes
+
+    @property
+    def use_lidar(self) -> bool:
+        return self.layout != "folders" if self.lidar is None else bool(self.lidar)
+
+    def validate(self, what: str = "synth") -> None:
+        """Raise WorkbenchError naming the bad field; nothing is written before this passes."""
+
+        def need_int(name: str, value, low: int, high: int | None = None) -> None:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise WorkbenchError(f"{what}: {name} must be an integer, got {value!r}")
+            if value < low or (high is not None and value > high):
+                bound = f"at least {low}" if high is None else f"between {low} and {high}"
+                raise WorkbenchError(f"{what}: {name} must be {bound}, got {value}")
+
+        need_int("scenes", self.scenes, 1, 100 if self.layout == "kitti-odometry" else 9999)
+        need_int("frames", self.frames, 3)
+        need_int("moving", self.moving, 0, 50)
+        need_int("seed", self.seed, 0)
+        need_int("lidar_azimuths", self.lidar_azimuths, 16)
+        if self.layout not in LAYOUTS:
+            raise WorkbenchError(f"{what}: layout must be one of {', '.join(LAYOUTS)}, got {self.layout!r}")
+        check_image_size(self.height, self.width, what)
+        if self.val_scenes is not None:
+            need_int("val_scenes", self.val_scenes, 0)
+            if self.val_scenes >= self.scenes:
+                raise WorkbenchError(
+                    f"{what}: val_scenes ({self.val_scenes}) must be less than scenes ({self.scenes}), "
+                    "so that some scenes are left for training"
+                )

@@ -1,0 +1,112 @@
+"""Generate a synthetic dataset: draw each scene, render its frames, write them in a layout."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+
+from workbench.data.synth.config import SynthConfig
+from workbench.errors import WorkbenchError
+
+__all__ = ["FrameData", "SceneRender", "render_scene", "generate"]
+
+
+@dataclasses.dataclass
+class FrameData:
+    """Everything written for one frame.
+
+    rgb (H, W, 3) uint8; depth (H, W) float32 z-depth metres, 0 = sky; motion (H, W) uint16 ids;
+    flow_next / flow_prev (H, W, 2) float32 or None at the ends; pose (4, 4) T_world_cam with the
+    world frame = camera at frame 0; lidar (P, 4) float32 velodyne-frame x, y, z, reflectance or None.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    motion: np.ndarray
+    flow_next: np.ndarray | None
+    flow_prev: np.ndarray | None
+    pose: np.ndarray
+    lidar: np.ndarray | None
+
+
+@dataclasses.dataclass
+class SceneRender:
+    """One scene ready to render: its layout, renderer and K (3, 3)."""
+
+    layout: object
+    renderer: object
+    K: np.ndarray
+    cfg: SynthConfig
+
+    def frames(self) -> Iterator[FrameData]:
+        from workbench.data.synth.lidar import beam_directions, scan
+
+        T0_inv = np.linalg.inv(self.layout.T_world_cam[0])
+        dirs = beam_directions(self.cfg.lidar_azimuths) if self.cfg.use_lidar else None
+        n = len(self.layout.T_world_cam)
+        r = self.renderer
+        for i in range(n):
+            f = r.render(i)
+            yield FrameData(
+                rgb=f.rgb,
+                depth=f.depth,
+                motion=f.motion,
+                flow_next=r.flow(i, i + 1, f.depth, f.motion) if i + 1 < n else None,
+                flow_prev=r.flow(i, i - 1, f.depth, f.motion) if i > 0 else None,
+                pose=T0_inv @ self.layout.T_world_cam[i],
+                lidar=scan(r, i, dirs) if dirs is not None else None,
+            )
+
+
+def render_scene(cfg: SynthConfig, index: int, atlas=None) -> SceneRender:
+    """Build scene `index` of `cfg` (drawn from the seed sequence [seed, index]) and its renderer."""
+    from workbench.data.synth.render import Renderer, intrinsics
+    from workbench.data.synth.textures import build_atlas
+    from workbench.data.synth.world import build_scene
+
+    atlas = atlas if atlas is not None else build_atlas(cfg.seed)
+    layout = build_scene(np.random.default_rng([cfg.seed, index]), cfg.frames, cfg.moving)
+    K = intrinsics(cfg.height, cfg.width)
+    return SceneRender(layout, Renderer(layout, K, cfg.height, cfg.width, atlas), K, cfg)
+
+
+def generate(
+    out: str | Path,
+    cfg: SynthConfig,
+    overwrite: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[Path]:
+    """Write `cfg.scenes` scenes under `out` in `cfg.layout`; return the scene folders.
+
+    Refuses a non-empty `out` unless `overwrite` (then scenes of the same names are replaced,
+    each only once its new version is complete). Every scene is written into a temporary folder
+    and renamed when complete; the split files come last. `progress(scene, scenes)` is called
+    after each scene.
+    """
+    from workbench.data.synth.textures import build_atlas
+    from workbench.data.synth.writers import LAYOUT_CLASSES
+
+    cfg.validate()
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise WorkbenchError(f"{out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise WorkbenchError(f"{out}: folder exists and is not empty (pass --overwrite to replace its scenes)")
+    out.mkdir(parents=True, exist_ok=True)
+    atlas = build_atlas(cfg.seed)
+    K = None
+    writer = None
+    paths = []
+    for k in range(cfg.scenes):
+        scene = render_scene(cfg, k, atlas)
+        if writer is None:
+            K = scene.K
+            writer = LAYOUT_CLASSES[cfg.layout](out, K, cfg.height, cfg.width, overwrite)
+        paths.append(writer.write_scene(k, scene.frames()))
+        if progress is not None:
+            progress(k + 1, cfg.scenes)
+    writer.finish(cfg.num_val)
+    return paths

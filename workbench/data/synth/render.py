@@ -1,0 +1,219 @@
+"""Ray casting (open3d RaycastingScene): colour, z-depth, moving-object ids and exact flow.
+
+The static world is one RaycastingScene built once per scene. The moving objects are placed at
+each frame's poses in a second, small scene built per frame; every ray is cast into both and
+the nearer hit wins. Camera rays are ``R_world_cam K^-1 [u, v, 1]`` (unit z in the camera
+frame), so the hit distance open3d returns (in units of the ray direction) is the z-depth.
+
+Shading is Lambertian under one fixed sun plus ambient light: nothing depends on the viewing
+direction, so a surface point has the same colour in every frame it is seen in (moving
+objects' shading changes only as far as they turn relative to the sun).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from workbench.data.synth.textures import MATERIAL_INDEX, MATERIALS, TextureAtlas, road_markings
+from workbench.data.synth.world import SceneLayout, Soup
+
+__all__ = ["Frame", "Hits", "Renderer", "intrinsics"]
+
+_SUN = np.array([0.35, 0.45, 0.82]) / np.linalg.norm([0.35, 0.45, 0.82])
+_AMBIENT, _DIFFUSE = 0.5, 0.5
+_SKY_HORIZON = np.array([0.78, 0.84, 0.92])
+_SKY_ZENITH = np.array([0.42, 0.58, 0.86])
+_PAINT = np.array([0.92, 0.92, 0.9])
+
+
+def intrinsics(height: int, width: int) -> np.ndarray:
+    """KITTI-like intrinsics for an image of (height, width): fx = fy = 0.58 W, principal point
+    at the image centre (pixel centres at integers). -> (3, 3) float64."""
+    f = 0.58 * width
+    return np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+
+
+@dataclasses.dataclass
+class Hits:
+    """What a batch of N rays hit. t: (N,) float32 distance in units of the ray direction
+    (inf = nothing); tri: (N,) index into the renderer's triangle attributes (static first, then
+    moving); obj: (N,) moving-object id (1-based, 0 = static or nothing); bary: (N, 2); normal: (N, 3)."""
+
+    t: np.ndarray
+    tri: np.ndarray
+    obj: np.ndarray
+    bary: np.ndarray
+    normal: np.ndarray
+
+
+@dataclasses.dataclass
+class Frame:
+    """One rendered frame. rgb: (H, W, 3) uint8; depth: (H, W) float32 z-depth in metres, 0 = sky;
+    motion: (H, W) uint16 moving-object id, 0 = static or sky."""
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    motion: np.ndarray
+
+
+def _scene(tris: np.ndarray):
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    verts = np.ascontiguousarray(tris.reshape(-1, 3), dtype=np.float32)
+    faces = np.arange(len(verts), dtype=np.uint32).reshape(-1, 3)
+    scene.add_triangles(o3d.core.Tensor(verts), o3d.core.Tensor(faces))
+    return scene
+
+
+class Renderer:
+    """Renders the frames of one scene (see the module docstring).
+
+    layout: the scene; K: (3, 3); atlas: the materials' textures.
+    """
+
+    def __init__(self, layout: SceneLayout, K: np.ndarray, height: int, width: int, atlas: TextureAtlas):
+        self.layout = layout
+        self.K = np.asarray(K, np.float64)
+        self.height, self.width = height, width
+        self.atlas = atlas
+        self._static = _scene(layout.static.tris)
+        self._n_static = len(layout.static.tris)
+        moving = [o.soup for o in layout.moving]
+        self._moving_soup = Soup.concat(moving)
+        self._moving_obj = np.concatenate(
+            [np.full(len(s.tris), k + 1, np.int64) for k, s in enumerate(moving)] or [np.zeros(0, np.int64)]
+        )
+        both = Soup.concat([layout.static, self._moving_soup])
+        self._uv = both.uv.astype(np.float64)
+        self._material = both.material
+        self._tint = both.tint
+        self._reflectance = np.array([m.reflectance for m in MATERIALS])[both.material]
+        v, u = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing="ij")
+        pix = np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3)
+        self.pixels = pix[:, :2].reshape(height, width, 2)
+        self.dirs_cam = pix @ np.linalg.inv(self.K).T  # (HW, 3), z = 1
+        self._dyn_frame = None
+        self._dyn_scene = None
+
+    # ---------------------------------------------------------------------------------------
+    def _dynamic(self, i: int):
+        if self._dyn_frame != i:
+            if len(self._moving_obj):
+                poses = np.stack([o.poses[i] for o in self.layout.moving])  # (M, 4, 4)
+                T = poses[self._moving_obj - 1]  # (Tm, 4, 4)
+                tris = np.einsum("tij,tvj->tvi", T[:, :3, :3], self._moving_soup.tris) + T[:, None, :3, 3]
+                self._dyn_scene = _scene(tris)
+            else:
+                self._dyn_scene = None
+            self._dyn_frame = i
+        return self._dyn_scene
+
+    def cast(self, origins: np.ndarray, dirs: np.ndarray, frame: int) -> Hits:
+        """Cast rays at frame `frame` (moving objects at their poses then). origins, dirs: (N, 3)
+        world frame -> Hits."""
+        import open3d as o3d
+
+        rays = o3d.core.Tensor(np.ascontiguousarray(np.concatenate([origins, dirs], 1), dtype=np.float32))
+        out = self._static.cast_rays(rays)
+        t = out["t_hit"].numpy()
+        tri = out["primitive_ids"].numpy().astype(np.int64)
+        bary = out["primitive_uvs"].numpy()
+        normal = out["primitive_normals"].numpy()
+        obj = np.zeros(len(t), np.int64)
+        dyn = self._dynamic(frame)
+        if dyn is not None:
+            d = dyn.cast_rays(rays)
+            td = d["t_hit"].numpy()
+            near = td < t
+            if near.any():
+                t = np.where(near, td, t)
+                tri_d = d["primitive_ids"].numpy().astype(np.int64)
+                tri = np.where(near, tri_d + self._n_static, tri)
+                bary = np.where(near[:, None], d["primitive_uvs"].numpy(), bary)
+                normal = np.where(near[:, None], d["primitive_normals"].numpy(), normal)
+                obj = np.where(near, self._moving_obj[np.minimum(tri_d, len(self._moving_obj) - 1)], 0)
+        hit = np.isfinite(t)
+        tri = np.where(hit, tri, 0)
+        obj = np.where(hit, obj, 0)
+        return Hits(t, tri, obj, bary, normal)
+
+    def reflectance(self, hits: Hits) -> np.ndarray:
+        """(N,) LiDAR reflectance of each hit's material (0 where nothing was hit)."""
+        return np.where(np.isfinite(hits.t), self._reflectance[hits.tri], 0.0)
+
+    # ---------------------------------------------------------------------------------------
+    def render(self, i: int) -> Frame:
+        """Frame i: colour, z-depth and moving-object ids."""
+        T = self.layout.T_world_cam[i]
+        R = T[:3, :3]
+        dirs = self.dirs_cam @ R.T  # (HW, 3) world
+        origins = np.broadcast_to(T[:3, 3], dirs.shape)
+        hits = self.cast(origins, dirs, i)
+        hit = np.isfinite(hits.t)
+        H, W = self.height, self.width
+
+        rgb = np.empty((H * W, 3), np.float64)
+        # sky: a gradient in the ray's elevation (no depth; it lies at infinity)
+        if (~hit).any():
+            d = dirs[~hit]
+            elev = np.clip(d[:, 2] / np.linalg.norm(d, axis=1), 0.0, 1.0)[:, None]
+            rgb[~hit] = _SKY_HORIZON * (1 - elev) + _SKY_ZENITH * elev
+        idx = np.nonzero(hit)[0]
+        if len(idx):
+            tri, b = hits.tri[idx], hits.bary[idx].astype(np.float64)
+            w0 = 1.0 - b[:, 0] - b[:, 1]
+            uvt = self._uv[tri]  # (n, 3, 2)
+            uv = w0[:, None] * uvt[:, 0] + b[:, :1] * uvt[:, 1] + b[:, 1:] * uvt[:, 2]
+            n = hits.normal[idx].astype(np.float64)
+            d = dirs[idx]
+            dn = np.einsum("ij,ij->i", n, d)
+            n = np.where((dn > 0)[:, None], -n, n)  # face the camera
+            dlen = np.linalg.norm(d, axis=1)
+            cos = np.abs(dn) / dlen
+            z = hits.t[idx].astype(np.float64)
+            footprint = z * dlen / self.K[0, 0] / np.maximum(cos, 0.25)
+            mat = self._material[tri]
+            albedo = self.atlas.sample(mat, uv, footprint)
+            road = mat == MATERIAL_INDEX["road"]
+            if road.any():
+                cover = road_markings(uv[road, 0], uv[road, 1], footprint[road])[:, None]
+                albedo[road] = albedo[road] * (1 - cover) + _PAINT * cover
+            shade = _AMBIENT + _DIFFUSE * np.clip(n @ _SUN, 0.0, 1.0)
+            rgb[idx] = albedo * self._tint[tri] * shade[:, None]
+        rgb = np.clip(np.round(rgb * 255.0), 0, 255).astype(np.uint8).reshape(H, W, 3)
+        depth = np.where(hit, hits.t, 0.0).astype(np.float32).reshape(H, W)
+        motion = hits.obj.astype(np.uint16).reshape(H, W)
+        return Frame(rgb, depth, motion)
+
+    # ---------------------------------------------------------------------------------------
+    def flow(self, i: int, j: int, depth: np.ndarray, motion: np.ndarray) -> np.ndarray:
+        """Exact optical flow from frame i to frame j: (H, W, 2) float32 [du, dv] in pixels.
+
+        Each pixel is back-projected with its depth, moved by its object's own motion from i to j
+        if it lies on a moving object, and projected into camera j. Sky pixels (depth 0) get the
+        flow of a point at infinity (rotation only). Points that end behind camera j get NaN.
+        depth: (H, W) float32 as written; motion: (H, W) ids.
+        """
+        Ti, Tj = self.layout.T_world_cam[i], self.layout.T_world_cam[j]
+        d = depth.reshape(-1).astype(np.float64)
+        ids = motion.reshape(-1).astype(np.int64)
+        sky = d <= 0
+        X = (self.dirs_cam * d[:, None]) @ Ti[:3, :3].T + Ti[:3, 3]  # (HW, 3) world at frame i
+        for k, obj in enumerate(self.layout.moving, start=1):
+            sel = ids == k
+            if sel.any():
+                M = obj.poses[j] @ np.linalg.inv(obj.poses[i])
+                X[sel] = X[sel] @ M[:3, :3].T + M[:3, 3]
+        Xc = (X - Tj[:3, 3]) @ Tj[:3, :3]  # camera j frame
+        if sky.any():
+            Xc[sky] = (self.dirs_cam[sky] @ Ti[:3, :3].T) @ Tj[:3, :3]
+        p = Xc @ self.K.T
+        z = p[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = p[:, :2] / z[:, None]
+        uv[z <= 1e-9] = np.nan
+        flow = uv.reshape(self.height, self.width, 2) - self.pixels
+        return flow.astype(np.float32)

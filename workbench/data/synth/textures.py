@@ -1,0 +1,241 @@
+"""Procedural materials: tileable textures with mipmaps, sampled in each object's own coordinates.
+
+Every material is a 256x256 RGB tile covering ``256 * texel`` metres, built from several octaves
+of periodic value noise plus a pattern (asphalt grain, paving joints, bricks, windows, stripes).
+Surfaces carry texture coordinates in metres fixed to their object, so the texture moves with
+the object. Sampling is trilinear: bilinear in the two mipmap levels that bracket the pixel's
+footprint, blended, so distant surfaces do not alias (aliasing would break photometric matching).
+Road markings are drawn analytically (antialiased by the footprint) from road coordinates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+__all__ = ["MATERIALS", "MATERIAL_INDEX", "TextureAtlas", "build_atlas", "road_markings"]
+
+TILE = 256
+LEVELS = 9  # 256 .. 1
+
+
+@dataclasses.dataclass(frozen=True)
+class Material:
+    name: str
+    texel: float  # metres per texel at level 0
+    reflectance: float  # LiDAR reflectance in [0, 1]
+
+
+MATERIALS = (
+    Material("road", 0.02, 0.25),
+    Material("sidewalk", 4.0 / TILE, 0.35),
+    Material("curb", 0.01, 0.4),
+    Material("grass", 0.02, 0.3),
+    Material("brick", 0.01, 0.3),
+    Material("plaster", 0.02, 0.45),
+    Material("car", 0.01, 0.6),
+    Material("glass", 0.01, 0.1),
+    Material("bark", 0.01, 0.2),
+    Material("foliage", 0.02, 0.3),
+    Material("metal", 0.01, 0.7),
+    Material("cloth", 0.005, 0.3),
+)
+MATERIAL_INDEX = {m.name: i for i, m in enumerate(MATERIALS)}
+
+
+def _value_noise(rng: np.random.Generator, cells: int) -> np.ndarray:
+    """Periodic value noise on a TILE x TILE grid with `cells` lattice cells per side, in [0, 1]."""
+    lattice = rng.random((cells, cells))
+    x = np.arange(TILE) * cells / TILE
+    i0 = np.floor(x).astype(int)
+    f = x - i0
+    f = f * f * (3 - 2 * f)  # smoothstep
+    i1 = (i0 + 1) % cells
+    a = lattice[i0][:, i0] * (1 - f)[None, :] + lattice[i0][:, i1] * f[None, :]
+    b = lattice[i1][:, i0] * (1 - f)[None, :] + lattice[i1][:, i1] * f[None, :]
+    return a * (1 - f)[:, None] + b * f[:, None]
+
+
+def _fbm(rng: np.random.Generator, first: int = 4, octaves: int = 6, gain: float = 0.55) -> np.ndarray:
+    """Several octaves of value noise, zero mean, about unit range. (TILE, TILE)."""
+    total = np.zeros((TILE, TILE))
+    amp, norm = 1.0, 0.0
+    for o in range(octaves):
+        cells = min(first * 2**o, TILE)
+        total += amp * (_value_noise(rng, cells) - 0.5)
+        norm += amp
+        amp *= gain
+    return total / norm * 2.0
+
+
+def _grid(period_u: float, period_v: float):
+    """Texel coordinates (u along columns, v along rows) in units of the given periods."""
+    v, u = np.meshgrid(np.arange(TILE) + 0.5, np.arange(TILE) + 0.5, indexing="ij")
+    return u / period_u, v / period_v
+
+
+def _color(base, *layers) -> np.ndarray:
+    img = np.broadcast_to(np.asarray(base, dtype=np.float64), (TILE, TILE, 3)).copy()
+    for layer in layers:
+        img = img + layer[..., None] if layer.ndim == 2 else img + layer
+    return np.clip(img, 0.02, 0.98)
+
+
+def _windows(rng, per_tile: int, frame_color, glass_color, width=0.45, height=0.55) -> tuple[np.ndarray, np.ndarray]:
+    """A window mask (1 inside glass) and a frame mask for `per_tile` x `per_tile` windows."""
+    u, v = _grid(TILE / per_tile, TILE / per_tile)
+    fu, fv = u % 1.0, v % 1.0
+    glass = (np.abs(fu - 0.5) < width / 2) & (np.abs(fv - 0.45) < height / 2)
+    frame = (np.abs(fu - 0.5) < width / 2 + 0.04) & (np.abs(fv - 0.45) < height / 2 + 0.04) & ~glass
+    return glass, frame
+
+
+def _make_tile(name: str, rng: np.random.Generator) -> np.ndarray:
+    n1, n2, n3 = _fbm(rng), _fbm(rng, first=16, octaves=4), _fbm(rng, first=2, octaves=3)
+    if name == "road":
+        return _color([0.36, 0.36, 0.37], 0.16 * n1, 0.10 * n2, 0.05 * n3)
+    if name == "sidewalk":
+        u, v = _grid(TILE / 8, TILE / 8)  # 8 x 8 slabs of 0.5 m per tile
+        joint = (np.minimum(u % 1, 1 - u % 1) < 0.04) | (np.minimum(v % 1, 1 - v % 1) < 0.04)
+        slab = rng.random((8, 8))[(v.astype(int)) % 8, (u.astype(int)) % 8] - 0.5
+        img = _color([0.62, 0.58, 0.52], 0.12 * n1, 0.08 * n2, 0.10 * slab)
+        img[joint] *= 0.55
+        return img
+    if name == "curb":
+        return _color([0.7, 0.7, 0.68], 0.18 * n1, 0.1 * n2)
+    if name == "grass":
+        return _color([0.25, 0.42, 0.16], (0.22 * n1)[..., None] * [0.6, 1.0, 0.4], 0.12 * n2)
+    if name == "brick":
+        # bricks 0.256 x 0.08 m (10 x 32 per 2.56 m tile), every other course shifted by half,
+        # one window per tile
+        u, v = _grid(TILE / 10, TILE / 32)
+        row = v.astype(int)
+        uu = u + 0.5 * (row % 2)
+        col = uu.astype(int)
+        mortar = (np.minimum(uu % 1, 1 - uu % 1) < 0.05) | (np.minimum(v % 1, 1 - v % 1) < 0.12)
+        tone = rng.random((32, 21))[row % 32, col % 21] - 0.5
+        img = _color([0.55, 0.27, 0.2], 0.25 * tone, 0.12 * n2, 0.08 * n1)
+        img[mortar] = np.clip(0.75 + 0.1 * n2[mortar, None], 0, 1)
+        glass, frame = _windows(rng, 1, None, None)
+        img[glass] = np.clip(np.array([0.18, 0.22, 0.3]) + 0.25 * n1[glass, None] * [1, 1, 1.2], 0.02, 0.98)
+        img[frame] = np.clip(0.85 + 0.08 * n2[frame, None], 0, 1)
+        return img
+    if name == "plaster":
+        base = rng.choice([[0.8, 0.74, 0.6], [0.7, 0.72, 0.76], [0.82, 0.66, 0.52]])
+        img = _color(base, 0.22 * n1, 0.1 * n2, 0.08 * n3)
+        glass, frame = _windows(rng, 2, None, None, width=0.4, height=0.5)
+        img[glass] = np.clip(np.array([0.15, 0.2, 0.28]) + 0.3 * n1[glass, None], 0.02, 0.98)
+        img[frame] = np.clip(0.3 + 0.1 * n2[frame, None], 0, 1)
+        return img
+    if name == "car":
+        u, v = _grid(TILE / 8, TILE / 8)
+        stripes = 0.08 * np.sign(np.sin(2 * np.pi * v))  # bands fixed to the body
+        return _color([0.7, 0.7, 0.7], 0.28 * n1, 0.12 * n2, stripes)
+    if name == "glass":
+        return _color([0.12, 0.14, 0.18], 0.14 * n1, 0.08 * n2)
+    if name == "bark":
+        u, v = _grid(TILE / 24, TILE)
+        streaks = 0.1 * np.sin(2 * np.pi * u + 3 * n3)
+        return _color([0.35, 0.25, 0.16], 0.2 * n1, streaks)
+    if name == "foliage":
+        return _color([0.22, 0.4, 0.14], (0.35 * n1)[..., None] * [0.7, 1.0, 0.5], 0.2 * n2)
+    if name == "metal":
+        return _color([0.5, 0.52, 0.55], 0.2 * n1, 0.1 * n2)
+    if name == "cloth":
+        u, v = _grid(TILE / 16, TILE / 16)
+        check = 0.18 * np.sign(np.sin(np.pi * u) * np.sin(np.pi * v))
+        return _color([0.5, 0.5, 0.5], check, 0.2 * n1, 0.1 * n2)
+    raise ValueError(f"unknown material {name!r}")
+
+
+def _downsample(tile: np.ndarray) -> np.ndarray:
+    return 0.25 * (tile[0::2, 0::2] + tile[1::2, 0::2] + tile[0::2, 1::2] + tile[1::2, 1::2])
+
+
+@dataclasses.dataclass(frozen=True)
+class TextureAtlas:
+    """All materials' mipmap chains in one flat array, for one vectorised gather.
+
+    texels: (sum over materials and levels of size_l^2, 3) float32
+    offsets: (M, LEVELS) int64 start of each (material, level) tile in `texels`
+    texel: (M,) float64 metres per texel at level 0
+    """
+
+    texels: np.ndarray
+    offsets: np.ndarray
+    texel: np.ndarray
+
+    def _bilinear(self, mat: np.ndarray, level: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        size = TILE >> level
+        x = u - 0.5
+        y = v - 0.5
+        x0 = np.floor(x)
+        y0 = np.floor(y)
+        wx = (x - x0)[:, None]
+        wy = (y - y0)[:, None]
+        x0 = x0.astype(np.int64) % size
+        y0 = y0.astype(np.int64) % size
+        x1 = (x0 + 1) % size
+        y1 = (y0 + 1) % size
+        base = self.offsets[mat, level]
+        t = self.texels
+        top = t[base + y0 * size + x0] * (1 - wx) + t[base + y0 * size + x1] * wx
+        bot = t[base + y1 * size + x0] * (1 - wx) + t[base + y1 * size + x1] * wx
+        return top * (1 - wy) + bot * wy
+
+    def sample(self, mat: np.ndarray, uv: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+        """Trilinear lookup. mat (N,) material index, uv (N, 2) metres, footprint (N,) metres
+        covered by one pixel -> (N, 3) RGB albedo in [0, 1]."""
+        texel = self.texel[mat]
+        lod = np.clip(np.log2(np.maximum(footprint / texel, 1e-9)), 0.0, LEVELS - 1.0)
+        l0 = np.minimum(np.floor(lod).astype(np.int64), LEVELS - 2)
+        frac = (lod - l0)[:, None]
+        out = 0.0
+        for level, weight in ((l0, 1.0 - frac), (l0 + 1, frac)):
+            scale = texel * (2.0**level)
+            out = out + weight * self._bilinear(mat, level, uv[:, 0] / scale, uv[:, 1] / scale)
+        return out
+
+
+def build_atlas(seed: int) -> TextureAtlas:
+    """Every material's tile and mipmaps, drawn from `seed` (the same seed gives the same atlas)."""
+    chunks, offsets, pos = [], np.zeros((len(MATERIALS), LEVELS), np.int64), 0
+    for m, material in enumerate(MATERIALS):
+        tile = _make_tile(material.name, np.random.default_rng([seed, 7919, m]))
+        for level in range(LEVELS):
+            offsets[m, level] = pos
+            chunks.append(tile.reshape(-1, 3))
+            pos += tile.shape[0] * tile.shape[1]
+            if level < LEVELS - 1:
+                tile = _downsample(tile)
+    texel = np.array([m.texel for m in MATERIALS], np.float64)
+    return TextureAtlas(np.concatenate(chunks).astype(np.float32), offsets, texel)
+
+
+# Road markings, in road coordinates (s along the road, d to the left of the centre line), metres.
+_LINE_HALF = 0.075
+_MARKINGS = (
+    # (lateral position, dash length, dash period); period 0 = solid
+    (0.0, 3.0, 9.0),
+    (3.5, 3.0, 9.0),
+    (-3.5, 3.0, 9.0),
+    (7.0, 0.0, 0.0),
+    (-7.0, 0.0, 0.0),
+)
+
+
+def road_markings(s: np.ndarray, d: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+    """Coverage in [0, 1] of white paint at road coordinates. s, d, footprint: (N,) -> (N,).
+
+    Antialiased: the edge of a line is smoothed over one pixel footprint."""
+    fp = np.maximum(footprint, 1e-4)
+    cover = np.zeros_like(s)
+    for d0, dash, period in _MARKINGS:
+        across = np.clip((_LINE_HALF - np.abs(d - d0)) / fp + 0.5, 0.0, 1.0)
+        if period:
+            phase = np.mod(s, period)
+            along = np.clip((dash / 2 - np.abs(phase - dash / 2)) / fp + 0.5, 0.0, 1.0)
+            across = across * along
+        cover = np.maximum(cover, across)
+    return cover

@@ -1,0 +1,438 @@
+"""Scene layout: a curved road, what stands beside it, what moves on it, and the ego camera's path.
+
+World frame (internal): x, y on the ground, z up, metres. The road is a centre line with gently
+varying curvature; a place on it is (s, d, z): arc length s, lateral offset d (positive to the
+left), height z. Cross-section, from the centre out on each side:
+
+    |d| 0 .. 7    four lanes (3.5 m), markings at 0 (dashed), +-3.5 (dashed), +-7 (solid)
+    |d| 7 .. 9    parking strip (road surface), parked cars at +-8
+    |d| 9 .. 12   sidewalk, 0.15 m curb; poles at +-9.5, trees at +-10.8
+    |d| 12 ..     building facades (varying setback, gaps), ground beyond
+
+The ego camera drives in the lane at d = -1.75 (driving on the right), 1.65 m high, looking
+along the road. Geometry is stored as triangle soups (three vertices per triangle, unshared),
+each triangle with a material, a tint and per-vertex texture coordinates in metres fixed to its
+object.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from workbench.data.synth.textures import MATERIAL_INDEX
+
+__all__ = [
+    "CAMERA_HEIGHT",
+    "EGO_LANE",
+    "Road",
+    "Soup",
+    "MovingObject",
+    "SceneLayout",
+    "build_scene",
+    "road_frame",
+]
+
+CAMERA_HEIGHT = 1.65
+EGO_LANE = -1.75
+ROAD_HALF = 9.0
+SIDEWALK_OUT = 12.0
+CURB = 0.15
+
+
+# --------------------------------------------------------------------------------------------
+# Triangle soups
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class Soup:
+    """Triangles with their shading attributes.
+
+    tris: (T, 3, 3) vertex positions; uv: (T, 3, 2) texture coordinates in metres;
+    material: (T,) int; tint: (T, 3) float multiplier of the material's albedo
+    """
+
+    tris: np.ndarray
+    uv: np.ndarray
+    material: np.ndarray
+    tint: np.ndarray
+
+    @staticmethod
+    def concat(soups: list[Soup]) -> Soup:
+        soups = [s for s in soups if len(s.tris)]
+        if not soups:
+            return Soup(np.zeros((0, 3, 3)), np.zeros((0, 3, 2)), np.zeros(0, np.int64), np.zeros((0, 3)))
+        return Soup(
+            np.concatenate([s.tris for s in soups]),
+            np.concatenate([s.uv for s in soups]),
+            np.concatenate([s.material for s in soups]),
+            np.concatenate([s.tint for s in soups]),
+        )
+
+    def transformed(self, T: np.ndarray) -> Soup:
+        """The soup moved by a rigid transform T (4, 4); texture coordinates stay with it."""
+        tris = self.tris @ T[:3, :3].T + T[:3, 3]
+        return Soup(tris, self.uv, self.material, self.tint)
+
+
+_BOX_FACES = np.array(
+    [  # quads of the unit cube's corner indices (bit 0 = x, bit 1 = y, bit 2 = z)
+        [0, 2, 6, 4], [1, 5, 7, 3],  # -x, +x
+        [0, 4, 5, 1], [2, 3, 7, 6],  # -y, +y
+        [0, 1, 3, 2], [4, 6, 7, 5],  # -z, +z
+    ]
+)
+_CORNERS = np.array([[(i >> 0) & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(8)], np.float64) - 0.5
+
+
+def planar_uv(tris: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """Texture coordinates by projecting each triangle on the local plane its normal faces most.
+    tris (T, 3, 3) local positions -> (T, 3, 2)."""
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    axis = np.argmax(np.abs(n), axis=1)
+    keep = np.array([[1, 2], [0, 2], [0, 1]])[axis]  # (T, 2): x-facing -> (y, z) ...
+    uv = np.take_along_axis(tris, np.broadcast_to(keep[:, None, :], (len(tris), 3, 2)), axis=2)
+    return uv + offset
+
+
+def box(size, center, material: str, tint, uv_offset) -> Soup:
+    """An axis-aligned box in its object's frame. size, center: (3,)."""
+    corners = _CORNERS * np.asarray(size, np.float64) + np.asarray(center, np.float64)
+    quads = corners[_BOX_FACES]  # (6, 4, 3)
+    tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    return _soup(tris, planar_uv(tris, np.asarray(uv_offset, np.float64)), material, tint)
+
+
+def ellipsoid(radii, center, material: str, tint, uv_offset, rings: int = 6, segments: int = 10) -> Soup:
+    """A faceted ellipsoid (tree crowns)."""
+    th = np.linspace(0, np.pi, rings + 1)
+    ph = np.linspace(0, 2 * np.pi, segments + 1)
+    P = np.stack(
+        [np.sin(th)[:, None] * np.cos(ph)[None], np.sin(th)[:, None] * np.sin(ph)[None], np.cos(th)[:, None] * np.ones_like(ph)],
+        -1,
+    ) * np.asarray(radii) + np.asarray(center)
+    a, b, c, d = P[:-1, :-1], P[1:, :-1], P[1:, 1:], P[:-1, 1:]
+    tris = np.concatenate([np.stack([a, b, c], 2).reshape(-1, 3, 3), np.stack([a, c, d], 2).reshape(-1, 3, 3)])
+    area = np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
+    tris = tris[area > 1e-9]
+    return _soup(tris, planar_uv(tris, np.asarray(uv_offset, np.float64)), material, tint)
+
+
+def _soup(tris, uv, material: str, tint) -> Soup:
+    T = len(tris)
+    return Soup(
+        np.asarray(tris, np.float64),
+        np.asarray(uv, np.float64),
+        np.full(T, MATERIAL_INDEX[material], np.int64),
+        np.broadcast_to(np.asarray(tint, np.float64), (T, 3)).copy(),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# The road
+# --------------------------------------------------------------------------------------------
+
+
+class Road:
+    """A centre line sampled every `step` metres, with heading from a smooth curvature profile."""
+
+    def __init__(self, rng: np.random.Generator, s_min: float, s_max: float, step: float = 1.0):
+        self.s = np.arange(s_min, s_max + step, step)
+        # curvature: two slow sinusoids, radius of curvature at least about 120 m
+        k = np.zeros_like(self.s)
+        for _ in range(2):
+            amp = rng.uniform(0.0, 1.0 / 250.0)
+            period = rng.uniform(80.0, 250.0)
+            k += amp * np.sin(2 * np.pi * self.s / period + rng.uniform(0, 2 * np.pi))
+        heading = np.concatenate([[0.0], np.cumsum(0.5 * (k[1:] + k[:-1]) * np.diff(self.s))])
+        heading -= np.interp(0.0, self.s, heading)
+        self.heading = heading
+        mid = 0.5 * (heading[1:] + heading[:-1])
+        steps = np.stack([np.cos(mid), np.sin(mid)], -1) * np.diff(self.s)[:, None]
+        xy = np.concatenate([[[0.0, 0.0]], np.cumsum(steps, 0)])
+        xy -= np.array([np.interp(0.0, self.s, xy[:, 0]), np.interp(0.0, self.s, xy[:, 1])])
+        self.xy = xy
+
+    def at(self, s: np.ndarray, d: np.ndarray, z: np.ndarray | float = 0.0) -> np.ndarray:
+        """World points of road coordinates. s, d: (...) -> (..., 3)."""
+        s = np.asarray(s, np.float64)
+        d = np.broadcast_to(np.asarray(d, np.float64), s.shape)
+        h = np.interp(s, self.s, self.heading)
+        x = np.interp(s, self.s, self.xy[:, 0]) - d * np.sin(h)
+        y = np.interp(s, self.s, self.xy[:, 1]) + d * np.cos(h)
+        return np.stack([x, y, np.broadcast_to(np.asarray(z, np.float64), s.shape)], -1)
+
+    def heading_at(self, s) -> np.ndarray:
+        return np.interp(np.asarray(s, np.float64), self.s, self.heading)
+
+    def strip(self, d0: float, d1: float, z0: float, z1: float, material: str, tint=(1.0, 1.0, 1.0)) -> Soup:
+        """A band along the road between (d0, z0) and (d1, z1); texture coordinates (s, d) for a
+        horizontal band, (s, z) for a vertical one."""
+        s = self.s
+        a0, a1 = self.at(s[:-1], d0, z0), self.at(s[1:], d0, z0)
+        b0, b1 = self.at(s[:-1], d1, z1), self.at(s[1:], d1, z1)
+        tris = np.concatenate([np.stack([a0, a1, b1], 1), np.stack([a0, b1, b0], 1)])
+        vertical = d0 == d1
+        c0 = z0 if vertical else d0
+        c1 = z1 if vertical else d1
+        uva = np.stack([s[:-1], np.full(len(s) - 1, c0)], -1)
+        uvb = np.stack([s[1:], np.full(len(s) - 1, c0)], -1)
+        uvc = np.stack([s[1:], np.full(len(s) - 1, c1)], -1)
+        uvd = np.stack([s[:-1], np.full(len(s) - 1, c1)], -1)
+        uv = np.concatenate([np.stack([uva, uvb, uvc], 1), np.stack([uva, uvc, uvd], 1)])
+        return _soup(tris, uv, material, tint)
+
+
+def road_frame(road: Road, s, d, z, yaw) -> np.ndarray:
+    """Object-to-world transforms of objects standing at road coordinates (s, d, z), x axis along
+    the road heading turned by `yaw` (radians, to the left). Each (N,) -> (N, 4, 4)."""
+    s = np.atleast_1d(np.asarray(s, np.float64))
+    pos = road.at(s, np.broadcast_to(d, s.shape), np.broadcast_to(z, s.shape))
+    h = road.heading_at(s) + np.broadcast_to(yaw, s.shape)
+    T = np.tile(np.eye(4), (len(s), 1, 1))
+    c, sn = np.cos(h), np.sin(h)
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -sn, sn, c
+    T[:, :3, 3] = pos
+    return T
+
+
+# --------------------------------------------------------------------------------------------
+# Objects
+# --------------------------------------------------------------------------------------------
+
+
+def _tint(rng, spread=0.25) -> np.ndarray:
+    return rng.uniform(1 - spread, 1 + spread, 3)
+
+
+def car_model(rng: np.random.Generator) -> Soup:
+    """A car in its own frame: x forward, origin on the ground under its centre. ~4.2 x 1.8 x 1.5 m."""
+    L, W = rng.uniform(3.8, 4.6), rng.uniform(1.7, 1.9)
+    paint = rng.choice([[0.9, 0.15, 0.12], [0.15, 0.3, 0.8], [0.9, 0.9, 0.9], [0.2, 0.2, 0.22], [0.9, 0.75, 0.2], [0.3, 0.6, 0.3]])
+    paint = np.asarray(paint) * 1.3
+    off = rng.uniform(0, 10, 2)
+    parts = [
+        box([L, W, 0.75], [0, 0, 0.3 + 0.375], "car", paint, off),
+        box([L * 0.55, W * 0.9, 0.55], [-0.1 * L, 0, 1.05 + 0.275], "glass", [1, 1, 1], off),
+        box([L * 0.5, W * 0.92, 0.08], [-0.1 * L, 0, 1.6 + 0.04], "car", paint, off),
+    ]
+    for x in (0.32 * L, -0.32 * L):
+        for y in (0.42 * W, -0.42 * W):
+            parts.append(box([0.6, 0.25, 0.6], [x, y, 0.3], "glass", [0.6, 0.6, 0.6], off))
+    return Soup.concat(parts)
+
+
+def person_model(rng: np.random.Generator) -> Soup:
+    """A pedestrian: x forward (walking direction), ~0.5 x 0.6 x 1.75 m."""
+    off = rng.uniform(0, 10, 2)
+    cloth = _tint(rng, 0.4) * rng.uniform(0.8, 1.4)
+    return Soup.concat(
+        [
+            box([0.3, 0.5, 0.85], [0, 0, 0.425], "cloth", cloth[::-1], off),
+            box([0.35, 0.6, 0.65], [0, 0, 1.175], "cloth", cloth, off),
+            box([0.25, 0.25, 0.25], [0, 0, 1.63], "bark", [1.6, 1.3, 1.1], off),
+        ]
+    )
+
+
+def cyclist_model(rng: np.random.Generator) -> Soup:
+    off = rng.uniform(0, 10, 2)
+    cloth = _tint(rng, 0.4)
+    return Soup.concat(
+        [
+            box([1.7, 0.12, 0.7], [0, 0, 0.35], "metal", _tint(rng), off),
+            box([0.45, 0.55, 0.75], [-0.1, 0, 1.2], "cloth", cloth, off),
+            box([0.25, 0.25, 0.25], [-0.05, 0, 1.72], "bark", [1.6, 1.3, 1.1], off),
+        ]
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Moving objects and the ego path
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class MovingObject:
+    """An independently moving object. poses: (N, 4, 4) object-to-world at each frame."""
+
+    kind: str
+    soup: Soup
+    poses: np.ndarray
+
+
+def _smooth_noise(rng: np.random.Generator, n: int, terms: int = 3, period=(20.0, 60.0), at=None) -> np.ndarray:
+    """A smooth zero-mean signal of unit-ish amplitude over frames 0..n-1, or at the positions
+    `at` if given. (n,) or at.shape."""
+    t = np.arange(n, dtype=np.float64) if at is None else np.asarray(at, np.float64)
+    out = np.zeros(t.shape)
+    for _ in range(terms):
+        out += np.sin(2 * np.pi * t / rng.uniform(*period) + rng.uniform(0, 2 * np.pi))
+    return out / terms
+
+
+def ego_speed(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Metres travelled from frame i to i+1, (n - 1,): around 1 m/frame, varying, with a
+    stretch standing still (zero exactly) in most scenes of 40 frames or more."""
+    v = rng.uniform(0.8, 1.1) + 0.25 * _smooth_noise(rng, n - 1)
+    if n >= 40 and rng.random() < 0.75:
+        length = int(rng.integers(5, 12))
+        ramp = 6
+        start = int(rng.integers(ramp, max(ramp + 1, n - 1 - length - ramp)))
+        g = np.ones(n - 1)
+        t = np.arange(n - 1, dtype=np.float64)
+        down = np.clip((start - t) / ramp, 0, 1)
+        up = np.clip((t - (start + length)) / ramp, 0, 1)
+        g = np.maximum(down, up)
+        g = g * g * (3 - 2 * g)
+        v = v * g
+    return np.clip(v, 0.0, 1.3)
+
+
+@dataclasses.dataclass
+class SceneLayout:
+    """A whole scene: static geometry, moving objects, ego camera poses (internal world frame)."""
+
+    road: Road
+    static: Soup
+    moving: list[MovingObject]
+    T_world_cam: np.ndarray  # (N, 4, 4) camera-to-world, camera x right, y down, z forward
+
+
+def _cam_rotation(yaw: np.ndarray) -> np.ndarray:
+    """Camera-to-world rotations of a level camera looking along heading `yaw`. (N,) -> (N, 3, 3)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    z = np.stack([c, s, np.zeros_like(c)], -1)  # forward
+    x = np.stack([s, -c, np.zeros_like(c)], -1)  # right
+    y = np.broadcast_to([0.0, 0.0, -1.0], x.shape)  # down
+    return np.stack([x, y, z], -1)
+
+
+def _moving_objects(rng, road: Road, s_ego: np.ndarray, count: int) -> list[MovingObject]:
+    n = len(s_ego)
+    t = np.arange(n, dtype=np.float64)
+    out = []
+    kinds = ["along", "against", "crossing"]
+    for k in range(count):
+        kind = kinds[k % 3]
+        if kind == "along":
+            # same direction, outer lane (or, for every second such car, ahead in the ego lane),
+            # level with the camera about 10 m ahead at a random moment
+            lane = -5.25 if (k // 3) % 2 == 0 else EGO_LANE
+            v = rng.uniform(1.3, 1.9) if lane == EGO_LANE else rng.uniform(0.5, 1.9)
+            tm = rng.uniform(0.2, 0.6) * (n - 1)
+            ahead = rng.uniform(7, 14)
+            s = np.interp(tm, t, s_ego) + ahead + v * (t - tm) + 0.8 * _smooth_noise(rng, n)
+            if lane == EGO_LANE:  # never caught up: stay ahead of the camera
+                s = np.maximum(s, s_ego + 6.0)
+            d = lane + 0.25 * _smooth_noise(rng, n)
+            yaw = np.arctan2(np.gradient(d), np.maximum(np.gradient(s), 1e-3))
+            soup = car_model(rng)
+        elif kind == "against":
+            lane = 1.75 if (k // 3) % 2 == 0 else 5.25
+            v = rng.uniform(0.8, 1.5)
+            tm = rng.uniform(0.5, 0.9) * (n - 1)
+            s = np.interp(tm, t, s_ego) + 3.0 - v * (t - tm) + 0.5 * _smooth_noise(rng, n)
+            d = lane + 0.25 * _smooth_noise(rng, n)
+            yaw = np.pi + np.arctan2(-np.gradient(d), np.maximum(-np.gradient(s), 1e-3))
+            soup = car_model(rng)
+        else:
+            cyclist = (k // 3) % 2 == 1
+            v = rng.uniform(0.3, 0.5) if cyclist else rng.uniform(0.15, 0.3)
+            direction = rng.choice([-1.0, 1.0])
+            s0 = s_ego[-1] + rng.uniform(7, 13)
+            tm = rng.uniform(0.3, 0.7) * (n - 1)
+            d = direction * v * (t - tm) + rng.uniform(-2, 2)
+            s = s0 + 0.3 * _smooth_noise(rng, n)
+            yaw = np.full(n, direction * np.pi / 2)
+            soup = cyclist_model(rng) if cyclist else person_model(rng)
+        poses = road_frame(road, s, d, 0.0, yaw)
+        out.append(MovingObject(kind, soup, poses))
+    return out
+
+
+def _static_objects(rng, road: Road, s0: float, s1: float) -> list[Soup]:
+    parts = []
+    for side in (-1.0, 1.0):
+        # buildings, with gaps and varying setback
+        s = s0
+        while s < s1:
+            width = rng.uniform(8, 22)
+            if rng.random() < 0.25:
+                s += rng.uniform(4, 12)
+                continue
+            setback = rng.uniform(0, 5)
+            depth, height = rng.uniform(8, 14), rng.uniform(5, 18)
+            sc = s + width / 2
+            d = side * (SIDEWALK_OUT + setback + depth / 2)
+            material = "brick" if rng.random() < 0.5 else "plaster"
+            tint = _tint(rng, 0.2)
+            soup = box([width, depth, height], [0, 0, height / 2], material, tint, rng.uniform(0, 10, 2))
+            parts.append(soup.transformed(road_frame(road, sc, d, CURB, 0.0)[0]))
+            s += width + rng.uniform(0, 1.5)
+        # parked cars
+        s = s0 + rng.uniform(0, 8)
+        while s < s1:
+            if rng.random() < 0.55:
+                yaw = 0.0 if side < 0 else np.pi
+                T = road_frame(road, s, side * 8.0 + rng.uniform(-0.2, 0.2), 0.0, yaw + rng.uniform(-0.05, 0.05))[0]
+                parts.append(car_model(rng).transformed(T))
+            s += rng.uniform(5.5, 9)
+        # poles
+        s = s0 + rng.uniform(0, 20)
+        while s < s1:
+            T = road_frame(road, s, side * 9.5, CURB, 0.0)[0]
+            pole = Soup.concat(
+                [
+                    box([0.18, 0.18, 6.0], [0, 0, 3.0], "metal", _tint(rng, 0.1), rng.uniform(0, 10, 2)),
+                    box([0.12, 1.6, 0.12], [0, -side * 0.8, 5.9], "metal", _tint(rng, 0.1), rng.uniform(0, 10, 2)),
+                ]
+            )
+            parts.append(pole.transformed(T))
+            s += rng.uniform(18, 35)
+        # trees
+        s = s0 + rng.uniform(0, 10)
+        while s < s1:
+            if rng.random() < 0.7:
+                T = road_frame(road, s, side * 10.8, CURB, rng.uniform(0, np.pi))[0]
+                h = rng.uniform(2.2, 3.2)
+                r = rng.uniform(1.3, 2.2)
+                tree = Soup.concat(
+                    [
+                        box([0.35, 0.35, h + 0.5], [0, 0, (h + 0.5) / 2], "bark", _tint(rng, 0.15), rng.uniform(0, 10, 2)),
+                        ellipsoid([r, r, r * rng.uniform(0.8, 1.2)], [0, 0, h + r * 0.8], "foliage", _tint(rng, 0.2), rng.uniform(0, 10, 2)),
+                    ]
+                )
+                parts.append(tree.transformed(T))
+            s += rng.uniform(9, 20)
+    return parts
+
+
+def build_scene(rng: np.random.Generator, frames: int, moving: int) -> SceneLayout:
+    """Draw one scene: the ego path first (it fixes how much road is needed), then the road, the
+    static world along it and the moving objects."""
+    v = ego_speed(rng, frames)
+    s_ego = np.concatenate([[0.0], np.cumsum(v)])
+    s0, s1 = -30.0, s_ego[-1] + 160.0
+    road = Road(rng, s0 - 10, s1 + 10)
+    static = [
+        road.strip(-ROAD_HALF, ROAD_HALF, 0.0, 0.0, "road"),
+    ]
+    for side in (-1.0, 1.0):
+        static += [
+            road.strip(side * ROAD_HALF, side * ROAD_HALF, 0.0, CURB, "curb"),
+            road.strip(side * ROAD_HALF, side * SIDEWALK_OUT, CURB, CURB, "sidewalk"),
+            road.strip(side * SIDEWALK_OUT, side * 60.0, CURB, CURB, "grass"),
+        ]
+    static += _static_objects(rng, road, s0, s1)
+    objects = _moving_objects(rng, road, s_ego, moving)
+    # camera: lane centre with a gentle weave, looking along the road (plus a slight yaw wobble),
+    # both functions of the distance driven, so that standing still is exactly still
+    d_ego = EGO_LANE + 0.15 * _smooth_noise(rng, frames, period=(40.0, 120.0), at=s_ego)
+    yaw = 0.01 * _smooth_noise(rng, frames, period=(30.0, 90.0), at=s_ego)
+    T = road_frame(road, s_ego, d_ego, CAMERA_HEIGHT, yaw)
+    T_world_cam = T.copy()
+    T_world_cam[:, :3, :3] = _cam_rotation(road.heading_at(s_ego) + yaw)
+    return SceneLayout(road, Soup.concat(static), objects, T_world_cam)

@@ -1,0 +1,228 @@
+"""Writers of the three on-disk layouts. Each scene is written into a temporary folder that is
+renamed when complete (workbench.atomic.atomic_directory).
+
+``folders`` (method.md section 7 plus our ground truth; see workbench/data/folders.py)::
+
+    OUT/train.txt, OUT/val.txt              scene names (val: the last `val_scenes` scenes)
+    OUT/synth_000/000000.png ... cam.txt poses.txt depth/ motion/ flow/
+
+``kitti-raw`` (KITTI raw's names; DATE = 2000_01_01, drives numbered from 0001)::
+
+    OUT/DATE/calib_cam_to_cam.txt           P_rect_02, R_rect_00, S_rect_02 ... (KITTI text format)
+    OUT/DATE/calib_velo_to_cam.txt          R, T (X_cam = R X_velo + T)
+    OUT/DATE/calib_imu_to_velo.txt          identity (there is no IMU; written for completeness)
+    OUT/DATE/DATE_drive_NNNN_sync/image_02/data/%010d.png, image_02/timestamps.txt
+    OUT/DATE/DATE_drive_NNNN_sync/velodyne_points/data/%010d.bin, velodyne_points/timestamps.txt
+    -- our extensions (KITTI raw has no such files):
+    OUT/DATE/DATE_drive_NNNN_sync/poses.txt             T_world_cam2 per frame, 12 numbers a line
+    OUT/DATE/DATE_drive_NNNN_sync/depth_02/data/%010d.npy    float32 z-depth, 0 = sky
+    OUT/DATE/DATE_drive_NNNN_sync/motion_02/data/%010d.png   uint16 moving-object ids
+    OUT/train.txt, OUT/val.txt              drive folder names
+    OUT/test_files.txt                      the val drives' frames, one image path (relative to
+                                            OUT) a line, as in SfMLearner's test_files_eigen.txt
+
+``kitti-odometry`` (sequences numbered from 00)::
+
+    OUT/sequences/NN/image_2/%06d.png, calib.txt (P0..P3, Tr), times.txt, velodyne/%06d.bin
+    OUT/poses/NN.txt                        camera-0 (= camera-2, the rendered one) to world
+    -- our extensions: OUT/sequences/NN/depth_2/%06d.npy, motion_2/%06d.png,
+       OUT/train.txt, OUT/val.txt (sequence numbers)
+
+Poses everywhere are camera-to-world with the world frame the camera at frame 0 (KITTI
+odometry's convention), so the first pose is the identity. Cam 0 and cam 2 coincide (zero
+baseline term in P2 / P_rect_02, identity R_rect_00); P1 and P3 carry KITTI's 0.54 m baseline
+but nothing is rendered for them.
+"""
+
+from __future__ import annotations
+
+import datetime
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from workbench.atomic import atomic_directory, atomic_write_text
+from workbench.data.folders import SceneWriter, format_poses, write_split
+from workbench.errors import WorkbenchError
+
+__all__ = ["KITTI_DATE", "FRAME_DT", "FoldersLayout", "KittiRawLayout", "KittiOdometryLayout", "LAYOUT_CLASSES"]
+
+KITTI_DATE = "2000_01_01"
+FRAME_DT = 0.1  # seconds between frames (KITTI: 10 Hz)
+STEREO_BASELINE = 0.54
+
+
+def _num(values) -> str:
+    return " ".join(f"{float(v):.12e}" for v in np.asarray(values, np.float64).reshape(-1))
+
+
+def _imwrite(path: Path, img: np.ndarray) -> None:
+    if img.ndim == 3:
+        img = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2BGR)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), img):
+        raise WorkbenchError(f"{path}: cannot write")
+
+
+def _projection(K: np.ndarray, tx: float = 0.0) -> np.ndarray:
+    P = np.zeros((3, 4))
+    P[:, :3] = K
+    P[0, 3] = K[0, 0] * tx
+    return P
+
+
+class FoldersLayout:
+    """Sequence folders with ground truth, via workbench.data.folders.SceneWriter."""
+
+    def __init__(self, root: Path, K: np.ndarray, height: int, width: int, overwrite: bool):
+        self.root, self.K, self.overwrite = root, K, overwrite
+        self.names: list[str] = []
+
+    def scene_path(self, k: int) -> Path:
+        return self.root / f"synth_{k:03d}"
+
+    def write_scene(self, k: int, frames) -> Path:
+        final = self.scene_path(k)
+        with atomic_directory(final, overwrite=self.overwrite) as tmp:
+            writer = SceneWriter(tmp, self.K)
+            for f in frames:
+                writer.add_frame(f.rgb, f.pose, f.depth, f.motion, f.flow_next, f.flow_prev)
+            writer.close()
+        self.names.append(final.name)
+        return final
+
+    def finish(self, num_val: int) -> None:
+        n = len(self.names) - num_val
+        write_split(self.root, "train", self.names[:n])
+        write_split(self.root, "val", self.names[n:])
+
+
+class KittiRawLayout:
+    """KITTI raw: one date folder with the calibration, drives below it."""
+
+    def __init__(self, root: Path, K: np.ndarray, height: int, width: int, overwrite: bool):
+        from workbench.data.synth.lidar import velo_to_cam
+
+        self.root, self.K, self.overwrite = root, K, overwrite
+        self.date_dir = root / KITTI_DATE
+        self.names: list[str] = []
+        R, T = velo_to_cam()
+        lines = ["calib_time: 01-Jan-2000 12:00:00", "corner_dist: 9.950000e-02"]
+        for cam, tx in (("00", 0.0), ("01", -STEREO_BASELINE), ("02", 0.0), ("03", -STEREO_BASELINE)):
+            lines += [
+                f"S_{cam}: {_num([width, height])}",
+                f"K_{cam}: {_num(K)}",
+                f"D_{cam}: {_num(np.zeros(5))}",
+                f"R_{cam}: {_num(np.eye(3))}",
+                f"T_{cam}: {_num([tx, 0.0, 0.0])}",
+                f"S_rect_{cam}: {_num([width, height])}",
+                f"R_rect_{cam}: {_num(np.eye(3))}",
+                f"P_rect_{cam}: {_num(_projection(K, tx))}",
+            ]
+        atomic_write_text(self.date_dir / "calib_cam_to_cam.txt", "\n".join(lines) + "\n")
+        velo = [
+            "calib_time: 01-Jan-2000 12:00:00",
+            f"R: {_num(R)}",
+            f"T: {_num(T)}",
+            f"delta_f: {_num([0, 0])}",
+            f"delta_c: {_num([0, 0])}",
+        ]
+        atomic_write_text(self.date_dir / "calib_velo_to_cam.txt", "\n".join(velo) + "\n")
+        imu = ["calib_time: 01-Jan-2000 12:00:00", f"R: {_num(np.eye(3))}", f"T: {_num(np.zeros(3))}"]
+        atomic_write_text(self.date_dir / "calib_imu_to_velo.txt", "\n".join(imu) + "\n")
+
+    def scene_path(self, k: int) -> Path:
+        return self.date_dir / f"{KITTI_DATE}_drive_{k + 1:04d}_sync"
+
+    @staticmethod
+    def _timestamps(n: int) -> str:
+        base = datetime.datetime(2000, 1, 1, 12, 0, 0)
+        out = []
+        for i in range(n):
+            ns = round(i * FRAME_DT * 1e9)
+            t = base + datetime.timedelta(seconds=ns // 1_000_000_000)
+            out.append(t.strftime("%Y-%m-%d %H:%M:%S") + f".{ns % 1_000_000_000:09d}\n")
+        return "".join(out)
+
+    def write_scene(self, k: int, frames) -> Path:
+        final = self.scene_path(k)
+        with atomic_directory(final, overwrite=self.overwrite) as tmp:
+            poses, n = [], 0
+            for i, f in enumerate(frames):
+                stem = f"{i:010d}"
+                _imwrite(tmp / "image_02" / "data" / f"{stem}.png", f.rgb)
+                (tmp / "velodyne_points" / "data").mkdir(parents=True, exist_ok=True)
+                f.lidar.astype(np.float32).tofile(tmp / "velodyne_points" / "data" / f"{stem}.bin")
+                (tmp / "depth_02" / "data").mkdir(parents=True, exist_ok=True)
+                np.save(tmp / "depth_02" / "data" / f"{stem}.npy", f.depth.astype(np.float32))
+                _imwrite(tmp / "motion_02" / "data" / f"{stem}.png", f.motion.astype(np.uint16))
+                poses.append(f.pose)
+                n += 1
+            stamps = self._timestamps(n)
+            (tmp / "image_02" / "timestamps.txt").write_text(stamps)
+            (tmp / "velodyne_points" / "timestamps.txt").write_text(stamps)
+            (tmp / "poses.txt").write_text(format_poses(np.stack(poses)))
+        self.names.append(final.name)
+        return final
+
+    def finish(self, num_val: int) -> None:
+        n = len(self.names) - num_val
+        write_split(self.root, "train", self.names[:n])
+        write_split(self.root, "val", self.names[n:])
+        lines = []
+        for name in self.names[n:]:
+            images = sorted((self.date_dir / name / "image_02" / "data").glob("*.png"))
+            lines += [f"{KITTI_DATE}/{name}/image_02/data/{p.name}\n" for p in images]
+        atomic_write_text(self.root / "test_files.txt", "".join(lines))
+
+
+class KittiOdometryLayout:
+    """KITTI odometry: sequences/NN and poses/NN.txt."""
+
+    def __init__(self, root: Path, K: np.ndarray, height: int, width: int, overwrite: bool):
+        from workbench.data.synth.lidar import velo_to_cam
+
+        self.root, self.K, self.overwrite = root, K, overwrite
+        self.names: list[str] = []
+        R, T = velo_to_cam()
+        Tr = np.concatenate([R, T[:, None]], 1)
+        self.calib = "".join(
+            [
+                f"P0: {_num(_projection(K))}\n",
+                f"P1: {_num(_projection(K, -STEREO_BASELINE))}\n",
+                f"P2: {_num(_projection(K))}\n",
+                f"P3: {_num(_projection(K, -STEREO_BASELINE))}\n",
+                f"Tr: {_num(Tr)}\n",
+            ]
+        )
+
+    def scene_path(self, k: int) -> Path:
+        return self.root / "sequences" / f"{k:02d}"
+
+    def write_scene(self, k: int, frames) -> Path:
+        final = self.scene_path(k)
+        poses = []
+        with atomic_directory(final, overwrite=self.overwrite) as tmp:
+            for i, f in enumerate(frames):
+                stem = f"{i:06d}"
+                _imwrite(tmp / "image_2" / f"{stem}.png", f.rgb)
+                (tmp / "velodyne").mkdir(exist_ok=True)
+                f.lidar.astype(np.float32).tofile(tmp / "velodyne" / f"{stem}.bin")
+                (tmp / "depth_2").mkdir(exist_ok=True)
+                np.save(tmp / "depth_2" / f"{stem}.npy", f.depth.astype(np.float32))
+                _imwrite(tmp / "motion_2" / f"{stem}.png", f.motion.astype(np.uint16))
+                poses.append(f.pose)
+            (tmp / "calib.txt").write_text(self.calib)
+            (tmp / "times.txt").write_text("".join(f"{i * FRAME_DT:.6e}\n" for i in range(len(poses))))
+        atomic_write_text(self.root / "poses" / f"{k:02d}.txt", format_poses(np.stack(poses)))
+        self.names.append(final.name)
+        return final
+
+    def finish(self, num_val: int) -> None:
+        n = len(self.names) - num_val
+        write_split(self.root, "train", self.names[:n])
+        write_split(self.root, "val", self.names[n:])
+
+
+LAYOUT_CLASSES = {"folders": FoldersLayout, "kitti-raw": KittiRawLayout, "kitti-odometry": KittiOdometryLayout}
