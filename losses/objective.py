@@ -1,0 +1,251 @@
+"""The multi-scale objective of SfMLearner++ (paper eq. 8) and of the SfMLearner baseline.
+
+Per scale l = 0..num_scales-1 (method.md section 3), with the target, the sources and K taken to
+the disparity's size (``F.interpolate(mode="area")``, ``intrinsics_pyramid``):
+
+    depth = 1 / disparity                         (disparities as the DispNet gives them: the
+                                                   network applies the unit-mean normalisation
+                                                   when ``normalize_disp`` is set)
+    warp every source into the target             (workbench.geometry.inverse_warp, eq. 2)
+    photometric_l  = mean over valid pixels and sources of w(p) |I_t(p) - I^_s(p)|
+                     w = exp(epipolar residual)   ('epipolar', eq. 7; 1 where E_valid is False)
+                     w = explainability mask      ('explainability', SfMLearner)
+                     w = 1                        ('none')
+    smoothness_l   = edge-aware 1st order on the disparity (eq. 5) or SfMLearner's 2nd order
+    total = sum_l photometric_l + smooth_weight / 2^l * smoothness_l
+                  [+ exp_weight * explainability_l,  'explainability' only]
+
+Pixels that land outside the source (or behind it) are invalid and left out of every mean, for
+every variant, so that the variants are compared like for like.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal, NamedTuple
+
+import torch
+import torch.nn.functional as F
+
+from losses.epipolar import DEFAULT_MAX_RESIDUAL, epipolar_residual, epipolar_weight
+from losses.explainability import explainability_regularizer
+from losses.photometric import masked_mean, photometric_error
+from losses.smoothness import edge_aware_smoothness, second_order_smoothness
+from workbench.geometry import check_shape, intrinsics_pyramid, inverse_warp, pixel_grid, to_normalized
+
+__all__ = ["ObjectiveConfig", "ObjectiveOutput", "compute_objective", "Objective", "TERM_KEYS", "MAP_KEYS"]
+
+_MIN_DISP = 1e-6  # depth = 1 / max(disp, this): keeps depth finite for any input
+
+MAP_KEYS = ("warped", "photometric_error", "epipolar_residual", "epipolar_weight", "valid", "src_pixels")
+"""Maps every variant returns; 'explainability' is added where the variant has a mask."""
+
+
+def TERM_KEYS(cfg: ObjectiveConfig) -> list[str]:
+    """The keys of ``ObjectiveOutput.terms`` for a config."""
+    keys = [f"{name}/{l}" for l in range(cfg.num_scales) for name in ("photometric", "smoothness")]
+    if cfg.weighting == "explainability":
+        keys += [f"explainability/{l}" for l in range(cfg.num_scales)]
+    return keys + ["epipolar_weight_mean", "epipolar_weight_max", "epipolar_clip_fraction"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ObjectiveConfig:
+    """What the objective computes; presets in ``losses.variants.VARIANTS``."""
+
+    weighting: Literal["epipolar", "explainability", "none"] = "epipolar"
+    """How each pixel's photometric error is weighted: exp(epipolar residual) (the paper),
+    SfMLearner's explainability mask, or not at all."""
+    smoothness: Literal["edge_aware", "second_order"] = "edge_aware"
+    """Edge-aware first order on inverse depth (eq. 5) or SfMLearner's second order on disparity."""
+    smooth_weight: float = 0.2
+    """lambda_smooth at scale 0; scale l uses smooth_weight / 2^l."""
+    normalize_disp: bool = True
+    """Unit-mean inverse depth. Applied by the DispNet (the trainer builds it with
+    ``normalize_output = normalize_disp``); the objective takes disparities as given."""
+    exp_weight: float = 0.2
+    """Weight of the explainability regulariser at every scale ('explainability' only)."""
+    residual: Literal["algebraic", "sampson"] = "algebraic"
+    """Epipolar residual: the paper's algebraic |p~_s^T E p~_t|, or the Sampson distance (extension)."""
+    max_residual: float = DEFAULT_MAX_RESIDUAL
+    """Bound on the residual before exp (weight <= exp(max_residual)); see losses.epipolar."""
+    num_scales: int = 4
+    """Scales of the disparity pyramid the objective expects."""
+    padding_mode: Literal["zeros", "border"] = "zeros"
+    """grid_sample padding for the warp (invalid pixels are excluded either way)."""
+
+    def __post_init__(self):
+        choices = {
+            "weighting": ("epipolar", "explainability", "none"),
+            "smoothness": ("edge_aware", "second_order"),
+            "residual": ("algebraic", "sampson"),
+            "padding_mode": ("zeros", "border"),
+        }
+        for field, allowed in choices.items():
+            if getattr(self, field) not in allowed:
+                raise ValueError(f"ObjectiveConfig.{field} must be one of {allowed}, got {getattr(self, field)!r}")
+        for field in ("smooth_weight", "exp_weight"):
+            if not getattr(self, field) >= 0:
+                raise ValueError(f"ObjectiveConfig.{field} must be >= 0, got {getattr(self, field)}")
+        if not self.max_residual > 0:
+            raise ValueError(f"ObjectiveConfig.max_residual must be > 0, got {self.max_residual}")
+        if not 1 <= self.num_scales <= 6:
+            raise ValueError(f"ObjectiveConfig.num_scales must be in 1..6, got {self.num_scales}")
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class ObjectiveOutput(NamedTuple):
+    """total: scalar (graph attached); terms: detached scalars (see TERM_KEYS); maps: detached
+    scale-0 tensors, B batch, S sources: warped (B,S,3,H,W), photometric_error (B,S,1,H,W) (before
+    weighting), epipolar_residual (B,S,1,H,W) (0 where E_valid is False), epipolar_weight
+    (B,S,1,H,W) (the weight applied: 1 for variants without epipolar weighting), valid
+    (B,S,1,H,W) bool, src_pixels (B,S,2,H,W) [u, v], explainability (B,S,1,H,W) if the variant
+    has a mask."""
+
+    total: torch.Tensor
+    terms: dict[str, torch.Tensor]
+    maps: dict[str, torch.Tensor]
+
+
+def _area(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    return x if tuple(x.shape[-2:]) == size else F.interpolate(x, size=size, mode="area")
+
+
+def compute_objective(
+    cfg: ObjectiveConfig,
+    tgt_img: torch.Tensor,
+    src_imgs: torch.Tensor,
+    disps: list[torch.Tensor],
+    T_src_tgt: torch.Tensor,
+    K: torch.Tensor,
+    E_ts: torch.Tensor,
+    E_valid: torch.Tensor,
+    exp_masks: list[torch.Tensor] | None = None,
+) -> ObjectiveOutput:
+    """The objective of one batch.
+
+    tgt_img: (B, 3, H, W) in [-1, 1]; src_imgs: (B, S, 3, H, W); disps: num_scales tensors
+    (B, 1, H/2^l, W/2^l) of the target (positive); T_src_tgt: (B, S, 4, 4) predicted poses;
+    K: (B, 3, 3) at scale 0; E_ts: (B, S, 3, 3) five-point E; E_valid: (B, S) bool;
+    exp_masks: num_scales tensors (B, S, H/2^l, W/2^l) in (0, 1), 'explainability' only.
+    -> ObjectiveOutput(total, terms, maps)
+    """
+    B, C, H, W = tgt_img.shape
+    S = src_imgs.shape[1]
+    check_shape("src_imgs", src_imgs, (B, S, C, H, W))
+    check_shape("T_src_tgt", T_src_tgt, (B, S, 4, 4))
+    check_shape("K", K, (B, 3, 3))
+    check_shape("E_ts", E_ts, (B, S, 3, 3))
+    check_shape("E_valid", E_valid, (B, S))
+    if len(disps) != cfg.num_scales:
+        raise ValueError(f"disps: expected {cfg.num_scales} scales, got {len(disps)}")
+    for l, d in enumerate(disps):
+        check_shape(f"disps[{l}]", d, (B, 1, H >> l, W >> l))
+        if (H >> l) << l != H or (W >> l) << l != W:
+            raise ValueError(f"image size {H}x{W} is not divisible by 2^{l} (scale {l})")
+    use_exp = cfg.weighting == "explainability"
+    if use_exp:
+        if exp_masks is None or len(exp_masks) != cfg.num_scales:
+            raise ValueError(f"weighting 'explainability' needs exp_masks, {cfg.num_scales} scales")
+        for l, m in enumerate(exp_masks):
+            check_shape(f"exp_masks[{l}]", m, (B, S, H >> l, W >> l))
+    use_epi = cfg.weighting == "epipolar"
+
+    N = B * S
+    Ks = intrinsics_pyramid(K, cfg.num_scales)
+    T = T_src_tgt.reshape(N, 4, 4)
+    E = E_ts.reshape(N, 3, 3).to(tgt_img.dtype)
+    E_ok = E_valid.reshape(N).bool()
+    E = torch.where(E_ok.reshape(N, 1, 1), E, torch.zeros_like(E))
+
+    total = tgt_img.new_zeros(())
+    terms: dict[str, torch.Tensor] = {}
+    maps: dict[str, torch.Tensor] = {}
+    # Weight statistics, kept as tensors (no host sync per step on a GPU).
+    w_sum = tgt_img.new_zeros(())
+    w_max = tgt_img.new_ones(())
+    n_valid = tgt_img.new_zeros(())
+    n_clip = tgt_img.new_zeros(())
+    n_clip_base = tgt_img.new_zeros(())
+
+    for l in range(cfg.num_scales):
+        h, w = H >> l, W >> l
+        tgt_l = _area(tgt_img, (h, w))  # (B, 3, h, w)
+        src_l = _area(src_imgs.reshape(N, C, H, W), (h, w))  # (N, 3, h, w)
+        K_l = Ks[l].repeat_interleave(S, 0)  # (N, 3, 3)
+        disp = disps[l]  # (B, 1, h, w)
+        depth = 1.0 / disp.clamp(min=_MIN_DISP)
+        depth_n = depth.repeat_interleave(S, 0)  # (N, 1, h, w)
+        tgt_n = tgt_l.repeat_interleave(S, 0)  # (N, 3, h, w)
+        grid = pixel_grid(h, w, tgt_img.dtype, tgt_img.device)  # (3, h, w)
+
+        warp = inverse_warp(src_l, depth_n, T, K_l, grid, padding_mode=cfg.padding_mode)
+        valid = warp.valid  # (N, 1, h, w)
+        err = photometric_error(tgt_n, warp.warped)  # (N, 1, h, w)
+
+        # Epipolar residual of the warped pixels under the five-point E (computed at scale 0 for
+        # the maps in every variant; at every scale where it weights the loss).
+        residual = weight = None
+        if use_epi or l == 0:
+            with torch.set_grad_enabled(use_epi and torch.is_grad_enabled()):
+                p_t = to_normalized(grid[:2].expand(N, 2, h, w), K_l)  # (N, 3, h, w)
+                p_s = to_normalized(warp.pixels, K_l)  # (N, 3, h, w)
+                residual = epipolar_residual(p_s, p_t, E, cfg.residual)  # (N, 1, h, w)
+                residual = torch.where(E_ok.reshape(N, 1, 1, 1), residual, torch.zeros_like(residual))
+        if use_epi:
+            weight, clipped = epipolar_weight(residual, E_ok, cfg.max_residual)
+            vw = valid & E_ok.reshape(N, 1, 1, 1)
+            wv = torch.where(valid, weight.detach(), torch.zeros_like(weight))
+            n_clip = n_clip + (clipped & valid).sum()
+            n_clip_base = n_clip_base + vw.sum()
+            w_sum = w_sum + wv.sum()
+            w_max = torch.maximum(w_max, wv.max())  # weights are >= 1, so invalid zeros never win
+            n_valid = n_valid + valid.sum()
+        elif use_exp:
+            weight = exp_masks[l].reshape(N, 1, h, w)
+
+        photo = masked_mean(err if weight is None else weight * err, valid)
+        if cfg.smoothness == "edge_aware":
+            smooth = edge_aware_smoothness(disp, tgt_l)
+        else:
+            smooth = second_order_smoothness(disp)
+        total = total + photo + cfg.smooth_weight / 2**l * smooth
+        terms[f"photometric/{l}"] = photo.detach()
+        terms[f"smoothness/{l}"] = smooth.detach()
+        if use_exp:
+            reg = explainability_regularizer(exp_masks[l])
+            total = total + cfg.exp_weight * reg
+            terms[f"explainability/{l}"] = reg.detach()
+
+        if l == 0:
+            def bs(x):
+                return x.detach().reshape(B, S, *x.shape[1:])
+
+            maps["warped"] = bs(warp.warped)
+            maps["photometric_error"] = bs(err)
+            maps["epipolar_residual"] = bs(residual)
+            maps["epipolar_weight"] = bs(weight) if use_epi else torch.ones_like(bs(err))
+            maps["valid"] = bs(valid)
+            maps["src_pixels"] = bs(warp.pixels)
+            if use_exp:
+                maps["explainability"] = exp_masks[0].detach().unsqueeze(2)  # (B, S, 1, H, W)
+
+    one = tgt_img.new_ones(())
+    # Over the valid pixels of every scale; the clip fraction over those of pairs with an E.
+    terms["epipolar_weight_mean"] = torch.where(n_valid > 0, w_sum / n_valid.clamp(min=1), one)
+    terms["epipolar_weight_max"] = w_max
+    terms["epipolar_clip_fraction"] = n_clip / n_clip_base.clamp(min=1)
+    return ObjectiveOutput(total, terms, maps)
+
+
+class Objective:
+    """Thin callable wrapper: ``Objective(cfg)(tgt_img, src_imgs, disps, T_src_tgt, K, E_ts, E_valid,
+    exp_masks)`` is :func:`compute_objective` with the config bound."""
+
+    def __init__(self, cfg: ObjectiveConfig):
+        self.cfg = cfg
+
+    def __call__(self, *args, **kwargs) -> ObjectiveOutput:
+        return compute_objective(self.cfg, *args, **kwargs)

@@ -1,0 +1,39 @@
+"""Photometric reconstruction error (paper eq. 3) and the masked mean every term uses."""
+
+from __future__ import annotations
+
+import torch
+
+from workbench.geometry import check_shape
+
+__all__ = ["photometric_error", "masked_mean", "weighted_photometric_loss"]
+
+
+def photometric_error(target: torch.Tensor, warped: torch.Tensor) -> torch.Tensor:
+    """Per-pixel L1 error averaged over colour channels, ``mean_c |I_t(p) - I^_s(p)|``.
+
+    target, warped: (N, C, H, W) -> (N, 1, H, W)
+    """
+    check_shape("warped", warped, tuple(target.shape))
+    return (target - warped).abs().mean(1, keepdim=True)
+
+
+def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of `x` over the pixels where `mask` is True (0 when there are none).
+
+    x: (N, 1, H, W), mask: (N, 1, H, W) bool -> scalar. Pixels outside the mask contribute
+    neither to the sum nor to the count, and no gradient (torch.where, not a product, so that a
+    non-finite value there cannot turn into NaN).
+    """
+    check_shape("mask", mask, tuple(x.shape))
+    zero = torch.zeros((), dtype=x.dtype, device=x.device)
+    total = torch.where(mask, x, zero).sum()
+    return total / mask.sum().clamp(min=1).to(x.dtype)
+
+
+def weighted_photometric_loss(error: torch.Tensor, weight: torch.Tensor | None, valid: torch.Tensor) -> torch.Tensor:
+    """``mean over valid pixels of w(p) * err(p)`` (eq. 3, with eq. 7's or the mask's weight).
+
+    error: (N, 1, H, W), weight: (N, 1, H, W) or None (= 1), valid: (N, 1, H, W) bool -> scalar
+    """
+    return masked_mean(error if weight is None else weight * error, valid)
