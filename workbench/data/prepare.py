@@ -1,0 +1,457 @@
+"""`sfmwb prepare ...`: KITTI raw, KITTI odometry, TUM RGB-D and a user's own frames into
+sequence folders (workbench.data.folders) at one size, with K scaled to match.
+
+Every scene is written into a temporary folder and renamed when complete
+(:func:`workbench.atomic.atomic_directory`), so a killed run leaves whole scenes or none; a scene
+that already exists is kept (a rerun resumes) unless ``overwrite`` is set.
+
+- KITTI raw (the Eigen training split): drives of ``test_scenes_eigen.txt`` are excluded; the
+  frames of ``static_frames.txt`` are removed first and each drive is cut into runs of
+  consecutive remaining frames, so no snippet spans a removed frame; runs shorter than
+  ``min_run`` are dropped. Cameras 02 and 03 become separate sequences; K from ``P_rect_0k``.
+  Scenes are named ``<drive>_<cam>`` (``_<k>`` appended when a drive has several runs).
+- KITTI raw, the Eigen *test* images (``split="test"``): one scene per (drive, camera) holding
+  just the listed frames, named by their KITTI frame number (``0000000069.png``), so that
+  predictions on them (``frames.txt``) map back to the velodyne ground truth.
+- KITTI odometry: one scene per sequence (per run of consecutive frames in a trimmed copy), poses
+  of camera ``cam`` (camera 0's poses moved by the rectified baseline of P_cam).
+- TUM: frames with an associated ground-truth pose (and depth, when depth.txt exists), every
+  ``stride``-th; ``depth/`` (nearest-neighbour resized, metres) and ``poses.txt`` kept.
+- Own frames: a folder of images (sorted by name) or a video file, K given at the original size.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from workbench.data import kitti, tum
+from workbench.data.folders import IMAGE_SUFFIXES, SceneWriter, read_image, read_matrix, write_split
+from workbench.errors import WorkbenchError
+
+__all__ = [
+    "PrepareConfig",
+    "PrepareReport",
+    "splits_dir",
+    "consecutive_runs",
+    "resize_rgb",
+    "resize_depth_nearest",
+    "scaled_K",
+    "prepare_kitti_raw",
+    "prepare_kitti_raw_test",
+    "prepare_kitti_odometry",
+    "prepare_tum",
+    "prepare_video",
+    "intrinsics_from_values",
+]
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class PrepareConfig:
+    """Output size and format of prepared scenes."""
+
+    height: int = 128
+    """output image height (divisible by 8)."""
+    width: int = 416
+    """output image width (divisible by 8)."""
+    image_ext: str = "png"
+    """'png' (lossless) or 'jpg'."""
+    min_run: int = 3
+    """shortest run of consecutive frames kept as a scene (a 3-frame snippet needs 3)."""
+    overwrite: bool = False
+    """replace existing scenes instead of keeping them."""
+    val_fraction: float = 0.1
+    """share of scenes listed in val.txt (at least one when there are two scenes or more)."""
+
+    def __post_init__(self):
+        from workbench.data.sizes import check_image_size
+
+        check_image_size(self.height, self.width, "prepare --height/--width")
+        if self.image_ext not in ("png", "jpg"):
+            raise WorkbenchError(f"prepare --ext: must be png or jpg, got {self.image_ext!r}")
+
+
+@dataclasses.dataclass
+class PrepareReport:
+    """What a preparation wrote."""
+
+    out: Path
+    scenes: list[str] = dataclasses.field(default_factory=list)
+    frames: int = 0
+    skipped_existing: list[str] = dataclasses.field(default_factory=list)
+    notes: list[str] = dataclasses.field(default_factory=list)
+
+    def summary(self) -> str:
+        s = f"{self.out}: {len(self.scenes)} scenes, {self.frames} frames written"
+        if self.skipped_existing:
+            s += f", {len(self.skipped_existing)} existing scenes kept"
+        return s
+
+
+def splits_dir() -> Path:
+    """The shipped Eigen split lists (workbench/data/splits)."""
+    return Path(__file__).resolve().parent / "splits"
+
+
+def consecutive_runs(ids: Iterable[int], step: int = 1) -> list[list[int]]:
+    """Sorted ids -> runs where each id is the previous + step, e.g. [1,2,3,5,6] -> [[1,2,3],[5,6]]."""
+    runs: list[list[int]] = []
+    for i in sorted(ids):
+        if runs and i == runs[-1][-1] + step:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    return runs
+
+
+def resize_rgb(rgb: np.ndarray, height: int, width: int) -> np.ndarray:
+    """(H0, W0, 3) uint8 -> (height, width, 3); area averaging when shrinking, bilinear when
+    growing (both half-pixel aligned, matching :func:`workbench.geometry.scale_intrinsics`)."""
+    import cv2
+
+    if rgb.shape[:2] == (height, width):
+        return rgb
+    shrink = height < rgb.shape[0] and width < rgb.shape[1]
+    return cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
+def resize_depth_nearest(depth: np.ndarray, height: int, width: int) -> np.ndarray:
+    """(H0, W0) metres -> (height, width) by nearest neighbour (no mixing of depths across edges)."""
+    import cv2
+
+    if depth.shape == (height, width):
+        return depth.astype(np.float32)
+    return cv2.resize(depth.astype(np.float32), (width, height), interpolation=cv2.INTER_NEAREST)
+
+
+def scaled_K(K: np.ndarray, src_size: tuple[int, int], dst_size: tuple[int, int]) -> np.ndarray:
+    """K (3, 3) of an image of src_size (H, W) after resizing to dst_size (H, W)."""
+    import torch
+
+    from workbench.geometry import scale_intrinsics
+
+    sy = dst_size[0] / src_size[0]
+    sx = dst_size[1] / src_size[1]
+    return scale_intrinsics(torch.from_numpy(np.asarray(K, dtype=np.float64)), sx, sy).numpy()
+
+
+def intrinsics_from_values(
+    size: tuple[int, int], fx: float | None, fy: float | None = None, cx: float | None = None,
+    cy: float | None = None, intrinsics_file: Path | None = None,
+) -> np.ndarray:
+    """K (3, 3) at the original image size (H, W) from --fx [--fy --cx --cy] or an intrinsics file
+    (3x3, like cam.txt). fy defaults to fx, the principal point to the image centre."""
+    if intrinsics_file is not None:
+        if fx is not None:
+            raise WorkbenchError("give either --intrinsics FILE or --fx/--fy/--cx/--cy, not both")
+        return read_matrix(Path(intrinsics_file), (3, 3))
+    if fx is None:
+        raise WorkbenchError("the camera's intrinsics are needed: --fx F [--fy --cx --cy] or --intrinsics FILE")
+    H, W = size
+    fy = fx if fy is None else fy
+    cx = (W - 1) / 2 if cx is None else cx
+    cy = (H - 1) / 2 if cy is None else cy
+    if fx <= 0 or fy <= 0:
+        raise WorkbenchError(f"focal lengths must be positive, got fx={fx}, fy={fy}")
+    return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dtype=np.float64)
+
+
+# --------------------------------------------------------------------------------------------
+# Scene writing
+# --------------------------------------------------------------------------------------------
+
+
+def _write_scene(
+    out: Path, name: str, K_src: np.ndarray, frames: Sequence, load: Callable, cfg: PrepareConfig,
+    report: PrepareReport, names: Sequence[str] | None = None,
+) -> bool:
+    """Write one scene atomically. `load(frame)` -> (rgb, pose or None, depth or None) at the
+    original size; K_src is K at that size. With `names`, frames are written under those stems
+    (and without poses/depth). Returns False when the scene existed and was kept."""
+    from workbench.atomic import atomic_directory
+
+    final = out / name
+    if final.exists() and not cfg.overwrite:
+        report.skipped_existing.append(name)
+        return False
+    H, W = cfg.height, cfg.width
+    with atomic_directory(final, overwrite=True) as tmp:
+        writer = None
+        for k, frame in enumerate(frames):
+            rgb, pose, depth = load(frame)
+            if writer is None:
+                K = scaled_K(K_src, rgb.shape[:2], (H, W))
+                writer = SceneWriter(tmp, K, image_ext=cfg.image_ext)
+                src_size = rgb.shape[:2]
+            elif rgb.shape[:2] != src_size:
+                raise WorkbenchError(f"{frame}: image size {rgb.shape[:2]} differs from the scene's {src_size}")
+            small = resize_rgb(rgb, H, W)
+            if names is not None:
+                import cv2
+
+                path = tmp / f"{names[k]}.{cfg.image_ext}"
+                if not cv2.imwrite(str(path), cv2.cvtColor(small, cv2.COLOR_RGB2BGR)):
+                    raise WorkbenchError(f"{path}: cannot write")
+                continue
+            d = None if depth is None else resize_depth_nearest(depth, H, W)
+            writer.add_frame(small, pose=pose, depth=d)
+        if writer is None:
+            raise WorkbenchError(f"{final}: no frames to write")
+        writer.close()
+    report.scenes.append(name)
+    report.frames += len(frames)
+    return True
+
+
+def _write_splits(out: Path, scenes: Sequence[str], cfg: PrepareConfig, val: Sequence[str] | None = None) -> None:
+    scenes = sorted(set(scenes))
+    if not scenes:
+        raise WorkbenchError(f"{out}: nothing was prepared (no usable scenes)")
+    if val is None:
+        n_val = int(round(cfg.val_fraction * len(scenes)))
+        if len(scenes) >= 2:
+            n_val = max(1, n_val)
+        # Deterministic and spread over the list: every k-th scene.
+        step = len(scenes) / n_val if n_val else 0
+        val = [scenes[int(i * step)] for i in range(n_val)]
+    train = [s for s in scenes if s not in set(val)] or list(scenes)
+    write_split(out, "train", train)
+    write_split(out, "val", list(val) or train[:1])
+
+
+def _existing_scenes(out: Path) -> list[str]:
+    return sorted(p.name for p in out.iterdir() if (p / "cam.txt").is_file()) if out.is_dir() else []
+
+
+# --------------------------------------------------------------------------------------------
+# KITTI raw
+# --------------------------------------------------------------------------------------------
+
+
+def prepare_kitti_raw(
+    raw: Path, out: Path, cfg: PrepareConfig = PrepareConfig(), cams: Sequence[int] = (2, 3),
+    test_scenes: Path | None = None, static_frames: Path | None = None, progress: Callable | None = None,
+) -> PrepareReport:
+    """The Eigen training split of a KITTI raw tree into sequence folders (see the module doc)."""
+    raw, out = Path(raw), Path(out)
+    excluded = kitti.read_test_scenes(test_scenes or splits_dir() / "test_scenes_eigen.txt")
+    static = kitti.read_static_frames(static_frames or splits_dir() / "static_frames.txt")
+    report = PrepareReport(out=out)
+    drives = kitti.list_raw_drives(raw)
+    kept = [d for d in drives if d.short_name not in excluded]
+    report.notes.append(f"{len(drives) - len(kept)} of {len(drives)} drives excluded (Eigen test scenes)")
+    calib_cache: dict[tuple[str, int], np.ndarray] = {}
+    for drive in kept:
+        for cam in cams:
+            if not (drive.path / f"image_{cam:02d}" / "data").is_dir():
+                report.notes.append(f"{drive.path}: no image_{cam:02d}, skipped")
+                continue
+            key = (drive.date, cam)
+            if key not in calib_cache:
+                calib_cache[key] = kitti.read_cam_to_cam(raw / drive.date / "calib_cam_to_cam.txt", cam).K
+            ids = [i for i in kitti.raw_frame_ids(drive.path, cam) if (drive.name, i) not in static]
+            runs = [r for r in consecutive_runs(ids) if len(r) >= cfg.min_run]
+            for k, run in enumerate(runs):
+                name = f"{drive.name}_{cam:02d}" + (f"_{k}" if len(runs) > 1 else "")
+
+                def load(fid, drive=drive, cam=cam):
+                    return read_image(kitti.resolve_raw_image(drive.path, cam, fid)), None, None
+
+                _write_scene(out, name, calib_cache[key], run, load, cfg, report)
+                if progress:
+                    progress(name)
+    _write_splits(out, [s for s in _existing_scenes(out)], cfg)
+    return report
+
+
+def prepare_kitti_raw_test(
+    raw: Path, out: Path, cfg: PrepareConfig = PrepareConfig(), split_file: Path | None = None,
+) -> PrepareReport:
+    """The Eigen test images of a KITTI raw tree: one scene per (drive, camera), frames named by
+    their KITTI frame number; test.txt lists the scenes."""
+    raw, out = Path(raw), Path(out)
+    entries = kitti.read_eigen_files(split_file or splits_dir() / "test_files_eigen.txt")
+    groups: dict[tuple[str, str, int], list[int]] = {}
+    for e in entries:
+        groups.setdefault((e.date, e.drive, e.cam), []).append(e.frame)
+    report = PrepareReport(out=out)
+    for (date, drive, cam), frames in sorted(groups.items()):
+        dpath = raw / date / drive
+        if not dpath.is_dir():
+            report.notes.append(f"{dpath}: not in this download, skipped")
+            continue
+        K = kitti.read_cam_to_cam(raw / date / "calib_cam_to_cam.txt", cam).K
+        frames = sorted(set(frames))
+
+        def load(fid, dpath=dpath, cam=cam):
+            return read_image(kitti.resolve_raw_image(dpath, cam, fid)), None, None
+
+        _write_scene(out, f"{drive}_{cam:02d}", K, frames, load, cfg, report, names=[f"{f:010d}" for f in frames])
+    scenes = sorted(set(report.scenes) | set(report.skipped_existing))
+    if not scenes:
+        raise WorkbenchError(f"{raw}: none of the drives of the test split are here")
+    write_split(out, "test", scenes)
+    return report
+
+
+# --------------------------------------------------------------------------------------------
+# KITTI odometry
+# --------------------------------------------------------------------------------------------
+
+
+def prepare_kitti_odometry(
+    root: Path, out: Path, cfg: PrepareConfig = PrepareConfig(), sequences: Sequence[str] | None = None,
+    cam: int = 2, val_sequences: Sequence[str] | None = None,
+) -> PrepareReport:
+    """KITTI odometry sequences (official layout, or one trimmed sequence folder) into scenes
+    named by sequence (``NN``, ``NN_<k>`` for each run of consecutive frames of a trimmed copy)."""
+    root, out = Path(root), Path(out)
+    if (root / "sequences").is_dir():
+        names = list(sequences) if sequences else sorted(p.name for p in (root / "sequences").iterdir() if p.is_dir())
+        seqs = [kitti.find_odometry_sequence(root, s, cam) for s in names]
+    else:
+        seqs = [kitti.find_odometry_sequence(root, sequences[0] if sequences else None, cam)]
+    report = PrepareReport(out=out)
+    val_scenes = []
+    for seq in seqs:
+        report.notes.append(f"sequence {seq.name}: K from {seq.K_source}")
+        poses = None
+        if seq.poses is not None:
+            # poses are camera 0's; camera `cam` sits at t_cam = K^-1 P[:, 3] in camera 0's frame
+            calib = seq.image_dir.parent / "calib.txt"
+            T_cam0_camk = np.eye(4)
+            if calib.is_file():
+                P = kitti.read_odometry_calib(calib).P[cam]
+                T_cam0_camk[:3, 3] = -np.linalg.solve(P[:, :3], P[:, 3])
+            poses = seq.poses @ T_cam0_camk
+        by_frame = dict(zip(seq.frames, seq.image_paths))
+        runs = [r for r in consecutive_runs(seq.frames) if len(r) >= cfg.min_run]
+        for k, run in enumerate(runs):
+            name = seq.name + (f"_{k}" if len(runs) > 1 else "")
+
+            def load(fid, by_frame=by_frame, poses=poses):
+                return read_image(by_frame[fid]), (None if poses is None else poses[fid]), None
+
+            _write_scene(out, name, seq.K, run, load, cfg, report)
+            if val_sequences and seq.name in val_sequences:
+                val_scenes.append(name)
+        if not runs:
+            report.notes.append(f"sequence {seq.name}: no run of {cfg.min_run} consecutive frames")
+    _write_splits(out, _existing_scenes(out), cfg, val=val_scenes or None)
+    return report
+
+
+# --------------------------------------------------------------------------------------------
+# TUM RGB-D
+# --------------------------------------------------------------------------------------------
+
+
+def prepare_tum(
+    root: Path, out: Path, cfg: PrepareConfig = PrepareConfig(height=192, width=256), stride: int = 1,
+    K: np.ndarray | None = None, name: str | None = None,
+) -> PrepareReport:
+    """A TUM RGB-D sequence into a sequence folder with depth/ and poses.txt ground truth."""
+    root, out = Path(root), Path(out)
+    if stride < 1:
+        raise WorkbenchError(f"prepare tum --stride: must be at least 1, got {stride}")
+    seq = tum.load_tum(root)
+    if K is None:
+        K = tum.intrinsics_for(root)
+        if K is None:
+            raise WorkbenchError(f"{root}: the folder name does not say which TUM camera (fr1/fr2/fr3); "
+                                 "give --fx --fy --cx --cy or --intrinsics")
+    has_depth_list = (root / "depth.txt").is_file()
+    usable = [i for i in range(len(seq)) if seq.has_pose[i] and (seq.depth_paths[i] is not None or not has_depth_list)]
+    if not usable:
+        raise WorkbenchError(f"{root}: no frame has an associated ground-truth pose (groundtruth.txt)")
+    # every `stride`-th frame of the original numbering, cut where a frame lacks ground truth
+    runs = consecutive_runs([i for i in usable if (i - usable[0]) % stride == 0], step=stride)
+    runs = [r for r in runs if len(r) >= cfg.min_run]
+    if not runs:
+        raise WorkbenchError(f"{root}: fewer than {cfg.min_run} usable frames at stride {stride}")
+    report = PrepareReport(out=out)
+    report.notes.append(f"{len(seq) - len(usable)} of {len(seq)} frames lack ground truth and were left out")
+    base = name or root.name
+    for k, run in enumerate(runs):
+        scene = base + (f"_{k}" if len(runs) > 1 else "")
+
+        def load(i):
+            d = tum.read_depth_png(seq.depth_paths[i]) if seq.depth_paths[i] is not None else None
+            return read_image(seq.rgb_paths[i]), seq.poses[i], d
+
+        _write_scene(out, scene, K, run, load, cfg, report)
+    _write_splits(out, _existing_scenes(out), cfg)
+    return report
+
+
+# --------------------------------------------------------------------------------------------
+# Own frames or video
+# --------------------------------------------------------------------------------------------
+
+
+def _video_frames(path: Path, every: int) -> list[np.ndarray]:
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise WorkbenchError(f"{path}: cannot open as a video")
+    frames, k = [], 0
+    while True:
+        ok, bgr = cap.read()
+        if not ok:
+            break
+        if k % every == 0:
+            frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+        k += 1
+    cap.release()
+    if not frames:
+        raise WorkbenchError(f"{path}: no frames could be decoded")
+    return frames
+
+
+def prepare_video(
+    source: Path, out: Path, cfg: PrepareConfig, fx: float | None = None, fy: float | None = None,
+    cx: float | None = None, cy: float | None = None, intrinsics_file: Path | None = None, stride: int = 1,
+    name: str | None = None,
+) -> PrepareReport:
+    """A folder of frames (sorted by name) or a video file into one scene. The intrinsics are
+    those of the original frames; they are scaled to the output size."""
+    source, out = Path(source), Path(out)
+    if stride < 1:
+        raise WorkbenchError(f"prepare video --stride: must be at least 1, got {stride}")
+    if source.is_dir():
+        files = sorted(p for p in source.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)[::stride]
+        if len(files) < cfg.min_run:
+            raise WorkbenchError(f"{source}: {len(files)} frames (png/jpg) at stride {stride}, need at least {cfg.min_run}")
+        first = read_image(files[0])
+
+        def load(p):
+            return read_image(p), None, None
+
+        frames: list = files
+    elif source.is_file():
+        imgs = _video_frames(source, stride)
+        if len(imgs) < cfg.min_run:
+            raise WorkbenchError(f"{source}: {len(imgs)} frames at stride {stride}, need at least {cfg.min_run}")
+        first = imgs[0]
+
+        def load(k):
+            return imgs[k], None, None
+
+        frames = list(range(len(imgs)))
+    else:
+        raise WorkbenchError(f"{source}: no such folder or video file")
+    K = intrinsics_from_values(first.shape[:2], fx, fy, cx, cy, intrinsics_file)
+    report = PrepareReport(out=out)
+    scene = name or source.stem
+    _write_scene(out, scene, K, frames, load, cfg, report)
+    scenes = _existing_scenes(out)
+    write_split(out, "train", scenes)
+    write_split(out, "val", scenes)
+    return report
