@@ -17,28 +17,13 @@ from workbench import geometry as G
 from workbench.errors import WorkbenchError
 from workbench.recording import paths
 from workbench.recording.reader import open_recording
+from workbench.training.observers import ModelOutputs, RunInfo, StepInfo
 from workbench.recording.training import TrainingRecorder, epipolar_line_segments, grid_pixels
 
 B, S, H, W = 2, 2, 32, 96
 STEPS, EVERY = 5, 2
-
-
-@dataclass
-class FakeStepInfo:  # the fields of workbench.training.observers.StepInfo
-    step: int
-    lr: float
-    grad_norm: float
-    step_time: float
-    samples_per_s: float
-    skipped: bool = False
-
-
-@dataclass
-class FakeModelOutputs:  # workbench.training.observers.ModelOutputs
-    disps: list
-    pose_vec: torch.Tensor
-    T_src_tgt: torch.Tensor
-    exp_masks: list | None
+STEP_LIST = list(range(1, STEPS + 1))
+IMAGE_STEPS = [1, 2, 4]  # the first step, then every EVERY
 
 
 @dataclass
@@ -112,9 +97,9 @@ def make_step(step: int, explainability: bool = True, seed: int = 0):
         "scene_index": torch.zeros(B, dtype=torch.int64),
         "tgt_index": torch.arange(B),
     }
-    out = FakeModelOutputs(disps, pose_vec, T, [maps.get("explainability", torch.zeros(B, S, 1, H, W))[:, :, 0]])
+    out = ModelOutputs(disps, pose_vec, T, [maps.get("explainability", torch.zeros(B, S, 1, H, W))[:, :, 0]])
     obj = FakeObjective(torch.tensor(1.0 + step, requires_grad=True) * 1.0, terms, maps)
-    info = FakeStepInfo(step, 2e-4, 0.5 + step, 0.1, 40.0)
+    info = StepInfo(step, 2e-4, 0.5 + step, 0.1, 40.0, skipped=False, loss=1.0 + step)
     return info, batch, out, obj
 
 
@@ -122,9 +107,9 @@ def make_step(step: int, explainability: bool = True, seed: int = 0):
 def recorded(tmp_path_factory):
     path = tmp_path_factory.mktemp("rec") / "sub" / "run.rrd"
     rec = TrainingRecorder.open(path, run_name="test-run", log_images_every=EVERY)
-    rec.on_start({"variant": "ours", "batch_size": B})
+    rec.on_start(RunInfo(config={"variant": "ours", "batch_size": B}, out="runs/x", start_step=1, total_steps=STEPS, variant="ours"))
     logged = {}
-    for step in range(STEPS):
+    for step in range(1, STEPS + 1):  # the trainer counts steps from 1
         info, batch, out, obj = make_step(step)
         rec.on_step(info, batch, out, obj)
         logged[step] = (info, batch, out, obj)
@@ -138,19 +123,19 @@ def test_steps_timelines_and_blueprint(recorded):
     assert r.has_blueprint
     assert not r.truncated
     assert {"step", "wall"} <= set(r.timelines())
-    assert r.steps().tolist() == list(range(STEPS))
-    assert r.steps(entity=paths.TARGET_RGB).tolist() == [0, 2, 4]
+    assert r.steps().tolist() == STEP_LIST
+    assert r.steps(entity=paths.TARGET_RGB).tolist() == IMAGE_STEPS
     assert "variant" in r.static(paths.RUN_INFO)
 
 
 def test_scalars_every_step(recorded):
     _, r, logged = recorded
     steps, total = r.scalars(paths.LOSS_TOTAL)
-    assert steps.tolist() == list(range(STEPS))
-    np.testing.assert_allclose(total, [1.0 + s for s in range(STEPS)])
+    assert steps.tolist() == STEP_LIST
+    np.testing.assert_allclose(total, [1.0 + s for s in STEP_LIST])
     for key in ["photometric/0", "photometric/3", "smoothness/2", "explainability/1"]:
         st, v = r.scalars(paths.term_path(key))
-        np.testing.assert_allclose(v, [float(logged[s][3].terms[key]) for s in range(STEPS)], rtol=1e-6)
+        np.testing.assert_allclose(v, [float(logged[s][3].terms[key]) for s in STEP_LIST], rtol=1e-6)
     for p, expect in [
         (paths.term_path("epipolar_weight_mean"), 1.2),
         (paths.term_path("epipolar_weight_max"), 3.0),
@@ -160,10 +145,10 @@ def test_scalars_every_step(recorded):
         (paths.SAMPLES_PER_S, 40.0),
     ]:
         st, v = r.scalars(p)
-        assert st.tolist() == list(range(STEPS)), p
+        assert st.tolist() == STEP_LIST, p
         np.testing.assert_allclose(v, expect, rtol=1e-6)
     _, g = r.scalars(paths.GRAD_NORM)
-    np.testing.assert_allclose(g, [0.5 + s for s in range(STEPS)])
+    np.testing.assert_allclose(g, [0.5 + s for s in STEP_LIST])
     assert r.scalars(paths.VAL_LOSS)[1].tolist() == [0.75]
     assert "train/epipolar/weight_mean" in r.entities()
 
@@ -174,7 +159,7 @@ def _u8(x):
 
 def test_images_round_trip(recorded):
     _, r, logged = recorded
-    for step in (0, 2, 4):
+    for step in IMAGE_STEPS:
         _, batch, out, obj = logged[step]
         rgb = r.at(paths.TARGET_RGB, step)
         assert rgb.shape == (H, W, 3) and rgb.dtype == np.uint8
@@ -248,7 +233,8 @@ def test_epipolar_lines_hold_the_warped_pixels(recorded):
             dist = abs(d[0] * (pt[1] - a[1]) - d[1] * (pt[0] - a[0])) / np.linalg.norm(d)
             assert dist < 0.05
     # step 4: source 1 had no usable E: no lines there
-    assert len(r.series(paths.src_epilines(1)).steps) >= 1
+    assert r.series(paths.src_epilines(1)).steps.tolist() == [1, 2]
+    assert r.series(paths.src_epilines(0)).steps.tolist() == IMAGE_STEPS
 
 
 def test_grid_and_line_clipping():
@@ -304,7 +290,7 @@ def test_truncated_recording_gives_the_steps_it_holds(recorded, tmp_path):
         r = open_recording(cut)
         assert r.truncated
         steps = r.steps().tolist()
-        assert steps == sorted(steps) and set(steps) <= set(range(STEPS))
+        assert steps == sorted(steps) and set(steps) <= set(STEP_LIST)
     junk = tmp_path / "junk.rrd"
     junk.write_bytes(b"not a recording at all" * 10)
     with pytest.raises(WorkbenchError, match="junk.rrd"):

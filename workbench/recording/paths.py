@@ -74,6 +74,7 @@ __all__ = [
     "EVAL_TRAJ_PRED",
     "EVAL_TRAJ_GT",
     "EVAL_SUMMARY",
+    "EVAL_FRAME_NAME",
     "eval_metric_path",
     "training_blueprint",
     "evaluation_blueprint",
@@ -189,6 +190,7 @@ EVAL_POINTS_GT = "world/points/gt"  # Points3D in world, GT depth
 EVAL_TRAJ_PRED = "world/trajectory/pred"  # LineStrips3D (static), aligned to GT
 EVAL_TRAJ_GT = "world/trajectory/gt"
 EVAL_SUMMARY = "eval/summary"  # TextDocument (markdown)
+EVAL_FRAME_NAME = "eval/frame_name"  # TextLog: which scene / frame this is
 
 
 def eval_metric_path(name: str) -> str:

@@ -263,7 +263,7 @@ class TrainingRecorder:
         self._set_time(step)
         self._log_scalars(info, objective)
         n = self.config.log_images_every
-        if n and step % n == 0:
+        if n and (step % n == 0 or not self.image_steps):  # the first step too: see the start
             self.log_images(step, batch, model_out, objective)
 
     def on_validation(self, step: int, val_loss: float) -> None:
@@ -290,6 +290,8 @@ class TrainingRecorder:
         keys = list(terms)
         values = [objective.total] + [terms[k] for k in keys]
         nums = [_scalar(v) for v in values]
+        if not math.isfinite(nums[0]) and getattr(info, "loss", None) is not None:
+            nums[0] = float(info.loss)
         log(paths.LOSS_TOTAL, rr.Scalars(nums[0]))
         for k, v in zip(keys, nums[1:]):
             log(paths.term_path(k), rr.Scalars(v))
