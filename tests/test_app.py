@@ -1,0 +1,328 @@
+"""The viser app without a browser: inputs, the prediction cache, bad input, and the callbacks
+(set handle values as a browser would, then check the state and the scene)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from workbench.app.failure import rank_by_auc, rank_by_difference, rank_by_error
+from workbench.app.fake import write_predictions_from_gt
+from workbench.app.scene import GT_NAME, chain_trajectory, cloud_points, pick_pixel
+from workbench.app.server import AppConfig, WorkbenchApp, load_inputs
+from workbench.app.sources import PredictionsSource, load_model_predictions, open_dataset
+from workbench.errors import WorkbenchError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def models(synth_root, tmp_path_factory):
+    base = tmp_path_factory.mktemp("app_models")
+    a = write_predictions_from_gt(synth_root, base / "ours", depth_noise=0.05, seed=1)
+    b = write_predictions_from_gt(synth_root, base / "sfmlearner", depth_noise=0.2, seed=2)
+    return {"ours": a, "sfmlearner": b}
+
+
+@pytest.fixture()
+def app(synth_root, models):
+    cfg = AppConfig(data=synth_root, models=tuple(models.items()), port=_free_port())
+    app = WorkbenchApp(load_inputs(cfg, log=lambda m: None), port=cfg.port, log=lambda m: None).start()
+    yield app
+    app.stop()
+
+
+# ------------------------------------------------------------------------------ pure pieces
+
+
+def test_rankings_order_frames():
+    a = {"abs_rel": np.array([0.1, 0.5, np.nan, 0.2]), "auc": np.array([0.9, 0.4, 0.7, np.nan])}
+    b = {"abs_rel": np.array([0.3, 0.1, 0.1, 0.2])}
+    assert [r.frame for r in rank_by_error(a)] == [1, 3, 0]
+    assert [r.frame for r in rank_by_difference(a, b)][:2] == [1, 3]  # loses most: 0.5 - 0.1
+    assert rank_by_difference(a, b, wins=True)[0].frame == 0  # wins most: 0.1 - 0.3
+    assert [r.frame for r in rank_by_auc(a)] == [1, 2, 0]
+
+
+def test_cloud_and_pick_roundtrip():
+    K = np.array([[50.0, 0, 20], [0, 50, 10], [0, 0, 1]])
+    depth = np.full((20, 40), 5.0, np.float32)
+    T = np.eye(4)
+    T[:3, 3] = [1, 2, 3]
+    pts, pix = cloud_points(depth, K, T, max_depth=80)
+    assert pts.shape == (800, 3)
+    np.testing.assert_allclose(pts[:, 2], 8.0, atol=1e-5)
+    # a ray from the camera centre through pixel (7, 4) picks that pixel
+    ray = np.linalg.inv(K) @ np.array([7.0, 4.0, 1.0])
+    assert pick_pixel(T[:3, 3], ray, pts, pix) == (7, 4)
+    assert pick_pixel(T[:3, 3], -ray, pts, pix) is None
+
+
+def test_chain_trajectory_recovers_poses():
+    rng = np.random.default_rng(0)
+    gt = np.tile(np.eye(4), (6, 1, 1))
+    for i in range(1, 6):
+        gt[i, :3, 3] = gt[i - 1, :3, 3] + rng.normal(0, 1, 3)
+    T = np.full((6, 2, 4, 4), np.nan)
+    for t in range(1, 5):
+        for j, o in enumerate((-1, 1)):
+            T[t, j] = np.linalg.inv(gt[t + o]) @ gt[t]
+    np.testing.assert_allclose(chain_trajectory(T, [-1, 1], None), gt, atol=1e-9)
+
+
+# ------------------------------------------------------------------------------ inputs and cache
+
+
+def test_predictions_are_cached_and_recomputed_when_changed(synth_root, tmp_path):
+    pred = write_predictions_from_gt(synth_root, tmp_path / "m", seed=3)
+    ds = open_dataset(synth_root)
+    calls = []
+
+    def progress(desc, total):
+        calls.append(desc)
+
+        class Bar:
+            def update(self, n=1):
+                pass
+
+            def close(self):
+                pass
+
+        return Bar()
+
+    first = load_model_predictions(PredictionsSource("m", pred), ds, progress=progress, log=lambda m: None)
+    assert calls, "the first start computes weights and metrics"
+    cache_dirs = sorted((pred / "app_cache").iterdir())
+    assert len(cache_dirs) == len(ds.scenes)
+    calls.clear()
+    again = load_model_predictions(PredictionsSource("m", pred), ds, progress=progress, log=lambda m: None)
+    assert calls == [], "a second start reads the cache"
+    name = ds.scenes[0].name
+    np.testing.assert_array_equal(np.asarray(again[name].depth), np.asarray(first[name].depth))
+    assert isinstance(again[name].depth, np.memmap)
+    # a changed model is recomputed (new key), not served stale
+    d = np.load(pred / "depth.npy")
+    np.save(pred / "depth.npy", d * 2)
+    third = load_model_predictions(PredictionsSource("m", pred), ds, progress=progress, log=lambda m: None)
+    assert calls
+    np.testing.assert_allclose(np.asarray(third[name].depth), 2 * np.asarray(first[name].depth), rtol=1e-6)
+    # per-frame metrics are median-scaled: doubling the depth leaves abs rel unchanged
+    np.testing.assert_allclose(third[name].metrics["abs_rel"], first[name].metrics["abs_rel"], rtol=1e-4)
+
+
+def test_predictions_of_another_dataset_are_refused(synth_root, tmp_path):
+    pred = write_predictions_from_gt(synth_root, tmp_path / "m", seed=3)
+    lines = (pred / "frames.txt").read_text().splitlines()
+    lines[0] = "other_scene 000000"
+    (pred / "frames.txt").write_text("\n".join(lines) + "\n")
+    with pytest.raises(WorkbenchError, match="frames.txt.*not in"):
+        PredictionsSource("m", pred).check(open_dataset(synth_root))
+    (pred / "frames.txt").write_text("\n".join(lines[:-1]) + "\n")
+    with pytest.raises(WorkbenchError, match="rows of depth.npy"):
+        PredictionsSource("m", pred)
+
+
+def test_bad_model_is_left_out_and_app_runs(synth_root, models, tmp_path):
+    bad = write_predictions_from_gt(synth_root, tmp_path / "bad", seed=4)
+    (bad / "frames.txt").write_text((bad / "frames.txt").read_text().replace("synth_000", "nowhere"))
+    cfg = AppConfig(data=synth_root, models=(("ours", models["ours"]), ("bad", bad), ("gone", tmp_path / "nope")))
+    inputs = load_inputs(cfg, log=lambda m: None)
+    assert [m.name for m in inputs.models] == ["ours"]
+    assert len(inputs.problems) == 2 and "bad" in inputs.problems[0] and "frames.txt" in inputs.problems[0]
+    app = WorkbenchApp(inputs, port=_free_port(), log=lambda m: None).start()
+    try:
+        assert app.images.gui_notices.visible and "bad" in app.images.gui_notices.content
+        assert "ours" in app.scene_view.clouds
+    finally:
+        app.stop()
+
+
+def test_port_in_use_is_reported(synth_root, models):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        said = []
+        inputs = load_inputs(AppConfig(data=synth_root, models=(("ours", models["ours"]),)), log=lambda m: None)
+        app = WorkbenchApp(inputs, port=port, log=said.append).start()
+        try:
+            assert app.port != port
+            assert any(f"port {port} is in use" in m and str(app.port) in m for m in said)
+        finally:
+            app.stop()
+
+
+# ------------------------------------------------------------------------------ callbacks
+
+
+def test_frame_slider_updates_images_and_clouds(app):
+    before = app.last_frame_info["montage"].copy()
+    pts_before = np.array(app.scene_view.clouds["ours"].points)
+    app.scrub.gui_frame.value = 5
+    assert app.state.view.frame == 5
+    after = app.last_frame_info["montage"]
+    assert np.abs(after.astype(int) - before.astype(int)).mean() > 1.0
+    assert not np.array_equal(np.array(app.scene_view.clouds["ours"].points), pts_before)
+    assert set(app.scene_view.clouds) == {"ours", "sfmlearner", GT_NAME}
+    assert {"ground_truth/target", "ground_truth/source_0", "ground_truth/source_1", "ours", "sfmlearner"} <= set(
+        app.scene_view.frustums
+    )
+    # the image on the target frustum is the current frame's
+    app.scrub.gui_next.value = True
+    assert app.state.view.frame == 6 and app.scrub.gui_frame.value == 6
+    app.scrub.gui_prev.value = True
+    assert app.state.view.frame == 5
+
+
+def test_sequence_dropdown_switches_scene(app, synth_root):
+    app.scrub.gui_frame.value = 7
+    other = app.dataset.names[1]
+    app.scrub.gui_scene.value = other
+    assert app.state.view.scene == other and app.state.view.frame == 0
+    assert app.scrub.gui_frame.value == 0
+    assert (app.last_frame_info["scene"], app.last_frame_info["frame"]) == (other, 0)
+
+
+def test_toggles_and_colour_mode(app):
+    app.view.gui_visible["sfmlearner"].value = False
+    assert not app.state.view.is_visible("sfmlearner")
+    assert app.scene_view.clouds["sfmlearner"].visible is False
+    assert app.scene_view.clouds["ours"].visible is True
+    colors_img = np.array(app.scene_view.clouds["ours"].colors)
+    app.view.gui_color.value = "error"
+    assert app.state.view.color_mode == "error"
+    assert not np.array_equal(np.array(app.scene_view.clouds["ours"].colors), colors_img)
+    app.view.gui_point_size.value = 0.2
+    assert app.state.view.point_size == pytest.approx(0.2)
+
+
+def test_failure_case_moves_slider(app):
+    app.failure.gui_ranking.value = "largest error"
+    assert app.ranked, "frames ranked by per-frame error"
+    worst = app.ranked[0].frame
+    errs = app.models[0].predictions[app.state.view.scene].metrics["abs_rel"]
+    assert worst == int(np.nanargmax(errs))
+    app.failure.gui_cases[0].value = True  # a click
+    assert app.state.view.frame == worst and app.scrub.gui_frame.value == worst
+    app.failure.gui_ranking.value = "loses most to"
+    app.failure.gui_model.value = "ours"
+    app.failure.gui_other.value = "sfmlearner"
+    p = {m.name: m.predictions[app.state.view.scene].metrics["abs_rel"] for m in app.models}
+    assert app.ranked[0].frame == int(np.nanargmax(p["ours"] - p["sfmlearner"]))
+    app.failure.gui_ranking.value = "wins most over"
+    assert app.ranked[0].frame == int(np.nanargmin(p["ours"] - p["sfmlearner"]))
+    app.failure.gui_ranking.value = "lowest moving-object AUC"
+    assert app.ranked and app.failure.gui_cases[0].visible
+
+
+def test_epipolar_pixel_by_sliders_and_click(app):
+    app.scrub.gui_frame.value = 4
+    app.epi.gui_u.value = 60
+    app.epi.gui_v.value = 40
+    assert app.state.view.pixel == (60, 40)
+    text = app.epi.gui_info.content
+    assert "Pixel (60, 40)" in text and text.count("| ours |") == 2 and text.count("| sfmlearner |") == 2
+    assert app.scene_view.markers["ours"].visible
+    # a click along the ray through a ground-truth point picks that point's pixel
+    scene = app.dataset.scene(app.state.view.scene)
+    K, T = scene.K, scene.poses[4]
+    ray_cam = np.linalg.inv(K) @ np.array([30.0, 20.0, 1.0])
+
+    class Click:
+        ray_origin = tuple(T[:3, 3])
+        ray_direction = tuple(T[:3, :3] @ ray_cam)
+
+    if scene.read_depth(4)[20, 30] > 0:
+        app._on_scene_click(Click())
+        assert app.state.view.pixel == (30, 20)
+        assert (app.epi.gui_u.value, app.epi.gui_v.value) == (30, 20)
+    app.epi.gui_clear.value = True
+    assert app.state.view.pixel is None and "no pixel" in app.epi.gui_info.content
+
+
+def test_point_cloud_metrics_beside_images(app):
+    app.scrub.gui_frame.value = 3
+    app.wait_idle()
+    md = app.images.gui_metrics.content
+    assert "chamfer" in md
+    row = next(line for line in md.splitlines() if line.startswith("| ours |"))
+    assert "–" not in row.split("|")[6], row  # chamfer computed
+
+
+def test_play_advances_frames(app):
+    app.scrub.gui_fps.value = 30
+    app.scrub.gui_play.value = True
+    assert app.state.view.playing and app.scrub.gui_play.label == "Pause"
+    start = app.state.view.frame
+    deadline = time.time() + 5
+    while app.state.view.frame == start and time.time() < deadline:
+        time.sleep(0.05)
+    app.scrub.gui_play.value = True
+    assert not app.state.view.playing
+    assert app.state.view.frame != start
+
+
+def test_concurrent_callbacks_keep_state_consistent(app):
+    import threading
+
+    n = app.state.n_frames()
+    errors = []
+
+    def hammer(k):
+        try:
+            for j in range(15):
+                app.scrub.gui_frame.value = (k * 3 + j) % n
+        except Exception as e:  # pragma: no cover - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=hammer, args=(k,)) for k in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    app.request_render()
+    # after the storm the scene shows the state's frame
+    assert app.last_frame_info["frame"] == app.state.view.frame
+
+
+def test_cli_prints_url_and_stops_on_ctrl_c(synth_root, models):
+    port = _free_port()
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "workbench", "app", "--data", str(synth_root), "--model", f"ours={models['ours']}",
+         "--port", str(port)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, env=env,
+    )
+    try:
+        lines = []
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if "open http://" in line:
+                break
+        assert any(f"http://127.0.0.1:{port}" in ln for ln in lines), lines
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    with socket.socket() as s:  # the port is free again
+        s.bind(("127.0.0.1", port))

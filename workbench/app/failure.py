@@ -1,0 +1,159 @@
+"""Per-frame metrics and the failure-case rankings of the app.
+
+Depth metrics follow the Eigen protocol of method.md section 6 per frame (valid ground truth in
+(1e-3, cap), prediction median-scaled to the ground truth and clamped to [1e-3, cap]); the
+moving-object AUC asks how well the epipolar weight separates moving-object pixels from the
+rest (``workbench.evaluation.roc.roc_auc``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from collections.abc import Callable
+
+import numpy as np
+
+from workbench.data.folders import SceneData
+from workbench.evaluation.roc import roc_auc
+
+__all__ = [
+    "DEPTH_CAP",
+    "depth_frame_metrics",
+    "frame_metrics",
+    "RankedFrame",
+    "rank_by_error",
+    "rank_by_difference",
+    "rank_by_auc",
+    "RANKINGS",
+]
+
+DEPTH_CAP = 80.0
+METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "a1", "scale", "auc")
+
+
+def depth_frame_metrics(pred: np.ndarray, gt: np.ndarray, cap: float = DEPTH_CAP) -> dict[str, float]:
+    """pred, gt: (H, W) depth (gt 0 = none) -> abs_rel, sq_rel, rmse, a1 and the median scale
+    median(gt)/median(pred), by ``workbench.evaluation.depth.evaluate_image`` (no crop: the app
+    shows any dataset); NaN where no pixel is valid."""
+    from workbench.evaluation.depth import DepthEvalConfig, evaluate_image
+
+    pred = np.asarray(pred, np.float32)
+    ok = np.isfinite(pred) & (pred > 0)
+    nan = {k: float("nan") for k in ("abs_rel", "sq_rel", "rmse", "a1", "scale")}
+    if not ok.any():
+        return nan
+    # pixels without a usable prediction are left out through the ground truth
+    gt = np.where(ok, gt, 0.0).astype(np.float32)
+    pred = np.where(ok, pred, 1.0)
+    r = evaluate_image(gt, pred, DepthEvalConfig(max_depth=cap, crop="none"))
+    if r is None:
+        return nan
+    return {"abs_rel": r.metrics["abs_rel"], "sq_rel": r.metrics["sq_rel"], "rmse": r.metrics["rmse"],
+            "a1": r.metrics["a1"], "scale": r.scale}
+
+
+def frame_metrics(
+    scene: SceneData,
+    depth: np.ndarray,
+    has_depth: np.ndarray,
+    epi_weight: np.ndarray | None,
+    progress: Callable | None = None,
+) -> dict[str, np.ndarray]:
+    """Every frame's metrics of one model on one scene.
+
+    depth: (N, H, W), has_depth: (N,) bool, epi_weight: (N, H, W) or None
+    -> dict of (N,) float64 arrays (METRIC_NAMES), NaN where there is no ground truth or prediction.
+    """
+    n = len(scene)
+    out = {k: np.full(n, np.nan) for k in METRIC_NAMES}
+    if not scene.has_depth and not (scene.has_motion and epi_weight is not None):
+        return out
+    bar = progress(f"per-frame metrics {scene.name}", n) if progress else None
+    for i in range(n):
+        if has_depth[i] and scene.depth_path(i).is_file():
+            for k, v in depth_frame_metrics(np.asarray(depth[i]), scene.read_depth(i)).items():
+                out[k][i] = v
+        if epi_weight is not None and scene.has_motion and scene.motion_path(i).is_file():
+            w = np.asarray(epi_weight[i], np.float32)
+            ok = np.isfinite(w)
+            if ok.any():
+                moving = scene.read_motion(i) > 0
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    out["auc"][i] = roc_auc(w[ok], moving[ok])
+        if bar:
+            bar.update(1)
+    if bar:
+        bar.close()
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class RankedFrame:
+    frame: int
+    value: float
+    label: str
+
+
+def _ranked(values: np.ndarray, descending: bool, top: int, fmt: str) -> list[RankedFrame]:
+    idx = np.flatnonzero(np.isfinite(values))
+    order = idx[np.argsort(values[idx], kind="stable")]
+    if descending:
+        order = order[::-1]
+    return [RankedFrame(int(i), float(values[i]), fmt.format(i=int(i), v=float(values[i]))) for i in order[:top]]
+
+
+def rank_by_error(metrics: dict[str, np.ndarray], metric: str = "abs_rel", top: int = 20) -> list[RankedFrame]:
+    """Frames with the largest error first (for a1, the smallest accuracy first)."""
+    higher_is_worse = metric != "a1"
+    return _ranked(metrics[metric], higher_is_worse, top, "frame {i}: " + metric + " {v:.3f}")
+
+
+def rank_by_difference(
+    ours: dict[str, np.ndarray], theirs: dict[str, np.ndarray], metric: str = "abs_rel", top: int = 20, wins: bool = False
+) -> list[RankedFrame]:
+    """Frames where `ours` loses most to `theirs` (largest ours - theirs error) or, with
+    `wins`, where it wins most (most negative)."""
+    diff = np.asarray(ours[metric]) - np.asarray(theirs[metric])
+    if metric == "a1":
+        diff = -diff
+    return _ranked(diff, not wins, top, "frame {i}: " + metric + " diff {v:+.3f}")
+
+
+def rank_by_auc(metrics: dict[str, np.ndarray], top: int = 20) -> list[RankedFrame]:
+    """Frames where the epipolar weight separates moving objects worst (lowest AUC) first."""
+    return _ranked(metrics["auc"], False, top, "frame {i}: moving-object AUC {v:.3f}")
+
+
+RANKINGS = ("largest error", "loses most to", "wins most over", "lowest moving-object AUC")
+
+
+def cloud_metrics(pred: np.ndarray, gt: np.ndarray, max_points: int = 8000, seed: int = 0) -> dict[str, float]:
+    """Compare a predicted cloud with the ground-truth cloud of the same frame (metres).
+
+    pred: (M, 3), gt: (G, 3) camera-frame points -> chamfer (mean of the two mean nearest-neighbour
+    distances) and icp_rmse (inlier RMSE after point-to-point ICP, correspondences within 5% of
+    the median ground-truth depth). Both subsampled to `max_points`; NaN if either is empty.
+    """
+    if len(pred) < 3 or len(gt) < 3:
+        return {"chamfer": float("nan"), "icp_rmse": float("nan")}
+    import open3d as o3d
+
+    rng = np.random.default_rng(seed)
+
+    def pcd(x):
+        if len(x) > max_points:
+            x = x[rng.choice(len(x), max_points, replace=False)]
+        return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(x, np.float64)))
+
+    a, b = pcd(pred), pcd(gt)
+    d_ab = np.asarray(a.compute_point_cloud_distance(b))
+    d_ba = np.asarray(b.compute_point_cloud_distance(a))
+    chamfer = 0.5 * (float(d_ab.mean()) + float(d_ba.mean()))
+    thresh = 0.05 * float(np.median(np.asarray(gt)[:, 2]))
+    reg = o3d.pipelines.registration.registration_icp(
+        a, b, max(thresh, 1e-3), np.eye(4), o3d.pipelines.registration.TransformationEstimationPointToPoint()
+    )
+    icp = float(reg.inlier_rmse) if reg.fitness > 0 else float("nan")
+    return {"chamfer": chamfer, "icp_rmse": icp}

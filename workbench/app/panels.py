@@ -1,0 +1,167 @@
+"""GUI panel builders: each function adds one group of controls and returns its handles.
+
+The builders only create handles; the app (``workbench.app.server``) attaches the callbacks,
+which record the change in the :class:`~workbench.app.state.AppState` and ask for a render.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+
+from workbench.app.failure import RANKINGS
+
+__all__ = [
+    "N_FAILURE_BUTTONS",
+    "ScrubPanel",
+    "ViewPanel",
+    "EpipolarPanel",
+    "FailurePanel",
+    "ImagePanel",
+    "RecordingPanel",
+    "build_scrub_panel",
+    "build_view_panel",
+    "build_epipolar_panel",
+    "build_failure_panel",
+    "build_image_panel",
+    "build_recording_panel",
+    "metrics_markdown",
+]
+
+N_FAILURE_BUTTONS = 8
+
+
+@dataclasses.dataclass
+class ScrubPanel:
+    gui_scene: object
+    gui_frame: object
+    gui_prev: object
+    gui_play: object
+    gui_next: object
+    gui_fps: object
+
+
+@dataclasses.dataclass
+class ViewPanel:
+    gui_visible: dict[str, object]
+    gui_color: object
+    gui_point_size: object
+    gui_trajectories: object
+
+
+@dataclasses.dataclass
+class EpipolarPanel:
+    gui_u: object
+    gui_v: object
+    gui_clear: object
+    gui_info: object
+
+
+@dataclasses.dataclass
+class FailurePanel:
+    gui_ranking: object
+    gui_model: object
+    gui_other: object
+    gui_cases: list[object]
+    gui_note: object
+
+
+@dataclasses.dataclass
+class ImagePanel:
+    gui_image: object
+    gui_metrics: object
+    gui_notices: object
+
+
+@dataclasses.dataclass
+class RecordingPanel:
+    gui_file: object
+    gui_step: object
+    gui_info: object
+    gui_images: object
+    gui_plot: object
+
+
+def build_scrub_panel(server, scenes: Sequence[str], n_frames: int) -> ScrubPanel:
+    with server.gui.add_folder("Sequence"):
+        gui_scene = server.gui.add_dropdown("Sequence", tuple(scenes), initial_value=scenes[0])
+        gui_frame = server.gui.add_slider("Frame", min=0, max=max(n_frames - 1, 0), step=1, initial_value=0)
+        gui_prev = server.gui.add_button("Previous", icon="player-track-prev")
+        gui_play = server.gui.add_button("Play", icon="player-play")
+        gui_next = server.gui.add_button("Next", icon="player-track-next")
+        gui_fps = server.gui.add_slider("Speed (frames/s)", min=1, max=30, step=1, initial_value=5)
+    return ScrubPanel(gui_scene, gui_frame, gui_prev, gui_play, gui_next, gui_fps)
+
+
+def build_view_panel(server, cloud_names: Sequence[str]) -> ViewPanel:
+    with server.gui.add_folder("3D view"):
+        vis = {name: server.gui.add_checkbox(f"Cloud: {name}", initial_value=True) for name in cloud_names}
+        gui_color = server.gui.add_dropdown("Colour clouds by", ("image", "error"), initial_value="image")
+        gui_point_size = server.gui.add_slider("Point size", min=0.01, max=0.3, step=0.01, initial_value=0.05)
+        gui_traj = server.gui.add_checkbox("Trajectories", initial_value=True)
+    return ViewPanel(vis, gui_color, gui_point_size, gui_traj)
+
+
+def build_epipolar_panel(server, size: tuple[int, int]) -> EpipolarPanel:
+    H, W = size
+    with server.gui.add_folder("Epipolar inspection"):
+        server.gui.add_markdown("Pick a target pixel here, or click a point of the clouds in the 3D view.")
+        gui_u = server.gui.add_slider("Pixel u", min=0, max=W - 1, step=1, initial_value=W // 2)
+        gui_v = server.gui.add_slider("Pixel v", min=0, max=H - 1, step=1, initial_value=H // 2)
+        gui_clear = server.gui.add_button("Clear pixel")
+        gui_info = server.gui.add_markdown("_no pixel chosen_")
+    return EpipolarPanel(gui_u, gui_v, gui_clear, gui_info)
+
+
+def build_failure_panel(server, models: Sequence[str]) -> FailurePanel:
+    with server.gui.add_folder("Failure cases"):
+        gui_ranking = server.gui.add_dropdown("Rank frames by", RANKINGS, initial_value=RANKINGS[0])
+        opts = tuple(models) if models else ("(no model)",)
+        gui_model = server.gui.add_dropdown("Model", opts, initial_value=opts[0])
+        other = opts[-1] if len(opts) > 1 else opts[0]
+        gui_other = server.gui.add_dropdown("Against", opts, initial_value=other)
+        gui_note = server.gui.add_markdown("")
+        cases = [server.gui.add_button(f"case {k + 1}", visible=False) for k in range(N_FAILURE_BUTTONS)]
+    return FailurePanel(gui_ranking, gui_model, gui_other, cases, gui_note)
+
+
+def build_image_panel(server, placeholder: np.ndarray):
+    """The images and per-frame metrics, in their own panel docked beside the 3D view."""
+    panel = server.gui.add_panel()
+    with panel.add_tab("Images", "photo"):
+        gui_notices = server.gui.add_markdown("", visible=False)
+        gui_image = server.gui.add_image(placeholder, format="jpeg", jpeg_quality=85)
+        gui_metrics = server.gui.add_markdown("")
+    return panel, ImagePanel(gui_image, gui_metrics, gui_notices)
+
+
+def build_recording_panel(server, files: Sequence[str]) -> RecordingPanel:
+    with server.gui.add_folder("Recordings", expand_by_default=False):
+        gui_file = server.gui.add_dropdown("Recording", tuple(files), initial_value=files[0])
+        gui_step = server.gui.add_slider("Step", min=0, max=1, step=1, initial_value=0)
+        gui_info = server.gui.add_markdown("")
+        gui_images = server.gui.add_image(np.zeros((8, 8, 3), np.uint8), format="jpeg")
+        gui_plot = server.gui.add_markdown("")
+    return RecordingPanel(gui_file, gui_step, gui_info, gui_images, gui_plot)
+
+
+def _fmt(x: float, spec: str = ".3f") -> str:
+    return "–" if x is None or not np.isfinite(x) else format(x, spec)
+
+
+def metrics_markdown(frame: int, rows: Sequence[tuple[str, dict[str, float]]]) -> str:
+    """A markdown table of one frame's metrics, one row per model."""
+    lines = [
+        f"**Frame {frame}**: depth median-scaled to ground truth; clouds compared in metres.",
+        "",
+        "| model | abs rel | RMSE | δ<1.25 | moving AUC | chamfer | ICP RMSE |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, m in rows:
+        lines.append(
+            f"| {name} | {_fmt(m.get('abs_rel'))} | {_fmt(m.get('rmse'), '.2f')} | {_fmt(m.get('a1'))} | "
+            f"{_fmt(m.get('auc'))} | {_fmt(m.get('chamfer'), '.3f')} | {_fmt(m.get('icp_rmse'), '.3f')} |"
+        )
+    return "\n".join(lines)

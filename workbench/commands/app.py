@@ -1,0 +1,44 @@
+"""`sfmwb app`: the viser workbench app (scrub sequences, compare models, find failure cases)."""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "app"
+HELP = "open the viser workbench app: scrub a dataset, compare models, find failure cases, open recordings"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", required=True, help="dataset root (sequence folders) or one scene folder")
+    p.add_argument(
+        "--model", action="append", default=[], metavar="NAME=PATH",
+        help="a model: a checkpoint (this project's or an imported SfmLearner-Pytorch one) or a predictions "
+        "folder (depth.npy, frames.txt, poses/); repeat for several",
+    )
+    p.add_argument("--recording", action="append", default=[], metavar="FILE.rrd",
+                   help="a training or evaluation recording to scrub; repeat for several")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8080, help="port (the next free one is used if taken)")
+    p.add_argument("--snippet-length", type=int, default=3, help="frames per snippet (default 3)")
+    p.add_argument("--stride", type=int, default=1, help="frame stride within a snippet (default 1)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from workbench.app.server import AppConfig, WorkbenchApp, load_inputs, serve
+    from workbench.app.sources import parse_model_arg
+
+    config = AppConfig(
+        data=Path(args.data),
+        models=tuple(parse_model_arg(m) for m in args.model),
+        recordings=tuple(Path(r) for r in args.recording),
+        host=args.host,
+        port=args.port,
+        snippet_length=args.snippet_length,
+        stride=args.stride,
+    )
+    inputs = load_inputs(config)
+    app = WorkbenchApp(inputs, host=config.host, port=config.port).start()
+    serve(app, ready=lambda url: print(f"sfmwb app: open {url}  (Ctrl-C stops)", flush=True))
+    return 0
