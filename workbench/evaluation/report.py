@@ -1,0 +1,87 @@
+"""Tables (the paper's column order) and JSON reports (atomic; NaN becomes null)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from workbench.evaluation.depth import METRIC_KEYS, METRIC_TITLES
+
+__all__ = ["clean_json", "write_report", "depth_table", "pose_table", "moving_table", "pointcloud_table"]
+
+
+def clean_json(obj: Any) -> Any:
+    """A copy of obj with non-finite floats as None and numpy scalars / arrays as plain Python."""
+    try:
+        import numpy as np
+    except ImportError:  # pragma: no cover
+        np = None
+    if isinstance(obj, Mapping):
+        return {str(k): clean_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [clean_json(v) for v in obj]
+    if np is not None and isinstance(obj, np.ndarray):
+        return clean_json(obj.tolist())
+    if np is not None and isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_report(path: str | Path, report: Mapping[str, Any]) -> Path:
+    """Write a JSON report atomically: either the whole file appears, or nothing."""
+    from workbench.atomic import atomic_write_json
+
+    return atomic_write_json(path, clean_json(report))
+
+
+def _row(cells: list[str], widths: list[int]) -> str:
+    return "| " + " | ".join(c.rjust(w) for c, w in zip(cells, widths)) + " |"
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)]
+    lines = [_row(header, widths), "|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|"]
+    lines += [_row(r, widths) for r in rows]
+    return "\n".join(lines)
+
+
+def _f(v: Any, digits: int = 4) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.{digits}f}"
+
+
+def depth_table(results: Mapping[str, Mapping[str, Any]]) -> str:
+    """{row label: means} -> markdown table: abs rel, sq rel, RMSE, RMSE log, d<1.25, d<1.25^2, d<1.25^3, n."""
+    header = ["", *METRIC_TITLES, "images"]
+    rows = [[label, *(_f(m.get(k)) for k in METRIC_KEYS), str(m.get("n_images", ""))] for label, m in results.items()]
+    return _table(header, rows)
+
+
+def pose_table(summary: Mapping[str, Any], length: int | None) -> str:
+    """ATE (SfMLearner's formula), true RMSE, ATDE of the network and of the five-point algorithm."""
+    ate = f"{_f(summary.get('ate_mean'))} +- {_f(summary.get('ate_std'))}"
+    rmse = f"{_f(summary.get('ate_rmse_mean'))} +- {_f(summary.get('ate_rmse_std'))}"
+    header = ["snippets", "ATE sqrt(sum e^2)/n (SfMLearner)", "ATE true RMSE", "ATDE network (rad)",
+              "ATDE five-point (rad)"]
+    n = f"{summary.get('n_snippets', 0)} x {length}" if length else str(summary.get("n_snippets", 0))
+    rows = [[n, ate, rmse, _f(summary.get("atde_mean")), _f(summary.get("atde_five_point_mean"))]]
+    return _table(header, rows)
+
+
+def moving_table(summary: Mapping[str, Any]) -> str:
+    """Moving-object ROC AUC: pooled over all pixels and mean over frames, per score map."""
+    rows = []
+    for name, s in summary.items():
+        if isinstance(s, Mapping):
+            rows.append([name, _f(s.get("auc_overall")), _f(s.get("auc_frame_mean")), str(s.get("n_frames", 0))])
+    return _table(["score", "AUC (all pixels)", "AUC (mean over frames)", "frames"], rows)
+
+
+def pointcloud_table(summary: Mapping[str, Any]) -> str:
+    keys = ["chamfer", "pred_to_gt", "gt_to_pred", "icp_rmse", "icp_fitness"]
+    return _table(["", *keys, "frames"], [["mean", *(_f(summary.get(k)) for k in keys), str(summary.get("n_frames", 0))]])
