@@ -207,49 +207,58 @@ def training_blueprint(num_sources: int = 2) -> rrb.Blueprint:
     """The default layout of a training recording.
 
     Left: the 3D scene (target point cloud, cameras at predicted and GT poses, trajectories).
-    Middle: target image with the epipolar grid, predicted depth, inverse depth, GT depth and
-    motion; per source: the source with its epipolar lines, the warped source, its photometric
-    error and epipolar weight. Right: the loss curves, epipolar statistics and optimiser.
+    Middle, top: the target with its grid of pixels and each source with their epipolar lines
+    and warped positions; then predicted depth, inverse depth, GT depth and motion; then one tab
+    per source with its warped image, photometric error, epipolar weight, validity and
+    explainability. Right: loss curves, epipolar statistics, optimiser, speed, validation.
+    The time panel starts on the ``step`` timeline.
     """
     import rerun.blueprint as rrb
 
-    def view2d(origin: str, name: str, extra: list[str] | None = None) -> rrb.Spatial2DView:
-        return rrb.Spatial2DView(origin=origin, name=name, contents=["$origin"] + (extra or []))
+    def view2d(origin: str, name: str) -> rrb.Spatial2DView:
+        return rrb.Spatial2DView(origin=origin, name=name, contents=["$origin"])
 
-    target_views = [
-        rrb.Spatial2DView(
-            origin=TARGET_IMAGE, name="target", contents=["$origin/rgb", "$origin/epipolar_grid"]
-        ),
-        rrb.Spatial2DView(origin=TARGET_IMAGE, name="depth (pred)", contents=["$origin/depth"]),
+    def image_view(origin: str, name: str, *children: str) -> rrb.Spatial2DView:
+        return rrb.Spatial2DView(origin=origin, name=name, contents=[f"$origin/{c}" for c in children])
+
+    epipolar_row = rrb.Horizontal(
+        image_view(TARGET_IMAGE, "target + pixel grid", "rgb", "epipolar_grid"),
+        *[
+            image_view(src_image(i), f"source {i}: epipolar lines, warped pixels", "rgb", "epipolar_lines", "warped_pixels")
+            for i in range(num_sources)
+        ],
+    )
+    depth_row = rrb.Horizontal(
+        image_view(TARGET_IMAGE, "depth (pred)", "depth"),
         view2d(INV_DEPTH, "inverse depth (pred)"),
-        rrb.Spatial2DView(origin=TARGET_IMAGE, name="depth (GT)", contents=["$origin/gt_depth"]),
-        rrb.Spatial2DView(origin=TARGET_IMAGE, name="motion (GT)", contents=["$origin/gt_motion"]),
-    ]
-    source_rows = []
-    for i in range(num_sources):
-        source_rows.append(
-            rrb.Horizontal(
-                rrb.Spatial2DView(
-                    origin=src_image(i),
-                    name=f"source {i} + epipolar lines",
-                    contents=["$origin/rgb", "$origin/epipolar_lines", "$origin/warped_pixels"],
-                ),
-                view2d(src_map(i, "warped"), f"warped {i}"),
+        image_view(TARGET_IMAGE, "depth (GT)", "gt_depth"),
+        image_view(TARGET_IMAGE, "motion (GT)", "gt_motion"),
+    )
+    source_tabs = rrb.Tabs(
+        *[
+            rrb.Grid(
+                view2d(src_map(i, "warped"), f"warped source {i}"),
                 view2d(src_map(i, "photometric_error"), f"photometric error {i}"),
                 view2d(src_map(i, "epipolar_weight"), f"epipolar weight {i}"),
                 view2d(src_map(i, "valid"), f"valid {i}"),
                 view2d(src_map(i, "explainability"), f"explainability {i}"),
+                grid_columns=3,
+                name=f"source {i} maps",
             )
-        )
+            for i in range(num_sources)
+        ],
+        name="per-source maps",
+    )
     scene = rrb.Spatial3DView(
         origin=WORLD,
-        name="scene (target frame)",
+        name="scene (target camera frame)",
         contents=[
             "+ $origin/**",
             # depth images under a Pinhole would be drawn a second time as point clouds
             f"- /{TARGET_DEPTH}",
             f"- /{TARGET_GT_DEPTH}",
             f"- /{TARGET_GT_MOTION}",
+            f"- /{TARGET_GRID}",
         ],
     )
     plots = rrb.Vertical(
@@ -259,11 +268,12 @@ def training_blueprint(num_sources: int = 2) -> rrb.Blueprint:
         rrb.TimeSeriesView(origin="train/speed", name="speed"),
         rrb.TimeSeriesView(origin="train/val", name="validation"),
     )
-    middle = rrb.Vertical(rrb.Horizontal(*target_views), *source_rows)
+    middle = rrb.Vertical(epipolar_row, depth_row, source_tabs, row_shares=[1, 1, 2])
     return rrb.Blueprint(
-        rrb.Horizontal(scene, middle, plots, column_shares=[2, 4, 2]),
-        rrb.TimePanel(state="collapsed"),
-        collapse_panels=False,
+        rrb.Horizontal(scene, middle, plots, column_shares=[2, 5, 2]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=STEP),
     )
 
 
@@ -297,5 +307,7 @@ def evaluation_blueprint() -> rrb.Blueprint:
             ),
             column_shares=[2, 4, 2],
         ),
-        rrb.TimePanel(state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=FRAME),
     )

@@ -1,0 +1,55 @@
+"""`sfmwb view FILE.rrd`: look at a recording in Rerun's viewer.
+
+By default serves Rerun's web viewer on 127.0.0.1 and prints the URL to open; Ctrl-C stops it.
+``--native`` opens the native viewer instead (needs a display). Live training can be watched
+too: start ``rerun`` (native) or ``rerun --serve-web`` and train with
+``--record grpc://127.0.0.1:9876``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "view"
+HELP = "Open a recording (.rrd) in Rerun's web viewer on 127.0.0.1 (or --native)."
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE.rrd", help="the recording to show")
+    p.add_argument("--native", action="store_true", help="open the native viewer (needs a display)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=0, help="HTTP port of the web viewer (default: a free one)")
+    p.add_argument("--grpc-port", type=int, default=0, help="gRPC port of the data server (default: a free one)")
+    p.add_argument(
+        "--renderer",
+        choices=["webgpu", "webgl"],
+        default=None,
+        help="renderer asked for in the URL (webgl for software rendering, e.g. headless browsers)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    import subprocess
+    import time
+
+    from workbench.recording.viewer import native_viewer_command, start_web_viewer
+
+    if args.native:
+        try:
+            return subprocess.call(native_viewer_command(args.file))
+        except KeyboardInterrupt:
+            return 0
+    viewer = start_web_viewer(args.file, host=args.host, web_port=args.port or None, grpc_port=args.grpc_port or None)
+    try:
+        viewer.wait_ready()
+        print(f"Rerun web viewer for {args.file}:", flush=True)
+        print(f"  {viewer.url(args.renderer)}", flush=True)
+        print("Ctrl-C to stop.", flush=True)
+        while viewer.process.poll() is None:
+            time.sleep(0.5)
+        return int(viewer.process.returncode or 0)
+    except KeyboardInterrupt:
+        print("stopping the viewer", flush=True)
+        return 0
+    finally:
+        viewer.stop()
