@@ -1,6 +1,11 @@
 """The five-point step (method.md section 4): SIFT, ratio test, Nister's five-point algorithm in
 RANSAC, per (target, source) pair, and the per-scene cache that training reads.
 
+Per pair: SIFT on both images, Lowe's ratio test, ``cv2.findEssentialMat`` (RANSAC, Nister's
+five-point solver), ``cv2.recoverPose`` (the solution with most points in front of both cameras
+when several are stacked), then a least-squares polish of (R, t) on the Sampson errors of the
+inliers (``refine_rounds``), and the degeneracy checks below.
+
 Conventions (method.md section 2): ``E = [t]x R`` with ``p~_s^T E p~_t = 0``, so OpenCV's
 ``findEssentialMat(points1, points2, K)`` (which returns E with ``points2^T E points1 = 0``) gets
 the TARGET points first and the SOURCE points second. ``recoverPose`` then returns R, t with
@@ -62,6 +67,8 @@ __all__ = [
     "estimate_from_features",
     "estimate_essential",
     "normalize_essential_np",
+    "sampson_errors",
+    "refine_pose",
     "cache_path",
     "scene_fingerprint",
     "compute_pairs",
@@ -101,6 +108,11 @@ class FivePointConfig:
     min_parallax_px: float = 0.5
     """Median rotation-compensated displacement of the inliers below this: the translation is
     not observable (pure rotation), status 2 (degenerate)."""
+    refine_rounds: int = 2
+    """Rounds of least-squares polishing of (R, t) on the Sampson error of the inliers after
+    RANSAC (each: Levenberg-Marquardt, then inliers re-selected at the RANSAC threshold).
+    OpenCV's RANSAC returns the best minimal-sample model unpolished; with the ~150 matches of a
+    128x416 frame that leaves translation errors of several degrees. 0 = no polishing."""
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -123,7 +135,8 @@ class EssentialEstimate:
 
     E: (3, 3) float64, singular values (1, 1, 0), ``p~_s^T E p~_t = 0``; zeros unless status is 0
     R: (3, 3), t: (3,) unit vector: ``T_src_tgt`` up to scale (identity / zeros unless status 0)
-    inliers: RANSAC inliers that also pass recoverPose's cheirality check (0 unless estimated)
+    inliers: final inliers: with polishing, matches whose Sampson error under the polished E is
+    below the RANSAC threshold; without, RANSAC inliers passing recoverPose's cheirality check
     matches: ratio-test matches; median_motion_px: median match displacement;
     parallax_px: median rotation-compensated displacement of the inliers (NaN if not estimated)
     """
@@ -221,6 +234,72 @@ def _match(f_t: Features, f_s: Features, ratio: float) -> tuple[np.ndarray, np.n
     return f_t.xy[it].astype(np.float64), f_s.xy[is_].astype(np.float64)
 
 
+def _skew_np(t: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+
+
+def _rotvec_to_matrix(w: np.ndarray) -> np.ndarray:
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = _skew_np(w / theta)
+    return np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
+
+
+def sampson_errors(E: np.ndarray, x_t: np.ndarray, x_s: np.ndarray) -> np.ndarray:
+    """Signed Sampson errors of correspondences, normalised units. E (3, 3), x_t, x_s (M, 3)
+    homogeneous normalised coordinates -> (M,)"""
+    Ex = x_t @ E.T  # (M, 3) epipolar lines in the source
+    Etx = x_s @ E  # (M, 3) epipolar lines in the target
+    num = (x_s * Ex).sum(1)
+    den = Ex[:, 0] ** 2 + Ex[:, 1] ** 2 + Etx[:, 0] ** 2 + Etx[:, 1] ** 2
+    return num / np.sqrt(den + 1e-30)
+
+
+def refine_pose(R: np.ndarray, t: np.ndarray, x_t: np.ndarray, x_s: np.ndarray,
+                iterations: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """Levenberg-Marquardt on the 5 degrees of freedom of (R, t/|t|), minimising the Sampson
+    errors of the correspondences x_t, x_s (M, 3) under E = [t]x R. Returns (R, unit t)."""
+    t = t / np.linalg.norm(t)
+
+    def residuals(R_, t_):
+        return sampson_errors(_skew_np(t_) @ R_, x_t, x_s)
+
+    r = residuals(R, t)
+    cost = float(r @ r)
+    lam = 1e-3
+    for _ in range(iterations):
+        a = np.array([1.0, 0.0, 0.0]) if abs(t[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        b1 = np.cross(t, a)
+        b1 /= np.linalg.norm(b1)
+        b2 = np.cross(t, b1)
+
+        def step(p, R=R, t=t, b1=b1, b2=b2):
+            t2 = t + p[3] * b1 + p[4] * b2
+            return _rotvec_to_matrix(p[:3]) @ R, t2 / np.linalg.norm(t2)
+
+        J = np.empty((len(r), 5))
+        for k in range(5):  # forward differences: 5 parameters, cheap
+            p = np.zeros(5)
+            p[k] = 1e-7
+            J[:, k] = (residuals(*step(p)) - r) / 1e-7
+        A, g = J.T @ J, J.T @ r
+        while True:
+            p = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), g)
+            R2, t2 = step(p)
+            r2 = residuals(R2, t2)
+            if float(r2 @ r2) < cost:
+                R, t, r, cost = R2, t2, r2, float(r2 @ r2)
+                lam = max(lam / 10.0, 1e-9)
+                break
+            lam *= 10.0
+            if lam > 1e6:
+                return R, t
+        if np.linalg.norm(p) < 1e-10:
+            break
+    return R, t
+
+
 def estimate_from_features(f_t: Features, f_s: Features, K: np.ndarray,
                            config: FivePointConfig = FivePointConfig()) -> EssentialEstimate:
     """The five-point step on precomputed features of the target and the source."""
@@ -250,7 +329,22 @@ def estimate_from_features(f_t: Features, f_s: Features, K: np.ndarray,
     good, E, R, t, pose_mask = best
     if good < config.min_inliers:
         return _failed(STATUS_DEGENERATE, n, motion, good)
+    t = t.astype(np.float64).reshape(3)
     inl = pose_mask.ravel() > 0
+    if config.refine_rounds > 0:
+        K_inv = np.linalg.inv(K)
+        x_t = np.c_[pts_t, np.ones(n)] @ K_inv.T
+        x_s = np.c_[pts_s, np.ones(n)] @ K_inv.T
+        thresh = config.ransac_threshold_px / np.sqrt(K[0, 0] * K[1, 1])  # pixels -> normalised
+        ransac_inl = mask.ravel() > 0
+        for _ in range(config.refine_rounds):
+            R, t = refine_pose(R, t, x_t[ransac_inl], x_s[ransac_inl])
+            ransac_inl = np.abs(sampson_errors(_skew_np(t) @ R, x_t, x_s)) < thresh
+            if ransac_inl.sum() < config.min_inliers:
+                return _failed(STATUS_DEGENERATE, n, motion, int(ransac_inl.sum()))
+        E = _skew_np(t) @ R
+        inl = ransac_inl
+        good = int(inl.sum())
     # Parallax left after removing the rotation: zero for pure rotation (t unobservable).
     H = K @ R @ np.linalg.inv(K)
     ph = np.c_[pts_t[inl], np.ones(int(inl.sum()))] @ H.T
@@ -258,7 +352,7 @@ def estimate_from_features(f_t: Features, f_s: Features, K: np.ndarray,
     parallax = float(np.median(np.linalg.norm(pts_s[inl] - rotated, axis=1)))
     if not np.isfinite(parallax) or parallax < config.min_parallax_px:
         return _failed(STATUS_DEGENERATE, n, motion, good, parallax)
-    t = t / max(np.linalg.norm(t), 1e-12)
+    t = t / max(float(np.linalg.norm(t)), 1e-12)
     return EssentialEstimate(STATUS_OK, normalize_essential_np(E), R.astype(np.float64), t.astype(np.float64),
                              good, n, motion, parallax)
 
