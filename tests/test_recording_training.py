@@ -33,19 +33,19 @@ class FakeObjective:  # losses.objective.ObjectiveOutput
     maps: dict
 
 
-def smooth_images(g, n):
+def smooth_images(g, n, H=H, W=W):
     """Images like photographs (smooth, what JPEG is for): (n, 3, H, W) in [-1, 1]."""
     coarse = torch.rand(n, 3, H // 8, W // 8, generator=g) * 2 - 1
     return torch.nn.functional.interpolate(coarse, size=(H, W), mode="bilinear", align_corners=False)
 
 
-def make_step(step: int, explainability: bool = True, seed: int = 0):
+def make_step(step: int, explainability: bool = True, seed: int = 0, H: int = H, W: int = W):
     """A batch, model outputs and objective output with consistent geometry."""
     g = torch.Generator().manual_seed(seed + step)
     K = torch.tensor([[50.0, 0, W / 2 - 0.5], [0, 50.0, H / 2 - 0.5], [0, 0, 1]]).expand(B, 3, 3).clone()
-    tgt = smooth_images(g, B)
-    srcs = smooth_images(g, B * S).reshape(B, S, 3, H, W)
-    depth = 6.5 + 1.5 * smooth_images(g, B)[:, :1]  # 5..8 m
+    tgt = smooth_images(g, B, H, W)
+    srcs = smooth_images(g, B * S, H, W).reshape(B, S, 3, H, W)
+    depth = 6.5 + 1.5 * smooth_images(g, B, H, W)[:, :1]  # 5..8 m
     pose_vec = torch.zeros(B, S, 6)
     pose_vec[:, 0, 2] = -0.3  # source 0 behind (earlier), source 1 ahead
     pose_vec[:, 1, 2] = 0.3
