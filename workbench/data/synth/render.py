@@ -23,9 +23,9 @@ __all__ = ["Frame", "Hits", "Renderer", "intrinsics"]
 
 _SUN = np.array([0.35, 0.45, 0.82]) / np.linalg.norm([0.35, 0.45, 0.82])
 _AMBIENT, _DIFFUSE = 0.5, 0.5
-_SKY_HORIZON = np.array([0.78, 0.84, 0.92])
-_SKY_ZENITH = np.array([0.42, 0.58, 0.86])
-_PAINT = np.array([0.92, 0.92, 0.9])
+_SKY_HORIZON = np.array([0.78, 0.84, 0.92], np.float32)
+_SKY_ZENITH = np.array([0.42, 0.58, 0.86], np.float32)
+_PAINT = np.array([0.92, 0.92, 0.9], np.float32)
 
 
 def intrinsics(height: int, width: int) -> np.ndarray:
@@ -87,14 +87,17 @@ class Renderer:
             [np.full(len(s.tris), k + 1, np.int64) for k, s in enumerate(moving)] or [np.zeros(0, np.int64)]
         )
         both = Soup.concat([layout.static, self._moving_soup])
-        self._uv = both.uv.astype(np.float64)
+        self._uv_t = np.ascontiguousarray(both.uv.astype(np.float32).transpose(1, 2, 0))  # (3, 2, T)
         self._material = both.material
-        self._tint = both.tint
+        self._tint_t = np.ascontiguousarray(both.tint.astype(np.float32).T)  # (3, T)
+        self._sun = _SUN.astype(np.float32)
+        self._inv_f = np.float32(1.0 / self.K[0, 0])
         self._reflectance = np.array([m.reflectance for m in MATERIALS])[both.material]
         v, u = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing="ij")
         pix = np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3)
-        self.pixels = pix[:, :2].reshape(height, width, 2)
+        self.pixels = pix[:, :2].reshape(height, width, 2).astype(np.float32)
         self.dirs_cam = pix @ np.linalg.inv(self.K).T  # (HW, 3), z = 1
+        self.dirs_cam32 = self.dirs_cam.astype(np.float32)
         self._dyn_frame = None
         self._dyn_scene = None
 
@@ -148,43 +151,43 @@ class Renderer:
     def render(self, i: int) -> Frame:
         """Frame i: colour, z-depth and moving-object ids."""
         T = self.layout.T_world_cam[i]
-        R = T[:3, :3]
-        dirs = self.dirs_cam @ R.T  # (HW, 3) world
-        origins = np.broadcast_to(T[:3, 3], dirs.shape)
+        dirs = (self.dirs_cam @ T[:3, :3].T).astype(np.float32)  # (HW, 3) world
+        origins = np.broadcast_to(T[:3, 3].astype(np.float32), dirs.shape)
         hits = self.cast(origins, dirs, i)
         hit = np.isfinite(hits.t)
         H, W = self.height, self.width
 
-        rgb = np.empty((H * W, 3), np.float64)
+        rgb = np.empty((3, H * W), np.float32)  # channel-major while shading
         # sky: a gradient in the ray's elevation (no depth; it lies at infinity)
-        if (~hit).any():
+        if not hit.all():
             d = dirs[~hit]
-            elev = np.clip(d[:, 2] / np.linalg.norm(d, axis=1), 0.0, 1.0)[:, None]
-            rgb[~hit] = _SKY_HORIZON * (1 - elev) + _SKY_ZENITH * elev
+            elev = np.clip(d[:, 2] / np.sqrt(np.einsum("ij,ij->i", d, d)), 0.0, 1.0)
+            rgb[:, ~hit] = _SKY_HORIZON[:, None] * (1 - elev) + _SKY_ZENITH[:, None] * elev
         idx = np.nonzero(hit)[0]
         if len(idx):
-            tri, b = hits.tri[idx], hits.bary[idx].astype(np.float64)
-            w0 = 1.0 - b[:, 0] - b[:, 1]
-            uvt = self._uv[tri]  # (n, 3, 2)
-            uv = w0[:, None] * uvt[:, 0] + b[:, :1] * uvt[:, 1] + b[:, 1:] * uvt[:, 2]
-            n = hits.normal[idx].astype(np.float64)
+            tri, b = hits.tri[idx], hits.bary[idx].T
+            uvt = self._uv_t[:, :, tri]  # (3 vertices, 2, n)
+            uv = uvt[0] + b[0] * (uvt[1] - uvt[0]) + b[1] * (uvt[2] - uvt[0])  # (2, n)
+            n = hits.normal[idx]
             d = dirs[idx]
             dn = np.einsum("ij,ij->i", n, d)
-            n = np.where((dn > 0)[:, None], -n, n)  # face the camera
-            dlen = np.linalg.norm(d, axis=1)
+            dlen = np.sqrt(np.einsum("ij,ij->i", d, d))
             cos = np.abs(dn) / dlen
-            z = hits.t[idx].astype(np.float64)
-            footprint = z * dlen / self.K[0, 0] / np.maximum(cos, 0.25)
+            z = hits.t[idx]
+            # metres one pixel covers on the surface (range / f, stretched by the slant)
+            footprint = z * dlen * self._inv_f / np.maximum(cos, 0.25)
             mat = self._material[tri]
-            albedo = self.atlas.sample(mat, uv, footprint)
-            road = mat == MATERIAL_INDEX["road"]
-            if road.any():
-                cover = road_markings(uv[road, 0], uv[road, 1], footprint[road])[:, None]
-                albedo[road] = albedo[road] * (1 - cover) + _PAINT * cover
-            shade = _AMBIENT + _DIFFUSE * np.clip(n @ _SUN, 0.0, 1.0)
-            rgb[idx] = albedo * self._tint[tri] * shade[:, None]
-        rgb = np.clip(np.round(rgb * 255.0), 0, 255).astype(np.uint8).reshape(H, W, 3)
-        depth = np.where(hit, hits.t, 0.0).astype(np.float32).reshape(H, W)
+            albedo = self.atlas.sample(mat, uv, footprint)  # (3, n)
+            road = np.nonzero(mat == MATERIAL_INDEX["road"])[0]
+            if len(road):
+                cover = road_markings(uv[0, road], uv[1, road], footprint[road])
+                albedo[:, road] += (_PAINT[:, None] - albedo[:, road]) * cover
+            # Lambertian: the normal turned to face the camera, one sun, ambient light
+            ndl = (n @ self._sun) * -np.sign(dn)
+            shade = _AMBIENT + _DIFFUSE * np.clip(ndl, 0.0, 1.0)
+            rgb[:, idx] = albedo * self._tint_t[:, tri] * shade
+        rgb = np.clip(rgb.T * 255.0 + 0.5, 0, 255).astype(np.uint8).reshape(H, W, 3)
+        depth = np.where(hit, hits.t, np.float32(0.0)).astype(np.float32).reshape(H, W)
         motion = hits.obj.astype(np.uint16).reshape(H, W)
         return Frame(rgb, depth, motion)
 
@@ -198,22 +201,22 @@ class Renderer:
         depth: (H, W) float32 as written; motion: (H, W) ids.
         """
         Ti, Tj = self.layout.T_world_cam[i], self.layout.T_world_cam[j]
-        d = depth.reshape(-1).astype(np.float64)
-        ids = motion.reshape(-1).astype(np.int64)
+        T_j_i = np.linalg.inv(Tj) @ Ti  # camera i -> camera j, static world
+        d = depth.reshape(-1)
+        ids = motion.reshape(-1)
+        X = self.dirs_cam32 * d[:, None]  # (HW, 3) camera i
+        Y = X @ T_j_i[:3, :3].T.astype(np.float32) + T_j_i[:3, 3].astype(np.float32)
         sky = d <= 0
-        X = (self.dirs_cam * d[:, None]) @ Ti[:3, :3].T + Ti[:3, 3]  # (HW, 3) world at frame i
-        for k, obj in enumerate(self.layout.moving, start=1):
+        if sky.any():  # points at infinity: rotation only
+            Y[sky] = self.dirs_cam32[sky] @ T_j_i[:3, :3].T.astype(np.float32)
+        for k in np.unique(ids[ids > 0]):
+            obj = self.layout.moving[int(k) - 1]
+            # camera i -> world -> the object's own motion from i to j -> camera j
+            M = np.linalg.inv(Tj) @ obj.poses[j] @ np.linalg.inv(obj.poses[i]) @ Ti
             sel = ids == k
-            if sel.any():
-                M = obj.poses[j] @ np.linalg.inv(obj.poses[i])
-                X[sel] = X[sel] @ M[:3, :3].T + M[:3, 3]
-        Xc = (X - Tj[:3, 3]) @ Tj[:3, :3]  # camera j frame
-        if sky.any():
-            Xc[sky] = (self.dirs_cam[sky] @ Ti[:3, :3].T) @ Tj[:3, :3]
-        p = Xc @ self.K.T
-        z = p[:, 2]
+            Y[sel] = X[sel] @ M[:3, :3].T.astype(np.float32) + M[:3, 3].astype(np.float32)
+        p = Y @ self.K.T.astype(np.float32)
+        z = p[:, 2:3]
         with np.errstate(divide="ignore", invalid="ignore"):
-            uv = p[:, :2] / z[:, None]
-        uv[z <= 1e-9] = np.nan
-        flow = uv.reshape(self.height, self.width, 2) - self.pixels
-        return flow.astype(np.float32)
+            uv = np.where(z > 1e-6, p[:, :2] / z, np.float32(np.nan))
+        return (uv.reshape(self.height, self.width, 2) - self.pixels).astype(np.float32)

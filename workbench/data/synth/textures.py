@@ -18,6 +18,10 @@ __all__ = ["MATERIALS", "MATERIAL_INDEX", "TextureAtlas", "build_atlas", "road_m
 
 TILE = 256
 LEVELS = 9  # 256 .. 1
+# Mipmap level = log2(pixel footprint / texel) + LOD_BIAS: a little blur keeps the finest texture
+# at about two pixels, so that bilinear re-sampling of a rendered frame (the photometric warp)
+# reproduces it closely.
+LOD_BIAS = 0.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,8 +61,8 @@ def _value_noise(rng: np.random.Generator, cells: int) -> np.ndarray:
     return a * (1 - f)[:, None] + b * f[:, None]
 
 
-def _fbm(rng: np.random.Generator, first: int = 4, octaves: int = 6, gain: float = 0.55) -> np.ndarray:
-    """Several octaves of value noise, zero mean, about unit range. (TILE, TILE)."""
+def _fbm(rng: np.random.Generator, first: int = 4, octaves: int = 6, gain: float = 0.8) -> np.ndarray:
+    """Several octaves of value noise, zero mean, unit standard deviation. (TILE, TILE)."""
     total = np.zeros((TILE, TILE))
     amp, norm = 1.0, 0.0
     for o in range(octaves):
@@ -66,7 +70,8 @@ def _fbm(rng: np.random.Generator, first: int = 4, octaves: int = 6, gain: float
         total += amp * (_value_noise(rng, cells) - 0.5)
         norm += amp
         amp *= gain
-    return total / norm * 2.0
+    total -= total.mean()
+    return total / total.std()
 
 
 def _grid(period_u: float, period_v: float):
@@ -94,18 +99,19 @@ def _windows(rng, per_tile: int, frame_color, glass_color, width=0.45, height=0.
 def _make_tile(name: str, rng: np.random.Generator) -> np.ndarray:
     n1, n2, n3 = _fbm(rng), _fbm(rng, first=16, octaves=4), _fbm(rng, first=2, octaves=3)
     if name == "road":
-        return _color([0.36, 0.36, 0.37], 0.16 * n1, 0.10 * n2, 0.05 * n3)
+        patches = 0.05 * np.tanh(3 * _fbm(rng, first=2, octaves=2))  # repaired patches
+        return _color([0.36, 0.36, 0.37], 0.09 * n1, 0.05 * n2, patches)
     if name == "sidewalk":
         u, v = _grid(TILE / 8, TILE / 8)  # 8 x 8 slabs of 0.5 m per tile
         joint = (np.minimum(u % 1, 1 - u % 1) < 0.04) | (np.minimum(v % 1, 1 - v % 1) < 0.04)
         slab = rng.random((8, 8))[(v.astype(int)) % 8, (u.astype(int)) % 8] - 0.5
-        img = _color([0.62, 0.58, 0.52], 0.12 * n1, 0.08 * n2, 0.10 * slab)
+        img = _color([0.62, 0.58, 0.52], 0.08 * n1, 0.04 * n2, 0.2 * slab)
         img[joint] *= 0.55
         return img
     if name == "curb":
-        return _color([0.7, 0.7, 0.68], 0.18 * n1, 0.1 * n2)
+        return _color([0.7, 0.7, 0.68], 0.1 * n1, 0.05 * n2)
     if name == "grass":
-        return _color([0.25, 0.42, 0.16], (0.22 * n1)[..., None] * [0.6, 1.0, 0.4], 0.12 * n2)
+        return _color([0.25, 0.42, 0.16], (0.12 * n1)[..., None] * [0.6, 1.0, 0.4], 0.06 * n2)
     if name == "brick":
         # bricks 0.256 x 0.08 m (10 x 32 per 2.56 m tile), every other course shifted by half,
         # one window per tile
@@ -115,37 +121,37 @@ def _make_tile(name: str, rng: np.random.Generator) -> np.ndarray:
         col = uu.astype(int)
         mortar = (np.minimum(uu % 1, 1 - uu % 1) < 0.05) | (np.minimum(v % 1, 1 - v % 1) < 0.12)
         tone = rng.random((32, 21))[row % 32, col % 21] - 0.5
-        img = _color([0.55, 0.27, 0.2], 0.25 * tone, 0.12 * n2, 0.08 * n1)
-        img[mortar] = np.clip(0.75 + 0.1 * n2[mortar, None], 0, 1)
+        img = _color([0.55, 0.27, 0.2], 0.25 * tone, 0.04 * n2, 0.1 * n1)
+        img[mortar] = np.clip(0.75 + 0.05 * n2[mortar, None], 0, 1)
         glass, frame = _windows(rng, 1, None, None)
-        img[glass] = np.clip(np.array([0.18, 0.22, 0.3]) + 0.25 * n1[glass, None] * [1, 1, 1.2], 0.02, 0.98)
-        img[frame] = np.clip(0.85 + 0.08 * n2[frame, None], 0, 1)
+        img[glass] = np.clip(np.array([0.18, 0.22, 0.3]) + 0.08 * n1[glass, None] * [1, 1, 1.2], 0.02, 0.98)
+        img[frame] = np.clip(0.85 + 0.04 * n2[frame, None], 0, 1)
         return img
     if name == "plaster":
         base = rng.choice([[0.8, 0.74, 0.6], [0.7, 0.72, 0.76], [0.82, 0.66, 0.52]])
-        img = _color(base, 0.22 * n1, 0.1 * n2, 0.08 * n3)
+        img = _color(base, 0.1 * n1, 0.04 * n2, 0.05 * n3)
         glass, frame = _windows(rng, 2, None, None, width=0.4, height=0.5)
-        img[glass] = np.clip(np.array([0.15, 0.2, 0.28]) + 0.3 * n1[glass, None], 0.02, 0.98)
-        img[frame] = np.clip(0.3 + 0.1 * n2[frame, None], 0, 1)
+        img[glass] = np.clip(np.array([0.15, 0.2, 0.28]) + 0.08 * n1[glass, None], 0.02, 0.98)
+        img[frame] = np.clip(0.3 + 0.05 * n2[frame, None], 0, 1)
         return img
     if name == "car":
         u, v = _grid(TILE / 8, TILE / 8)
         stripes = 0.08 * np.sign(np.sin(2 * np.pi * v))  # bands fixed to the body
-        return _color([0.7, 0.7, 0.7], 0.28 * n1, 0.12 * n2, stripes)
+        return _color([0.7, 0.7, 0.7], 0.1 * n1, 0.05 * n2, stripes)
     if name == "glass":
-        return _color([0.12, 0.14, 0.18], 0.14 * n1, 0.08 * n2)
+        return _color([0.14, 0.16, 0.2], 0.06 * n1, 0.03 * n2)
     if name == "bark":
         u, v = _grid(TILE / 24, TILE)
         streaks = 0.1 * np.sin(2 * np.pi * u + 3 * n3)
-        return _color([0.35, 0.25, 0.16], 0.2 * n1, streaks)
+        return _color([0.35, 0.25, 0.16], 0.08 * n1, streaks)
     if name == "foliage":
-        return _color([0.22, 0.4, 0.14], (0.35 * n1)[..., None] * [0.7, 1.0, 0.5], 0.2 * n2)
+        return _color([0.22, 0.4, 0.14], (0.14 * n1)[..., None] * [0.7, 1.0, 0.5], 0.06 * n2)
     if name == "metal":
-        return _color([0.5, 0.52, 0.55], 0.2 * n1, 0.1 * n2)
+        return _color([0.5, 0.52, 0.55], 0.08 * n1, 0.04 * n2)
     if name == "cloth":
         u, v = _grid(TILE / 16, TILE / 16)
         check = 0.18 * np.sign(np.sin(np.pi * u) * np.sin(np.pi * v))
-        return _color([0.5, 0.5, 0.5], check, 0.2 * n1, 0.1 * n2)
+        return _color([0.5, 0.5, 0.5], check, 0.08 * n1, 0.04 * n2)
     raise ValueError(f"unknown material {name!r}")
 
 
@@ -155,47 +161,50 @@ def _downsample(tile: np.ndarray) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True)
 class TextureAtlas:
-    """All materials' mipmap chains in one flat array, for one vectorised gather.
+    """All materials' mipmap chains in one array, laid out for one gather per lookup.
 
-    texels: (sum over materials and levels of size_l^2, 3) float32
-    offsets: (M, LEVELS) int64 start of each (material, level) tile in `texels`
-    texel: (M,) float64 metres per texel at level 0
+    quads: (sum over materials and levels of size_l^2, 12) uint8: for each texel (y, x) the RGB
+        of (y, x), (y, x+1), (y+1, x), (y+1, x+1), wrapping, so a bilinear lookup is one row
+    offsets: (M, LEVELS) int64 start of each (material, level) tile in `quads`
+    texel: (M,) float32 metres per texel at level 0
     """
 
-    texels: np.ndarray
+    quads: np.ndarray
     offsets: np.ndarray
     texel: np.ndarray
 
-    def _bilinear(self, mat: np.ndarray, level: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        size = TILE >> level
-        x = u - 0.5
-        y = v - 0.5
+    def _bilinear(self, base: np.ndarray, size: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """One bilinear lookup per point at the given tiles. -> (3, N) float32 in [0, 255]."""
+        x = u - np.float32(0.5)
+        y = v - np.float32(0.5)
         x0 = np.floor(x)
         y0 = np.floor(y)
-        wx = (x - x0)[:, None]
-        wy = (y - y0)[:, None]
-        x0 = x0.astype(np.int64) % size
-        y0 = y0.astype(np.int64) % size
-        x1 = (x0 + 1) % size
-        y1 = (y0 + 1) % size
-        base = self.offsets[mat, level]
-        t = self.texels
-        top = t[base + y0 * size + x0] * (1 - wx) + t[base + y0 * size + x1] * wx
-        bot = t[base + y1 * size + x0] * (1 - wx) + t[base + y1 * size + x1] * wx
-        return top * (1 - wy) + bot * wy
+        wx = x - x0
+        wy = y - y0
+        mask = size - 1  # sizes are powers of two: & wraps like a modulo
+        ix = x0.astype(np.int64) & mask
+        iy = y0.astype(np.int64) & mask
+        q = np.take(self.quads, base + iy * size + ix, axis=0)  # (N, 12)
+        # channel-major from here: contiguous rows are several times faster than (N, 3) slices
+        q = np.ascontiguousarray(q.T).astype(np.float32).reshape(4, 3, -1)
+        top = q[0] + (q[1] - q[0]) * wx
+        bot = q[2] + (q[3] - q[2]) * wx
+        return top + (bot - top) * wy
 
     def sample(self, mat: np.ndarray, uv: np.ndarray, footprint: np.ndarray) -> np.ndarray:
-        """Trilinear lookup. mat (N,) material index, uv (N, 2) metres, footprint (N,) metres
-        covered by one pixel -> (N, 3) RGB albedo in [0, 1]."""
+        """Trilinear lookup. mat (N,) material index, uv (2, N) metres, footprint (N,) metres
+        covered by one pixel -> (3, N) float32 RGB albedo in [0, 1] (channel-major)."""
         texel = self.texel[mat]
-        lod = np.clip(np.log2(np.maximum(footprint / texel, 1e-9)), 0.0, LEVELS - 1.0)
-        l0 = np.minimum(np.floor(lod).astype(np.int64), LEVELS - 2)
-        frac = (lod - l0)[:, None]
-        out = 0.0
+        lod = np.clip(np.log2(np.maximum(footprint / texel, 1e-9)) + LOD_BIAS, 0.0, LEVELS - 1.0)
+        l0 = np.minimum(lod.astype(np.int64), LEVELS - 2)
+        frac = (lod - l0).astype(np.float32)
+        out = None
         for level, weight in ((l0, 1.0 - frac), (l0 + 1, frac)):
-            scale = texel * (2.0**level)
-            out = out + weight * self._bilinear(mat, level, uv[:, 0] / scale, uv[:, 1] / scale)
-        return out
+            inv = 1.0 / (texel * (1 << level).astype(np.float32))
+            size = TILE >> level
+            s = self._bilinear(self.offsets[mat, level], size, uv[0] * inv, uv[1] * inv) * weight
+            out = s if out is None else out + s
+        return out * np.float32(1.0 / 255.0)
 
 
 def build_atlas(seed: int) -> TextureAtlas:
@@ -205,12 +214,15 @@ def build_atlas(seed: int) -> TextureAtlas:
         tile = _make_tile(material.name, np.random.default_rng([seed, 7919, m]))
         for level in range(LEVELS):
             offsets[m, level] = pos
-            chunks.append(tile.reshape(-1, 3))
+            q = np.round(np.clip(tile, 0, 1) * 255).astype(np.uint8)
+            right = np.roll(q, -1, axis=1)
+            quad = np.concatenate([q, right, np.roll(q, -1, axis=0), np.roll(right, -1, axis=0)], axis=2)
+            chunks.append(quad.reshape(-1, 12))
             pos += tile.shape[0] * tile.shape[1]
             if level < LEVELS - 1:
                 tile = _downsample(tile)
-    texel = np.array([m.texel for m in MATERIALS], np.float64)
-    return TextureAtlas(np.concatenate(chunks).astype(np.float32), offsets, texel)
+    texel = np.array([m.texel for m in MATERIALS], np.float32)
+    return TextureAtlas(np.ascontiguousarray(np.concatenate(chunks)), offsets, texel)
 
 
 # Road markings, in road coordinates (s along the road, d to the left of the centre line), metres.

@@ -8,7 +8,8 @@ renamed when complete (workbench.atomic.atomic_directory).
 
 ``kitti-raw`` (KITTI raw's names; DATE = 2000_01_01, drives numbered from 0001)::
 
-    OUT/DATE/calib_cam_to_cam.txt           P_rect_02, R_rect_00, S_rect_02 ... (KITTI text format)
+    OUT/DATE/calib_cam_to_cam.txt           P_rect_02, R_rect_00, S_rect_02 ... (KITTI text format,
+                                            written by workbench.data.kitti's writers)
     OUT/DATE/calib_velo_to_cam.txt          R, T (X_cam = R X_velo + T)
     OUT/DATE/calib_imu_to_velo.txt          identity (there is no IMU; written for completeness)
     OUT/DATE/DATE_drive_NNNN_sync/image_02/data/%010d.png, image_02/timestamps.txt
@@ -107,28 +108,14 @@ class KittiRawLayout:
         self.root, self.K, self.overwrite = root, K, overwrite
         self.date_dir = root / KITTI_DATE
         self.names: list[str] = []
+        from workbench.data.kitti import write_calib_cam_to_cam, write_calib_velo_to_cam
+
         R, T = velo_to_cam()
-        lines = ["calib_time: 01-Jan-2000 12:00:00", "corner_dist: 9.950000e-02"]
-        for cam, tx in (("00", 0.0), ("01", -STEREO_BASELINE), ("02", 0.0), ("03", -STEREO_BASELINE)):
-            lines += [
-                f"S_{cam}: {_num([width, height])}",
-                f"K_{cam}: {_num(K)}",
-                f"D_{cam}: {_num(np.zeros(5))}",
-                f"R_{cam}: {_num(np.eye(3))}",
-                f"T_{cam}: {_num([tx, 0.0, 0.0])}",
-                f"S_rect_{cam}: {_num([width, height])}",
-                f"R_rect_{cam}: {_num(np.eye(3))}",
-                f"P_rect_{cam}: {_num(_projection(K, tx))}",
-            ]
-        atomic_write_text(self.date_dir / "calib_cam_to_cam.txt", "\n".join(lines) + "\n")
-        velo = [
-            "calib_time: 01-Jan-2000 12:00:00",
-            f"R: {_num(R)}",
-            f"T: {_num(T)}",
-            f"delta_f: {_num([0, 0])}",
-            f"delta_c: {_num([0, 0])}",
-        ]
-        atomic_write_text(self.date_dir / "calib_velo_to_cam.txt", "\n".join(velo) + "\n")
+        T_cam0_velo = np.eye(4)
+        T_cam0_velo[:3, :3], T_cam0_velo[:3, 3] = R, T
+        P = {0: _projection(K), 1: _projection(K, -STEREO_BASELINE), 2: _projection(K), 3: _projection(K, -STEREO_BASELINE)}
+        write_calib_cam_to_cam(self.date_dir / "calib_cam_to_cam.txt", P, (height, width))
+        write_calib_velo_to_cam(self.date_dir / "calib_velo_to_cam.txt", T_cam0_velo)
         imu = ["calib_time: 01-Jan-2000 12:00:00", f"R: {_num(np.eye(3))}", f"T: {_num(np.zeros(3))}"]
         atomic_write_text(self.date_dir / "calib_imu_to_velo.txt", "\n".join(imu) + "\n")
 
@@ -186,21 +173,16 @@ class KittiOdometryLayout:
         self.root, self.K, self.overwrite = root, K, overwrite
         self.names: list[str] = []
         R, T = velo_to_cam()
-        Tr = np.concatenate([R, T[:, None]], 1)
-        self.calib = "".join(
-            [
-                f"P0: {_num(_projection(K))}\n",
-                f"P1: {_num(_projection(K, -STEREO_BASELINE))}\n",
-                f"P2: {_num(_projection(K))}\n",
-                f"P3: {_num(_projection(K, -STEREO_BASELINE))}\n",
-                f"Tr: {_num(Tr)}\n",
-            ]
-        )
+        self.Tr = np.eye(4)
+        self.Tr[:3, :3], self.Tr[:3, 3] = R, T
+        self.P = [_projection(K), _projection(K, -STEREO_BASELINE), _projection(K), _projection(K, -STEREO_BASELINE)]
 
     def scene_path(self, k: int) -> Path:
         return self.root / "sequences" / f"{k:02d}"
 
     def write_scene(self, k: int, frames) -> Path:
+        from workbench.data.kitti import write_odometry_calib
+
         final = self.scene_path(k)
         poses = []
         with atomic_directory(final, overwrite=self.overwrite) as tmp:
@@ -213,7 +195,7 @@ class KittiOdometryLayout:
                 np.save(tmp / "depth_2" / f"{stem}.npy", f.depth.astype(np.float32))
                 _imwrite(tmp / "motion_2" / f"{stem}.png", f.motion.astype(np.uint16))
                 poses.append(f.pose)
-            (tmp / "calib.txt").write_text(self.calib)
+            write_odometry_calib(tmp / "calib.txt", self.P, self.Tr)
             (tmp / "times.txt").write_text("".join(f"{i * FRAME_DT:.6e}\n" for i in range(len(poses))))
         atomic_write_text(self.root / "poses" / f"{k:02d}.txt", format_poses(np.stack(poses)))
         self.names.append(final.name)

@@ -1,0 +1,62 @@
+"""`sfmwb synth OUT`: generate the synthetic driving world."""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "synth"
+HELP = "generate the synthetic driving world (frames, depth, motion masks, flow, LiDAR, poses)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("out", metavar="OUT", help="output folder (must be empty or absent unless --overwrite)")
+    p.add_argument("--scenes", type=int, default=4, help="number of scenes (default 4)")
+    p.add_argument("--frames", type=int, default=100, help="frames per scene, 10 per second (default 100)")
+    p.add_argument("--height", type=int, default=128, help="image height, divisible by 8 (default 128)")
+    p.add_argument("--width", type=int, default=416, help="image width, divisible by 8 (default 416)")
+    p.add_argument("--moving", type=int, default=3, help="independently moving objects per scene (default 3)")
+    p.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives the same bytes (default 0)")
+    p.add_argument(
+        "--layout",
+        choices=["folders", "kitti-raw", "kitti-odometry"],
+        default="folders",
+        help="sequence folders with ground truth (default), KITTI raw, or KITTI odometry",
+    )
+    p.add_argument(
+        "--val-scenes", type=int, default=None, help="scenes held out in val.txt (default 1, 0 for a single scene)"
+    )
+    p.add_argument("--no-lidar", action="store_true", help="skip the LiDAR scans of the KITTI layouts")
+    p.add_argument("--overwrite", action="store_true", help="replace the scenes of an existing output folder")
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+    from pathlib import Path
+
+    from workbench.data.synth import SynthConfig, generate
+
+    cfg = SynthConfig(
+        scenes=args.scenes,
+        frames=args.frames,
+        height=args.height,
+        width=args.width,
+        moving=args.moving,
+        seed=args.seed,
+        layout=args.layout,
+        val_scenes=args.val_scenes,
+        lidar=False if args.no_lidar else None,
+    )
+    cfg.validate("sfmwb synth")
+    start = time.perf_counter()
+
+    def progress(done: int, total: int) -> None:
+        print(f"scene {done}/{total} written", flush=True)
+
+    paths = generate(Path(args.out), cfg, overwrite=args.overwrite, progress=progress)
+    seconds = time.perf_counter() - start
+    frames = cfg.scenes * cfg.frames
+    print(
+        f"wrote {len(paths)} scenes x {cfg.frames} frames ({cfg.width}x{cfg.height}, layout {cfg.layout}) "
+        f"to {args.out} in {seconds:.1f} s ({frames / seconds:.1f} frames/s)"
+    )
+    return 0
