@@ -1,0 +1,69 @@
+"""`sfmwb eval ... --record`: the evaluation recording, read back; no rerun import without it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_kitti_tree import WALL, make_kitti_raw
+
+from workbench.cli import main
+
+DATE = "2011_09_26"
+
+
+def _setup(tmp_path: Path):
+    raw = make_kitti_raw(tmp_path / "raw", {2: 3})
+    split = tmp_path / "split.txt"
+    split.write_text("".join(f"{DATE}/{DATE}_drive_0002_sync/image_02/data/{k:010d}.png\n" for k in (0, 2)))
+    pred = np.full((2, 32, 96), WALL / 2, np.float32)
+    pred[1] *= 1.5
+    np.save(tmp_path / "p.npy", pred)
+    return raw, split, tmp_path / "p.npy"
+
+
+def test_record_read_back(tmp_path):
+    from workbench.recording import paths
+    from workbench.recording.reader import open_recording
+
+    raw, split, pred = _setup(tmp_path)
+    rrd = tmp_path / "eval.rrd"
+    out = tmp_path / "r.json"
+    assert main(["eval", "depth", "--kitti-raw", str(raw), "--split", str(split), "--predictions", str(pred),
+                 "--record", str(rrd), "--json", str(out), "--no-progress"]) == 0
+    rep = json.loads(out.read_text())
+    rec = open_recording(rrd)
+    assert rec.steps(paths.FRAME, paths.EVAL_RGB).tolist() == [0, 1]
+    steps, values = rec.scalars(paths.eval_metric_path("abs_rel"), paths.FRAME)
+    assert steps.tolist() == [0, 1]
+    np.testing.assert_allclose(values, [im["abs_rel"] for im in rep["images"]], atol=1e-6)
+    summary = rec.static(paths.EVAL_SUMMARY)
+    assert "abs rel" in str(summary)
+
+
+def test_no_rerun_import_without_record(tmp_path):
+    raw, split, pred = _setup(tmp_path)
+    code = (
+        "import sys; from workbench.cli import main; "
+        f"rc = main(['eval', 'depth', '--kitti-raw', {str(raw)!r}, '--split', {str(split)!r}, "
+        f"'--predictions', {str(pred)!r}, '--no-progress']); "
+        "assert rc == 0, rc; assert 'rerun' not in sys.modules, 'rerun imported'; print('ok')"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().endswith("ok")
+
+
+def test_record_to_unwritable_path_fails_before_work(tmp_path, capsys):
+    raw, split, pred = _setup(tmp_path)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    out = tmp_path / "r.json"
+    rc = main(["eval", "depth", "--kitti-raw", str(raw), "--split", str(split), "--predictions", str(pred),
+               "--record", str(blocker / "eval.rrd"), "--json", str(out), "--no-progress"])
+    assert rc == 2 or pytest.fail(capsys.readouterr().err)
+    assert not out.exists()
