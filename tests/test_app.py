@@ -326,3 +326,4 @@ def test_cli_prints_url_and_stops_on_ctrl_c(synth_root, models):
             proc.kill()
     with socket.socket() as s:  # the port is free again
         s.bind(("127.0.0.1", port))
+

@@ -57,25 +57,25 @@ def frame_metrics(
     scene: SceneData,
     depth: np.ndarray,
     has_depth: np.ndarray,
-    epi_weight: np.ndarray | None,
+    epi_log_weight: np.ndarray | None,
     progress: Callable | None = None,
 ) -> dict[str, np.ndarray]:
     """Every frame's metrics of one model on one scene.
 
-    depth: (N, H, W), has_depth: (N,) bool, epi_weight: (N, H, W) or None
+    depth: (N, H, W), has_depth: (N,) bool, epi_log_weight: (N, H, W) or None
     -> dict of (N,) float64 arrays (METRIC_NAMES), NaN where there is no ground truth or prediction.
     """
     n = len(scene)
     out = {k: np.full(n, np.nan) for k in METRIC_NAMES}
-    if not scene.has_depth and not (scene.has_motion and epi_weight is not None):
+    if not scene.has_depth and not (scene.has_motion and epi_log_weight is not None):
         return out
     bar = progress(f"per-frame metrics {scene.name}", n) if progress else None
     for i in range(n):
         if has_depth[i] and scene.depth_path(i).is_file():
             for k, v in depth_frame_metrics(np.asarray(depth[i]), scene.read_depth(i)).items():
                 out[k][i] = v
-        if epi_weight is not None and scene.has_motion and scene.motion_path(i).is_file():
-            w = np.asarray(epi_weight[i], np.float32)
+        if epi_log_weight is not None and scene.has_motion and scene.motion_path(i).is_file():
+            w = np.asarray(epi_log_weight[i], np.float32)
             ok = np.isfinite(w)
             if ok.any():
                 moving = scene.read_motion(i) > 0

@@ -49,6 +49,7 @@ class ViewPanel:
     gui_color: object
     gui_point_size: object
     gui_trajectories: object
+    gui_camera: object
 
 
 @dataclasses.dataclass
@@ -101,7 +102,8 @@ def build_view_panel(server, cloud_names: Sequence[str]) -> ViewPanel:
         gui_color = server.gui.add_dropdown("Colour clouds by", ("image", "error"), initial_value="image")
         gui_point_size = server.gui.add_slider("Point size", min=0.01, max=0.3, step=0.01, initial_value=0.05)
         gui_traj = server.gui.add_checkbox("Trajectories", initial_value=True)
-    return ViewPanel(vis, gui_color, gui_point_size, gui_traj)
+        gui_camera = server.gui.add_button("View from behind the target camera", icon="camera")
+    return ViewPanel(vis, gui_color, gui_point_size, gui_traj, gui_camera)
 
 
 def build_epipolar_panel(server, size: tuple[int, int]) -> EpipolarPanel:

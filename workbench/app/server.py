@@ -238,6 +238,7 @@ class WorkbenchApp:
         self.view.gui_color.on_update(lambda e: self._changed(color_mode=e.target.value))
         self.view.gui_point_size.on_update(lambda e: self._changed(point_size=float(e.target.value)))
         self.view.gui_trajectories.on_update(lambda _: self._apply_trajectories())
+        self.view.gui_camera.on_click(lambda _: self._place_camera())
         self.epi.gui_u.on_update(lambda _: self._changed(pixel=(int(self.epi.gui_u.value), int(self.epi.gui_v.value))))
         self.epi.gui_v.on_update(lambda _: self._changed(pixel=(int(self.epi.gui_u.value), int(self.epi.gui_v.value))))
         self.epi.gui_clear.on_click(lambda _: self._changed(pixel=None))
@@ -298,7 +299,31 @@ class WorkbenchApp:
             self.epi.gui_u.max, self.epi.gui_v.max = W - 1, H - 1
             self._scene(name)
             self._apply_trajectories()
+            self._place_camera(move_clients=False)
             self._update_failures()
+
+    def _place_camera(self, move_clients: bool = True) -> None:
+        """Look at the current target from behind and above its camera (the initial view, and
+        the 'view from the camera' button)."""
+        view = self.state.view
+        scene = self.dataset.scene(view.scene)
+        sc = self._scene(view.scene)
+        traj = scene.poses if scene.poses is not None else next(iter(sc.trajectories.values()), None)
+        T = traj[view.frame] if traj is not None else np.eye(4)
+        if not np.isfinite(T).all():
+            T = np.eye(4)
+        c, R = T[:3, 3], T[:3, :3]
+        fwd, up = R @ np.array([0.0, 0.0, 1.0]), R @ np.array([0.0, -1.0, 0.0])
+        d = sc.scale / 0.06  # the median depth of the scene
+        eye, target = c - 0.6 * d * fwd + 0.45 * d * up, c + 0.7 * d * fwd
+        cam = self.server.initial_camera
+        cam.position, cam.look_at, cam.up = tuple(eye), tuple(target), tuple(up)
+        if move_clients:
+            for client in self.server.get_clients().values():
+                with client.atomic():
+                    client.camera.up_direction = tuple(up)
+                    client.camera.position = tuple(eye)
+                    client.camera.look_at = tuple(target)
 
     def _on_scene_click(self, event) -> None:
         pts, pix = self._pick
@@ -398,16 +423,18 @@ class WorkbenchApp:
         return cache
 
     def _weight_range(self) -> im.Range:
+        """One colour range for every model's epipolar weight w = exp(r), on log10(r): the weights
+        sit just above 1 almost everywhere, so a linear map would show them all black."""
         vals = []
         for m in self.models:
             for p in m.predictions.values():
-                if p.epi_weight is not None:
-                    idx = np.unique(np.linspace(0, len(p.epi_weight) - 1, 8).astype(int))
-                    w = np.asarray(p.epi_weight[idx], np.float32)
-                    vals.append(w[np.isfinite(w)])
+                if p.epi_log_weight is not None:
+                    idx = np.unique(np.linspace(0, len(p.epi_log_weight) - 1, 8).astype(int))
+                    r = _log10(np.asarray(p.epi_log_weight[idx], np.float32))
+                    vals.append(r[np.isfinite(r)])
         v = np.concatenate(vals) if vals else np.array([])
-        hi = float(np.percentile(v, 99)) if v.size else 2.0
-        return im.Range(1.0, max(hi, 1.01), "inferno")
+        lo, hi = (float(x) for x in np.percentile(v, [5, 99.5])) if v.size else (-4.0, -1.0)
+        return im.Range(lo, max(hi, lo + 0.5), "inferno")
 
     def _apply_trajectories(self) -> None:
         name = self.state.view.scene
@@ -535,9 +562,10 @@ class _FrameRenderer:
                 row.append(tile(im.colorize(err, ERROR_RANGE), f"{m.name} abs rel error (0-{ERROR_RANGE.hi:g})"))
             else:
                 err = None
-            if p.epi_weight is not None:
-                row.append(tile(im.colorize(np.asarray(p.epi_weight[i], np.float32), app.weight_range),
-                                f"{m.name} epipolar weight ({app.weight_range.lo:g}-{app.weight_range.hi:.2f})"))
+            if p.epi_log_weight is not None:
+                wr = app.weight_range
+                row.append(tile(im.colorize(_log10(np.asarray(p.epi_log_weight[i], np.float32)), wr),
+                                f"{m.name} epipolar weight exp(r), r 1e{wr.lo:.1f}-1e{wr.hi:.1f}"))
             if p.explainability is not None:
                 row.append(tile(im.colorize(np.asarray(p.explainability[i], np.float32), EXP_RANGE),
                                 f"{m.name} explainability (0-1)"))
@@ -586,17 +614,17 @@ class _FrameRenderer:
             for name, spec in clouds.items():
                 app.scene_view.set_cloud(name, spec, view.is_visible(name), view.point_size * sc.scale)
             K = scene.K
-            app.scene_view.set_frustum("ground_truth/target", T_gt, K, (H, W), sc.scale * 2, im.GT_COLOR, image=rgb)
+            app.scene_view.set_frustum("ground_truth/target", T_gt, K, (H, W), sc.scale, im.GT_COLOR, image=rgb)
             for j, o in enumerate(app.offsets):
                 k = i + o
                 ok = T_gt is not None and 0 <= k < len(scene)
                 app.scene_view.set_frustum(
-                    f"ground_truth/source_{j}", scene.poses[k] if ok else None, K, (H, W), sc.scale * 1.2,
+                    f"ground_truth/source_{j}", scene.poses[k] if ok else None, K, (H, W), sc.scale * 0.6,
                     (160, 160, 160), image=scene.read_image(k) if ok else None,
                 )
             for m in app.models:
                 T = sc.trajectories.get(m.name)
-                app.scene_view.set_frustum(m.name, T[i] if T is not None else None, K, (H, W), sc.scale * 2,
+                app.scene_view.set_frustum(m.name, T[i] if T is not None else None, K, (H, W), sc.scale,
                                            app.scene_view.color_of(m.name))
             for m in app.models:
                 app.scene_view.set_marker(m.name, markers.get(m.name), sc.scale)
@@ -649,7 +677,7 @@ class _FrameRenderer:
                 if 0 <= us <= W - 1 and 0 <= vs <= H - 1:
                     sv = scene.read_image(k)[int(round(vs)), int(round(us))].astype(np.float64)
                     photo = float(np.abs(rgb[v, u].astype(np.float64) - sv).mean() / 127.5)
-                lines.append(f"| {m.name} | {o:+d} | ({us:.1f}, {vs:.1f}) | {res:.4f} | {photo:.3f} |")
+                lines.append(f"| {m.name} | {o:+d} | ({us:.1f}, {vs:.1f}) | {res:.2e} | {photo:.3f} |")
                 if j == 0:
                     s = float(p.metrics["scale"][i]) if np.isfinite(p.metrics["scale"][i]) else 1.0
                     T_wc = T_gt if T_gt is not None else np.eye(4)
@@ -657,6 +685,12 @@ class _FrameRenderer:
                     markers[m.name] = T_wc[:3, :3] @ X + T_wc[:3, 3]
             tiles.append(tile(src, f"source {o:+d}: epipolar line, warps (GT white)"))
         return [tiles], "\n".join(lines), markers
+
+
+def _log10(r: np.ndarray) -> np.ndarray:
+    """log10 of epipolar residuals r >= 0 (floored at 1e-7; NaN stays NaN)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.log10(np.maximum(r, 1e-7))
 
 
 def _stride(H: int, W: int) -> int:

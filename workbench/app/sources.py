@@ -53,7 +53,7 @@ __all__ = [
     "pixel_epipolar",
 ]
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 # exp(|p_s^T E p_t|) is unbounded; the app shows it with the residual clipped here (as the
 # objective bounds it before exp), which is far above anything a sane warp produces.
 RESIDUAL_BOUND = 10.0
@@ -157,7 +157,9 @@ class ScenePredictions:
     depth: (N, H, W) float32, NaN rows where no prediction
     has_depth: (N,) bool
     T_src_tgt: (N, S, 4, 4) float64, NaN where none
-    epi_weight: (N, H, W) float16 or None (max over sources; 1 = on the epipolar lines)
+    epi_log_weight: (N, H, W) float16 or None: log of the epipolar weight w = exp(r), i.e. the
+        bounded residual r = |p~_s^T E p~_t| (max over sources; 0 = on the epipolar lines). Stored
+        as the log because w sits just above 1, where float16 cannot tell weights apart.
     explainability: (N, H, W) float16 or None
     metrics: per-frame arrays (N,), NaN where undefined: abs_rel, sq_rel, rmse, a1, scale
              (median(gt) / median(pred)), auc (moving-object AUC of the epipolar weight)
@@ -166,7 +168,7 @@ class ScenePredictions:
     depth: np.ndarray
     has_depth: np.ndarray
     T_src_tgt: np.ndarray
-    epi_weight: np.ndarray | None
+    epi_log_weight: np.ndarray | None
     explainability: np.ndarray | None
     metrics: dict[str, np.ndarray]
     essential_source: str = "none"
@@ -446,21 +448,22 @@ def epipolar_maps(depth: np.ndarray, T_src_tgt: np.ndarray, E_ts: np.ndarray, K:
     return res.float().numpy(), pix_s.float().numpy()
 
 
-def _derive_weights(raw: RawPredictions, scene: SceneData, E: np.ndarray | None, progress: Progress) -> np.ndarray | None:
+def _derive_log_weights(raw: RawPredictions, scene: SceneData, E: np.ndarray | None, progress: Progress) -> np.ndarray | None:
+    """(N, H, W) float32 log epipolar weight (the bounded residual), max over sources, or None."""
     if raw.epi_weight is not None:
-        return raw.epi_weight
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.log(np.maximum(np.asarray(raw.epi_weight, np.float32), 1.0))
     if E is None:
         return None
     n, h, w = raw.depth.shape
-    out = np.full((n, h, w), np.nan, np.float16)
+    out = np.full((n, h, w), np.nan, np.float32)
     todo = [t for t in range(n) if np.isfinite(raw.depth[t, 0, 0]) and np.isfinite(raw.T_src_tgt[t]).all()]
     bar = progress(f"epipolar weights {scene.name}", len(todo))
     for t in todo:
         res, _ = epipolar_maps(raw.depth[t], raw.T_src_tgt[t], E[t], scene.K)
-        wgt = np.exp(np.minimum(res, RESIDUAL_BOUND))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            out[t] = np.nanmax(wgt, axis=0)
+            out[t] = np.nanmax(np.minimum(res, RESIDUAL_BOUND), axis=0)
         bar.update(1)
     bar.close()
     return out
@@ -521,7 +524,7 @@ def _read_cache(folder: Path) -> ScenePredictions | None:
             depth=np.load(folder / "depth.npy", mmap_mode="r"),
             has_depth=np.load(folder / "has_depth.npy"),
             T_src_tgt=np.load(folder / "T_src_tgt.npy"),
-            epi_weight=opt("epi_weight"),
+            epi_log_weight=opt("epi_log_weight"),
             explainability=opt("explainability"),
             metrics=metrics,
             essential_source=meta.get("essential_source", "none"),
@@ -535,8 +538,8 @@ def _write_cache(folder: Path, pred: ScenePredictions) -> None:
         np.save(tmp / "depth.npy", np.ascontiguousarray(pred.depth, np.float32))
         np.save(tmp / "has_depth.npy", pred.has_depth)
         np.save(tmp / "T_src_tgt.npy", pred.T_src_tgt)
-        if pred.epi_weight is not None:
-            np.save(tmp / "epi_weight.npy", np.asarray(pred.epi_weight, np.float16))
+        if pred.epi_log_weight is not None:
+            np.save(tmp / "epi_log_weight.npy", np.asarray(pred.epi_log_weight, np.float16))
         if pred.explainability is not None:
             np.save(tmp / "explainability.npy", np.asarray(pred.explainability, np.float16))
         np.savez(tmp / "metrics.npz", **pred.metrics)
@@ -575,14 +578,14 @@ def load_model_predictions(
                 f"{source.path}: depth for scene {scene.name} has shape {raw.depth.shape}, expected {(len(scene), h, w)}"
             )
         E, e_src = essential_for_scene(scene, offsets)
-        weights = _derive_weights(raw, scene, E, progress)
+        weights = _derive_log_weights(raw, scene, E, progress)
         has = np.isfinite(raw.depth.reshape(len(scene), -1)[:, 0])
         metrics = frame_metrics(scene, raw.depth, has, weights, progress)
         pred = ScenePredictions(
             depth=raw.depth,
             has_depth=has,
             T_src_tgt=raw.T_src_tgt,
-            epi_weight=None if weights is None else np.asarray(weights, np.float16),
+            epi_log_weight=None if weights is None else np.asarray(weights, np.float16),
             explainability=None if raw.explainability is None else np.asarray(raw.explainability, np.float16),
             metrics=metrics,
             essential_source="objective" if raw.epi_weight is not None else e_src,
