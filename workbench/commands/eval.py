@@ -43,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="caps in metres; the first is the headline (default 80 50)")
     p.add_argument("--crop", choices=("eigen", "none", "auto"), default="auto",
                    help="valid-pixel crop (default: eigen for --kitti-raw, none for --data)")
+    p.add_argument("--gt-pixel-offset", type=int, choices=(1, 0), default=1,
+                   help="--kitti-raw: velodyne pixel = round(u) - 1 as the KITTI devkit, SfMLearner and monodepth2 "
+                   "(1, default), or round(u) (0: exact for integer pixel centres, e.g. synthetic data)")
     p.add_argument("--no-median-scaling", action="store_true", help="score the raw predicted scale")
     p.add_argument("--moving", action="store_true",
                    help="moving-object AUC of the epipolar weight (and inverted explainability) vs motion/ masks "
@@ -117,7 +120,7 @@ def _run_depth(args) -> int:
         raise WorkbenchError("eval depth --moving: needs --checkpoint and --data (sequence folders with motion/)")
     if args.kitti_raw:
         split_file = Path(args.split) if args.split else splits_dir() / "test_files_eigen.txt"
-        items = runner.kitti_raw_items(Path(args.kitti_raw), split_file)
+        items = runner.kitti_raw_items(Path(args.kitti_raw), split_file, args.gt_pixel_offset)
         split_name = str(split_file)
         crop = "eigen" if args.crop == "auto" else args.crop
     else:
@@ -140,6 +143,8 @@ def _run_depth(args) -> int:
                                ply_dir=Path(args.ply) if args.ply else None, recorder=recorder, moving=moving,
                                progress=_progress(args))
         rep["split"] = split_name
+        if args.kitti_raw:
+            rep["protocol"]["gt_pixel_offset"] = args.gt_pixel_offset
         table = R.depth_table({f"cap {k} m": v for k, v in rep["caps"].items() if v})
         if recorder is not None:
             recorder.log_summary(table)

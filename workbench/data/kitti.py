@@ -15,7 +15,8 @@ KITTI odometry::
 
 The depth map follows the reference systems (SfMLearner's and monodepth2's evaluation): velodyne
 points with x >= 0 are projected with ``P_rect_0k @ R_rect_00 @ T_cam0_velo``; the depth is the
-projected z; pixel = round(u) - 1, round(v) - 1 (the KITTI development kit's 1-based rounding);
+projected z; pixel = round(u) - 1, round(v) - 1 (the KITTI development kit's 1-based rounding,
+which the reference evaluations keep; ``pixel_offset=0`` drops it);
 points outside the image are dropped; where several points land on one pixel the nearest wins;
 no interpolation.
 """
@@ -150,12 +151,16 @@ def read_velodyne(path: str | Path) -> np.ndarray:
 
 
 def velodyne_depth_map(
-    points: np.ndarray, T_cam0_velo: np.ndarray, R_rect_00: np.ndarray, P_rect: np.ndarray, image_size: tuple[int, int]
+    points: np.ndarray, T_cam0_velo: np.ndarray, R_rect_00: np.ndarray, P_rect: np.ndarray, image_size: tuple[int, int],
+    pixel_offset: int = 1,
 ) -> np.ndarray:
     """Project velodyne points into a rectified camera: the sparse ground-truth depth map.
 
     points: (N, 3+) velodyne frame; T_cam0_velo: (4, 4); R_rect_00: (3, 3); P_rect: (3, 4);
     image_size: (H, W) -> depth (H, W) float32 metres, 0 where no point landed.
+    pixel_offset: 1 (the protocol: pixel = round(u) - 1, as the KITTI devkit, SfMLearner and
+    monodepth2 do) or 0 (pixel = round(u), exact for pixel centres at integer coordinates, e.g.
+    the synthetic world; the reference protocol's ground truth sits one pixel up and left).
     """
     H, W = image_size
     pts = np.asarray(points, dtype=np.float64)[:, :3]
@@ -167,8 +172,8 @@ def velodyne_depth_map(
     proj = homog @ P_velo_to_img.T  # (N, 3)
     z = proj[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.round(proj[:, 0] / z) - 1  # KITTI devkit: 1-based pixel rounding
-        v = np.round(proj[:, 1] / z) - 1
+        u = np.round(proj[:, 0] / z) - pixel_offset  # KITTI devkit: 1-based pixel rounding
+        v = np.round(proj[:, 1] / z) - pixel_offset
     ok = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (v >= 0) & (u < W) & (v < H)
     u, v, z = u[ok].astype(np.int64), v[ok].astype(np.int64), z[ok]
     depth = np.full((H, W), np.inf)
@@ -177,15 +182,17 @@ def velodyne_depth_map(
     return depth.astype(np.float32)
 
 
-def raw_depth_map(raw_root: str | Path, date: str, drive: str, frame: str | int, cam: int = 2) -> np.ndarray:
+def raw_depth_map(raw_root: str | Path, date: str, drive: str, frame: str | int, cam: int = 2,
+                  pixel_offset: int = 1) -> np.ndarray:
     """The Eigen-protocol ground truth of one KITTI raw frame: (H, W) float32 metres, 0 = none.
-    `drive` is the folder name ``<date>_drive_<nnnn>_sync``; H, W from S_rect_0{cam}."""
+    `drive` is the folder name ``<date>_drive_<nnnn>_sync``; H, W from S_rect_0{cam};
+    pixel_offset as :func:`velodyne_depth_map`."""
     raw_root = Path(raw_root)
     cal = read_cam_to_cam(raw_root / date / "calib_cam_to_cam.txt", cam)
     T = read_velo_to_cam(raw_root / date / "calib_velo_to_cam.txt")
     fid = int(frame)
     velo = read_velodyne(raw_root / date / drive / "velodyne_points" / "data" / f"{fid:010d}.bin")
-    return velodyne_depth_map(velo, T, cal.R_rect_00, cal.P_rect, cal.image_size)
+    return velodyne_depth_map(velo, T, cal.R_rect_00, cal.P_rect, cal.image_size, pixel_offset)
 
 
 @dataclasses.dataclass(frozen=True)

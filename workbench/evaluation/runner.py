@@ -62,7 +62,7 @@ class DepthItem:
     index: int = -1
 
 
-def kitti_raw_items(raw: Path, split_file: Path) -> list[DepthItem]:
+def kitti_raw_items(raw: Path, split_file: Path, pixel_offset: int = 1) -> list[DepthItem]:
     """The images of a split list over a KITTI raw tree (ground truth: velodyne, no interpolation)."""
     from workbench.data import kitti
 
@@ -79,7 +79,7 @@ def kitti_raw_items(raw: Path, split_file: Path) -> list[DepthItem]:
         drive_path = raw / e.date / e.drive
 
         def gt(e=e):
-            return kitti.raw_depth_map(raw, e.date, e.drive, e.frame, e.cam)
+            return kitti.raw_depth_map(raw, e.date, e.drive, e.frame, e.cam, pixel_offset)
 
         def img(e=e, drive_path=drive_path):
             from workbench.data.folders import read_image

@@ -1,0 +1,87 @@
+"""End to end on the synthetic world's KITTI raw tree: prepare kitti-raw (train and test splits),
+predictions in `sfmwb predict`'s format (depth.npy + frames.txt), eval depth with ground truth
+from the simulated LiDAR."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from test_eval_cli import _checkpoint
+
+from workbench.cli import main
+from workbench.data.folders import load_scene, read_split
+from workbench.data.kitti import read_eigen_files
+
+
+@pytest.fixture(scope="module")
+def synth_raw(make_synth, tmp_path_factory):
+    return make_synth(tmp_path_factory.mktemp("synth_kitti_raw"), layout="kitti-raw", scenes=3, frames=6,
+                      val_scenes=1)
+
+
+def test_prepare_predict_eval(synth_raw, tmp_path):
+    raw = synth_raw
+    val = read_split(raw, "val")
+    (tmp_path / "test_scenes.txt").write_text("".join(v.removesuffix("_sync") + "\n" for v in val))
+    (tmp_path / "static.txt").write_text("")
+    data = tmp_path / "data"
+    assert main(["prepare", "kitti-raw", str(raw), "--out", str(data), "--test-scenes", str(tmp_path / "test_scenes.txt"),
+                 "--static-frames", str(tmp_path / "static.txt"), "--height", "32", "--width", "96"]) == 0
+    scenes = sorted(read_split(data, "train") + read_split(data, "val"))
+    assert scenes == sorted(f"{d}_02" for d in read_split(raw, "train"))  # the test drive is excluded
+    assert all(len(load_scene(data / s)) == 6 for s in scenes)
+
+    test = tmp_path / "test"
+    split = raw / "test_files.txt"
+    assert main(["prepare", "kitti-raw", str(raw), "--out", str(test), "--split", "test", "--test-files", str(split),
+                 "--height", "32", "--width", "96"]) == 0
+    entries = read_eigen_files(split)
+    # predictions in `sfmwb predict`'s format, made from the prepared test frames
+    from workbench.inference import load_model
+
+    ckpt = _checkpoint(tmp_path / "m.pt")
+    model = load_model(ckpt, device="cpu")
+    rows, names = [], []
+    for s in read_split(test, "test"):
+        scene = load_scene(test / s)
+        rows += list(model.predict_depth([scene.read_image(i) for i in range(len(scene))]))
+        names += [f"{s} {scene.frame_stem(i)}" for i in range(len(scene))]
+    assert len(rows) == len(entries)
+    pred_dir = tmp_path / "pred"
+    pred_dir.mkdir()
+    np.save(pred_dir / "depth.npy", np.stack(rows[::-1]).astype(np.float32))  # any order: frames.txt says
+    (pred_dir / "frames.txt").write_text("".join(n + "\n" for n in names[::-1]))
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    assert main(["eval", "depth", "--kitti-raw", str(raw), "--split", str(split), "--predictions",
+                 str(pred_dir / "depth.npy"), "--json", str(a), "--no-progress"]) == 0
+    assert main(["eval", "depth", "--kitti-raw", str(raw), "--split", str(split), "--checkpoint", str(ckpt),
+                 "--json", str(b), "--no-progress"]) == 0
+    ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
+    assert ra["n_images"] == rb["n_images"] == len(entries)
+    for k in ("abs_rel", "rmse", "a1"):
+        assert ra[k] == pytest.approx(rb[k], rel=1e-4)  # same frames, same resize: same numbers
+
+
+def test_lidar_ground_truth_matches_rendered_depth(synth_raw, tmp_path):
+    """The rendered dense depth scored against the LiDAR ground truth: near perfect with plain
+    rounding (the synthetic camera has integer pixel centres), worse with the devkit's -1."""
+    raw = synth_raw
+    split = raw / "test_files.txt"
+    entries = read_eigen_files(split)
+    dense = []
+    for e in entries:
+        d = np.load(raw / e.date / e.drive / "depth_02" / "data" / f"{e.frame:010d}.npy")
+        dense.append(np.where(d > 0, d, 1000.0))  # sky: beyond the cap
+    np.save(tmp_path / "dense.npy", np.stack(dense).astype(np.float32))
+    out = {}
+    for offset in ("0", "1"):
+        f = tmp_path / f"r{offset}.json"
+        assert main(["eval", "depth", "--kitti-raw", str(raw), "--split", str(split), "--predictions",
+                     str(tmp_path / "dense.npy"), "--gt-pixel-offset", offset, "--no-median-scaling", "--json", str(f),
+                     "--no-progress"]) == 0
+        out[offset] = json.loads(f.read_text())
+        assert out[offset]["protocol"]["gt_pixel_offset"] == int(offset)
+    assert out["0"]["abs_rel"] < 0.03 and out["0"]["a1"] > 0.97
+    assert out["0"]["abs_rel"] < out["1"]["abs_rel"]
