@@ -20,13 +20,11 @@ __all__ = [
     "EpipolarPanel",
     "FailurePanel",
     "ImagePanel",
-    "RecordingPanel",
     "build_scrub_panel",
     "build_view_panel",
     "build_epipolar_panel",
     "build_failure_panel",
     "build_image_panel",
-    "build_recording_panel",
     "metrics_markdown",
 ]
 
@@ -74,15 +72,6 @@ class ImagePanel:
     gui_image: object
     gui_metrics: object
     gui_notices: object
-
-
-@dataclasses.dataclass
-class RecordingPanel:
-    gui_file: object
-    gui_step: object
-    gui_info: object
-    gui_images: object
-    gui_plot: object
 
 
 def build_scrub_panel(server, scenes: Sequence[str], n_frames: int) -> ScrubPanel:
@@ -137,16 +126,6 @@ def build_image_panel(server, placeholder: np.ndarray):
         gui_image = server.gui.add_image(placeholder, format="jpeg", jpeg_quality=85)
         gui_metrics = server.gui.add_markdown("")
     return panel, ImagePanel(gui_image, gui_metrics, gui_notices)
-
-
-def build_recording_panel(server, files: Sequence[str]) -> RecordingPanel:
-    with server.gui.add_folder("Recordings", expand_by_default=False):
-        gui_file = server.gui.add_dropdown("Recording", tuple(files), initial_value=files[0])
-        gui_step = server.gui.add_slider("Step", min=0, max=1, step=1, initial_value=0)
-        gui_info = server.gui.add_markdown("")
-        gui_images = server.gui.add_image(np.zeros((8, 8, 3), np.uint8), format="jpeg")
-        gui_plot = server.gui.add_markdown("")
-    return RecordingPanel(gui_file, gui_step, gui_info, gui_images, gui_plot)
 
 
 def _fmt(x: float, spec: str = ".3f") -> str:

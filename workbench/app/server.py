@@ -26,7 +26,6 @@ from workbench.app.panels import (
     build_epipolar_panel,
     build_failure_panel,
     build_image_panel,
-    build_recording_panel,
     build_scrub_panel,
     build_view_panel,
     metrics_markdown,
@@ -214,14 +213,14 @@ class WorkbenchApp:
         self.view = build_view_panel(s, [m.name for m in self.models] + [GT_NAME])
         self.epi = build_epipolar_panel(s, self.dataset.image_size[first.name])
         self.failure = build_failure_panel(s, [m.name for m in self.models])
-        self.recording_panel = None
-        if self.inputs.recordings:
-            from workbench.app.recordings import RecordingView
-
-            self.recording_view = RecordingView(self, self.inputs.recordings)
         self.image_panel_handle, self.images = build_image_panel(s, np.zeros((64, 208, 3), np.uint8))
         self.image_panel_handle.dock_right()
         self.image_panel_handle.set_width(760)
+        self.recording_view = None
+        if self.inputs.recordings:
+            from workbench.app.recordings import RecordingView
+
+            self.recording_view = RecordingView(self, self.inputs.recordings, self.image_panel_handle)
         if self.inputs.problems:
             self.images.gui_notices.content = "\n".join(f"- ⚠ {p}" for p in self.inputs.problems)
             self.images.gui_notices.visible = True
