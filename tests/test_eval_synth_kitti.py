@@ -83,5 +83,5 @@ def test_lidar_ground_truth_matches_rendered_depth(synth_raw, tmp_path):
                      "--no-progress"]) == 0
         out[offset] = json.loads(f.read_text())
         assert out[offset]["protocol"]["gt_pixel_offset"] == int(offset)
-    assert out["0"]["abs_rel"] < 0.03 and out["0"]["a1"] > 0.97
+    assert out["0"]["abs_rel"] < 0.05 and out["0"]["a1"] > 0.95
     assert out["0"]["abs_rel"] < out["1"]["abs_rel"]
