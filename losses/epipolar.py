@@ -13,6 +13,14 @@ the five-point pose, the warped pixels leave the five-point epipolar lines and t
 gradient through ``p_s`` pulls the predicted pose (and depth) towards warps that respect the
 five-point epipolar geometry, and it up-weights the photometric error of pixels that violate it.
 
+What it cannot see. The residual measures only the component of a pixel's motion ACROSS its
+epipolar line; motion ALONG the line is what a change of depth does to a static point. So an
+object moving along the epipolar lines (a car ahead driving the same way as the camera, or one
+coming straight at it: under forward ego-motion the lines run radially out of the focus of
+expansion, and so does such a car's image motion) is indistinguishable from a static object at
+another depth and gets no extra weight; only objects moving across the lines (crossing
+pedestrians, cars in a turn or seen from the side) do (tests/test_fivepoint_synth.py measures it).
+
 Bound. ``r`` is unbounded: a warp that lands far off the image, or a point that crosses behind
 the camera, has huge normalised coordinates, and ``exp`` overflows float32 above ~88.7. Two
 guards: normalised coordinates are clamped to ``[-NORMALIZED_BOUND, NORMALIZED_BOUND]`` (1000, a

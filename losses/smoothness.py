@@ -19,6 +19,12 @@ def gradient_y(x: torch.Tensor) -> torch.Tensor:
     return x[..., 1:, :] - x[..., :-1, :]
 
 
+def _mean(x: torch.Tensor) -> torch.Tensor:
+    """Mean that is 0 (not NaN) for an empty tensor: a map 1 or 2 pixels high has no second
+    derivative along that axis."""
+    return x.mean() if x.numel() else x.sum()
+
+
 def edge_aware_smoothness(disp: torch.Tensor, img: torch.Tensor) -> torch.Tensor:
     """``mean |dx d| exp(-|dx I|) + mean |dy d| exp(-|dy I|)`` (eq. 5), the image gradient averaged
     over colour channels, on the inverse depth as given (unit-mean when the network normalises).
@@ -29,7 +35,7 @@ def edge_aware_smoothness(disp: torch.Tensor, img: torch.Tensor) -> torch.Tensor
     check_shape("img", img, (N, None, H, W))
     wx = torch.exp(-gradient_x(img).abs().mean(1, keepdim=True))
     wy = torch.exp(-gradient_y(img).abs().mean(1, keepdim=True))
-    return (gradient_x(disp).abs() * wx).mean() + (gradient_y(disp).abs() * wy).mean()
+    return _mean(gradient_x(disp).abs() * wx) + _mean(gradient_y(disp).abs() * wy)
 
 
 def second_order_smoothness(disp: torch.Tensor) -> torch.Tensor:
@@ -38,5 +44,5 @@ def second_order_smoothness(disp: torch.Tensor) -> torch.Tensor:
     if disp.dim() != 4 or disp.shape[1] != 1:
         raise ValueError(f"disp: expected shape (*, 1, *, *), got {tuple(disp.shape)}")
     dx, dy = gradient_x(disp), gradient_y(disp)
-    return (gradient_x(dx).abs().mean() + gradient_y(dx).abs().mean()
-            + gradient_x(dy).abs().mean() + gradient_y(dy).abs().mean())
+    return (_mean(gradient_x(dx).abs()) + _mean(gradient_y(dx).abs())
+            + _mean(gradient_x(dy).abs()) + _mean(gradient_y(dy).abs()))

@@ -189,3 +189,10 @@ class TestExplainability:
         reg = explainability_regularizer(m)
         reg.backward()
         assert torch.isfinite(reg) and torch.isfinite(m.grad).all()
+
+
+def test_smoothness_of_maps_too_small_for_second_derivatives_is_finite():
+    d = torch.rand(1, 1, 2, 4, requires_grad=True)
+    loss = second_order_smoothness(d) + edge_aware_smoothness(d[..., :1, :], torch.rand(1, 3, 1, 4))
+    loss.backward()
+    assert torch.isfinite(loss) and torch.isfinite(d.grad).all()

@@ -240,3 +240,24 @@ def test_objective_wrapper():
     a = Objective(cfg)(tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid)
     b = compute_objective(cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid)
     torch.testing.assert_close(a.total, b.total)
+
+
+def test_gradcheck_float64():
+    """Analytic gradients of the whole objective (two scales, tiny images) match finite differences."""
+    g = torch.Generator().manual_seed(5)
+    b, s, h, w = 1, 2, 4, 8
+    tgt = torch.rand(b, 3, h, w, generator=g, dtype=torch.float64) * 2 - 1
+    src = torch.rand(b, s, 3, h, w, generator=g, dtype=torch.float64) * 2 - 1
+    K = torch.tensor([[[6.0, 0.0, 3.5], [0.0, 6.0, 1.5], [0.0, 0.0, 1.0]]], dtype=torch.float64)
+    E = essential_from_pose(pose_vec_to_mat(torch.randn(b, s, 6, generator=g, dtype=torch.float64) * 0.1))
+    E_valid = torch.ones(b, s, dtype=torch.bool)
+    disp0 = (torch.rand(b, 1, h, w, generator=g, dtype=torch.float64) + 0.5).requires_grad_()
+    vec = (torch.randn(b, s, 6, generator=g, dtype=torch.float64) * 0.02).requires_grad_()
+    for name in ("ours", "sfmlearner-noexp"):
+        cfg = variant_config(name, num_scales=2)
+
+        def f(d0, v, cfg=cfg):
+            disps = [d0, F.interpolate(d0, scale_factor=0.5, mode="area")]
+            return compute_objective(cfg, tgt, src, disps, pose_vec_to_mat(v), K, E, E_valid).total
+
+        assert torch.autograd.gradcheck(f, (disp0, vec), eps=1e-6, atol=1e-4)
