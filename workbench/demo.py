@@ -1,0 +1,173 @@
+"""`sfmwb demo`: the whole story on the built-in synthetic world, end to end.
+
+Synthetic world with moving objects -> five-point step -> train `ours` and `sfmlearner` (recorded
+to Rerun) -> evaluate both (depth metrics, snippet ATE, ATDE against five-point, moving-object
+AUC; recorded) -> a results table and JSON -> the commands that open the recording and the app.
+
+The demo composes the same subcommands a user runs by hand (through `workbench.cli.main`), so
+what it shows is exactly what the CLI does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from workbench.atomic import atomic_write_json
+from workbench.errors import WorkbenchError
+
+__all__ = ["DemoConfig", "PRESETS", "run_demo"]
+
+VARIANTS = ("ours", "sfmlearner")
+DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+POSE_KEYS = ("ate_mean", "ate_std", "ate_rmse_mean", "atde_mean", "atde_five_point_mean")
+
+
+@dataclasses.dataclass(frozen=True)
+class DemoConfig:
+    """One demo schedule."""
+
+    scenes: int
+    """Scenes generated; the last `val_scenes` are held out for evaluation."""
+    val_scenes: int
+    frames: int
+    """Frames per scene."""
+    height: int
+    width: int
+    moving: int
+    """Independently moving objects per scene."""
+    steps: int
+    """Training steps per variant."""
+    batch_size: int = 4
+    log_images_every: int = 25
+    seed: int = 0
+
+
+PRESETS = {
+    # About 10-12 minutes on 2 cores.
+    "full": DemoConfig(scenes=6, val_scenes=2, frames=40, height=64, width=208, moving=3, steps=300),
+    # Under 3 minutes: what the test suite runs.
+    # Not smaller than 64x208: below that SIFT finds too few matches for the five-point step.
+    "quick": DemoConfig(scenes=3, val_scenes=1, frames=10, height=64, width=208, moving=2, steps=6,
+                        batch_size=2, log_images_every=3),
+}
+
+
+def _run(argv: list[str]) -> None:
+    from workbench.cli import main
+
+    print(f"\n$ sfmwb {' '.join(argv)}", flush=True)
+    rc = main(argv)
+    if rc != 0:
+        raise WorkbenchError(f"demo step failed (exit {rc}): sfmwb {' '.join(argv)}")
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise WorkbenchError(f"{path}: cannot read the results ({e})") from None
+
+
+def _fmt(v) -> str:
+    return "nan" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.4f}"
+
+
+def results_table(results: dict) -> str:
+    """A plain-text table: one row per variant, the depth metrics, pose and moving-object AUC."""
+    cols = list(DEPTH_KEYS) + ["ate", "ate_rmse", "atde", "atde_5pt", "moving_auc"]
+    lines = ["variant      " + " ".join(f"{c:>10}" for c in cols)]
+    for name, r in results["variants"].items():
+        d, p = r["depth"], r["pose"]
+        vals = [d.get(k) for k in DEPTH_KEYS] + [
+            p.get("ate_mean"), p.get("ate_rmse_mean"), p.get("atde_mean"), p.get("atde_five_point_mean"),
+            r.get("moving_auc"),
+        ]
+        lines.append(f"{name:<12} " + " ".join(f"{_fmt(v):>10}" for v in vals))
+    return "\n".join(lines)
+
+
+def _moving_auc(depth_report: dict, score: str) -> float | None:
+    """Overall ROC AUC of `score` ('epipolar_weight' or 'explainability_inverted') against the
+    ground-truth motion masks, from an `eval depth --moving` report."""
+    entry = (depth_report.get("moving") or {}).get(score)
+    return entry.get("auc_overall") if isinstance(entry, dict) else None
+
+
+def run_demo(cfg: DemoConfig, out: Path, recordings: Path, tag: str = "demo") -> dict:
+    """Run the demo; returns the results dict also written to `out/results.json`."""
+    t_start = time.perf_counter()
+    out = Path(out)
+    recordings = Path(recordings)
+    recordings.mkdir(parents=True, exist_ok=True)
+    data = out / "data"
+    runs = out / "runs"
+    reports = out / "reports"
+    reports.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+
+    def stage(name: str, argv: list[str]) -> None:
+        t0 = time.perf_counter()
+        _run(argv)
+        timings[name] = round(time.perf_counter() - t0, 1)
+
+    print(f"[demo] 1/4 synthetic world with moving objects -> {data}", flush=True)
+    stage("synth", ["synth", str(data), "--scenes", str(cfg.scenes), "--val-scenes", str(cfg.val_scenes),
+                    "--frames", str(cfg.frames), "--height", str(cfg.height), "--width", str(cfg.width),
+                    "--moving", str(cfg.moving), "--seed", str(cfg.seed), "--overwrite"])
+    print("[demo] 2/4 five-point step (SIFT + RANSAC) for every snippet pair", flush=True)
+    stage("essential", ["essential", str(data), "--workers", "2"])
+
+    results: dict = {"config": dataclasses.asdict(cfg), "variants": {}, "recordings": {}, "timings_s": timings}
+    for i, variant in enumerate(VARIANTS, 1):
+        run_dir = runs / variant
+        if run_dir.exists():
+            shutil.rmtree(run_dir)  # the demo's own output from an earlier run: start afresh
+        train_rrd = recordings / f"{tag}-{variant}-train.rrd"
+        print(f"[demo] 3/4 training {variant} ({i}/{len(VARIANTS)}), {cfg.steps} steps, recorded to {train_rrd}",
+              flush=True)
+        stage(f"train_{variant}", [
+            "train", str(data), "--out", str(run_dir), "--variant", variant, "--steps", str(cfg.steps),
+            "--batch-size", str(cfg.batch_size), "--height", str(cfg.height), "--width", str(cfg.width),
+            "--seed", str(cfg.seed), "--val-every", str(max(cfg.steps // 3, 1)),
+            "--checkpoint-every", str(max(cfg.steps // 2, 1)),
+            "--record", str(train_rrd), "--log-images-every", str(cfg.log_images_every),
+        ])
+        ckpt = run_dir / "last.pt"
+        print(f"[demo] 4/4 evaluating {variant} on the held-out scenes", flush=True)
+        eval_rrd = recordings / f"{tag}-{variant}-eval.rrd"
+        depth_json = reports / f"{variant}-depth.json"
+        pose_json = reports / f"{variant}-pose.json"
+        stage(f"eval_depth_{variant}", ["eval", "depth", "--data", str(data), "--split", "val", "--checkpoint",
+                                        str(ckpt), "--moving", "--pointclouds", "--json", str(depth_json),
+                                        "--record", str(eval_rrd), "--device", "cpu"])
+        stage(f"eval_pose_{variant}", ["eval", "pose", "--data", str(data), "--split", "val", "--checkpoint",
+                                       str(ckpt), "--five-point", "--json", str(pose_json), "--device", "cpu"])
+        depth_report = _read_json(depth_json)
+        pose_report = _read_json(pose_json)
+        results["variants"][variant] = {
+            "checkpoint": str(ckpt),
+            "depth": {k: depth_report.get(k) for k in DEPTH_KEYS + ("n_images",)},
+            "pose": {k: pose_report.get(k) for k in POSE_KEYS + ("n_snippets",)},
+            "moving_auc": _moving_auc(depth_report, "epipolar_weight"),
+            "moving_auc_explainability": _moving_auc(depth_report, "explainability_inverted"),
+        }
+        results["recordings"][variant] = {"train": str(train_rrd), "eval": str(eval_rrd)}
+
+    results["total_s"] = round(time.perf_counter() - t_start, 1)
+    atomic_write_json(out / "results.json", results)
+    print("\n[demo] results on the held-out synthetic scenes (depth median-scaled, 80 m cap):")
+    print(results_table(results))
+    models = " ".join(f"--model {v}={runs / v / 'last.pt'}" for v in VARIANTS)
+    print(f"\n[demo] done in {results['total_s']:.0f} s; results in {out / 'results.json'}")
+    print("[demo] open the training recording in Rerun's web viewer:")
+    print(f"    sfmwb view {results['recordings']['ours']['train']}")
+    print("[demo] compare the two models in the app:")
+    print(f"    sfmwb app --data {data} {models} --recording {results['recordings']['ours']['train']}")
+    sys.stdout.flush()
+    return results
