@@ -67,3 +67,26 @@ def test_record_to_unwritable_path_fails_before_work(tmp_path, capsys):
                "--record", str(blocker / "eval.rrd"), "--json", str(out), "--no-progress"])
     assert rc == 2 or pytest.fail(capsys.readouterr().err)
     assert not out.exists()
+
+
+def test_moving_with_explainability_recorded(tmp_path):
+    """A PoseExpNet checkpoint: AUC of the epipolar weight and of the inverted explainability
+    mask; the weight map and the motion mask land in the recording on the frames scored."""
+    from test_eval_cli import TestDepthFolders, _checkpoint
+
+    from workbench.recording import paths
+    from workbench.recording.reader import open_recording
+
+    data = TestDepthFolders()._folders(tmp_path)
+    ckpt = _checkpoint(tmp_path / "exp.pt", pose_net="PoseExpNet")
+    rrd, out = tmp_path / "m.rrd", tmp_path / "m.json"
+    assert main(["eval", "depth", "--data", str(data), "--checkpoint", str(ckpt), "--moving", "--record", str(rrd),
+                 "--json", str(out), "--no-progress"]) == 0
+    mv = json.loads(out.read_text())["moving"]
+    for name in ("epipolar_weight", "explainability_inverted"):
+        assert mv[name]["n_frames"] == 2
+        assert [f["frame"] for f in mv[name]["per_frame"]] == ["s0 000001", "s0 000002"]
+        assert all(0 <= f["auc"] <= 1 for f in mv[name]["per_frame"])
+    rec = open_recording(rrd)
+    assert rec.steps(paths.FRAME, paths.EVAL_EPI_WEIGHT).tolist() == [1, 2]
+    assert rec.steps(paths.FRAME, paths.EVAL_MOTION).tolist() == [1, 2]

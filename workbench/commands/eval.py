@@ -137,10 +137,13 @@ def _run_depth(args) -> int:
         items = items[: args.limit]
     recorder = _open_recorder(args, "eval depth")
     try:
-        moving = runner.run_moving(model, items) if args.moving else None
+        moving_maps: dict = {}
+        moving = runner.run_moving(model, items, maps_out=moving_maps if recorder is not None else None) \
+            if args.moving else None
         rep = runner.run_depth(items, preds, caps=args.max_depth, crop=crop,
                                median_scaling=not args.no_median_scaling, pointclouds=args.pointclouds,
                                ply_dir=Path(args.ply) if args.ply else None, recorder=recorder, moving=moving,
+                               moving_maps=moving_maps,
                                progress=_progress(args))
         rep["split"] = split_name
         if args.kitti_raw:

@@ -237,6 +237,7 @@ def run_depth(
     ply_dir: Path | None = None,
     recorder=None,
     moving: dict | None = None,
+    moving_maps: dict | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
     """Score every item under each cap. Returns the report (means of the first cap at top level,
@@ -286,8 +287,17 @@ def run_depth(
             img = item.load_image()
             if img.shape[:2] != gt.shape:
                 img = resize_rgb(img, *gt.shape)
+            extra = {}
+            if moving_maps and item.label in moving_maps:
+                import cv2
+
+                weight, motion = moving_maps[item.label]
+                size = (gt.shape[1], gt.shape[0])
+                extra = {"epipolar_weight": cv2.resize(weight, size, interpolation=cv2.INTER_LINEAR),
+                         "motion_mask": cv2.resize(motion.astype(np.float32), size,
+                                                   interpolation=cv2.INTER_NEAREST).astype(np.int32)}
             recorder.log_frame(k, image=img, K=item.K, pred_depth=scaled, gt_depth=gt,
-                               metrics=results[0].metrics, name=item.label)
+                               metrics=results[0].metrics, name=item.label, **extra)
         images.append(rec)
         if progress:
             progress(k + 1, len(items))
@@ -320,10 +330,11 @@ def run_depth(
     return report
 
 
-def run_moving(model, items: Sequence[DepthItem], stride: int = 1, five_point: str = "cache") -> dict:
+def run_moving(model, items: Sequence[DepthItem], stride: int = 1, maps_out: dict | None = None) -> dict:
     """Moving-object AUC on the frames of `items` that have a motion mask and a full snippet.
-    five_point: 'cache' (the scene's essential cache, computed on the fly where missing) ->
-    {score name: summary}."""
+    E from the scene's five-point cache, computed on the fly where there is none.
+    -> {score name: summary}. maps_out, if given, receives {label: (epipolar weight (h, w), motion (h, w))}
+    at the model's size (for the recording)."""
     import cv2
 
     from workbench.data.snippets import source_offsets
@@ -354,6 +365,8 @@ def run_moving(model, items: Sequence[DepthItem], stride: int = 1, five_point: s
                             interpolation=cv2.INTER_NEAREST)
         score, ok = source_mean(maps["epipolar_weight"], maps["valid"])
         epi.add(item.label, score, motion, ok)
+        if maps_out is not None:
+            maps_out[item.label] = (np.where(ok, score, 1.0).astype(np.float32), motion.astype(np.int32))
         if exp is not None and "explainability" in maps:
             s2, ok2 = source_mean(1.0 - maps["explainability"], maps["valid"])
             exp.add(item.label, s2, motion, ok2)
@@ -362,6 +375,19 @@ def run_moving(model, items: Sequence[DepthItem], stride: int = 1, five_point: s
         out["explainability_inverted"] = exp.summary()
     out["five_point"] = "cache" if n_on_the_fly == 0 else f"computed on the fly for {n_on_the_fly} frames"
     return out
+
+
+def _estimate(img_t, img_s, K):
+    """workbench.fivepoint.estimate_essential, or None where OpenCV itself fails on a pair
+    (cv2.error inside findEssentialMat on near-degenerate input): the pair counts as unusable."""
+    import cv2
+
+    from workbench import fivepoint
+
+    try:
+        return fivepoint.estimate_essential(img_t, img_s, K)
+    except cv2.error:
+        return None
 
 
 def _five_point_for(scene, t, srcs, imgs, frames, L, stride, caches):
@@ -382,9 +408,9 @@ def _five_point_for(scene, t, srcs, imgs, frames, L, stride, caches):
     by_frame = dict(zip(frames, imgs))
     Es, valid = [], []
     for s in srcs:
-        est = fivepoint.estimate_essential(by_frame[t], by_frame[s], scene.K)
-        Es.append(est.E.astype(np.float32))
-        valid.append(est.ok)
+        est = _estimate(by_frame[t], by_frame[s], scene.K)
+        Es.append(np.zeros((3, 3), np.float32) if est is None else est.E.astype(np.float32))
+        valid.append(est is not None and est.ok)
     return np.stack(Es), np.array(valid)
 
 
@@ -590,9 +616,9 @@ def _five_point_t(seq, pos, target_index, L, stride, mode, caches, status, imgs)
     img_t = by_pos.get(tgt) if tgt in by_pos else seq.read_image(tgt)
     for k, s in enumerate(srcs):
         img_s = by_pos.get(s) if s in by_pos else seq.read_image(s)
-        est = fivepoint.estimate_essential(img_t, img_s, seq.K)
-        name = est.status_name + " (on the fly)"
+        est = _estimate(img_t, img_s, seq.K)
+        name = ("failed" if est is None else est.status_name) + " (on the fly)"
         status[name] = status.get(name, 0) + 1
-        if est.ok:
+        if est is not None and est.ok:
             out[k] = est.t
     return out
