@@ -44,7 +44,9 @@ def kitti_dataset(root: Path, scenes: int, frames: int) -> None:
 
     src = [read_image(KITTI / "image_2" / f"{i:06d}.png") for i in (12, 13, 14, 17)]
     sx, sy = W / src[0].shape[1], H / src[0].shape[0]
-    small = [cv2.cvtColor(cv2.resize(im, (W, H), interpolation=cv2.INTER_AREA), cv2.COLOR_RGB2BGR) for im in src]
+    small = [
+        cv2.cvtColor(cv2.resize(im, (W, H), interpolation=cv2.INTER_AREA), cv2.COLOR_RGB2BGR) for im in src
+    ]
     K = np.array([[707.0912, 0.0, 601.8873], [0.0, 707.0912, 183.1104], [0.0, 0.0, 1.0]])
     import torch
 
@@ -97,15 +99,22 @@ def main(argv: list[str]) -> int:
                 return 1
             rates.append(n_pairs / dt)
             cpu_per_pair.append((_cpu_seconds() - c0) / n_pairs)
-            print(f"repeat {r}: {n_pairs} pairs in {dt:.2f} s = {rates[-1]:.1f} pairs/s "
-                  f"({1000 * cpu_per_pair[-1]:.1f} CPU ms per pair)", flush=True)
+            print(
+                f"repeat {r}: {n_pairs} pairs in {dt:.2f} s = {rates[-1]:.1f} pairs/s "
+                f"({1000 * cpu_per_pair[-1]:.1f} CPU ms per pair)",
+                flush=True,
+            )
     med = statistics.median(rates)
     cpu = statistics.median(cpu_per_pair)
-    print(f"five-point pairs/s at {H}x{W}, {args.workers} workers, {source} images: median {med:.1f} wall-clock "
-          f"(target >= 40; {'met' if med >= 40 else 'NOT met'} on this machine, load average "
-          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
-    print(f"CPU time: median {1000 * cpu:.1f} ms per pair (all processes), i.e. {args.workers / cpu:.1f} pairs/s "
-          f"on {args.workers} otherwise idle cores")
+    print(
+        f"five-point pairs/s at {H}x{W}, {args.workers} workers, {source} images: median {med:.1f} "
+        f"wall-clock (target >= 40; {'met' if med >= 40 else 'NOT met'} on this machine, load average "
+        f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)"
+    )
+    print(
+        f"CPU time: median {1000 * cpu:.1f} ms per pair (all processes), "
+        f"i.e. {args.workers / cpu:.1f} pairs/s on {args.workers} otherwise idle cores"
+    )
     return 0
 
 

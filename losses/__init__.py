@@ -8,5 +8,12 @@ presets ``VARIANTS`` / ``variant_config``; the terms live in ``losses.photometri
 from losses.objective import Objective, ObjectiveConfig, ObjectiveOutput, compute_objective
 from losses.variants import VARIANTS, variant_config, variant_names
 
-__all__ = ["Objective", "ObjectiveConfig", "ObjectiveOutput", "compute_objective", "VARIANTS",
-           "variant_config", "variant_names"]
+__all__ = [
+    "Objective",
+    "ObjectiveConfig",
+    "ObjectiveOutput",
+    "compute_objective",
+    "VARIANTS",
+    "variant_config",
+    "variant_names",
+]

@@ -92,8 +92,12 @@ def sampson_residual(p_src: torch.Tensor, p_tgt: torch.Tensor, E: torch.Tensor) 
     return (num / (den + _SAMPSON_EPS).sqrt()).reshape(N, 1, H, W)
 
 
-def epipolar_residual(p_src: torch.Tensor, p_tgt: torch.Tensor, E: torch.Tensor,
-                      kind: Literal["algebraic", "sampson"] = "algebraic") -> torch.Tensor:
+def epipolar_residual(
+    p_src: torch.Tensor,
+    p_tgt: torch.Tensor,
+    E: torch.Tensor,
+    kind: Literal["algebraic", "sampson"] = "algebraic",
+) -> torch.Tensor:
     """Dispatch on `kind`. Shapes as :func:`algebraic_residual`."""
     if kind == "algebraic":
         return algebraic_residual(p_src, p_tgt, E)
@@ -102,8 +106,9 @@ def epipolar_residual(p_src: torch.Tensor, p_tgt: torch.Tensor, E: torch.Tensor,
     raise ValueError(f"residual must be 'algebraic' or 'sampson', got {kind!r}")
 
 
-def epipolar_weight(residual: torch.Tensor, E_valid: torch.Tensor,
-                    max_residual: float = DEFAULT_MAX_RESIDUAL) -> tuple[torch.Tensor, torch.Tensor]:
+def epipolar_weight(
+    residual: torch.Tensor, E_valid: torch.Tensor, max_residual: float = DEFAULT_MAX_RESIDUAL
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``w = exp(min(r, max_residual))``, and 1 for pairs without a usable E.
 
     residual: (N, 1, H, W), E_valid: (N,) bool

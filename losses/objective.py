@@ -43,9 +43,9 @@ MAP_KEYS = ("warped", "photometric_error", "epipolar_residual", "epipolar_weight
 
 def TERM_KEYS(cfg: ObjectiveConfig) -> list[str]:
     """The keys of ``ObjectiveOutput.terms`` for a config."""
-    keys = [f"{name}/{l}" for l in range(cfg.num_scales) for name in ("photometric", "smoothness")]
+    keys = [f"{name}/{lvl}" for lvl in range(cfg.num_scales) for name in ("photometric", "smoothness")]
     if cfg.weighting == "explainability":
-        keys += [f"explainability/{l}" for l in range(cfg.num_scales)]
+        keys += [f"explainability/{lvl}" for lvl in range(cfg.num_scales)]
     return keys + ["epipolar_weight_mean", "epipolar_weight_max", "epipolar_clip_fraction"]
 
 
@@ -83,7 +83,9 @@ class ObjectiveConfig:
         }
         for field, allowed in choices.items():
             if getattr(self, field) not in allowed:
-                raise ValueError(f"ObjectiveConfig.{field} must be one of {allowed}, got {getattr(self, field)!r}")
+                raise ValueError(
+                    f"ObjectiveConfig.{field} must be one of {allowed}, got {getattr(self, field)!r}"
+                )
         for field in ("smooth_weight", "exp_weight"):
             if not getattr(self, field) >= 0:
                 raise ValueError(f"ObjectiveConfig.{field} must be >= 0, got {getattr(self, field)}")
@@ -141,16 +143,16 @@ def compute_objective(
     check_shape("E_valid", E_valid, (B, S))
     if len(disps) != cfg.num_scales:
         raise ValueError(f"disps: expected {cfg.num_scales} scales, got {len(disps)}")
-    for l, d in enumerate(disps):
-        check_shape(f"disps[{l}]", d, (B, 1, H >> l, W >> l))
-        if (H >> l) << l != H or (W >> l) << l != W:
-            raise ValueError(f"image size {H}x{W} is not divisible by 2^{l} (scale {l})")
+    for lvl, d in enumerate(disps):
+        check_shape(f"disps[{lvl}]", d, (B, 1, H >> lvl, W >> lvl))
+        if (H >> lvl) << lvl != H or (W >> lvl) << lvl != W:
+            raise ValueError(f"image size {H}x{W} is not divisible by 2^{lvl} (scale {lvl})")
     use_exp = cfg.weighting == "explainability"
     if use_exp:
         if exp_masks is None or len(exp_masks) != cfg.num_scales:
             raise ValueError(f"weighting 'explainability' needs exp_masks, {cfg.num_scales} scales")
-        for l, m in enumerate(exp_masks):
-            check_shape(f"exp_masks[{l}]", m, (B, S, H >> l, W >> l))
+        for lvl, m in enumerate(exp_masks):
+            check_shape(f"exp_masks[{lvl}]", m, (B, S, H >> lvl, W >> lvl))
     use_epi = cfg.weighting == "epipolar"
 
     N = B * S
@@ -170,12 +172,12 @@ def compute_objective(
     n_clip = tgt_img.new_zeros(())
     n_clip_base = tgt_img.new_zeros(())
 
-    for l in range(cfg.num_scales):
-        h, w = H >> l, W >> l
+    for lvl in range(cfg.num_scales):
+        h, w = H >> lvl, W >> lvl
         tgt_l = _area(tgt_img, (h, w))  # (B, 3, h, w)
         src_l = _area(src_imgs.reshape(N, C, H, W), (h, w))  # (N, 3, h, w)
-        K_l = Ks[l].repeat_interleave(S, 0)  # (N, 3, 3)
-        disp = disps[l]  # (B, 1, h, w)
+        K_l = Ks[lvl].repeat_interleave(S, 0)  # (N, 3, 3)
+        disp = disps[lvl]  # (B, 1, h, w)
         depth = 1.0 / disp.clamp(min=_MIN_DISP)
         depth_n = depth.repeat_interleave(S, 0)  # (N, 1, h, w)
         tgt_n = tgt_l.repeat_interleave(S, 0)  # (N, 3, h, w)
@@ -188,7 +190,7 @@ def compute_objective(
         # Epipolar residual of the warped pixels under the five-point E (computed at scale 0 for
         # the maps in every variant; at every scale where it weights the loss).
         residual = weight = None
-        if use_epi or l == 0:
+        if use_epi or lvl == 0:
             with torch.set_grad_enabled(use_epi and torch.is_grad_enabled()):
                 p_t = to_normalized(grid[:2].expand(N, 2, h, w), K_l)  # (N, 3, h, w)
                 p_s = to_normalized(warp.pixels, K_l)  # (N, 3, h, w)
@@ -204,22 +206,23 @@ def compute_objective(
             w_max = torch.maximum(w_max, wv.max())  # weights are >= 1, so invalid zeros never win
             n_valid = n_valid + valid.sum()
         elif use_exp:
-            weight = exp_masks[l].reshape(N, 1, h, w)
+            weight = exp_masks[lvl].reshape(N, 1, h, w)
 
         photo = masked_mean(err if weight is None else weight * err, valid)
         if cfg.smoothness == "edge_aware":
             smooth = edge_aware_smoothness(disp, tgt_l)
         else:
             smooth = second_order_smoothness(disp)
-        total = total + photo + cfg.smooth_weight / 2**l * smooth
-        terms[f"photometric/{l}"] = photo.detach()
-        terms[f"smoothness/{l}"] = smooth.detach()
+        total = total + photo + cfg.smooth_weight / 2**lvl * smooth
+        terms[f"photometric/{lvl}"] = photo.detach()
+        terms[f"smoothness/{lvl}"] = smooth.detach()
         if use_exp:
-            reg = explainability_regularizer(exp_masks[l])
+            reg = explainability_regularizer(exp_masks[lvl])
             total = total + cfg.exp_weight * reg
-            terms[f"explainability/{l}"] = reg.detach()
+            terms[f"explainability/{lvl}"] = reg.detach()
 
-        if l == 0:
+        if lvl == 0:
+
             def bs(x):
                 return x.detach().reshape(B, S, *x.shape[1:])
 

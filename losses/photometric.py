@@ -31,7 +31,9 @@ def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return total / mask.sum().clamp(min=1).to(x.dtype)
 
 
-def weighted_photometric_loss(error: torch.Tensor, weight: torch.Tensor | None, valid: torch.Tensor) -> torch.Tensor:
+def weighted_photometric_loss(
+    error: torch.Tensor, weight: torch.Tensor | None, valid: torch.Tensor
+) -> torch.Tensor:
     """``mean over valid pixels of w(p) * err(p)`` (eq. 3, with eq. 7's or the mask's weight).
 
     error: (N, 1, H, W), weight: (N, 1, H, W) or None (= 1), valid: (N, 1, H, W) bool -> scalar

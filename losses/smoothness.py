@@ -44,5 +44,9 @@ def second_order_smoothness(disp: torch.Tensor) -> torch.Tensor:
     if disp.dim() != 4 or disp.shape[1] != 1:
         raise ValueError(f"disp: expected shape (*, 1, *, *), got {tuple(disp.shape)}")
     dx, dy = gradient_x(disp), gradient_y(disp)
-    return (_mean(gradient_x(dx).abs()) + _mean(gradient_y(dx).abs())
-            + _mean(gradient_x(dy).abs()) + _mean(gradient_y(dy).abs()))
+    return (
+        _mean(gradient_x(dx).abs())
+        + _mean(gradient_y(dx).abs())
+        + _mean(gradient_x(dy).abs())
+        + _mean(gradient_y(dy).abs())
+    )

@@ -19,14 +19,25 @@ from workbench.errors import WorkbenchError
 __all__ = ["VARIANTS", "variant_config", "variant_names"]
 
 VARIANTS: dict[str, ObjectiveConfig] = {
-    "ours": ObjectiveConfig(weighting="epipolar", smoothness="edge_aware", smooth_weight=0.2, normalize_disp=True),
-    "epi-only": ObjectiveConfig(weighting="epipolar", smoothness="edge_aware", smooth_weight=0.2,
-                                normalize_disp=False),
-    "norm-only": ObjectiveConfig(weighting="none", smoothness="edge_aware", smooth_weight=0.2, normalize_disp=True),
-    "sfmlearner-noexp": ObjectiveConfig(weighting="none", smoothness="second_order", smooth_weight=0.5,
-                                        normalize_disp=False),
-    "sfmlearner": ObjectiveConfig(weighting="explainability", smoothness="second_order", smooth_weight=0.5,
-                                  normalize_disp=False, exp_weight=0.2),
+    "ours": ObjectiveConfig(
+        weighting="epipolar", smoothness="edge_aware", smooth_weight=0.2, normalize_disp=True
+    ),
+    "epi-only": ObjectiveConfig(
+        weighting="epipolar", smoothness="edge_aware", smooth_weight=0.2, normalize_disp=False
+    ),
+    "norm-only": ObjectiveConfig(
+        weighting="none", smoothness="edge_aware", smooth_weight=0.2, normalize_disp=True
+    ),
+    "sfmlearner-noexp": ObjectiveConfig(
+        weighting="none", smoothness="second_order", smooth_weight=0.5, normalize_disp=False
+    ),
+    "sfmlearner": ObjectiveConfig(
+        weighting="explainability",
+        smoothness="second_order",
+        smooth_weight=0.5,
+        normalize_disp=False,
+        exp_weight=0.2,
+    ),
 }
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -136,5 +137,5 @@ def test_tum_rotation_with_stride_at_least_5():
 
 def test_config_is_frozen():
     cfg = FivePointConfig()
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.ratio = 0.5  # type: ignore[misc]

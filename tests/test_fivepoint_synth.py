@@ -59,15 +59,31 @@ def gt_pose(scene, i, j):
 
 @pytest.fixture(scope="module")
 def static_scene(make_synth, tmp_path_factory):
-    root = make_synth(tmp_path_factory.mktemp("static"), scenes=1, frames=5, height=H, width=W, moving=0,
-                      seed=2, val_scenes=0)
+    root = make_synth(
+        tmp_path_factory.mktemp("static"),
+        scenes=1,
+        frames=5,
+        height=H,
+        width=W,
+        moving=0,
+        seed=2,
+        val_scenes=0,
+    )
     return load_scene(next(p for p in root.iterdir() if (p / "cam.txt").is_file()))
 
 
 @pytest.fixture(scope="module")
 def moving_scene(make_synth, tmp_path_factory):
-    root = make_synth(tmp_path_factory.mktemp("moving"), scenes=1, frames=6, height=H, width=W, moving=6,
-                      seed=1, val_scenes=0)
+    root = make_synth(
+        tmp_path_factory.mktemp("moving"),
+        scenes=1,
+        frames=6,
+        height=H,
+        width=W,
+        moving=6,
+        seed=1,
+        val_scenes=0,
+    )
     return load_scene(next(p for p in root.iterdir() if (p / "cam.txt").is_file()))
 
 
@@ -136,5 +152,8 @@ def test_moving_objects_across_epipolar_lines_stand_out(moving_scene):
     assert labels.sum() > 500, "the scene should have objects moving across the epipolar lines"
     assert along > 0, "and some moving along them"
     auc = roc_auc(np.concatenate(scores), labels)
-    print(f"moving-object ROC AUC {auc:.3f} ({int(labels.sum())} positive pixels, {along} along-the-line objects left out)")
+    print(
+        f"moving-object ROC AUC {auc:.3f} ({int(labels.sum())} positive pixels, "
+        f"{along} along-the-line objects left out)"
+    )
     assert auc >= 0.85, auc

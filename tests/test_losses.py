@@ -78,8 +78,10 @@ class TestEpipolarResidual:
         g = torch.Generator().manual_seed(seed)
         N, H, W = 3, 12, 20
         depth = 0.5 + 20 * torch.rand(N, 1, H, W, generator=g, dtype=DT)  # any depth
-        vec = torch.cat([torch.randn(N, 3, generator=g, dtype=DT) * 0.3,
-                         torch.randn(N, 3, generator=g, dtype=DT) * 0.05], 1)
+        vec = torch.cat(
+            [torch.randn(N, 3, generator=g, dtype=DT) * 0.3, torch.randn(N, 3, generator=g, dtype=DT) * 0.05],
+            1,
+        )
         T = pose_vec_to_mat(vec)
         p_s, p_t, _ = warped_coords(depth, T, K_for(N, H, W))
         E = essential_from_pose(T)
@@ -99,7 +101,7 @@ class TestEpipolarResidual:
             p_s, p_t, _ = warped_coords(depth, pose_vec_to_mat(off), K_for(N, H, W))
             means.append(algebraic_residual(p_s, p_t, E).mean().item())
         assert means[0] < 1e-10
-        assert all(b > a for a, b in zip(means, means[1:])), means
+        assert all(b > a for a, b in zip(means, means[1:], strict=False)), means
 
     def test_scaling_of_e(self):
         p_s, p_t = torch.randn(2, 3, 4, 5, dtype=DT), torch.randn(2, 3, 4, 5, dtype=DT)

@@ -22,7 +22,7 @@ def make_K(b=B, f=60.0):
 
 
 def disp_pyramid(disp0: torch.Tensor, n: int = 4) -> list[torch.Tensor]:
-    return [disp0] + [F.interpolate(disp0, scale_factor=0.5**l, mode="area") for l in range(1, n)]
+    return [disp0] + [F.interpolate(disp0, scale_factor=0.5**lvl, mode="area") for lvl in range(1, n)]
 
 
 def random_inputs(seed=0, extreme=False):
@@ -30,14 +30,19 @@ def random_inputs(seed=0, extreme=False):
     tgt = torch.rand(B, 3, H, W, generator=g) * 2 - 1
     src = torch.rand(B, S, 3, H, W, generator=g) * 2 - 1
     if extreme:  # disparities from almost zero to large, poses that throw warps far off the image
-        disps = [torch.exp(torch.empty(B, 1, H >> l, W >> l).uniform_(-9, 2.3, generator=g)) for l in range(4)]
-        vec = torch.cat([torch.randn(B, S, 3, generator=g) * 20, (torch.rand(B, S, 3, generator=g) * 2 - 1) * 3.1], -1)
+        disps = [
+            torch.exp(torch.empty(B, 1, H >> lvl, W >> lvl).uniform_(-9, 2.3, generator=g))
+            for lvl in range(4)
+        ]
+        vec = torch.cat(
+            [torch.randn(B, S, 3, generator=g) * 20, (torch.rand(B, S, 3, generator=g) * 2 - 1) * 3.1], -1
+        )
     else:
-        disps = [torch.rand(B, 1, H >> l, W >> l, generator=g) + 0.05 for l in range(4)]
+        disps = [torch.rand(B, 1, H >> lvl, W >> lvl, generator=g) + 0.05 for lvl in range(4)]
         vec = torch.randn(B, S, 6, generator=g) * 0.05
     E = torch.randn(B, S, 3, 3, generator=g)
     E_valid = torch.tensor([[True, False], [True, True]])
-    masks = [torch.rand(B, S, H >> l, W >> l, generator=g) for l in range(4)]
+    masks = [torch.rand(B, S, H >> lvl, W >> lvl, generator=g) for lvl in range(4)]
     return tgt, src, disps, vec, E, E_valid, masks
 
 
@@ -46,16 +51,23 @@ def test_keys_and_shapes(name):
     cfg = variant_config(name)
     tgt, src, disps, vec, E, E_valid, masks = random_inputs()
     out = compute_objective(cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks)
-    expected_terms = {f"photometric/{l}" for l in range(4)} | {f"smoothness/{l}" for l in range(4)}
+    expected_terms = {f"photometric/{lvl}" for lvl in range(4)} | {f"smoothness/{lvl}" for lvl in range(4)}
     expected_terms |= {"epipolar_weight_mean", "epipolar_weight_max", "epipolar_clip_fraction"}
     if name == "sfmlearner":
-        expected_terms |= {f"explainability/{l}" for l in range(4)}
+        expected_terms |= {f"explainability/{lvl}" for lvl in range(4)}
     assert set(out.terms) == expected_terms == set(TERM_KEYS(cfg))
     assert all(v.dim() == 0 and not v.requires_grad for v in out.terms.values())
     expected_maps = set(MAP_KEYS) | ({"explainability"} if name == "sfmlearner" else set())
     assert set(out.maps) == expected_maps
-    shapes = {"warped": 3, "photometric_error": 1, "epipolar_residual": 1, "epipolar_weight": 1, "valid": 1,
-              "src_pixels": 2, "explainability": 1}
+    shapes = {
+        "warped": 3,
+        "photometric_error": 1,
+        "epipolar_residual": 1,
+        "epipolar_weight": 1,
+        "valid": 1,
+        "src_pixels": 2,
+        "explainability": 1,
+    }
     for k, v in out.maps.items():
         assert v.shape == (B, S, shapes[k], H, W), k
         assert not v.requires_grad
@@ -76,10 +88,12 @@ def test_total_is_the_documented_sum():
     for name in VARIANTS:
         cfg = variant_config(name)
         out = compute_objective(cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks)
-        want = sum(out.terms[f"photometric/{l}"] + cfg.smooth_weight / 2**l * out.terms[f"smoothness/{l}"]
-                   for l in range(4))
+        want = sum(
+            out.terms[f"photometric/{lvl}"] + cfg.smooth_weight / 2**lvl * out.terms[f"smoothness/{lvl}"]
+            for lvl in range(4)
+        )
         if name == "sfmlearner":
-            want = want + 0.2 * sum(out.terms[f"explainability/{l}"] for l in range(4))
+            want = want + 0.2 * sum(out.terms[f"explainability/{lvl}"] for lvl in range(4))
         torch.testing.assert_close(out.total, want)
 
 
@@ -103,10 +117,13 @@ def test_gradients_finite_for_random_and_extreme_inputs(name, seed):
 def test_clip_fraction_counts_where_the_bound_bites():
     tgt, src, disps, vec, E, E_valid, masks = random_inputs()
     E_valid = torch.ones(B, S, dtype=torch.bool)
-    out = compute_objective(variant_config("ours", max_residual=1e-4), tgt, src, disps, pose_vec_to_mat(vec),
-                            make_K(), E, E_valid)
+    out = compute_objective(
+        variant_config("ours", max_residual=1e-4), tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid
+    )
     assert 0.5 < out.terms["epipolar_clip_fraction"].item() <= 1.0
-    out = compute_objective(variant_config("ours"), tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid)
+    out = compute_objective(
+        variant_config("ours"), tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid
+    )
     assert out.terms["epipolar_clip_fraction"].item() == 0.0  # inside the image the bound never bites
 
 
@@ -124,7 +141,9 @@ def test_predicted_pose_equal_to_five_point_pose_gives_weight_one():
     tgt, src, disps, vec, _, _, _ = random_inputs()
     T = pose_vec_to_mat(vec.double()).float()
     E = essential_from_pose(T.double()).float()
-    out = compute_objective(variant_config("ours"), tgt, src, disps, T, make_K(), E, torch.ones(B, S, dtype=torch.bool))
+    out = compute_objective(
+        variant_config("ours"), tgt, src, disps, T, make_K(), E, torch.ones(B, S, dtype=torch.bool)
+    )
     assert out.maps["epipolar_residual"].max().item() < 1e-4
     assert out.terms["epipolar_weight_mean"].item() == pytest.approx(1.0, abs=1e-4)
 
@@ -132,7 +151,7 @@ def test_predicted_pose_equal_to_five_point_pose_gives_weight_one():
 def test_mask_of_ones_reduces_sfmlearner_to_noexp():
     tgt, src, disps, vec, E, E_valid, _ = random_inputs()
     T = pose_vec_to_mat(vec)
-    ones = [torch.ones(B, S, H >> l, W >> l) for l in range(4)]
+    ones = [torch.ones(B, S, H >> lvl, W >> lvl) for lvl in range(4)]
     a = compute_objective(variant_config("sfmlearner"), tgt, src, disps, T, make_K(), E, E_valid, ones)
     b = compute_objective(variant_config("sfmlearner-noexp"), tgt, src, disps, T, make_K(), E, E_valid)
     torch.testing.assert_close(a.total, b.total)
@@ -141,13 +160,23 @@ def test_mask_of_ones_reduces_sfmlearner_to_noexp():
 def test_variant_presets_follow_the_table():
     v = VARIANTS
     assert (v["ours"].weighting, v["ours"].smoothness, v["ours"].smooth_weight, v["ours"].normalize_disp) == (
-        "epipolar", "edge_aware", 0.2, True)
+        "epipolar",
+        "edge_aware",
+        0.2,
+        True,
+    )
     assert (v["epi-only"].weighting, v["epi-only"].normalize_disp) == ("epipolar", False)
     assert (v["norm-only"].weighting, v["norm-only"].normalize_disp) == ("none", True)
-    assert (v["sfmlearner-noexp"].weighting, v["sfmlearner-noexp"].smoothness, v["sfmlearner-noexp"].smooth_weight) == (
-        "none", "second_order", 0.5)
+    assert (
+        v["sfmlearner-noexp"].weighting,
+        v["sfmlearner-noexp"].smoothness,
+        v["sfmlearner-noexp"].smooth_weight,
+    ) == ("none", "second_order", 0.5)
     assert (v["sfmlearner"].weighting, v["sfmlearner"].exp_weight, v["sfmlearner"].normalize_disp) == (
-        "explainability", 0.2, False)
+        "explainability",
+        0.2,
+        False,
+    )
     assert all(c.residual == "algebraic" for c in v.values())
     assert variant_config("ours", residual="sampson").residual == "sampson"
     with pytest.raises(WorkbenchError, match="unknown variant"):
@@ -183,8 +212,12 @@ def static_scene(seed=0):
     g = torch.Generator().manual_seed(seed)
     K = make_K(1, f=60.0)
     # Smooth texture: upsampled noise. Source views of it; the target rebuilt from source 0.
-    tex = F.interpolate(torch.rand(1, 3, H // 4, W // 4, generator=g) * 2 - 1, size=(H, W), mode="bilinear",
-                        align_corners=False)
+    tex = F.interpolate(
+        torch.rand(1, 3, H // 4, W // 4, generator=g) * 2 - 1,
+        size=(H, W),
+        mode="bilinear",
+        align_corners=False,
+    )
     v = torch.arange(H, dtype=torch.float32).reshape(1, 1, H, 1)
     depth = (4.0 + 8.0 * (1 - v / H)).expand(1, 1, H, W).clone()  # a slanted plane, far at the top
     depth = depth + torch.sin(torch.arange(W) / 7.0).reshape(1, 1, 1, W)
@@ -213,8 +246,10 @@ def gt_objective(name, depth, tgt, src, T, K, E, gt_depth=None):
         m = (1.0 / (depth if gt_depth is None else gt_depth)).mean(dim=(1, 2, 3), keepdim=True)
         T = T.clone()
         T[..., :3, 3] = T[..., :3, 3] * m.reshape(-1, 1, 1)
-    masks = [torch.full((1, S, H >> l, W >> l), 0.9) for l in range(4)]
-    return compute_objective(cfg, tgt, src, disp_pyramid(disp), T, K, E, torch.ones(1, S, dtype=torch.bool), masks)
+    masks = [torch.full((1, S, H >> lvl, W >> lvl), 0.9) for lvl in range(4)]
+    return compute_objective(
+        cfg, tgt, src, disp_pyramid(disp), T, K, E, torch.ones(1, S, dtype=torch.bool), masks
+    )
 
 
 @pytest.mark.parametrize("name", list(VARIANTS))

@@ -22,8 +22,16 @@ SKY_DISP = 1e-4  # sky (depth 0 on disk) is at infinity: the warp moves it by th
 @pytest.fixture(scope="module")
 def batch(make_synth, tmp_path_factory):
     """One 3-frame snippet (target 1, sources 0 and 2) of a static scene as a batch of one."""
-    root = make_synth(tmp_path_factory.mktemp("static_obj"), scenes=1, frames=3, height=H, width=W, moving=0,
-                      seed=4, val_scenes=0)
+    root = make_synth(
+        tmp_path_factory.mktemp("static_obj"),
+        scenes=1,
+        frames=3,
+        height=H,
+        width=W,
+        moving=0,
+        seed=4,
+        val_scenes=0,
+    )
     scene = load_scene(next(p for p in root.iterdir() if (p / "cam.txt").is_file()))
 
     def img(i):
@@ -31,7 +39,9 @@ def batch(make_synth, tmp_path_factory):
 
     tgt, srcs = 1, (0, 2)
     depth = torch.from_numpy(scene.read_depth(tgt))[None, None]
-    T = torch.stack([torch.from_numpy(np.linalg.inv(scene.poses[s]) @ scene.poses[tgt]) for s in srcs]).float()
+    T = torch.stack(
+        [torch.from_numpy(np.linalg.inv(scene.poses[s]) @ scene.poses[tgt]) for s in srcs]
+    ).float()
     E, valid = [], []
     for s in srcs:
         est = estimate_essential(scene.read_image(tgt), scene.read_image(s), scene.K)
@@ -57,9 +67,11 @@ def objective(name, b, depth):
     if cfg.normalize_disp:  # the network's unit-mean disparity; the GT pose in that scale
         disp = disp / disp.mean()
         T[..., :3, 3] *= gt_disp.mean()
-    disps = [disp] + [F.interpolate(disp, scale_factor=0.5**l, mode="area") for l in range(1, 4)]
-    masks = [torch.full((1, 2, H >> l, W >> l), 0.9) for l in range(4)]
-    return compute_objective(cfg, b["tgt_img"], b["src_imgs"], disps, T, b["K"], b["E_ts"], b["E_valid"], masks)
+    disps = [disp] + [F.interpolate(disp, scale_factor=0.5**lvl, mode="area") for lvl in range(1, 4)]
+    masks = [torch.full((1, 2, H >> lvl, W >> lvl), 0.9) for lvl in range(4)]
+    return compute_objective(
+        cfg, b["tgt_img"], b["src_imgs"], disps, T, b["K"], b["E_ts"], b["E_valid"], masks
+    )
 
 
 def test_five_point_e_usable(batch):

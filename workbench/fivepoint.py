@@ -167,9 +167,16 @@ class EssentialEstimate:
         return T
 
 
-def _failed(status: int, matches: int = 0, motion: float = float("nan"), inliers: int = 0,
-            parallax: float = float("nan")) -> EssentialEstimate:
-    return EssentialEstimate(status, np.zeros((3, 3)), np.eye(3), np.zeros(3), inliers, matches, motion, parallax)
+def _failed(
+    status: int,
+    matches: int = 0,
+    motion: float = float("nan"),
+    inliers: int = 0,
+    parallax: float = float("nan"),
+) -> EssentialEstimate:
+    return EssentialEstimate(
+        status, np.zeros((3, 3)), np.eye(3), np.zeros(3), inliers, matches, motion, parallax
+    )
 
 
 def normalize_essential_np(E: np.ndarray) -> np.ndarray:
@@ -194,7 +201,9 @@ def _check_image(name: str, img: np.ndarray) -> np.ndarray:
 def _check_K(K: np.ndarray) -> np.ndarray:
     K = np.asarray(K, dtype=np.float64)
     if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise WorkbenchError(f"K: expected a finite (3, 3) intrinsics matrix with fx, fy > 0, got {K.tolist()}")
+        raise WorkbenchError(
+            f"K: expected a finite (3, 3) intrinsics matrix with fx, fy > 0, got {K.tolist()}"
+        )
     return K
 
 
@@ -256,8 +265,9 @@ def sampson_errors(E: np.ndarray, x_t: np.ndarray, x_s: np.ndarray) -> np.ndarra
     return num / np.sqrt(den + 1e-30)
 
 
-def refine_pose(R: np.ndarray, t: np.ndarray, x_t: np.ndarray, x_s: np.ndarray,
-                iterations: int = 10) -> tuple[np.ndarray, np.ndarray]:
+def refine_pose(
+    R: np.ndarray, t: np.ndarray, x_t: np.ndarray, x_s: np.ndarray, iterations: int = 10
+) -> tuple[np.ndarray, np.ndarray]:
     """Levenberg-Marquardt on the 5 degrees of freedom of (R, t/|t|), minimising the Sampson
     errors of the correspondences x_t, x_s (M, 3) under E = [t]x R. Returns (R, unit t)."""
     t = t / np.linalg.norm(t)
@@ -300,8 +310,9 @@ def refine_pose(R: np.ndarray, t: np.ndarray, x_t: np.ndarray, x_s: np.ndarray,
     return R, t
 
 
-def estimate_from_features(f_t: Features, f_s: Features, K: np.ndarray,
-                           config: FivePointConfig = FivePointConfig()) -> EssentialEstimate:
+def estimate_from_features(
+    f_t: Features, f_s: Features, K: np.ndarray, config: FivePointConfig = FivePointConfig()
+) -> EssentialEstimate:
     """The five-point step on precomputed features of the target and the source."""
     K = _check_K(K)
     pts_t, pts_s = _match(f_t, f_s, config.ratio)
@@ -313,17 +324,19 @@ def estimate_from_features(f_t: Features, f_s: Features, K: np.ndarray,
         # No camera motion: every E fits points that do not move; RANSAC would return noise.
         return _failed(STATUS_DEGENERATE, n, motion)
     # Target points FIRST: OpenCV's E satisfies points2^T E points1 = 0 = p~_s^T E p~_t.
-    E_all, mask = cv2.findEssentialMat(pts_t, pts_s, K, method=cv2.RANSAC, prob=config.ransac_prob,
-                                       threshold=config.ransac_threshold_px)
+    E_all, mask = cv2.findEssentialMat(
+        pts_t, pts_s, K, method=cv2.RANSAC, prob=config.ransac_prob, threshold=config.ransac_threshold_px
+    )
     if E_all is None or mask is None or E_all.shape[0] < 3 or int(mask.sum()) < config.min_inliers:
         return _failed(STATUS_DEGENERATE, n, motion, 0 if mask is None else int(mask.sum()))
     best = None
     for k in range(E_all.shape[0] // 3):  # several solutions may come stacked: keep recoverPose's best
-        E_k = E_all[3 * k: 3 * k + 3]
+        E_k = E_all[3 * k : 3 * k + 3]
         # distanceThresh: points beyond this many baselines count as at infinity. OpenCV's default
         # (50) rejects most points of a small baseline (TUM at 30 Hz); 1000 keeps them.
-        good, R, t, pose_mask, _ = cv2.recoverPose(E_k, pts_t, pts_s, K, distanceThresh=_DISTANCE_THRESH,
-                                                   mask=mask.copy())
+        good, R, t, pose_mask, _ = cv2.recoverPose(
+            E_k, pts_t, pts_s, K, distanceThresh=_DISTANCE_THRESH, mask=mask.copy()
+        )
         if best is None or good > best[0]:
             best = (int(good), E_k, R, t.reshape(3), pose_mask)
     good, E, R, t, pose_mask = best
@@ -353,18 +366,29 @@ def estimate_from_features(f_t: Features, f_s: Features, K: np.ndarray,
     if not np.isfinite(parallax) or parallax < config.min_parallax_px:
         return _failed(STATUS_DEGENERATE, n, motion, good, parallax)
     t = t / max(float(np.linalg.norm(t)), 1e-12)
-    return EssentialEstimate(STATUS_OK, normalize_essential_np(E), R.astype(np.float64), t.astype(np.float64),
-                             good, n, motion, parallax)
+    return EssentialEstimate(
+        STATUS_OK,
+        normalize_essential_np(E),
+        R.astype(np.float64),
+        t.astype(np.float64),
+        good,
+        n,
+        motion,
+        parallax,
+    )
 
 
-def estimate_essential(img_tgt: np.ndarray, img_src: np.ndarray, K: np.ndarray,
-                       config: FivePointConfig = FivePointConfig()) -> EssentialEstimate:
+def estimate_essential(
+    img_tgt: np.ndarray, img_src: np.ndarray, K: np.ndarray, config: FivePointConfig = FivePointConfig()
+) -> EssentialEstimate:
     """SIFT + ratio test + five-point RANSAC + recoverPose on two images.
 
     img_tgt, img_src: (H, W, 3) uint8 RGB, K: (3, 3) intrinsics of those images.
     -> EssentialEstimate (E with p~_s^T E p~_t = 0, R, t = T_src_tgt up to scale, status).
     """
-    return estimate_from_features(detect_features(img_tgt, config), detect_features(img_src, config), K, config)
+    return estimate_from_features(
+        detect_features(img_tgt, config), detect_features(img_src, config), K, config
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -386,8 +410,9 @@ def _image_size(scene: SceneData) -> list[int] | None:
     return None
 
 
-def scene_fingerprint(scene: SceneData, length: int, stride: int,
-                      config: FivePointConfig = FivePointConfig()) -> dict:
+def scene_fingerprint(
+    scene: SceneData, length: int, stride: int, config: FivePointConfig = FivePointConfig()
+) -> dict:
     """What a cache must match to be used: frame names, image size, K, snippet options, settings."""
     return {
         "format": CACHE_FORMAT,
@@ -402,8 +427,9 @@ def scene_fingerprint(scene: SceneData, length: int, stride: int,
     }
 
 
-def compute_pairs(scene: SceneData, pairs: Sequence[tuple[int, int]],
-                  config: FivePointConfig = FivePointConfig()) -> tuple[list[EssentialEstimate], list[str]]:
+def compute_pairs(
+    scene: SceneData, pairs: Sequence[tuple[int, int]], config: FivePointConfig = FivePointConfig()
+) -> tuple[list[EssentialEstimate], list[str]]:
     """Five-point estimates of `pairs` (target, source) of a scene; SIFT runs once per frame.
     Returns the estimates and warnings (unreadable images, named by file)."""
     features: dict[int, Features | None] = {}
@@ -428,9 +454,14 @@ def compute_pairs(scene: SceneData, pairs: Sequence[tuple[int, int]],
     return out, warnings
 
 
-def write_essential_cache(scene: SceneData, length: int, stride: int, pairs: Sequence[tuple[int, int]],
-                          estimates: Sequence[EssentialEstimate],
-                          config: FivePointConfig = FivePointConfig()) -> Path:
+def write_essential_cache(
+    scene: SceneData,
+    length: int,
+    stride: int,
+    pairs: Sequence[tuple[int, int]],
+    estimates: Sequence[EssentialEstimate],
+    config: FivePointConfig = FivePointConfig(),
+) -> Path:
     """Write the cache of one scene atomically. pairs and estimates in the same order."""
     if len(pairs) != len(estimates):
         raise ValueError(f"{len(pairs)} pairs but {len(estimates)} estimates")
@@ -472,7 +503,9 @@ class EssentialCache:
     _index: dict = dataclasses.field(repr=False, compare=False, default_factory=dict)
 
     def __post_init__(self):
-        self._index.update({(int(a), int(b)): k for k, (a, b) in enumerate(zip(self.targets, self.sources))})
+        self._index.update(
+            {(int(a), int(b)): k for k, (a, b) in enumerate(zip(self.targets, self.sources, strict=True))}
+        )
 
     def __len__(self) -> int:
         return len(self.targets)
@@ -498,7 +531,9 @@ class EssentialCache:
         return E, valid
 
 
-def check_cache(scene: SceneData, length: int, stride: int, config: FivePointConfig | None = None) -> str | None:
+def check_cache(
+    scene: SceneData, length: int, stride: int, config: FivePointConfig | None = None
+) -> str | None:
     """None when the scene's cache exists and matches the scene (and `config`, if given);
     otherwise the reason it cannot be used."""
     try:
@@ -508,8 +543,9 @@ def check_cache(scene: SceneData, length: int, stride: int, config: FivePointCon
     return None
 
 
-def load_essential_cache(scene: SceneData, length: int, stride: int,
-                         config: FivePointConfig | None = None) -> EssentialCache:
+def load_essential_cache(
+    scene: SceneData, length: int, stride: int, config: FivePointConfig | None = None
+) -> EssentialCache:
     """Read and check a scene's cache. Raises WorkbenchError (naming the file) when it is missing,
     unreadable, or was computed from another version of the dataset (or other settings)."""
     check_snippet_options(length, stride)
@@ -524,21 +560,28 @@ def load_essential_cache(scene: SceneData, length: int, stride: int,
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in keys if k not in z.files]
             if missing:
-                raise WorkbenchError(f"{path}: not a five-point cache (arrays {missing} missing); "
-                                     "rerun `sfmwb essential DATA --force`")
+                raise WorkbenchError(
+                    f"{path}: not a five-point cache (arrays {missing} missing); "
+                    "rerun `sfmwb essential DATA --force`"
+                )
             arrays = {k: z[k] for k in keys}
         meta = json.loads(str(arrays.pop("meta")))
     except WorkbenchError:
         raise
     except Exception as e:  # zipfile/pickle/json errors of a damaged file
-        raise WorkbenchError(f"{path}: unreadable five-point cache ({e}); rerun `sfmwb essential DATA --force`") from None
+        raise WorkbenchError(
+            f"{path}: unreadable five-point cache ({e}); rerun `sfmwb essential DATA --force`"
+        ) from None
     want = scene_fingerprint(scene, length, stride, config or FivePointConfig())
-    fields = ["format", "version", "frames", "image_size", "K", "length", "stride"] + (["config"] if config else [])
+    fields = ["format", "version", "frames", "image_size", "K", "length", "stride"] + (
+        ["config"] if config else []
+    )
     differ = [f for f in fields if meta.get(f) != want[f]]
     if differ:
         raise WorkbenchError(
-            f"{path}: written for another version of the dataset or other settings ({', '.join(differ)} differ "
-            f"from the scene on disk); rerun `sfmwb essential {scene.path.parent} --force`"
+            f"{path}: written for another version of the dataset or other settings "
+            f"({', '.join(differ)} differ from the scene on disk); "
+            f"rerun `sfmwb essential {scene.path.parent} --force`"
         )
     P = len(arrays["targets"])
     expected = snippet_pairs(len(scene), length, stride)

@@ -47,12 +47,16 @@ def find_scenes(root):
             names += [n for n in read_split(root, split) if n not in names]
     if not names:
         names = sorted(
-            d.name for d in root.iterdir()
-            if d.is_dir() and not d.name.startswith(".")
+            d.name
+            for d in root.iterdir()
+            if d.is_dir()
+            and not d.name.startswith(".")
             and ((d / "cam.txt").is_file() or any(f.suffix.lower() in IMAGE_SUFFIXES for f in d.iterdir()))
         )
     if not names:
-        raise WorkbenchError(f"{root}: no scenes (no train.txt / val.txt, no folder with a cam.txt or images)")
+        raise WorkbenchError(
+            f"{root}: no scenes (no train.txt / val.txt, no folder with a cam.txt or images)"
+        )
     return [load_scene(root / n) for n in names]  # raises naming a missing cam.txt
 
 
@@ -79,8 +83,9 @@ def _records(scene, cache):
             "R": R.tolist(),
             "t": tv.tolist(),
         }
-        for t, s, st, n, E, R, tv in zip(cache.targets, cache.sources, cache.status, cache.inliers,
-                                         cache.E, cache.R, cache.t)
+        for t, s, st, n, E, R, tv in zip(
+            cache.targets, cache.sources, cache.status, cache.inliers, cache.E, cache.R, cache.t, strict=True
+        )
     ]
 
 
@@ -130,12 +135,15 @@ def run(args) -> int:
         pairs = snippet_pairs(len(scene), args.length, args.stride)
         results[si] = {}
         if not pairs:
-            print(f"warning: {scene.path}: {len(scene)} frames, no complete snippet of length {args.length} "
-                  f"and stride {args.stride}; its cache holds no pairs", file=sys.stderr)
-        per_target = (args.length - 1)
+            print(
+                f"warning: {scene.path}: {len(scene)} frames, no complete snippet of length {args.length} "
+                f"and stride {args.stride}; its cache holds no pairs",
+                file=sys.stderr,
+            )
+        per_target = args.length - 1
         step = _CHUNK_TARGETS * per_target
         for k, start in enumerate(range(0, len(pairs), step)):
-            units.append((si, k, pairs[start:start + step]))
+            units.append((si, k, pairs[start : start + step]))
         results[si]["n_chunks"] = -(-len(pairs) // step) if pairs else 0
 
     counts: Counter = Counter()
@@ -156,8 +164,14 @@ def run(args) -> int:
             finish(si)
 
     total = sum(len(u[2]) for u in units)
-    bar = tqdm(total=total, unit="pair", desc="five-point", disable=args.no_progress or total == 0,
-               file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(
+        total=total,
+        unit="pair",
+        desc="five-point",
+        disable=args.no_progress or total == 0,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
 
     def accept(si, k, pairs, out):
         estimates, warnings = out
@@ -175,7 +189,9 @@ def run(args) -> int:
         else:
             ctx = mp.get_context("spawn")  # no fork of a process that may hold OpenCV or torch threads
             with ProcessPoolExecutor(max_workers=min(args.workers, len(units)), mp_context=ctx) as pool:
-                futures = {pool.submit(_work, todo[si], pairs, config): (si, k, pairs) for si, k, pairs in units}
+                futures = {
+                    pool.submit(_work, todo[si], pairs, config): (si, k, pairs) for si, k, pairs in units
+                }
                 for fut in as_completed(futures):
                     si, k, pairs = futures[fut]
                     accept(si, k, pairs, fut.result())
@@ -186,15 +202,20 @@ def run(args) -> int:
         records = []
         for scene in scenes:
             records += _records(scene, load_essential_cache(scene, args.length, args.stride, config))
-        atomic_write_json(Path(args.json), {
-            "data": str(Path(args.data).resolve()),
-            "length": args.length,
-            "stride": args.stride,
-            "status_names": {str(k): v for k, v in STATUS_NAMES.items()},
-            "pairs": records,
-        })
+        atomic_write_json(
+            Path(args.json),
+            {
+                "data": str(Path(args.data).resolve()),
+                "length": args.length,
+                "stride": args.stride,
+                "status_names": {str(k): v for k, v in STATUS_NAMES.items()},
+                "pairs": records,
+            },
+        )
 
     summary = ", ".join(f"{STATUS_NAMES[s]} {counts.get(s, 0)}" for s in sorted(STATUS_NAMES))
-    print(f"{len(todo)} scene(s) computed, {len(skipped)} skipped (cache valid); "
-          f"{sum(counts.values())} pairs computed: {summary}")
+    print(
+        f"{len(todo)} scene(s) computed, {len(skipped)} skipped (cache valid); "
+        f"{sum(counts.values())} pairs computed: {summary}"
+    )
     return 0
