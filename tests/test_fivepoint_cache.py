@@ -17,6 +17,7 @@ from workbench.fivepoint import (
     STATUS_OK,
     STATUS_UNREADABLE,
     cache_path,
+    compute_pairs,
     load_essential_cache,
 )
 
@@ -173,3 +174,26 @@ def test_scene_shorter_than_a_snippet(tmp_path, capsys):
     assert main(["essential", str(tmp_path / "short"), "--no-progress"]) == 0
     assert "no complete snippet" in capsys.readouterr().err
     assert len(load_essential_cache(load_scene(tmp_path / "short"), 3, 1)) == 0
+
+
+def test_missing_image_gives_status_3_naming_the_file(fresh):
+    scene = load_scene(fresh / "a")
+    (fresh / "a" / "000002.png").unlink()  # vanished after the scene was listed
+    estimates, warnings = compute_pairs(scene, [(1, 0), (1, 2), (2, 1), (2, 3)])
+    U = STATUS_UNREADABLE
+    assert [e.status for e in estimates] == [STATUS_OK, U, U, U]
+    assert len(warnings) == 1 and "000002.png: missing" in warnings[0]
+
+
+def test_the_installed_command_with_progress_bar(fresh, tmp_path):
+    """`sfmwb essential` as a user runs it: a progress bar on stderr, the summary on stdout."""
+    import subprocess
+    import sys
+
+    sfmwb = Path(sys.executable).with_name("sfmwb")
+    cmd = [str(sfmwb), "essential", str(fresh), "--workers", "2", "--json", str(tmp_path / "r.json")]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "five-point" in res.stderr and "pair" in res.stderr  # tqdm's bar
+    assert "2 scene(s) computed" in res.stdout and "ok 6" in res.stdout
+    assert len(json.loads((tmp_path / "r.json").read_text())["pairs"]) == 6
