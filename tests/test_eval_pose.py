@@ -100,3 +100,13 @@ class TestSnippetFiles:
         f.write_text("0 0 0 0 0 0 0 1\n0.1 1 0 0 0 0 1\n")
         with pytest.raises(WorkbenchError, match=r"000003.txt:2"):
             P.read_snippet_file(f)
+
+
+def test_chain_snippets_rebuilds_trajectory():
+    T = _trajectory(6, seed=4)
+    snippets = [np.linalg.inv(T[k])[None] @ T[k : k + 3] for k in range(4)]
+    scaled = [s.copy() for s in snippets]
+    for s in scaled:
+        s[:, :3, 3] *= 0.25
+    xyz = P.chain_snippets(scaled, [4.0] * 4, T[0])
+    np.testing.assert_allclose(xyz, T[:5, :3, 3], atol=1e-9)

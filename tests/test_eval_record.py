@@ -90,3 +90,33 @@ def test_moving_with_explainability_recorded(tmp_path):
     rec = open_recording(rrd)
     assert rec.steps(paths.FRAME, paths.EVAL_EPI_WEIGHT).tolist() == [1, 2]
     assert rec.steps(paths.FRAME, paths.EVAL_MOTION).tolist() == [1, 2]
+
+
+def test_pose_trajectories_recorded(tmp_path):
+    from test_eval_datasets import _gt_snippet_files
+
+    from workbench.atomic import atomic_directory
+    from workbench.data.folders import SceneWriter, load_scene
+    from workbench.recording import paths
+    from workbench.recording.reader import open_recording
+
+    K = np.array([[40.0, 0, 47.5], [0, 40.0, 15.5], [0, 0, 1]])
+    with atomic_directory(tmp_path / "data" / "s0") as d:
+        w = SceneWriter(d, K)
+        for i in range(6):
+            T = np.eye(4)
+            T[:3, 3] = [0.1 * i, 0, 1.0 * i]
+            w.add_frame(np.zeros((32, 96, 3), np.uint8), pose=T)
+        w.close()
+    scene = load_scene(tmp_path / "data" / "s0")
+    _gt_snippet_files(scene, tmp_path / "pred" / "s0", 3, 0.5)
+    rrd = tmp_path / "p.rrd"
+    assert main(["eval", "pose", "--data", str(tmp_path / "data"), "--split", "all", "--predictions",
+                 str(tmp_path / "pred"), "--record", str(rrd), "--no-progress"]) == 0
+    rec = open_recording(rrd)
+    assert "abs" not in str(rec.static(paths.EVAL_SUMMARY)) and "ATE" in str(rec.static(paths.EVAL_SUMMARY))
+    pred = np.asarray(rec.static(paths.EVAL_TRAJ_PRED)[0])
+    gt = np.asarray(rec.static(paths.EVAL_TRAJ_GT)[0])
+    # scaled ground-truth snippets, chained with their ATE scales: the ground-truth path
+    np.testing.assert_allclose(gt, [[0.1 * i, 0, 1.0 * i] for i in range(5)], atol=1e-6)
+    np.testing.assert_allclose(pred, gt, atol=1e-5)

@@ -186,11 +186,14 @@ def _run_pose(args) -> int:
     model = _load_model(args)
     recorder = _open_recorder(args, "eval pose")
     try:
+        traj: list = []
         rep = runner.run_pose(seqs, model=model, pred_dir=Path(args.predictions) if args.predictions else None,
                               length=args.length, stride=args.stride,
-                              five_point="on" if args.five_point else "auto", progress=_progress(args))
+                              five_point="on" if args.five_point else "auto", progress=_progress(args),
+                              trajectory_out=traj if recorder is not None else None)
         table = R.pose_table(rep, rep["length"])
         if recorder is not None:
+            _record_trajectory(recorder, traj, args.stride)
             recorder.log_summary(table)
     finally:
         if recorder is not None:
@@ -200,3 +203,25 @@ def _run_pose(args) -> int:
         R.write_report(args.json, rep)
         print(f"wrote {args.json}")
     return 0
+
+
+def _record_trajectory(recorder, traj, stride: int) -> None:
+    """The first scene's snippets chained (each scaled by its ATE scale) against the ground truth."""
+    import numpy as np
+
+    from workbench.evaluation.pose import chain_snippets
+
+    if not traj:
+        return
+    scene = traj[0][0]
+    run = [t for t in traj if t[0] == scene]
+    # consecutive snippets only: each starts `stride` frames after the previous one
+    keep = [run[0]]
+    for t in run[1:]:
+        if t[1][0] != keep[-1][1][0] + stride:
+            break
+        keep.append(t)
+    T0 = keep[0][2][0]
+    pred = chain_snippets([t[3] for t in keep], [t[4] for t in keep], T0)
+    gt = np.stack([t[2][0][:3, 3] for t in keep] + [keep[-1][2][1][:3, 3]])
+    recorder.log_trajectories(pred, gt)

@@ -37,6 +37,7 @@ __all__ = [
     "SnippetResult",
     "evaluate_snippet",
     "summarize",
+    "chain_snippets",
 ]
 
 
@@ -253,3 +254,21 @@ def summarize(results: Sequence[SnippetResult]) -> dict:
         "n_pairs": int(np.isfinite(np.array(atde, dtype=float)).sum()) if atde else 0,
         "n_pairs_five_point": int(np.isfinite(np.array(atde_fp, dtype=float)).sum()) if atde_fp else 0,
     }
+
+
+def chain_snippets(T_first_pred: Sequence[np.ndarray], scales: Sequence[float], T_world_gt0: np.ndarray | None = None) -> np.ndarray:
+    """Chain consecutive snippets (each starting one frame after the previous) into a trajectory.
+
+    T_first_pred: per snippet (n, 4, 4) poses relative to its first frame; scales: each snippet's
+    ATE scale (aligns it to the ground truth's metric scale); T_world_gt0: (4, 4) where the chain
+    starts (identity if None) -> camera centres (len + 1, 3): the first frame of every snippet,
+    then the second frame of the last.
+    """
+    T = np.eye(4) if T_world_gt0 is None else np.asarray(T_world_gt0, dtype=np.float64).copy()
+    out = [T[:3, 3].copy()]
+    for Tp, s in zip(T_first_pred, scales):
+        step = np.array(Tp[1], dtype=np.float64)  # the snippet's second camera in its first camera's frame
+        step[:3, 3] *= s if np.isfinite(s) else 1.0
+        T = T @ step
+        out.append(T[:3, 3].copy())
+    return np.stack(out)

@@ -514,8 +514,12 @@ def run_pose(
     stride: int = 1,
     five_point: str = "auto",
     progress: Callable[[int, int], None] | None = None,
+    trajectory_out: list | None = None,
 ) -> dict:
     """Snippet ATE / ATDE over every snippet of the sequences.
+
+    trajectory_out, if given, receives (scene, frames, T_world_gt (n, 4, 4), T_first_pred (n, 4, 4),
+    scale) per predicted snippet (for the recording's trajectories).
 
     model: a LoadedModel, or pred_dir: SfMLearner snippet files (``DIR/<scene>/%06d.txt`` or
     ``DIR/%06d.txt``), or neither (five-point only). five_point: 'auto' (use a scene's cache where
@@ -564,7 +568,10 @@ def run_pose(
         fp_t = None
         if five_point != "off":
             fp_t = _five_point_t(seq, pos, target_index, L, stride, five_point, caches, fp_status, imgs)
-        results.append(evaluate_snippet(seq.name, frames, T_gt, pred, target_index, fp_t))
+        res = evaluate_snippet(seq.name, frames, T_gt, pred, target_index, fp_t)
+        results.append(res)
+        if trajectory_out is not None and pred is not None:
+            trajectory_out.append((seq.name, frames, T_gt, pred, res.scale))
         if progress:
             progress(n + 1, len(all_snips))
     if not results:
