@@ -177,3 +177,31 @@ class TestDeterminism:
             assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
         assert (a / "synth_000" / "000001.png").read_bytes() != (c / "synth_000" / "000001.png").read_bytes()
         assert not [p for p in a.rglob("*") if p.name.startswith(".")], "no temporary leftovers"
+
+
+class TestRenderer:
+    def test_moving_object_culling_is_exact(self):
+        """Casting the moving objects only inside their projected boxes gives the same frame as
+        casting every ray at them."""
+        from workbench.data.synth import SynthConfig, render_scene
+
+        scene = render_scene(SynthConfig(scenes=1, frames=12, height=64, width=208, moving=3, seed=1), 0)
+        r = scene.renderer
+        seen = 0
+        for i in range(0, 12, 3):
+            T = scene.layout.T_world_cam[i]
+            dirs = (r.dirs_cam @ T[:3, :3].T).astype(np.float32)
+            origins = np.broadcast_to(T[:3, 3].astype(np.float32), dirs.shape)
+            full = r.cast(origins, dirs, i)
+            culled = r.cast(origins, dirs, i, r._moving_pixels(i))
+            np.testing.assert_array_equal(full.t, culled.t)
+            np.testing.assert_array_equal(full.obj, culled.obj)
+            seen += int((full.obj > 0).sum())
+        assert seen > 100
+
+    def test_intrinsics_are_kitti_like(self):
+        from workbench.data.synth.render import intrinsics
+
+        K = intrinsics(128, 416)
+        assert K[0, 0] == K[1, 1] == pytest.approx(0.58 * 416)
+        assert (K[0, 2], K[1, 2]) == (207.5, 63.5)

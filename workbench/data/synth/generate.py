@@ -41,24 +41,40 @@ class SceneRender:
     K: np.ndarray
     cfg: SynthConfig
 
-    def frames(self) -> Iterator[FrameData]:
-        from workbench.data.synth.lidar import beam_directions, scan
+    def frame(self, i: int, lidar_dirs: np.ndarray | None = None) -> FrameData:
+        """Render frame i with its flows (and a LiDAR scan when `lidar_dirs` is given)."""
+        from workbench.data.synth.lidar import scan
 
-        T0_inv = np.linalg.inv(self.layout.T_world_cam[0])
+        r = self.renderer
+        n = len(self.layout.T_world_cam)
+        f = r.render(i)
+        return FrameData(
+            rgb=f.rgb,
+            depth=f.depth,
+            motion=f.motion,
+            flow_next=r.flow(i, i + 1, f.depth, f.motion) if i + 1 < n else None,
+            flow_prev=r.flow(i, i - 1, f.depth, f.motion) if i > 0 else None,
+            pose=np.linalg.inv(self.layout.T_world_cam[0]) @ self.layout.T_world_cam[i],
+            lidar=scan(r, i, lidar_dirs) if lidar_dirs is not None else None,
+        )
+
+    def frames(self) -> Iterator[FrameData]:
+        """All frames in order. Frame i+1 is rendered in a worker thread while the caller writes
+        frame i (ray casting, numpy and the image encoders release the GIL); the renderer is only
+        ever used by that one thread, so the output is the same as rendering in sequence."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        from workbench.data.synth.lidar import beam_directions
+
         dirs = beam_directions(self.cfg.lidar_azimuths) if self.cfg.use_lidar else None
         n = len(self.layout.T_world_cam)
-        r = self.renderer
-        for i in range(n):
-            f = r.render(i)
-            yield FrameData(
-                rgb=f.rgb,
-                depth=f.depth,
-                motion=f.motion,
-                flow_next=r.flow(i, i + 1, f.depth, f.motion) if i + 1 < n else None,
-                flow_prev=r.flow(i, i - 1, f.depth, f.motion) if i > 0 else None,
-                pose=T0_inv @ self.layout.T_world_cam[i],
-                lidar=scan(r, i, dirs) if dirs is not None else None,
-            )
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="synth-render") as pool:
+            pending = pool.submit(self.frame, 0, dirs)
+            for i in range(n):
+                current = pending.result()
+                if i + 1 < n:
+                    pending = pool.submit(self.frame, i + 1, dirs)
+                yield current
 
 
 def render_scene(cfg: SynthConfig, index: int, atlas=None) -> SceneRender:

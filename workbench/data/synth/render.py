@@ -97,9 +97,16 @@ class Renderer:
         pix = np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3)
         self.pixels = pix[:, :2].reshape(height, width, 2).astype(np.float32)
         self.dirs_cam = pix @ np.linalg.inv(self.K).T  # (HW, 3), z = 1
-        self.dirs_cam32 = self.dirs_cam.astype(np.float32)
+        self._rays_soa = np.ascontiguousarray(self.dirs_cam.T.astype(np.float32))  # (3, HW)
+        self._u = pix[:, 0].astype(np.float32)
+        self._v = pix[:, 1].astype(np.float32)
+        self._ray_len = np.linalg.norm(self.dirs_cam, axis=1).astype(np.float32)  # (HW,)
         self._dyn_frame = None
         self._dyn_scene = None
+        self._corners = []  # (8, 3) bounding-box corners of each moving object, its own frame
+        for o in layout.moving:
+            lo, hi = o.soup.tris.reshape(-1, 3).min(0), o.soup.tris.reshape(-1, 3).max(0)
+            self._corners.append(np.array([[(hi if (k >> a) & 1 else lo)[a] for a in range(3)] for k in range(8)]))
 
     # ---------------------------------------------------------------------------------------
     def _dynamic(self, i: int):
@@ -114,13 +121,14 @@ class Renderer:
             self._dyn_frame = i
         return self._dyn_scene
 
-    def cast(self, origins: np.ndarray, dirs: np.ndarray, frame: int) -> Hits:
+    def cast(self, origins: np.ndarray, dirs: np.ndarray, frame: int, candidates: np.ndarray | None = None) -> Hits:
         """Cast rays at frame `frame` (moving objects at their poses then). origins, dirs: (N, 3)
-        world frame -> Hits."""
+        world frame; candidates: indices of the rays that may hit a moving object (None: all)
+        -> Hits."""
         import open3d as o3d
 
-        rays = o3d.core.Tensor(np.ascontiguousarray(np.concatenate([origins, dirs], 1), dtype=np.float32))
-        out = self._static.cast_rays(rays)
+        rays = np.ascontiguousarray(np.concatenate([origins, dirs], 1), dtype=np.float32)
+        out = self._static.cast_rays(o3d.core.Tensor(rays))
         t = out["t_hit"].numpy()
         tri = out["primitive_ids"].numpy().astype(np.int64)
         bary = out["primitive_uvs"].numpy()
@@ -128,20 +136,45 @@ class Renderer:
         obj = np.zeros(len(t), np.int64)
         dyn = self._dynamic(frame)
         if dyn is not None:
-            d = dyn.cast_rays(rays)
-            td = d["t_hit"].numpy()
-            near = td < t
-            if near.any():
-                t = np.where(near, td, t)
-                tri_d = d["primitive_ids"].numpy().astype(np.int64)
-                tri = np.where(near, tri_d + self._n_static, tri)
-                bary = np.where(near[:, None], d["primitive_uvs"].numpy(), bary)
-                normal = np.where(near[:, None], d["primitive_normals"].numpy(), normal)
-                obj = np.where(near, self._moving_obj[np.minimum(tri_d, len(self._moving_obj) - 1)], 0)
+            sel = np.arange(len(t)) if candidates is None else candidates
+            if len(sel):
+                d = dyn.cast_rays(o3d.core.Tensor(np.ascontiguousarray(rays[sel])))
+                td = d["t_hit"].numpy()
+                near = td < t[sel]
+                if near.any():
+                    hit_rays = sel[near]
+                    tri_d = d["primitive_ids"].numpy()[near].astype(np.int64)
+                    t[hit_rays] = td[near]
+                    tri[hit_rays] = tri_d + self._n_static
+                    bary[hit_rays] = d["primitive_uvs"].numpy()[near]
+                    normal[hit_rays] = d["primitive_normals"].numpy()[near]
+                    obj[hit_rays] = self._moving_obj[tri_d]
         hit = np.isfinite(t)
-        tri = np.where(hit, tri, 0)
-        obj = np.where(hit, obj, 0)
+        tri[~hit] = 0
         return Hits(t, tri, obj, bary, normal)
+
+    def _moving_pixels(self, i: int) -> np.ndarray:
+        """Indices of the pixels of frame i whose rays may hit a moving object: the union of the
+        objects' projected bounding boxes (the whole image when a box reaches behind the camera)."""
+        H, W = self.height, self.width
+        if not len(self._moving_obj):
+            return np.zeros(0, np.int64)
+        T_cam_world = np.linalg.inv(self.layout.T_world_cam[i])
+        mask = np.zeros((H, W), bool)
+        for obj, corners in zip(self.layout.moving, self._corners):
+            M = T_cam_world @ obj.poses[i]
+            c = corners @ M[:3, :3].T + M[:3, 3]  # (8, 3) camera frame
+            if (c[:, 2] <= 0).all():
+                continue
+            if (c[:, 2] < 0.05).any():
+                return np.arange(H * W)
+            p = c @ self.K.T
+            u, v = p[:, 0] / p[:, 2], p[:, 1] / p[:, 2]
+            u0, u1 = max(int(np.floor(u.min())) - 1, 0), min(int(np.ceil(u.max())) + 1, W - 1)
+            v0, v1 = max(int(np.floor(v.min())) - 1, 0), min(int(np.ceil(v.max())) + 1, H - 1)
+            if u0 <= u1 and v0 <= v1:
+                mask[v0 : v1 + 1, u0 : u1 + 1] = True
+        return np.flatnonzero(mask)
 
     def reflectance(self, hits: Hits) -> np.ndarray:
         """(N,) LiDAR reflectance of each hit's material (0 where nothing was hit)."""
@@ -153,7 +186,7 @@ class Renderer:
         T = self.layout.T_world_cam[i]
         dirs = (self.dirs_cam @ T[:3, :3].T).astype(np.float32)  # (HW, 3) world
         origins = np.broadcast_to(T[:3, 3].astype(np.float32), dirs.shape)
-        hits = self.cast(origins, dirs, i)
+        hits = self.cast(origins, dirs, i, self._moving_pixels(i))
         hit = np.isfinite(hits.t)
         H, W = self.height, self.width
 
@@ -166,12 +199,12 @@ class Renderer:
         idx = np.nonzero(hit)[0]
         if len(idx):
             tri, b = hits.tri[idx], hits.bary[idx].T
-            uvt = self._uv_t[:, :, tri]  # (3 vertices, 2, n)
+            uvt = np.take(self._uv_t, tri, axis=2)  # (3 vertices, 2, n)
             uv = uvt[0] + b[0] * (uvt[1] - uvt[0]) + b[1] * (uvt[2] - uvt[0])  # (2, n)
             n = hits.normal[idx]
             d = dirs[idx]
             dn = np.einsum("ij,ij->i", n, d)
-            dlen = np.sqrt(np.einsum("ij,ij->i", d, d))
+            dlen = self._ray_len[idx]
             cos = np.abs(dn) / dlen
             z = hits.t[idx]
             # metres one pixel covers on the surface (range / f, stretched by the slant)
@@ -185,7 +218,7 @@ class Renderer:
             # Lambertian: the normal turned to face the camera, one sun, ambient light
             ndl = (n @ self._sun) * -np.sign(dn)
             shade = _AMBIENT + _DIFFUSE * np.clip(ndl, 0.0, 1.0)
-            rgb[:, idx] = albedo * self._tint_t[:, tri] * shade
+            rgb[:, idx] = albedo * np.take(self._tint_t, tri, axis=1) * shade
         rgb = np.clip(rgb.T * 255.0 + 0.5, 0, 255).astype(np.uint8).reshape(H, W, 3)
         depth = np.where(hit, hits.t, np.float32(0.0)).astype(np.float32).reshape(H, W)
         motion = hits.obj.astype(np.uint16).reshape(H, W)
@@ -204,19 +237,23 @@ class Renderer:
         T_j_i = np.linalg.inv(Tj) @ Ti  # camera i -> camera j, static world
         d = depth.reshape(-1)
         ids = motion.reshape(-1)
-        X = self.dirs_cam32 * d[:, None]  # (HW, 3) camera i
-        Y = X @ T_j_i[:3, :3].T.astype(np.float32) + T_j_i[:3, 3].astype(np.float32)
-        sky = d <= 0
-        if sky.any():  # points at infinity: rotation only
-            Y[sky] = self.dirs_cam32[sky] @ T_j_i[:3, :3].T.astype(np.float32)
+        X = self._rays_soa * d  # (3, HW) camera i, channel-major
+        Y = T_j_i[:3, :3].astype(np.float32) @ X + T_j_i[:3, 3:].astype(np.float32)
+        sky = np.flatnonzero(d <= 0)
+        if len(sky):  # points at infinity: rotation only
+            Y[:, sky] = T_j_i[:3, :3].astype(np.float32) @ self._rays_soa[:, sky]
         for k in np.unique(ids[ids > 0]):
             obj = self.layout.moving[int(k) - 1]
             # camera i -> world -> the object's own motion from i to j -> camera j
             M = np.linalg.inv(Tj) @ obj.poses[j] @ np.linalg.inv(obj.poses[i]) @ Ti
-            sel = ids == k
-            Y[sel] = X[sel] @ M[:3, :3].T.astype(np.float32) + M[:3, 3].astype(np.float32)
-        p = Y @ self.K.T.astype(np.float32)
-        z = p[:, 2:3]
+            sel = np.flatnonzero(ids == k)
+            Y[:, sel] = M[:3, :3].astype(np.float32) @ X[:, sel] + M[:3, 3:].astype(np.float32)
+        K = self.K
+        z = Y[2]
+        ok = z > 1e-6
         with np.errstate(divide="ignore", invalid="ignore"):
-            uv = np.where(z > 1e-6, p[:, :2] / z, np.float32(np.nan))
-        return (uv.reshape(self.height, self.width, 2) - self.pixels).astype(np.float32)
+            inv_z = np.where(ok, np.float32(1.0) / z, np.float32(np.nan))
+        flow = np.empty((self.height * self.width, 2), np.float32)
+        flow[:, 0] = (K[0, 0] * Y[0] + K[0, 1] * Y[1]) * inv_z + (K[0, 2] - self._u)
+        flow[:, 1] = K[1, 1] * Y[1] * inv_z + (K[1, 2] - self._v)
+        return flow.reshape(self.height, self.width, 2)

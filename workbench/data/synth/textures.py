@@ -11,6 +11,7 @@ Road markings are drawn analytically (antialiased by the footprint) from road co
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -207,8 +208,10 @@ class TextureAtlas:
         return out * np.float32(1.0 / 255.0)
 
 
+@functools.lru_cache(maxsize=4)
 def build_atlas(seed: int) -> TextureAtlas:
-    """Every material's tile and mipmaps, drawn from `seed` (the same seed gives the same atlas)."""
+    """Every material's tile and mipmaps, drawn from `seed` (the same seed gives the same atlas;
+    cached, read-only)."""
     chunks, offsets, pos = [], np.zeros((len(MATERIALS), LEVELS), np.int64), 0
     for m, material in enumerate(MATERIALS):
         tile = _make_tile(material.name, np.random.default_rng([seed, 7919, m]))
@@ -222,7 +225,10 @@ def build_atlas(seed: int) -> TextureAtlas:
             if level < LEVELS - 1:
                 tile = _downsample(tile)
     texel = np.array([m.texel for m in MATERIALS], np.float32)
-    return TextureAtlas(np.ascontiguousarray(np.concatenate(chunks)), offsets, texel)
+    quads = np.ascontiguousarray(np.concatenate(chunks))
+    for a in (quads, offsets, texel):
+        a.flags.writeable = False
+    return TextureAtlas(quads, offsets, texel)
 
 
 # Road markings, in road coordinates (s along the road, d to the left of the centre line), metres.

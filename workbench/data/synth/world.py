@@ -85,6 +85,8 @@ _BOX_FACES = np.array(
     ]
 )
 _CORNERS = np.array([[(i >> 0) & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(8)], np.float64) - 0.5
+# texture-plane axes of the box's 12 triangles (faces -x, +x -> (y, z); -y, +y -> (x, z); -z, +z -> (x, y))
+_BOX_UV_AXES = np.array([[1, 2], [1, 2], [0, 2], [0, 2], [0, 1], [0, 1]] * 2)
 
 
 def planar_uv(tris: np.ndarray, offset: np.ndarray) -> np.ndarray:
@@ -102,7 +104,8 @@ def box(size, center, material: str, tint, uv_offset) -> Soup:
     corners = _CORNERS * np.asarray(size, np.float64) + np.asarray(center, np.float64)
     quads = corners[_BOX_FACES]  # (6, 4, 3)
     tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
-    return _soup(tris, planar_uv(tris, np.asarray(uv_offset, np.float64)), material, tint)
+    uv = tris[np.arange(12)[:, None, None], np.arange(3)[None, :, None], _BOX_UV_AXES[:, None, :]]
+    return _soup(tris, uv + np.asarray(uv_offset, np.float64), material, tint)
 
 
 def ellipsoid(radii, center, material: str, tint, uv_offset, rings: int = 6, segments: int = 10) -> Soup:
