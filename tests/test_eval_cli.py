@@ -112,7 +112,7 @@ class TestDepthKittiRaw:
         split = _split(tmp_path, 2, [0, 1])
         pred_dir = tmp_path / "pred"
         pred_dir.mkdir()
-        # rows in the other order, named by frames.txt; row for frame 1 is right, frame 0 is 2x off
+        # rows named by frames.txt (in another order than the split); then one frame missing: an error
         np.save(pred_dir / "depth.npy", np.stack([np.full((32, 96), WALL), np.full((32, 96), WALL)]).astype(np.float32))
         (pred_dir / "frames.txt").write_text(f"{DATE}_drive_0002_sync_02 0000000001\n{DATE}_drive_0002_sync_02 0000000000\n")
         out = tmp_path / "r.json"

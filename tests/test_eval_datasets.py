@@ -56,7 +56,7 @@ def test_synthetic_with_essential_cache(make_synth, tmp_path):
     data = make_synth(tmp_path / "synth", scenes=1, frames=7, val_scenes=0)
     assert main(["essential", str(data), "--workers", "1", "--no-progress"]) == 0
     scene = load_scene(data / sorted(p.name for p in data.iterdir() if (p / "cam.txt").is_file())[0])
-    _gt_snippet_files(scene, tmp_path / "pred" / scene.name, 3, 0.5)
+    _gt_snippet_files(scene, tmp_path / "pred" / "poses" / scene.name, 3, 0.5)  # `sfmwb predict`'s layout
     out = tmp_path / "p.json"
     assert main(["eval", "pose", "--data", str(data), "--split", "all", "--predictions", str(tmp_path / "pred"),
                  "--json", str(out), "--no-progress"]) == 0

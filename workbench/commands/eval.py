@@ -64,7 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", default=None, metavar="FIRST-LAST", help="--kitti-odometry: only these frames, e.g. 12-14")
     p.add_argument("--split", default=None, help="--data: test, val, train or all")
     p.add_argument("--predictions", metavar="DIR", default=None,
-                   help="SfMLearner snippet files: DIR/<scene>/%%06d.txt or DIR/%%06d.txt")
+                   help="SfMLearner snippet files: DIR/<scene>/%%06d.txt or DIR/%%06d.txt (or sfmwb predict's OUT, with OUT/poses/)")
     p.add_argument("--five-point", action="store_true",
                    help="five-point ATDE (the scene's cache, or computed on the fly); alone: five-point only")
     p.add_argument("--length", type=int, default=None, help="snippet length (default: the model's, the files', or 3)")

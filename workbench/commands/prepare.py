@@ -97,7 +97,12 @@ def run(args: argparse.Namespace) -> int:
     elif args.dataset == "tum":
         K = None
         if args.fx is not None or args.intrinsics:
-            K = P.intrinsics_from_values((480, 640), args.fx, args.fy, args.cx, args.cy,
+            from workbench.data.folders import read_image
+            from workbench.data.tum import read_image_list
+
+            _, files = read_image_list(src / "rgb.txt")
+            size = read_image(files[0]).shape[:2] if files else (480, 640)
+            K = P.intrinsics_from_values(size, args.fx, args.fy, args.cx, args.cy,
                                          Path(args.intrinsics) if args.intrinsics else None)
         report = P.prepare_tum(src, out, cfg, stride=args.stride, K=K, name=args.name)
     else:

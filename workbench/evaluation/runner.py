@@ -535,6 +535,8 @@ def run_pose(
         pred_dir = Path(pred_dir)
         if not pred_dir.is_dir():
             raise WorkbenchError(f"{pred_dir}: predictions folder missing")
+        if (pred_dir / "poses").is_dir() and not any(pred_dir.glob("*.txt")):
+            pred_dir = pred_dir / "poses"  # `sfmwb predict`'s OUT: OUT/poses/<scene>/%06d.txt
         L = length or _infer_length(pred_dir)
     else:
         L = length or 3
