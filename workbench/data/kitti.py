@@ -411,10 +411,10 @@ def find_odometry_sequence(path: str | Path, sequence: str | None = None, cam: i
     calib = seq_dir / "calib.txt"
     if calib.is_file():
         K, source = read_odometry_calib(calib).K(cam), str(calib)
-    elif cam == 2:
+    elif cam == 2 and sequence in {f"{k:02d}" for k in range(4, 13)}:
         K, source = KITTI_ODOMETRY_K2.copy(), "KITTI odometry image_2 intrinsics of sequences 04-12 (no calib.txt)"
     else:
-        raise WorkbenchError(f"{calib}: missing")
+        raise WorkbenchError(f"{calib}: missing (only sequences 04-12 of camera 2 have known intrinsics without it)")
     times = read_times(seq_dir / "times.txt") if (seq_dir / "times.txt").is_file() else None
     return OdometrySequence(
         name=sequence, image_dir=image_dir, frames=frames, image_paths=tuple(files), poses=poses,
