@@ -14,7 +14,11 @@ from typing import Any, Literal
 
 from workbench.errors import WorkbenchError
 
-__all__ = ["TrainConfig", "Precision", "BatchNormChoice", "arch_for"]
+__all__ = ["TrainConfig", "Precision", "BatchNormChoice", "VARIANT_NAMES", "arch_for"]
+
+# The presets of losses.variants (spelt here so that parsing the CLI does not import torch;
+# tests/test_train.py checks the two lists agree).
+VARIANT_NAMES = ("ours", "epi-only", "norm-only", "sfmlearner-noexp", "sfmlearner")
 
 Precision = Literal["fp32", "bf16"]
 BatchNormChoice = Literal["auto", "on", "off"]

@@ -1,0 +1,241 @@
+"""The trainer: exact resume, atomic checkpoints, non-finite steps, refusals, observers."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from workbench.cli import main
+from workbench.errors import WorkbenchError
+from workbench.training.checkpoint import load_checkpoint, make_checkpoint, save_checkpoint
+from workbench.training.config import VARIANT_NAMES, TrainConfig
+from workbench.training.observers import BaseObserver
+from workbench.training.trainer import train
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = dict(height=32, width=96, batch_size=2, workers=0, progress=False, val_batches=1)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """2 shared cores: one intra-op thread is several times faster than two fighting for them."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
+
+
+@pytest.fixture(scope="module")
+def data(make_synth, tmp_path_factory):
+    return make_synth(tmp_path_factory.mktemp("train_data"), scenes=3, frames=7, height=32, width=96, val_scenes=1)
+
+
+def cfg_for(data, out, **kw):
+    return TrainConfig(data=str(data), out=str(out), **{"variant": "norm-only", **TINY, **kw})
+
+
+class Kill(BaseObserver):
+    """Raises KeyboardInterrupt (as Ctrl-C would) after step `at`, before that step's checkpoint."""
+
+    def __init__(self, at):
+        self.at = at
+
+    def on_step(self, info, batch, model_out, objective):
+        if info.step == self.at:
+            raise KeyboardInterrupt
+
+
+class Steps(BaseObserver):
+    def __init__(self):
+        self.steps, self.skipped, self.vals = [], [], []
+
+    def on_step(self, info, batch, model_out, objective):
+        self.steps.append(info.step)
+        assert {"tgt_img", "src_imgs", "K", "E_ts", "E_valid"} <= set(batch)
+        assert len(model_out.disps) == 4 and model_out.T_src_tgt.shape[-2:] == (4, 4)
+        assert objective.total.dim() == 0
+        if info.skipped:
+            self.skipped.append(info.step)
+
+    def on_validation(self, step, val_loss):
+        self.vals.append((step, val_loss))
+
+
+def assert_same_weights(a: Path, b: Path):
+    ca, cb = torch.load(a, weights_only=True), torch.load(b, weights_only=True)
+    assert ca["step"] == cb["step"]
+    for net in ("depth_net", "pose_net"):
+        assert ca[net].keys() == cb[net].keys()
+        for k in ca[net]:
+            assert torch.equal(ca[net][k], cb[net][k]), f"{net}.{k} differs"
+    sa, sb = ca["optimizer"]["state"], cb["optimizer"]["state"]
+    for k in sa:
+        assert torch.equal(sa[k]["exp_avg_sq"], sb[k]["exp_avg_sq"])
+    assert ca["data_order"] == cb["data_order"]
+
+
+def run_interrupted(data, out, steps, kill_at, every, val_every=None):
+    cfg = cfg_for(data, out, steps=steps, checkpoint_every=every, val_every=val_every or every)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, observers=[Kill(kill_at)])
+    assert load_checkpoint(out / "last.pt")["step"] == (kill_at // every) * every
+    return train(cfg, resume=True)
+
+
+def test_variant_names_agree_with_losses():
+    from losses.variants import variant_names
+
+    assert tuple(variant_names()) == VARIANT_NAMES
+
+
+def test_resume_is_exact(data, tmp_path):
+    """8 steps straight == 4 steps (+ a step lost to the interrupt) and a resume, bit for bit.
+    10 training snippets (2 scenes x 5), batch 2: 5 batches an epoch, so the run crosses an epoch."""
+    straight = train(cfg_for(data, tmp_path / "a", steps=8, checkpoint_every=4, val_every=8))
+    assert straight.step == 8 and (tmp_path / "a" / "best.pt").is_file()
+    resumed = run_interrupted(data, tmp_path / "b", steps=8, kill_at=5, every=4, val_every=8)
+    assert resumed.step == 8
+    assert_same_weights(tmp_path / "a" / "last.pt", tmp_path / "b" / "last.pt")
+    # the run moved away from its start
+    c = load_checkpoint(tmp_path / "a" / "last.pt")
+    assert c["best_val_loss"] is not None and c["data_order"] == {"epoch": 1, "batch": 3, "seed": 0, "world_size": 1}
+
+
+@pytest.mark.slow
+def test_resume_20_equals_10_kill_resume_10(data, tmp_path):
+    train(cfg_for(data, tmp_path / "a", steps=20, checkpoint_every=10, val_every=10))
+    run_interrupted(data, tmp_path / "b", steps=20, kill_at=13, every=10)
+    assert_same_weights(tmp_path / "a" / "last.pt", tmp_path / "b" / "last.pt")
+
+
+def test_checkpoint_contents_and_config(data, tmp_path):
+    obs = Steps()
+    train(cfg_for(data, tmp_path / "r", steps=3, checkpoint_every=2, val_every=2), observers=[obs])
+    assert obs.steps == [1, 2, 3] and [s for s, _ in obs.vals] == [2, 3]
+    ckpt = torch.load(tmp_path / "r" / "last.pt", weights_only=True)
+    for key in ("format", "version", "step", "variant", "config", "arch", "depth_net", "pose_net",
+                "optimizer", "rng", "data_order", "best_val_loss"):
+        assert key in ckpt
+    assert ckpt["format"] == "sfmwb-checkpoint" and ckpt["step"] == 3 and ckpt["variant"] == "norm-only"
+    assert ckpt["arch"]["normalize_output"] is True and ckpt["arch"]["pose_net"] == "PoseNet"
+    saved = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert TrainConfig.from_dict(saved) == TrainConfig.from_dict(ckpt["config"])
+    assert saved["height"] == 32 and saved["lr"] == 2e-4
+    best = torch.load(tmp_path / "r" / "best.pt", weights_only=True)
+    assert best["best_val_loss"] == min(v for _, v in obs.vals)
+    from workbench.inference import load_model
+
+    m = load_model(tmp_path / "r" / "last.pt", device="cpu")
+    assert m.height == 32 and m.width == 96 and m.variant == "norm-only"
+
+
+def test_nonfinite_steps_are_skipped_then_stop(data, tmp_path):
+    from losses.objective import compute_objective
+
+    calls = {"n": 0}
+
+    def flaky(*args, **kw):
+        out = compute_objective(*args, **kw)
+        calls["n"] += 1
+        if calls["n"] in (2, 4, 5, 6):  # training calls only (validation is at the end, never reached)
+            return out._replace(total=out.total * float("nan"))
+        return out
+
+    obs = Steps()
+    cfg = cfg_for(data, tmp_path / "r", steps=10, checkpoint_every=3, val_every=100, max_nonfinite=3)
+    with pytest.raises(WorkbenchError, match=r"3 non-finite losses in a row \(steps 4..6\).*step 3\) is kept"):
+        train(cfg, observers=[obs], objective_fn=flaky)
+    assert obs.skipped == [2, 4, 5, 6]
+    ckpt = load_checkpoint(tmp_path / "r" / "last.pt")
+    assert ckpt["step"] == 3
+    lines = [json.loads(x) for x in (tmp_path / "r" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in lines if r["event"] == "skipped"] == [2, 4, 5, 6]
+
+
+def test_resume_refuses_another_variant_or_architecture(data, tmp_path):
+    out = tmp_path / "r"
+    train(cfg_for(data, out, steps=1))
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(WorkbenchError, match="variant 'norm-only'.*nothing was written"):
+        train(cfg_for(data, out, steps=2, variant="sfmlearner-noexp"), resume=True)
+    with pytest.raises(WorkbenchError, match="architecture differs"):
+        train(cfg_for(data, out, steps=2, batch_norm="off"), resume=True)
+    with pytest.raises(WorkbenchError, match="cannot resume with other settings.*height"):
+        train(cfg_for(data, out, steps=2, height=40), resume=True)
+    with pytest.raises(WorkbenchError, match="exists; pass --resume"):
+        train(cfg_for(data, out, steps=2))
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+@pytest.mark.slow
+def test_cli_train_and_resume(data, tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["train", str(data), "--out", str(out), "--variant", "norm-only", "--height", "32", "--width", "96",
+            "--batch-size", "2", "--workers", "0", "--no-progress", "--val-batches", "1"]
+    assert main(args + ["--steps", "2"]) == 0
+    assert main(args + ["--steps", "3", "--resume"]) == 0
+    assert load_checkpoint(out / "last.pt")["step"] == 3
+    assert main(args + ["--steps", "4", "--variant", "sfmlearner-noexp", "--resume"]) == 2
+    assert "nothing was written" in capsys.readouterr().err
+
+
+def test_epipolar_variant_needs_the_cache(make_synth, tmp_path, capsys):
+    root = make_synth(tmp_path / "d", scenes=2, frames=5, height=32, width=96, val_scenes=1)
+    args = ["train", str(root), "--out", str(tmp_path / "r"), "--height", "32", "--width", "96",
+            "--batch-size", "2", "--workers", "0", "--no-progress", "--steps", "1"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "sfmwb essential" in err and not (tmp_path / "r").exists()
+    assert main(["essential", str(root)]) == 0
+    assert main(args) == 0  # 'ours' with its five-point cache
+    assert load_checkpoint(tmp_path / "r" / "last.pt")["variant"] == "ours"
+
+
+@pytest.mark.slow
+def test_bf16_and_workers(data, tmp_path):
+    r = train(cfg_for(data, tmp_path / "r", steps=2, precision="bf16", workers=1, val_every=2))
+    assert r.step == 2 and torch.isfinite(torch.tensor(r.last_loss))
+
+
+def test_training_without_record_never_imports_rerun(data, tmp_path):
+    code = (
+        "import sys; from workbench.training.trainer import train; from workbench.training.config import TrainConfig;"
+        f"train(TrainConfig(data={str(data)!r}, out={str(tmp_path / 'r')!r}, variant='norm-only', steps=1, "
+        "height=32, width=96, batch_size=2, workers=0, progress=False, val_batches=1));"
+        "assert 'rerun' not in sys.modules, 'rerun imported'; print('ok')"
+    )
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120, env=ENV)
+    assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-2000:]
+
+
+def test_a_kill_during_a_checkpoint_write_leaves_a_loadable_file(tmp_path):
+    """SIGKILL a process that rewrites a ~30 MB checkpoint in a loop; what is left always loads."""
+    path = tmp_path / "last.pt"
+    big = {"w": torch.zeros(7_500_000)}
+    save_checkpoint(path, make_checkpoint(step=0, variant="ours", config={}, arch={}, depth_net=big, pose_net={}))
+    code = (
+        "import sys, torch; from workbench.training.checkpoint import make_checkpoint, save_checkpoint\n"
+        "big = {'w': torch.zeros(7_500_000)}\n"
+        "print('ready', flush=True)\n"
+        "for i in range(1, 10**6):\n"
+        f"    save_checkpoint({str(path)!r}, make_checkpoint(step=i, variant='ours', config={{}}, arch={{}}, "
+        "depth_net={'w': big['w'] + i}, pose_net={}))\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE, text=True, env=ENV)
+    assert proc.stdout.readline().strip() == "ready"
+    time.sleep(1.5)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    ckpt = load_checkpoint(path)
+    assert float(ckpt["depth_net"]["w"][0]) == ckpt["step"]  # a whole file, of one consistent write
+    # leftovers are hidden temporary files only
+    assert all(p.name.startswith(".last.pt.") for p in tmp_path.iterdir() if p.name != "last.pt")

@@ -1,0 +1,92 @@
+"""Progress bar (tqdm) and a JSON-lines metrics log: the trainer's own observers."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from workbench.training.observers import BaseObserver, ModelOutputs, RunInfo, StepInfo
+
+__all__ = ["ProgressBar", "MetricsLog"]
+
+
+class ProgressBar(BaseObserver):
+    """tqdm bar with loss, step time and samples/s (smoothed)."""
+
+    def __init__(self, every: int = 1):
+        self.every = every
+        self.bar = None
+        self._val = None
+
+    def on_start(self, run_info: RunInfo) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=run_info.total_steps, initial=run_info.start_step, unit="step",
+                        dynamic_ncols=True, desc=run_info.variant)
+
+    def on_step(self, info: StepInfo, batch: Any, model_out: ModelOutputs, objective: Any) -> None:
+        if self.bar is None:
+            return
+        self.bar.update(1)
+        if info.step % self.every == 0:
+            post = {"loss": f"{info.loss:.4f}" if math.isfinite(info.loss) else "nonfinite",
+                    "step_s": f"{info.step_time:.3f}", "samples/s": f"{info.samples_per_s:.1f}"}
+            if self._val is not None:
+                post["val"] = f"{self._val:.4f}"
+            self.bar.set_postfix(post, refresh=False)
+
+    def on_validation(self, step: int, val_loss: float) -> None:
+        self._val = val_loss
+
+    def write(self, msg: str) -> None:
+        if self.bar is not None:
+            self.bar.write(msg)
+
+    def on_end(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+class MetricsLog(BaseObserver):
+    """Appends one JSON line per `every` steps (and every validation / skipped step) to a file."""
+
+    def __init__(self, path: Path, every: int = 10):
+        self.path = Path(path)
+        self.every = every
+        self.f = None
+
+    def on_start(self, run_info: RunInfo) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.f = open(self.path, "a", buffering=1)
+        self._write({"event": "start", "step": run_info.start_step, "variant": run_info.variant})
+
+    def _write(self, rec: dict) -> None:
+        if self.f is not None:
+            self.f.write(json.dumps(rec, allow_nan=True) + "\n")
+
+    def on_step(self, info: StepInfo, batch: Any, model_out: ModelOutputs, objective: Any) -> None:
+        if info.skipped or info.step % self.every == 0:
+            rec = {"event": "skipped" if info.skipped else "step", "step": info.step, "loss": info.loss,
+                   "grad_norm": info.grad_norm, "step_time": info.step_time, "lr": info.lr}
+            terms = getattr(objective, "terms", None) or {}
+            for k, v in terms.items():
+                try:
+                    rec[k] = float(v)
+                except (TypeError, ValueError):
+                    pass
+            self._write(rec)
+
+    def on_validation(self, step: int, val_loss: float) -> None:
+        self._write({"event": "validation", "step": step, "val_loss": val_loss})
+
+    def note(self, rec: dict) -> None:
+        self._write(rec)
+
+    def on_end(self) -> None:
+        if self.f is not None:
+            self._write({"event": "end"})
+            self.f.close()
+            self.f = None

@@ -1,0 +1,364 @@
+"""The training loop: dataset -> batch -> networks -> objective -> Adam, with observer hooks.
+
+    result = train(TrainConfig(data="DATA", out="RUN", variant="ours", steps=1000))
+    result = train(cfg, resume=True)      # continue RUN/last.pt exactly
+
+Exact resume: a checkpoint holds the weights, Adam's state, the step, every RNG state and the
+data order (epoch and batch within it; the sampler's permutation and the augmentation are
+functions of the seed, the epoch and the item, see workbench.data.dataset), so stopping after
+any checkpoint and resuming gives the same weights as an uninterrupted run (CPU).
+
+Under torchrun every process trains on its DistributedSampler share through
+DistributedDataParallel; rank 0 alone validates, writes checkpoints and runs observers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from contextlib import nullcontext
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn as nn
+
+from workbench.errors import WorkbenchError
+from workbench.training.config import TrainConfig, arch_for
+from workbench.training.observers import ModelOutputs, RunInfo, StepInfo
+
+__all__ = ["Networks", "TrainResult", "train", "make_optimizer", "variant_flags", "RESUME_MUST_MATCH"]
+
+# Config fields a resumed run must share with its checkpoint (they define the data order and the nets).
+RESUME_MUST_MATCH = ("variant", "height", "width", "length", "stride", "batch_size", "seed", "augment", "scale_max")
+
+
+class Networks(nn.Module):
+    """The depth and pose nets as one module (one DDP wrapper, one forward).
+
+    forward(tgt (B,3,H,W), srcs (B,S,3,H,W)) -> (disps: 4 x (B,1,H/2^l,W/2^l), pose_vec (B,S,6),
+    exp_masks: 4 x (B,S,H/2^l,W/2^l) or None)
+    """
+
+    def __init__(self, depth_net: nn.Module, pose_net: nn.Module):
+        super().__init__()
+        self.depth_net = depth_net
+        self.pose_net = pose_net
+
+    def forward(self, tgt: torch.Tensor, srcs: torch.Tensor):
+        disps = self.depth_net(tgt)
+        out = self.pose_net(tgt, srcs)
+        if isinstance(out, tuple):
+            return disps, out[0], out[1]
+        return disps, out, None
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainResult:
+    step: int
+    last_loss: float
+    best_val_loss: float | None
+    out: Path
+
+
+def variant_flags(variant: str) -> tuple[Any, bool, bool, bool]:
+    """(objective config, explainability, normalize_output, needs the five-point cache)."""
+    from losses.variants import variant_config
+
+    ocfg = variant_config(variant)
+    return ocfg, ocfg.weighting == "explainability", bool(ocfg.normalize_disp), ocfg.weighting == "epipolar"
+
+
+def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
+    nb = device.type == "cuda"
+    return {k: v.to(device, non_blocking=nb) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+
+def make_optimizer(params, cfg: TrainConfig) -> torch.optim.Optimizer:
+    """Adam(lr, betas). The fused kernel (CPU and CUDA) is about 6x faster than the default
+    per-parameter loop on this project's 33 M parameters on CPU (0.1 s against 0.65 s a step)."""
+    params = list(params)
+    try:
+        return torch.optim.Adam(params, lr=cfg.lr, betas=(cfg.beta1, cfg.beta2), fused=True)
+    except (RuntimeError, TypeError):
+        return torch.optim.Adam(params, lr=cfg.lr, betas=(cfg.beta1, cfg.beta2))
+
+
+def _check_resume(path: Path, ckpt: dict, cfg: TrainConfig, arch: dict) -> None:
+    if ckpt["variant"] != cfg.variant:
+        raise WorkbenchError(
+            f"{path}: a checkpoint of variant {ckpt['variant']!r}, but --variant is {cfg.variant!r}; "
+            "nothing was written (resume with the same variant, or train into another --out)"
+        )
+    if ckpt["arch"] != arch:
+        diff = {k: (ckpt["arch"].get(k), arch.get(k)) for k in set(arch) | set(ckpt["arch"])
+                if ckpt["arch"].get(k) != arch.get(k)}
+        raise WorkbenchError(f"{path}: architecture differs from this run (checkpoint, now): {diff}; nothing was written")
+    old = ckpt["config"]
+    diff = [f"{k} {old.get(k)!r} -> {getattr(cfg, k)!r}" for k in RESUME_MUST_MATCH if old.get(k) != getattr(cfg, k)]
+    if diff:
+        raise WorkbenchError(f"{path}: cannot resume with other settings ({'; '.join(diff)}); nothing was written")
+    if ckpt.get("optimizer") is None or ckpt.get("data_order") is None:
+        raise WorkbenchError(f"{path}: holds no optimiser state or data order (an imported checkpoint?); cannot resume")
+
+
+def _objective_terms_photometric(obj: Any) -> float:
+    return float(sum(float(v) for k, v in obj.terms.items() if k.startswith("photometric/")))
+
+
+def train(
+    cfg: TrainConfig,
+    resume: bool = False,
+    observers: Sequence[Any] = (),
+    objective_fn: Callable[..., Any] | None = None,
+) -> TrainResult:
+    """Train (or continue, with `resume`) the run `cfg.out`. Raises WorkbenchError on bad input,
+    on a checkpoint that does not fit, and after `cfg.max_nonfinite` non-finite losses in a row."""
+    from workbench.training import distributed as D
+    from workbench.training.checkpoint import load_checkpoint
+
+    if objective_fn is None:
+        from losses.objective import compute_objective as objective_fn
+
+    if not cfg.data or not cfg.out:
+        raise WorkbenchError("train: a dataset (DATA) and a run folder (--out) are needed")
+    ocfg, explain, normalize, needs_E = variant_flags(cfg.variant)
+    coarsest = (-(-cfg.height // 128)) * (-(-cfg.width // 128))  # pixels after 7 stride-2 convolutions
+    if cfg.use_batch_norm and cfg.batch_size * coarsest < 2:
+        raise WorkbenchError(
+            f"--batch-size {cfg.batch_size} at {cfg.height}x{cfg.width} leaves one value per channel at the "
+            "deepest layer, which batch norm cannot normalise; use --batch-size 2 or more"
+        )
+    arch = arch_for(cfg, explain, normalize)
+    out = Path(cfg.out)
+    last_path, best_path = out / "last.pt", out / "best.pt"
+
+    # --- everything that can refuse comes before anything is written -------------------------
+    ckpt = None
+    if resume:
+        if not last_path.is_file():
+            raise WorkbenchError(f"{last_path}: nothing to resume (no checkpoint in {out})")
+        ckpt = load_checkpoint(last_path)
+        _check_resume(last_path, ckpt, cfg, arch)
+    elif last_path.exists():
+        raise WorkbenchError(f"{last_path}: exists; pass --resume to continue that run, or choose another --out")
+
+    ctx = D.setup(cfg.device)
+    try:
+        return _train(cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, last_path, best_path)
+    finally:
+        D.teardown(ctx)
+
+
+def _train(cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, last_path, best_path) -> TrainResult:
+    from models.arch import build_networks
+    from workbench.atomic import atomic_write_json
+    from workbench.data.dataset import ResumableSampler, SnippetDataset
+    from workbench.geometry import pose_vec_to_mat
+    from workbench.training import distributed as D
+    from workbench.training.checkpoint import capture_rng, make_checkpoint, restore_rng, save_checkpoint
+    from workbench.training.progress import MetricsLog, ProgressBar
+
+    device = ctx.device
+    want_gt = cfg.record is not None
+    train_ds = SnippetDataset(cfg.data, "train", cfg.height, cfg.width, cfg.length, cfg.stride,
+                              augment=cfg.augment, scale_max=cfg.scale_max, essential=needs_E,
+                              ground_truth=want_gt, seed=cfg.seed)
+    val_ds = None
+    if (Path(cfg.data) / "val.txt").is_file():
+        val_ds = SnippetDataset(cfg.data, "val", cfg.height, cfg.width, cfg.length, cfg.stride,
+                                augment=False, essential=needs_E, ground_truth=False, seed=cfg.seed)
+    sampler = ResumableSampler(len(train_ds), cfg.batch_size, cfg.seed, ctx.rank, ctx.world_size)
+
+    torch.manual_seed(cfg.seed)
+    depth_net, pose_net = build_networks(arch)
+    nets = Networks(depth_net, pose_net).to(device)
+    opt = make_optimizer(nets.parameters(), cfg)
+
+    step, epoch, batch_in_epoch, best_val = 0, 0, 0, None
+    if ckpt is not None:
+        nets.depth_net.load_state_dict(ckpt["depth_net"])
+        nets.pose_net.load_state_dict(ckpt["pose_net"])
+        opt.load_state_dict(ckpt["optimizer"])
+        step = int(ckpt["step"])
+        best_val = ckpt.get("best_val_loss")
+        order = ckpt["data_order"]
+        epoch, batch_in_epoch = int(order["epoch"]), int(order["batch"])
+        if int(order.get("world_size", 1)) != ctx.world_size:
+            consumed = batch_in_epoch * cfg.batch_size * int(order.get("world_size", 1))
+            batch_in_epoch = min(consumed // (cfg.batch_size * ctx.world_size), sampler.batches_per_epoch - 1)
+            print(f"warning: resuming with {ctx.world_size} processes, checkpoint had {order.get('world_size')}; "
+                  "the data order continues approximately", file=sys.stderr)
+        if ckpt.get("rng") is not None:
+            restore_rng(ckpt["rng"])
+
+    model: nn.Module = nets
+    if ctx.distributed:
+        model = nn.parallel.DistributedDataParallel(nets, device_ids=[device.index] if device.type == "cuda" else None)
+
+    loader = torch.utils.data.DataLoader(
+        train_ds, batch_size=cfg.batch_size, sampler=sampler, num_workers=cfg.workers, drop_last=True,
+        pin_memory=device.type == "cuda", persistent_workers=False,
+    )
+    val_loader = None
+    if val_ds is not None:
+        val_loader = torch.utils.data.DataLoader(val_ds, batch_size=cfg.batch_size, shuffle=False,
+                                                 num_workers=min(cfg.workers, 1), drop_last=False)
+
+    autocast = (lambda: torch.autocast(device.type, dtype=torch.bfloat16)) if cfg.precision == "bf16" else nullcontext
+
+    # --- observers: rank 0 only -----------------------------------------------------------------
+    active: list[Any] = []
+    bar = None
+    metrics = None
+    if ctx.is_main:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "config.json", cfg.to_dict())
+        metrics = MetricsLog(out / "metrics.jsonl")
+        active.append(metrics)
+        if cfg.progress:
+            bar = ProgressBar()
+            active.append(bar)
+        if cfg.record:
+            from workbench.recording.training import TrainingRecorder
+
+            active.append(TrainingRecorder.open(cfg.record, run_name=out.name or "train",
+                                                log_images_every=cfg.log_images_every,
+                                                num_sources=cfg.length - 1))
+        active.extend(observers)
+
+    def say(msg: str) -> None:
+        if not ctx.is_main:
+            return
+        if bar is not None:
+            bar.write(msg)
+        else:
+            print(msg, file=sys.stderr)
+
+    def notify(method: str, *args: Any) -> None:
+        for obs in list(active):
+            try:
+                getattr(obs, method)(*args)
+            except Exception as e:  # a failing observer is dropped; training goes on
+                say(f"warning: observer {type(obs).__name__}.{method} failed ({type(e).__name__}: {e}); dropped")
+                active.remove(obs)
+
+    def checkpoint_dict() -> dict:
+        return make_checkpoint(
+            step=step, variant=cfg.variant, config=cfg.to_dict(), arch=arch,
+            depth_net=nets.depth_net.state_dict(), pose_net=nets.pose_net.state_dict(),
+            optimizer=opt.state_dict(), rng=capture_rng(),
+            data_order={"epoch": epoch, "batch": batch_in_epoch, "seed": cfg.seed, "world_size": ctx.world_size},
+            best_val_loss=best_val,
+        )
+
+    def run_validation() -> dict[str, float]:
+        nets.eval()
+        total, photo, n = 0.0, 0.0, 0
+        with torch.no_grad():
+            for i, vb in enumerate(val_loader):
+                if cfg.val_batches and i >= cfg.val_batches:
+                    break
+                vb = _to(vb, device)
+                with autocast():
+                    disps, pose_vec, masks = nets(vb["tgt_img"], vb["src_imgs"])
+                disps = [d.float() for d in disps]
+                masks = None if masks is None else [m.float() for m in masks]
+                obj = objective_fn(ocfg, vb["tgt_img"], vb["src_imgs"], disps, pose_vec_to_mat(pose_vec.float()),
+                                   vb["K"], vb["E_ts"], vb["E_valid"], masks)
+                bsz = vb["tgt_img"].shape[0]
+                total += float(obj.total) * bsz
+                photo += _objective_terms_photometric(obj) * bsz
+                n += bsz
+        nets.train()
+        return {"loss": total / max(n, 1), "photometric": photo / max(n, 1)}
+
+    notify("on_start", RunInfo(config=cfg.to_dict(), out=str(out), start_step=step, total_steps=cfg.steps,
+                               variant=cfg.variant, scene_names=tuple(s.name for s in train_ds.scenes),
+                               world_size=ctx.world_size))
+    if val_ds is None:
+        say(f"note: {cfg.data}/val.txt missing: no validation, no best.pt")
+
+    nets.train()
+    params = [p for p in nets.parameters() if p.requires_grad]
+    nonfinite_run, first_bad, last_loss = 0, None, float("nan")
+    last_saved = int(ckpt["step"]) if ckpt is not None else None
+    t_prev = time.perf_counter()
+    try:
+        while step < cfg.steps:
+            sampler.set_epoch(epoch, batch_in_epoch)
+            for batch in loader:
+                t0 = time.perf_counter()
+                batch = _to(batch, device)
+                with autocast():
+                    disps, pose_vec, masks = model(batch["tgt_img"], batch["src_imgs"])
+                disps = [d.float() for d in disps]
+                pose_vec = pose_vec.float()
+                masks = None if masks is None else [m.float() for m in masks]
+                T_src_tgt = pose_vec_to_mat(pose_vec)
+                obj = objective_fn(ocfg, batch["tgt_img"], batch["src_imgs"], disps, T_src_tgt, batch["K"],
+                                   batch["E_ts"], batch["E_valid"], masks)
+                loss = float(obj.total.detach())
+                finite = D.all_true(math.isfinite(loss), ctx)
+                grad_norm = float("nan")
+                if finite:
+                    opt.zero_grad(set_to_none=True)
+                    obj.total.backward()
+                    grad_norm = float(torch.nn.utils.clip_grad_norm_(params, float("inf")))
+                    finite = D.all_true(math.isfinite(grad_norm), ctx)
+                    if finite:
+                        opt.step()
+                step += 1
+                batch_in_epoch += 1
+                if batch_in_epoch >= sampler.batches_per_epoch:
+                    epoch, batch_in_epoch = epoch + 1, 0
+                if finite:
+                    nonfinite_run, first_bad, last_loss = 0, None, loss
+                else:
+                    nonfinite_run += 1
+                    first_bad = first_bad or step
+                    say(f"step {step}: non-finite loss ({loss}) or gradient; step skipped "
+                        f"({nonfinite_run} in a row, limit {cfg.max_nonfinite})")
+                t1 = time.perf_counter()
+                if ctx.is_main:
+                    info = StepInfo(step=step, lr=opt.param_groups[0]["lr"], grad_norm=grad_norm,
+                                    step_time=t1 - t0,
+                                    samples_per_s=cfg.batch_size * ctx.world_size / max(t1 - t_prev, 1e-9),
+                                    skipped=not finite, loss=loss, epoch=epoch)
+                    out_m = ModelOutputs(disps=[d.detach() for d in disps], pose_vec=pose_vec.detach(),
+                                         T_src_tgt=T_src_tgt.detach(),
+                                         exp_masks=None if masks is None else [m.detach() for m in masks])
+                    notify("on_step", info, batch, out_m, obj)
+                del obj, disps, masks
+                if nonfinite_run >= cfg.max_nonfinite:
+                    kept = f"{last_path} (step {last_saved}) is kept" if last_saved is not None else "no checkpoint was written"
+                    raise WorkbenchError(
+                        f"{cfg.max_nonfinite} non-finite losses in a row (steps {first_bad}..{step}); "
+                        f"training stopped; the last good checkpoint {kept}. Lower --lr or check the data."
+                    )
+                end = step >= cfg.steps
+                if val_loader is not None and (step % cfg.val_every == 0 or end):
+                    if ctx.is_main:
+                        v = run_validation()
+                        if metrics is not None:
+                            metrics.note({"event": "validation_detail", "step": step, **v})
+                        notify("on_validation", step, v["loss"])
+                        if math.isfinite(v["loss"]) and (best_val is None or v["loss"] < best_val):
+                            best_val = v["loss"]
+                            save_checkpoint(best_path, checkpoint_dict())
+                    D.barrier(ctx)
+                if step % cfg.checkpoint_every == 0 or end:
+                    if ctx.is_main:
+                        save_checkpoint(last_path, checkpoint_dict())
+                        atomic_write_json(out / "config.json", cfg.to_dict())
+                        last_saved = step
+                    D.barrier(ctx)
+                t_prev = time.perf_counter()
+                if end:
+                    break
+    finally:
+        notify("on_end")
+    return TrainResult(step=step, last_loss=last_loss, best_val_loss=best_val, out=out)
