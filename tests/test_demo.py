@@ -50,7 +50,7 @@ def test_recordings_read_back(demo_out):
     rec_dir = out / "recordings"
     for variant in ("ours", "sfmlearner"):
         train = open_recording(rec_dir / f"demo-quick-{variant}-train.rrd")
-        assert train.has_blueprint()
+        assert train.has_blueprint
         steps, loss = train.scalars(paths.LOSS_TOTAL)
         assert len(steps) == 6 and np.all(np.isfinite(loss))
         rgb = train.series(paths.TARGET_RGB)
