@@ -29,21 +29,71 @@ def _gt_snippet_files(scene, out: Path, length: int, scale: float) -> None:
 @pytest.mark.skipif(not TUM.is_dir(), reason="../shared/data/tum_fr3_office absent")
 def test_tum_prepared_depth_and_pose(tmp_path):
     data = tmp_path / "tum"
-    assert main(["prepare", "tum", str(TUM), "--out", str(data), "--stride", "3", "--height", "96", "--width", "128"]) == 0
+    assert (
+        main(
+            [
+                "prepare",
+                "tum",
+                str(TUM),
+                "--out",
+                str(data),
+                "--stride",
+                "3",
+                "--height",
+                "96",
+                "--width",
+                "128",
+            ]
+        )
+        == 0
+    )
     scene = load_scene(data / "tum_fr3_office")
     # depth: the ground truth against itself (one scale off) is perfect after median scaling
     gts = [scene.read_depth(i) for i in range(len(scene))]
     np.save(tmp_path / "d.npy", np.stack([np.where(g > 0, g, 1.0) * 0.2 for g in gts]).astype(np.float32))
     out = tmp_path / "d.json"
-    assert main(["eval", "depth", "--data", str(data), "--split", "all", "--predictions", str(tmp_path / "d.npy"),
-                 "--json", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "depth",
+                "--data",
+                str(data),
+                "--split",
+                "all",
+                "--predictions",
+                str(tmp_path / "d.npy"),
+                "--json",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     rep = json.loads(out.read_text())
     assert rep["n_images"] == len(scene) and rep["abs_rel"] == pytest.approx(0, abs=1e-6)
     # pose: scaled ground-truth snippets give zero ATE; five-point on the fly beside them
     _gt_snippet_files(scene, tmp_path / "pred" / scene.name, 3, 2.0)
     out = tmp_path / "p.json"
-    assert main(["eval", "pose", "--data", str(data), "--split", "all", "--predictions", str(tmp_path / "pred"),
-                 "--five-point", "--json", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "pose",
+                "--data",
+                str(data),
+                "--split",
+                "all",
+                "--predictions",
+                str(tmp_path / "pred"),
+                "--five-point",
+                "--json",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     rep = json.loads(out.read_text())
     assert rep["n_snippets"] == len(scene) - 2
     assert rep["ate_mean"] == pytest.approx(0, abs=1e-6) and rep["atde_mean"] == pytest.approx(0, abs=1e-4)
@@ -58,8 +108,24 @@ def test_synthetic_with_essential_cache(make_synth, tmp_path):
     scene = load_scene(data / sorted(p.name for p in data.iterdir() if (p / "cam.txt").is_file())[0])
     _gt_snippet_files(scene, tmp_path / "pred" / "poses" / scene.name, 3, 0.5)  # `sfmwb predict`'s layout
     out = tmp_path / "p.json"
-    assert main(["eval", "pose", "--data", str(data), "--split", "all", "--predictions", str(tmp_path / "pred"),
-                 "--json", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "pose",
+                "--data",
+                str(data),
+                "--split",
+                "all",
+                "--predictions",
+                str(tmp_path / "pred"),
+                "--json",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     rep = json.loads(out.read_text())
     assert rep["n_snippets"] == 5 and rep["ate_mean"] == pytest.approx(0, abs=1e-6)
     assert "ok" in rep["five_point_status"]  # read from the cache, not computed
@@ -67,8 +133,23 @@ def test_synthetic_with_essential_cache(make_synth, tmp_path):
     # (sign or frame of t) would give angles near pi or pi/2
     assert rep["atde_five_point_mean"] < 0.3
     # five-point alone from the cache
-    assert main(["eval", "pose", "--data", str(data), "--split", "all", "--five-point", "--json", str(out),
-                 "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "pose",
+                "--data",
+                str(data),
+                "--split",
+                "all",
+                "--five-point",
+                "--json",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     rep = json.loads(out.read_text())
     assert rep["ate_mean"] is None and rep["atde_five_point_mean"] < 0.3
     assert not any("on the fly" in k for k in rep["five_point_status"])

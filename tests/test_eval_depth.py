@@ -33,7 +33,15 @@ class TestComputeErrors:
 
     def test_perfect(self):
         m = D.compute_errors(self.gt, self.gt)
-        assert m == {"abs_rel": 0.0, "sq_rel": 0.0, "rmse": 0.0, "rmse_log": 0.0, "a1": 1.0, "a2": 1.0, "a3": 1.0}
+        assert m == {
+            "abs_rel": 0.0,
+            "sq_rel": 0.0,
+            "rmse": 0.0,
+            "rmse_log": 0.0,
+            "a1": 1.0,
+            "a2": 1.0,
+            "a3": 1.0,
+        }
 
     def test_order_is_the_papers(self):
         assert D.METRIC_KEYS == ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")

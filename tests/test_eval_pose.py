@@ -50,13 +50,17 @@ class TestAte:
 
 class TestAtde:
     def test_angle(self):
-        assert P.translation_angle(np.array([1.0, 0, 0]), np.array([1.0, 1.0, 0])) == pytest.approx(math.pi / 4)
+        assert P.translation_angle(np.array([1.0, 0, 0]), np.array([1.0, 1.0, 0])) == pytest.approx(
+            math.pi / 4
+        )
         assert P.translation_angle(np.array([2.0, 0, 0]), np.array([-1.0, 0, 0])) == pytest.approx(math.pi)
         assert np.isnan(P.translation_angle(np.zeros(3), np.ones(3)))
 
     def test_snippet_conversions_match_geometry(self):
         T = torch.from_numpy(_trajectory(3))
-        T_src_tgt = torch.stack([geometry.relative_pose(T[1], T[0]), geometry.relative_pose(T[1], T[2])]).numpy()
+        T_src_tgt = torch.stack(
+            [geometry.relative_pose(T[1], T[0]), geometry.relative_pose(T[1], T[2])]
+        ).numpy()
         first = P.snippet_from_src_tgt(T_src_tgt, target_index=1)
         np.testing.assert_allclose(first[:, :3, 3], P.snippet_positions(T.numpy()), atol=1e-12)
         np.testing.assert_allclose(P.src_tgt_from_snippet(first, 1), T_src_tgt, atol=1e-12)

@@ -33,8 +33,26 @@ def test_record_read_back(tmp_path):
     raw, split, pred = _setup(tmp_path)
     rrd = tmp_path / "eval.rrd"
     out = tmp_path / "r.json"
-    assert main(["eval", "depth", "--kitti-raw", str(raw), "--split", str(split), "--predictions", str(pred),
-                 "--record", str(rrd), "--json", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "depth",
+                "--kitti-raw",
+                str(raw),
+                "--split",
+                str(split),
+                "--predictions",
+                str(pred),
+                "--record",
+                str(rrd),
+                "--json",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     rep = json.loads(out.read_text())
     rec = open_recording(rrd)
     assert rec.steps(paths.FRAME, paths.EVAL_RGB).tolist() == [0, 1]
@@ -63,8 +81,23 @@ def test_record_to_unwritable_path_fails_before_work(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     out = tmp_path / "r.json"
-    rc = main(["eval", "depth", "--kitti-raw", str(raw), "--split", str(split), "--predictions", str(pred),
-               "--record", str(blocker / "eval.rrd"), "--json", str(out), "--no-progress"])
+    rc = main(
+        [
+            "eval",
+            "depth",
+            "--kitti-raw",
+            str(raw),
+            "--split",
+            str(split),
+            "--predictions",
+            str(pred),
+            "--record",
+            str(blocker / "eval.rrd"),
+            "--json",
+            str(out),
+            "--no-progress",
+        ]
+    )
     assert rc == 2 or pytest.fail(capsys.readouterr().err)
     assert not out.exists()
 
@@ -80,8 +113,25 @@ def test_moving_with_explainability_recorded(tmp_path):
     data = TestDepthFolders()._folders(tmp_path)
     ckpt = _checkpoint(tmp_path / "exp.pt", pose_net="PoseExpNet")
     rrd, out = tmp_path / "m.rrd", tmp_path / "m.json"
-    assert main(["eval", "depth", "--data", str(data), "--checkpoint", str(ckpt), "--moving", "--record", str(rrd),
-                 "--json", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "depth",
+                "--data",
+                str(data),
+                "--checkpoint",
+                str(ckpt),
+                "--moving",
+                "--record",
+                str(rrd),
+                "--json",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     mv = json.loads(out.read_text())["moving"]
     for name in ("epipolar_weight", "explainability_inverted"):
         assert mv[name]["n_frames"] == 2
@@ -111,8 +161,24 @@ def test_pose_trajectories_recorded(tmp_path):
     scene = load_scene(tmp_path / "data" / "s0")
     _gt_snippet_files(scene, tmp_path / "pred" / "s0", 3, 0.5)
     rrd = tmp_path / "p.rrd"
-    assert main(["eval", "pose", "--data", str(tmp_path / "data"), "--split", "all", "--predictions",
-                 str(tmp_path / "pred"), "--record", str(rrd), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "pose",
+                "--data",
+                str(tmp_path / "data"),
+                "--split",
+                "all",
+                "--predictions",
+                str(tmp_path / "pred"),
+                "--record",
+                str(rrd),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     rec = open_recording(rrd)
     assert "abs" not in str(rec.static(paths.EVAL_SUMMARY)) and "ATE" in str(rec.static(paths.EVAL_SUMMARY))
     pred = np.asarray(rec.static(paths.EVAL_TRAJ_PRED)[0])

@@ -17,8 +17,9 @@ from workbench.data.kitti import read_eigen_files
 
 @pytest.fixture(scope="module")
 def synth_raw(make_synth, tmp_path_factory):
-    return make_synth(tmp_path_factory.mktemp("synth_kitti_raw"), layout="kitti-raw", scenes=3, frames=6,
-                      val_scenes=1)
+    return make_synth(
+        tmp_path_factory.mktemp("synth_kitti_raw"), layout="kitti-raw", scenes=3, frames=6, val_scenes=1
+    )
 
 
 def test_prepare_predict_eval(synth_raw, tmp_path):
@@ -27,16 +28,52 @@ def test_prepare_predict_eval(synth_raw, tmp_path):
     (tmp_path / "test_scenes.txt").write_text("".join(v.removesuffix("_sync") + "\n" for v in val))
     (tmp_path / "static.txt").write_text("")
     data = tmp_path / "data"
-    assert main(["prepare", "kitti-raw", str(raw), "--out", str(data), "--test-scenes", str(tmp_path / "test_scenes.txt"),
-                 "--static-frames", str(tmp_path / "static.txt"), "--height", "32", "--width", "96"]) == 0
+    assert (
+        main(
+            [
+                "prepare",
+                "kitti-raw",
+                str(raw),
+                "--out",
+                str(data),
+                "--test-scenes",
+                str(tmp_path / "test_scenes.txt"),
+                "--static-frames",
+                str(tmp_path / "static.txt"),
+                "--height",
+                "32",
+                "--width",
+                "96",
+            ]
+        )
+        == 0
+    )
     scenes = sorted(read_split(data, "train") + read_split(data, "val"))
     assert scenes == sorted(f"{d}_02" for d in read_split(raw, "train"))  # the test drive is excluded
     assert all(len(load_scene(data / s)) == 6 for s in scenes)
 
     test = tmp_path / "test"
     split = raw / "test_files.txt"
-    assert main(["prepare", "kitti-raw", str(raw), "--out", str(test), "--split", "test", "--test-files", str(split),
-                 "--height", "32", "--width", "96"]) == 0
+    assert (
+        main(
+            [
+                "prepare",
+                "kitti-raw",
+                str(raw),
+                "--out",
+                str(test),
+                "--split",
+                "test",
+                "--test-files",
+                str(split),
+                "--height",
+                "32",
+                "--width",
+                "96",
+            ]
+        )
+        == 0
+    )
     entries = read_eigen_files(split)
     # predictions in `sfmwb predict`'s format, made from the prepared test frames
     from workbench.inference import load_model
@@ -54,10 +91,42 @@ def test_prepare_predict_eval(synth_raw, tmp_path):
     np.save(pred_dir / "depth.npy", np.stack(rows[::-1]).astype(np.float32))  # any order: frames.txt says
     (pred_dir / "frames.txt").write_text("".join(n + "\n" for n in names[::-1]))
     a, b = tmp_path / "a.json", tmp_path / "b.json"
-    assert main(["eval", "depth", "--kitti-raw", str(raw), "--split", str(split), "--predictions",
-                 str(pred_dir / "depth.npy"), "--json", str(a), "--no-progress"]) == 0
-    assert main(["eval", "depth", "--kitti-raw", str(raw), "--split", str(split), "--checkpoint", str(ckpt),
-                 "--json", str(b), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "depth",
+                "--kitti-raw",
+                str(raw),
+                "--split",
+                str(split),
+                "--predictions",
+                str(pred_dir / "depth.npy"),
+                "--json",
+                str(a),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "eval",
+                "depth",
+                "--kitti-raw",
+                str(raw),
+                "--split",
+                str(split),
+                "--checkpoint",
+                str(ckpt),
+                "--json",
+                str(b),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
     assert ra["n_images"] == rb["n_images"] == len(entries)
     for k in ("abs_rel", "rmse", "a1"):
@@ -78,9 +147,27 @@ def test_lidar_ground_truth_matches_rendered_depth(synth_raw, tmp_path):
     out = {}
     for offset in ("0", "1"):
         f = tmp_path / f"r{offset}.json"
-        assert main(["eval", "depth", "--kitti-raw", str(raw), "--split", str(split), "--predictions",
-                     str(tmp_path / "dense.npy"), "--gt-pixel-offset", offset, "--no-median-scaling", "--json", str(f),
-                     "--no-progress"]) == 0
+        assert (
+            main(
+                [
+                    "eval",
+                    "depth",
+                    "--kitti-raw",
+                    str(raw),
+                    "--split",
+                    str(split),
+                    "--predictions",
+                    str(tmp_path / "dense.npy"),
+                    "--gt-pixel-offset",
+                    offset,
+                    "--no-median-scaling",
+                    "--json",
+                    str(f),
+                    "--no-progress",
+                ]
+            )
+            == 0
+        )
         out[offset] = json.loads(f.read_text())
         assert out[offset]["protocol"]["gt_pixel_offset"] == int(offset)
     assert out["0"]["abs_rel"] < 0.05 and out["0"]["a1"] > 0.95

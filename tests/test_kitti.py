@@ -76,8 +76,9 @@ class TestDepthMap:
         kitti.write_calib_velo_to_cam(tmp_path / date / "calib_velo_to_cam.txt", T_CAM_VELO)
         with pytest.raises(WorkbenchError, match=r"0000000003.bin: velodyne scan missing"):
             kitti.raw_depth_map(tmp_path, date, drive, 3)
-        kitti.write_velodyne(tmp_path / date / drive / "velodyne_points" / "data" / "0000000003.bin",
-                             np.array([[8.0, 0, 0]]))
+        kitti.write_velodyne(
+            tmp_path / date / drive / "velodyne_points" / "data" / "0000000003.bin", np.array([[8.0, 0, 0]])
+        )
         d = kitti.raw_depth_map(tmp_path, date, drive, 3)
         assert d[19, 49] == pytest.approx(8.0)
         drives = kitti.list_raw_drives(tmp_path)

@@ -15,7 +15,9 @@ def test_backproject():
     depth[15, 31] = 2.0  # on the optical axis (cx = 31.5 -> 0.5 px left of it)
     depth[0, 63] = 4.0
     pts, _ = PC.backproject_depth(depth, K)
-    np.testing.assert_allclose(pts, [[4 * (63 - 31.5) / 50, 4 * (0 - 15.5) / 50, 4.0], [2 * -0.5 / 50, 2 * -0.5 / 50, 2.0]])
+    np.testing.assert_allclose(
+        pts, [[4 * (63 - 31.5) / 50, 4 * (0 - 15.5) / 50, 4.0], [2 * -0.5 / 50, 2 * -0.5 / 50, 2.0]]
+    )
 
 
 def test_identical_clouds():

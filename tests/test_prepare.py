@@ -28,24 +28,54 @@ class TestKittiRaw:
         static = tmp_path / "static.txt"
         static.write_text("2011_09_26 2011_09_26_drive_0001_sync 0000000004\n")
         out = tmp_path / "data"
-        rc = main(["prepare", "kitti-raw", str(raw), "--out", str(out), "--height", "32", "--width", "96",
-                   "--static-frames", str(static)])
+        rc = main(
+            [
+                "prepare",
+                "kitti-raw",
+                str(raw),
+                "--out",
+                str(out),
+                "--height",
+                "32",
+                "--width",
+                "96",
+                "--static-frames",
+                str(static),
+            ]
+        )
         assert rc == 0
         scenes = sorted(p.name for p in out.iterdir() if (p / "cam.txt").is_file())
         # frame 4 removed: runs 0-3 and 5-9, for cameras 02 and 03; drive 0002 excluded
-        assert scenes == ["2011_09_26_drive_0001_sync_02_0", "2011_09_26_drive_0001_sync_02_1",
-                          "2011_09_26_drive_0001_sync_03_0", "2011_09_26_drive_0001_sync_03_1"]
+        assert scenes == [
+            "2011_09_26_drive_0001_sync_02_0",
+            "2011_09_26_drive_0001_sync_02_1",
+            "2011_09_26_drive_0001_sync_03_0",
+            "2011_09_26_drive_0001_sync_03_1",
+        ]
         s = load_scene(out / "2011_09_26_drive_0001_sync_02_1")
         assert len(s) == 5 and s.poses is None
         img = s.read_image(0)
         assert img.shape == (32, 96, 3)
         # frame 5 of the raw drive, resized
-        raw_img = cv2.cvtColor(cv2.imread(str(raw / "2011_09_26" / "2011_09_26_drive_0001_sync" / "image_02" / "data"
-                                              / "0000000005.png")), cv2.COLOR_BGR2RGB)
+        raw_img = cv2.cvtColor(
+            cv2.imread(
+                str(
+                    raw / "2011_09_26" / "2011_09_26_drive_0001_sync" / "image_02" / "data" / "0000000005.png"
+                )
+            ),
+            cv2.COLOR_BGR2RGB,
+        )
         np.testing.assert_array_equal(img, cv2.resize(raw_img, (96, 32), interpolation=cv2.INTER_AREA))
         sx, sy = 96 / SIZE[1], 32 / SIZE[0]
-        np.testing.assert_allclose(s.K, [[K_RAW[0, 0] * sx, 0, (K_RAW[0, 2] + 0.5) * sx - 0.5],
-                                         [0, K_RAW[1, 1] * sy, (K_RAW[1, 2] + 0.5) * sy - 0.5], [0, 0, 1]], atol=1e-6)
+        np.testing.assert_allclose(
+            s.K,
+            [
+                [K_RAW[0, 0] * sx, 0, (K_RAW[0, 2] + 0.5) * sx - 0.5],
+                [0, K_RAW[1, 1] * sy, (K_RAW[1, 2] + 0.5) * sy - 0.5],
+                [0, 0, 1],
+            ],
+            atol=1e-6,
+        )
         train, val = read_split(out, "train"), read_split(out, "val")
         assert sorted(train + val) == scenes and len(val) == 1
         assert len(list_scenes(out, "train")) == 3
@@ -61,8 +91,11 @@ class TestKittiRaw:
         from workbench.data.kitti import read_test_scenes
 
         test = read_test_scenes(P.splits_dir() / "test_scenes_eigen.txt")
-        line = next(ln for ln in shipped if ln.split()[1].removesuffix("_sync") not in test
-                    and ln.split()[0] == "2011_09_26")
+        line = next(
+            ln
+            for ln in shipped
+            if ln.split()[1].removesuffix("_sync") not in test and ln.split()[0] == "2011_09_26"
+        )
         drive, frame = line.split()[1], int(line.split()[2])
         num = int(drive.split("_")[-2])
         raw = make_kitti_raw(tmp_path / "raw", {num: frame + 4})
@@ -75,11 +108,31 @@ class TestKittiRaw:
     def test_test_split(self, tmp_path):
         raw = make_kitti_raw(tmp_path / "raw", {2: 6})
         files = tmp_path / "test_files.txt"
-        files.write_text("2011_09_26/2011_09_26_drive_0002_sync/image_02/data/0000000004.png\n"
-                         "2011_09_26/2011_09_26_drive_0002_sync/image_02/data/0000000001.png\n")
+        files.write_text(
+            "2011_09_26/2011_09_26_drive_0002_sync/image_02/data/0000000004.png\n"
+            "2011_09_26/2011_09_26_drive_0002_sync/image_02/data/0000000001.png\n"
+        )
         out = tmp_path / "test"
-        assert main(["prepare", "kitti-raw", str(raw), "--out", str(out), "--split", "test",
-                     "--test-files", str(files), "--height", "32", "--width", "96"]) == 0
+        assert (
+            main(
+                [
+                    "prepare",
+                    "kitti-raw",
+                    str(raw),
+                    "--out",
+                    str(out),
+                    "--split",
+                    "test",
+                    "--test-files",
+                    str(files),
+                    "--height",
+                    "32",
+                    "--width",
+                    "96",
+                ]
+            )
+            == 0
+        )
         assert read_split(out, "test") == ["2011_09_26_drive_0002_sync_02"]
         s = load_scene(out / "2011_09_26_drive_0002_sync_02")
         assert [p.name for p in s.image_paths] == ["0000000001.png", "0000000004.png"]
@@ -92,8 +145,24 @@ class TestKittiRaw:
 @pytest.mark.skipif(not (SHARED / "tum_fr3_office").is_dir(), reason="../shared/data/tum_fr3_office absent")
 def test_prepare_tum_real(tmp_path):
     out = tmp_path / "tum"
-    assert main(["prepare", "tum", str(SHARED / "tum_fr3_office"), "--out", str(out), "--stride", "3",
-                 "--height", "96", "--width", "128"]) == 0
+    assert (
+        main(
+            [
+                "prepare",
+                "tum",
+                str(SHARED / "tum_fr3_office"),
+                "--out",
+                str(out),
+                "--stride",
+                "3",
+                "--height",
+                "96",
+                "--width",
+                "128",
+            ]
+        )
+        == 0
+    )
     s = load_scene(out / "tum_fr3_office")
     # frames 2..15 have ground truth; every third from frame 2: 2, 5, 8, 11, 14
     assert len(s) == 5 and s.poses.shape == (5, 4, 4) and s.has_depth
@@ -109,8 +178,22 @@ def test_prepare_tum_real(tmp_path):
 @pytest.mark.skipif(not (SHARED / "kitti_odom_06").is_dir(), reason="../shared/data/kitti_odom_06 absent")
 def test_prepare_kitti_odometry_real(tmp_path):
     out = tmp_path / "odom"
-    assert main(["prepare", "kitti-odometry", str(SHARED / "kitti_odom_06"), "--out", str(out),
-                 "--height", "64", "--width", "208"]) == 0
+    assert (
+        main(
+            [
+                "prepare",
+                "kitti-odometry",
+                str(SHARED / "kitti_odom_06"),
+                "--out",
+                str(out),
+                "--height",
+                "64",
+                "--width",
+                "208",
+            ]
+        )
+        == 0
+    )
     s = load_scene(out / "06")  # frames 12-14 (17 stands alone and is left out)
     assert len(s) == 3
     from workbench.data.folders import read_poses_file
@@ -127,14 +210,49 @@ def test_prepare_video_frames(tmp_path):
     for k in range(5):
         cv2.imwrite(str(frames / f"f{k:03d}.jpg"), np.full((60, 80, 3), 30 * k, np.uint8))
     out = tmp_path / "own"
-    assert main(["prepare", "video", str(frames), "--out", str(out), "--fx", "70", "--height", "32",
-                 "--width", "64"]) == 0
+    assert (
+        main(
+            [
+                "prepare",
+                "video",
+                str(frames),
+                "--out",
+                str(out),
+                "--fx",
+                "70",
+                "--height",
+                "32",
+                "--width",
+                "64",
+            ]
+        )
+        == 0
+    )
     s = load_scene(out / "frames")
     assert len(s) == 5
-    np.testing.assert_allclose(s.K, [[70 * 0.8, 0, (39.5 + 0.5) * 0.8 - 0.5], [0, 70 * 32 / 60, (29.5 + 0.5) * 32 / 60 - 0.5],
-                                     [0, 0, 1]], atol=1e-6)
+    np.testing.assert_allclose(
+        s.K,
+        [[70 * 0.8, 0, (39.5 + 0.5) * 0.8 - 0.5], [0, 70 * 32 / 60, (29.5 + 0.5) * 32 / 60 - 0.5], [0, 0, 1]],
+        atol=1e-6,
+    )
     assert main(["prepare", "video", str(frames), "--out", str(tmp_path / "x")]) == 2  # no intrinsics
     Kf = tmp_path / "K.txt"
     Kf.write_text("70 0 40\n0 70 30\n0 0 1\n")
-    assert main(["prepare", "video", str(frames), "--out", str(tmp_path / "y"), "--intrinsics", str(Kf),
-                 "--height", "32", "--width", "64"]) == 0
+    assert (
+        main(
+            [
+                "prepare",
+                "video",
+                str(frames),
+                "--out",
+                str(tmp_path / "y"),
+                "--intrinsics",
+                str(Kf),
+                "--height",
+                "32",
+                "--width",
+                "64",
+            ]
+        )
+        == 0
+    )

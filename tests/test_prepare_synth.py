@@ -15,13 +15,31 @@ from workbench.evaluation.pose import format_snippet
 
 @pytest.fixture(scope="module")
 def synth_odom(make_synth, tmp_path_factory):
-    return make_synth(tmp_path_factory.mktemp("synth_odom"), layout="kitti-odometry", scenes=2, frames=6, val_scenes=1)
+    return make_synth(
+        tmp_path_factory.mktemp("synth_odom"), layout="kitti-odometry", scenes=2, frames=6, val_scenes=1
+    )
 
 
 def test_prepare_kitti_odometry_synth(synth_odom, tmp_path):
     out = tmp_path / "data"
-    assert main(["prepare", "kitti-odometry", str(synth_odom), "--out", str(out), "--height", "32", "--width", "96",
-                 "--val", "01"]) == 0
+    assert (
+        main(
+            [
+                "prepare",
+                "kitti-odometry",
+                str(synth_odom),
+                "--out",
+                str(out),
+                "--height",
+                "32",
+                "--width",
+                "96",
+                "--val",
+                "01",
+            ]
+        )
+        == 0
+    )
     assert read_split(out, "train") == ["00"] and read_split(out, "val") == ["01"]
     for seq in ("00", "01"):
         s = load_scene(out / seq)
@@ -46,8 +64,25 @@ def test_eval_pose_kitti_odometry_synth(synth_odom, tmp_path):
         rel[:, :3, 3] *= 3.0
         (pred / f"{f:06d}.txt").write_text(format_snippet([0, 0.1, 0.2], rel))
     out = tmp_path / "p.json"
-    assert main(["eval", "pose", "--kitti-odometry", str(synth_odom), "--sequence", "00", "--predictions", str(pred),
-                 "--five-point", "--json", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "pose",
+                "--kitti-odometry",
+                str(synth_odom),
+                "--sequence",
+                "00",
+                "--predictions",
+                str(pred),
+                "--five-point",
+                "--json",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     rep = json.loads(out.read_text())
     assert rep["n_snippets"] == 4 and rep["ate_mean"] == pytest.approx(0, abs=1e-6)
     assert rep["atde_five_point_mean"] is not None and rep["atde_five_point_mean"] < 0.3

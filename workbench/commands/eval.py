@@ -2,7 +2,8 @@
 
     sfmwb eval depth --kitti-raw RAW --predictions depth.npy [--split test_files_eigen.txt]
     sfmwb eval depth --data DATA --checkpoint CKPT [--moving] [--pointclouds] [--ply DIR]
-    sfmwb eval pose  --kitti-odometry ROOT [--sequence 09] --checkpoint CKPT | --predictions DIR | --five-point
+    sfmwb eval pose  --kitti-odometry ROOT [--sequence 09] (--checkpoint CKPT | --predictions DIR)
+                     [--five-point]    (--five-point alone: the five-point column only)
     sfmwb eval pose  --data DATA --checkpoint CKPT [--five-point]
 
 The JSON report (--json OUT) is written atomically once everything is computed: an error midway
@@ -20,9 +21,15 @@ HELP = "Evaluate depth (Eigen protocol, moving-object AUC, point clouds) or pose
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", metavar="CKPT", default=None, help="an sfmwb (or imported) checkpoint")
     p.add_argument("--json", metavar="OUT", default=None, help="write the report as JSON (atomically)")
-    p.add_argument("--record", metavar="PATH", default=None,
-                   help="record the evaluation to Rerun (.rrd file or grpc:// URL)")
-    p.add_argument("--device", default=None, help="torch device for --checkpoint (default: cuda if available)")
+    p.add_argument(
+        "--record",
+        metavar="PATH",
+        default=None,
+        help="record the evaluation to Rerun (.rrd file or grpc:// URL)",
+    )
+    p.add_argument(
+        "--device", default=None, help="torch device for --checkpoint (default: cuda if available)"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress output")
 
 
@@ -31,43 +38,97 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub.required = True
     p = sub.add_parser("depth", help="depth metrics (abs rel, sq rel, RMSE, RMSE log, d<1.25^k)")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--kitti-raw", metavar="RAW", default=None, help="KITTI raw root (GT from velodyne + calib)")
-    src.add_argument("--data", metavar="DATA", default=None, help="sequence folders with depth/ (synthetic, TUM)")
-    p.add_argument("--split", default=None,
-                   help="--kitti-raw: the image list (default: shipped test_files_eigen.txt); "
-                   "--data: test, val, train or all (default test.txt, else val.txt, else all)")
-    p.add_argument("--predictions", metavar="NPY", default=None,
-                   help="(N, H, W) depth .npy in SfMLearner's format (rows in split order, or named by frames.txt beside it)")
-    p.add_argument("--frames", metavar="TXT", default=None, help="frames.txt naming the rows (default: beside --predictions)")
-    p.add_argument("--max-depth", type=float, nargs="+", default=[80.0, 50.0],
-                   help="caps in metres; the first is the headline (default 80 50)")
-    p.add_argument("--crop", choices=("eigen", "none", "auto"), default="auto",
-                   help="valid-pixel crop (default: eigen for --kitti-raw, none for --data)")
-    p.add_argument("--gt-pixel-offset", type=int, choices=(1, 0), default=1,
-                   help="--kitti-raw: velodyne pixel = round(u) - 1 as the KITTI devkit, SfMLearner and monodepth2 "
-                   "(1, default), or round(u) (0: exact for integer pixel centres, e.g. synthetic data)")
+    src.add_argument(
+        "--kitti-raw", metavar="RAW", default=None, help="KITTI raw root (GT from velodyne + calib)"
+    )
+    src.add_argument(
+        "--data", metavar="DATA", default=None, help="sequence folders with depth/ (synthetic, TUM)"
+    )
+    p.add_argument(
+        "--split",
+        default=None,
+        help="--kitti-raw: the image list (default: shipped test_files_eigen.txt); "
+        "--data: test, val, train or all (default test.txt, else val.txt, else all)",
+    )
+    p.add_argument(
+        "--predictions",
+        metavar="NPY",
+        default=None,
+        help="(N, H, W) depth .npy in SfMLearner's format "
+        "(rows in split order, or named by frames.txt beside it)",
+    )
+    p.add_argument(
+        "--frames",
+        metavar="TXT",
+        default=None,
+        help="frames.txt naming the rows (default: beside --predictions)",
+    )
+    p.add_argument(
+        "--max-depth",
+        type=float,
+        nargs="+",
+        default=[80.0, 50.0],
+        help="caps in metres; the first is the headline (default 80 50)",
+    )
+    p.add_argument(
+        "--crop",
+        choices=("eigen", "none", "auto"),
+        default="auto",
+        help="valid-pixel crop (default: eigen for --kitti-raw, none for --data)",
+    )
+    p.add_argument(
+        "--gt-pixel-offset",
+        type=int,
+        choices=(1, 0),
+        default=1,
+        help="--kitti-raw: velodyne pixel = round(u) - 1 as the KITTI devkit, SfMLearner and monodepth2 "
+        "(1, default), or round(u) (0: exact for integer pixel centres, e.g. synthetic data)",
+    )
     p.add_argument("--no-median-scaling", action="store_true", help="score the raw predicted scale")
-    p.add_argument("--moving", action="store_true",
-                   help="moving-object AUC of the epipolar weight (and inverted explainability) vs motion/ masks "
-                   "(needs --checkpoint and --data with motion/)")
-    p.add_argument("--pointclouds", action="store_true", help="chamfer distance and ICP RMSE/fitness per frame")
+    p.add_argument(
+        "--moving",
+        action="store_true",
+        help="moving-object AUC of the epipolar weight (and inverted explainability) vs motion/ masks "
+        "(needs --checkpoint and --data with motion/)",
+    )
+    p.add_argument(
+        "--pointclouds", action="store_true", help="chamfer distance and ICP RMSE/fitness per frame"
+    )
     p.add_argument("--ply", metavar="DIR", default=None, help="export predicted and GT point clouds as PLY")
     p.add_argument("--limit", type=int, default=None, help="only the first N images (quick checks)")
     _common(p)
 
     p = sub.add_parser("pose", help="snippet ATE (SfMLearner's formula and true RMSE), ATDE vs five-point")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--kitti-odometry", metavar="ROOT", default=None,
-                     help="odometry root (sequences/, poses/) or one sequence folder (image_2/)")
-    src.add_argument("--data", metavar="DATA", default=None, help="sequence folders with poses.txt (synthetic, TUM)")
+    src.add_argument(
+        "--kitti-odometry",
+        metavar="ROOT",
+        default=None,
+        help="odometry root (sequences/, poses/) or one sequence folder (image_2/)",
+    )
+    src.add_argument(
+        "--data", metavar="DATA", default=None, help="sequence folders with poses.txt (synthetic, TUM)"
+    )
     p.add_argument("--sequence", default=None, help="--kitti-odometry: sequence name, e.g. 09")
-    p.add_argument("--frames", default=None, metavar="FIRST-LAST", help="--kitti-odometry: only these frames, e.g. 12-14")
+    p.add_argument(
+        "--frames", default=None, metavar="FIRST-LAST", help="--kitti-odometry: only these frames, e.g. 12-14"
+    )
     p.add_argument("--split", default=None, help="--data: test, val, train or all")
-    p.add_argument("--predictions", metavar="DIR", default=None,
-                   help="SfMLearner snippet files: DIR/<scene>/%%06d.txt or DIR/%%06d.txt (or sfmwb predict's OUT, with OUT/poses/)")
-    p.add_argument("--five-point", action="store_true",
-                   help="five-point ATDE (the scene's cache, or computed on the fly); alone: five-point only")
-    p.add_argument("--length", type=int, default=None, help="snippet length (default: the model's, the files', or 3)")
+    p.add_argument(
+        "--predictions",
+        metavar="DIR",
+        default=None,
+        help="SfMLearner snippet files: DIR/<scene>/%%06d.txt or DIR/%%06d.txt "
+        "(or sfmwb predict's OUT, with OUT/poses/)",
+    )
+    p.add_argument(
+        "--five-point",
+        action="store_true",
+        help="five-point ATDE (the scene's cache, or computed on the fly); alone: five-point only",
+    )
+    p.add_argument(
+        "--length", type=int, default=None, help="snippet length (default: the model's, the files', or 3)"
+    )
     p.add_argument("--stride", type=int, default=1, help="frame stride inside a snippet (default 1)")
     _common(p)
 
@@ -117,7 +178,9 @@ def _run_depth(args) -> int:
     if (args.checkpoint is None) == (args.predictions is None):
         raise WorkbenchError("eval depth: give exactly one of --checkpoint and --predictions")
     if args.moving and (args.checkpoint is None or args.data is None):
-        raise WorkbenchError("eval depth --moving: needs --checkpoint and --data (sequence folders with motion/)")
+        raise WorkbenchError(
+            "eval depth --moving: needs --checkpoint and --data (sequence folders with motion/)"
+        )
     if args.kitti_raw:
         split_file = Path(args.split) if args.split else splits_dir() / "test_files_eigen.txt"
         items = runner.kitti_raw_items(Path(args.kitti_raw), split_file, args.gt_pixel_offset)
@@ -131,20 +194,36 @@ def _run_depth(args) -> int:
     if model is not None:
         preds = runner.model_predictions(model, items)
     else:
-        preds = runner.array_predictions(Path(args.predictions), items, split_name, kitti_raw=bool(args.kitti_raw),
-                                         frames_file=Path(args.frames) if args.frames else None)
+        preds = runner.array_predictions(
+            Path(args.predictions),
+            items,
+            split_name,
+            kitti_raw=bool(args.kitti_raw),
+            frames_file=Path(args.frames) if args.frames else None,
+        )
     if args.limit is not None:
         items = items[: args.limit]
     recorder = _open_recorder(args, "eval depth")
     try:
         moving_maps: dict = {}
-        moving = runner.run_moving(model, items, maps_out=moving_maps if recorder is not None else None) \
-            if args.moving else None
-        rep = runner.run_depth(items, preds, caps=args.max_depth, crop=crop,
-                               median_scaling=not args.no_median_scaling, pointclouds=args.pointclouds,
-                               ply_dir=Path(args.ply) if args.ply else None, recorder=recorder, moving=moving,
-                               moving_maps=moving_maps,
-                               progress=_progress(args))
+        moving = (
+            runner.run_moving(model, items, maps_out=moving_maps if recorder is not None else None)
+            if args.moving
+            else None
+        )
+        rep = runner.run_depth(
+            items,
+            preds,
+            caps=args.max_depth,
+            crop=crop,
+            median_scaling=not args.no_median_scaling,
+            pointclouds=args.pointclouds,
+            ply_dir=Path(args.ply) if args.ply else None,
+            recorder=recorder,
+            moving=moving,
+            moving_maps=moving_maps,
+            progress=_progress(args),
+        )
         rep["split"] = split_name
         if args.kitti_raw:
             rep["protocol"]["gt_pixel_offset"] = args.gt_pixel_offset
@@ -177,8 +256,11 @@ def _run_pose(args) -> int:
     if args.checkpoint and args.predictions:
         raise WorkbenchError("eval pose: give --checkpoint or --predictions, not both")
     if args.kitti_odometry:
-        seqs = [runner.odometry_pose_sequence(Path(args.kitti_odometry), args.sequence,
-                                              runner.parse_frame_range(args.frames))]
+        seqs = [
+            runner.odometry_pose_sequence(
+                Path(args.kitti_odometry), args.sequence, runner.parse_frame_range(args.frames)
+            )
+        ]
     else:
         if args.frames:
             raise WorkbenchError("--frames works with --kitti-odometry only")
@@ -187,10 +269,16 @@ def _run_pose(args) -> int:
     recorder = _open_recorder(args, "eval pose")
     try:
         traj: list = []
-        rep = runner.run_pose(seqs, model=model, pred_dir=Path(args.predictions) if args.predictions else None,
-                              length=args.length, stride=args.stride,
-                              five_point="on" if args.five_point else "auto", progress=_progress(args),
-                              trajectory_out=traj if recorder is not None else None)
+        rep = runner.run_pose(
+            seqs,
+            model=model,
+            pred_dir=Path(args.predictions) if args.predictions else None,
+            length=args.length,
+            stride=args.stride,
+            five_point="on" if args.five_point else "auto",
+            progress=_progress(args),
+            trajectory_out=traj if recorder is not None else None,
+        )
         table = R.pose_table(rep, rep["length"])
         if recorder is not None:
             _record_trajectory(recorder, traj, args.stride)

@@ -15,32 +15,52 @@ def _common(p: argparse.ArgumentParser, height: int, width: int) -> None:
     p.add_argument("--height", type=int, default=height, help=f"output height (default {height})")
     p.add_argument("--width", type=int, default=width, help=f"output width (default {width})")
     p.add_argument("--ext", choices=("png", "jpg"), default="png", help="frame format (default png)")
-    p.add_argument("--min-run", type=int, default=3, help="shortest run of consecutive frames kept (default 3)")
-    p.add_argument("--force", action="store_true", help="rewrite scenes that already exist (default: keep them)")
+    p.add_argument(
+        "--min-run", type=int, default=3, help="shortest run of consecutive frames kept (default 3)"
+    )
+    p.add_argument(
+        "--force", action="store_true", help="rewrite scenes that already exist (default: keep them)"
+    )
 
 
 def _intrinsics(p: argparse.ArgumentParser, required: bool) -> None:
     what = "" if required else " (default: from the dataset)"
-    p.add_argument("--fx", type=float, default=None, help=f"focal length in pixels at the original size{what}")
+    p.add_argument(
+        "--fx", type=float, default=None, help=f"focal length in pixels at the original size{what}"
+    )
     p.add_argument("--fy", type=float, default=None, help="vertical focal length (default fx)")
     p.add_argument("--cx", type=float, default=None, help="principal point x (default image centre)")
     p.add_argument("--cy", type=float, default=None, help="principal point y (default image centre)")
-    p.add_argument("--intrinsics", default=None, metavar="FILE", help="3x3 K file (like cam.txt) instead of --fx ...")
+    p.add_argument(
+        "--intrinsics", default=None, metavar="FILE", help="3x3 K file (like cam.txt) instead of --fx ..."
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="dataset", metavar="DATASET")
     sub.required = True
-    p = sub.add_parser("kitti-raw", help="KITTI raw: the Eigen training split (or --split test: the Eigen test images)")
+    p = sub.add_parser(
+        "kitti-raw", help="KITTI raw: the Eigen training split (or --split test: the Eigen test images)"
+    )
     p.add_argument("src", metavar="RAW", help="KITTI raw root (holds <date>/<date>_drive_<nnnn>_sync)")
     _common(p, 128, 416)
-    p.add_argument("--split", choices=("train", "test"), default="train",
-                   help="train: all drives but the Eigen test scenes, static frames removed (default); "
-                   "test: the images of test_files_eigen.txt, named by KITTI frame number")
+    p.add_argument(
+        "--split",
+        choices=("train", "test"),
+        default="train",
+        help="train: all drives but the Eigen test scenes, static frames removed (default); "
+        "test: the images of test_files_eigen.txt, named by KITTI frame number",
+    )
     p.add_argument("--cams", default="2,3", help="cameras, comma separated (default 2,3)")
-    p.add_argument("--test-scenes", default=None, help="drives to exclude (default: shipped test_scenes_eigen.txt)")
-    p.add_argument("--static-frames", default=None, help="frames to remove (default: shipped static_frames.txt)")
-    p.add_argument("--test-files", default=None, help="--split test list (default: shipped test_files_eigen.txt)")
+    p.add_argument(
+        "--test-scenes", default=None, help="drives to exclude (default: shipped test_scenes_eigen.txt)"
+    )
+    p.add_argument(
+        "--static-frames", default=None, help="frames to remove (default: shipped static_frames.txt)"
+    )
+    p.add_argument(
+        "--test-files", default=None, help="--split test list (default: shipped test_files_eigen.txt)"
+    )
 
     p = sub.add_parser("kitti-odometry", help="KITTI odometry sequences, with their ground-truth poses")
     p.add_argument("src", metavar="ROOT", help="odometry root (sequences/, poses/) or one sequence folder")
@@ -52,7 +72,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p = sub.add_parser("tum", help="TUM RGB-D: frames with ground truth, depth/ and poses.txt kept")
     p.add_argument("src", metavar="SEQ", help="TUM sequence folder (rgb.txt, depth.txt, groundtruth.txt)")
     _common(p, 192, 256)
-    p.add_argument("--stride", type=int, default=1, help="keep every N-th frame (default 1; 30 Hz is slow motion)")
+    p.add_argument(
+        "--stride", type=int, default=1, help="keep every N-th frame (default 1; 30 Hz is slow motion)"
+    )
     p.add_argument("--name", default=None, help="scene name (default the folder name)")
     _intrinsics(p, required=False)
 
@@ -74,26 +96,35 @@ def run(args: argparse.Namespace) -> int:
     from workbench.data import prepare as P
     from workbench.errors import WorkbenchError
 
-    cfg = P.PrepareConfig(height=args.height, width=args.width, image_ext=args.ext, min_run=args.min_run,
-                          overwrite=args.force)
+    cfg = P.PrepareConfig(
+        height=args.height, width=args.width, image_ext=args.ext, min_run=args.min_run, overwrite=args.force
+    )
     src, out = Path(args.src), Path(args.out)
     if args.dataset == "kitti-raw":
         if args.split == "test":
-            report = P.prepare_kitti_raw_test(src, out, cfg, Path(args.test_files) if args.test_files else None)
+            report = P.prepare_kitti_raw_test(
+                src, out, cfg, Path(args.test_files) if args.test_files else None
+            )
         else:
             try:
                 cams = [int(c) for c in _csv(args.cams)]
             except (TypeError, ValueError):
-                raise WorkbenchError(f"--cams: expected comma-separated camera numbers, got {args.cams!r}") from None
+                raise WorkbenchError(
+                    f"--cams: expected comma-separated camera numbers, got {args.cams!r}"
+                ) from None
             report = P.prepare_kitti_raw(
-                src, out, cfg, cams=cams,
+                src,
+                out,
+                cfg,
+                cams=cams,
                 test_scenes=Path(args.test_scenes) if args.test_scenes else None,
                 static_frames=Path(args.static_frames) if args.static_frames else None,
                 progress=lambda name: print(f"  {name}", flush=True),
             )
     elif args.dataset == "kitti-odometry":
-        report = P.prepare_kitti_odometry(src, out, cfg, sequences=_csv(args.sequences), cam=args.cam,
-                                          val_sequences=_csv(args.val))
+        report = P.prepare_kitti_odometry(
+            src, out, cfg, sequences=_csv(args.sequences), cam=args.cam, val_sequences=_csv(args.val)
+        )
     elif args.dataset == "tum":
         K = None
         if args.fx is not None or args.intrinsics:
@@ -102,13 +133,23 @@ def run(args: argparse.Namespace) -> int:
 
             _, files = read_image_list(src / "rgb.txt")
             size = read_image(files[0]).shape[:2] if files else (480, 640)
-            K = P.intrinsics_from_values(size, args.fx, args.fy, args.cx, args.cy,
-                                         Path(args.intrinsics) if args.intrinsics else None)
+            K = P.intrinsics_from_values(
+                size, args.fx, args.fy, args.cx, args.cy, Path(args.intrinsics) if args.intrinsics else None
+            )
         report = P.prepare_tum(src, out, cfg, stride=args.stride, K=K, name=args.name)
     else:
-        report = P.prepare_video(src, out, cfg, fx=args.fx, fy=args.fy, cx=args.cx, cy=args.cy,
-                                 intrinsics_file=Path(args.intrinsics) if args.intrinsics else None,
-                                 stride=args.stride, name=args.name)
+        report = P.prepare_video(
+            src,
+            out,
+            cfg,
+            fx=args.fx,
+            fy=args.fy,
+            cx=args.cx,
+            cy=args.cy,
+            intrinsics_file=Path(args.intrinsics) if args.intrinsics else None,
+            stride=args.stride,
+            name=args.name,
+        )
     for note in report.notes:
         print(f"note: {note}")
     print(report.summary())

@@ -146,12 +146,18 @@ def read_velodyne(path: str | Path) -> np.ndarray:
         raise WorkbenchError(f"{path}: velodyne scan missing")
     data = np.fromfile(path, dtype=np.float32)
     if data.size % 4:
-        raise WorkbenchError(f"{path}: size {data.size * 4} bytes is not a whole number of (x, y, z, r) points")
+        raise WorkbenchError(
+            f"{path}: size {data.size * 4} bytes is not a whole number of (x, y, z, r) points"
+        )
     return data.reshape(-1, 4)
 
 
 def velodyne_depth_map(
-    points: np.ndarray, T_cam0_velo: np.ndarray, R_rect_00: np.ndarray, P_rect: np.ndarray, image_size: tuple[int, int],
+    points: np.ndarray,
+    T_cam0_velo: np.ndarray,
+    R_rect_00: np.ndarray,
+    P_rect: np.ndarray,
+    image_size: tuple[int, int],
     pixel_offset: int = 1,
 ) -> np.ndarray:
     """Project velodyne points into a rectified camera: the sparse ground-truth depth map.
@@ -182,8 +188,9 @@ def velodyne_depth_map(
     return depth.astype(np.float32)
 
 
-def raw_depth_map(raw_root: str | Path, date: str, drive: str, frame: str | int, cam: int = 2,
-                  pixel_offset: int = 1) -> np.ndarray:
+def raw_depth_map(
+    raw_root: str | Path, date: str, drive: str, frame: str | int, cam: int = 2, pixel_offset: int = 1
+) -> np.ndarray:
     """The Eigen-protocol ground truth of one KITTI raw frame: (H, W) float32 metres, 0 = none.
     `drive` is the folder name ``<date>_drive_<nnnn>_sync``; H, W from S_rect_0{cam};
     pixel_offset as :func:`velodyne_depth_map`."""
@@ -243,7 +250,7 @@ class RawDrive:
 
     @property
     def short_name(self) -> str:
-        """"<date>_drive_<nnnn>", as test_scenes_eigen.txt spells it."""
+        """ "<date>_drive_<nnnn>", as test_scenes_eigen.txt spells it."""
         return self.name[: -len("_sync")]
 
 
@@ -305,7 +312,9 @@ def parse_eigen_file_line(line: str, where: str = "") -> EigenEntry:
         cam = int(cam_dir.split("_")[1])
         frame = int(Path(fname).stem)
     except (ValueError, IndexError):
-        raise WorkbenchError(f"{where}: {line.strip()!r} is not <date>/<drive>/image_0k/data/<frame>.png") from None
+        raise WorkbenchError(
+            f"{where}: {line.strip()!r} is not <date>/<drive>/image_0k/data/<frame>.png"
+        ) from None
     return EigenEntry(date=date, drive=drive, cam=cam, frame=frame)
 
 
@@ -390,8 +399,11 @@ def find_odometry_sequence(path: str | Path, sequence: str | None = None, cam: i
     else:
         seq_dir = path
         sequence = sequence or path.name
-        pose_candidates = [path / "poses" / f"{sequence}.txt", path.parent.parent / "poses" / f"{sequence}.txt",
-                           path / "poses.txt"]
+        pose_candidates = [
+            path / "poses" / f"{sequence}.txt",
+            path.parent.parent / "poses" / f"{sequence}.txt",
+            path / "poses.txt",
+        ]
         if (path / "poses").is_dir() and not pose_candidates[0].is_file():
             found = sorted((path / "poses").glob("*.txt"))
             if len(found) == 1:
@@ -400,7 +412,9 @@ def find_odometry_sequence(path: str | Path, sequence: str | None = None, cam: i
     image_dir = seq_dir / f"image_{cam}"
     if not image_dir.is_dir():
         raise WorkbenchError(f"{image_dir}: image folder missing")
-    files = sorted(p for p in image_dir.iterdir() if p.suffix.lower() in (".png", ".jpg") and p.stem.isdigit())
+    files = sorted(
+        p for p in image_dir.iterdir() if p.suffix.lower() in (".png", ".jpg") and p.stem.isdigit()
+    )
     if not files:
         raise WorkbenchError(f"{image_dir}: no frames")
     poses_path = next((p for p in pose_candidates if p.is_file()), None)
@@ -412,13 +426,25 @@ def find_odometry_sequence(path: str | Path, sequence: str | None = None, cam: i
     if calib.is_file():
         K, source = read_odometry_calib(calib).K(cam), str(calib)
     elif cam == 2 and sequence in {f"{k:02d}" for k in range(4, 13)}:
-        K, source = KITTI_ODOMETRY_K2.copy(), "KITTI odometry image_2 intrinsics of sequences 04-12 (no calib.txt)"
+        K, source = (
+            KITTI_ODOMETRY_K2.copy(),
+            "KITTI odometry image_2 intrinsics of sequences 04-12 (no calib.txt)",
+        )
     else:
-        raise WorkbenchError(f"{calib}: missing (only sequences 04-12 of camera 2 have known intrinsics without it)")
+        raise WorkbenchError(
+            f"{calib}: missing (only sequences 04-12 of camera 2 have known intrinsics without it)"
+        )
     times = read_times(seq_dir / "times.txt") if (seq_dir / "times.txt").is_file() else None
     return OdometrySequence(
-        name=sequence, image_dir=image_dir, frames=frames, image_paths=tuple(files), poses=poses,
-        poses_path=poses_path, K=K, K_source=source, times=times,
+        name=sequence,
+        image_dir=image_dir,
+        frames=frames,
+        image_paths=tuple(files),
+        poses=poses,
+        poses_path=poses_path,
+        K=K,
+        K_source=source,
+        times=times,
     )
 
 
@@ -431,8 +457,12 @@ def _fmt(values) -> str:
     return " ".join(f"{float(v):.12e}" for v in np.asarray(values).reshape(-1))
 
 
-def write_calib_cam_to_cam(path: str | Path, P_rect: dict[int, np.ndarray], image_size: tuple[int, int],
-                           R_rect_00: np.ndarray | None = None) -> None:
+def write_calib_cam_to_cam(
+    path: str | Path,
+    P_rect: dict[int, np.ndarray],
+    image_size: tuple[int, int],
+    R_rect_00: np.ndarray | None = None,
+) -> None:
     """Write calib_cam_to_cam.txt: P_rect_0k (3, 4) per camera k, S_rect_0k = (W, H), R_rect_00."""
     from workbench.atomic import atomic_write_text
 
@@ -441,10 +471,16 @@ def write_calib_cam_to_cam(path: str | Path, P_rect: dict[int, np.ndarray], imag
     lines = ["calib_time: 09-Jan-2012 13:57:47", "corner_dist: 9.950000e-02"]
     for k in range(4):
         P = P_rect.get(k, P_rect[min(P_rect)])
-        lines += [f"S_{k:02d}: {_fmt([W, H])}", f"K_{k:02d}: {_fmt(P[:, :3])}", f"D_{k:02d}: {_fmt(np.zeros(5))}",
-                  f"R_{k:02d}: {_fmt(np.eye(3))}", f"T_{k:02d}: {_fmt(np.zeros(3))}",
-                  f"S_rect_{k:02d}: {_fmt([W, H])}", f"R_rect_{k:02d}: {_fmt(R if k == 0 else np.eye(3))}",
-                  f"P_rect_{k:02d}: {_fmt(P)}"]
+        lines += [
+            f"S_{k:02d}: {_fmt([W, H])}",
+            f"K_{k:02d}: {_fmt(P[:, :3])}",
+            f"D_{k:02d}: {_fmt(np.zeros(5))}",
+            f"R_{k:02d}: {_fmt(np.eye(3))}",
+            f"T_{k:02d}: {_fmt(np.zeros(3))}",
+            f"S_rect_{k:02d}: {_fmt([W, H])}",
+            f"R_rect_{k:02d}: {_fmt(R if k == 0 else np.eye(3))}",
+            f"P_rect_{k:02d}: {_fmt(P)}",
+        ]
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
@@ -467,7 +503,9 @@ def write_velodyne(path: str | Path, points: np.ndarray) -> None:
     atomic_write_bytes(path, np.ascontiguousarray(pts).tobytes())
 
 
-def write_odometry_calib(path: str | Path, P: list[np.ndarray] | np.ndarray, Tr: np.ndarray | None = None) -> None:
+def write_odometry_calib(
+    path: str | Path, P: list[np.ndarray] | np.ndarray, Tr: np.ndarray | None = None
+) -> None:
     from workbench.atomic import atomic_write_text
 
     lines = [f"P{k}: {_fmt(np.asarray(P[k])[:3, :4])}" for k in range(4)]

@@ -142,8 +142,12 @@ def scaled_K(K: np.ndarray, src_size: tuple[int, int], dst_size: tuple[int, int]
 
 
 def intrinsics_from_values(
-    size: tuple[int, int], fx: float | None, fy: float | None = None, cx: float | None = None,
-    cy: float | None = None, intrinsics_file: Path | None = None,
+    size: tuple[int, int],
+    fx: float | None,
+    fy: float | None = None,
+    cx: float | None = None,
+    cy: float | None = None,
+    intrinsics_file: Path | None = None,
 ) -> np.ndarray:
     """K (3, 3) at the original image size (H, W) from --fx [--fy --cx --cy] or an intrinsics file
     (3x3, like cam.txt). fy defaults to fx, the principal point to the image centre."""
@@ -152,7 +156,9 @@ def intrinsics_from_values(
             raise WorkbenchError("give either --intrinsics FILE or --fx/--fy/--cx/--cy, not both")
         return read_matrix(Path(intrinsics_file), (3, 3))
     if fx is None:
-        raise WorkbenchError("the camera's intrinsics are needed: --fx F [--fy --cx --cy] or --intrinsics FILE")
+        raise WorkbenchError(
+            "the camera's intrinsics are needed: --fx F [--fy --cx --cy] or --intrinsics FILE"
+        )
     H, W = size
     fy = fx if fy is None else fy
     cx = (W - 1) / 2 if cx is None else cx
@@ -168,8 +174,14 @@ def intrinsics_from_values(
 
 
 def _write_scene(
-    out: Path, name: str, K_src: np.ndarray, frames: Sequence, load: Callable, cfg: PrepareConfig,
-    report: PrepareReport, names: Sequence[str] | None = None,
+    out: Path,
+    name: str,
+    K_src: np.ndarray,
+    frames: Sequence,
+    load: Callable,
+    cfg: PrepareConfig,
+    report: PrepareReport,
+    names: Sequence[str] | None = None,
 ) -> bool:
     """Write one scene atomically. `load(frame)` -> (rgb, pose or None, depth or None) at the
     original size; K_src is K at that size. With `names`, frames are written under those stems
@@ -190,7 +202,9 @@ def _write_scene(
                 writer = SceneWriter(tmp, K, image_ext=cfg.image_ext)
                 src_size = rgb.shape[:2]
             elif rgb.shape[:2] != src_size:
-                raise WorkbenchError(f"{frame}: image size {rgb.shape[:2]} differs from the scene's {src_size}")
+                raise WorkbenchError(
+                    f"{frame}: image size {rgb.shape[:2]} differs from the scene's {src_size}"
+                )
             small = resize_rgb(rgb, H, W)
             if names is not None:
                 import cv2
@@ -209,7 +223,9 @@ def _write_scene(
     return True
 
 
-def _write_splits(out: Path, scenes: Sequence[str], cfg: PrepareConfig, val: Sequence[str] | None = None) -> None:
+def _write_splits(
+    out: Path, scenes: Sequence[str], cfg: PrepareConfig, val: Sequence[str] | None = None
+) -> None:
     scenes = sorted(set(scenes))
     if not scenes:
         raise WorkbenchError(f"{out}: nothing was prepared (no usable scenes)")
@@ -235,8 +251,13 @@ def _existing_scenes(out: Path) -> list[str]:
 
 
 def prepare_kitti_raw(
-    raw: Path, out: Path, cfg: PrepareConfig = PrepareConfig(), cams: Sequence[int] = (2, 3),
-    test_scenes: Path | None = None, static_frames: Path | None = None, progress: Callable | None = None,
+    raw: Path,
+    out: Path,
+    cfg: PrepareConfig = PrepareConfig(),
+    cams: Sequence[int] = (2, 3),
+    test_scenes: Path | None = None,
+    static_frames: Path | None = None,
+    progress: Callable | None = None,
 ) -> PrepareReport:
     """The Eigen training split of a KITTI raw tree into sequence folders (see the module doc)."""
     raw, out = Path(raw), Path(out)
@@ -271,7 +292,10 @@ def prepare_kitti_raw(
 
 
 def prepare_kitti_raw_test(
-    raw: Path, out: Path, cfg: PrepareConfig = PrepareConfig(), split_file: Path | None = None,
+    raw: Path,
+    out: Path,
+    cfg: PrepareConfig = PrepareConfig(),
+    split_file: Path | None = None,
 ) -> PrepareReport:
     """The Eigen test images of a KITTI raw tree: one scene per (drive, camera), frames named by
     their KITTI frame number; test.txt lists the scenes."""
@@ -292,7 +316,9 @@ def prepare_kitti_raw_test(
         def load(fid, dpath=dpath, cam=cam):
             return read_image(kitti.resolve_raw_image(dpath, cam, fid)), None, None
 
-        _write_scene(out, f"{drive}_{cam:02d}", K, frames, load, cfg, report, names=[f"{f:010d}" for f in frames])
+        _write_scene(
+            out, f"{drive}_{cam:02d}", K, frames, load, cfg, report, names=[f"{f:010d}" for f in frames]
+        )
     scenes = sorted(set(report.scenes) | set(report.skipped_existing))
     if not scenes:
         raise WorkbenchError(f"{raw}: none of the drives of the test split are here")
@@ -306,14 +332,22 @@ def prepare_kitti_raw_test(
 
 
 def prepare_kitti_odometry(
-    root: Path, out: Path, cfg: PrepareConfig = PrepareConfig(), sequences: Sequence[str] | None = None,
-    cam: int = 2, val_sequences: Sequence[str] | None = None,
+    root: Path,
+    out: Path,
+    cfg: PrepareConfig = PrepareConfig(),
+    sequences: Sequence[str] | None = None,
+    cam: int = 2,
+    val_sequences: Sequence[str] | None = None,
 ) -> PrepareReport:
     """KITTI odometry sequences (official layout, or one trimmed sequence folder) into scenes
     named by sequence (``NN``, ``NN_<k>`` for each run of consecutive frames of a trimmed copy)."""
     root, out = Path(root), Path(out)
     if (root / "sequences").is_dir():
-        names = list(sequences) if sequences else sorted(p.name for p in (root / "sequences").iterdir() if p.is_dir())
+        names = (
+            list(sequences)
+            if sequences
+            else sorted(p.name for p in (root / "sequences").iterdir() if p.is_dir())
+        )
         seqs = [kitti.find_odometry_sequence(root, s, cam) for s in names]
     else:
         seqs = [kitti.find_odometry_sequence(root, sequences[0] if sequences else None, cam)]
@@ -330,7 +364,7 @@ def prepare_kitti_odometry(
                 P = kitti.read_odometry_calib(calib).P[cam]
                 T_cam0_camk[:3, 3] = -np.linalg.solve(P[:, :3], P[:, 3])
             poses = seq.poses @ T_cam0_camk
-        by_frame = dict(zip(seq.frames, seq.image_paths))
+        by_frame = dict(zip(seq.frames, seq.image_paths, strict=True))
         runs = [r for r in consecutive_runs(seq.frames) if len(r) >= cfg.min_run]
         for k, run in enumerate(runs):
             name = seq.name + (f"_{k}" if len(runs) > 1 else "")
@@ -353,8 +387,12 @@ def prepare_kitti_odometry(
 
 
 def prepare_tum(
-    root: Path, out: Path, cfg: PrepareConfig = PrepareConfig(height=192, width=256), stride: int = 1,
-    K: np.ndarray | None = None, name: str | None = None,
+    root: Path,
+    out: Path,
+    cfg: PrepareConfig = PrepareConfig(height=192, width=256),
+    stride: int = 1,
+    K: np.ndarray | None = None,
+    name: str | None = None,
 ) -> PrepareReport:
     """A TUM RGB-D sequence into a sequence folder with depth/ and poses.txt ground truth."""
     root, out = Path(root), Path(out)
@@ -364,10 +402,16 @@ def prepare_tum(
     if K is None:
         K = tum.intrinsics_for(root)
         if K is None:
-            raise WorkbenchError(f"{root}: the folder name does not say which TUM camera (fr1/fr2/fr3); "
-                                 "give --fx --fy --cx --cy or --intrinsics")
+            raise WorkbenchError(
+                f"{root}: the folder name does not say which TUM camera (fr1/fr2/fr3); "
+                "give --fx --fy --cx --cy or --intrinsics"
+            )
     has_depth_list = (root / "depth.txt").is_file()
-    usable = [i for i in range(len(seq)) if seq.has_pose[i] and (seq.depth_paths[i] is not None or not has_depth_list)]
+    usable = [
+        i
+        for i in range(len(seq))
+        if seq.has_pose[i] and (seq.depth_paths[i] is not None or not has_depth_list)
+    ]
     if not usable:
         raise WorkbenchError(f"{root}: no frame has an associated ground-truth pose (groundtruth.txt)")
     # every `stride`-th frame of the original numbering, cut where a frame lacks ground truth
@@ -416,8 +460,15 @@ def _video_frames(path: Path, every: int) -> list[np.ndarray]:
 
 
 def prepare_video(
-    source: Path, out: Path, cfg: PrepareConfig, fx: float | None = None, fy: float | None = None,
-    cx: float | None = None, cy: float | None = None, intrinsics_file: Path | None = None, stride: int = 1,
+    source: Path,
+    out: Path,
+    cfg: PrepareConfig,
+    fx: float | None = None,
+    fy: float | None = None,
+    cx: float | None = None,
+    cy: float | None = None,
+    intrinsics_file: Path | None = None,
+    stride: int = 1,
     name: str | None = None,
 ) -> PrepareReport:
     """A folder of frames (sorted by name) or a video file into one scene. The intrinsics are
@@ -428,7 +479,9 @@ def prepare_video(
     if source.is_dir():
         files = sorted(p for p in source.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)[::stride]
         if len(files) < cfg.min_run:
-            raise WorkbenchError(f"{source}: {len(files)} frames (png/jpg) at stride {stride}, need at least {cfg.min_run}")
+            raise WorkbenchError(
+                f"{source}: {len(files)} frames (png/jpg) at stride {stride}, need at least {cfg.min_run}"
+            )
         first = read_image(files[0])
 
         def load(p):
@@ -438,7 +491,9 @@ def prepare_video(
     elif source.is_file():
         imgs = _video_frames(source, stride)
         if len(imgs) < cfg.min_run:
-            raise WorkbenchError(f"{source}: {len(imgs)} frames at stride {stride}, need at least {cfg.min_run}")
+            raise WorkbenchError(
+                f"{source}: {len(imgs)} frames at stride {stride}, need at least {cfg.min_run}"
+            )
         first = imgs[0]
 
         def load(k):

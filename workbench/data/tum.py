@@ -94,9 +94,15 @@ def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
     x, y, z, w = np.moveaxis(q / n, -1, 0)
     R = np.stack(
         [
-            1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - z * w),
+            2 * (x * z + y * w),
+            2 * (x * y + z * w),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - x * w),
+            2 * (x * z - y * w),
+            2 * (y * z + x * w),
+            1 - 2 * (x * x + y * y),
         ],
         -1,
     )
@@ -138,7 +144,9 @@ def read_groundtruth(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     vals = np.empty((len(entries), 7))
     for k, (t, rest) in enumerate(entries):
         if len(rest) != 7:
-            raise WorkbenchError(f"{path}: pose at t={t} has {len(rest)} values, expected 7 (tx ty tz qx qy qz qw)")
+            raise WorkbenchError(
+                f"{path}: pose at t={t} has {len(rest)} values, expected 7 (tx ty tz qx qy qz qw)"
+            )
         try:
             vals[k] = [float(v) for v in rest]
         except ValueError:
@@ -190,7 +198,9 @@ def associate(
     return pairs
 
 
-def associate_map(times_a: np.ndarray, times_b: np.ndarray, max_difference: float = MAX_DIFFERENCE) -> np.ndarray:
+def associate_map(
+    times_a: np.ndarray, times_b: np.ndarray, max_difference: float = MAX_DIFFERENCE
+) -> np.ndarray:
     """(N,) int64: for each time in `times_a` the index into `times_b` it is associated with, -1 for none."""
     out = np.full(len(times_a), -1, dtype=np.int64)
     for i, j in associate(times_a, times_b, max_difference):
@@ -207,7 +217,9 @@ def read_depth_png(path: str | Path, scale: float = DEPTH_SCALE) -> np.ndarray:
     if img is None:
         raise WorkbenchError(f"{path}: {'missing' if not path.exists() else 'unreadable depth image'}")
     if img.ndim != 2 or img.dtype != np.uint16:
-        raise WorkbenchError(f"{path}: expected a 16-bit single-channel depth PNG, got {img.dtype} {img.shape}")
+        raise WorkbenchError(
+            f"{path}: expected a 16-bit single-channel depth PNG, got {img.dtype} {img.shape}"
+        )
     return img.astype(np.float32) / np.float32(scale)
 
 

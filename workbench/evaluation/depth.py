@@ -120,10 +120,14 @@ def check_prediction(pred: np.ndarray, where: str) -> None:
     if not np.all(np.isfinite(pred)):
         raise WorkbenchError(f"{where}: prediction holds NaN or infinite values")
     if np.any(pred <= 0):
-        raise WorkbenchError(f"{where}: prediction holds zero or negative depths (expected depth in metres > 0)")
+        raise WorkbenchError(
+            f"{where}: prediction holds zero or negative depths (expected depth in metres > 0)"
+        )
 
 
-def evaluate_image(gt: np.ndarray, pred: np.ndarray, cfg: DepthEvalConfig = DepthEvalConfig()) -> ImageDepthResult | None:
+def evaluate_image(
+    gt: np.ndarray, pred: np.ndarray, cfg: DepthEvalConfig = DepthEvalConfig()
+) -> ImageDepthResult | None:
     """Score one prediction against its ground truth.
 
     gt: (H, W) metres, 0 = none; pred: (h, w) depth, resized to (H, W) -> result, or None when

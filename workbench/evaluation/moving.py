@@ -70,7 +70,9 @@ class MovingAccumulator:
         }
 
 
-def snippet_score_maps(model, images: list[np.ndarray], K: np.ndarray, E: np.ndarray, E_valid: np.ndarray) -> dict:
+def snippet_score_maps(
+    model, images: list[np.ndarray], K: np.ndarray, E: np.ndarray, E_valid: np.ndarray
+) -> dict:
     """Run a loaded model (workbench.inference.LoadedModel) on one snippet and return its score maps.
 
     images: L (H, W, 3) uint8 RGB, target in the middle; K: (3, 3) at that size; E: (S, 3, 3)
@@ -96,15 +98,25 @@ def snippet_score_maps(model, images: list[np.ndarray], K: np.ndarray, E: np.nda
     with torch.no_grad():
         disps = model.depth_net(tgt)
         out = model.pose_net(tgt, srcs)
-        pose, exp_masks = (out if isinstance(out, tuple) else (out, None))
+        pose, exp_masks = out if isinstance(out, tuple) else (out, None)
         T = pose_vec_to_mat(pose)  # (1, S, 4, 4)
         Ks = torch.from_numpy(scaled_K(K, images[0].shape[:2], (h, w))).float().to(dev)[None]
         E_t = torch.from_numpy(np.asarray(E, np.float32)).to(dev)[None]
         Ev = torch.from_numpy(np.asarray(E_valid, bool)).to(dev)[None]
-        cfg = ObjectiveConfig(weighting="explainability" if exp_masks is not None else "none",
-                              num_scales=len(disps))
-        res = compute_objective(cfg, tgt, srcs, list(disps), T, Ks, E_t, Ev,
-                                exp_masks=list(exp_masks) if exp_masks is not None else None)
+        cfg = ObjectiveConfig(
+            weighting="explainability" if exp_masks is not None else "none", num_scales=len(disps)
+        )
+        res = compute_objective(
+            cfg,
+            tgt,
+            srcs,
+            list(disps),
+            T,
+            Ks,
+            E_t,
+            Ev,
+            exp_masks=list(exp_masks) if exp_masks is not None else None,
+        )
         residual = res.maps["epipolar_residual"][0]  # (S, 1, h, w)
         weight, _ = epipolar_weight(residual, Ev[0], DEFAULT_MAX_RESIDUAL)
     out_maps = {

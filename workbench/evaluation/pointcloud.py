@@ -34,8 +34,9 @@ class PointCloudConfig:
     """at most this many points per cloud after downsampling (regular subsampling beyond)."""
 
 
-def backproject_depth(depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None,
-                      rgb: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+def backproject_depth(
+    depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None, rgb: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray | None]:
     """depth (H, W) metres, K (3, 3), mask (H, W) bool (default depth > 0), rgb (H, W, 3) uint8
     -> (points (N, 3) float64 camera frame, colours (N, 3) uint8 or None)."""
     depth = np.asarray(depth, dtype=np.float64)
@@ -64,19 +65,31 @@ def _o3d_cloud(points: np.ndarray, cfg: PointCloudConfig):
     return pc
 
 
-def compare_clouds(pred: np.ndarray, gt: np.ndarray, cfg: PointCloudConfig = PointCloudConfig()) -> dict[str, float]:
+def compare_clouds(
+    pred: np.ndarray, gt: np.ndarray, cfg: PointCloudConfig = PointCloudConfig()
+) -> dict[str, float]:
     """pred (N, 3), gt (M, 3) -> chamfer, pred_to_gt, gt_to_pred, icp_fitness, icp_rmse, n_pred, n_gt."""
     import open3d as o3d
 
     if len(pred) == 0 or len(gt) == 0:
         nan = float("nan")
-        return {"chamfer": nan, "pred_to_gt": nan, "gt_to_pred": nan, "icp_fitness": nan, "icp_rmse": nan,
-                "n_pred": len(pred), "n_gt": len(gt)}
+        return {
+            "chamfer": nan,
+            "pred_to_gt": nan,
+            "gt_to_pred": nan,
+            "icp_fitness": nan,
+            "icp_rmse": nan,
+            "n_pred": len(pred),
+            "n_gt": len(gt),
+        }
     p, g = _o3d_cloud(pred, cfg), _o3d_cloud(gt, cfg)
     d_pg = np.asarray(p.compute_point_cloud_distance(g))
     d_gp = np.asarray(g.compute_point_cloud_distance(p))
     reg = o3d.pipelines.registration.registration_icp(
-        p, g, cfg.icp_threshold, np.eye(4),
+        p,
+        g,
+        cfg.icp_threshold,
+        np.eye(4),
         o3d.pipelines.registration.TransformationEstimationPointToPoint(),
         o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=cfg.icp_iterations),
     )
@@ -104,8 +117,14 @@ def write_ply(path: str | Path, points: np.ndarray, colors: np.ndarray | None = 
     if colors is not None:
         c = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
         rec["red"], rec["green"], rec["blue"] = c[:, 0], c[:, 1], c[:, 2]
-    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(pts)}",
-              "property float x", "property float y", "property float z"]
+    header = [
+        "ply",
+        "format binary_little_endian 1.0",
+        f"element vertex {len(pts)}",
+        "property float x",
+        "property float y",
+        "property float z",
+    ]
     if colors is not None:
         header += ["property uchar red", "property uchar green", "property uchar blue"]
     header.append("end_header")

@@ -127,10 +127,14 @@ def read_snippet_file(path: str | Path, expected_lines: int | None = None) -> tu
         except ValueError:
             raise WorkbenchError(f"{path}:{lineno}: not numbers") from None
         if len(vals) != 8:
-            raise WorkbenchError(f"{path}:{lineno}: expected 8 numbers (t tx ty tz qx qy qz qw), found {len(vals)}")
+            raise WorkbenchError(
+                f"{path}:{lineno}: expected 8 numbers (t tx ty tz qx qy qz qw), found {len(vals)}"
+            )
         rows.append(vals)
     if expected_lines is not None and len(rows) != expected_lines:
-        raise WorkbenchError(f"{path}: {len(rows)} poses, expected {expected_lines} (one per frame of the snippet)")
+        raise WorkbenchError(
+            f"{path}: {len(rows)} poses, expected {expected_lines} (one per frame of the snippet)"
+        )
     if len(rows) < 2:
         raise WorkbenchError(f"{path}: {len(rows)} poses; a snippet has at least 2")
     a = np.array(rows)
@@ -150,7 +154,7 @@ def format_snippet(times: Sequence[float], T_first_i: np.ndarray) -> str:
 
     q = rotation_to_quaternion(T_first_i[:, :3, :3])
     lines = []
-    for t, T, qq in zip(times, T_first_i, q):
+    for t, T, qq in zip(times, T_first_i, q, strict=True):
         vals = [T[0, 3], T[1, 3], T[2, 3], *qq]
         lines.append(f"{float(t):.6f} " + " ".join(f"{v:.10f}" for v in vals))
     return "\n".join(lines) + "\n"
@@ -219,8 +223,14 @@ def evaluate_snippet(
         atde = nan
     fp = nan if five_point_t is None else translation_angle(five_point_t, gt_src_tgt[:, :3, 3])
     return SnippetResult(
-        scene=scene, frames=tuple(int(f) for f in frames), target_index=target_index, ate=ate, ate_rmse=rmse,
-        scale=scale, atde=tuple(float(v) for v in atde), atde_five_point=tuple(float(v) for v in fp),
+        scene=scene,
+        frames=tuple(int(f) for f in frames),
+        target_index=target_index,
+        ate=ate,
+        ate_rmse=rmse,
+        scale=scale,
+        atde=tuple(float(v) for v in atde),
+        atde_five_point=tuple(float(v) for v in fp),
     )
 
 
@@ -256,7 +266,9 @@ def summarize(results: Sequence[SnippetResult]) -> dict:
     }
 
 
-def chain_snippets(T_first_pred: Sequence[np.ndarray], scales: Sequence[float], T_world_gt0: np.ndarray | None = None) -> np.ndarray:
+def chain_snippets(
+    T_first_pred: Sequence[np.ndarray], scales: Sequence[float], T_world_gt0: np.ndarray | None = None
+) -> np.ndarray:
     """Chain consecutive snippets (each starting one frame after the previous) into a trajectory.
 
     T_first_pred: per snippet (n, 4, 4) poses relative to its first frame; scales: each snippet's
@@ -266,7 +278,7 @@ def chain_snippets(T_first_pred: Sequence[np.ndarray], scales: Sequence[float], 
     """
     T = np.eye(4) if T_world_gt0 is None else np.asarray(T_world_gt0, dtype=np.float64).copy()
     out = [T[:3, 3].copy()]
-    for Tp, s in zip(T_first_pred, scales):
+    for Tp, s in zip(T_first_pred, scales, strict=True):
         step = np.array(Tp[1], dtype=np.float64)  # the snippet's second camera in its first camera's frame
         step[:3, 3] *= s if np.isfinite(s) else 1.0
         T = T @ step

@@ -39,7 +39,7 @@ def write_report(path: str | Path, report: Mapping[str, Any]) -> Path:
 
 
 def _row(cells: list[str], widths: list[int]) -> str:
-    return "| " + " | ".join(c.rjust(w) for c, w in zip(cells, widths)) + " |"
+    return "| " + " | ".join(c.rjust(w) for c, w in zip(cells, widths, strict=True)) + " |"
 
 
 def _table(header: list[str], rows: list[list[str]]) -> str:
@@ -56,9 +56,13 @@ def _f(v: Any, digits: int = 4) -> str:
 
 
 def depth_table(results: Mapping[str, Mapping[str, Any]]) -> str:
-    """{row label: means} -> markdown table: abs rel, sq rel, RMSE, RMSE log, d<1.25, d<1.25^2, d<1.25^3, n."""
+    """{row label: means} -> markdown table in the paper's order: abs rel, sq rel, RMSE, RMSE log,
+    d<1.25, d<1.25^2, d<1.25^3, then the number of images."""
     header = ["", *METRIC_TITLES, "images"]
-    rows = [[label, *(_f(m.get(k)) for k in METRIC_KEYS), str(m.get("n_images", ""))] for label, m in results.items()]
+    rows = [
+        [label, *(_f(m.get(k)) for k in METRIC_KEYS), str(m.get("n_images", ""))]
+        for label, m in results.items()
+    ]
     return _table(header, rows)
 
 
@@ -66,8 +70,13 @@ def pose_table(summary: Mapping[str, Any], length: int | None) -> str:
     """ATE (SfMLearner's formula), true RMSE, ATDE of the network and of the five-point algorithm."""
     ate = f"{_f(summary.get('ate_mean'))} +- {_f(summary.get('ate_std'))}"
     rmse = f"{_f(summary.get('ate_rmse_mean'))} +- {_f(summary.get('ate_rmse_std'))}"
-    header = ["snippets", "ATE sqrt(sum e^2)/n (SfMLearner)", "ATE true RMSE", "ATDE network (rad)",
-              "ATDE five-point (rad)"]
+    header = [
+        "snippets",
+        "ATE sqrt(sum e^2)/n (SfMLearner)",
+        "ATE true RMSE",
+        "ATDE network (rad)",
+        "ATDE five-point (rad)",
+    ]
     n = f"{summary.get('n_snippets', 0)} x {length}" if length else str(summary.get("n_snippets", 0))
     rows = [[n, ate, rmse, _f(summary.get("atde_mean")), _f(summary.get("atde_five_point_mean"))]]
     return _table(header, rows)
@@ -78,10 +87,15 @@ def moving_table(summary: Mapping[str, Any]) -> str:
     rows = []
     for name, s in summary.items():
         if isinstance(s, Mapping):
-            rows.append([name, _f(s.get("auc_overall")), _f(s.get("auc_frame_mean")), str(s.get("n_frames", 0))])
+            rows.append(
+                [name, _f(s.get("auc_overall")), _f(s.get("auc_frame_mean")), str(s.get("n_frames", 0))]
+            )
     return _table(["score", "AUC (all pixels)", "AUC (mean over frames)", "frames"], rows)
 
 
 def pointcloud_table(summary: Mapping[str, Any]) -> str:
     keys = ["chamfer", "pred_to_gt", "gt_to_pred", "icp_rmse", "icp_fitness"]
-    return _table(["", *keys, "frames"], [["mean", *(_f(summary.get(k)) for k in keys), str(summary.get("n_frames", 0))]])
+    return _table(
+        ["", *keys, "frames"],
+        [["mean", *(_f(summary.get(k)) for k in keys), str(summary.get("n_frames", 0))]],
+    )

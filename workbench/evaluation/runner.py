@@ -24,7 +24,6 @@ import numpy as np
 
 from workbench.errors import WorkbenchError
 from workbench.evaluation import depth as D
-from workbench.evaluation import pose as P
 
 __all__ = [
     "DepthItem",
@@ -86,8 +85,15 @@ def kitti_raw_items(raw: Path, split_file: Path, pixel_offset: int = 1) -> list[
 
             return read_image(kitti.resolve_raw_image(drive_path, e.cam, e.frame))
 
-        items.append(DepthItem(label=f"{e.date}/{e.drive}/image_{e.cam:02d}/data/{e.frame:010d}",
-                               key=(e.drive, e.cam, e.frame), load_gt=gt, load_image=img, K=K_cache[ck]))
+        items.append(
+            DepthItem(
+                label=f"{e.date}/{e.drive}/image_{e.cam:02d}/data/{e.frame:010d}",
+                key=(e.drive, e.cam, e.frame),
+                load_gt=gt,
+                load_image=img,
+                K=K_cache[ck],
+            )
+        )
     return items
 
 
@@ -119,10 +125,18 @@ def folder_items(root: Path, split: str | None = None, need: str = "depth") -> l
             if need == "depth" and not scene.depth_path(i).is_file():
                 continue
             motion = (lambda s=scene, i=i: s.read_motion(i)) if scene.motion_path(i).is_file() else None
-            items.append(DepthItem(label=f"{scene.name} {scene.frame_stem(i)}", key=(scene.name, scene.frame_stem(i)),
-                                   load_gt=lambda s=scene, i=i: s.read_depth(i),
-                                   load_image=lambda s=scene, i=i: s.read_image(i), K=scene.K,
-                                   load_motion=motion, scene=scene, index=i))
+            items.append(
+                DepthItem(
+                    label=f"{scene.name} {scene.frame_stem(i)}",
+                    key=(scene.name, scene.frame_stem(i)),
+                    load_gt=lambda s=scene, i=i: s.read_depth(i),
+                    load_image=lambda s=scene, i=i: s.read_image(i),
+                    K=scene.K,
+                    load_motion=motion,
+                    scene=scene,
+                    index=i,
+                )
+            )
     if not items:
         raise WorkbenchError(f"{root}: no frames with ground-truth depth (depth/*.npy) in the chosen scenes")
     return items
@@ -150,12 +164,16 @@ def load_prediction_array(path: Path) -> np.ndarray:
     arr = np.asarray(arr, dtype=np.float32)
     bad_nan = ~np.isfinite(arr).reshape(len(arr), -1).all(1)
     if bad_nan.any():
-        raise WorkbenchError(f"{path}: row {int(np.flatnonzero(bad_nan)[0])} holds NaN or infinite values "
-                             f"({int(bad_nan.sum())} rows affected)")
+        raise WorkbenchError(
+            f"{path}: row {int(np.flatnonzero(bad_nan)[0])} holds NaN or infinite values "
+            f"({int(bad_nan.sum())} rows affected)"
+        )
     bad_neg = (arr <= 0).reshape(len(arr), -1).any(1)
     if bad_neg.any():
-        raise WorkbenchError(f"{path}: row {int(np.flatnonzero(bad_neg)[0])} holds zero or negative depths "
-                             f"({int(bad_neg.sum())} rows; SfMLearner's format holds depth, not disparity)")
+        raise WorkbenchError(
+            f"{path}: row {int(np.flatnonzero(bad_neg)[0])} holds zero or negative depths "
+            f"({int(bad_neg.sum())} rows; SfMLearner's format holds depth, not disparity)"
+        )
     return arr
 
 
@@ -171,8 +189,10 @@ def _frames_txt_keys(path: Path, kitti_raw: bool) -> list[tuple]:
         if kitti_raw:
             m = _KITTI_SCENE_RE.match(scene)
             if not m or not stem.isdigit():
-                raise WorkbenchError(f"{path}:{lineno}: {scene} {stem} does not name a KITTI raw frame "
-                                     "(expected '<date>_drive_<nnnn>_sync_<cam> <frame number>')")
+                raise WorkbenchError(
+                    f"{path}:{lineno}: {scene} {stem} does not name a KITTI raw frame "
+                    "(expected '<date>_drive_<nnnn>_sync_<cam> <frame number>')"
+                )
             keys.append((m.group(1), int(m.group(2)), int(stem)))
         else:
             keys.append((scene, stem))
@@ -187,8 +207,9 @@ class Predictions:
     get: Callable[[int], np.ndarray]  # item index -> (h, w) depth
 
 
-def array_predictions(path: Path, items: Sequence[DepthItem], split_name: str, kitti_raw: bool,
-                      frames_file: Path | None = None) -> Predictions:
+def array_predictions(
+    path: Path, items: Sequence[DepthItem], split_name: str, kitti_raw: bool, frames_file: Path | None = None
+) -> Predictions:
     arr = load_prediction_array(path)
     frames_file = frames_file or (Path(path).parent / "frames.txt")
     if Path(frames_file).is_file():
@@ -198,13 +219,17 @@ def array_predictions(path: Path, items: Sequence[DepthItem], split_name: str, k
         row = {k: r for r, k in enumerate(keys)}
         missing = [it.label for it in items if it.key not in row]
         if missing:
-            raise WorkbenchError(f"{frames_file}: no prediction for {len(missing)} of the {len(items)} images of "
-                                 f"{split_name} (first: {missing[0]})")
+            raise WorkbenchError(
+                f"{frames_file}: no prediction for {len(missing)} of the {len(items)} images of "
+                f"{split_name} (first: {missing[0]})"
+            )
         index = [row[it.key] for it in items]
         return Predictions(f"{path} (rows by {frames_file})", lambda i: arr[index[i]])
     if len(arr) != len(items):
-        raise WorkbenchError(f"{path}: {len(arr)} predictions, but {split_name} lists {len(items)} images "
-                             "(rows must follow its order, or a frames.txt beside the file must name them)")
+        raise WorkbenchError(
+            f"{path}: {len(arr)} predictions, but {split_name} lists {len(items)} images "
+            "(rows must follow its order, or a frames.txt beside the file must name them)"
+        )
     return Predictions(str(path), lambda i: arr[i])
 
 
@@ -216,7 +241,7 @@ def model_predictions(model, items: Sequence[DepthItem], batch_size: int = 8) ->
             cache.clear()
             idx = list(range(i, min(i + batch_size, len(items))))
             preds = model.predict_depth([items[j].load_image() for j in idx], batch_size)
-            cache.update({j: p for j, p in zip(idx, preds)})
+            cache.update(dict(zip(idx, preds, strict=True)))
         return cache[i]
 
     return Predictions(f"checkpoint {model.path}", get)
@@ -260,13 +285,20 @@ def run_depth(
         if results[0] is None:
             skipped.append(item.label)
             continue
-        rec = {"frame": item.label, "scale": results[0].scale, "n_valid": results[0].n_valid, **results[0].metrics}
-        for c, r, acc in zip(cfgs, results, per_cap):
+        rec = {
+            "frame": item.label,
+            "scale": results[0].scale,
+            "n_valid": results[0].n_valid,
+            **results[0].metrics,
+        }
+        for r, acc in zip(results, per_cap, strict=True):
             if r is not None:
                 acc.append(r)
         if len(cfgs) > 1:
-            rec["caps"] = {f"{c.max_depth:g}": (None if r is None else {"scale": r.scale, **r.metrics})
-                           for c, r in zip(cfgs, results)}
+            rec["caps"] = {
+                f"{c.max_depth:g}": (None if r is None else {"scale": r.scale, **r.metrics})
+                for c, r in zip(cfgs, results, strict=True)
+            }
         need_scaled = pointclouds or ply_dir or recorder is not None
         if need_scaled:
             c0 = cfgs[0]
@@ -293,24 +325,41 @@ def run_depth(
 
                 weight, motion = moving_maps[item.label]
                 size = (gt.shape[1], gt.shape[0])
-                extra = {"epipolar_weight": cv2.resize(weight, size, interpolation=cv2.INTER_LINEAR),
-                         "motion_mask": cv2.resize(motion.astype(np.float32), size,
-                                                   interpolation=cv2.INTER_NEAREST).astype(np.int32)}
-            recorder.log_frame(k, image=img, K=item.K, pred_depth=scaled, gt_depth=gt,
-                               metrics=results[0].metrics, name=item.label, **extra)
+                extra = {
+                    "epipolar_weight": cv2.resize(weight, size, interpolation=cv2.INTER_LINEAR),
+                    "motion_mask": cv2.resize(
+                        motion.astype(np.float32), size, interpolation=cv2.INTER_NEAREST
+                    ).astype(np.int32),
+                }
+            recorder.log_frame(
+                k,
+                image=img,
+                K=item.K,
+                pred_depth=scaled,
+                gt_depth=gt,
+                metrics=results[0].metrics,
+                name=item.label,
+                **extra,
+            )
         images.append(rec)
         if progress:
             progress(k + 1, len(items))
     if not per_cap[0]:
-        raise WorkbenchError(f"no image had valid ground truth under the {cfgs[0].max_depth:g} m cap "
-                             f"({len(skipped)} skipped)")
+        raise WorkbenchError(
+            f"no image had valid ground truth under the {cfgs[0].max_depth:g} m cap ({len(skipped)} skipped)"
+        )
     report: dict[str, Any] = {**D.mean_metrics(per_cap[0]), "n_images": len(per_cap[0])}
     report["max_depth"] = cfgs[0].max_depth
-    report["caps"] = {f"{c.max_depth:g}": {**D.mean_metrics(r), "n_images": len(r)} if r else None
-                      for c, r in zip(cfgs, per_cap)}
+    report["caps"] = {
+        f"{c.max_depth:g}": {**D.mean_metrics(r), "n_images": len(r)} if r else None
+        for c, r in zip(cfgs, per_cap, strict=True)
+    }
     report["protocol"] = {
-        "crop": crop, "median_scaling": median_scaling, "min_depth": cfgs[0].min_depth,
-        "resize": "bilinear to the ground truth's size", "clamp": "[min_depth, cap]",
+        "crop": crop,
+        "median_scaling": median_scaling,
+        "min_depth": cfgs[0].min_depth,
+        "resize": "bilinear to the ground truth's size",
+        "clamp": "[min_depth, cap]",
     }
     report["predictions"] = preds.source
     report["n_skipped"] = len(skipped)
@@ -361,8 +410,9 @@ def run_moving(model, items: Sequence[DepthItem], stride: int = 1, maps_out: dic
             n_on_the_fly += 1
         maps = snippet_score_maps(model, imgs, scene.K, E, E_valid)
         h, w = maps["valid"].shape[1:]
-        motion = cv2.resize(item.load_motion().astype(np.int32).astype(np.float32), (w, h),
-                            interpolation=cv2.INTER_NEAREST)
+        motion = cv2.resize(
+            item.load_motion().astype(np.int32).astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST
+        )
         score, ok = source_mean(maps["epipolar_weight"], maps["valid"])
         epi.add(item.label, score, motion, ok)
         if maps_out is not None:
@@ -405,7 +455,7 @@ def _five_point_for(scene, t, srcs, imgs, frames, L, stride, caches):
     if cache is not None:
         E, valid = cache.for_snippet(t, srcs)
         return E, valid
-    by_frame = dict(zip(frames, imgs))
+    by_frame = dict(zip(frames, imgs, strict=True))
     Es, valid = [], []
     for s in srcs:
         est = _estimate(by_frame[t], by_frame[s], scene.K)
@@ -467,8 +517,9 @@ def folder_pose_sequences(root: Path, split: str | None = None) -> list[PoseSequ
     return out
 
 
-def odometry_pose_sequence(root: Path, sequence: str | None = None, frames: tuple[int, int] | None = None,
-                           cam: int = 2) -> PoseSequence:
+def odometry_pose_sequence(
+    root: Path, sequence: str | None = None, frames: tuple[int, int] | None = None, cam: int = 2
+) -> PoseSequence:
     from workbench.data import kitti
 
     seq = kitti.find_odometry_sequence(root, sequence, cam)
@@ -489,7 +540,7 @@ def _snippets(seq: PoseSequence, L: int, stride: int) -> list[list[int]]:
     check_snippet_options(L, stride)
     pos = {f: k for k, f in enumerate(seq.frames)}
     out = []
-    for k, f in enumerate(seq.frames):
+    for f in seq.frames:
         want = [f + j * stride for j in range(L)]
         if all(w in pos for w in want):
             out.append([pos[w] for w in want])
@@ -530,7 +581,9 @@ def run_pose(
     if model is not None:
         L = model.num_views
         if length is not None and length != L:
-            raise WorkbenchError(f"{model.path}: the pose net takes {L}-frame snippets, not --length {length}")
+            raise WorkbenchError(
+                f"{model.path}: the pose net takes {L}-frame snippets, not --length {length}"
+            )
     elif pred_dir is not None:
         pred_dir = Path(pred_dir)
         if not pred_dir.is_dir():
@@ -549,8 +602,10 @@ def run_pose(
     fp_status: dict[str, int] = {}
     all_snips = [(seq, s) for seq in sequences for s in _snippets(seq, L, stride)]
     if not all_snips:
-        raise WorkbenchError(f"no complete {L}-frame snippet (stride {stride}) in "
-                             + ", ".join(f"{s.name} ({len(s.frames)} frames)" for s in sequences))
+        raise WorkbenchError(
+            f"no complete {L}-frame snippet (stride {stride}) in "
+            + ", ".join(f"{s.name} ({len(s.frames)} frames)" for s in sequences)
+        )
     caches: dict[str, Any] = {}
     for n, (seq, pos) in enumerate(all_snips):
         frames = [seq.frames[p] for p in pos]
@@ -577,24 +632,35 @@ def run_pose(
         if progress:
             progress(n + 1, len(all_snips))
     if not results:
-        raise WorkbenchError(f"{pred_dir}: no snippet file matches a snippet of the ground truth "
-                             f"(expected e.g. {pred_dir / all_snips[0][0].name / f'{all_snips[0][0].frames[0]:06d}.txt'})")
+        raise WorkbenchError(
+            f"{pred_dir}: no snippet file matches a snippet of the ground truth "
+            f"(expected e.g. {pred_dir / all_snips[0][0].name / f'{all_snips[0][0].frames[0]:06d}.txt'})"
+        )
     report = summarize(results)
-    report.update({
-        "length": L,
-        "stride": stride,
-        "target_index": target_index,
-        "source": (f"checkpoint {model.path}" if model is not None else
-                   f"snippet files {pred_dir}" if pred_dir is not None else "five-point only"),
-        "n_missing_files": n_missing,
-        "five_point_status": fp_status,
-        "formulas": {
-            "ate": "SfMLearner: sqrt(sum_i ||s pred_i - gt_i||^2) / n, first poses aligned, least-squares s",
-            "ate_rmse": "true RMSE: sqrt(sum_i ||s pred_i - gt_i||^2 / n)",
-            "atde": "angle (rad) between predicted and true translation directions of T_src_tgt, per pair",
-        },
-        "snippets": [r.to_json() for r in results],
-    })
+    report.update(
+        {
+            "length": L,
+            "stride": stride,
+            "target_index": target_index,
+            "source": (
+                f"checkpoint {model.path}"
+                if model is not None
+                else f"snippet files {pred_dir}"
+                if pred_dir is not None
+                else "five-point only"
+            ),
+            "n_missing_files": n_missing,
+            "five_point_status": fp_status,
+            "formulas": {
+                "ate": "SfMLearner: sqrt(sum_i ||s pred_i - gt_i||^2) / n, first poses aligned, "
+                "least-squares s",
+                "ate_rmse": "true RMSE: sqrt(sum_i ||s pred_i - gt_i||^2 / n)",
+                "atde": "angle (rad) between predicted and true translation directions of T_src_tgt, "
+                "per pair",
+            },
+            "snippets": [r.to_json() for r in results],
+        }
+    )
     return report
 
 
@@ -615,13 +681,15 @@ def _five_point_t(seq, pos, target_index, L, stride, mode, caches, status, imgs)
         for k, s in enumerate(srcs):
             j = cache.pair_index(tgt, s)
             st = int(cache.status[j])
-            status[fivepoint.STATUS_NAMES.get(st, str(st))] = status.get(fivepoint.STATUS_NAMES.get(st, str(st)), 0) + 1
+            status[fivepoint.STATUS_NAMES.get(st, str(st))] = (
+                status.get(fivepoint.STATUS_NAMES.get(st, str(st)), 0) + 1
+            )
             if st == fivepoint.STATUS_OK:
                 out[k] = cache.t[j]
         return out
     if mode != "on":
         return None
-    by_pos = dict(zip(pos, imgs)) if imgs is not None else {}
+    by_pos = dict(zip(pos, imgs, strict=True)) if imgs is not None else {}
     img_t = by_pos.get(tgt) if tgt in by_pos else seq.read_image(tgt)
     for k, s in enumerate(srcs):
         img_s = by_pos.get(s) if s in by_pos else seq.read_image(s)
