@@ -54,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
     from workbench.training.trainer import train
 
     result = train(config_from_args(args), resume=args.resume)
+    if result.rank != 0:
+        return 0
     best = "none" if result.best_val_loss is None else f"{result.best_val_loss:.5f}"
     print(f"trained to step {result.step}; last loss {result.last_loss:.5f}; best validation loss {best}; "
           f"checkpoints in {result.out}")

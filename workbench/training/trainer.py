@@ -62,6 +62,7 @@ class TrainResult:
     last_loss: float
     best_val_loss: float | None
     out: Path
+    rank: int = 0
 
 
 def variant_flags(variant: str) -> tuple[Any, bool, bool, bool]:
@@ -361,4 +362,4 @@ def _train(cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, la
                     break
     finally:
         notify("on_end")
-    return TrainResult(step=step, last_loss=last_loss, best_val_loss=best_val, out=out)
+    return TrainResult(step=step, last_loss=last_loss, best_val_loss=best_val, out=out, rank=ctx.rank)
