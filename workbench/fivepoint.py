@@ -324,9 +324,12 @@ def estimate_from_features(
         # No camera motion: every E fits points that do not move; RANSAC would return noise.
         return _failed(STATUS_DEGENERATE, n, motion)
     # Target points FIRST: OpenCV's E satisfies points2^T E points1 = 0 = p~_s^T E p~_t.
-    E_all, mask = cv2.findEssentialMat(
-        pts_t, pts_s, K, method=cv2.RANSAC, prob=config.ransac_prob, threshold=config.ransac_threshold_px
-    )
+    try:
+        E_all, mask = cv2.findEssentialMat(
+            pts_t, pts_s, K, method=cv2.RANSAC, prob=config.ransac_prob, threshold=config.ransac_threshold_px
+        )
+    except cv2.error:  # e.g. all matches on a line: no E can be estimated
+        return _failed(STATUS_DEGENERATE, n, motion)
     if E_all is None or mask is None or E_all.shape[0] < 3 or int(mask.sum()) < config.min_inliers:
         return _failed(STATUS_DEGENERATE, n, motion, 0 if mask is None else int(mask.sum()))
     best = None
@@ -334,11 +337,16 @@ def estimate_from_features(
         E_k = E_all[3 * k : 3 * k + 3]
         # distanceThresh: points beyond this many baselines count as at infinity. OpenCV's default
         # (50) rejects most points of a small baseline (TUM at 30 Hz); 1000 keeps them.
-        good, R, t, pose_mask, _ = cv2.recoverPose(
-            E_k, pts_t, pts_s, K, distanceThresh=_DISTANCE_THRESH, mask=mask.copy()
-        )
+        try:
+            good, R, t, pose_mask, _ = cv2.recoverPose(
+                E_k, pts_t, pts_s, K, distanceThresh=_DISTANCE_THRESH, mask=mask.copy()
+            )
+        except cv2.error:
+            continue
         if best is None or good > best[0]:
             best = (int(good), E_k, R, t.reshape(3), pose_mask)
+    if best is None:
+        return _failed(STATUS_DEGENERATE, n, motion)
     good, E, R, t, pose_mask = best
     if good < config.min_inliers:
         return _failed(STATUS_DEGENERATE, n, motion, good)
