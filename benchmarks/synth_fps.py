@@ -29,30 +29,54 @@ def main(argv: list[str] | None = None) -> int:
     from workbench.data.synth import SynthConfig, generate, render_scene
 
     cfg = SynthConfig(
-        scenes=1, frames=args.frames, height=args.height, width=args.width, moving=args.moving, layout=args.layout
+        scenes=1,
+        frames=args.frames,
+        height=args.height,
+        width=args.width,
+        moving=args.moving,
+        layout=args.layout,
     )
-    total, render_only, build = [], [], []
+    total, render_only, build, cpu_total, cpu_render = [], [], [], [], []
     for run in range(args.runs):
         cfg_run = SynthConfig(**{**cfg.__dict__, "seed": run})
         out = Path(tempfile.mkdtemp(prefix="synth_fps."))
         try:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             generate(out / "data", cfg_run)
             total.append(args.frames / (time.perf_counter() - t))
+            cpu_total.append((time.process_time() - c) / args.frames)
         finally:
             shutil.rmtree(out, ignore_errors=True)
         t = time.perf_counter()
         scene = render_scene(cfg_run, 0)
         build.append(time.perf_counter() - t)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         for i in range(args.frames):
             scene.renderer.render(i)
         render_only.append(args.frames / (time.perf_counter() - t))
+        cpu_render.append((time.process_time() - c) / args.frames)
     print(f"command: {' '.join([sys.executable] + sys.argv)}")
-    print(f"size {args.width}x{args.height}, {args.frames} frames, {args.moving} moving, layout {args.layout}, {args.runs} runs")
-    print(f"whole pipeline (build + render + flow + write): median {statistics.median(total):.1f} frames/s "
-          f"(runs: {', '.join(f'{x:.1f}' for x in total)})")
+    print(
+        f"size {args.width}x{args.height}, {args.frames} frames, {args.moving} moving, "
+        f"layout {args.layout}, {args.runs} runs"
+    )
+    print(
+        f"whole pipeline (build + render + flow + write): median {statistics.median(total):.1f} frames/s "
+        f"(runs: {', '.join(f'{x:.1f}' for x in total)})"
+    )
     print(f"render only: median {statistics.median(render_only):.1f} frames/s")
+    # CPU seconds the process used per frame (all its threads): on a machine shared with other
+    # work, wall-clock frames/s understate what the code does; 1 / this is frames/s on one free core
+    print(
+        f"CPU time per frame: whole pipeline {statistics.median(cpu_total) * 1000:.1f} ms, "
+        f"render only {statistics.median(cpu_render) * 1000:.1f} ms "
+        f"(= {1 / statistics.median(cpu_total):.1f} and {1 / statistics.median(cpu_render):.1f} "
+        "frames per CPU-second)"
+    )
+    print(
+        f"load average at the end: {' '.join(f'{x:.1f}' for x in __import__('os').getloadavg())} "
+        f"on {__import__('os').cpu_count()} CPUs"
+    )
     print(f"scene build: median {statistics.median(build) * 1000:.0f} ms per scene")
     return 0
 

@@ -77,7 +77,7 @@ class TestFlow:
         for scene in list_scenes(synth_root):
             H, W = scene.read_depth(0).shape
             grid = pixel_grid(H, W)[:2][None]
-            for tgt, src, depth, motion, T, K, _, i in _pairs(scene):
+            for _tgt, src, depth, motion, T, K, _, i in _pairs(scene):
                 flow = torch.from_numpy(scene.read_flow(i, "next")).permute(2, 0, 1)[None]
                 warp = inverse_warp(src, depth, T, K)
                 dev = (warp.pixels - grid - flow).norm(dim=1, keepdim=True)

@@ -34,7 +34,7 @@ class TestKittiRaw:
         assert cal.image_size == (64, 208)
         assert cal.P_rect[0, 3] == 0.0, "the rendered camera is cam 2 = cam 0"
         np.testing.assert_allclose(cal.R_rect_00, np.eye(3))
-        for drive, scene in zip(drives, folders):
+        for drive, scene in zip(drives, folders, strict=True):
             np.testing.assert_allclose(cal.K, scene.K, rtol=1e-12)
             ids = kitti.raw_frame_ids(drive.path)
             assert ids == list(range(6))
@@ -50,7 +50,9 @@ class TestKittiRaw:
         assert read_split(root, "val") == ["2000_01_01_drive_0002_sync"]
         entries = kitti.read_eigen_files(root / "test_files.txt")
         assert len(entries) == 6 and {e.drive for e in entries} == {"2000_01_01_drive_0002_sync"}
-        assert all((root / e.date / e.drive / "image_02" / "data" / f"{e.frame:010d}.png").is_file() for e in entries)
+        assert all(
+            (root / e.date / e.drive / "image_02" / "data" / f"{e.frame:010d}.png").is_file() for e in entries
+        )
 
     def test_lidar_lands_on_rendered_depth(self, three_layouts):
         root = three_layouts["kitti-raw"]

@@ -15,7 +15,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--height", type=int, default=128, help="image height, divisible by 8 (default 128)")
     p.add_argument("--width", type=int, default=416, help="image width, divisible by 8 (default 416)")
     p.add_argument("--moving", type=int, default=3, help="independently moving objects per scene (default 3)")
-    p.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives the same bytes (default 0)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="random seed; the same seed gives the same bytes (default 0)"
+    )
     p.add_argument(
         "--layout",
         choices=["folders", "kitti-raw", "kitti-odometry"],
@@ -23,7 +25,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="sequence folders with ground truth (default), KITTI raw, or KITTI odometry",
     )
     p.add_argument(
-        "--val-scenes", type=int, default=None, help="scenes held out in val.txt (default 1, 0 for a single scene)"
+        "--val-scenes",
+        type=int,
+        default=None,
+        help="scenes held out in val.txt (default 1, 0 for a single scene)",
     )
     p.add_argument("--no-lidar", action="store_true", help="skip the LiDAR scans of the KITTI layouts")
     p.add_argument("--overwrite", action="store_true", help="replace the scenes of an existing output folder")

@@ -26,7 +26,8 @@ def check_image_size(height: int, width: int, what: str) -> None:
             raise WorkbenchError(f"{what}: {name} must be an integer, got {value!r}")
         if value < MIN_SIZE:
             raise WorkbenchError(
-                f"{what}: {name} {value} is too small (the depth network's four scales need at least {MIN_SIZE})"
+                f"{what}: {name} {value} is too small "
+                f"(the depth network's four scales need at least {MIN_SIZE})"
             )
         if value % MULTIPLE:
             raise WorkbenchError(

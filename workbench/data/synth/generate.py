@@ -110,7 +110,9 @@ def generate(
     if out.exists() and not out.is_dir():
         raise WorkbenchError(f"{out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise WorkbenchError(f"{out}: folder exists and is not empty (pass --overwrite to replace its scenes)")
+        raise WorkbenchError(
+            f"{out}: folder exists and is not empty (pass --overwrite to replace its scenes)"
+        )
     out.mkdir(parents=True, exist_ok=True)
     atlas = build_atlas(cfg.seed)
     K = None

@@ -93,7 +93,9 @@ class Renderer:
         self._sun = _SUN.astype(np.float32)
         self._inv_f = np.float32(1.0 / self.K[0, 0])
         self._reflectance = np.array([m.reflectance for m in MATERIALS])[both.material]
-        v, u = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing="ij")
+        v, u = np.meshgrid(
+            np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing="ij"
+        )
         pix = np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3)
         self.pixels = pix[:, :2].reshape(height, width, 2).astype(np.float32)
         self.dirs_cam = pix @ np.linalg.inv(self.K).T  # (HW, 3), z = 1
@@ -106,7 +108,9 @@ class Renderer:
         self._corners = []  # (8, 3) bounding-box corners of each moving object, its own frame
         for o in layout.moving:
             lo, hi = o.soup.tris.reshape(-1, 3).min(0), o.soup.tris.reshape(-1, 3).max(0)
-            self._corners.append(np.array([[(hi if (k >> a) & 1 else lo)[a] for a in range(3)] for k in range(8)]))
+            self._corners.append(
+                np.array([[(hi if (k >> a) & 1 else lo)[a] for a in range(3)] for k in range(8)])
+            )
 
     # ---------------------------------------------------------------------------------------
     def _dynamic(self, i: int):
@@ -121,7 +125,9 @@ class Renderer:
             self._dyn_frame = i
         return self._dyn_scene
 
-    def cast(self, origins: np.ndarray, dirs: np.ndarray, frame: int, candidates: np.ndarray | None = None) -> Hits:
+    def cast(
+        self, origins: np.ndarray, dirs: np.ndarray, frame: int, candidates: np.ndarray | None = None
+    ) -> Hits:
         """Cast rays at frame `frame` (moving objects at their poses then). origins, dirs: (N, 3)
         world frame; candidates: indices of the rays that may hit a moving object (None: all)
         -> Hits."""
@@ -161,7 +167,7 @@ class Renderer:
             return np.zeros(0, np.int64)
         T_cam_world = np.linalg.inv(self.layout.T_world_cam[i])
         mask = np.zeros((H, W), bool)
-        for obj, corners in zip(self.layout.moving, self._corners):
+        for obj, corners in zip(self.layout.moving, self._corners, strict=True):
             M = T_cam_world @ obj.poses[i]
             c = corners @ M[:3, :3].T + M[:3, 3]  # (8, 3) camera frame
             if (c[:, 2] <= 0).all():

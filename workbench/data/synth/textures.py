@@ -88,7 +88,9 @@ def _color(base, *layers) -> np.ndarray:
     return np.clip(img, 0.02, 0.98)
 
 
-def _windows(rng, per_tile: int, frame_color, glass_color, width=0.45, height=0.55) -> tuple[np.ndarray, np.ndarray]:
+def _windows(
+    rng, per_tile: int, frame_color, glass_color, width=0.45, height=0.55
+) -> tuple[np.ndarray, np.ndarray]:
     """A window mask (1 inside glass) and a frame mask for `per_tile` x `per_tile` windows."""
     u, v = _grid(TILE / per_tile, TILE / per_tile)
     fu, fv = u % 1.0, v % 1.0

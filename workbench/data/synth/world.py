@@ -79,9 +79,12 @@ class Soup:
 
 _BOX_FACES = np.array(
     [  # quads of the unit cube's corner indices (bit 0 = x, bit 1 = y, bit 2 = z)
-        [0, 2, 6, 4], [1, 5, 7, 3],  # -x, +x
-        [0, 4, 5, 1], [2, 3, 7, 6],  # -y, +y
-        [0, 1, 3, 2], [4, 6, 7, 5],  # -z, +z
+        [0, 2, 6, 4],
+        [1, 5, 7, 3],  # -x, +x
+        [0, 4, 5, 1],
+        [2, 3, 7, 6],  # -y, +y
+        [0, 1, 3, 2],
+        [4, 6, 7, 5],  # -z, +z
     ]
 )
 _CORNERS = np.array([[(i >> 0) & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(8)], np.float64) - 0.5
@@ -113,11 +116,17 @@ def ellipsoid(radii, center, material: str, tint, uv_offset, rings: int = 6, seg
     th = np.linspace(0, np.pi, rings + 1)
     ph = np.linspace(0, 2 * np.pi, segments + 1)
     P = np.stack(
-        [np.sin(th)[:, None] * np.cos(ph)[None], np.sin(th)[:, None] * np.sin(ph)[None], np.cos(th)[:, None] * np.ones_like(ph)],
+        [
+            np.sin(th)[:, None] * np.cos(ph)[None],
+            np.sin(th)[:, None] * np.sin(ph)[None],
+            np.cos(th)[:, None] * np.ones_like(ph),
+        ],
         -1,
     ) * np.asarray(radii) + np.asarray(center)
     a, b, c, d = P[:-1, :-1], P[1:, :-1], P[1:, 1:], P[:-1, 1:]
-    tris = np.concatenate([np.stack([a, b, c], 2).reshape(-1, 3, 3), np.stack([a, c, d], 2).reshape(-1, 3, 3)])
+    tris = np.concatenate(
+        [np.stack([a, b, c], 2).reshape(-1, 3, 3), np.stack([a, c, d], 2).reshape(-1, 3, 3)]
+    )
     area = np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
     tris = tris[area > 1e-9]
     return _soup(tris, planar_uv(tris, np.asarray(uv_offset, np.float64)), material, tint)
@@ -213,7 +222,16 @@ def _tint(rng, spread=0.25) -> np.ndarray:
 def car_model(rng: np.random.Generator) -> Soup:
     """A car in its own frame: x forward, origin on the ground under its centre. ~4.2 x 1.8 x 1.5 m."""
     L, W = rng.uniform(3.8, 4.6), rng.uniform(1.7, 1.9)
-    paint = rng.choice([[0.9, 0.15, 0.12], [0.15, 0.3, 0.8], [0.9, 0.9, 0.9], [0.2, 0.2, 0.22], [0.9, 0.75, 0.2], [0.3, 0.6, 0.3]])
+    paint = rng.choice(
+        [
+            [0.9, 0.15, 0.12],
+            [0.15, 0.3, 0.8],
+            [0.9, 0.9, 0.9],
+            [0.2, 0.2, 0.22],
+            [0.9, 0.75, 0.2],
+            [0.3, 0.6, 0.3],
+        ]
+    )
     paint = np.asarray(paint) * 1.3
     off = rng.uniform(0, 10, 2)
     parts = [
@@ -266,7 +284,9 @@ class MovingObject:
     poses: np.ndarray
 
 
-def _smooth_noise(rng: np.random.Generator, n: int, terms: int = 3, period=(20.0, 60.0), at=None) -> np.ndarray:
+def _smooth_noise(
+    rng: np.random.Generator, n: int, terms: int = 3, period=(20.0, 60.0), at=None
+) -> np.ndarray:
     """A smooth zero-mean signal of unit-ish amplitude over frames 0..n-1, or at the positions
     `at` if given. (n,) or at.shape."""
     t = np.arange(n, dtype=np.float64) if at is None else np.asarray(at, np.float64)
@@ -380,7 +400,9 @@ def _static_objects(rng, road: Road, s0: float, s1: float) -> list[Soup]:
         while s < s1:
             if rng.random() < 0.55:
                 yaw = 0.0 if side < 0 else np.pi
-                T = road_frame(road, s, side * 8.0 + rng.uniform(-0.2, 0.2), 0.0, yaw + rng.uniform(-0.05, 0.05))[0]
+                T = road_frame(
+                    road, s, side * 8.0 + rng.uniform(-0.2, 0.2), 0.0, yaw + rng.uniform(-0.05, 0.05)
+                )[0]
                 parts.append(car_model(rng).transformed(T))
             s += rng.uniform(5.5, 9)
         # poles
@@ -390,7 +412,13 @@ def _static_objects(rng, road: Road, s0: float, s1: float) -> list[Soup]:
             pole = Soup.concat(
                 [
                     box([0.18, 0.18, 6.0], [0, 0, 3.0], "metal", _tint(rng, 0.1), rng.uniform(0, 10, 2)),
-                    box([0.12, 1.6, 0.12], [0, -side * 0.8, 5.9], "metal", _tint(rng, 0.1), rng.uniform(0, 10, 2)),
+                    box(
+                        [0.12, 1.6, 0.12],
+                        [0, -side * 0.8, 5.9],
+                        "metal",
+                        _tint(rng, 0.1),
+                        rng.uniform(0, 10, 2),
+                    ),
                 ]
             )
             parts.append(pole.transformed(T))
@@ -404,8 +432,20 @@ def _static_objects(rng, road: Road, s0: float, s1: float) -> list[Soup]:
                 r = rng.uniform(1.3, 2.2)
                 tree = Soup.concat(
                     [
-                        box([0.35, 0.35, h + 0.5], [0, 0, (h + 0.5) / 2], "bark", _tint(rng, 0.15), rng.uniform(0, 10, 2)),
-                        ellipsoid([r, r, r * rng.uniform(0.8, 1.2)], [0, 0, h + r * 0.8], "foliage", _tint(rng, 0.2), rng.uniform(0, 10, 2)),
+                        box(
+                            [0.35, 0.35, h + 0.5],
+                            [0, 0, (h + 0.5) / 2],
+                            "bark",
+                            _tint(rng, 0.15),
+                            rng.uniform(0, 10, 2),
+                        ),
+                        ellipsoid(
+                            [r, r, r * rng.uniform(0.8, 1.2)],
+                            [0, 0, h + r * 0.8],
+                            "foliage",
+                            _tint(rng, 0.2),
+                            rng.uniform(0, 10, 2),
+                        ),
                     ]
                 )
                 parts.append(tree.transformed(T))

@@ -47,7 +47,14 @@ from workbench.atomic import atomic_directory, atomic_write_text
 from workbench.data.folders import SceneWriter, format_poses, write_split
 from workbench.errors import WorkbenchError
 
-__all__ = ["KITTI_DATE", "FRAME_DT", "FoldersLayout", "KittiRawLayout", "KittiOdometryLayout", "LAYOUT_CLASSES"]
+__all__ = [
+    "KITTI_DATE",
+    "FRAME_DT",
+    "FoldersLayout",
+    "KittiRawLayout",
+    "KittiOdometryLayout",
+    "LAYOUT_CLASSES",
+]
 
 KITTI_DATE = "2000_01_01"
 FRAME_DT = 0.1  # seconds between frames (KITTI: 10 Hz)
@@ -113,7 +120,12 @@ class KittiRawLayout:
         R, T = velo_to_cam()
         T_cam0_velo = np.eye(4)
         T_cam0_velo[:3, :3], T_cam0_velo[:3, 3] = R, T
-        P = {0: _projection(K), 1: _projection(K, -STEREO_BASELINE), 2: _projection(K), 3: _projection(K, -STEREO_BASELINE)}
+        P = {
+            0: _projection(K),
+            1: _projection(K, -STEREO_BASELINE),
+            2: _projection(K),
+            3: _projection(K, -STEREO_BASELINE),
+        }
         write_calib_cam_to_cam(self.date_dir / "calib_cam_to_cam.txt", P, (height, width))
         write_calib_velo_to_cam(self.date_dir / "calib_velo_to_cam.txt", T_cam0_velo)
         imu = ["calib_time: 01-Jan-2000 12:00:00", f"R: {_num(np.eye(3))}", f"T: {_num(np.zeros(3))}"]
@@ -175,7 +187,12 @@ class KittiOdometryLayout:
         R, T = velo_to_cam()
         self.Tr = np.eye(4)
         self.Tr[:3, :3], self.Tr[:3, 3] = R, T
-        self.P = [_projection(K), _projection(K, -STEREO_BASELINE), _projection(K), _projection(K, -STEREO_BASELINE)]
+        self.P = [
+            _projection(K),
+            _projection(K, -STEREO_BASELINE),
+            _projection(K),
+            _projection(K, -STEREO_BASELINE),
+        ]
 
     def scene_path(self, k: int) -> Path:
         return self.root / "sequences" / f"{k:02d}"
@@ -207,4 +224,8 @@ class KittiOdometryLayout:
         write_split(self.root, "val", self.names[n:])
 
 
-LAYOUT_CLASSES = {"folders": FoldersLayout, "kitti-raw": KittiRawLayout, "kitti-odometry": KittiOdometryLayout}
+LAYOUT_CLASSES = {
+    "folders": FoldersLayout,
+    "kitti-raw": KittiRawLayout,
+    "kitti-odometry": KittiOdometryLayout,
+}
