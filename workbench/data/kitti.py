@@ -174,18 +174,30 @@ def velodyne_depth_map(
     R_rect = np.eye(4)
     R_rect[:3, :3] = R_rect_00
     P_velo_to_img = np.asarray(P_rect, dtype=np.float64) @ R_rect @ np.asarray(T_cam0_velo, dtype=np.float64)
-    homog = np.concatenate([pts, np.ones((len(pts), 1))], 1)
-    proj = homog @ P_velo_to_img.T  # (N, 3)
-    z = proj[:, 2]
+    # (N, 3) x (3, 4) written out: a tall-skinny BLAS matmul is slow on a busy machine
+    x, y, w = (
+        P_velo_to_img[r, 0] * pts[:, 0]
+        + P_velo_to_img[r, 1] * pts[:, 1]
+        + P_velo_to_img[r, 2] * pts[:, 2]
+        + P_velo_to_img[r, 3]
+        for r in range(3)
+    )
+    z = w
     with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.round(proj[:, 0] / z) - pixel_offset  # KITTI devkit: 1-based pixel rounding
-        v = np.round(proj[:, 1] / z) - pixel_offset
+        u = np.round(x / z) - pixel_offset  # KITTI devkit: 1-based pixel rounding
+        v = np.round(y / z) - pixel_offset
     ok = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (v >= 0) & (u < W) & (v < H)
     u, v, z = u[ok].astype(np.int64), v[ok].astype(np.int64), z[ok]
-    depth = np.full((H, W), np.inf)
-    np.minimum.at(depth, (v, u), z)  # several points on one pixel: the nearest wins
-    depth[~np.isfinite(depth) | (depth < 0)] = 0
-    return depth.astype(np.float32)
+    # Several points on one pixel: the nearest wins (sort by pixel, then depth; keep each first).
+    lin = v * W + u
+    order = np.lexsort((z, lin))
+    lin, z = lin[order], z[order]
+    first = np.ones(len(lin), dtype=bool)
+    first[1:] = lin[1:] != lin[:-1]
+    depth = np.zeros(H * W, dtype=np.float64)
+    depth[lin[first]] = z[first]
+    depth[depth < 0] = 0
+    return depth.reshape(H, W).astype(np.float32)
 
 
 def raw_depth_map(
