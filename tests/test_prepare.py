@@ -256,3 +256,38 @@ def test_prepare_video_frames(tmp_path):
         )
         == 0
     )
+
+
+def test_prepare_video_file(tmp_path):
+    path = tmp_path / "clip.avi"
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (80, 60))
+    if not vw.isOpened():
+        pytest.skip("this OpenCV build cannot write MJPG video")
+    for k in range(7):
+        vw.write(np.full((60, 80, 3), 30 * k, np.uint8))
+    vw.release()
+    out = tmp_path / "own"
+    assert (
+        main(
+            [
+                "prepare",
+                "video",
+                str(path),
+                "--out",
+                str(out),
+                "--fx",
+                "70",
+                "--stride",
+                "2",
+                "--height",
+                "32",
+                "--width",
+                "64",
+            ]
+        )
+        == 0
+    )
+    s = load_scene(out / "clip")
+    assert len(s) == 4  # frames 0, 2, 4, 6
+    assert abs(int(s.read_image(3).mean()) - 180) <= 3
+    assert read_split(out, "train") == ["clip"]
