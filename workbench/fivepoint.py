@@ -298,14 +298,16 @@ def refine_pose(
             p = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), g)
             R2, t2 = step(p)
             r2 = residuals(R2, t2)
-            if float(r2 @ r2) < cost:
-                R, t, r, cost = R2, t2, r2, float(r2 @ r2)
+            new_cost = float(r2 @ r2)
+            if new_cost < cost:
+                converged = cost - new_cost < 1e-9 * cost  # relative decrease: converged
+                R, t, r, cost = R2, t2, r2, new_cost
                 lam = max(lam / 10.0, 1e-9)
                 break
             lam *= 10.0
             if lam > 1e6:
                 return R, t
-        if np.linalg.norm(p) < 1e-10:
+        if converged or np.linalg.norm(p) < 1e-10:
             break
     return R, t
 
