@@ -1,0 +1,160 @@
+"""`sfmwb predict CHECKPOINT DATA --out OUT`: depth for every image, poses for every snippet.
+
+DATA is one of
+- a sequence-folder dataset (scene folders with cam.txt; ``--split`` train/val or all scenes),
+- a split list (a .txt of image paths relative to ``--root``, default the list's folder, e.g.
+  KITTI's test_files_eigen.txt against a KITTI raw root), in the list's order,
+- a plain folder of images: each is centre-cropped to the model's aspect first (the Make3D
+  protocol of the paper).
+
+Writes (DEVELOPERS.md, "Predictions on disk"): ``OUT/depth.npy`` (N, H, W) float32 depth at the
+model's size (SfMLearner's format), ``OUT/frames.txt`` (``scene frame_stem`` per row),
+with ``--png`` ``OUT/png/<scene>/<stem>.png`` colour-mapped disparity, and with ``--poses``
+(sequence folders) ``OUT/poses/<scene>/%06d.txt``: SfMLearner's snippet files, named after the
+snippet's first frame, lines ``t tx ty tz qx qy qz qw`` of each frame relative to the first.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "predict"
+HELP = "predict depth (SfMLearner .npy) and snippet poses with a checkpoint"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("checkpoint", metavar="CHECKPOINT", help="an sfmwb checkpoint (last.pt, best.pt, imported)")
+    p.add_argument("data", metavar="DATA", help="sequence-folder dataset, split list (.txt) or folder of images")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--split", choices=["train", "val", "all"], default="all",
+                   help="which scenes of a sequence-folder dataset (default: all scene folders)")
+    p.add_argument("--root", default=None, help="base folder of the paths in a split list (default: its folder)")
+    p.add_argument("--png", action="store_true", help="also write colour-mapped disparity PNGs")
+    p.add_argument("--poses", action="store_true", help="also write SfMLearner snippet pose files (sequence folders)")
+    p.add_argument("--stride", type=int, default=1, help="frame stride of the pose snippets")
+    p.add_argument("--batch-size", type=int, default=8, help="images per forward pass")
+    p.add_argument("--device", default="auto", help="auto, cpu or cuda")
+
+
+def _sources(data, split, root):
+    """-> (kind, list of (scene name, frame stem, image path), scenes or None)."""
+    from pathlib import Path
+
+    from workbench.data.folders import IMAGE_SUFFIXES, list_scenes
+    from workbench.errors import WorkbenchError
+
+    data = Path(data)
+    if data.is_file():
+        base = Path(root) if root else data.parent
+        items = []
+        for lineno, line in enumerate(data.read_text().splitlines(), 1):
+            rel = line.strip().split()[0] if line.strip() else ""
+            if not rel:
+                continue
+            path = base / rel
+            if not path.is_file():
+                alt = [path.with_suffix(s) for s in IMAGE_SUFFIXES if path.with_suffix(s).is_file()]
+                if not alt:
+                    raise WorkbenchError(f"{data}:{lineno}: {path} missing")
+                path = alt[0]
+            items.append((str(Path(rel).parent), path.stem, path))
+        if not items:
+            raise WorkbenchError(f"{data}: lists no images")
+        return "list", items, None
+    if not data.is_dir():
+        raise WorkbenchError(f"{data}: no such file or folder")
+    if any((p / "cam.txt").is_file() for p in data.iterdir() if p.is_dir()):
+        scenes = list_scenes(data, None if split == "all" else split)
+        items = [(sc.name, sc.frame_stem(i), sc.image_paths[i]) for sc in scenes for i in range(len(sc))]
+        if not items:
+            raise WorkbenchError(f"{data}: the scenes hold no images")
+        return "folders", items, scenes
+    images = sorted(p for p in data.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    if not images:
+        raise WorkbenchError(f"{data}: neither scene folders (with cam.txt) nor images")
+    return "images", [(data.name, p.stem, p) for p in images], None
+
+
+def _npy_bytes(arr) -> bytes:
+    import io
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    np.save(buf, arr)
+    return buf.getvalue()
+
+
+def write_snippet_poses(model, scene, out_dir, stride: int) -> int:
+    """SfMLearner snippet files of one scene; returns how many were written."""
+    import numpy as np
+
+    from workbench.atomic import atomic_write_text
+    from workbench.data.snippets import source_offsets, snippet_targets
+    from workbench.inference import rotation_to_quaternion, snippet_poses_from_first
+
+    L = model.num_views
+    offsets = source_offsets(L, stride)
+    times = None
+    tfile = scene.path / "times.txt"
+    if tfile.is_file():
+        times = np.loadtxt(tfile, ndmin=1)
+        if len(times) != len(scene):
+            times = None
+    n = 0
+    for t in snippet_targets(len(scene), L, stride):
+        frames = sorted([t] + [t + o for o in offsets])
+        imgs = [scene.read_image(i) for i in frames]
+        T_first = snippet_poses_from_first(model.predict_poses(imgs))  # (L, 4, 4)
+        lines = []
+        for i, T in zip(frames, T_first):
+            stamp = float(times[i]) if times is not None else float(i)
+            q = rotation_to_quaternion(T[:3, :3])
+            vals = [stamp, *T[:3, 3], *q]
+            lines.append(" ".join(f"{v:.9f}" if k else f"{v:.6f}" for k, v in enumerate(vals)))
+        atomic_write_text(out_dir / f"{frames[0]:06d}.txt", "\n".join(lines) + "\n")
+        n += 1
+    return n
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import numpy as np
+
+    from workbench.atomic import atomic_write_bytes, atomic_write_text
+    from workbench.data.folders import read_image
+    from workbench.errors import WorkbenchError
+    from workbench.inference import center_crop_to_aspect, load_model
+
+    if args.batch_size < 1 or args.stride < 1:
+        raise WorkbenchError("--batch-size and --stride must be at least 1")
+    model = load_model(args.checkpoint, device=args.device)
+    kind, items, scenes = _sources(args.data, args.split, args.root)
+    if args.poses and kind != "folders":
+        raise WorkbenchError(f"{args.data}: --poses needs a sequence-folder dataset (frames in order, one folder a scene)")
+    out = Path(args.out)
+    H, W = model.height, model.width
+    depth = np.zeros((len(items), H, W), np.float32)
+    from tqdm import tqdm
+
+    bs = args.batch_size
+    for i in tqdm(range(0, len(items), bs), desc="depth", unit="batch", disable=len(items) <= bs):
+        imgs = [read_image(p) for _, _, p in items[i : i + bs]]
+        if kind == "images":
+            imgs = [center_crop_to_aspect(im, H, W) for im in imgs]
+        depth[i : i + len(imgs)] = model.predict_depth(imgs, batch_size=bs)
+    atomic_write_bytes(out / "depth.npy", _npy_bytes(depth))
+    atomic_write_text(out / "frames.txt", "".join(f"{s} {f}\n" for s, f, _ in items))
+    if args.png:
+        from workbench.recording.colormaps import colorize, encode_png
+
+        for (scene, stem, _), d in zip(items, depth):
+            atomic_write_bytes(out / "png" / scene / f"{stem}.png", encode_png(colorize(1.0 / d, cmap="magma")))
+    n_poses = 0
+    if args.poses:
+        for sc in scenes:
+            n_poses += write_snippet_poses(model, sc, out / "poses" / sc.name, args.stride)
+    print(f"wrote {out / 'depth.npy'} ({len(items)} x {H} x {W} depth)"
+          + (f", {n_poses} snippet pose files" if args.poses else "") + (", PNGs" if args.png else ""))
+    return 0
