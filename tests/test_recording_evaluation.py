@@ -8,6 +8,7 @@ import torch
 
 from workbench.errors import WorkbenchError
 from workbench.recording import paths
+from workbench.recording.colormaps import DEPTH_PNG_MAX
 from workbench.recording.evaluation import EvaluationRecorder, abs_rel_error_map
 from workbench.recording.reader import open_recording
 
@@ -61,8 +62,8 @@ def test_frames_and_blueprint(recorded):
     for i, (img, pred, gt, T, motion) in frames.items():
         rgb = r.at(paths.EVAL_RGB, i, "frame")
         assert rgb.shape == (H, W, 3) and np.abs(rgb.astype(float) - img).mean() < 4
-        np.testing.assert_allclose(r.at(paths.EVAL_DEPTH, i, "frame"), pred, rtol=1e-3)
-        np.testing.assert_allclose(r.at(paths.EVAL_GT_DEPTH, i, "frame"), gt, rtol=1e-3, atol=1e-3)
+        np.testing.assert_allclose(r.at(paths.EVAL_DEPTH, i, "frame"), pred, atol=pred.max() / DEPTH_PNG_MAX)
+        np.testing.assert_allclose(r.at(paths.EVAL_GT_DEPTH, i, "frame"), gt, atol=gt.max() / DEPTH_PNG_MAX)
         assert r.at(paths.EVAL_ERROR, i, "frame").shape == (H, W, 3)
         assert r.at(paths.EVAL_EPI_WEIGHT, i, "frame").shape == (H, W, 3)
         np.testing.assert_array_equal(r.at(paths.EVAL_MOTION, i, "frame"), motion)

@@ -16,6 +16,7 @@ import torch
 from workbench import geometry as G
 from workbench.errors import WorkbenchError
 from workbench.recording import paths
+from workbench.recording.colormaps import DEPTH_PNG_MAX
 from workbench.recording.reader import open_recording
 from workbench.training.observers import ModelOutputs, RunInfo, StepInfo
 from workbench.recording.training import TrainingRecorder, epipolar_line_segments, grid_pixels
@@ -178,9 +179,10 @@ def test_images_round_trip(recorded):
             np.testing.assert_array_equal(valid > 127, obj.maps["valid"][0, i, 0].numpy())
         depth = r.at(paths.TARGET_DEPTH, step)
         want = 1.0 / out.disps[0][0, 0].numpy()
-        np.testing.assert_allclose(depth, want, rtol=1e-3)
+        np.testing.assert_allclose(depth, want, atol=want.max() / DEPTH_PNG_MAX)  # 12-bit PNG
         gtd = r.at(paths.TARGET_GT_DEPTH, step)
-        np.testing.assert_allclose(gtd, batch["gt_depth"][0, 0].numpy(), rtol=1e-3)
+        gt = batch["gt_depth"][0, 0].numpy()
+        np.testing.assert_allclose(gtd, gt, atol=gt.max() / DEPTH_PNG_MAX)
         mot = r.at(paths.TARGET_GT_MOTION, step)
         np.testing.assert_array_equal(mot, batch["gt_motion"][0, 0].numpy())
         assert r.at(paths.INV_DEPTH, step).shape == (H, W, 3)

@@ -29,7 +29,10 @@ _CV_MAPS = {
     "viridis": cv2.COLORMAP_VIRIDIS,
     "inferno": cv2.COLORMAP_INFERNO,
 }
-DEPTH_PNG_MAX = 65000  # uint16 code of the largest depth of an image (0 stays "no depth")
+# uint16 code of the largest depth of an image (0 stays "no depth"). 12 bits: a step of 1/4095
+# of the image's largest depth (2 cm at 80 m). Finer codes mostly store the noise of a young
+# network's depth: 90 KB instead of 64 KB a 128x416 image.
+DEPTH_PNG_MAX = 4095
 
 
 def to_numpy(x) -> np.ndarray:
@@ -125,7 +128,7 @@ def encode_depth_png(depth) -> tuple[bytes, float]:
     """Depth map to a 16-bit PNG and its scale ``meter`` (codes per metre, Rerun's convention).
 
     depth: (H, W) float, 0 or non-finite = no depth -> (png bytes, meter). The largest depth maps
-    to DEPTH_PNG_MAX, so the relative precision is about 1.5e-5 of the image's depth range.
+    to DEPTH_PNG_MAX: the quantisation step is max(depth) / DEPTH_PNG_MAX.
     """
     d = to_numpy(depth).astype(np.float32)
     if d.ndim == 3 and d.shape[0] == 1:

@@ -21,7 +21,14 @@ if TYPE_CHECKING:  # pragma: no cover
     import rerun as rr
     import rerun.blueprint as rrb
 
-__all__ = ["is_live_target", "grpc_url", "check_writable", "open_stream"]
+__all__ = ["is_live_target", "grpc_url", "check_writable", "open_stream", "FILE_FLUSH_SECONDS", "LIVE_FLUSH_SECONDS"]
+
+# Rerun batches logged rows into chunks; each chunk costs about 1 KB of schema in the file. With
+# Rerun's default (a chunk every 200 ms) a training step of ~1 s would write one chunk per entity
+# per step: 28 KB a step for the scalars alone. Batching for 30 s brings that to ~1.2 KB a step;
+# a run killed with SIGKILL loses at most that window (Ctrl-C and normal ends flush everything).
+FILE_FLUSH_SECONDS = 30.0
+LIVE_FLUSH_SECONDS = 1.0  # a live viewer should update promptly
 
 
 def is_live_target(target: str | os.PathLike) -> bool:
@@ -78,7 +85,10 @@ def open_stream(
         target = check_writable(target)
     import rerun as rr
 
-    rec = rr.RecordingStream(paths.APP_ID, recording_id=recording_id or uuid.uuid4().hex)
+    batcher = rr.ChunkBatcherConfig(
+        flush_tick=LIVE_FLUSH_SECONDS if live else FILE_FLUSH_SECONDS, flush_num_bytes=8 * 1024 * 1024
+    )
+    rec = rr.RecordingStream(paths.APP_ID, recording_id=recording_id or uuid.uuid4().hex, batcher_config=batcher)
     try:
         if live:
             rec.connect_grpc(grpc_url(str(target)), default_blueprint=blueprint)

@@ -78,10 +78,12 @@ class TrainingRecorderConfig:
     """Which sample of the batch the images show."""
     grid: tuple[int, int] = (4, 5)
     """Rows x columns of the target pixels whose epipolar lines are drawn (4 x 5 = 20)."""
-    max_points: int = 6000
-    """At most this many points in the target point cloud (a regular subsampling)."""
+    max_points: int = 3000
+    """At most this many points in the target point cloud (a regular subsampling; 16 B each)."""
     jpeg_quality: int = 85
-    """JPEG quality of RGB images and colour-mapped maps."""
+    """JPEG quality of the RGB images (target, sources, warped sources)."""
+    map_jpeg_quality: int = 75
+    """JPEG quality of the colour-mapped maps (errors, weights, inverse depth, explainability)."""
 
     def __post_init__(self):
         if self.log_images_every < 0:
@@ -310,7 +312,7 @@ class TrainingRecorder:
         rr = self._rr
         rec = self.rec
         cfg = self.config
-        q = cfg.jpeg_quality
+        q, qm = cfg.jpeg_quality, cfg.map_jpeg_quality
         b = min(cfg.sample, int(batch["tgt_img"].shape[0]) - 1)
 
         tgt = rgb_uint8(batch["tgt_img"][b])  # (H, W, 3)
@@ -348,7 +350,7 @@ class TrainingRecorder:
         png, meter = encode_depth_png(depth)
         rec.log(paths.TARGET_DEPTH, rr.EncodedDepthImage(blob=png, media_type="image/png", meter=meter, colormap="turbo"))
         inv = colorize(disp, vmin=0.0, cmap="magma")
-        rec.log(paths.INV_DEPTH, rr.EncodedImage(contents=encode_jpeg(inv, q), media_type="image/jpeg"))
+        rec.log(paths.INV_DEPTH, rr.EncodedImage(contents=encode_jpeg(inv, qm), media_type="image/jpeg"))
         if batch.get("gt_depth") is not None:
             gtd = to_numpy(batch["gt_depth"][b, 0]).astype(np.float32)
             png, meter = encode_depth_png(gtd)
@@ -409,16 +411,16 @@ class TrainingRecorder:
                 rec.log(paths.src_map(i, "warped"), rr.EncodedImage(contents=img, media_type="image/jpeg"))
             if "photometric_error" in maps:
                 err = colorize(maps["photometric_error"][b, i, 0], vmin=0.0, cmap="magma", invalid=None if valid is None else ~valid)
-                rec.log(paths.src_map(i, "photometric_error"), rr.EncodedImage(contents=encode_jpeg(err, q), media_type="image/jpeg"))
+                rec.log(paths.src_map(i, "photometric_error"), rr.EncodedImage(contents=encode_jpeg(err, qm), media_type="image/jpeg"))
             if "epipolar_weight" in maps:
                 w = colorize(maps["epipolar_weight"][b, i, 0], vmin=1.0, cmap="inferno")
-                rec.log(paths.src_map(i, "epipolar_weight"), rr.EncodedImage(contents=encode_jpeg(w, q), media_type="image/jpeg"))
+                rec.log(paths.src_map(i, "epipolar_weight"), rr.EncodedImage(contents=encode_jpeg(w, qm), media_type="image/jpeg"))
             if valid is not None:
                 png = encode_png(valid.astype(np.uint8) * 255)
                 rec.log(paths.src_map(i, "valid"), rr.EncodedImage(contents=png, media_type="image/png"))
             if maps.get("explainability") is not None:
                 e = colorize(maps["explainability"][b, i, 0], vmin=0.0, vmax=1.0, cmap="viridis")
-                rec.log(paths.src_map(i, "explainability"), rr.EncodedImage(contents=encode_jpeg(e, q), media_type="image/jpeg"))
+                rec.log(paths.src_map(i, "explainability"), rr.EncodedImage(contents=encode_jpeg(e, qm), media_type="image/jpeg"))
 
         # --- the snippet trajectory (camera centres in temporal order)
         k = target_index_in_snippet(S)
