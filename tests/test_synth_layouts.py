@@ -3,6 +3,8 @@ rendered depth, and `sfmwb synth`'s handling of bad input."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -205,6 +207,26 @@ class TestBadInput:
         assert len(load_scene(out / "synth_000")) == 3
         assert not [p for p in out.iterdir() if p.name.startswith(".")]
         assert "wrote 1 scenes" in capsys.readouterr().out
+
+    @pytest.mark.parametrize("layout", ["folders", "kitti-raw", "kitti-odometry"])
+    def test_overwrite_with_fewer_scenes_removes_the_extra_ones(self, tmp_path, layout):
+        from workbench.data.synth import SynthConfig, generate
+
+        out = tmp_path / "out"
+        small = dict(frames=3, height=32, width=96, moving=1, layout=layout, lidar_azimuths=64)
+        generate(out, SynthConfig(scenes=3, **small))
+        (out / "notes.txt").write_text("mine")
+        paths = generate(out, SynthConfig(scenes=1, val_scenes=0, **small), overwrite=True)
+        assert len(paths) == 1 and paths[0].is_dir()
+        scenes = [
+            p
+            for p in out.rglob("*")
+            if p.is_dir() and re.search(r"synth_\d{3}$|_sync$|sequences/\d{2}$", str(p))
+        ]
+        assert scenes == paths
+        assert (out / "notes.txt").read_text() == "mine"
+        if layout == "kitti-odometry":
+            assert sorted(p.name for p in (out / "poses").iterdir()) == ["00.txt"]
 
     def test_failure_mid_scene_leaves_no_scene(self, tmp_path, monkeypatch):
         from workbench.data.synth import SynthConfig, generate

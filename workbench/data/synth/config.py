@@ -69,7 +69,9 @@ class SynthConfig:
             raise WorkbenchError(f"{what}: layout must be one of {', '.join(LAYOUTS)}, got {self.layout!r}")
         check_image_size(self.height, self.width, what)
         if self.lidar and self.layout == "folders":
-            raise WorkbenchError(f"{what}: lidar needs a KITTI layout (sequence folders have no place for scans)")
+            raise WorkbenchError(
+                f"{what}: lidar needs a KITTI layout (sequence folders have no place for scans)"
+            )
         if self.val_scenes is not None:
             need_int("val_scenes", self.val_scenes, 0)
             if self.val_scenes >= self.scenes:

@@ -38,6 +38,8 @@ but nothing is rendered for them.
 from __future__ import annotations
 
 import datetime
+import re
+import shutil
 from pathlib import Path
 
 import cv2
@@ -73,6 +75,19 @@ def _imwrite(path: Path, img: np.ndarray) -> None:
         raise WorkbenchError(f"{path}: cannot write")
 
 
+def _remove_stale(folder: Path, pattern: str, keep: set[str]) -> None:
+    """After an overwrite: remove the scenes of an earlier, larger run (names matching `pattern`
+    that this run did not write). Nothing else in the folder is touched."""
+    if not folder.is_dir():
+        return
+    for p in folder.iterdir():
+        if re.fullmatch(pattern, p.name) and p.name not in keep:
+            if p.is_dir():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+
+
 def _projection(K: np.ndarray, tx: float = 0.0) -> np.ndarray:
     P = np.zeros((3, 4))
     P[:, :3] = K
@@ -104,6 +119,8 @@ class FoldersLayout:
         n = len(self.names) - num_val
         write_split(self.root, "train", self.names[:n])
         write_split(self.root, "val", self.names[n:])
+        if self.overwrite:
+            _remove_stale(self.root, r"synth_\d{3}", set(self.names))
 
 
 class KittiRawLayout:
@@ -174,6 +191,8 @@ class KittiRawLayout:
             images = sorted((self.date_dir / name / "image_02" / "data").glob("*.png"))
             lines += [f"{KITTI_DATE}/{name}/image_02/data/{p.name}\n" for p in images]
         atomic_write_text(self.root / "test_files.txt", "".join(lines))
+        if self.overwrite:
+            _remove_stale(self.date_dir, KITTI_DATE + r"_drive_\d{4}_sync", set(self.names))
 
 
 class KittiOdometryLayout:
@@ -222,6 +241,9 @@ class KittiOdometryLayout:
         n = len(self.names) - num_val
         write_split(self.root, "train", self.names[:n])
         write_split(self.root, "val", self.names[n:])
+        if self.overwrite:
+            _remove_stale(self.root / "sequences", r"\d{2}", set(self.names))
+            _remove_stale(self.root / "poses", r"\d{2}\.txt", {f"{name}.txt" for name in self.names})
 
 
 LAYOUT_CLASSES = {
