@@ -75,21 +75,11 @@ def test_prepare_predict_eval(synth_raw, tmp_path):
         == 0
     )
     entries = read_eigen_files(split)
-    # predictions in `sfmwb predict`'s format, made from the prepared test frames
-    from workbench.inference import load_model
-
+    # `sfmwb predict` on the prepared test scenes: frames.txt names them '<drive>_02 <frame>'
     ckpt = _checkpoint(tmp_path / "m.pt")
-    model = load_model(ckpt, device="cpu")
-    rows, names = [], []
-    for s in read_split(test, "test"):
-        scene = load_scene(test / s)
-        rows += list(model.predict_depth([scene.read_image(i) for i in range(len(scene))]))
-        names += [f"{s} {scene.frame_stem(i)}" for i in range(len(scene))]
-    assert len(rows) == len(entries)
     pred_dir = tmp_path / "pred"
-    pred_dir.mkdir()
-    np.save(pred_dir / "depth.npy", np.stack(rows[::-1]).astype(np.float32))  # any order: frames.txt says
-    (pred_dir / "frames.txt").write_text("".join(n + "\n" for n in names[::-1]))
+    assert main(["predict", str(ckpt), str(test), "--out", str(pred_dir), "--device", "cpu"]) == 0
+    assert len((pred_dir / "frames.txt").read_text().splitlines()) == len(entries)
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     assert (
         main(
@@ -172,3 +162,74 @@ def test_lidar_ground_truth_matches_rendered_depth(synth_raw, tmp_path):
         assert out[offset]["protocol"]["gt_pixel_offset"] == int(offset)
     assert out["0"]["abs_rel"] < 0.05 and out["0"]["a1"] > 0.95
     assert out["0"]["abs_rel"] < out["1"]["abs_rel"]
+
+
+def test_sfmwb_predict_on_the_split_list_then_eval(synth_raw, tmp_path):
+    """`sfmwb predict CKPT test_files.txt` (rows in the list's order, frames.txt naming the
+    image folders) scored by `sfmwb eval depth --kitti-raw`, with and without frames.txt."""
+    raw = synth_raw
+    split = raw / "test_files.txt"
+    ckpt = _checkpoint(tmp_path / "m.pt")
+    pred = tmp_path / "pred"
+    assert main(["predict", str(ckpt), str(split), "--out", str(pred), "--device", "cpu"]) == 0
+    assert (pred / "frames.txt").read_text().split()[0].endswith("/image_02/data")
+    a, b, c = (tmp_path / f"{k}.json" for k in "abc")
+    assert (
+        main(
+            [
+                "eval",
+                "depth",
+                "--kitti-raw",
+                str(raw),
+                "--split",
+                str(split),
+                "--predictions",
+                str(pred / "depth.npy"),
+                "--json",
+                str(a),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "eval",
+                "depth",
+                "--kitti-raw",
+                str(raw),
+                "--split",
+                str(split),
+                "--checkpoint",
+                str(ckpt),
+                "--json",
+                str(b),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    (pred / "frames.txt").unlink()  # SfMLearner's case: rows in the split's order
+    assert (
+        main(
+            [
+                "eval",
+                "depth",
+                "--kitti-raw",
+                str(raw),
+                "--split",
+                str(split),
+                "--predictions",
+                str(pred / "depth.npy"),
+                "--json",
+                str(c),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    ra, rb, rc = (json.loads(f.read_text()) for f in (a, b, c))
+    assert ra["n_images"] == rb["n_images"] == rc["n_images"] == len(read_eigen_files(split))
+    for k in ("abs_rel", "sq_rel", "rmse", "a1"):
+        assert ra[k] == pytest.approx(rb[k], rel=1e-4) and ra[k] == pytest.approx(rc[k], rel=1e-6)

@@ -178,6 +178,11 @@ def load_prediction_array(path: Path) -> np.ndarray:
 
 
 def _frames_txt_keys(path: Path, kitti_raw: bool) -> list[tuple]:
+    """frames.txt ('scene frame_stem' per row) -> one key per row. For KITTI raw the scene is
+    either a prepared test scene ``<drive>_<cam>`` (``sfmwb prepare kitti-raw --split test``) or
+    the image folder ``<date>/<drive>/image_0k/data`` (``sfmwb predict CKPT test_files_eigen.txt``)."""
+    from workbench.data import kitti
+
     keys = []
     for lineno, line in enumerate(path.read_text().splitlines(), 1):
         parts = line.split()
@@ -186,16 +191,20 @@ def _frames_txt_keys(path: Path, kitti_raw: bool) -> list[tuple]:
         if len(parts) != 2:
             raise WorkbenchError(f"{path}:{lineno}: expected 'scene frame_stem'")
         scene, stem = parts
-        if kitti_raw:
-            m = _KITTI_SCENE_RE.match(scene)
-            if not m or not stem.isdigit():
-                raise WorkbenchError(
-                    f"{path}:{lineno}: {scene} {stem} does not name a KITTI raw frame "
-                    "(expected '<date>_drive_<nnnn>_sync_<cam> <frame number>')"
-                )
-            keys.append((m.group(1), int(m.group(2)), int(stem)))
-        else:
+        if not kitti_raw:
             keys.append((scene, stem))
+            continue
+        m = _KITTI_SCENE_RE.match(scene)
+        if m and stem.isdigit():
+            keys.append((m.group(1), int(m.group(2)), int(stem)))
+        elif "/" in scene:
+            e = kitti.parse_eigen_file_line(f"{scene}/{stem}.png", f"{path}:{lineno}")
+            keys.append(e.key)
+        else:
+            raise WorkbenchError(
+                f"{path}:{lineno}: {scene} {stem} does not name a KITTI raw frame (expected "
+                "'<date>_drive_<nnnn>_sync_<cam> <frame>' or '<date>/<drive>/image_0k/data <frame>')"
+            )
     return keys
 
 
