@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -239,3 +240,25 @@ def test_a_kill_during_a_checkpoint_write_leaves_a_loadable_file(tmp_path):
     assert float(ckpt["depth_net"]["w"][0]) == ckpt["step"]  # a whole file, of one consistent write
     # leftovers are hidden temporary files only
     assert all(p.name.startswith(".last.pt.") for p in tmp_path.iterdir() if p.name != "last.pt")
+
+
+def test_record_writes_a_recording_of_the_same_losses(data, tmp_path):
+    """--record attaches the Rerun TrainingRecorder; its loss curve is the trainer's own loss."""
+    from workbench.recording import paths
+    from workbench.recording.reader import open_recording
+
+    rrd = tmp_path / "train.rrd"
+    obs = []
+
+    class Losses(BaseObserver):
+        def on_step(self, info, batch, model_out, objective):
+            obs.append((info.step, info.loss))
+
+    train(cfg_for(data, tmp_path / "r", steps=2, val_every=2, record=str(rrd), log_images_every=1),
+          observers=[Losses()])
+    rec = open_recording(rrd)
+    steps, values = rec.scalars(paths.LOSS_TOTAL)
+    assert list(steps) == [1, 2]
+    np.testing.assert_allclose(values, [loss for _, loss in obs], rtol=1e-6)
+    vsteps, _ = rec.scalars(paths.VAL_LOSS)
+    assert list(vsteps) == [2]
