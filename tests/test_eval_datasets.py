@@ -153,3 +153,58 @@ def test_synthetic_with_essential_cache(make_synth, tmp_path):
     rep = json.loads(out.read_text())
     assert rep["ate_mean"] is None and rep["atde_five_point_mean"] < 0.3
     assert not any("on the fly" in k for k in rep["five_point_status"])
+
+
+def test_predict_poses_then_eval_matches_checkpoint(make_synth, tmp_path):
+    """Snippet files written by `sfmwb predict --poses` score the same as the checkpoint itself."""
+    from test_eval_cli import _checkpoint
+
+    data = make_synth(tmp_path / "synth", scenes=1, frames=5, val_scenes=0, height=32, width=96)
+    ckpt = _checkpoint(tmp_path / "m.pt")
+    assert (
+        main(["predict", str(ckpt), str(data), "--out", str(tmp_path / "pred"), "--poses", "--device", "cpu"])
+        == 0
+    )
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    assert (
+        main(
+            [
+                "eval",
+                "pose",
+                "--data",
+                str(data),
+                "--split",
+                "all",
+                "--predictions",
+                str(tmp_path / "pred"),
+                "--json",
+                str(a),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "eval",
+                "pose",
+                "--data",
+                str(data),
+                "--split",
+                "all",
+                "--checkpoint",
+                str(ckpt),
+                "--device",
+                "cpu",
+                "--json",
+                str(b),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
+    assert ra["n_snippets"] == rb["n_snippets"] == 3
+    for k in ("ate_mean", "ate_rmse_mean", "atde_mean"):
+        assert ra[k] == pytest.approx(rb[k], rel=1e-4, abs=1e-7)

@@ -1,5 +1,5 @@
 """End to end on the synthetic world's KITTI raw tree: prepare kitti-raw (train and test splits),
-predictions in `sfmwb predict`'s format (depth.npy + frames.txt), eval depth with ground truth
+`sfmwb predict` (depth.npy + frames.txt), eval depth with ground truth
 from the simulated LiDAR."""
 
 from __future__ import annotations

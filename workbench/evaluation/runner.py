@@ -557,7 +557,7 @@ def _snippets(seq: PoseSequence, L: int, stride: int) -> list[list[int]]:
 
 
 def _infer_length(pred_dir: Path) -> int:
-    files = sorted(pred_dir.rglob("*.txt"))
+    files = sorted(p for p in pred_dir.rglob("*.txt") if p.stem.isdigit())
     if not files:
         raise WorkbenchError(f"{pred_dir}: no snippet pose files (%06d.txt)")
     n = sum(1 for ln in files[0].read_text().splitlines() if ln.strip() and not ln.lstrip().startswith("#"))
@@ -597,7 +597,7 @@ def run_pose(
         pred_dir = Path(pred_dir)
         if not pred_dir.is_dir():
             raise WorkbenchError(f"{pred_dir}: predictions folder missing")
-        if (pred_dir / "poses").is_dir() and not any(pred_dir.glob("*.txt")):
+        if (pred_dir / "poses").is_dir() and not any(p.stem.isdigit() for p in pred_dir.glob("*.txt")):
             pred_dir = pred_dir / "poses"  # `sfmwb predict`'s OUT: OUT/poses/<scene>/%06d.txt
         L = length or _infer_length(pred_dir)
     else:
