@@ -10,7 +10,7 @@ import pytest
 
 from workbench.cli import main
 from workbench.data.folders import load_scene
-from workbench.evaluation.pose import format_snippet
+from workbench.evaluation.pose import format_snippet, read_snippet_file
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 TUM = SHARED / "tum_fr3_office"
@@ -208,3 +208,38 @@ def test_predict_poses_then_eval_matches_checkpoint(make_synth, tmp_path):
     assert ra["n_snippets"] == rb["n_snippets"] == 3
     for k in ("ate_mean", "ate_rmse_mean", "atde_mean"):
         assert ra[k] == pytest.approx(rb[k], rel=1e-4, abs=1e-7)
+
+
+def test_five_frame_snippets(make_synth, tmp_path):
+    """SfMLearner's 5-frame snippets: target in the middle, ATE over 5 poses, 4 ATDE pairs each."""
+    data = make_synth(tmp_path / "synth", scenes=1, frames=7, val_scenes=0, height=32, width=96)
+    scene = load_scene(data / "synth_000")
+    _gt_snippet_files(scene, tmp_path / "pred" / scene.name, 5, 0.2)
+    first = tmp_path / "pred" / scene.name / "000001.txt"
+    _, T = read_snippet_file(first)
+    T[2, :3, 3] += [0.05, 0.0, 0.0]  # one perturbed pose: that snippet's ATE is no longer zero
+    first.write_text(format_snippet(np.arange(5) * 0.1, T))
+    out = tmp_path / "p.json"
+    assert (
+        main(
+            [
+                "eval",
+                "pose",
+                "--data",
+                str(data),
+                "--split",
+                "all",
+                "--predictions",
+                str(tmp_path / "pred"),
+                "--json",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    rep = json.loads(out.read_text())
+    assert rep["length"] == 5 and rep["target_index"] == 2 and rep["n_snippets"] == 3
+    ates = [s["ate"] for s in rep["snippets"]]
+    assert ates[0] == pytest.approx(0, abs=1e-6) and ates[2] == pytest.approx(0, abs=1e-6) and ates[1] > 1e-3
+    assert all(len(s["atde"]) == 4 for s in rep["snippets"])
