@@ -138,7 +138,10 @@ def folder_items(root: Path, split: str | None = None, need: str = "depth") -> l
                 )
             )
     if not items:
-        raise WorkbenchError(f"{root}: no frames with ground-truth depth (depth/*.npy) in the chosen scenes")
+        raise WorkbenchError(
+            f"{root}: no frames with ground-truth depth (depth/*.npy) in the chosen scenes "
+            "(KITTI raw's ground truth is its velodyne: use --kitti-raw RAW)"
+        )
     return items
 
 
