@@ -58,23 +58,24 @@ class SceneRender:
             lidar=scan(r, i, lidar_dirs) if lidar_dirs is not None else None,
         )
 
-    def frames(self) -> Iterator[FrameData]:
-        """All frames in order. Frame i+1 is rendered in a worker thread while the caller writes
-        frame i (ray casting, numpy and the image encoders release the GIL); the renderer is only
-        ever used by that one thread, so the output is the same as rendering in sequence."""
+    def frames(self, workers: int = 2) -> Iterator[FrameData]:
+        """All frames in order. Up to `workers` frames ahead are rendered in worker threads while
+        the caller writes the current one (ray casting, numpy and the image encoders release the
+        GIL). Every frame is computed independently, so the output is the same as rendering in
+        sequence."""
+        from collections import deque
         from concurrent.futures import ThreadPoolExecutor
 
         from workbench.data.synth.lidar import beam_directions
 
         dirs = beam_directions(self.cfg.lidar_azimuths) if self.cfg.use_lidar else None
         n = len(self.layout.T_world_cam)
-        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="synth-render") as pool:
-            pending = pool.submit(self.frame, 0, dirs)
+        with ThreadPoolExecutor(max_workers=max(1, workers), thread_name_prefix="synth-render") as pool:
+            pending: deque = deque()
             for i in range(n):
-                current = pending.result()
-                if i + 1 < n:
-                    pending = pool.submit(self.frame, i + 1, dirs)
-                yield current
+                while len(pending) < max(1, workers) and i + len(pending) < n:
+                    pending.append(pool.submit(self.frame, i + len(pending), dirs))
+                yield pending.popleft().result()
 
 
 def render_scene(cfg: SynthConfig, index: int, atlas=None) -> SceneRender:

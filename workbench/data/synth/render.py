@@ -13,6 +13,7 @@ objects' shading changes only as far as they turn relative to the sun).
 from __future__ import annotations
 
 import dataclasses
+import threading
 
 import numpy as np
 
@@ -103,8 +104,7 @@ class Renderer:
         self._u = pix[:, 0].astype(np.float32)
         self._v = pix[:, 1].astype(np.float32)
         self._ray_len = np.linalg.norm(self.dirs_cam, axis=1).astype(np.float32)  # (HW,)
-        self._dyn_frame = None
-        self._dyn_scene = None
+        self._local = threading.local()
         self._corners = []  # (8, 3) bounding-box corners of each moving object, its own frame
         for o in layout.moving:
             lo, hi = o.soup.tris.reshape(-1, 3).min(0), o.soup.tris.reshape(-1, 3).max(0)
@@ -114,16 +114,19 @@ class Renderer:
 
     # ---------------------------------------------------------------------------------------
     def _dynamic(self, i: int):
-        if self._dyn_frame != i:
+        """The moving objects at frame i as a small ray-casting scene (None without any), cached
+        per thread for the frame last asked for (the camera and the LiDAR of a frame share it;
+        threads rendering different frames do not)."""
+        cache = self._local
+        if getattr(cache, "frame", None) != i:
+            scene = None
             if len(self._moving_obj):
                 poses = np.stack([o.poses[i] for o in self.layout.moving])  # (M, 4, 4)
                 T = poses[self._moving_obj - 1]  # (Tm, 4, 4)
                 tris = np.einsum("tij,tvj->tvi", T[:, :3, :3], self._moving_soup.tris) + T[:, None, :3, 3]
-                self._dyn_scene = _scene(tris)
-            else:
-                self._dyn_scene = None
-            self._dyn_frame = i
-        return self._dyn_scene
+                scene = _scene(tris)
+            cache.frame, cache.scene = i, scene
+        return cache.scene
 
     def cast(
         self, origins: np.ndarray, dirs: np.ndarray, frame: int, candidates: np.ndarray | None = None
