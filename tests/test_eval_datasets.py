@@ -16,6 +16,11 @@ SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 TUM = SHARED / "tum_fr3_office"
 
 
+def _median_fp(rep: dict) -> float:
+    """Median five-point ATDE over the pairs of a pose report."""
+    return float(np.median([a for s in rep["snippets"] for a in s["atde_five_point"] if a is not None]))
+
+
 def _gt_snippet_files(scene, out: Path, length: int, scale: float) -> None:
     """SfMLearner snippet files from the ground truth, scaled (an unknown global scale)."""
     out.mkdir(parents=True, exist_ok=True)
@@ -129,9 +134,9 @@ def test_synthetic_with_essential_cache(make_synth, tmp_path):
     rep = json.loads(out.read_text())
     assert rep["n_snippets"] == 5 and rep["ate_mean"] == pytest.approx(0, abs=1e-6)
     assert "ok" in rep["five_point_status"]  # read from the cache, not computed
-    # 64x208 frames give the five-point algorithm a few degrees of error; a convention slip
-    # (sign or frame of t) would give angles near pi or pi/2
-    assert rep["atde_five_point_mean"] < 0.3
+    # 64x208 frames with moving cars give the five-point algorithm a few degrees of error (and
+    # the odd failed pair); a convention slip (sign or frame of t) would put every pair near pi
+    assert _median_fp(rep) < 0.3
     # five-point alone from the cache
     assert (
         main(
@@ -151,7 +156,7 @@ def test_synthetic_with_essential_cache(make_synth, tmp_path):
         == 0
     )
     rep = json.loads(out.read_text())
-    assert rep["ate_mean"] is None and rep["atde_five_point_mean"] < 0.3
+    assert rep["ate_mean"] is None and _median_fp(rep) < 0.3
     assert not any("on the fly" in k for k in rep["five_point_status"])
 
 
