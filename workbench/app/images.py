@@ -68,10 +68,15 @@ def colorize(values: np.ndarray, rng: Range) -> np.ndarray:
     """values: (H, W) float (NaN = no value) -> (H, W, 3) uint8 RGB, clipped to the range."""
     v = np.asarray(values, dtype=np.float32)
     span = max(rng.hi - rng.lo, 1e-12)
-    finite = np.isfinite(v)
-    idx = np.clip((np.where(finite, v, rng.lo) - rng.lo) * (255.0 / span), 0, 255).astype(np.uint8)
-    out = _lut(rng.cmap)[idx]
-    out[~finite] = _NAN_RGB
+    scaled = (v - np.float32(rng.lo)) * np.float32(255.0 / span)
+    finite = np.isfinite(scaled)
+    np.clip(scaled, 0, 255, out=scaled)
+    idx = np.nan_to_num(scaled, nan=0.0).astype(np.uint8)
+    if idx.ndim == 1:
+        idx = idx[None]
+    out = cv2.cvtColor(cv2.applyColorMap(idx, _CMAPS[rng.cmap]), cv2.COLOR_BGR2RGB).reshape(v.shape + (3,))
+    if not finite.all():
+        out[~finite] = _NAN_RGB
     return out
 
 
@@ -80,7 +85,8 @@ def colorize_depth(depth: np.ndarray, rng: Range) -> np.ndarray:
     stand out; `rng` holds the depth range in metres (lo = near)."""
     d = np.asarray(depth, dtype=np.float32)
     with np.errstate(divide="ignore", invalid="ignore"):
-        inv = np.where(d > 0, 1.0 / d, np.nan)
+        inv = np.float32(1.0) / d
+    inv[~(d > 0)] = np.nan
     return colorize(inv, Range(1.0 / rng.hi, 1.0 / rng.lo, rng.cmap))
 
 

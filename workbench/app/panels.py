@@ -89,7 +89,7 @@ def build_view_panel(server, cloud_names: Sequence[str]) -> ViewPanel:
     with server.gui.add_folder("3D view"):
         vis = {name: server.gui.add_checkbox(f"Cloud: {name}", initial_value=True) for name in cloud_names}
         gui_color = server.gui.add_dropdown("Colour clouds by", ("image", "error"), initial_value="image")
-        gui_point_size = server.gui.add_slider("Point size", min=0.01, max=0.3, step=0.01, initial_value=0.05)
+        gui_point_size = server.gui.add_slider("Point size", min=0.01, max=0.3, step=0.01, initial_value=0.08)
         gui_traj = server.gui.add_checkbox("Trajectories", initial_value=True)
         gui_camera = server.gui.add_button("View from behind the target camera", icon="camera")
     return ViewPanel(vis, gui_color, gui_point_size, gui_traj, gui_camera)

@@ -39,6 +39,22 @@ def node_name(name: str) -> str:
     return "ground_truth" if name == GT_NAME else re.sub(r"[^A-Za-z0-9_.-]", "_", name)
 
 
+_RAYS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _rays(K: np.ndarray, H: int, W: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """Cached K^-1 [u, v, 1] of the pixel grid: rays (M, 3) float32, pix (M, 2) int."""
+    key = (H, W, stride, tuple(np.round(K, 9).ravel()))
+    if key not in _RAYS:
+        v, u = np.mgrid[0:H:stride, 0:W:stride]
+        pix = np.stack([u.ravel(), v.ravel()], 1)
+        rays = np.linalg.inv(K) @ np.stack([pix[:, 0], pix[:, 1], np.ones(len(pix))]).astype(np.float64)
+        if len(_RAYS) > 16:
+            _RAYS.clear()
+        _RAYS[key] = (np.ascontiguousarray(rays.T, np.float32), pix)
+    return _RAYS[key]
+
+
 def cloud_points(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, max_depth: float, stride: int = 1):
     """Back-project a depth map to world points.
 
@@ -46,15 +62,17 @@ def cloud_points(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, max_
     -> points (M, 3) float32 world, pix (M, 2) int (u, v) of each point.
     """
     H, W = depth.shape
-    v, u = np.mgrid[0:H:stride, 0:W:stride]
-    d = np.asarray(depth)[0:H:stride, 0:W:stride]
-    ok = np.isfinite(d) & (d > 1e-3) & (d <= max_depth)
-    u, v, d = u[ok], v[ok], d[ok].astype(np.float64)
-    Kinv = np.linalg.inv(K)
-    rays = Kinv @ np.stack([u, v, np.ones_like(u)]).astype(np.float64)  # (3, M)
-    cam = rays * d
-    world = T_world_cam[:3, :3] @ cam + T_world_cam[:3, 3:]
-    return world.T.astype(np.float32), np.stack([u, v], 1)
+    rays, pix = _rays(K, H, W, stride)
+    d = np.ascontiguousarray(np.asarray(depth, np.float32)[0:H:stride, 0:W:stride]).ravel()
+    with np.errstate(invalid="ignore"):
+        ok = (d > 1e-3) & (d <= max_depth)  # False for NaN
+    rays, d, pix = rays[ok], d[ok], pix[ok]
+    R = T_world_cam[:3, :3].astype(np.float32)
+    t = T_world_cam[:3, 3].astype(np.float32)
+    world = np.empty_like(rays)
+    for k in range(3):  # elementwise, not a BLAS call: small matmuls thread badly on a busy machine
+        world[:, k] = (rays[:, 0] * R[k, 0] + rays[:, 1] * R[k, 1] + rays[:, 2] * R[k, 2]) * d + t[k]
+    return world, pix
 
 
 def chain_trajectory(T_src_tgt: np.ndarray, offsets: Sequence[int], anchor: np.ndarray | None) -> np.ndarray:

@@ -154,6 +154,8 @@ class WorkbenchApp:
         self._hold = 0
         self._rendered_version = -1
         self._scene_cache: dict[str, _SceneCache] = {}
+        self._images: dict[tuple[str, int], np.ndarray] = {}
+        self._image_lock = threading.Lock()
         self._cloud_metrics: dict[tuple[str, int, str], dict[str, float]] = {}
         self._metrics_pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="sfmwb-metrics")
         self._stop = threading.Event()
@@ -215,7 +217,7 @@ class WorkbenchApp:
         self.failure = build_failure_panel(s, [m.name for m in self.models])
         self.image_panel_handle, self.images = build_image_panel(s, np.zeros((64, 208, 3), np.uint8))
         self.image_panel_handle.dock_right()
-        self.image_panel_handle.set_width(760)
+        self.image_panel_handle.set_width(680)
         self.recording_view = None
         if self.inputs.recordings:
             from workbench.app.recordings import RecordingView
@@ -314,7 +316,7 @@ class WorkbenchApp:
         c, R = T[:3, 3], T[:3, :3]
         fwd, up = R @ np.array([0.0, 0.0, 1.0]), R @ np.array([0.0, -1.0, 0.0])
         d = sc.scale / 0.06  # the median depth of the scene
-        eye, target = c - 0.6 * d * fwd + 0.45 * d * up, c + 0.7 * d * fwd
+        eye, target = c - 0.3 * d * fwd + 0.25 * d * up, c + 0.6 * d * fwd
         cam = self.server.initial_camera
         cam.position, cam.look_at, cam.up = tuple(eye), tuple(target), tuple(up)
         if move_clients:
@@ -480,7 +482,35 @@ class WorkbenchApp:
             self.last_frame_info = frame
             self.last_render_s = time.perf_counter() - t0
 
-    def _queue_cloud_metrics(self, scene: str, frame: int, name: str, pred: np.ndarray, gt: np.ndarray) -> None:
+    def read_image(self, scene: SceneData, i: int) -> np.ndarray:
+        """A frame (H, W, 3) uint8, from a small cache (playing reads each frame three times:
+        as a later target's source, as the target, as an earlier target's source). Read-only."""
+        key = (scene.name, i)
+        with self._image_lock:
+            img = self._images.get(key)
+        if img is None:
+            img = scene.read_image(i)
+            img.setflags(write=False)
+            with self._image_lock:
+                self._images[key] = img
+                while len(self._images) > 24:
+                    self._images.pop(next(iter(self._images)))
+        return img
+
+    def thumbnail(self, scene: SceneData, i: int) -> np.ndarray:
+        """The frame at most 208 pixels wide, for the frustums (a quarter of the JPEG work)."""
+        import cv2
+
+        img = self.read_image(scene, i)
+        f = 208 / img.shape[1]
+        if f >= 1:
+            return img
+        return cv2.resize(img, (208, max(1, int(round(img.shape[0] * f)))), interpolation=cv2.INTER_AREA)
+
+    def _queue_cloud_metrics(self, scene: str, frame: int, name: str, pred_depth: np.ndarray, gt_depth: np.ndarray,
+                             K: np.ndarray, max_depth: float) -> None:
+        """Chamfer and ICP RMSE of one model's cloud against the ground truth's (camera frame,
+        every other pixel), computed in the worker; the table updates when it is done."""
         key = (scene, frame, name)
         if key in self._cloud_metrics:
             return
@@ -490,6 +520,8 @@ class WorkbenchApp:
             if self._stop.is_set():
                 return
             try:
+                pred, _ = cloud_points(pred_depth, K, np.eye(4), max_depth=max_depth, stride=2)
+                gt, _ = cloud_points(gt_depth, K, np.eye(4), max_depth=max_depth, stride=2)
                 self._cloud_metrics[key] = cloud_metrics(pred, gt)
             except Exception as e:  # a failing metric must not break the app
                 self.log(f"warning: point-cloud metrics of {name} at frame {frame} failed: {e}")
@@ -524,7 +556,7 @@ class _FrameRenderer:
 
     def run(self) -> dict:
         app, scene, i, view, sc = self.app, self.scene, self.i, self.view, self.sc
-        rgb = scene.read_image(i)
+        rgb = app.read_image(scene, i)
         H, W = rgb.shape[:2]
         gt = scene.read_depth(i) if scene.depth_path(i).is_file() else None
         motion = scene.read_motion(i) if scene.motion_path(i).is_file() else None
@@ -574,7 +606,9 @@ class _FrameRenderer:
             T_wc = T_gt if T_gt is not None else (traj[i] if traj is not None else np.eye(4))
             if not np.isfinite(T_wc).all():
                 T_wc = np.eye(4)
-            pts, pix = cloud_points(ds, scene.K, T_wc, max_depth=dr.hi * 1.5, stride=_stride(H, W))
+            # where the ground truth says "no surface" (sky) a predicted depth has no meaning: left out
+            shown = np.where(gt > 0, ds, np.nan) if gt is not None else ds
+            pts, pix = cloud_points(shown, scene.K, T_wc, max_depth=dr.hi * 1.5, stride=_stride(H, W))
             if view.color_mode == "error" and err is not None:
                 cols = error_colors(err[pix[:, 1], pix[:, 0]], ERROR_RANGE)
             else:
@@ -583,9 +617,7 @@ class _FrameRenderer:
             if pick is None:
                 pick = (pts, pix)
             if gt is not None:
-                cam_pred, _ = cloud_points(ds, scene.K, np.eye(4), max_depth=dr.hi * 1.5, stride=2)
-                cam_gt, _ = cloud_points(gt, scene.K, np.eye(4), max_depth=dr.hi * 1.5, stride=2)
-                app._queue_cloud_metrics(view.scene, i, m.name, cam_pred, cam_gt)
+                app._queue_cloud_metrics(view.scene, i, m.name, shown, gt, scene.K, dr.hi * 1.5)
             info["models"][m.name] = {"points": len(pts), "scale": s}
         if gt is not None:
             T_wc = T_gt if T_gt is not None else np.eye(4)
@@ -613,13 +645,14 @@ class _FrameRenderer:
             for name, spec in clouds.items():
                 app.scene_view.set_cloud(name, spec, view.is_visible(name), view.point_size * sc.scale)
             K = scene.K
-            app.scene_view.set_frustum("ground_truth/target", T_gt, K, (H, W), sc.scale, im.GT_COLOR, image=rgb)
+            app.scene_view.set_frustum("ground_truth/target", T_gt, K, (H, W), sc.scale, im.GT_COLOR,
+                                       image=app.thumbnail(scene, i))
             for j, o in enumerate(app.offsets):
                 k = i + o
                 ok = T_gt is not None and 0 <= k < len(scene)
                 app.scene_view.set_frustum(
                     f"ground_truth/source_{j}", scene.poses[k] if ok else None, K, (H, W), sc.scale * 0.6,
-                    (160, 160, 160), image=scene.read_image(k) if ok else None,
+                    (160, 160, 160), image=app.thumbnail(scene, k) if ok else None,
                 )
             for m in app.models:
                 T = sc.trajectories.get(m.name)
@@ -654,7 +687,7 @@ class _FrameRenderer:
             if not 0 <= k < n:
                 tiles.append(tile(im.blank_tile(th, tw, "outside the sequence"), f"source {o:+d}"))
                 continue
-            src = scene.read_image(k)
+            src = app.read_image(scene, k).copy()
             E = sc.E[i, j] if sc.E is not None else None
             if E is not None and np.isfinite(E).all():
                 F = Kinv.T @ E @ Kinv
@@ -674,7 +707,7 @@ class _FrameRenderer:
                 im.draw_marker(src, (us, vs), color, 4)
                 photo = float("nan")
                 if 0 <= us <= W - 1 and 0 <= vs <= H - 1:
-                    sv = scene.read_image(k)[int(round(vs)), int(round(us))].astype(np.float64)
+                    sv = app.read_image(scene, k)[int(round(vs)), int(round(us))].astype(np.float64)
                     photo = float(np.abs(rgb[v, u].astype(np.float64) - sv).mean() / 127.5)
                 lines.append(f"| {m.name} | {o:+d} | ({us:.1f}, {vs:.1f}) | {res:.2e} | {photo:.3f} |")
                 if j == 0:

@@ -27,7 +27,7 @@ class ViewState:
     color_mode: ColorMode = "image"
     visible: tuple[tuple[str, bool], ...] = ()  # (cloud name, shown): models and "ground truth"
     pixel: tuple[int, int] | None = None  # (u, v) target pixel for the epipolar inspection
-    point_size: float = 0.05
+    point_size: float = 0.08
     recording: str | None = None
     recording_step: int = 0
 

@@ -26,6 +26,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    import cv2
+
+    # the app's images are small: OpenCV's thread pool costs more than it gains, and on a busy
+    # machine its threads wait for cores (measured: colour maps 13 ms -> 3 ms a call)
+    cv2.setNumThreads(1)
     from workbench.app.server import AppConfig, WorkbenchApp, load_inputs, serve
     from workbench.app.sources import parse_model_arg
 
