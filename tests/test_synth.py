@@ -52,7 +52,7 @@ class TestPhotometric:
         assert static_all.mean() < 0.03
         assert static_visible.mean() < 0.03
         assert moving.mean() > 3 * static_visible.mean()
-        assert moving.mean() > 3 * static_all.mean() * 0.9, (moving.mean(), static_all.mean())
+        assert moving.mean() > 3 * static_all.mean()
 
     def test_texture_is_strong(self, synth_root):
         """Photometric matching needs texture: plenty of gradient on surfaces, not flat colour."""
@@ -205,3 +205,19 @@ class TestRenderer:
         K = intrinsics(128, 416)
         assert K[0, 0] == K[1, 1] == pytest.approx(0.58 * 416)
         assert (K[0, 2], K[1, 2]) == (207.5, 63.5)
+
+
+def test_camera_never_inside_a_moving_object():
+    """Over long scenes, no moving object's box ever contains the camera (crossing people are
+    timed to clear the ego lane, cars in the ego lane stay ahead)."""
+    from workbench.data.synth.world import build_scene
+
+    for k in range(6):
+        layout = build_scene(np.random.default_rng([2, k]), 100, 6)
+        cams = layout.T_world_cam[:, :3, 3]
+        for obj in layout.moving:
+            pts = obj.soup.tris.reshape(-1, 3)
+            lo, hi = pts.min(0) - 0.3, pts.max(0) + 0.3
+            local = np.einsum("nji,nj->ni", obj.poses[:, :3, :3], cams - obj.poses[:, :3, 3])
+            inside = np.all((local > lo) & (local < hi), axis=1)
+            assert not inside.any(), (k, obj.kind, np.flatnonzero(inside))

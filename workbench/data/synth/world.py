@@ -364,10 +364,17 @@ def _moving_objects(rng, road: Road, s_ego: np.ndarray, count: int) -> list[Movi
         else:
             cyclist = (k // 3) % 2 == 1
             v = rng.uniform(0.3, 0.5) if cyclist else rng.uniform(0.15, 0.3)
+            # crosses the centre line at frame tm, 12-20 m ahead of the camera then. Walking to
+            # the left it is past the ego lane before the camera arrives; walking to the right it
+            # must have cleared the ego lane (d < -3.5) by the time the camera (at most 1.3
+            # m/frame) can reach it, so it starts far enough ahead
             direction = rng.choice([-1.0, 1.0])
-            s0 = s_ego[-1] + rng.uniform(7, 13)
-            tm = rng.uniform(0.3, 0.7) * (n - 1)
-            d = direction * v * (t - tm) + rng.uniform(-2, 2)
+            tm = rng.uniform(0.2, 0.7) * (n - 1)
+            ahead = rng.uniform(12, 20)
+            if direction < 0:
+                ahead = max(ahead, 1.3 * 4.5 / v)
+            s0 = np.interp(tm, t, s_ego) + ahead
+            d = direction * v * (t - tm)
             s = s0 + 0.3 * _smooth_noise(rng, n)
             yaw = np.full(n, direction * np.pi / 2)
             soup = cyclist_model(rng) if cyclist else person_model(rng)
