@@ -56,7 +56,11 @@ class TrainConfig:
     val_every: int = _f(1000, "validation loss every N steps (and at the end); best.pt follows it")
     val_batches: int = _f(20, "validation batches per evaluation (0 = the whole val split)")
     seed: int = _f(0, "seed of weights, data order and augmentation")
-    precision: Precision = _f("fp32", "fp32, or bf16 autocast for the networks (the objective stays fp32)")
+    precision: Precision = _f(
+        "fp32",
+        "fp32, or bf16 autocast for the networks (the objective stays fp32). fp32 stays the default: "
+        "benchmarks/train_step.py prints both losses from one start, and bf16 gave no speed-up on this CPU",
+    )
     max_nonfinite: int = _f(10, "stop after this many non-finite losses in a row (each one skips its step)")
     workers: int = _f(2, "DataLoader worker processes")
     device: str = _f("auto", "auto (cuda if available), cpu or cuda")
@@ -65,8 +69,9 @@ class TrainConfig:
     progress: bool = _f(True, "show a progress bar")
 
     def __post_init__(self) -> None:
-        if self.height % 8 or self.width % 8 or self.height <= 0 or self.width <= 0:
-            raise WorkbenchError(f"--height/--width must be positive multiples of 8, got {self.height}x{self.width}")
+        from workbench.data.sizes import check_image_size
+
+        check_image_size(self.height, self.width, "sfmwb train --height/--width")
         for name in ("steps", "batch_size", "checkpoint_every", "val_every", "max_nonfinite", "log_images_every"):
             if getattr(self, name) < 1:
                 raise WorkbenchError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
