@@ -26,6 +26,29 @@ def three_layouts(make_synth, tmp_path_factory):
     }
 
 
+class TestFolders:
+    def test_reads_back_what_was_rendered(self, three_layouts):
+        """Every array written equals the renderer's output for that frame (re-rendered from the
+        same seed), read back with workbench.data.folders."""
+        from workbench.data.synth import SynthConfig, render_scene
+
+        root = three_layouts["folders"]
+        assert read_split(root, "train") == ["synth_000"] and read_split(root, "val") == ["synth_001"]
+        for k, scene in enumerate(list_scenes(root)):
+            frames = list(render_scene(SynthConfig(**SMALL), k).frames())
+            assert len(scene) == len(frames) == 6
+            np.testing.assert_allclose(scene.K, render_scene(SynthConfig(**SMALL), k).K, rtol=1e-9)
+            np.testing.assert_allclose(scene.poses, np.stack([f.pose for f in frames]), atol=1e-9)
+            for i, f in enumerate(frames):
+                np.testing.assert_array_equal(scene.read_image(i), f.rgb)
+                np.testing.assert_array_equal(scene.read_depth(i), f.depth)
+                np.testing.assert_array_equal(scene.read_motion(i), f.motion)
+                if f.flow_next is not None:
+                    np.testing.assert_array_equal(scene.read_flow(i, "next"), f.flow_next)
+                if f.flow_prev is not None:
+                    np.testing.assert_array_equal(scene.read_flow(i, "prev"), f.flow_prev)
+
+
 class TestKittiRaw:
     def test_reads_back_same_frames_poses_and_K(self, three_layouts):
         folders = list_scenes(three_layouts["folders"])
