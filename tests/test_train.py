@@ -262,3 +262,19 @@ def test_record_writes_a_recording_of_the_same_losses(data, tmp_path):
     np.testing.assert_allclose(values, [loss for _, loss in obs], rtol=1e-6)
     vsteps, _ = rec.scalars(paths.VAL_LOSS)
     assert list(vsteps) == [2]
+
+
+def test_rng_states_survive_a_weights_only_round_trip(tmp_path):
+    import random
+
+    from workbench.training.checkpoint import capture_rng, restore_rng
+
+    np.random.normal()  # leave a cached gaussian in numpy's state
+    random.gauss(0, 1)
+    path = tmp_path / "rng.pt"
+    torch.save(capture_rng(), path)
+    first = (torch.rand(3), np.random.rand(3), np.random.normal(), random.random(), random.gauss(0, 1))
+    restore_rng(torch.load(path, weights_only=True))
+    again = (torch.rand(3), np.random.rand(3), np.random.normal(), random.random(), random.gauss(0, 1))
+    assert torch.equal(first[0], again[0]) and np.array_equal(first[1], again[1])
+    assert first[2:] == again[2:]
