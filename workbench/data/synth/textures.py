@@ -235,27 +235,22 @@ def build_atlas(seed: int) -> TextureAtlas:
 
 # Road markings, in road coordinates (s along the road, d to the left of the centre line), metres.
 _LINE_HALF = 0.075
-_MARKINGS = (
-    # (lateral position, dash length, dash period); period 0 = solid
-    (0.0, 3.0, 9.0),
-    (3.5, 3.0, 9.0),
-    (-3.5, 3.0, 9.0),
-    (7.0, 0.0, 0.0),
-    (-7.0, 0.0, 0.0),
-)
+# Lines every 3.5 m across the road (lane width) up to +-7 m: dashed (3 m of every 9 m)
+# inside, solid at the edges of the four lanes.
+_LINE_SPACING = 3.5
+_EDGE = 7.0
+_DASH, _PERIOD = 3.0, 9.0
 
 
 def road_markings(s: np.ndarray, d: np.ndarray, footprint: np.ndarray) -> np.ndarray:
     """Coverage in [0, 1] of white paint at road coordinates. s, d, footprint: (N,) -> (N,).
 
-    Antialiased: the edge of a line is smoothed over one pixel footprint."""
-    fp = np.maximum(footprint, 1e-4)
-    cover = np.zeros_like(s)
-    for d0, dash, period in _MARKINGS:
-        across = np.clip((_LINE_HALF - np.abs(d - d0)) / fp + 0.5, 0.0, 1.0)
-        if period:
-            phase = np.mod(s, period)
-            along = np.clip((dash / 2 - np.abs(phase - dash / 2)) / fp + 0.5, 0.0, 1.0)
-            across = across * along
-        cover = np.maximum(cover, across)
-    return cover
+    Antialiased: the edge of a line is smoothed over one pixel footprint. Lines are far apart
+    compared with their width, so only the nearest one matters at each point."""
+    fp = np.maximum(footprint, np.float32(1e-4))
+    d0 = np.clip(np.round(d / _LINE_SPACING) * _LINE_SPACING, -_EDGE, _EDGE)
+    cover = np.clip((_LINE_HALF - np.abs(d - d0)) / fp + 0.5, 0.0, 1.0)
+    dashed = np.abs(d0) < _EDGE - 0.1
+    phase = np.mod(s, _PERIOD)
+    along = np.clip((_DASH / 2 - np.abs(phase - _DASH / 2)) / fp + 0.5, 0.0, 1.0)
+    return np.where(dashed, cover * along, cover)
