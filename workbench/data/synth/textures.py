@@ -88,9 +88,7 @@ def _color(base, *layers) -> np.ndarray:
     return np.clip(img, 0.02, 0.98)
 
 
-def _windows(
-    rng, per_tile: int, frame_color, glass_color, width=0.45, height=0.55
-) -> tuple[np.ndarray, np.ndarray]:
+def _windows(per_tile: int, width=0.45, height=0.55) -> tuple[np.ndarray, np.ndarray]:
     """A window mask (1 inside glass) and a frame mask for `per_tile` x `per_tile` windows."""
     u, v = _grid(TILE / per_tile, TILE / per_tile)
     fu, fv = u % 1.0, v % 1.0
@@ -126,14 +124,14 @@ def _make_tile(name: str, rng: np.random.Generator) -> np.ndarray:
         tone = rng.random((32, 21))[row % 32, col % 21] - 0.5
         img = _color([0.55, 0.27, 0.2], 0.25 * tone, 0.04 * n2, 0.1 * n1)
         img[mortar] = np.clip(0.75 + 0.05 * n2[mortar, None], 0, 1)
-        glass, frame = _windows(rng, 1, None, None)
+        glass, frame = _windows(1)
         img[glass] = np.clip(np.array([0.18, 0.22, 0.3]) + 0.08 * n1[glass, None] * [1, 1, 1.2], 0.02, 0.98)
         img[frame] = np.clip(0.85 + 0.04 * n2[frame, None], 0, 1)
         return img
     if name == "plaster":
         base = rng.choice([[0.8, 0.74, 0.6], [0.7, 0.72, 0.76], [0.82, 0.66, 0.52]])
         img = _color(base, 0.1 * n1, 0.04 * n2, 0.05 * n3)
-        glass, frame = _windows(rng, 2, None, None, width=0.4, height=0.5)
+        glass, frame = _windows(2, width=0.4, height=0.5)
         img[glass] = np.clip(np.array([0.15, 0.2, 0.28]) + 0.08 * n1[glass, None], 0.02, 0.98)
         img[frame] = np.clip(0.3 + 0.05 * n2[frame, None], 0, 1)
         return img
