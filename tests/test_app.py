@@ -327,3 +327,15 @@ def test_cli_prints_url_and_stops_on_ctrl_c(synth_root, models):
     with socket.socket() as s:  # the port is free again
         s.bind(("127.0.0.1", port))
 
+
+
+def test_app_without_models_shows_the_dataset(synth_root):
+    inputs = load_inputs(AppConfig(data=synth_root), log=lambda m: None)
+    app = WorkbenchApp(inputs, port=_free_port(), log=lambda m: None).start()
+    try:
+        app.scrub.gui_frame.value = 4
+        assert app.state.view.frame == 4 and app.last_frame_info["frame"] == 4
+        assert app.scene_view.clouds[GT_NAME].visible
+        assert "no predictions" in app.failure.gui_note.content
+    finally:
+        app.stop()

@@ -111,7 +111,9 @@ def build_failure_panel(server, models: Sequence[str]) -> FailurePanel:
         gui_ranking = server.gui.add_dropdown("Rank frames by", RANKINGS, initial_value=RANKINGS[0])
         opts = tuple(models) if models else ("(no model)",)
         gui_model = server.gui.add_dropdown("Model", opts, initial_value=opts[0])
-        other = opts[-1] if len(opts) > 1 else opts[0]
+        # "where this model loses most to SfMLearner": compare against a baseline by default
+        base = [m for m in opts[1:] if "sfmlearner" in m.lower()]
+        other = base[0] if base else opts[-1]
         gui_other = server.gui.add_dropdown("Against", opts, initial_value=other)
         gui_note = server.gui.add_markdown("")
         cases = [server.gui.add_button(f"case {k + 1}", visible=False) for k in range(N_FAILURE_BUTTONS)]
