@@ -41,8 +41,9 @@ class SceneRender:
     K: np.ndarray
     cfg: SynthConfig
 
-    def frame(self, i: int, lidar_dirs: np.ndarray | None = None) -> FrameData:
-        """Render frame i with its flows (and a LiDAR scan when `lidar_dirs` is given)."""
+    def frame(self, i: int, lidar_dirs: np.ndarray | None = None, flow: bool = True) -> FrameData:
+        """Render frame i with its flows (unless `flow` is False) and a LiDAR scan when
+        `lidar_dirs` is given."""
         from workbench.data.synth.lidar import scan
 
         r = self.renderer
@@ -52,17 +53,17 @@ class SceneRender:
             rgb=f.rgb,
             depth=f.depth,
             motion=f.motion,
-            flow_next=r.flow(i, i + 1, f.depth, f.motion) if i + 1 < n else None,
-            flow_prev=r.flow(i, i - 1, f.depth, f.motion) if i > 0 else None,
+            flow_next=r.flow(i, i + 1, f.depth, f.motion) if flow and i + 1 < n else None,
+            flow_prev=r.flow(i, i - 1, f.depth, f.motion) if flow and i > 0 else None,
             pose=np.linalg.inv(self.layout.T_world_cam[0]) @ self.layout.T_world_cam[i],
             lidar=scan(r, i, lidar_dirs) if lidar_dirs is not None else None,
         )
 
-    def frames(self, workers: int = 2) -> Iterator[FrameData]:
+    def frames(self, workers: int = 2, flow: bool = True) -> Iterator[FrameData]:
         """All frames in order. Up to `workers` frames ahead are rendered in worker threads while
         the caller writes the current one (ray casting, numpy and the image encoders release the
         GIL). Every frame is computed independently, so the output is the same as rendering in
-        sequence."""
+        sequence. `flow` False skips the flows (the KITTI layouts do not write them)."""
         from collections import deque
         from concurrent.futures import ThreadPoolExecutor
 
@@ -74,7 +75,7 @@ class SceneRender:
             pending: deque = deque()
             for i in range(n):
                 while len(pending) < max(1, workers) and i + len(pending) < n:
-                    pending.append(pool.submit(self.frame, i + len(pending), dirs))
+                    pending.append(pool.submit(self.frame, i + len(pending), dirs, flow))
                 yield pending.popleft().result()
 
 
@@ -124,7 +125,7 @@ def generate(
         if writer is None:
             K = scene.K
             writer = LAYOUT_CLASSES[cfg.layout](out, K, cfg.height, cfg.width, overwrite)
-        paths.append(writer.write_scene(k, scene.frames()))
+        paths.append(writer.write_scene(k, scene.frames(flow=cfg.layout == "folders")))
         if progress is not None:
             progress(k + 1, cfg.scenes)
     writer.finish(cfg.num_val)

@@ -62,10 +62,13 @@ def scan(renderer, frame: int, directions: np.ndarray) -> np.ndarray:
 
     renderer: a :class:`workbench.data.synth.render.Renderer`; directions: (N, 3) from
     :func:`beam_directions`."""
+    from workbench.data.synth.render import rotate_soa
+
     T_world_velo = renderer.layout.T_world_cam[frame] @ T_CAM_VELO
-    dirs_w = directions @ T_world_velo[:3, :3].T
-    origins = np.broadcast_to(T_world_velo[:3, 3], dirs_w.shape)
-    hits = renderer.cast(origins, dirs_w, frame)
+    rays = np.empty((len(directions), 6), np.float32)
+    rays[:, :3] = T_world_velo[:3, 3]
+    rays[:, 3:] = rotate_soa(T_world_velo[:3, :3], np.ascontiguousarray(directions.T, dtype=np.float32)).T
+    hits = renderer.cast_rays(rays, frame)
     keep = np.isfinite(hits.t) & (hits.t <= MAX_RANGE)
     r = hits.t[keep].astype(np.float64)
     pts = directions[keep] * r[:, None]

@@ -59,6 +59,22 @@ class Frame:
     motion: np.ndarray
 
 
+def rotate_soa(R: np.ndarray, X: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+    """``R @ X + t`` for channel-major points, written out element-wise.
+
+    R: (3, 3), X: (3, N) float32, t: optional (3,) -> (3, N) float32. numpy would hand a
+    matrix product of this shape to OpenBLAS, whose worker threads spin and, next to open3d's
+    own threads on a busy machine, cost more than the product itself (measured: a 65k-ray
+    rotation took 24 ms of CPU that way, under 1 ms like this)."""
+    R = np.asarray(R, np.float32)
+    out = np.empty((3, X.shape[1]), np.float32)
+    for r in range(3):
+        out[r] = R[r, 0] * X[0] + R[r, 1] * X[1] + R[r, 2] * X[2]
+        if t is not None:
+            out[r] += np.float32(t[r])
+    return out
+
+
 def _scene(tris: np.ndarray):
     import open3d as o3d
 
@@ -134,9 +150,15 @@ class Renderer:
         """Cast rays at frame `frame` (moving objects at their poses then). origins, dirs: (N, 3)
         world frame; candidates: indices of the rays that may hit a moving object (None: all)
         -> Hits."""
+        rays = np.empty((len(dirs), 6), np.float32)
+        rays[:, :3] = origins
+        rays[:, 3:] = dirs
+        return self.cast_rays(rays, frame, candidates)
+
+    def cast_rays(self, rays: np.ndarray, frame: int, candidates: np.ndarray | None = None) -> Hits:
+        """:meth:`cast` for rays already packed as (N, 6) float32 [origin, direction]."""
         import open3d as o3d
 
-        rays = np.ascontiguousarray(np.concatenate([origins, dirs], 1), dtype=np.float32)
         out = self._static.cast_rays(o3d.core.Tensor(rays))
         t = out["t_hit"].numpy()
         tri = out["primitive_ids"].numpy().astype(np.int64)
@@ -193,26 +215,28 @@ class Renderer:
     def render(self, i: int) -> Frame:
         """Frame i: colour, z-depth and moving-object ids."""
         T = self.layout.T_world_cam[i]
-        dirs = (self.dirs_cam @ T[:3, :3].T).astype(np.float32)  # (HW, 3) world
-        origins = np.broadcast_to(T[:3, 3].astype(np.float32), dirs.shape)
-        hits = self.cast(origins, dirs, i, self._moving_pixels(i))
+        dirs = rotate_soa(T[:3, :3], self._rays_soa)  # (3, HW) world, channel-major
+        rays = np.empty((self.height * self.width, 6), np.float32)
+        rays[:, :3] = T[:3, 3]
+        rays[:, 3:] = dirs.T
+        hits = self.cast_rays(rays, i, self._moving_pixels(i))
         hit = np.isfinite(hits.t)
         H, W = self.height, self.width
 
         rgb = np.empty((3, H * W), np.float32)  # channel-major while shading
         # sky: a gradient in the ray's elevation (no depth; it lies at infinity)
-        if not hit.all():
-            d = dirs[~hit]
-            elev = np.clip(d[:, 2] / np.sqrt(np.einsum("ij,ij->i", d, d)), 0.0, 1.0)
-            rgb[:, ~hit] = _SKY_HORIZON[:, None] * (1 - elev) + _SKY_ZENITH[:, None] * elev
+        sky = np.flatnonzero(~hit)
+        if len(sky):
+            elev = np.clip(dirs[2, sky] / self._ray_len[sky], 0.0, 1.0)
+            rgb[:, sky] = _SKY_HORIZON[:, None] * (1 - elev) + _SKY_ZENITH[:, None] * elev
         idx = np.nonzero(hit)[0]
         if len(idx):
             tri, b = hits.tri[idx], hits.bary[idx].T
             uvt = np.take(self._uv_t, tri, axis=2)  # (3 vertices, 2, n)
             uv = uvt[0] + b[0] * (uvt[1] - uvt[0]) + b[1] * (uvt[2] - uvt[0])  # (2, n)
-            n = hits.normal[idx]
-            d = dirs[idx]
-            dn = np.einsum("ij,ij->i", n, d)
+            n = np.ascontiguousarray(hits.normal[idx].T)  # (3, n)
+            d = dirs[:, idx]
+            dn = n[0] * d[0] + n[1] * d[1] + n[2] * d[2]
             dlen = self._ray_len[idx]
             cos = np.abs(dn) / dlen
             z = hits.t[idx]
@@ -225,7 +249,7 @@ class Renderer:
                 cover = road_markings(uv[0, road], uv[1, road], footprint[road])
                 albedo[:, road] += (_PAINT[:, None] - albedo[:, road]) * cover
             # Lambertian: the normal turned to face the camera, one sun, ambient light
-            ndl = (n @ self._sun) * -np.sign(dn)
+            ndl = (n[0] * self._sun[0] + n[1] * self._sun[1] + n[2] * self._sun[2]) * -np.sign(dn)
             shade = _AMBIENT + _DIFFUSE * np.clip(ndl, 0.0, 1.0)
             rgb[:, idx] = albedo * np.take(self._tint_t, tri, axis=1) * shade
         rgb = np.clip(rgb.T * 255.0 + 0.5, 0, 255).astype(np.uint8).reshape(H, W, 3)
@@ -247,16 +271,16 @@ class Renderer:
         d = depth.reshape(-1)
         ids = motion.reshape(-1)
         X = self._rays_soa * d  # (3, HW) camera i, channel-major
-        Y = T_j_i[:3, :3].astype(np.float32) @ X + T_j_i[:3, 3:].astype(np.float32)
+        Y = rotate_soa(T_j_i[:3, :3], X, T_j_i[:3, 3])
         sky = np.flatnonzero(d <= 0)
         if len(sky):  # points at infinity: rotation only
-            Y[:, sky] = T_j_i[:3, :3].astype(np.float32) @ self._rays_soa[:, sky]
+            Y[:, sky] = rotate_soa(T_j_i[:3, :3], self._rays_soa[:, sky])
         for k in np.unique(ids[ids > 0]):
             obj = self.layout.moving[int(k) - 1]
             # camera i -> world -> the object's own motion from i to j -> camera j
             M = np.linalg.inv(Tj) @ obj.poses[j] @ np.linalg.inv(obj.poses[i]) @ Ti
             sel = np.flatnonzero(ids == k)
-            Y[:, sel] = M[:3, :3].astype(np.float32) @ X[:, sel] + M[:3, 3:].astype(np.float32)
+            Y[:, sel] = rotate_soa(M[:3, :3], X[:, sel], M[:3, 3])
         K = self.K
         z = Y[2]
         ok = z > 1e-6
