@@ -316,7 +316,7 @@ class WorkbenchApp:
         c, R = T[:3, 3], T[:3, :3]
         fwd, up = R @ np.array([0.0, 0.0, 1.0]), R @ np.array([0.0, -1.0, 0.0])
         d = sc.scale / 0.06  # the median depth of the scene
-        eye, target = c - 0.3 * d * fwd + 0.25 * d * up, c + 0.6 * d * fwd
+        eye, target = c - 0.5 * d * fwd + 0.3 * d * up, c + 0.6 * d * fwd
         cam = self.server.initial_camera
         cam.position, cam.look_at, cam.up = tuple(eye), tuple(target), tuple(up)
         if move_clients:
@@ -645,18 +645,18 @@ class _FrameRenderer:
             for name, spec in clouds.items():
                 app.scene_view.set_cloud(name, spec, view.is_visible(name), view.point_size * sc.scale)
             K = scene.K
-            app.scene_view.set_frustum("ground_truth/target", T_gt, K, (H, W), sc.scale, im.GT_COLOR,
+            app.scene_view.set_frustum("ground_truth/target", T_gt, K, (H, W), sc.scale * 0.8, im.GT_COLOR,
                                        image=app.thumbnail(scene, i))
             for j, o in enumerate(app.offsets):
                 k = i + o
                 ok = T_gt is not None and 0 <= k < len(scene)
                 app.scene_view.set_frustum(
-                    f"ground_truth/source_{j}", scene.poses[k] if ok else None, K, (H, W), sc.scale * 0.6,
+                    f"ground_truth/source_{j}", scene.poses[k] if ok else None, K, (H, W), sc.scale * 0.5,
                     (160, 160, 160), image=app.thumbnail(scene, k) if ok else None,
                 )
             for m in app.models:
                 T = sc.trajectories.get(m.name)
-                app.scene_view.set_frustum(m.name, T[i] if T is not None else None, K, (H, W), sc.scale,
+                app.scene_view.set_frustum(m.name, T[i] if T is not None else None, K, (H, W), sc.scale * 0.8,
                                            app.scene_view.color_of(m.name))
             for m in app.models:
                 app.scene_view.set_marker(m.name, markers.get(m.name), sc.scale)
