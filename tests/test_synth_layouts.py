@@ -251,6 +251,14 @@ class TestBadInput:
         if layout == "kitti-odometry":
             assert sorted(p.name for p in (out / "poses").iterdir()) == ["00.txt"]
 
+    @pytest.mark.parametrize("layout", ["kitti-raw", "kitti-odometry"])
+    def test_no_lidar(self, tmp_path, layout):
+        out = tmp_path / layout
+        small = ["--scenes", "1", "--frames", "3", "--height", "32", "--width", "96", "--layout", layout]
+        assert main(["synth", str(out), "--no-lidar"] + small) == 0
+        assert not list(out.rglob("*.bin"))
+        assert len(list(out.rglob("*.png"))) == 6  # images and motion masks
+
     def test_failure_mid_scene_leaves_no_scene(self, tmp_path, monkeypatch):
         from workbench.data.synth import SynthConfig, generate
         from workbench.data.synth.render import Renderer

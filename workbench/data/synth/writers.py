@@ -168,8 +168,9 @@ class KittiRawLayout:
             for i, f in enumerate(frames):
                 stem = f"{i:010d}"
                 _imwrite(tmp / "image_02" / "data" / f"{stem}.png", f.rgb)
-                (tmp / "velodyne_points" / "data").mkdir(parents=True, exist_ok=True)
-                f.lidar.astype(np.float32).tofile(tmp / "velodyne_points" / "data" / f"{stem}.bin")
+                if f.lidar is not None:
+                    (tmp / "velodyne_points" / "data").mkdir(parents=True, exist_ok=True)
+                    f.lidar.astype(np.float32).tofile(tmp / "velodyne_points" / "data" / f"{stem}.bin")
                 (tmp / "depth_02" / "data").mkdir(parents=True, exist_ok=True)
                 np.save(tmp / "depth_02" / "data" / f"{stem}.npy", f.depth.astype(np.float32))
                 _imwrite(tmp / "motion_02" / "data" / f"{stem}.png", f.motion.astype(np.uint16))
@@ -177,7 +178,8 @@ class KittiRawLayout:
                 n += 1
             stamps = self._timestamps(n)
             (tmp / "image_02" / "timestamps.txt").write_text(stamps)
-            (tmp / "velodyne_points" / "timestamps.txt").write_text(stamps)
+            if (tmp / "velodyne_points").is_dir():
+                (tmp / "velodyne_points" / "timestamps.txt").write_text(stamps)
             (tmp / "poses.txt").write_text(format_poses(np.stack(poses)))
         self.names.append(final.name)
         return final
@@ -225,8 +227,9 @@ class KittiOdometryLayout:
             for i, f in enumerate(frames):
                 stem = f"{i:06d}"
                 _imwrite(tmp / "image_2" / f"{stem}.png", f.rgb)
-                (tmp / "velodyne").mkdir(exist_ok=True)
-                f.lidar.astype(np.float32).tofile(tmp / "velodyne" / f"{stem}.bin")
+                if f.lidar is not None:
+                    (tmp / "velodyne").mkdir(exist_ok=True)
+                    f.lidar.astype(np.float32).tofile(tmp / "velodyne" / f"{stem}.bin")
                 (tmp / "depth_2").mkdir(exist_ok=True)
                 np.save(tmp / "depth_2" / f"{stem}.npy", f.depth.astype(np.float32))
                 _imwrite(tmp / "motion_2" / f"{stem}.png", f.motion.astype(np.uint16))
