@@ -75,7 +75,9 @@ def check_recording_dataset(path: Path, run_info: dict | None, frame_names: list
                 f"does not have; it belongs to another dataset"
             )
         return f"recorded on {len(scenes)} scene(s) of this dataset"
-    recorded = {n.split()[0] for n in frame_names if n.split()}
+    # sequence-folder evaluations name frames "scene stem"; other layouts (KITTI raw paths) are
+    # not compared with the scene names
+    recorded = {n.split()[0] for n in frame_names if len(n.split()) == 2}
     if recorded:
         missing = sorted(recorded - names)
         if missing:

@@ -418,34 +418,36 @@ def essential_for_scene(scene: SceneData, offsets: Sequence[int]) -> tuple[np.nd
 
 
 def epipolar_maps(depth: np.ndarray, T_src_tgt: np.ndarray, E_ts: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-pixel epipolar residual of the warp of one target to each of its sources.
+    """Per-pixel epipolar residual of the warp of B targets to each of their S sources.
 
-    depth: (H, W) target depth; T_src_tgt: (S, 4, 4); E_ts: (S, 3, 3) (NaN = no E); K: (3, 3)
-    -> residual (S, H, W) float32 ``|p~_s^T E p~_t|`` (NaN where invalid or no E),
-       pixels (S, 2, H, W) float32 the warped source pixels.
+    depth: (B, H, W) target depths; T_src_tgt: (B, S, 4, 4); E_ts: (B, S, 3, 3) (NaN = no E);
+    K: (3, 3) -> residual (B, S, H, W) float32 ``|p~_s^T E p~_t|`` (NaN where the warp leaves the
+    source image, the depth is missing, or there is no E or pose), pixels (B, S, 2, H, W) float32.
+    Computed in float32: the residuals of interest are far above its round-off.
     """
     import torch
 
-    from workbench.geometry import backproject, project, to_normalized, transform_points
+    from workbench.geometry import backproject, pixel_grid, project, to_normalized, transform_points
 
-    S = T_src_tgt.shape[0]
-    H, W = depth.shape
-    d = torch.as_tensor(np.nan_to_num(depth, nan=0.0), dtype=torch.float64).expand(S, 1, H, W)
-    Kt = torch.as_tensor(K, dtype=torch.float64).expand(S, 3, 3)
-    T = torch.as_tensor(np.nan_to_num(T_src_tgt), dtype=torch.float64)
-    pix_s, z = project(transform_points(T, backproject(d, Kt)), Kt)  # (S, 2, H, W), (S, 1, H, W)
-    from workbench.geometry import pixel_grid
-
-    grid = pixel_grid(H, W, torch.float64)[:2].expand(S, 2, H, W)
-    p_t = to_normalized(grid, Kt).reshape(S, 3, -1)  # (S, 3, HW)
-    p_s = to_normalized(pix_s, Kt).reshape(S, 3, -1)
-    E = torch.as_tensor(np.nan_to_num(E_ts), dtype=torch.float64)
-    res = (p_s * (E @ p_t)).sum(1).abs().reshape(S, H, W)
+    B, S = T_src_tgt.shape[:2]
+    H, W = depth.shape[1:]
+    N = B * S
+    d = torch.as_tensor(np.nan_to_num(np.asarray(depth, np.float32), nan=0.0))[:, None]  # (B, 1, H, W)
+    d = d.repeat_interleave(S, 0)  # (N, 1, H, W)
+    Kt = torch.as_tensor(K, dtype=torch.float32).expand(N, 3, 3)
+    T = torch.as_tensor(np.nan_to_num(T_src_tgt), dtype=torch.float32).reshape(N, 4, 4)
+    pix_s, z = project(transform_points(T, backproject(d, Kt)), Kt)  # (N, 2, H, W), (N, 1, H, W)
+    grid = pixel_grid(H, W, torch.float32)[:2].expand(N, 2, H, W)
+    p_t = to_normalized(grid, Kt).reshape(N, 3, -1)  # (N, 3, HW)
+    p_s = to_normalized(pix_s, Kt).reshape(N, 3, -1)
+    E = torch.as_tensor(np.nan_to_num(E_ts), dtype=torch.float32).reshape(N, 3, 3)
+    res = (p_s * (E @ p_t)).sum(1).abs().reshape(N, H, W)
     u, v = pix_s[:, 0], pix_s[:, 1]
     valid = (z[:, 0] > 1e-6) & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1) & (d[:, 0] > 0)
-    valid &= torch.as_tensor(~np.isnan(E_ts).any((1, 2)) & ~np.isnan(T_src_tgt).any((1, 2)))[:, None, None]
+    ok = ~np.isnan(np.asarray(E_ts)).any((-1, -2)) & ~np.isnan(np.asarray(T_src_tgt)).any((-1, -2))  # (B, S)
+    valid &= torch.as_tensor(ok.reshape(N))[:, None, None]
     res = torch.where(valid, res, torch.full_like(res, float("nan")))
-    return res.float().numpy(), pix_s.float().numpy()
+    return res.reshape(B, S, H, W).numpy(), pix_s.reshape(B, S, 2, H, W).numpy()
 
 
 def _derive_log_weights(raw: RawPredictions, scene: SceneData, E: np.ndarray | None, progress: Progress) -> np.ndarray | None:
@@ -459,12 +461,13 @@ def _derive_log_weights(raw: RawPredictions, scene: SceneData, E: np.ndarray | N
     out = np.full((n, h, w), np.nan, np.float32)
     todo = [t for t in range(n) if np.isfinite(raw.depth[t, 0, 0]) and np.isfinite(raw.T_src_tgt[t]).all()]
     bar = progress(f"epipolar weights {scene.name}", len(todo))
-    for t in todo:
-        res, _ = epipolar_maps(raw.depth[t], raw.T_src_tgt[t], E[t], scene.K)
+    for k in range(0, len(todo), 8):
+        batch = todo[k : k + 8]
+        res, _ = epipolar_maps(raw.depth[batch], raw.T_src_tgt[batch], E[batch], scene.K)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            out[t] = np.nanmax(np.minimum(res, RESIDUAL_BOUND), axis=0)
-        bar.update(1)
+            out[batch] = np.nanmax(np.minimum(res, RESIDUAL_BOUND), axis=1)
+        bar.update(len(batch))
     bar.close()
     return out
 
