@@ -13,7 +13,8 @@ most a recording logs): one without recording, one with `--record` at cadence `-
 that a short run holds several image steps). The recorder's own time is measured around each of
 its `on_step` calls (median over scalar-only steps and over image steps). Size: the last real
 step (its batch, outputs and objective) is replayed into fresh recordings, 20 steps of scalars
-only against 20 image steps, with the recorder's own chunk batching. Overhead at cadence N:
+only against 20 image steps, each image step flushed on its own (as they are minutes apart at
+the default cadence) so that identical replayed images are not compressed against each other. Overhead at cadence N:
 ``(scalar_cost * (N - 1) + image_cost) / N`` divided by the median step time without recording
 (the trainer's own step time: forward, backward, Adam). Prints medians and its command line.
 """
@@ -40,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=10, help="training steps per run (default 10)")
     p.add_argument("--every", type=int, default=3, help="image cadence of the recorded run (default 3)")
     p.add_argument("--batch-size", type=int, default=4, help="batch size (default 4, the paper's)")
-    p.add_argument("--variant", default="sfmlearner", help="objective preset (default sfmlearner: it logs the most, explainability too)")
+    p.add_argument("--variant", default="ours", help="objective preset (default ours: epipolar weights and lines; sfmlearner logs explainability instead)")
     args = p.parse_args(argv)
     print("command: " + shlex.join([Path(sys.executable).name, *sys.argv]))
 
@@ -100,27 +101,30 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         recmod.TrainingRecorder.on_step = original
 
-    # --- size: replay the last real step into fresh files, K scalar-only steps against K image
-    # steps (same batching as a real run: the recorder's own stream settings)
-    def replay_size(every: int, k: int = 20) -> int:
+    # --- size: replay the last real step into fresh recordings. Image steps are flushed one by
+    # one: at the default cadence they are minutes apart, so each lands in chunks of its own (the
+    # recorder batches 30 s); scalars are flushed every 20 steps (~30 s of 1.35 s steps). Without
+    # that, LZ4 would compress the replayed identical images against each other.
+    def replay_size(every: int, k: int, flush_every: int) -> int:
         path = tmp / f"replay_{every}.rrd"
         r = recmod.TrainingRecorder.open(path, log_images_every=every)
         r.on_start(None)
         info, batch, model_out, objective = captured["step"]
         for s in range(1, k + 1):
             r.on_step(dataclasses.replace(info, step=s), batch, model_out, objective)
+            if s % flush_every == 0:
+                r.rec.flush()
         r.on_end()
         return path.stat().st_size
 
     k = 20
-    size_scalar, size_image = replay_size(10**9, k), replay_size(1, k)
     size_empty = tmp / "empty.rrd"
     e = recmod.TrainingRecorder.open(size_empty)
     e.on_start(None)
     e.on_end()
     base = size_empty.stat().st_size
-    g_s = (size_scalar - base - (size_image - size_scalar) / k) / k  # the scalar run logs images at step 1
-    g_i = (size_image - size_scalar) / (k - 1)
+    g_s = (replay_size(0, k, flush_every=20) - base) / k  # 0: scalars only
+    g_i = (replay_size(1, k, flush_every=1) - replay_size(0, k, flush_every=1)) / k
 
     step = statistics.median(plain.step_times)
     step_rec = statistics.median(recorded.step_times)

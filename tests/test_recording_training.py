@@ -325,3 +325,56 @@ def test_library_import_does_not_pull_rerun():
         "assert 'rerun' not in sys.modules, 'rerun imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_refuses_to_log_from_a_dataloader_worker(tmp_path, monkeypatch):
+    import torch.utils.data
+
+    rec = TrainingRecorder.open(tmp_path / "w.rrd", log_images_every=1)
+    monkeypatch.setattr(torch.utils.data, "get_worker_info", lambda: object())  # as inside a worker
+    with pytest.raises(RuntimeError, match="DataLoader worker"):
+        rec.on_step(*make_step(1))
+    monkeypatch.undo()
+    rec.on_end()
+
+
+def test_live_viewer_target(tmp_path):
+    """`--record grpc://HOST:PORT` streams to a running viewer's gRPC server."""
+    from workbench.recording.stream import grpc_url, is_live_target
+    from workbench.recording.viewer import free_port
+
+    assert is_live_target("grpc://127.0.0.1:9876") and not is_live_target(tmp_path / "x.rrd")
+    assert grpc_url("grpc://127.0.0.1:9876") == "rerun+http://127.0.0.1:9876/proxy"
+    port = free_port()
+    server = subprocess.Popen(
+        [sys.executable, "-m", "rerun", "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        import socket
+        import time
+
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.2)
+        rec = TrainingRecorder.open(f"grpc://127.0.0.1:{port}", log_images_every=1)
+        rec.on_start(None)
+        rec.on_step(*make_step(1))
+        rec.on_end()
+        assert server.poll() is None  # the server took the data and is still serving
+    finally:
+        server.terminate()
+        server.wait(10)
+
+
+def test_reader_errors_name_what_is_missing(recorded):
+    _, r, _ = recorded
+    with pytest.raises(KeyError, match="frame"):
+        r.steps("frame")
+    with pytest.raises(KeyError, match="no/such"):
+        r.series("no/such")
+    with pytest.raises(KeyError, match="step 3"):
+        r.at(paths.TARGET_RGB, 3)  # no image at step 3

@@ -259,6 +259,9 @@ def training_blueprint(num_sources: int = 2) -> rrb.Blueprint:
             f"- /{TARGET_GT_DEPTH}",
             f"- /{TARGET_GT_MOTION}",
             f"- /{TARGET_GRID}",
+            # the 2D overlays of the source views belong to the 2D views
+            *[f"- /{src_epilines(i)}" for i in range(num_sources)],
+            *[f"- /{src_warped_pixels(i)}" for i in range(num_sources)],
         ],
     )
     plots = rrb.Vertical(

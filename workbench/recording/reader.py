@@ -164,10 +164,21 @@ class Recording:
 
     def steps(self, timeline: str = paths.STEP, entity: str | None = None) -> np.ndarray:
         """Sorted unique index values at which `entity` (or anything) was logged: (N,) int64."""
+        self._check_timeline(timeline)
         contents = None if entity is None else ["/" + entity.lstrip("/")]
         table = self._store.reader(index=timeline, contents=contents).select(timeline).to_arrow_table()
         vals = _index_values(table.column(timeline))
         return np.unique(vals[vals != np.iinfo(np.int64).min])
+
+    def _check_timeline(self, timeline: str) -> None:
+        if timeline not in self.timelines():
+            raise KeyError(f"{self.path}: no timeline {timeline!r} (has {self.timelines()})")
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._cache.clear()
 
     # -- reading -------------------------------------------------------------------------------
 
@@ -177,6 +188,8 @@ class Recording:
         key = (entity, timeline)
         if key in self._cache:
             return self._cache[key]
+        if timeline is not None:
+            self._check_timeline(timeline)
         arch = self.archetype(entity)
         ent = "/" + entity
         table = self._store.reader(index=timeline, contents=[ent]).to_arrow_table()

@@ -78,7 +78,7 @@ class TrainingRecorderConfig:
     """Which sample of the batch the images show."""
     grid: tuple[int, int] = (4, 5)
     """Rows x columns of the target pixels whose epipolar lines are drawn (4 x 5 = 20)."""
-    max_points: int = 3000
+    max_points: int = 2500
     """At most this many points in the target point cloud (a regular subsampling; 16 B each)."""
     jpeg_quality: int = 85
     """JPEG quality of the RGB images (target, sources, warped sources)."""
