@@ -14,7 +14,8 @@ that a short run holds several image steps). The recorder's own time is measured
 its `on_step` calls (median over scalar-only steps and over image steps). Size: the last real
 step (its batch, outputs and objective) is replayed into fresh recordings, 20 steps of scalars
 only against 20 image steps, each image step flushed on its own (as they are minutes apart at
-the default cadence) so that identical replayed images are not compressed against each other. Overhead at cadence N:
+the default cadence) so that identical replayed images are not compressed against each other.
+Overhead at cadence N:
 ``(scalar_cost * (N - 1) + image_cost) / N`` divided by the median step time without recording
 (the trainer's own step time: forward, backward, Adam). Prints medians and its command line.
 """
@@ -41,7 +42,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=10, help="training steps per run (default 10)")
     p.add_argument("--every", type=int, default=3, help="image cadence of the recorded run (default 3)")
     p.add_argument("--batch-size", type=int, default=4, help="batch size (default 4, the paper's)")
-    p.add_argument("--variant", default="ours", help="objective preset (default ours: epipolar weights and lines; sfmlearner logs explainability instead)")
+    p.add_argument(
+        "--variant",
+        default="ours",
+        help="objective preset (default ours: epipolar weights and lines; sfmlearner: explainability)",
+    )
     args = p.parse_args(argv)
     print("command: " + shlex.join([Path(sys.executable).name, *sys.argv]))
 
@@ -56,7 +61,10 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(max(1, os.cpu_count() or 1))
     tmp = Path(tempfile.mkdtemp(prefix="sfmwb-recbench-"))
     data = tmp / "synth"
-    generate(data, SynthConfig(scenes=2, frames=12, height=H, width=W, moving=2, seed=0, layout="folders", val_scenes=1))
+    generate(
+        data,
+        SynthConfig(scenes=2, frames=12, height=H, width=W, moving=2, seed=0, layout="folders", val_scenes=1),
+    )
     from workbench.cli import main as cli
 
     if cli(["essential", str(data), "--workers", "1", "--no-progress"]) != 0:
@@ -70,8 +78,17 @@ def main(argv: list[str] | None = None) -> int:
             self.step_times.append(info.step_time)
 
     common = dict(
-        data=str(data), variant=args.variant, steps=args.steps, batch_size=args.batch_size, height=H, width=W,
-        workers=0, progress=False, val_every=10**6, val_batches=1, checkpoint_every=10**6,
+        data=str(data),
+        variant=args.variant,
+        steps=args.steps,
+        batch_size=args.batch_size,
+        height=H,
+        width=W,
+        workers=0,
+        progress=False,
+        val_every=10**6,
+        val_batches=1,
+        checkpoint_every=10**6,
     )
 
     # --- without recording
@@ -97,7 +114,10 @@ def main(argv: list[str] | None = None) -> int:
     recmod.TrainingRecorder.on_step = timed_on_step
     recorded = Steps()
     try:
-        train(TrainConfig(out=str(tmp / "rec"), record=str(rrd), log_images_every=args.every, **common), observers=[recorded])
+        train(
+            TrainConfig(out=str(tmp / "rec"), record=str(rrd), log_images_every=args.every, **common),
+            observers=[recorded],
+        )
     finally:
         recmod.TrainingRecorder.on_step = original
 
@@ -135,16 +155,27 @@ def main(argv: list[str] | None = None) -> int:
     def overhead(n: int) -> float:
         return (c_s * (n - 1) + c_i) / n / step
 
-    print(f"training step at {H}x{W}, batch {args.batch_size}, variant {args.variant}: "
-          f"median {step * 1000:.0f} ms without recording ({len(plain.step_times)} steps), "
-          f"{step_rec * 1000:.0f} ms (compute only) in the recorded run")
-    print(f"recorder per step: scalars only {c_s * 1000:.2f} ms (median of {len(costs['scalar'])}), "
-          f"image step {c_i * 1000:.1f} ms (median of {len(costs['image'])})")
-    print(f"size (replay of the last real step, {k} steps): scalars {g_s / 1024:.1f} KB a step, an image step "
-          f"{g_i / 1024:.0f} KB more (target < 300 KB); blueprint and start-up {base / 1024:.0f} KB once")
-    print(f"overhead at the default cadence (images every {n_default}): {overhead(n_default) * 100:.2f} % (target <= 3 %)")
-    print(f"overhead at every {args.every} (this run's cadence): {overhead(args.every) * 100:.2f} %; "
-          f"at every step: {overhead(1) * 100:.1f} %")
+    print(
+        f"training step at {H}x{W}, batch {args.batch_size}, variant {args.variant}: "
+        f"median {step * 1000:.0f} ms without recording ({len(plain.step_times)} steps), "
+        f"{step_rec * 1000:.0f} ms (compute only) in the recorded run"
+    )
+    print(
+        f"recorder per step: scalars only {c_s * 1000:.2f} ms (median of {len(costs['scalar'])}), "
+        f"image step {c_i * 1000:.1f} ms (median of {len(costs['image'])})"
+    )
+    print(
+        f"size (replay of the last real step, {k} steps): scalars {g_s / 1024:.1f} KB a step, an image step "
+        f"{g_i / 1024:.0f} KB more (target < 300 KB); blueprint and start-up {base / 1024:.0f} KB once"
+    )
+    print(
+        f"overhead at the default cadence (images every {n_default}): "
+        f"{overhead(n_default) * 100:.2f} % (target <= 3 %)"
+    )
+    print(
+        f"overhead at every {args.every} (this run's cadence): {overhead(args.every) * 100:.2f} %; "
+        f"at every step: {overhead(1) * 100:.1f} %"
+    )
     print(f"files in {tmp}")
     return 0
 

@@ -19,7 +19,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def data(make_synth, tmp_path_factory):
-    root = make_synth(tmp_path_factory.mktemp("rec_train"), scenes=2, frames=7, height=64, width=208, val_scenes=1)
+    root = make_synth(
+        tmp_path_factory.mktemp("rec_train"), scenes=2, frames=7, height=64, width=208, val_scenes=1
+    )
     assert main(["essential", str(root), "--workers", "1", "--no-progress"]) == 0
     return root
 
@@ -41,7 +43,7 @@ def test_train_record_holds_every_entity(data, tmp_path):
     image_steps = [1, 2, 4]
     steps, total = r.scalars(paths.LOSS_TOTAL)
     assert steps.tolist() == [1, 2, 3, 4, 5] and np.isfinite(total).all()
-    for key in ["photometric/0", "photometric/3", "smoothness/0", "epipolar_weight_mean", "epipolar_weight_max",
+    for key in ["photometric/0", "photometric/3", "smoothness/0", "epipolar_weight_mean", "epipolar_weight_max",  # noqa: E501
                 "epipolar_clip_fraction"]:  # fmt: skip
         assert r.scalars(paths.term_path(key))[0].tolist() == [1, 2, 3, 4, 5], key
     for p in (paths.LR, paths.GRAD_NORM, paths.STEP_TIME, paths.SAMPLES_PER_S):
@@ -99,7 +101,7 @@ def test_sfmlearner_records_explainability(data, tmp_path):
 def test_unwritable_record_fails_before_training(data, tmp_path, capsys):
     out = tmp_path / "run"
     rc = main([
-        "train", str(data), "--out", str(out), "--variant", "norm-only", "--height", str(H), "--width", str(W),
+        "train", str(data), "--out", str(out), "--variant", "norm-only", "--height", str(H), "--width", str(W),  # noqa: E501
         "--batch-size", "2", "--workers", "0", "--no-progress", "--steps", "2",
         "--record", "/proc/sfmwb-no-such-dir/x.rrd",
     ])  # fmt: skip

@@ -18,8 +18,8 @@ from workbench.errors import WorkbenchError
 from workbench.recording import paths
 from workbench.recording.colormaps import DEPTH_PNG_MAX
 from workbench.recording.reader import open_recording
-from workbench.training.observers import ModelOutputs, RunInfo, StepInfo
 from workbench.recording.training import TrainingRecorder, epipolar_line_segments, grid_pixels
+from workbench.training.observers import ModelOutputs, RunInfo, StepInfo
 
 B, S, H, W = 2, 2, 32, 96
 STEPS, EVERY = 5, 2
@@ -108,7 +108,15 @@ def make_step(step: int, explainability: bool = True, seed: int = 0, H: int = H,
 def recorded(tmp_path_factory):
     path = tmp_path_factory.mktemp("rec") / "sub" / "run.rrd"
     rec = TrainingRecorder.open(path, run_name="test-run", log_images_every=EVERY)
-    rec.on_start(RunInfo(config={"variant": "ours", "batch_size": B}, out="runs/x", start_step=1, total_steps=STEPS, variant="ours"))
+    rec.on_start(
+        RunInfo(
+            config={"variant": "ours", "batch_size": B},
+            out="runs/x",
+            start_step=1,
+            total_steps=STEPS,
+            variant="ours",
+        )
+    )
     logged = {}
     for step in range(1, STEPS + 1):  # the trainer counts steps from 1
         info, batch, out, obj = make_step(step)
@@ -225,7 +233,7 @@ def test_epipolar_lines_hold_the_warped_pixels(recorded):
         assert len(lines) == n and warped.shape == (n, 2)
         u, v = grid[:, 0].astype(int), grid[:, 1].astype(int)
         np.testing.assert_allclose(warped, obj.maps["src_pixels"][0, i, :, v, u].T.numpy(), atol=1e-4)
-        for seg, pt in zip(lines, warped):
+        for seg, pt in zip(lines, warped, strict=True):
             if len(seg) == 0:
                 continue
             a, b = seg
@@ -246,7 +254,7 @@ def test_grid_and_line_clipping():
     T = G.pose_vec_to_mat(torch.tensor([0.3, 0.0, 0.0, 0, 0, 0]))  # pure sideways motion
     E = G.essential_from_pose(T).numpy()
     segs = epipolar_line_segments(E, K, g, 32, 96)
-    for seg, (u, v) in zip(segs, g):
+    for seg, (_u, v) in zip(segs, g, strict=True):
         assert seg.shape == (2, 2)
         np.testing.assert_allclose(seg[:, 1], v, atol=1e-4)  # horizontal epipolar lines
         assert {round(seg[0, 0]), round(seg[1, 0])} == {0, 95}

@@ -113,7 +113,9 @@ def test_web_viewer_shows_the_recording(tmp_path):
             (tmp_path / "viewer.png").write_bytes(shot)
             browser.close()
         assert "panic" not in body and "crash" not in body, body[:500]
-        assert frac > 0.08, f"the page does not show the recording (saturated share {frac:.3f}); see {tmp_path}/viewer.png"
+        assert frac > 0.08, (
+            f"the page does not show the recording (saturated share {frac:.3f}); see {tmp_path}/viewer.png"
+        )
 
         # Ctrl-C stops it cleanly, and frees the port
         proc.send_signal(signal.SIGINT)

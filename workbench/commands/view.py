@@ -19,7 +19,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--native", action="store_true", help="open the native viewer (needs a display)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=0, help="HTTP port of the web viewer (default: a free one)")
-    p.add_argument("--grpc-port", type=int, default=0, help="gRPC port of the data server (default: a free one)")
+    p.add_argument(
+        "--grpc-port", type=int, default=0, help="gRPC port of the data server (default: a free one)"
+    )
     p.add_argument(
         "--renderer",
         choices=["webgpu", "webgl"],
@@ -39,7 +41,9 @@ def run(args: argparse.Namespace) -> int:
             return subprocess.call(native_viewer_command(args.file))
         except KeyboardInterrupt:
             return 0
-    viewer = start_web_viewer(args.file, host=args.host, web_port=args.port or None, grpc_port=args.grpc_port or None)
+    viewer = start_web_viewer(
+        args.file, host=args.host, web_port=args.port or None, grpc_port=args.grpc_port or None
+    )
     try:
         viewer.wait_ready()
         print(f"Rerun web viewer for {args.file}:", flush=True)

@@ -99,7 +99,9 @@ def colorize(
 
 def encode_jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:
     """(H, W, 3) uint8 RGB -> JPEG bytes."""
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[:, :, ::-1]), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    ok, buf = cv2.imencode(
+        ".jpg", np.ascontiguousarray(rgb[:, :, ::-1]), [cv2.IMWRITE_JPEG_QUALITY, int(quality)]
+    )
     if not ok:  # pragma: no cover - OpenCV only fails on invalid input
         raise ValueError("JPEG encoding failed")
     return buf.tobytes()

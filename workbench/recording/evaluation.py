@@ -65,7 +65,9 @@ class EvaluationRecorder:
     owns_stream: flush and disconnect in :meth:`close` (set by :meth:`open`).
     """
 
-    def __init__(self, rec: rr.RecordingStream, *, max_points: int = 8000, jpeg_quality: int = 85, owns_stream=False):
+    def __init__(
+        self, rec: rr.RecordingStream, *, max_points: int = 8000, jpeg_quality: int = 85, owns_stream=False
+    ):
         import rerun as rr
 
         self._rr = rr
@@ -123,23 +125,37 @@ class EvaluationRecorder:
         T_gt = T if T_world_cam_gt is None else to_numpy(T_world_cam_gt).astype(np.float64)
 
         rec.log(paths.EVAL_CAMERA, rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
-        rec.log(paths.EVAL_IMAGE, rr.Pinhole(image_from_camera=Kn, resolution=[W, H], camera_xyz=rr.ViewCoordinates.RDF))
+        rec.log(
+            paths.EVAL_IMAGE,
+            rr.Pinhole(image_from_camera=Kn, resolution=[W, H], camera_xyz=rr.ViewCoordinates.RDF),
+        )
         rec.log(paths.EVAL_RGB, rr.EncodedImage(contents=encode_jpeg(rgb, q), media_type="image/jpeg"))
         png, meter = encode_depth_png(pred)
-        rec.log(paths.EVAL_DEPTH, rr.EncodedDepthImage(blob=png, media_type="image/png", meter=meter, colormap="turbo"))
+        rec.log(
+            paths.EVAL_DEPTH,
+            rr.EncodedDepthImage(blob=png, media_type="image/png", meter=meter, colormap="turbo"),
+        )
         self._points(paths.EVAL_POINTS_PRED, pred, Kn, T, rgb)
         if gt_depth is not None:
             gt = _depth2d(gt_depth)
             png, meter = encode_depth_png(gt)
-            rec.log(paths.EVAL_GT_DEPTH, rr.EncodedDepthImage(blob=png, media_type="image/png", meter=meter, colormap="turbo"))
+            rec.log(
+                paths.EVAL_GT_DEPTH,
+                rr.EncodedDepthImage(blob=png, media_type="image/png", meter=meter, colormap="turbo"),
+            )
             if gt.shape == pred.shape:
                 err = abs_rel_error_map(pred, gt)
                 rgb_err = colorize(err, vmin=0.0, vmax=0.5, cmap="inferno", invalid=~np.isfinite(err))
-                rec.log(paths.EVAL_ERROR, rr.EncodedImage(contents=encode_jpeg(rgb_err, q), media_type="image/jpeg"))
+                rec.log(
+                    paths.EVAL_ERROR,
+                    rr.EncodedImage(contents=encode_jpeg(rgb_err, q), media_type="image/jpeg"),
+                )
             self._points(paths.EVAL_POINTS_GT, gt, Kn, T_gt, None)
         if epipolar_weight is not None:
             w = colorize(_depth2d(epipolar_weight), vmin=1.0, cmap="inferno")
-            rec.log(paths.EVAL_EPI_WEIGHT, rr.EncodedImage(contents=encode_jpeg(w, q), media_type="image/jpeg"))
+            rec.log(
+                paths.EVAL_EPI_WEIGHT, rr.EncodedImage(contents=encode_jpeg(w, q), media_type="image/jpeg")
+            )
         if motion_mask is not None:
             m = np.ascontiguousarray(to_numpy(motion_mask).reshape(H, W).astype(np.uint16))
             rec.log(paths.EVAL_MOTION, rr.SegmentationImage(m, opacity=0.5, draw_order=10.0))
@@ -179,8 +195,12 @@ class EvaluationRecorder:
         if isinstance(table, dict):
             keys = list(table)
             vals = [f"{table[k]:.4f}" if isinstance(table[k], float) else str(table[k]) for k in keys]
-            table = "| " + " | ".join(keys) + " |\n|" + "---|" * len(keys) + "\n| " + " | ".join(vals) + " |\n"
-        self.rec.log(paths.EVAL_SUMMARY, self._rr.TextDocument(table, media_type="text/markdown"), static=True)
+            table = (
+                "| " + " | ".join(keys) + " |\n|" + "---|" * len(keys) + "\n| " + " | ".join(vals) + " |\n"
+            )
+        self.rec.log(
+            paths.EVAL_SUMMARY, self._rr.TextDocument(table, media_type="text/markdown"), static=True
+        )
 
     def close(self) -> None:
         self.rec.flush()

@@ -170,7 +170,7 @@ def term_path(key: str) -> str:
     """
     key = _SAFE.sub("_", key.strip("/"))
     if key.startswith("epipolar_"):
-        return f"train/epipolar/{key[len('epipolar_'):]}"
+        return f"train/epipolar/{key[len('epipolar_') :]}"
     return f"train/loss/{key}"
 
 
@@ -224,7 +224,13 @@ def training_blueprint(num_sources: int = 2) -> rrb.Blueprint:
     epipolar_row = rrb.Horizontal(
         image_view(TARGET_IMAGE, "target + pixel grid", "rgb", "epipolar_grid"),
         *[
-            image_view(src_image(i), f"source {i}: epipolar lines, warped pixels", "rgb", "epipolar_lines", "warped_pixels")
+            image_view(
+                src_image(i),
+                f"source {i}: epipolar lines, warped pixels",
+                "rgb",
+                "epipolar_lines",
+                "warped_pixels",
+            )
             for i in range(num_sources)
         ],
     )

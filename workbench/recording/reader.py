@@ -62,7 +62,9 @@ class Series:
         """The value logged exactly at `step`. Raises KeyError if there is none."""
         idx = np.nonzero(self.steps == step)[0]
         if not len(idx):
-            raise KeyError(f"{self.entity}: nothing logged at step {step} (logged at {self.steps.tolist()[:20]}...)")
+            raise KeyError(
+                f"{self.entity}: nothing logged at step {step} (logged at {self.steps.tolist()[:20]}...)"
+            )
         return self.values[int(idx[-1])]
 
 
@@ -87,7 +89,9 @@ class Recording:
             recs = reader.recordings()
             self._blueprints = reader.blueprints()
             if not recs:
-                raise WorkbenchError(f"{self.path}: holds no recording (only {len(self._blueprints)} blueprint stores)")
+                raise WorkbenchError(
+                    f"{self.path}: holds no recording (only {len(self._blueprints)} blueprint stores)"
+                )
             self.application_id = recs[0].application_id
             self.recording_id = recs[0].recording_id
             self._store = reader.stream(store=recs[0]).collect()
@@ -130,7 +134,9 @@ class Recording:
                 part.write_bytes(data)
                 source = part
                 self.truncated = True
-        raise WorkbenchError(f"{self.path}: not a readable Rerun recording (could not find a complete prefix)")
+        raise WorkbenchError(
+            f"{self.path}: not a readable Rerun recording (could not find a complete prefix)"
+        )
 
     # -- listing --------------------------------------------------------------------------------
 
@@ -193,7 +199,11 @@ class Recording:
         arch = self.archetype(entity)
         ent = "/" + entity
         table = self._store.reader(index=timeline, contents=[ent]).to_arrow_table()
-        cols = {name.split(":", 1)[1]: table.column(name) for name in table.column_names if name.startswith(ent + ":")}
+        cols = {
+            name.split(":", 1)[1]: table.column(name)
+            for name in table.column_names
+            if name.startswith(ent + ":")
+        }
         if timeline is None:
             steps = np.zeros(table.num_rows, np.int64)
         else:

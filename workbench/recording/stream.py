@@ -21,7 +21,14 @@ if TYPE_CHECKING:  # pragma: no cover
     import rerun as rr
     import rerun.blueprint as rrb
 
-__all__ = ["is_live_target", "grpc_url", "check_writable", "open_stream", "FILE_FLUSH_SECONDS", "LIVE_FLUSH_SECONDS"]
+__all__ = [
+    "is_live_target",
+    "grpc_url",
+    "check_writable",
+    "open_stream",
+    "FILE_FLUSH_SECONDS",
+    "LIVE_FLUSH_SECONDS",
+]
 
 # Rerun batches logged rows into chunks; each chunk costs about 1 KB of schema in the file. With
 # Rerun's default (a chunk every 200 ms) a training step of ~1 s would write one chunk per entity
@@ -88,7 +95,9 @@ def open_stream(
     batcher = rr.ChunkBatcherConfig(
         flush_tick=LIVE_FLUSH_SECONDS if live else FILE_FLUSH_SECONDS, flush_num_bytes=8 * 1024 * 1024
     )
-    rec = rr.RecordingStream(paths.APP_ID, recording_id=recording_id or uuid.uuid4().hex, batcher_config=batcher)
+    rec = rr.RecordingStream(
+        paths.APP_ID, recording_id=recording_id or uuid.uuid4().hex, batcher_config=batcher
+    )
     try:
         if live:
             rec.connect_grpc(grpc_url(str(target)), default_blueprint=blueprint)

@@ -210,7 +210,9 @@ class TrainingRecorder:
     owns_stream: flush and disconnect the stream in ``on_end`` (set by :meth:`open`).
     """
 
-    def __init__(self, rec: rr.RecordingStream, config: TrainingRecorderConfig | None = None, *, owns_stream=False):
+    def __init__(
+        self, rec: rr.RecordingStream, config: TrainingRecorderConfig | None = None, *, owns_stream=False
+    ):
         import rerun as rr  # a recorder exists only when recording was asked for
 
         self._rr = rr
@@ -254,7 +256,11 @@ class TrainingRecorder:
         info = _as_dict(run_info)
         if info is not None:
             text = json.dumps(info, indent=2, default=str, sort_keys=True)
-            self.rec.log(paths.RUN_INFO, rr.TextDocument(f"```json\n{text}\n```", media_type="text/markdown"), static=True)
+            self.rec.log(
+                paths.RUN_INFO,
+                rr.TextDocument(f"```json\n{text}\n```", media_type="text/markdown"),
+                static=True,
+            )
         self._static_done = True
 
     def on_step(self, info: Any, batch: Mapping[str, Any], model_out: Any, objective: Any) -> None:
@@ -295,7 +301,7 @@ class TrainingRecorder:
         if not math.isfinite(nums[0]) and getattr(info, "loss", None) is not None:
             nums[0] = float(info.loss)
         log(paths.LOSS_TOTAL, rr.Scalars(nums[0]))
-        for k, v in zip(keys, nums[1:]):
+        for k, v in zip(keys, nums[1:], strict=True):
             log(paths.term_path(k), rr.Scalars(v))
         for path, attr in (
             (paths.LR, "lr"),
@@ -343,14 +349,20 @@ class TrainingRecorder:
         # --- target camera and its images
         plane = float(np.clip(0.15 * np.median(depth) * scale, 1e-3, 1e3))
         pinhole = rr.Pinhole(
-            image_from_camera=K, resolution=[W, H], camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=plane
+            image_from_camera=K,
+            resolution=[W, H],
+            camera_xyz=rr.ViewCoordinates.RDF,
+            image_plane_distance=plane,
         )
         rec.log(paths.TARGET_IMAGE, pinhole)
-        rec.log(paths.TARGET_RGB, rr.EncodedImage(contents=encode_jpeg(tgt, q), media_type="image/jpeg"))
+        rec.log(paths.TARGET_RGB, _jpeg(rr, tgt, q))
         png, meter = encode_depth_png(depth)
-        rec.log(paths.TARGET_DEPTH, rr.EncodedDepthImage(blob=png, media_type="image/png", meter=meter, colormap="turbo"))
+        rec.log(
+            paths.TARGET_DEPTH,
+            rr.EncodedDepthImage(blob=png, media_type="image/png", meter=meter, colormap="turbo"),
+        )
         inv = colorize(disp, vmin=0.0, cmap="magma")
-        rec.log(paths.INV_DEPTH, rr.EncodedImage(contents=encode_jpeg(inv, qm), media_type="image/jpeg"))
+        rec.log(paths.INV_DEPTH, _jpeg(rr, inv, qm))
         if batch.get("gt_depth") is not None:
             gtd = to_numpy(batch["gt_depth"][b, 0]).astype(np.float32)
             png, meter = encode_depth_png(gtd)
@@ -369,23 +381,34 @@ class TrainingRecorder:
         ok = np.isfinite(d) & (d > 0)
         rays = np.stack([us[ok], vs[ok], np.ones(ok.sum())], 0).astype(np.float64)
         pts = (np.linalg.inv(K) @ rays * d[ok]).T.astype(np.float32)  # (N, 3)
-        rec.log(paths.TARGET_POINTS, rr.Points3D(pts, colors=tgt[vs[ok], us[ok]], radii=rr.Radius.ui_points(2.0)))
+        rec.log(
+            paths.TARGET_POINTS, rr.Points3D(pts, colors=tgt[vs[ok], us[ok]], radii=rr.Radius.ui_points(2.0))
+        )
 
         # --- epipolar grid in the target
         grid = grid_pixels(H, W, *cfg.grid)  # (N, 2)
         colors = _colors(len(grid))
-        rec.log(paths.TARGET_GRID, rr.Points2D(grid.astype(np.float32), colors=colors, radii=rr.Radius.ui_points(4.0)))
+        rec.log(
+            paths.TARGET_GRID,
+            rr.Points2D(grid.astype(np.float32), colors=colors, radii=rr.Radius.ui_points(4.0)),
+        )
 
         E_ts = batch.get("E_ts")
         E_valid = batch.get("E_valid")
         src_pixels = maps.get("src_pixels")
         for i in range(S):
             # the source camera at its predicted pose
-            rec.log(paths.src_camera(i), rr.Transform3D(translation=T_world_src_scaled[i, :3, 3], mat3x3=T_world_src[i, :3, :3]))
+            rec.log(
+                paths.src_camera(i),
+                rr.Transform3D(translation=T_world_src_scaled[i, :3, 3], mat3x3=T_world_src[i, :3, :3]),
+            )
             rec.log(paths.src_image(i), pinhole)
-            rec.log(paths.src_rgb(i), rr.EncodedImage(contents=encode_jpeg(rgb_uint8(srcs[i]), q), media_type="image/jpeg"))
+            rec.log(paths.src_rgb(i), _jpeg(rr, rgb_uint8(srcs[i]), q))
             if T_world_src_gt is not None:
-                rec.log(paths.gt_src_camera(i), rr.Transform3D(translation=T_world_src_gt[i, :3, 3], mat3x3=T_world_src_gt[i, :3, :3]))
+                rec.log(
+                    paths.gt_src_camera(i),
+                    rr.Transform3D(translation=T_world_src_gt[i, :3, 3], mat3x3=T_world_src_gt[i, :3, :3]),
+                )
                 rec.log(
                     paths.gt_src_image(i),
                     rr.Pinhole(
@@ -397,30 +420,41 @@ class TrainingRecorder:
             usable = E_ts is not None and (E_valid is None or bool(E_valid[b, i]))
             if usable:
                 segs = epipolar_line_segments(to_numpy(E_ts[b, i]), K, grid, H, W)
-                rec.log(paths.src_epilines(i), rr.LineStrips2D(segs, colors=colors, radii=rr.Radius.ui_points(1.0)))
+                rec.log(
+                    paths.src_epilines(i),
+                    rr.LineStrips2D(segs, colors=colors, radii=rr.Radius.ui_points(1.0)),
+                )
             else:
                 rec.log(paths.src_epilines(i), rr.Clear(recursive=False))
             if src_pixels is not None:
                 sp = to_numpy(src_pixels[b, i]).astype(np.float32)  # (2, H, W)
                 warped_uv = sp[:, grid[:, 1], grid[:, 0]].T  # (N, 2)
-                rec.log(paths.src_warped_pixels(i), rr.Points2D(warped_uv, colors=colors, radii=rr.Radius.ui_points(4.0)))
+                rec.log(
+                    paths.src_warped_pixels(i),
+                    rr.Points2D(warped_uv, colors=colors, radii=rr.Radius.ui_points(4.0)),
+                )
             # maps on the target grid
             valid = to_numpy(maps["valid"][b, i, 0]).astype(bool) if "valid" in maps else None
             if "warped" in maps:
                 img = encode_jpeg(rgb_uint8(maps["warped"][b, i]), q)
                 rec.log(paths.src_map(i, "warped"), rr.EncodedImage(contents=img, media_type="image/jpeg"))
             if "photometric_error" in maps:
-                err = colorize(maps["photometric_error"][b, i, 0], vmin=0.0, cmap="magma", invalid=None if valid is None else ~valid)
-                rec.log(paths.src_map(i, "photometric_error"), rr.EncodedImage(contents=encode_jpeg(err, qm), media_type="image/jpeg"))
+                err = colorize(
+                    maps["photometric_error"][b, i, 0],
+                    vmin=0.0,
+                    cmap="magma",
+                    invalid=None if valid is None else ~valid,
+                )
+                rec.log(paths.src_map(i, "photometric_error"), _jpeg(rr, err, qm))
             if "epipolar_weight" in maps:
                 w = colorize(maps["epipolar_weight"][b, i, 0], vmin=1.0, cmap="inferno")
-                rec.log(paths.src_map(i, "epipolar_weight"), rr.EncodedImage(contents=encode_jpeg(w, qm), media_type="image/jpeg"))
+                rec.log(paths.src_map(i, "epipolar_weight"), _jpeg(rr, w, qm))
             if valid is not None:
                 png = encode_png(valid.astype(np.uint8) * 255)
                 rec.log(paths.src_map(i, "valid"), rr.EncodedImage(contents=png, media_type="image/png"))
             if maps.get("explainability") is not None:
                 e = colorize(maps["explainability"][b, i, 0], vmin=0.0, vmax=1.0, cmap="viridis")
-                rec.log(paths.src_map(i, "explainability"), rr.EncodedImage(contents=encode_jpeg(e, qm), media_type="image/jpeg"))
+                rec.log(paths.src_map(i, "explainability"), _jpeg(rr, e, qm))
 
         # --- the snippet trajectory (camera centres in temporal order)
         k = target_index_in_snippet(S)
@@ -430,6 +464,11 @@ class TrainingRecorder:
             c = list(T_world_src_gt[:k, :3, 3]) + [np.zeros(3)] + list(T_world_src_gt[k:, :3, 3])
             rec.log(paths.TRAJ_GT, rr.LineStrips3D([np.array(c, np.float32)], colors=[[80, 220, 80]]))
         self.image_steps.append(step)
+
+
+def _jpeg(rr, rgb: np.ndarray, quality: int):
+    """(H, W, 3) uint8 -> an EncodedImage archetype holding its JPEG."""
+    return rr.EncodedImage(contents=encode_jpeg(rgb, quality), media_type="image/jpeg")
 
 
 def _scalar(v: Any) -> float:
@@ -445,4 +484,6 @@ def _refuse_in_worker() -> None:
     except ImportError:  # pragma: no cover
         return
     if get_worker_info() is not None:
-        raise RuntimeError("TrainingRecorder must not be used inside a DataLoader worker; log from the main process")
+        raise RuntimeError(
+            "TrainingRecorder must not be used inside a DataLoader worker; log from the main process"
+        )

@@ -75,7 +75,9 @@ class WebViewer:
                         return
             except OSError:
                 time.sleep(0.2)
-        raise WorkbenchError(f"the Rerun web viewer did not answer on port {self.web_port} within {timeout:.0f} s")
+        raise WorkbenchError(
+            f"the Rerun web viewer did not answer on port {self.web_port} within {timeout:.0f} s"
+        )
 
     def stop(self, timeout: float = 5.0) -> int:
         """Stop the viewer (SIGINT, then SIGTERM, then SIGKILL) and return its exit status."""
