@@ -29,6 +29,7 @@ renamed when complete (workbench.atomic.atomic_directory).
     -- our extensions: OUT/sequences/NN/depth_2/%06d.npy, motion_2/%06d.png,
        OUT/train.txt, OUT/val.txt (sequence numbers)
 
+The velodyne folders are left out with ``lidar=False`` (``sfmwb synth --no-lidar``).
 Poses everywhere are camera-to-world with the world frame the camera at frame 0 (KITTI
 odometry's convention), so the first pose is the identity. Cam 0 and cam 2 coincide (zero
 baseline term in P2 / P_rect_02, identity R_rect_00); P1 and P3 carry KITTI's 0.54 m baseline
