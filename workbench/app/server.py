@@ -56,7 +56,7 @@ from workbench.errors import WorkbenchError
 
 __all__ = ["AppConfig", "LoadedModel", "AppInputs", "load_inputs", "WorkbenchApp", "serve"]
 
-TILE_MAX_WIDTH = 416
+TILE_MAX_WIDTH = 320  # the panel shows about 220 px a tile: larger tiles only cost JPEG time
 TILE_MIN_WIDTH = 300
 ERROR_RANGE = im.Range(0.0, 0.5, "magma")
 EXP_RANGE = im.Range(0.0, 1.0, "viridis")
@@ -610,9 +610,9 @@ class _FrameRenderer:
             shown = np.where(gt > 0, ds, np.nan) if gt is not None else ds
             pts, pix = cloud_points(shown, scene.K, T_wc, max_depth=dr.hi * 1.5, stride=_stride(H, W))
             if view.color_mode == "error" and err is not None:
-                cols = error_colors(err[pix[:, 1], pix[:, 0]], ERROR_RANGE)
+                cols = error_colors(_at(err, pix, W), ERROR_RANGE)
             else:
-                cols = rgb[pix[:, 1], pix[:, 0]]
+                cols = _at(rgb, pix, W)
             clouds[m.name] = CloudSpec(pts, cols)
             if pick is None:
                 pick = (pts, pix)
@@ -622,7 +622,7 @@ class _FrameRenderer:
         if gt is not None:
             T_wc = T_gt if T_gt is not None else np.eye(4)
             pts, pix = cloud_points(gt, scene.K, T_wc, max_depth=dr.hi * 1.5, stride=_stride(H, W))
-            clouds[GT_NAME] = CloudSpec(pts, rgb[pix[:, 1], pix[:, 0]])
+            clouds[GT_NAME] = CloudSpec(pts, _at(rgb, pix, W))
             pick = (pts, pix)
         else:
             clouds[GT_NAME] = None
@@ -717,6 +717,12 @@ class _FrameRenderer:
                     markers[m.name] = T_wc[:3, :3] @ X + T_wc[:3, 3]
             tiles.append(tile(src, f"source {o:+d}: epipolar line, warps (GT white)"))
         return [tiles], "\n".join(lines), markers
+
+
+def _at(img: np.ndarray, pix: np.ndarray, W: int) -> np.ndarray:
+    """img (H, W, ...) at pixels pix (M, 2) [u, v] -> (M, ...), by flat index (one gather)."""
+    flat = img.reshape((-1,) + img.shape[2:])
+    return flat[pix[:, 1] * W + pix[:, 0]]
 
 
 def _log10(r: np.ndarray) -> np.ndarray:
