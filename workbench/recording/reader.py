@@ -234,6 +234,12 @@ class Recording:
 # --------------------------------------------------------------------------------------------
 
 
+def pa_array(mask: np.ndarray):
+    import pyarrow as pa
+
+    return pa.array(mask, type=pa.bool_())
+
+
 def _index_values(col) -> np.ndarray:
     import pyarrow as pa
 
@@ -283,6 +289,13 @@ def _decode(entity: str, arch: str, steps: np.ndarray, cols: dict) -> Series:
     if main is None and arch != "Transform3D":
         main = next(iter(cols))
     n = len(steps)
+    if arch == "Scalars" and main in cols:  # vectorised: long loss curves in one pass
+        import pyarrow.compute as pc
+
+        col = cols[main].combine_chunks()
+        ok = pc.fill_null(pc.greater(pc.list_value_length(col), 0), False).to_numpy(zero_copy_only=False)
+        vals = pc.list_element(col.filter(pa_array(ok)), 0).to_numpy(zero_copy_only=False)
+        return Series(entity, arch, steps[ok], [float(v) for v in vals])
     if main is not None and main in cols:
         col = cols[main]
         rows = [i for i in range(n) if col[i].is_valid and len(col[i].values) > 0]
