@@ -44,6 +44,7 @@ def predict_scene_with_checkpoint(path: Path, scene: SceneData, offsets: Sequenc
     from losses.objective import compute_objective
     from losses.variants import variant_config
     from workbench.app.sources import RawPredictions, essential_for_scene
+    from workbench.evaluation.moving import source_mean
     from workbench.geometry import scale_intrinsics
     from workbench.inference import images_to_tensor
 
@@ -111,8 +112,10 @@ def predict_scene_with_checkpoint(path: Path, scene: SceneData, offsets: Sequenc
                     cfg_t, tgt, srcs, disps, T.float()[None], K[None],
                     torch.as_tensor(E, dtype=torch.float32)[None], torch.as_tensor(ok)[None], use_masks,
                 )
-                wmap = obj.maps["epipolar_weight"][0, :, 0]  # (S, h, w)
-                weight[t] = _resize(wmap.max(0).values.numpy(), H, W)
+                wmap = obj.maps["epipolar_weight"][0, :, 0].numpy()  # (S, h, w)
+                valid = obj.maps["valid"][0, :, 0].numpy()
+                mean, any_valid = source_mean(wmap, valid)
+                weight[t] = _resize(np.where(any_valid, mean, np.nan), H, W)
             bar.update(1)
     bar.close()
     return RawPredictions(depth=depth, T_src_tgt=T_all, epi_weight=weight, explainability=expl)

@@ -3,7 +3,8 @@
 Depth metrics follow the Eigen protocol of method.md section 6 per frame (valid ground truth in
 (1e-3, cap), prediction median-scaled to the ground truth and clamped to [1e-3, cap]); the
 moving-object AUC asks how well the epipolar weight separates moving-object pixels from the
-rest (``workbench.evaluation.roc.roc_auc``).
+rest (``workbench.evaluation.moving.frame_auc``, the score ``sfmwb eval`` uses); the point-cloud
+comparison is ``workbench.evaluation.pointcloud.compare_clouds``.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from workbench.data.folders import SceneData
-from workbench.evaluation.roc import roc_auc
+from workbench.evaluation.moving import frame_auc
 
 __all__ = [
     "DEPTH_CAP",
@@ -76,12 +77,10 @@ def frame_metrics(
                 out[k][i] = v
         if epi_log_weight is not None and scene.has_motion and scene.motion_path(i).is_file():
             w = np.asarray(epi_log_weight[i], np.float32)
-            ok = np.isfinite(w)
-            if ok.any():
-                moving = scene.read_motion(i) > 0
+            if np.isfinite(w).any():
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)
-                    out["auc"][i] = roc_auc(w[ok], moving[ok])
+                    out["auc"][i] = frame_auc(w, scene.read_motion(i))
         if bar:
             bar.update(1)
     if bar:
@@ -129,31 +128,10 @@ def rank_by_auc(metrics: dict[str, np.ndarray], top: int = 20) -> list[RankedFra
 RANKINGS = ("largest error", "loses most to", "wins most over", "lowest moving-object AUC")
 
 
-def cloud_metrics(pred: np.ndarray, gt: np.ndarray, max_points: int = 8000, seed: int = 0) -> dict[str, float]:
-    """Compare a predicted cloud with the ground-truth cloud of the same frame (metres).
 
-    pred: (M, 3), gt: (G, 3) camera-frame points -> chamfer (mean of the two mean nearest-neighbour
-    distances) and icp_rmse (inlier RMSE after point-to-point ICP, correspondences within 5% of
-    the median ground-truth depth). Both subsampled to `max_points`; NaN if either is empty.
-    """
-    if len(pred) < 3 or len(gt) < 3:
-        return {"chamfer": float("nan"), "icp_rmse": float("nan")}
-    import open3d as o3d
+def cloud_metrics(pred: np.ndarray, gt: np.ndarray) -> dict[str, float]:
+    """Chamfer and ICP RMSE (metres) of a predicted cloud against the ground-truth cloud of the
+    same frame, both (M, 3) in the camera frame, as ``sfmwb eval`` computes them."""
+    from workbench.evaluation.pointcloud import compare_clouds
 
-    rng = np.random.default_rng(seed)
-
-    def pcd(x):
-        if len(x) > max_points:
-            x = x[rng.choice(len(x), max_points, replace=False)]
-        return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(x, np.float64)))
-
-    a, b = pcd(pred), pcd(gt)
-    d_ab = np.asarray(a.compute_point_cloud_distance(b))
-    d_ba = np.asarray(b.compute_point_cloud_distance(a))
-    chamfer = 0.5 * (float(d_ab.mean()) + float(d_ba.mean()))
-    thresh = 0.05 * float(np.median(np.asarray(gt)[:, 2]))
-    reg = o3d.pipelines.registration.registration_icp(
-        a, b, max(thresh, 1e-3), np.eye(4), o3d.pipelines.registration.TransformationEstimationPointToPoint()
-    )
-    icp = float(reg.inlier_rmse) if reg.fitness > 0 else float("nan")
-    return {"chamfer": chamfer, "icp_rmse": icp}
+    return compare_clouds(np.asarray(pred, np.float64), np.asarray(gt, np.float64))

@@ -509,19 +509,21 @@ class WorkbenchApp:
 
     def _queue_cloud_metrics(self, scene: str, frame: int, name: str, pred_depth: np.ndarray, gt_depth: np.ndarray,
                              K: np.ndarray, max_depth: float) -> None:
-        """Chamfer and ICP RMSE of one model's cloud against the ground truth's (camera frame,
-        every other pixel), computed in the worker; the table updates when it is done."""
+        """Chamfer and ICP RMSE of one model's cloud against the ground truth's (camera frame),
+        computed in the worker while the frame is shown; the table updates when it is done."""
         key = (scene, frame, name)
         if key in self._cloud_metrics:
             return
         self._cloud_metrics[key] = {}
 
         def job():
-            if self._stop.is_set():
+            view = self.state.view
+            if self._stop.is_set() or (view.scene, view.frame) != (scene, frame):
+                self._cloud_metrics.pop(key, None)  # scrubbed past: computed if it is shown again
                 return
             try:
-                pred, _ = cloud_points(pred_depth, K, np.eye(4), max_depth=max_depth, stride=2)
-                gt, _ = cloud_points(gt_depth, K, np.eye(4), max_depth=max_depth, stride=2)
+                pred, _ = cloud_points(pred_depth, K, np.eye(4), max_depth=max_depth)
+                gt, _ = cloud_points(gt_depth, K, np.eye(4), max_depth=max_depth)
                 self._cloud_metrics[key] = cloud_metrics(pred, gt)
             except Exception as e:  # a failing metric must not break the app
                 self.log(f"warning: point-cloud metrics of {name} at frame {frame} failed: {e}")

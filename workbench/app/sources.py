@@ -53,7 +53,7 @@ __all__ = [
     "pixel_epipolar",
 ]
 
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 # exp(|p_s^T E p_t|) is unbounded; the app shows it with the residual clipped here (as the
 # objective bounds it before exp), which is far above anything a sane warp produces.
 RESIDUAL_BOUND = 10.0
@@ -140,7 +140,8 @@ class RawPredictions:
 
     depth: (N, H, W) float32 metres (up to scale), NaN rows where there is no prediction
     T_src_tgt: (N, S, 4, 4) float64, NaN where the frame is no snippet target or has no pose
-    epi_weight: (N, H, W) float32 or None: max over sources of the objective's epipolar weight
+    epi_weight: (N, H, W) float32 or None: the objective's epipolar weight, averaged over the
+        sources with a valid warp (NaN where none)
     explainability: (N, H, W) float32 or None: mean over sources of the explainability mask
     """
 
@@ -157,9 +158,10 @@ class ScenePredictions:
     depth: (N, H, W) float32, NaN rows where no prediction
     has_depth: (N,) bool
     T_src_tgt: (N, S, 4, 4) float64, NaN where none
-    epi_log_weight: (N, H, W) float16 or None: log of the epipolar weight w = exp(r), i.e. the
-        bounded residual r = |p~_s^T E p~_t| (max over sources; 0 = on the epipolar lines). Stored
-        as the log because w sits just above 1, where float16 cannot tell weights apart.
+    epi_log_weight: (N, H, W) float16 or None: log of the epipolar weight w = exp(r), r the
+        bounded residual |p~_s^T E p~_t|, w averaged over the sources with a valid warp (the
+        score of ``workbench.evaluation.moving``; 0 = on the epipolar lines). Stored as the log
+        because w sits just above 1, where float16 cannot tell weights apart.
     explainability: (N, H, W) float16 or None
     metrics: per-frame arrays (N,), NaN where undefined: abs_rel, sq_rel, rmse, a1, scale
              (median(gt) / median(pred)), auc (moving-object AUC of the epipolar weight)
@@ -464,9 +466,11 @@ def _derive_log_weights(raw: RawPredictions, scene: SceneData, E: np.ndarray | N
     for k in range(0, len(todo), 8):
         batch = todo[k : k + 8]
         res, _ = epipolar_maps(raw.depth[batch], raw.T_src_tgt[batch], E[batch], scene.K)
+        # the score `sfmwb eval` uses: the weight averaged over the sources whose warp is valid
+        w = np.exp(np.minimum(res, RESIDUAL_BOUND))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            out[batch] = np.nanmax(np.minimum(res, RESIDUAL_BOUND), axis=1)
+            out[batch] = np.log(np.nanmean(w, axis=1))
         bar.update(len(batch))
     bar.close()
     return out
