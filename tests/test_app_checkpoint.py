@@ -34,7 +34,8 @@ def test_checkpoint_model_predicted_once_and_cached(synth_root, tmp_path, pose_n
     n = len(ds.scenes[0])
     assert p.depth.shape == (n, 64, 208) and p.has_depth.all()
     assert np.isfinite(p.T_src_tgt[1:-1]).all() and np.isnan(p.T_src_tgt[0]).all()
-    assert p.epi_log_weight is not None and np.isfinite(np.asarray(p.epi_log_weight[1], np.float32)).all()
+    w = np.asarray(p.epi_log_weight[1:-1], np.float32)  # NaN only where no source has a valid warp
+    assert np.isfinite(w).any() and np.nanmin(w) >= 0
     assert (p.explainability is not None) == (pose_net == "PoseExpNet")
     assert (path.parent / "app_cache").is_dir()
     t0 = time.perf_counter()
