@@ -146,8 +146,10 @@ def main(argv: list[str] | None = None) -> int:
     g_s = (replay_size(0, k, flush_every=20) - base) / k  # 0: scalars only
     g_i = (replay_size(1, k, flush_every=1) - replay_size(0, k, flush_every=1)) / k
 
-    step = statistics.median(plain.step_times)
+    step_plain = statistics.median(plain.step_times)
     step_rec = statistics.median(recorded.step_times)
+    # the smaller of the two medians (other processes slow either run): the conservative overhead
+    step = min(step_plain, step_rec)
     c_s = statistics.median(costs["scalar"]) if costs["scalar"] else 0.0
     c_i = statistics.median(costs["image"]) if costs["image"] else float("nan")
     n_default = recmod.DEFAULT_LOG_IMAGES_EVERY
@@ -157,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
 
     print(
         f"training step at {H}x{W}, batch {args.batch_size}, variant {args.variant}: "
-        f"median {step * 1000:.0f} ms without recording ({len(plain.step_times)} steps), "
+        f"median {step_plain * 1000:.0f} ms without recording ({len(plain.step_times)} steps), "
         f"{step_rec * 1000:.0f} ms (compute only) in the recorded run"
     )
     print(
@@ -169,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{g_i / 1024:.0f} KB more (target < 300 KB); blueprint and start-up {base / 1024:.0f} KB once"
     )
     print(
-        f"overhead at the default cadence (images every {n_default}): "
+        f"overhead (recorder time / the smaller median step, {step * 1000:.0f} ms) at the default cadence "
+        f"(images every {n_default}): "
         f"{overhead(n_default) * 100:.2f} % (target <= 3 %)"
     )
     print(
