@@ -126,11 +126,20 @@ def test_predictions_are_cached_and_recomputed_when_changed(synth_root, tmp_path
 
 def test_predictions_of_another_dataset_are_refused(synth_root, tmp_path):
     pred = write_predictions_from_gt(synth_root, tmp_path / "m", seed=3)
+    ds = open_dataset(synth_root)
     lines = (pred / "frames.txt").read_text().splitlines()
-    lines[0] = "other_scene 000000"
-    (pred / "frames.txt").write_text("\n".join(lines) + "\n")
-    with pytest.raises(WorkbenchError, match="frames.txt.*not in"):
-        PredictionsSource("m", pred).check(open_dataset(synth_root))
+    renamed = [f"other_scene_{ln}" for ln in lines]
+    (pred / "frames.txt").write_text("\n".join(renamed) + "\n")
+    with pytest.raises(WorkbenchError, match="none of its scenes"):
+        PredictionsSource("m", pred).check(ds)
+    wrong = list(lines)
+    wrong[0] = wrong[0].split()[0] + " 999999"  # a frame the scene does not have
+    (pred / "frames.txt").write_text("\n".join(wrong) + "\n")
+    with pytest.raises(WorkbenchError, match="frames.txt.*not in.*999999"):
+        PredictionsSource("m", pred).check(ds)
+    extra = lines[:-1] + ["scene_elsewhere 000000"]  # a scene this dataset lacks: ignored
+    (pred / "frames.txt").write_text("\n".join(extra) + "\n")
+    PredictionsSource("m", pred).check(ds)
     (pred / "frames.txt").write_text("\n".join(lines[:-1]) + "\n")
     with pytest.raises(WorkbenchError, match="rows of depth.npy"):
         PredictionsSource("m", pred)
@@ -138,7 +147,8 @@ def test_predictions_of_another_dataset_are_refused(synth_root, tmp_path):
 
 def test_bad_model_is_left_out_and_app_runs(synth_root, models, tmp_path):
     bad = write_predictions_from_gt(synth_root, tmp_path / "bad", seed=4)
-    (bad / "frames.txt").write_text((bad / "frames.txt").read_text().replace("synth_000", "nowhere"))
+    text = (bad / "frames.txt").read_text()
+    (bad / "frames.txt").write_text("".join(f"{ln.split()[0]} x{ln.split()[1]}\n" for ln in text.splitlines()))
     cfg = AppConfig(data=synth_root, models=(("ours", models["ours"]), ("bad", bad), ("gone", tmp_path / "nope")))
     inputs = load_inputs(cfg, log=lambda m: None)
     assert [m.name for m in inputs.models] == ["ours"]

@@ -283,8 +283,18 @@ class PredictionsSource:
         return self.path / "app_cache"
 
     def check(self, dataset: Dataset) -> None:
+        """Rows of scenes the dataset does not have are ignored (predictions of a whole dataset,
+        shown on part of it); a row naming a frame that a present scene lacks, or no row of any
+        present scene, means the predictions belong to another dataset."""
         stems = {s.name: {s.frame_stem(i) for i in range(len(s))} for s in dataset.scenes}
-        bad = [(i, sc, st) for i, (sc, st) in enumerate(self._rows) if st not in stems.get(sc, ())]
+        ours = [(i, sc, st) for i, (sc, st) in enumerate(self._rows) if sc in stems]
+        if not ours:
+            scenes = sorted({sc for sc, _ in self._rows})
+            raise WorkbenchError(
+                f"{self.path / 'frames.txt'}: none of its scenes ({', '.join(scenes[:4])}{'...' if len(scenes) > 4 else ''}) "
+                f"is in {dataset.root}; these predictions belong to another dataset"
+            )
+        bad = [(i, sc, st) for i, sc, st in ours if st not in stems[sc]]
         if bad:
             i, sc, st = bad[0]
             raise WorkbenchError(
