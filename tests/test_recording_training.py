@@ -386,3 +386,19 @@ def test_reader_errors_name_what_is_missing(recorded):
         r.series("no/such")
     with pytest.raises(KeyError, match="step 3"):
         r.at(paths.TARGET_RGB, 3)  # no image at step 3
+
+
+def test_skipped_step_logs_scalars_but_no_images(tmp_path):
+    import dataclasses
+
+    path = tmp_path / "skip.rrd"
+    rec = TrainingRecorder.open(path, log_images_every=1)
+    info, batch, out, obj = make_step(1)
+    obj.total = torch.tensor(float("nan"))
+    obj.maps["warped"] = obj.maps["warped"] * float("nan")
+    rec.on_step(dataclasses.replace(info, skipped=True, loss=float("nan")), batch, out, obj)
+    rec.on_step(*make_step(2))
+    rec.on_end()
+    r = open_recording(path)
+    assert r.steps(entity=paths.LOSS_TOTAL).tolist() == [1, 2]
+    assert r.steps(entity=paths.TARGET_RGB).tolist() == [2]

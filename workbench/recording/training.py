@@ -271,7 +271,10 @@ class TrainingRecorder:
         self._set_time(step)
         self._log_scalars(info, objective)
         n = self.config.log_images_every
-        if n and (step % n == 0 or not self.image_steps):  # the first step too: see the start
+        # the first step too, to see the start; never a skipped (non-finite) step: its maps and
+        # poses may hold NaN
+        skipped = bool(getattr(info, "skipped", False))
+        if n and not skipped and (step % n == 0 or not self.image_steps):
             self.log_images(step, batch, model_out, objective)
 
     def on_validation(self, step: int, val_loss: float) -> None:
@@ -348,6 +351,7 @@ class TrainingRecorder:
 
         # --- target camera and its images
         plane = float(np.clip(0.15 * np.median(depth) * scale, 1e-3, 1e3))
+        plane = plane if math.isfinite(plane) else 1.0
         pinhole = rr.Pinhole(
             image_from_camera=K,
             resolution=[W, H],
