@@ -20,7 +20,7 @@ from workbench.errors import WorkbenchError
 __all__ = ["RecordingData", "open_recording", "check_recording_dataset", "RecordingView"]
 
 _IMAGE_ARCHS = ("EncodedImage", "Image", "DepthImage", "EncodedDepthImage", "SegmentationImage")
-MAX_IMAGES = 12
+MAX_IMAGES = 15
 
 
 @dataclasses.dataclass
@@ -116,6 +116,9 @@ def open_recording(path: Path, dataset: Dataset) -> RecordingData:
         frame_names = [str(v) for v in rec.series(paths.EVAL_FRAME_NAME, timeline).values]
     note = check_recording_dataset(path, _run_info(rec), frame_names, dataset)
     scalars.sort(key=lambda e: (not e.endswith("loss/total"), "loss" not in e, e))  # the total loss first
+    # the target's images first (rgb, depth, ground truth), then the maps, then the sources
+    images.sort(key=lambda e: (0 if "target/image" in e or e.startswith("world/camera") else 1 if "target" in e
+                               else 2 if e.startswith("maps/") else 3, e))
     image_steps = [rec.steps(timeline, e) for e in images[:4]]
     steps = np.unique(np.concatenate(image_steps)) if image_steps else rec.steps(timeline)
     if len(steps) == 0:
@@ -207,7 +210,7 @@ class RecordingView:
             rows = [tiles[i : i + 3] for i in range(0, len(tiles), 3)] or [[im.blank_tile(60, 200, "no images here")]]
             mont = im.montage(rows)
             lines = [f"**{r.name}**, {r.timeline} {step} ({k + 1} of {len(r.steps)}); {r.note}", ""]
-            for e in r.scalars[:12]:
+            for e in r.scalars[:6]:
                 steps, vals = r.rec.scalars(e, r.timeline)
                 at = vals[steps == step]
                 if at.size:
