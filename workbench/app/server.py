@@ -59,6 +59,7 @@ __all__ = ["AppConfig", "LoadedModel", "AppInputs", "load_inputs", "WorkbenchApp
 TILE_MAX_WIDTH = 320  # the panel shows about 220 px a tile: larger tiles only cost JPEG time
 TILE_MIN_WIDTH = 300
 ERROR_RANGE = im.Range(0.0, 0.5, "magma")
+METRICS_SETTLE_S = 0.3  # point-cloud metrics start once a frame has been shown this long
 EXP_RANGE = im.Range(0.0, 1.0, "viridis")
 
 
@@ -516,10 +517,15 @@ class WorkbenchApp:
             return
         self._cloud_metrics[key] = {}
 
-        def job():
+        def shown() -> bool:
             view = self.state.view
-            if self._stop.is_set() or (view.scene, view.frame) != (scene, frame):
-                self._cloud_metrics.pop(key, None)  # scrubbed past: computed if it is shown again
+            return not self._stop.is_set() and (view.scene, view.frame) == (scene, frame)
+
+        def job():
+            # only for a frame the user stays on: while playing or scrubbing, frames that flash
+            # by are skipped (and computed if shown again), so the metrics do not slow the switch
+            if not shown() or self._stop.wait(METRICS_SETTLE_S) or not shown():
+                self._cloud_metrics.pop(key, None)
                 return
             try:
                 pred, _ = cloud_points(pred_depth, K, np.eye(4), max_depth=max_depth)
