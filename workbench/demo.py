@@ -99,8 +99,10 @@ def _moving_auc(depth_report: dict, score: str) -> float | None:
     return entry.get("auc_overall") if isinstance(entry, dict) else None
 
 
-def run_demo(cfg: DemoConfig, out: Path, recordings: Path, tag: str = "demo") -> dict:
-    """Run the demo; returns the results dict also written to `out/results.json`."""
+def run_demo(cfg: DemoConfig, out: Path, recordings: Path, tag: str = "demo",
+             variants: tuple[str, ...] = VARIANTS) -> dict:
+    """Run the demo for `variants` (same data, schedule and seed for each); returns the results
+    dict also written to `out/results.json`."""
     t_start = time.perf_counter()
     out = Path(out)
     recordings = Path(recordings)
@@ -124,12 +126,12 @@ def run_demo(cfg: DemoConfig, out: Path, recordings: Path, tag: str = "demo") ->
     stage("essential", ["essential", str(data), "--workers", "2"])
 
     results: dict = {"config": dataclasses.asdict(cfg), "variants": {}, "recordings": {}, "timings_s": timings}
-    for i, variant in enumerate(VARIANTS, 1):
+    for i, variant in enumerate(variants, 1):
         run_dir = runs / variant
         if run_dir.exists():
             shutil.rmtree(run_dir)  # the demo's own output from an earlier run: start afresh
         train_rrd = recordings / f"{tag}-{variant}-train.rrd"
-        print(f"[demo] 3/4 training {variant} ({i}/{len(VARIANTS)}), {cfg.steps} steps, recorded to {train_rrd}",
+        print(f"[demo] 3/4 training {variant} ({i}/{len(variants)}), {cfg.steps} steps, recorded to {train_rrd}",
               flush=True)
         stage(f"train_{variant}", [
             "train", str(data), "--out", str(run_dir), "--variant", variant, "--steps", str(cfg.steps),
@@ -163,11 +165,12 @@ def run_demo(cfg: DemoConfig, out: Path, recordings: Path, tag: str = "demo") ->
     atomic_write_json(out / "results.json", results)
     print("\n[demo] results on the held-out synthetic scenes (depth median-scaled, 80 m cap):")
     print(results_table(results))
-    models = " ".join(f"--model {v}={runs / v / 'last.pt'}" for v in VARIANTS)
+    models = " ".join(f"--model {v}={runs / v / 'last.pt'}" for v in variants)
     print(f"\n[demo] done in {results['total_s']:.0f} s; results in {out / 'results.json'}")
     print("[demo] open the training recording in Rerun's web viewer:")
-    print(f"    sfmwb view {results['recordings']['ours']['train']}")
+    first = results["recordings"][variants[0]]["train"]
+    print(f"    sfmwb view {first}")
     print("[demo] compare the two models in the app:")
-    print(f"    sfmwb app --data {data} {models} --recording {results['recordings']['ours']['train']}")
+    print(f"    sfmwb app --data {data} {models} --recording {first}")
     sys.stdout.flush()
     return results
