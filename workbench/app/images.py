@@ -111,6 +111,8 @@ def label_tile(img: np.ndarray, text: str, height: int, width: int, strip: int =
     tile = np.full((strip + height, width, 3), 24, np.uint8)
     tile[strip:] = _fit(np.ascontiguousarray(img[..., :3]), height, width)
     scale = max(0.35, min(0.5, strip / 40.0))
+    while scale > 0.3 and cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)[0][0] > width - 8:
+        scale -= 0.02  # long labels shrink to fit their tile
     cv2.putText(tile, text, (5, strip - 6), cv2.FONT_HERSHEY_SIMPLEX, scale, (235, 235, 235), 1, cv2.LINE_AA)
     return tile
 

@@ -604,7 +604,7 @@ class _FrameRenderer:
             if p.epi_log_weight is not None:
                 wr = app.weight_range
                 row.append(tile(im.colorize(_log10(np.asarray(p.epi_log_weight[i], np.float32)), wr),
-                                f"{m.name} epipolar weight exp(r), r 1e{wr.lo:.1f}-1e{wr.hi:.1f}"))
+                                f"{m.name} epipolar weight exp(r), r=1e{wr.lo:.1f}..1e{wr.hi:.1f}"))
             if p.explainability is not None:
                 row.append(tile(im.colorize(np.asarray(p.explainability[i], np.float32), EXP_RANGE),
                                 f"{m.name} explainability (0-1)"))
