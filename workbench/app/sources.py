@@ -54,9 +54,9 @@ __all__ = [
 ]
 
 CACHE_VERSION = 3
-# exp(|p_s^T E p_t|) is unbounded; the app shows it with the residual clipped here (as the
-# objective bounds it before exp), which is far above anything a sane warp produces.
-RESIDUAL_BOUND = 10.0
+# exp(|p_s^T E p_t|) is unbounded; the app clips the residual where the objective does
+# (losses.epipolar.DEFAULT_MAX_RESIDUAL), so its weights are the ones training saw.
+from losses.epipolar import DEFAULT_MAX_RESIDUAL as RESIDUAL_BOUND  # noqa: E402
 
 Progress = Callable[[str, int], "object"]  # (description, total) -> tqdm-like (update(), close())
 
@@ -495,6 +495,7 @@ def _cache_key(source: ModelSource, dataset: Dataset, scene: SceneData, offsets:
     blob = json.dumps(
         {
             "v": CACHE_VERSION,
+            "bound": RESIDUAL_BOUND,
             "model": source.fingerprint(),
             "kind": source.kind,
             "scene": dataset.fingerprints[scene.name],
