@@ -38,9 +38,20 @@ def score(nets, ocfg, val_ds, device, batch_size: int = 4) -> dict[str, float]:
         for b in loader:
             b = {k: v.to(device) for k, v in b.items()}
             disps, pose_vec, masks = nets(b["tgt_img"], b["src_imgs"])
-            obj = compute_objective(ocfg, b["tgt_img"], b["src_imgs"], disps, pose_vec_to_mat(pose_vec),
-                                    b["K"], b["E_ts"], b["E_valid"], masks)
-            photo += sum(float(v) for k, v in obj.terms.items() if k.startswith("photometric/")) * len(b["tgt_img"])
+            obj = compute_objective(
+                ocfg,
+                b["tgt_img"],
+                b["src_imgs"],
+                disps,
+                pose_vec_to_mat(pose_vec),
+                b["K"],
+                b["E_ts"],
+                b["E_valid"],
+                masks,
+            )
+            photo += sum(float(v) for k, v in obj.terms.items() if k.startswith("photometric/")) * len(
+                b["tgt_img"]
+            )
             n += len(b["tgt_img"])
         results = []
         cfg = DepthEvalConfig(crop="none", max_depth=80.0)
@@ -61,7 +72,9 @@ def score(nets, ocfg, val_ds, device, batch_size: int = 4) -> dict[str, float]:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--work", required=True, help="folder for the data and the run (reused by later calls)")
-    p.add_argument("--steps", type=int, default=6000, help="training steps (6000: about an hour on 2 free cores)")
+    p.add_argument(
+        "--steps", type=int, default=6000, help="training steps (6000: about an hour on 2 free cores)"
+    )
     p.add_argument("--variant", default="ours")
     p.add_argument("--scenes", type=int, default=8)
     p.add_argument("--frames", type=int, default=60)
@@ -91,13 +104,37 @@ def main() -> int:
     data, run = work / "data", work / "run"
     if not (data / "train.txt").is_file():
         t0 = time.perf_counter()
-        generate(data, SynthConfig(scenes=args.scenes, frames=args.frames, height=args.height, width=args.width,
-                                   val_scenes=args.val_scenes, seed=args.seed))
-        print(f"generated {args.scenes} scenes x {args.frames} frames in {time.perf_counter() - t0:.0f} s", flush=True)
-    cfg = TrainConfig(data=str(data), out=str(run), variant=args.variant, steps=args.steps,
-                      batch_size=args.batch_size, lr=args.lr, height=args.height, width=args.width,
-                      val_every=min(args.val_every, args.steps), checkpoint_every=min(args.val_every, args.steps),
-                      workers=args.workers, seed=args.seed, precision=args.precision, progress=False)
+        generate(
+            data,
+            SynthConfig(
+                scenes=args.scenes,
+                frames=args.frames,
+                height=args.height,
+                width=args.width,
+                val_scenes=args.val_scenes,
+                seed=args.seed,
+            ),
+        )
+        print(
+            f"generated {args.scenes} scenes x {args.frames} frames in {time.perf_counter() - t0:.0f} s",
+            flush=True,
+        )
+    cfg = TrainConfig(
+        data=str(data),
+        out=str(run),
+        variant=args.variant,
+        steps=args.steps,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        height=args.height,
+        width=args.width,
+        val_every=min(args.val_every, args.steps),
+        checkpoint_every=min(args.val_every, args.steps),
+        workers=args.workers,
+        seed=args.seed,
+        precision=args.precision,
+        progress=False,
+    )
     ocfg, explain, normalize, needs_E = variant_flags(args.variant)
     if needs_E:
         if cli(["essential", str(data)]) != 0:
@@ -108,8 +145,11 @@ def main() -> int:
     torch.manual_seed(args.seed)  # the trainer's initialisation
     untrained = Networks(*build_networks(arch_for(cfg, explain, normalize)))
     before = score(untrained, ocfg, val_ds, device)
-    print(f"untrained: val photometric {before['photometric']:.4f}, abs rel {before['abs_rel']:.4f}, "
-          f"d<1.25 {before['a1']:.3f} ({before['images']} held-out frames)", flush=True)
+    print(
+        f"untrained: val photometric {before['photometric']:.4f}, abs rel {before['abs_rel']:.4f}, "
+        f"d<1.25 {before['a1']:.3f} ({before['images']} held-out frames)",
+        flush=True,
+    )
 
     resume = (run / "last.pt").is_file()
     t0 = time.perf_counter()
@@ -122,12 +162,16 @@ def main() -> int:
     trained.depth_net.load_state_dict(ckpt["depth_net"])
     trained.pose_net.load_state_dict(ckpt["pose_net"])
     after = score(trained, ocfg, val_ds, device)
-    print(f"trained ({ckpt['step']} steps, {elapsed / 60:.1f} min this call): val photometric "
-          f"{after['photometric']:.4f}, abs rel {after['abs_rel']:.4f}, d<1.25 {after['a1']:.3f}")
-    print(f"photometric {before['photometric']:.4f} -> {after['photometric']:.4f} "
-          f"({100 * (after['photometric'] / before['photometric'] - 1):+.1f}%); "
-          f"abs rel {before['abs_rel']:.4f} -> {after['abs_rel']:.4f} "
-          f"({100 * (after['abs_rel'] / before['abs_rel'] - 1):+.1f}%)")
+    print(
+        f"trained ({ckpt['step']} steps, {elapsed / 60:.1f} min this call): val photometric "
+        f"{after['photometric']:.4f}, abs rel {after['abs_rel']:.4f}, d<1.25 {after['a1']:.3f}"
+    )
+    print(
+        f"photometric {before['photometric']:.4f} -> {after['photometric']:.4f} "
+        f"({100 * (after['photometric'] / before['photometric'] - 1):+.1f}%); "
+        f"abs rel {before['abs_rel']:.4f} -> {after['abs_rel']:.4f} "
+        f"({100 * (after['abs_rel'] / before['abs_rel'] - 1):+.1f}%)"
+    )
     return 0
 
 

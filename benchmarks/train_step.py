@@ -29,17 +29,25 @@ def one(args: argparse.Namespace) -> dict:
     import torch
 
     sys.path.insert(0, str(ROOT))
+    from losses.objective import compute_objective
     from models.arch import build_networks
     from workbench.geometry import essential_from_pose, pose_vec_to_mat
     from workbench.training.config import TrainConfig, arch_for
     from workbench.training.trainer import Networks, make_optimizer, variant_flags
-    from losses.objective import compute_objective
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    dev = torch.device(args.device if args.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu"))
-    cfg = TrainConfig(variant=args.variant, height=args.height, width=args.width, length=args.length,
-                      batch_size=args.batch_size, precision=args.precision)
+    dev = torch.device(
+        args.device if args.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu")
+    )
+    cfg = TrainConfig(
+        variant=args.variant,
+        height=args.height,
+        width=args.width,
+        length=args.length,
+        batch_size=args.batch_size,
+        precision=args.precision,
+    )
     ocfg, explain, normalize, _ = variant_flags(args.variant)
     torch.manual_seed(0)
     nets = Networks(*build_networks(arch_for(cfg, explain, normalize))).to(dev).train()
@@ -49,7 +57,11 @@ def one(args: argparse.Namespace) -> dict:
     tgt = (torch.rand(B, 3, H, W, generator=gen) * 2 - 1).to(dev)
     srcs = (torch.rand(B, S, 3, H, W, generator=gen) * 2 - 1).to(dev)
     f = 0.58 * W
-    K = torch.tensor([[f, 0, (W - 1) / 2], [0, 1.9 * f * H / W, (H - 1) / 2], [0, 0, 1]]).expand(B, 3, 3).to(dev)
+    K = (
+        torch.tensor([[f, 0, (W - 1) / 2], [0, 1.9 * f * H / W, (H - 1) / 2], [0, 0, 1]])
+        .expand(B, 3, 3)
+        .to(dev)
+    )
     T = pose_vec_to_mat(torch.tensor([0.0, 0.0, 0.3, 0.0, 0.01, 0.0]).expand(B, S, 6))
     E = essential_from_pose(T).to(dev)
     E_valid = torch.ones(B, S, dtype=torch.bool, device=dev)
@@ -63,7 +75,9 @@ def one(args: argparse.Namespace) -> dict:
             disps, pose_vec, masks = nets(tgt, srcs)
         disps = [d.float() for d in disps]
         masks = None if masks is None else [m.float() for m in masks]
-        obj = compute_objective(ocfg, tgt, srcs, disps, pose_vec_to_mat(pose_vec.float()), K, E, E_valid, masks)
+        obj = compute_objective(
+            ocfg, tgt, srcs, disps, pose_vec_to_mat(pose_vec.float()), K, E, E_valid, masks
+        )
         opt.zero_grad(set_to_none=True)
         obj.total.backward()
         opt.step()
@@ -87,9 +101,18 @@ def one(args: argparse.Namespace) -> dict:
     else:
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB -> GiB
         peak_kind = "max RSS"
-    return {"variant": args.variant, "precision": args.precision, "median_s": times[len(times) // 2],
-            "min_s": times[0], "max_s": times[-1], "peak_gib": peak, "peak_kind": peak_kind,
-            "device": str(dev), "threads": torch.get_num_threads(), "losses": losses}
+    return {
+        "variant": args.variant,
+        "precision": args.precision,
+        "median_s": times[len(times) // 2],
+        "min_s": times[0],
+        "max_s": times[-1],
+        "peak_gib": peak,
+        "peak_kind": peak_kind,
+        "device": str(dev),
+        "threads": torch.get_num_threads(),
+        "losses": losses,
+    }
 
 
 def main() -> int:
@@ -114,30 +137,57 @@ def main() -> int:
         return 0
 
     print("command:", shlex.join([sys.executable, *sys.argv]))
-    print(f"{args.height}x{args.width}, batch {args.batch_size}, {args.length} frames; "
-          f"{args.warmup} warm-up + {args.steps} timed steps; load average {os.getloadavg()[0]:.1f} "
-          f"on {os.cpu_count()} CPUs")
+    print(
+        f"{args.height}x{args.width}, batch {args.batch_size}, {args.length} frames; "
+        f"{args.warmup} warm-up + {args.steps} timed steps; load average {os.getloadavg()[0]:.1f} "
+        f"on {os.cpu_count()} CPUs"
+    )
     rows = []
     for variant in args.variants.split(","):
         for precision in args.precisions.split(","):
-            cmd = [sys.executable, __file__, "--one", "--variant", variant, "--precision", precision,
-                   "--height", str(args.height), "--width", str(args.width), "--batch-size", str(args.batch_size),
-                   "--length", str(args.length), "--warmup", str(args.warmup), "--steps", str(args.steps),
-                   "--threads", str(args.threads), "--device", args.device]
+            cmd = [
+                sys.executable,
+                __file__,
+                "--one",
+                "--variant",
+                variant,
+                "--precision",
+                precision,
+                "--height",
+                str(args.height),
+                "--width",
+                str(args.width),
+                "--batch-size",
+                str(args.batch_size),
+                "--length",
+                str(args.length),
+                "--warmup",
+                str(args.warmup),
+                "--steps",
+                str(args.steps),
+                "--threads",
+                str(args.threads),
+                "--device",
+                args.device,
+            ]
             res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
             if res.returncode != 0:
                 print(f"{variant} {precision}: failed\n{res.stderr[-2000:]}")
                 continue
             r = json.loads(res.stdout.strip().splitlines()[-1])
             rows.append(r)
-            print(f"{variant:12s} {precision:5s} median {r['median_s']:.3f} s/step (min {r['min_s']:.3f}, "
-                  f"max {r['max_s']:.3f}); peak {r['peak_gib']:.2f} GiB ({r['peak_kind']}); {r['device']}, "
-                  f"{r['threads']} threads; losses {', '.join(f'{x:.4f}' for x in r['losses'])}")
+            print(
+                f"{variant:12s} {precision:5s} median {r['median_s']:.3f} s/step (min {r['min_s']:.3f}, "
+                f"max {r['max_s']:.3f}); peak {r['peak_gib']:.2f} GiB ({r['peak_kind']}); {r['device']}, "
+                f"{r['threads']} threads; losses {', '.join(f'{x:.4f}' for x in r['losses'])}"
+            )
     ours = [r for r in rows if r["variant"] == "ours" and r["precision"] == "fp32"]
     if ours:
         verdict = "meets" if ours[0]["median_s"] <= 0.9 else "misses"
-        print(f"target: ours fp32 <= 0.9 s/step (0.6 x SfmLearner-Pytorch's 1.5 s): {verdict} "
-              f"({ours[0]['median_s']:.3f} s)")
+        print(
+            f"target: ours fp32 <= 0.9 s/step (0.6 x SfmLearner-Pytorch's 1.5 s): {verdict} "
+            f"({ours[0]['median_s']:.3f} s)"
+        )
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
     return 0

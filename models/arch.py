@@ -1,7 +1,7 @@
 """Architecture records: the plain dict a checkpoint stores to rebuild its networks.
 
-    {"depth_net": "DispNet", "depth_batch_norm": bool, "normalize_output": bool,
-     "pose_net": "PoseNet" | "PoseExpNet", "pose_batch_norm": bool, "num_views": int}
+{"depth_net": "DispNet", "depth_batch_norm": bool, "normalize_output": bool,
+ "pose_net": "PoseNet" | "PoseExpNet", "pose_batch_norm": bool, "num_views": int}
 """
 
 from __future__ import annotations
@@ -35,7 +35,9 @@ def check_arch(arch: Any, where: str = "checkpoint") -> dict[str, Any]:
 def build_networks(arch: dict[str, Any]) -> tuple[DispNet, nn.Module]:
     """(depth_net, pose_net) for an architecture record, freshly initialised."""
     check_arch(arch)
-    depth = DispNet(batch_norm=bool(arch["depth_batch_norm"]), normalize_output=bool(arch["normalize_output"]))
+    depth = DispNet(
+        batch_norm=bool(arch["depth_batch_norm"]), normalize_output=bool(arch["normalize_output"])
+    )
     pose_cls = PoseExpNet if arch["pose_net"] == "PoseExpNet" else PoseNet
     pose = pose_cls(num_views=int(arch["num_views"]), batch_norm=bool(arch["pose_batch_norm"]))
     return depth, pose

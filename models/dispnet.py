@@ -65,18 +65,26 @@ class DispNet(nn.Module):
         self.batch_norm = batch_norm
         self.normalize_output = normalize_output
         cin = 3
-        for i, (c, k) in enumerate(zip(CONV_PLANES, CONV_KERNELS), 1):
+        for i, (c, k) in enumerate(zip(CONV_PLANES, CONV_KERNELS, strict=False), 1):
             setattr(self, f"conv{i}", _down_block(cin, c, k, batch_norm))
             cin = c
         up_in = (CONV_PLANES[6],) + UPCONV_PLANES[:-1]
-        for n, (ci, co) in zip(range(7, 0, -1), zip(up_in, UPCONV_PLANES)):
+        for n, (ci, co) in zip(range(7, 0, -1), zip(up_in, UPCONV_PLANES, strict=False), strict=False):
             setattr(self, f"upconv{n}", _up_block(ci, co, batch_norm))
         # iconv inputs: upconv output + skip (+ upsampled disparity for the 3 finest)
-        skips = (CONV_PLANES[5], CONV_PLANES[4], CONV_PLANES[3], CONV_PLANES[2], CONV_PLANES[1], CONV_PLANES[0], 0)
+        skips = (
+            CONV_PLANES[5],
+            CONV_PLANES[4],
+            CONV_PLANES[3],
+            CONV_PLANES[2],
+            CONV_PLANES[1],
+            CONV_PLANES[0],
+            0,
+        )
         extra = (0, 0, 0, 0, 1, 1, 1)
-        for n, co, s, e in zip(range(7, 0, -1), UPCONV_PLANES, skips, extra):
+        for n, co, s, e in zip(range(7, 0, -1), UPCONV_PLANES, skips, extra, strict=False):
             setattr(self, f"iconv{n}", nn.Sequential(*_conv(co + s + e, co, 3, 1, batch_norm)))
-        for n, c in zip(range(4, 0, -1), UPCONV_PLANES[3:]):
+        for n, c in zip(range(4, 0, -1), UPCONV_PLANES[3:], strict=False):
             setattr(self, f"predict_disp{n}", nn.Sequential(nn.Conv2d(c, 1, 3, padding=1), nn.Sigmoid()))
         self._init_weights()
 

@@ -70,7 +70,7 @@ class PoseNet(nn.Module):
         self.num_views = num_views
         self.batch_norm = batch_norm
         cin = 3 * num_views
-        for i, (c, k) in enumerate(zip(CONV_PLANES, CONV_KERNELS), 1):
+        for i, (c, k) in enumerate(zip(CONV_PLANES, CONV_KERNELS, strict=False), 1):
             setattr(self, f"conv{i}", _conv(cin, c, k, batch_norm))
             cin = c
         self.pose_pred = nn.Conv2d(CONV_PLANES[-1], 6 * (num_views - 1), 1)
@@ -110,9 +110,9 @@ class PoseExpNet(PoseNet):
     def __init__(self, num_views: int = 3, batch_norm: bool = True):
         super().__init__(num_views, batch_norm)
         up_in = (CONV_PLANES[4],) + UPCONV_PLANES[:-1]
-        for n, (ci, co) in zip(range(5, 0, -1), zip(up_in, UPCONV_PLANES)):
+        for n, (ci, co) in zip(range(5, 0, -1), zip(up_in, UPCONV_PLANES, strict=False), strict=False):
             setattr(self, f"upconv{n}", _upconv(ci, co, batch_norm))
-        for n, c in zip(range(4, 0, -1), UPCONV_PLANES[1:]):
+        for n, c in zip(range(4, 0, -1), UPCONV_PLANES[1:], strict=False):
             setattr(self, f"predict_mask{n}", nn.Conv2d(c, num_views - 1, 3, padding=1))
         self._init_weights()
 
@@ -128,6 +128,10 @@ class PoseExpNet(PoseNet):
         u3 = crop(self.upconv3(u4), c2)  # H/4
         u2 = crop(self.upconv2(u3), c1)  # H/2
         u1 = crop(self.upconv1(u2), tgt)  # H
-        masks = [torch.sigmoid(self.predict_mask1(u1)), torch.sigmoid(self.predict_mask2(u2)),
-                 torch.sigmoid(self.predict_mask3(u3)), torch.sigmoid(self.predict_mask4(u4))]
+        masks = [
+            torch.sigmoid(self.predict_mask1(u1)),
+            torch.sigmoid(self.predict_mask2(u2)),
+            torch.sigmoid(self.predict_mask3(u3)),
+            torch.sigmoid(self.predict_mask4(u4)),
+        ]
         return pose, masks

@@ -30,7 +30,9 @@ def read_sfmlearner_state_dict(path: str | Path) -> tuple[dict[str, torch.Tensor
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError) as e:
-        raise WorkbenchError(f"{path}: not a readable torch file ({type(e).__name__}: {str(e)[:200]})") from None
+        raise WorkbenchError(
+            f"{path}: not a readable torch file ({type(e).__name__}: {str(e)[:200]})"
+        ) from None
     epoch = None
     if isinstance(obj, dict) and "state_dict" in obj:
         epoch = obj.get("epoch")
@@ -38,7 +40,7 @@ def read_sfmlearner_state_dict(path: str | Path) -> tuple[dict[str, torch.Tensor
     if not isinstance(obj, dict) or not all(isinstance(v, torch.Tensor) for v in obj.values()):
         raise WorkbenchError(f"{path}: expected {{'epoch', 'state_dict'}} or a state dict of tensors")
     # nn.DataParallel prefixes every key with 'module.'
-    sd = {k[len("module."):] if k.startswith("module.") else k: v for k, v in obj.items()}
+    sd = {k[len("module.") :] if k.startswith("module.") else k: v for k, v in obj.items()}
     return sd, (int(epoch) if isinstance(epoch, (int, float)) else None)
 
 
@@ -50,7 +52,8 @@ def check_state_dict(path: str | Path, model: torch.nn.Module, sd: dict[str, tor
             raise WorkbenchError(f"{path}: key {k!r} missing (expected shape {tuple(v.shape)})")
         if tuple(sd[k].shape) != tuple(v.shape):
             raise WorkbenchError(
-                f"{path}: key {k!r} has shape {tuple(sd[k].shape)}, {type(model).__name__} expects {tuple(v.shape)}"
+                f"{path}: key {k!r} has shape {tuple(sd[k].shape)}, "
+                f"{type(model).__name__} expects {tuple(v.shape)}"
             )
     extra = sorted(set(sd) - set(ours))
     if extra:

@@ -6,10 +6,10 @@ import torch
 
 from workbench.data.dataset import ResumableSampler, SnippetDataset
 from workbench.data.folders import SceneWriter, write_split
+from workbench.data.snippets import snippet_pairs
 from workbench.errors import WorkbenchError
 from workbench.fivepoint import EssentialEstimate, write_essential_cache
 from workbench.geometry import essential_from_pose, pose_vec_to_mat
-from workbench.data.snippets import snippet_pairs
 
 H0, W0 = 40, 120  # stored images; the network size below is 32x96 (a resize happens)
 K0 = np.array([[70.0, 0, 59.5], [0, 68.0, 19.5], [0, 0, 1]])
@@ -24,7 +24,9 @@ def ramp_image(seed: int) -> np.ndarray:
 
 def poses(n: int) -> np.ndarray:
     """T_world_cam of a camera driving forward and turning a little."""
-    vec = torch.tensor([[0.05 * i, 0.01 * i, 0.5 * i, 0.0, 0.02 * i, 0.0] for i in range(n)], dtype=torch.float64)
+    vec = torch.tensor(
+        [[0.05 * i, 0.01 * i, 0.5 * i, 0.0, 0.02 * i, 0.0] for i in range(n)], dtype=torch.float64
+    )
     return pose_vec_to_mat(vec).numpy()
 
 
@@ -47,7 +49,9 @@ def make_dataset(root, scenes=("a", "b", "c"), frames=6, val=("c",), cache=False
             for t, s in pairs:
                 T = relative_pose(Pt[t], Pt[s])
                 E = essential_from_pose(T).numpy()
-                est.append(EssentialEstimate(0, E, T[:3, :3].numpy(), T[:3, 3].numpy() / T[:3, 3].norm().item(), 100))
+                est.append(
+                    EssentialEstimate(0, E, T[:3, :3].numpy(), T[:3, 3].numpy() / T[:3, 3].norm().item(), 100)
+                )
             write_essential_cache(sc, 3, 1, pairs, est)
     write_split(root, "train", [s for s in scenes if s not in val])
     write_split(root, "val", list(val))
@@ -136,7 +140,10 @@ def test_sampler_resumes_and_splits(tmp_path):
     s.set_epoch(4, start_batch=3)
     assert list(s) == full[6:]
     assert sorted(i for i, _ in full) == list(range(10)) and all(e == 4 for _, e in full)
-    r0, r1 = ResumableSampler(10, 2, 1, rank=0, world_size=2), ResumableSampler(10, 2, 1, rank=1, world_size=2)
+    r0, r1 = (
+        ResumableSampler(10, 2, 1, rank=0, world_size=2),
+        ResumableSampler(10, 2, 1, rank=1, world_size=2),
+    )
     a, b = {i for i, _ in r0}, {i for i, _ in r1}
     assert not (a & b) and len(a) == len(b) == 4
     with pytest.raises(WorkbenchError, match="fewer than one batch"):

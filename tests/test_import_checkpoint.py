@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 import torch
+from test_models import sfmlearner_dispnets_shapes, sfmlearner_posexpnet_shapes
 
 from models import DispNet, PoseExpNet, PoseNet
-from test_models import sfmlearner_dispnets_shapes, sfmlearner_posexpnet_shapes
 from workbench.cli import main
 from workbench.inference import load_model
 
@@ -75,7 +75,10 @@ def test_missing_key_is_named(tmp_path, their_files, capsys):
     bad = {k: v for k, v in disp.items() if k != "predict_disp2.0.bias"}
     d = tmp_path / "bad.pth.tar"
     torch.save({"epoch": 0, "state_dict": bad}, d)
-    assert main(["import-checkpoint", "--dispnet", str(d), "--posenet", str(p), "--out", str(tmp_path / "x.pt")]) == 2
+    assert (
+        main(["import-checkpoint", "--dispnet", str(d), "--posenet", str(p), "--out", str(tmp_path / "x.pt")])
+        == 2
+    )
     assert "predict_disp2.0.bias" in capsys.readouterr().err
 
 

@@ -13,7 +13,7 @@ def sfmlearner_dispnets_shapes() -> dict[str, tuple[int, ...]]:
     conv = [32, 64, 128, 256, 512, 512, 512]
     kern = [7, 5, 3, 3, 3, 3, 3]
     cin = 3
-    for i, (c, k) in enumerate(zip(conv, kern), 1):
+    for i, (c, k) in enumerate(zip(conv, kern, strict=False), 1):
         shapes[f"conv{i}.0.weight"] = (c, cin, k, k)
         shapes[f"conv{i}.0.bias"] = (c,)
         shapes[f"conv{i}.2.weight"] = (c, c, k, k)
@@ -27,7 +27,7 @@ def sfmlearner_dispnets_shapes() -> dict[str, tuple[int, ...]]:
         shapes[f"upconv{n}.0.bias"] = (up[n],)
         shapes[f"iconv{n}.0.weight"] = (up[n], icin[n], 3, 3)
         shapes[f"iconv{n}.0.bias"] = (up[n],)
-    for n, c in zip([4, 3, 2, 1], [128, 64, 32, 16]):
+    for n, c in zip([4, 3, 2, 1], [128, 64, 32, 16], strict=False):
         shapes[f"predict_disp{n}.0.weight"] = (1, c, 3, 3)
         shapes[f"predict_disp{n}.0.bias"] = (1,)
     return shapes
@@ -38,7 +38,7 @@ def sfmlearner_posexpnet_shapes(num_views: int, mask: bool) -> dict[str, tuple[i
     conv = [16, 32, 64, 128, 256, 256, 256]
     kern = [7, 5, 3, 3, 3, 3, 3]
     cin = 3 * num_views
-    for i, (c, k) in enumerate(zip(conv, kern), 1):
+    for i, (c, k) in enumerate(zip(conv, kern, strict=False), 1):
         shapes[f"conv{i}.0.weight"] = (c, cin, k, k)
         shapes[f"conv{i}.0.bias"] = (c,)
         cin = c
@@ -50,7 +50,7 @@ def sfmlearner_posexpnet_shapes(num_views: int, mask: bool) -> dict[str, tuple[i
         for n in range(5, 0, -1):
             shapes[f"upconv{n}.0.weight"] = (up_in[n], up[n], 4, 4)
             shapes[f"upconv{n}.0.bias"] = (up[n],)
-        for n, c in zip([4, 3, 2, 1], [128, 64, 32, 16]):
+        for n, c in zip([4, 3, 2, 1], [128, 64, 32, 16], strict=False):
             shapes[f"predict_mask{n}.weight"] = (num_views - 1, c, 3, 3)
             shapes[f"predict_mask{n}.bias"] = (num_views - 1,)
     return shapes
@@ -145,8 +145,14 @@ class TestPoseNets:
 
 
 def test_build_networks_from_arch():
-    arch = {"depth_net": "DispNet", "depth_batch_norm": False, "normalize_output": True,
-            "pose_net": "PoseExpNet", "pose_batch_norm": False, "num_views": 5}
+    arch = {
+        "depth_net": "DispNet",
+        "depth_batch_norm": False,
+        "normalize_output": True,
+        "pose_net": "PoseExpNet",
+        "pose_batch_norm": False,
+        "num_views": 5,
+    }
     depth, pose = build_networks(arch)
     assert isinstance(depth, DispNet) and depth.normalize_output and not depth.batch_norm
     assert isinstance(pose, PoseExpNet) and pose.num_views == 5

@@ -23,30 +23,49 @@ H, W = 32, 96
 
 @pytest.fixture(scope="module")
 def data(make_synth, tmp_path_factory):
-    return make_synth(tmp_path_factory.mktemp("predict_data"), scenes=2, frames=5, height=H, width=W, val_scenes=1)
+    return make_synth(
+        tmp_path_factory.mktemp("predict_data"), scenes=2, frames=5, height=H, width=W, val_scenes=1
+    )
 
 
 @pytest.fixture(scope="module")
 def ckpt(tmp_path_factory):
     """A checkpoint of freshly initialised networks (BN in eval mode: running stats 0/1)."""
-    arch = {"depth_net": "DispNet", "depth_batch_norm": True, "normalize_output": True,
-            "pose_net": "PoseNet", "pose_batch_norm": True, "num_views": 3}
+    arch = {
+        "depth_net": "DispNet",
+        "depth_batch_norm": True,
+        "normalize_output": True,
+        "pose_net": "PoseNet",
+        "pose_batch_norm": True,
+        "num_views": 3,
+    }
     torch.manual_seed(0)
     depth, pose = build_networks(arch)
     cfg = TrainConfig(variant="ours", height=H, width=W)
     path = tmp_path_factory.mktemp("ckpt") / "c.pt"
-    save_checkpoint(path, make_checkpoint(step=5, variant="ours", config=cfg.to_dict(), arch=arch,
-                                          depth_net=depth.state_dict(), pose_net=pose.state_dict()))
+    save_checkpoint(
+        path,
+        make_checkpoint(
+            step=5,
+            variant="ours",
+            config=cfg.to_dict(),
+            arch=arch,
+            depth_net=depth.state_dict(),
+            pose_net=pose.state_dict(),
+        ),
+    )
     return path
 
 
 def quat_to_rotation(q):
     x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def test_quaternion_round_trip():
@@ -61,7 +80,9 @@ def test_quaternion_round_trip():
 def test_snippet_poses_relative_to_first_frame():
     from workbench.geometry import pose_vec_to_mat
 
-    T = pose_vec_to_mat(torch.tensor([[0.1, 0, 1.0, 0, 0.05, 0], [-0.1, 0, -1.0, 0, -0.04, 0]], dtype=torch.float64)).numpy()
+    T = pose_vec_to_mat(
+        torch.tensor([[0.1, 0, 1.0, 0, 0.05, 0], [-0.1, 0, -1.0, 0, -0.04, 0]], dtype=torch.float64)
+    ).numpy()
     P = snippet_poses_from_first(T)  # frames: src0, tgt, src1
     np.testing.assert_allclose(P[0], np.eye(4), atol=1e-12)
     np.testing.assert_allclose(P[1], T[0], atol=1e-12)  # target in src0's frame = T_src0_tgt
@@ -110,7 +131,10 @@ def test_predict_split_list_keeps_its_order(data, ckpt, tmp_path):
     lst.write_text("\n".join(rel) + "\n")
     out = tmp_path / "out"
     assert main(["predict", str(ckpt), str(lst), "--root", str(data), "--out", str(out)]) == 0
-    assert (out / "frames.txt").read_text().splitlines() == [f"{scenes[1].name} 000004", f"{scenes[0].name} 000002"]
+    assert (out / "frames.txt").read_text().splitlines() == [
+        f"{scenes[1].name} 000004",
+        f"{scenes[0].name} 000002",
+    ]
     depth = np.load(out / "depth.npy")
     model = load_model(ckpt, device="cpu")
     np.testing.assert_allclose(depth[1], model.predict_depth([read_image(data / rel[1])])[0], rtol=1e-5)

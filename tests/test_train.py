@@ -37,7 +37,9 @@ ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
 @pytest.fixture(scope="module")
 def data(make_synth, tmp_path_factory):
-    return make_synth(tmp_path_factory.mktemp("train_data"), scenes=3, frames=7, height=32, width=96, val_scenes=1)
+    return make_synth(
+        tmp_path_factory.mktemp("train_data"), scenes=3, frames=7, height=32, width=96, val_scenes=1
+    )
 
 
 def cfg_for(data, out, **kw):
@@ -108,7 +110,12 @@ def test_resume_is_exact(data, tmp_path):
     assert_same_weights(tmp_path / "a" / "last.pt", tmp_path / "b" / "last.pt")
     # the run moved away from its start
     c = load_checkpoint(tmp_path / "a" / "last.pt")
-    assert c["best_val_loss"] is not None and c["data_order"] == {"epoch": 1, "batch": 3, "seed": 0, "world_size": 1}
+    assert c["best_val_loss"] is not None and c["data_order"] == {
+        "epoch": 1,
+        "batch": 3,
+        "seed": 0,
+        "world_size": 1,
+    }
 
 
 @pytest.mark.slow
@@ -123,8 +130,20 @@ def test_checkpoint_contents_and_config(data, tmp_path):
     train(cfg_for(data, tmp_path / "r", steps=3, checkpoint_every=2, val_every=2), observers=[obs])
     assert obs.steps == [1, 2, 3] and [s for s, _ in obs.vals] == [2, 3]
     ckpt = torch.load(tmp_path / "r" / "last.pt", weights_only=True)
-    for key in ("format", "version", "step", "variant", "config", "arch", "depth_net", "pose_net",
-                "optimizer", "rng", "data_order", "best_val_loss"):
+    for key in (
+        "format",
+        "version",
+        "step",
+        "variant",
+        "config",
+        "arch",
+        "depth_net",
+        "pose_net",
+        "optimizer",
+        "rng",
+        "data_order",
+        "best_val_loss",
+    ):
         assert key in ckpt
     assert ckpt["format"] == "sfmwb-checkpoint" and ckpt["step"] == 3 and ckpt["variant"] == "norm-only"
     assert ckpt["arch"]["normalize_output"] is True and ckpt["arch"]["pose_net"] == "PoseNet"
@@ -153,7 +172,9 @@ def test_nonfinite_steps_are_skipped_then_stop(data, tmp_path):
 
     obs = Steps()
     cfg = cfg_for(data, tmp_path / "r", steps=10, checkpoint_every=3, val_every=100, max_nonfinite=3)
-    with pytest.raises(WorkbenchError, match=r"3 non-finite losses in a row \(steps 4..6\).*step 3\) is kept"):
+    with pytest.raises(
+        WorkbenchError, match=r"3 non-finite losses in a row \(steps 4..6\).*step 3\) is kept"
+    ):
         train(cfg, observers=[obs], objective_fn=flaky)
     assert obs.skipped == [2, 4, 5, 6]
     ckpt = load_checkpoint(tmp_path / "r" / "last.pt")
@@ -180,8 +201,25 @@ def test_resume_refuses_another_variant_or_architecture(data, tmp_path):
 @pytest.mark.slow
 def test_cli_train_and_resume(data, tmp_path, capsys):
     out = tmp_path / "run"
-    args = ["train", str(data), "--out", str(out), "--variant", "norm-only", "--height", "32", "--width", "96",
-            "--batch-size", "2", "--workers", "0", "--no-progress", "--val-batches", "1"]
+    args = [
+        "train",
+        str(data),
+        "--out",
+        str(out),
+        "--variant",
+        "norm-only",
+        "--height",
+        "32",
+        "--width",
+        "96",
+        "--batch-size",
+        "2",
+        "--workers",
+        "0",
+        "--no-progress",
+        "--val-batches",
+        "1",
+    ]
     assert main(args + ["--steps", "2"]) == 0
     assert main(args + ["--steps", "3", "--resume"]) == 0
     assert load_checkpoint(out / "last.pt")["step"] == 3
@@ -191,8 +229,23 @@ def test_cli_train_and_resume(data, tmp_path, capsys):
 
 def test_epipolar_variant_needs_the_cache(make_synth, tmp_path, capsys):
     root = make_synth(tmp_path / "d", scenes=2, frames=5, height=32, width=96, val_scenes=1)
-    args = ["train", str(root), "--out", str(tmp_path / "r"), "--height", "32", "--width", "96",
-            "--batch-size", "2", "--workers", "0", "--no-progress", "--steps", "1"]
+    args = [
+        "train",
+        str(root),
+        "--out",
+        str(tmp_path / "r"),
+        "--height",
+        "32",
+        "--width",
+        "96",
+        "--batch-size",
+        "2",
+        "--workers",
+        "0",
+        "--no-progress",
+        "--steps",
+        "1",
+    ]
     assert main(args) == 2
     err = capsys.readouterr().err
     assert "sfmwb essential" in err and not (tmp_path / "r").exists()
@@ -209,12 +262,15 @@ def test_bf16_and_workers(data, tmp_path):
 
 def test_training_without_record_never_imports_rerun(data, tmp_path):
     code = (
-        "import sys; from workbench.training.trainer import train; from workbench.training.config import TrainConfig;"
+        "import sys; from workbench.training.trainer import train;"
+        "from workbench.training.config import TrainConfig;"
         f"train(TrainConfig(data={str(data)!r}, out={str(tmp_path / 'r')!r}, variant='norm-only', steps=1, "
         "height=32, width=96, batch_size=2, workers=0, progress=False, val_batches=1));"
         "assert 'rerun' not in sys.modules, 'rerun imported'; print('ok')"
     )
-    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120, env=ENV)
+    res = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120, env=ENV
+    )
     assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-2000:]
 
 
@@ -222,7 +278,9 @@ def test_a_kill_during_a_checkpoint_write_leaves_a_loadable_file(tmp_path):
     """SIGKILL a process that rewrites a ~30 MB checkpoint in a loop; what is left always loads."""
     path = tmp_path / "last.pt"
     big = {"w": torch.zeros(7_500_000)}
-    save_checkpoint(path, make_checkpoint(step=0, variant="ours", config={}, arch={}, depth_net=big, pose_net={}))
+    save_checkpoint(
+        path, make_checkpoint(step=0, variant="ours", config={}, arch={}, depth_net=big, pose_net={})
+    )
     code = (
         "import sys, torch; from workbench.training.checkpoint import make_checkpoint, save_checkpoint\n"
         "big = {'w': torch.zeros(7_500_000)}\n"
@@ -231,7 +289,9 @@ def test_a_kill_during_a_checkpoint_write_leaves_a_loadable_file(tmp_path):
         f"    save_checkpoint({str(path)!r}, make_checkpoint(step=i, variant='ours', config={{}}, arch={{}}, "
         "depth_net={'w': big['w'] + i}, pose_net={}))\n"
     )
-    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE, text=True, env=ENV)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE, text=True, env=ENV
+    )
     assert proc.stdout.readline().strip() == "ready"
     time.sleep(1.5)
     os.kill(proc.pid, signal.SIGKILL)
@@ -254,8 +314,10 @@ def test_record_writes_a_recording_of_the_same_losses(data, tmp_path):
         def on_step(self, info, batch, model_out, objective):
             obs.append((info.step, info.loss))
 
-    train(cfg_for(data, tmp_path / "r", steps=2, val_every=2, record=str(rrd), log_images_every=1),
-          observers=[Losses()])
+    train(
+        cfg_for(data, tmp_path / "r", steps=2, val_every=2, record=str(rrd), log_images_every=1),
+        observers=[Losses()],
+    )
     rec = open_recording(rrd)
     steps, values = rec.scalars(paths.LOSS_TOTAL)
     assert list(steps) == [1, 2]

@@ -142,7 +142,9 @@ class LoadedModel:
     def predict_pose_vecs(self, snippet: Sequence[np.ndarray]) -> np.ndarray:
         """L images in temporal order, target in the middle -> (L-1, 6) pose vectors of T_src_tgt."""
         if len(snippet) != self.num_views:
-            raise WorkbenchError(f"the pose net takes {self.num_views} views, got a snippet of {len(snippet)}")
+            raise WorkbenchError(
+                f"the pose net takes {self.num_views} views, got a snippet of {len(snippet)}"
+            )
         x = images_to_tensor(snippet, self.height, self.width).to(self.device)  # (L, 3, h, w)
         mid = len(snippet) // 2
         tgt = x[mid : mid + 1]
@@ -183,5 +185,6 @@ def load_model(path: str | Path, device: str | torch.device | None = None) -> Lo
     dev = _pick_device(device)
     depth.to(dev).eval()
     pose.to(dev).eval()
-    return LoadedModel(depth, pose, ckpt["variant"], dict(ckpt["arch"]), dict(ckpt["config"]),
-                       int(ckpt["step"]), path, dev)
+    return LoadedModel(
+        depth, pose, ckpt["variant"], dict(ckpt["arch"]), dict(ckpt["config"]), int(ckpt["step"]), path, dev
+    )

@@ -27,6 +27,8 @@ def run(args: argparse.Namespace) -> int:
         raise WorkbenchError(f"{out}: exists (pass --force to overwrite)")
     ckpt = import_sfmlearner(args.dispnet, args.posenet)
     save_checkpoint(out, ckpt)
-    print(f"wrote {out}: variant {ckpt['variant']}, pose net {ckpt['arch']['pose_net']} "
-          f"with {ckpt['arch']['num_views']} views")
+    print(
+        f"wrote {out}: variant {ckpt['variant']}, pose net {ckpt['arch']['pose_net']} "
+        f"with {ckpt['arch']['num_views']} views"
+    )
     return 0

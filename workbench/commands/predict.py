@@ -23,14 +23,26 @@ HELP = "predict depth (SfMLearner .npy) and snippet poses with a checkpoint"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("checkpoint", metavar="CHECKPOINT", help="an sfmwb checkpoint (last.pt, best.pt, imported)")
-    p.add_argument("data", metavar="DATA", help="sequence-folder dataset, split list (.txt) or folder of images")
+    p.add_argument(
+        "checkpoint", metavar="CHECKPOINT", help="an sfmwb checkpoint (last.pt, best.pt, imported)"
+    )
+    p.add_argument(
+        "data", metavar="DATA", help="sequence-folder dataset, split list (.txt) or folder of images"
+    )
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--split", choices=["train", "val", "all"], default="all",
-                   help="which scenes of a sequence-folder dataset (default: all scene folders)")
-    p.add_argument("--root", default=None, help="base folder of the paths in a split list (default: its folder)")
+    p.add_argument(
+        "--split",
+        choices=["train", "val", "all"],
+        default="all",
+        help="which scenes of a sequence-folder dataset (default: all scene folders)",
+    )
+    p.add_argument(
+        "--root", default=None, help="base folder of the paths in a split list (default: its folder)"
+    )
     p.add_argument("--png", action="store_true", help="also write colour-mapped disparity PNGs")
-    p.add_argument("--poses", action="store_true", help="also write SfMLearner snippet pose files (sequence folders)")
+    p.add_argument(
+        "--poses", action="store_true", help="also write SfMLearner snippet pose files (sequence folders)"
+    )
     p.add_argument("--stride", type=int, default=1, help="frame stride of the pose snippets")
     p.add_argument("--batch-size", type=int, default=8, help="images per forward pass")
     p.add_argument("--device", default="auto", help="auto, cpu or cuda")
@@ -90,7 +102,7 @@ def write_snippet_poses(model, scene, out_dir, stride: int) -> int:
     import numpy as np
 
     from workbench.atomic import atomic_write_text
-    from workbench.data.snippets import source_offsets, snippet_targets
+    from workbench.data.snippets import snippet_targets, source_offsets
     from workbench.inference import rotation_to_quaternion, snippet_poses_from_first
 
     L = model.num_views
@@ -107,7 +119,7 @@ def write_snippet_poses(model, scene, out_dir, stride: int) -> int:
         imgs = [scene.read_image(i) for i in frames]
         T_first = snippet_poses_from_first(model.predict_poses(imgs))  # (L, 4, 4)
         lines = []
-        for i, T in zip(frames, T_first):
+        for i, T in zip(frames, T_first, strict=False):
             stamp = float(times[i]) if times is not None else float(i)
             q = rotation_to_quaternion(T[:3, :3])
             vals = [stamp, *T[:3, 3], *q]
@@ -132,7 +144,9 @@ def run(args: argparse.Namespace) -> int:
     model = load_model(args.checkpoint, device=args.device)
     kind, items, scenes = _sources(args.data, args.split, args.root)
     if args.poses and kind != "folders":
-        raise WorkbenchError(f"{args.data}: --poses needs a sequence-folder dataset (frames in order, one folder a scene)")
+        raise WorkbenchError(
+            f"{args.data}: --poses needs a sequence-folder dataset (frames in order, one folder a scene)"
+        )
     out = Path(args.out)
     H, W = model.height, model.width
     depth = np.zeros((len(items), H, W), np.float32)
@@ -149,12 +163,17 @@ def run(args: argparse.Namespace) -> int:
     if args.png:
         from workbench.recording.colormaps import colorize, encode_png
 
-        for (scene, stem, _), d in zip(items, depth):
-            atomic_write_bytes(out / "png" / scene / f"{stem}.png", encode_png(colorize(1.0 / d, cmap="magma")))
+        for (scene, stem, _), d in zip(items, depth, strict=False):
+            atomic_write_bytes(
+                out / "png" / scene / f"{stem}.png", encode_png(colorize(1.0 / d, cmap="magma"))
+            )
     n_poses = 0
     if args.poses:
         for sc in scenes:
             n_poses += write_snippet_poses(model, sc, out / "poses" / sc.name, args.stride)
-    print(f"wrote {out / 'depth.npy'} ({len(items)} x {H} x {W} depth)"
-          + (f", {n_poses} snippet pose files" if args.poses else "") + (", PNGs" if args.png else ""))
+    print(
+        f"wrote {out / 'depth.npy'} ({len(items)} x {H} x {W} depth)"
+        + (f", {n_poses} snippet pose files" if args.poses else "")
+        + (", PNGs" if args.png else "")
+    )
     return 0

@@ -19,7 +19,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("data", metavar="DATA", help="sequence-folder dataset root (train.txt, val.txt, scenes)")
     p.add_argument("--out", required=True, metavar="RUN", help="run folder: last.pt, best.pt, config.json")
-    p.add_argument("--resume", action="store_true", help="continue RUN/last.pt exactly (same variant and data settings)")
+    p.add_argument(
+        "--resume", action="store_true", help="continue RUN/last.pt exactly (same variant and data settings)"
+    )
     hints = typing.get_type_hints(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
         if f.metadata.get("cli", True) is False:
@@ -57,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
     if result.rank != 0:
         return 0
     best = "none" if result.best_val_loss is None else f"{result.best_val_loss:.5f}"
-    print(f"trained to step {result.step}; last loss {result.last_loss:.5f}; best validation loss {best}; "
-          f"checkpoints in {result.out}")
+    print(
+        f"trained to step {result.step}; last loss {result.last_loss:.5f}; best validation loss {best}; "
+        f"checkpoints in {result.out}"
+    )
     return 0

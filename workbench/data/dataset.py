@@ -30,7 +30,7 @@ import torch
 import torch.utils.data
 
 from workbench.data.folders import SceneData, list_scenes, read_image
-from workbench.data.snippets import check_snippet_options, source_offsets, snippet_targets
+from workbench.data.snippets import check_snippet_options, snippet_targets, source_offsets
 from workbench.errors import WorkbenchError
 
 __all__ = ["AugmentParams", "draw_augmentation", "SnippetDataset", "ResumableSampler", "image_size_of"]
@@ -58,7 +58,9 @@ class AugmentParams:
     y0: int
 
 
-def draw_augmentation(rng: np.random.Generator | None, height: int, width: int, scale_max: float) -> AugmentParams:
+def draw_augmentation(
+    rng: np.random.Generator | None, height: int, width: int, scale_max: float
+) -> AugmentParams:
     """One random scale in [1, scale_max] and a crop offset; rng None: no augmentation."""
     if rng is None or scale_max <= 1.0:
         return AugmentParams(height, width, 0, 0)
@@ -169,8 +171,10 @@ class SnippetDataset(torch.utils.data.Dataset):
     def _read(self, scene: SceneData, i: int, size: tuple[int, int]) -> np.ndarray:
         img = read_image(scene.image_paths[i])
         if img.shape[:2] != size:
-            raise WorkbenchError(f"{scene.image_paths[i]}: image size {img.shape[1]}x{img.shape[0]} differs "
-                                 f"from the scene's {size[1]}x{size[0]}")
+            raise WorkbenchError(
+                f"{scene.image_paths[i]}: image size {img.shape[1]}x{img.shape[0]} differs "
+                f"from the scene's {size[1]}x{size[0]}"
+            )
         return img
 
     def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Any]:

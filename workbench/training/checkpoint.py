@@ -87,7 +87,9 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError) as e:
-        raise WorkbenchError(f"{path}: not a readable checkpoint ({type(e).__name__}: {str(e)[:200]})") from None
+        raise WorkbenchError(
+            f"{path}: not a readable checkpoint ({type(e).__name__}: {str(e)[:200]})"
+        ) from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         hint = ""
         if isinstance(ckpt, dict) and "state_dict" in ckpt:
@@ -97,7 +99,9 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     if missing:
         raise WorkbenchError(f"{path}: checkpoint lacks {missing}")
     if ckpt["version"] > VERSION:
-        raise WorkbenchError(f"{path}: checkpoint version {ckpt['version']} is newer than this program ({VERSION})")
+        raise WorkbenchError(
+            f"{path}: checkpoint version {ckpt['version']} is newer than this program ({VERSION})"
+        )
     return ckpt
 
 

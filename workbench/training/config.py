@@ -50,7 +50,8 @@ class TrainConfig:
     augment: bool = _f(True, "random scale 1..scale_max and crop back, K updated")
     scale_max: float = _f(1.15, "largest random scale factor of the augmentation")
     batch_norm: BatchNormChoice = _f(
-        "auto", "batch norm in both nets: auto = on for ours/epi-only/norm-only, off for the SfMLearner variants"
+        "auto",
+        "batch norm in both nets: auto = on for ours/epi-only/norm-only, off for the SfMLearner variants",
     )
     checkpoint_every: int = _f(1000, "write last.pt every N steps (and at the end)")
     val_every: int = _f(1000, "validation loss every N steps (and at the end); best.pt follows it")
@@ -59,7 +60,7 @@ class TrainConfig:
     precision: Precision = _f(
         "fp32",
         "fp32, or bf16 autocast for the networks (the objective stays fp32). bf16 halved the step time "
-        "on this AMX CPU (benchmarks/train_step.py, 1 thread) and its losses tracked fp32 within 0.3 percent over "
+        "on this AMX CPU (benchmarks/train_step.py) and its losses tracked fp32 within 0.3 percent over "
         "5 steps; fp32 stays the default until a long run shows the same",
     )
     max_nonfinite: int = _f(10, "stop after this many non-finite losses in a row (each one skips its step)")
@@ -73,15 +74,26 @@ class TrainConfig:
         from workbench.data.sizes import check_image_size
 
         check_image_size(self.height, self.width, "sfmwb train --height/--width")
-        for name in ("steps", "batch_size", "checkpoint_every", "val_every", "max_nonfinite", "log_images_every"):
+        for name in (
+            "steps",
+            "batch_size",
+            "checkpoint_every",
+            "val_every",
+            "max_nonfinite",
+            "log_images_every",
+        ):
             if getattr(self, name) < 1:
-                raise WorkbenchError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
+                raise WorkbenchError(
+                    f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}"
+                )
         if self.workers < 0 or self.val_batches < 0:
             raise WorkbenchError("--workers and --val-batches must be >= 0")
         if not self.scale_max >= 1.0:
             raise WorkbenchError(f"--scale-max must be >= 1, got {self.scale_max}")
         if self.precision not in typing.get_args(Precision):
-            raise WorkbenchError(f"--precision must be one of {typing.get_args(Precision)}, got {self.precision!r}")
+            raise WorkbenchError(
+                f"--precision must be one of {typing.get_args(Precision)}, got {self.precision!r}"
+            )
         if self.batch_norm not in typing.get_args(BatchNormChoice):
             raise WorkbenchError(f"--batch-norm must be one of {typing.get_args(BatchNormChoice)}")
         if self.device not in ("auto", "cpu", "cuda"):

@@ -63,8 +63,9 @@ class ModelOutputs:
 class TrainObserver(Protocol):
     def on_start(self, run_info: RunInfo) -> None: ...
 
-    def on_step(self, info: StepInfo, batch: dict[str, torch.Tensor], model_out: ModelOutputs,
-                objective: Any) -> None: ...
+    def on_step(
+        self, info: StepInfo, batch: dict[str, torch.Tensor], model_out: ModelOutputs, objective: Any
+    ) -> None: ...
 
     def on_validation(self, step: int, val_loss: float) -> None: ...
 
@@ -77,8 +78,9 @@ class BaseObserver:
     def on_start(self, run_info: RunInfo) -> None:
         pass
 
-    def on_step(self, info: StepInfo, batch: dict[str, torch.Tensor], model_out: ModelOutputs,
-                objective: Any) -> None:
+    def on_step(
+        self, info: StepInfo, batch: dict[str, torch.Tensor], model_out: ModelOutputs, objective: Any
+    ) -> None:
         pass
 
     def on_validation(self, step: int, val_loss: float) -> None:

@@ -23,16 +23,24 @@ class ProgressBar(BaseObserver):
     def on_start(self, run_info: RunInfo) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=run_info.total_steps, initial=run_info.start_step, unit="step",
-                        dynamic_ncols=True, desc=run_info.variant)
+        self.bar = tqdm(
+            total=run_info.total_steps,
+            initial=run_info.start_step,
+            unit="step",
+            dynamic_ncols=True,
+            desc=run_info.variant,
+        )
 
     def on_step(self, info: StepInfo, batch: Any, model_out: ModelOutputs, objective: Any) -> None:
         if self.bar is None:
             return
         self.bar.update(1)
         if info.step % self.every == 0:
-            post = {"loss": f"{info.loss:.4f}" if math.isfinite(info.loss) else "nonfinite",
-                    "step_s": f"{info.step_time:.3f}", "samples/s": f"{info.samples_per_s:.1f}"}
+            post = {
+                "loss": f"{info.loss:.4f}" if math.isfinite(info.loss) else "nonfinite",
+                "step_s": f"{info.step_time:.3f}",
+                "samples/s": f"{info.samples_per_s:.1f}",
+            }
             if self._val is not None:
                 post["val"] = f"{self._val:.4f}"
             self.bar.set_postfix(post, refresh=False)
@@ -69,8 +77,14 @@ class MetricsLog(BaseObserver):
 
     def on_step(self, info: StepInfo, batch: Any, model_out: ModelOutputs, objective: Any) -> None:
         if info.skipped or info.step % self.every == 0:
-            rec = {"event": "skipped" if info.skipped else "step", "step": info.step, "loss": info.loss,
-                   "grad_norm": info.grad_norm, "step_time": info.step_time, "lr": info.lr}
+            rec = {
+                "event": "skipped" if info.skipped else "step",
+                "step": info.step,
+                "loss": info.loss,
+                "grad_norm": info.grad_norm,
+                "step_time": info.step_time,
+                "lr": info.lr,
+            }
             terms = getattr(objective, "terms", None) or {}
             for k, v in terms.items():
                 try:

@@ -33,7 +33,17 @@ from workbench.training.observers import ModelOutputs, RunInfo, StepInfo
 __all__ = ["Networks", "TrainResult", "train", "make_optimizer", "variant_flags", "RESUME_MUST_MATCH"]
 
 # Config fields a resumed run must share with its checkpoint (they define the data order and the nets).
-RESUME_MUST_MATCH = ("variant", "height", "width", "length", "stride", "batch_size", "seed", "augment", "scale_max")
+RESUME_MUST_MATCH = (
+    "variant",
+    "height",
+    "width",
+    "length",
+    "stride",
+    "batch_size",
+    "seed",
+    "augment",
+    "scale_max",
+)
 
 
 class Networks(nn.Module):
@@ -95,15 +105,28 @@ def _check_resume(path: Path, ckpt: dict, cfg: TrainConfig, arch: dict) -> None:
             "nothing was written (resume with the same variant, or train into another --out)"
         )
     if ckpt["arch"] != arch:
-        diff = {k: (ckpt["arch"].get(k), arch.get(k)) for k in set(arch) | set(ckpt["arch"])
-                if ckpt["arch"].get(k) != arch.get(k)}
-        raise WorkbenchError(f"{path}: architecture differs from this run (checkpoint, now): {diff}; nothing was written")
+        diff = {
+            k: (ckpt["arch"].get(k), arch.get(k))
+            for k in set(arch) | set(ckpt["arch"])
+            if ckpt["arch"].get(k) != arch.get(k)
+        }
+        raise WorkbenchError(
+            f"{path}: architecture differs from this run (checkpoint, now): {diff}; nothing was written"
+        )
     old = ckpt["config"]
-    diff = [f"{k} {old.get(k)!r} -> {getattr(cfg, k)!r}" for k in RESUME_MUST_MATCH if old.get(k) != getattr(cfg, k)]
+    diff = [
+        f"{k} {old.get(k)!r} -> {getattr(cfg, k)!r}"
+        for k in RESUME_MUST_MATCH
+        if old.get(k) != getattr(cfg, k)
+    ]
     if diff:
-        raise WorkbenchError(f"{path}: cannot resume with other settings ({'; '.join(diff)}); nothing was written")
+        raise WorkbenchError(
+            f"{path}: cannot resume with other settings ({'; '.join(diff)}); nothing was written"
+        )
     if ckpt.get("optimizer") is None or ckpt.get("data_order") is None:
-        raise WorkbenchError(f"{path}: holds no optimiser state or data order (an imported checkpoint?); cannot resume")
+        raise WorkbenchError(
+            f"{path}: holds no optimiser state or data order (an imported checkpoint?); cannot resume"
+        )
 
 
 def _objective_terms_photometric(obj: Any) -> float:
@@ -145,7 +168,9 @@ def train(
         ckpt = load_checkpoint(last_path)
         _check_resume(last_path, ckpt, cfg, arch)
     elif last_path.exists():
-        raise WorkbenchError(f"{last_path}: exists; pass --resume to continue that run, or choose another --out")
+        raise WorkbenchError(
+            f"{last_path}: exists; pass --resume to continue that run, or choose another --out"
+        )
 
     ctx = D.setup(cfg.device)
     try:
@@ -154,7 +179,9 @@ def train(
         D.teardown(ctx)
 
 
-def _train(cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, last_path, best_path) -> TrainResult:
+def _train(
+    cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, last_path, best_path
+) -> TrainResult:
     from models.arch import build_networks
     from workbench.atomic import atomic_write_json
     from workbench.data.dataset import ResumableSampler, SnippetDataset
@@ -165,13 +192,33 @@ def _train(cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, la
 
     device = ctx.device
     want_gt = cfg.record is not None
-    train_ds = SnippetDataset(cfg.data, "train", cfg.height, cfg.width, cfg.length, cfg.stride,
-                              augment=cfg.augment, scale_max=cfg.scale_max, essential=needs_E,
-                              ground_truth=want_gt, seed=cfg.seed)
+    train_ds = SnippetDataset(
+        cfg.data,
+        "train",
+        cfg.height,
+        cfg.width,
+        cfg.length,
+        cfg.stride,
+        augment=cfg.augment,
+        scale_max=cfg.scale_max,
+        essential=needs_E,
+        ground_truth=want_gt,
+        seed=cfg.seed,
+    )
     val_ds = None
     if (Path(cfg.data) / "val.txt").is_file():
-        val_ds = SnippetDataset(cfg.data, "val", cfg.height, cfg.width, cfg.length, cfg.stride,
-                                augment=False, essential=needs_E, ground_truth=False, seed=cfg.seed)
+        val_ds = SnippetDataset(
+            cfg.data,
+            "val",
+            cfg.height,
+            cfg.width,
+            cfg.length,
+            cfg.stride,
+            augment=False,
+            essential=needs_E,
+            ground_truth=False,
+            seed=cfg.seed,
+        )
     sampler = ResumableSampler(len(train_ds), cfg.batch_size, cfg.seed, ctx.rank, ctx.world_size)
 
     torch.manual_seed(cfg.seed)
@@ -191,25 +238,41 @@ def _train(cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, la
         if int(order.get("world_size", 1)) != ctx.world_size:
             consumed = batch_in_epoch * cfg.batch_size * int(order.get("world_size", 1))
             batch_in_epoch = min(consumed // (cfg.batch_size * ctx.world_size), sampler.batches_per_epoch - 1)
-            print(f"warning: resuming with {ctx.world_size} processes, checkpoint had {order.get('world_size')}; "
-                  "the data order continues approximately", file=sys.stderr)
+            print(
+                f"warning: resuming with {ctx.world_size} processes, "
+                f"checkpoint had {order.get('world_size')}; "
+                "the data order continues approximately",
+                file=sys.stderr,
+            )
         if ckpt.get("rng") is not None:
             restore_rng(ckpt["rng"])
 
     model: nn.Module = nets
     if ctx.distributed:
-        model = nn.parallel.DistributedDataParallel(nets, device_ids=[device.index] if device.type == "cuda" else None)
+        model = nn.parallel.DistributedDataParallel(
+            nets, device_ids=[device.index] if device.type == "cuda" else None
+        )
 
     loader = torch.utils.data.DataLoader(
-        train_ds, batch_size=cfg.batch_size, sampler=sampler, num_workers=cfg.workers, drop_last=True,
-        pin_memory=device.type == "cuda", persistent_workers=False,
+        train_ds,
+        batch_size=cfg.batch_size,
+        sampler=sampler,
+        num_workers=cfg.workers,
+        drop_last=True,
+        pin_memory=device.type == "cuda",
+        persistent_workers=False,
     )
     val_loader = None
     if val_ds is not None:
-        val_loader = torch.utils.data.DataLoader(val_ds, batch_size=cfg.batch_size, shuffle=False,
-                                                 num_workers=min(cfg.workers, 1), drop_last=False)
+        val_loader = torch.utils.data.DataLoader(
+            val_ds, batch_size=cfg.batch_size, shuffle=False, num_workers=min(cfg.workers, 1), drop_last=False
+        )
 
-    autocast = (lambda: torch.autocast(device.type, dtype=torch.bfloat16)) if cfg.precision == "bf16" else nullcontext
+    autocast = (
+        (lambda: torch.autocast(device.type, dtype=torch.bfloat16))
+        if cfg.precision == "bf16"
+        else nullcontext
+    )
 
     # --- observers: rank 0 only -----------------------------------------------------------------
     active: list[Any] = []
@@ -226,9 +289,14 @@ def _train(cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, la
         if cfg.record:
             from workbench.recording.training import TrainingRecorder
 
-            active.append(TrainingRecorder.open(cfg.record, run_name=out.name or "train",
-                                                log_images_every=cfg.log_images_every,
-                                                num_sources=cfg.length - 1))
+            active.append(
+                TrainingRecorder.open(
+                    cfg.record,
+                    run_name=out.name or "train",
+                    log_images_every=cfg.log_images_every,
+                    num_sources=cfg.length - 1,
+                )
+            )
         active.extend(observers)
 
     def say(msg: str) -> None:
@@ -244,15 +312,28 @@ def _train(cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, la
             try:
                 getattr(obs, method)(*args)
             except Exception as e:  # a failing observer is dropped; training goes on
-                say(f"warning: observer {type(obs).__name__}.{method} failed ({type(e).__name__}: {e}); dropped")
+                say(
+                    f"warning: observer {type(obs).__name__}.{method} failed "
+                    f"({type(e).__name__}: {e}); dropped"
+                )
                 active.remove(obs)
 
     def checkpoint_dict() -> dict:
         return make_checkpoint(
-            step=step, variant=cfg.variant, config=cfg.to_dict(), arch=arch,
-            depth_net=nets.depth_net.state_dict(), pose_net=nets.pose_net.state_dict(),
-            optimizer=opt.state_dict(), rng=capture_rng(),
-            data_order={"epoch": epoch, "batch": batch_in_epoch, "seed": cfg.seed, "world_size": ctx.world_size},
+            step=step,
+            variant=cfg.variant,
+            config=cfg.to_dict(),
+            arch=arch,
+            depth_net=nets.depth_net.state_dict(),
+            pose_net=nets.pose_net.state_dict(),
+            optimizer=opt.state_dict(),
+            rng=capture_rng(),
+            data_order={
+                "epoch": epoch,
+                "batch": batch_in_epoch,
+                "seed": cfg.seed,
+                "world_size": ctx.world_size,
+            },
             best_val_loss=best_val,
         )
 
@@ -268,8 +349,17 @@ def _train(cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, la
                     disps, pose_vec, masks = nets(vb["tgt_img"], vb["src_imgs"])
                 disps = [d.float() for d in disps]
                 masks = None if masks is None else [m.float() for m in masks]
-                obj = objective_fn(ocfg, vb["tgt_img"], vb["src_imgs"], disps, pose_vec_to_mat(pose_vec.float()),
-                                   vb["K"], vb["E_ts"], vb["E_valid"], masks)
+                obj = objective_fn(
+                    ocfg,
+                    vb["tgt_img"],
+                    vb["src_imgs"],
+                    disps,
+                    pose_vec_to_mat(pose_vec.float()),
+                    vb["K"],
+                    vb["E_ts"],
+                    vb["E_valid"],
+                    masks,
+                )
                 bsz = vb["tgt_img"].shape[0]
                 total += float(obj.total) * bsz
                 photo += _objective_terms_photometric(obj) * bsz
@@ -277,9 +367,18 @@ def _train(cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, la
         nets.train()
         return {"loss": total / max(n, 1), "photometric": photo / max(n, 1)}
 
-    notify("on_start", RunInfo(config=cfg.to_dict(), out=str(out), start_step=step, total_steps=cfg.steps,
-                               variant=cfg.variant, scene_names=tuple(s.name for s in train_ds.scenes),
-                               world_size=ctx.world_size))
+    notify(
+        "on_start",
+        RunInfo(
+            config=cfg.to_dict(),
+            out=str(out),
+            start_step=step,
+            total_steps=cfg.steps,
+            variant=cfg.variant,
+            scene_names=tuple(s.name for s in train_ds.scenes),
+            world_size=ctx.world_size,
+        ),
+    )
     if val_ds is None:
         say(f"note: {cfg.data}/val.txt missing: no validation, no best.pt")
 
@@ -300,8 +399,17 @@ def _train(cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, la
                 pose_vec = pose_vec.float()
                 masks = None if masks is None else [m.float() for m in masks]
                 T_src_tgt = pose_vec_to_mat(pose_vec)
-                obj = objective_fn(ocfg, batch["tgt_img"], batch["src_imgs"], disps, T_src_tgt, batch["K"],
-                                   batch["E_ts"], batch["E_valid"], masks)
+                obj = objective_fn(
+                    ocfg,
+                    batch["tgt_img"],
+                    batch["src_imgs"],
+                    disps,
+                    T_src_tgt,
+                    batch["K"],
+                    batch["E_ts"],
+                    batch["E_valid"],
+                    masks,
+                )
                 loss = float(obj.total.detach())
                 finite = D.all_true(math.isfinite(loss), ctx)
                 grad_norm = float("nan")
@@ -321,21 +429,36 @@ def _train(cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, la
                 else:
                     nonfinite_run += 1
                     first_bad = first_bad or step
-                    say(f"step {step}: non-finite loss ({loss}) or gradient; step skipped "
-                        f"({nonfinite_run} in a row, limit {cfg.max_nonfinite})")
+                    say(
+                        f"step {step}: non-finite loss ({loss}) or gradient; step skipped "
+                        f"({nonfinite_run} in a row, limit {cfg.max_nonfinite})"
+                    )
                 t1 = time.perf_counter()
                 if ctx.is_main:
-                    info = StepInfo(step=step, lr=opt.param_groups[0]["lr"], grad_norm=grad_norm,
-                                    step_time=t1 - t0,
-                                    samples_per_s=cfg.batch_size * ctx.world_size / max(t1 - t_prev, 1e-9),
-                                    skipped=not finite, loss=loss, epoch=epoch)
-                    out_m = ModelOutputs(disps=[d.detach() for d in disps], pose_vec=pose_vec.detach(),
-                                         T_src_tgt=T_src_tgt.detach(),
-                                         exp_masks=None if masks is None else [m.detach() for m in masks])
+                    info = StepInfo(
+                        step=step,
+                        lr=opt.param_groups[0]["lr"],
+                        grad_norm=grad_norm,
+                        step_time=t1 - t0,
+                        samples_per_s=cfg.batch_size * ctx.world_size / max(t1 - t_prev, 1e-9),
+                        skipped=not finite,
+                        loss=loss,
+                        epoch=epoch,
+                    )
+                    out_m = ModelOutputs(
+                        disps=[d.detach() for d in disps],
+                        pose_vec=pose_vec.detach(),
+                        T_src_tgt=T_src_tgt.detach(),
+                        exp_masks=None if masks is None else [m.detach() for m in masks],
+                    )
                     notify("on_step", info, batch, out_m, obj)
                 del obj, disps, masks
                 if nonfinite_run >= cfg.max_nonfinite:
-                    kept = f"{last_path} (step {last_saved}) is kept" if last_saved is not None else "no checkpoint was written"
+                    kept = (
+                        f"{last_path} (step {last_saved}) is kept"
+                        if last_saved is not None
+                        else "no checkpoint was written"
+                    )
                     raise WorkbenchError(
                         f"{cfg.max_nonfinite} non-finite losses in a row (steps {first_bad}..{step}); "
                         f"training stopped; the last good checkpoint {kept}. Lower --lr or check the data."
