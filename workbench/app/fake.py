@@ -26,8 +26,9 @@ def write_predictions_from_gt(
     import cv2
     import torch
 
+    from workbench.evaluation.pose import format_snippet
     from workbench.geometry import euler_to_rotation, relative_pose
-    from workbench.inference import rotation_to_quaternion, snippet_poses_from_first
+    from workbench.inference import snippet_poses_from_first
 
     rng = np.random.default_rng(seed)
     depths, rows = [], []
@@ -57,14 +58,10 @@ def write_predictions_from_gt(
                 T[:, :3, :3] = euler_to_rotation(torch.as_tensor(rng.normal(0, pose_noise * 0.05, (len(offsets), 3)))).numpy() @ T[:, :3, :3]
                 T_first = snippet_poses_from_first(T)
                 first = t + offsets[0]
-                lines = []
-                for k, Tk in enumerate(T_first):
-                    q = rotation_to_quaternion(Tk[:3, :3])
-                    x, y, z = Tk[:3, 3]
-                    lines.append(f"{k * stride * 0.1:.6f} {x:.9f} {y:.9f} {z:.9f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}\n")
                 pdir = tmp / "poses" / scene.name
                 pdir.mkdir(parents=True, exist_ok=True)
-                (pdir / f"{scene.frame_stem(first)}.txt").write_text("".join(lines))
+                stamps = [k * stride * 0.1 for k in range(len(T_first))]
+                (pdir / f"{scene.frame_stem(first)}.txt").write_text(format_snippet(stamps, T_first))
         np.save(tmp / "depth.npy", np.stack(depths))
         (tmp / "frames.txt").write_text("".join(rows))
     return out

@@ -34,6 +34,7 @@ from workbench.atomic import atomic_directory
 from workbench.data.folders import SceneData, list_scenes, read_image
 from workbench.data.snippets import source_offsets
 from workbench.errors import WorkbenchError
+from workbench.evaluation.pose import read_snippet_file
 
 __all__ = [
     "CACHE_VERSION",
@@ -204,39 +205,6 @@ def _file_print(path: Path, head_bytes: int = 1 << 20) -> str:
     return h.hexdigest()[:16]
 
 
-def _quat_to_rot(q: np.ndarray) -> np.ndarray:
-    """(qx, qy, qz, qw) -> (3, 3) rotation."""
-    x, y, z, w = q / max(np.linalg.norm(q), 1e-12)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def read_snippet_pose_file(path: Path) -> np.ndarray:
-    """SfMLearner's snippet file -> (L, 4, 4) camera-to-first-frame poses, or WorkbenchError."""
-    rows = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            vals = [float(x) for x in line.split()]
-        except ValueError:
-            raise WorkbenchError(f"{path}:{lineno}: not numbers") from None
-        if len(vals) != 8:
-            raise WorkbenchError(f"{path}:{lineno}: expected 8 numbers (t tx ty tz qx qy qz qw), found {len(vals)}")
-        T = np.eye(4)
-        T[:3, :3] = _quat_to_rot(np.array(vals[4:8]))
-        T[:3, 3] = vals[1:4]
-        rows.append(T)
-    if len(rows) < 2:
-        raise WorkbenchError(f"{path}: a snippet needs at least 2 poses, found {len(rows)}")
-    return np.stack(rows)
-
-
 class PredictionsSource:
     """SfMLearner-format predictions in a folder (``sfmwb predict`` writes this format)."""
 
@@ -326,7 +294,7 @@ class PredictionsSource:
                 first = index.get(f.stem)
                 if first is None:
                     raise WorkbenchError(f"{f}: names frame {f.stem!r}, which scene {scene.path} does not have")
-                poses = read_snippet_pose_file(f)
+                _, poses = read_snippet_file(f)
                 if len(poses) != s + 1:
                     raise WorkbenchError(f"{f}: {len(poses)} poses, but snippets here have {s + 1} frames")
                 tgt = first + half

@@ -103,7 +103,8 @@ def write_snippet_poses(model, scene, out_dir, stride: int) -> int:
 
     from workbench.atomic import atomic_write_text
     from workbench.data.snippets import snippet_targets, source_offsets
-    from workbench.inference import rotation_to_quaternion, snippet_poses_from_first
+    from workbench.evaluation.pose import format_snippet
+    from workbench.inference import snippet_poses_from_first
 
     L = model.num_views
     offsets = source_offsets(L, stride)
@@ -118,13 +119,8 @@ def write_snippet_poses(model, scene, out_dir, stride: int) -> int:
         frames = sorted([t] + [t + o for o in offsets])
         imgs = [scene.read_image(i) for i in frames]
         T_first = snippet_poses_from_first(model.predict_poses(imgs))  # (L, 4, 4)
-        lines = []
-        for i, T in zip(frames, T_first, strict=False):
-            stamp = float(times[i]) if times is not None else float(i)
-            q = rotation_to_quaternion(T[:3, :3])
-            vals = [stamp, *T[:3, 3], *q]
-            lines.append(" ".join(f"{v:.9f}" if k else f"{v:.6f}" for k, v in enumerate(vals)))
-        atomic_write_text(out_dir / f"{frames[0]:06d}.txt", "\n".join(lines) + "\n")
+        stamps = [float(times[i]) if times is not None else float(i) for i in frames]
+        atomic_write_text(out_dir / f"{frames[0]:06d}.txt", format_snippet(stamps, T_first))
         n += 1
     return n
 
