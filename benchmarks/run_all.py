@@ -4,7 +4,8 @@
     .venv/bin/python benchmarks/run_all.py train_step  # those whose name contains a word
 
 Each benchmark prints its own command line and its medians; this script adds nothing but the
-sequence and the exit status of each, so the numbers are the scripts' own.
+sequence and the exit status of each, so the numbers are the scripts' own. `learning.py` (about an
+hour of training) runs only when named: `run_all.py learning`.
 """
 
 from __future__ import annotations
@@ -15,12 +16,15 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+LONG = {"learning"}  # run only when asked for by name
 
 
 def main(argv: list[str]) -> int:
     scripts = sorted(p for p in HERE.glob("*.py") if p.name not in ("run_all.py", "__init__.py") and not p.name.startswith("_"))
     if argv:
         scripts = [p for p in scripts if any(w in p.stem for w in argv)]
+    else:
+        scripts = [p for p in scripts if p.stem not in LONG]
     failed = []
     for script in scripts:
         print(f"\n=== {script.name} ===", flush=True)
