@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import shlex
 import sys
 import time
@@ -33,7 +34,13 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--variants", nargs="+", default=list(ALL_VARIANTS), choices=ALL_VARIANTS)
+    ap.add_argument("--report-only", action="store_true", help="print the table of an earlier OUT/results.json")
     args = ap.parse_args(argv)
+    if args.report_only:
+        results = json.loads((Path(args.out) / "results.json").read_text())
+        print(results_table(results))
+        print(f"\ntimings (s): {results['timings_s']}; total {results['total_s']} s")
+        return 0
     print("command: " + " ".join(shlex.quote(a) for a in [sys.executable, *sys.argv]), flush=True)
     cfg = dataclasses.replace(PRESETS["full"], steps=args.steps, scenes=args.scenes, val_scenes=args.val_scenes,
                               frames=args.frames, seed=args.seed, log_images_every=max(args.steps // 4, 1))

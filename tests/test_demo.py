@@ -64,4 +64,4 @@ def test_recordings_read_back(demo_out):
 def test_prints_the_commands_to_open_results(demo_out):
     _, stdout = demo_out
     assert "sfmwb view " in stdout and "sfmwb app --data " in stdout
-    assert "abs_rel" in stdout  # the results table
+    assert "| abs rel |" in stdout and "| ours |" in stdout and "| sfmlearner |" in stdout  # the results table

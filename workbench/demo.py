@@ -79,16 +79,17 @@ def _fmt(v) -> str:
 
 
 def results_table(results: dict) -> str:
-    """A plain-text table: one row per variant, the depth metrics, pose and moving-object AUC."""
-    cols = list(DEPTH_KEYS) + ["ate", "ate_rmse", "atde", "atde_5pt", "moving_auc"]
-    lines = ["variant      " + " ".join(f"{c:>10}" for c in cols)]
+    """A Markdown table: one row per variant, the depth metrics, pose and moving-object AUC."""
+    cols = ["abs rel", "sq rel", "RMSE", "RMSE log", "d<1.25", "d<1.25^2", "d<1.25^3",
+            "ATE (SfMLearner)", "ATE (RMSE)", "ATDE net", "ATDE 5-pt", "moving AUC (epi weight)"]
+    lines = ["| variant | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for name, r in results["variants"].items():
         d, p = r["depth"], r["pose"]
         vals = [d.get(k) for k in DEPTH_KEYS] + [
             p.get("ate_mean"), p.get("ate_rmse_mean"), p.get("atde_mean"), p.get("atde_five_point_mean"),
             r.get("moving_auc"),
         ]
-        lines.append(f"{name:<12} " + " ".join(f"{_fmt(v):>10}" for v in vals))
+        lines.append(f"| {name} | " + " | ".join(_fmt(v) for v in vals) + " |")
     return "\n".join(lines)
 
 
