@@ -16,6 +16,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from models.init import xavier_init
+
 __all__ = ["DispNet", "DISP_ALPHA", "DISP_BETA"]
 
 DISP_ALPHA = 10.0  # SfMLearner: disparity = alpha * sigmoid(x) + beta
@@ -86,14 +88,7 @@ class DispNet(nn.Module):
             setattr(self, f"iconv{n}", nn.Sequential(*_conv(co + s + e, co, 3, 1, batch_norm)))
         for n, c in zip(range(4, 0, -1), UPCONV_PLANES[3:], strict=False):
             setattr(self, f"predict_disp{n}", nn.Sequential(nn.Conv2d(c, 1, 3, padding=1), nn.Sigmoid()))
-        self._init_weights()
-
-    def _init_weights(self) -> None:
-        for m in self.modules():
-            if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d)):
-                nn.init.xavier_uniform_(m.weight)
-                if m.bias is not None:
-                    nn.init.zeros_(m.bias)
+        xavier_init(self)
 
     def forward(self, img: torch.Tensor) -> list[torch.Tensor]:
         """img: (B, 3, H, W), H and W divisible by 8 -> [disp0 (B,1,H,W), ..., disp3 (B,1,H/8,W/8)]."""

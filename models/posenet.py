@@ -17,6 +17,8 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
+from models.init import xavier_init
+
 __all__ = ["PoseNet", "PoseExpNet", "POSE_SCALE", "num_views_from_state_dict"]
 
 POSE_SCALE = 0.01
@@ -74,14 +76,7 @@ class PoseNet(nn.Module):
             setattr(self, f"conv{i}", _conv(cin, c, k, batch_norm))
             cin = c
         self.pose_pred = nn.Conv2d(CONV_PLANES[-1], 6 * (num_views - 1), 1)
-        self._init_weights()
-
-    def _init_weights(self) -> None:
-        for m in self.modules():
-            if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d)):
-                nn.init.xavier_uniform_(m.weight)
-                if m.bias is not None:
-                    nn.init.zeros_(m.bias)
+        xavier_init(self)
 
     def _encode(self, tgt: torch.Tensor, srcs: torch.Tensor) -> list[torch.Tensor]:
         _check_inputs(type(self).__name__, self.num_views, tgt, srcs)
@@ -114,7 +109,7 @@ class PoseExpNet(PoseNet):
             setattr(self, f"upconv{n}", _upconv(ci, co, batch_norm))
         for n, c in zip(range(4, 0, -1), UPCONV_PLANES[1:], strict=False):
             setattr(self, f"predict_mask{n}", nn.Conv2d(c, num_views - 1, 3, padding=1))
-        self._init_weights()
+        xavier_init(self)
 
     def forward(self, tgt: torch.Tensor, srcs: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
         c1, c2, c3, c4, c5, _, c7 = self._encode(tgt, srcs)
