@@ -57,9 +57,10 @@ def _value_noise(rng: np.random.Generator, cells: int) -> np.ndarray:
     f = x - i0
     f = f * f * (3 - 2 * f)  # smoothstep
     i1 = (i0 + 1) % cells
-    a = lattice[i0][:, i0] * (1 - f)[None, :] + lattice[i0][:, i1] * f[None, :]
-    b = lattice[i1][:, i0] * (1 - f)[None, :] + lattice[i1][:, i1] * f[None, :]
-    return a * (1 - f)[:, None] + b * f[:, None]
+    # separable: interpolate along x on the (cells, TILE) lattice rows first, then gather rows;
+    # the same products and sums as interpolating the four corners per texel, 4x fewer gathers
+    rows = lattice[:, i0] * (1 - f)[None, :] + lattice[:, i1] * f[None, :]
+    return rows[i0] * (1 - f)[:, None] + rows[i1] * f[:, None]
 
 
 def _fbm(rng: np.random.Generator, first: int = 4, octaves: int = 6, gain: float = 0.8) -> np.ndarray:
@@ -208,22 +209,39 @@ class TextureAtlas:
         return out * np.float32(1.0 / 255.0)
 
 
+def _mip_quads(tile: np.ndarray) -> list[np.ndarray]:
+    """The (size^2, 12) quad rows (see TextureAtlas) of every mipmap level of `tile`, finest first."""
+    out = []
+    for level in range(LEVELS):
+        q = np.round(np.clip(tile, 0, 1) * 255).astype(np.uint8)
+        right = np.roll(q, -1, axis=1)
+        quad = np.concatenate([q, right, np.roll(q, -1, axis=0), np.roll(right, -1, axis=0)], axis=2)
+        out.append(quad.reshape(-1, 12))
+        if level < LEVELS - 1:
+            tile = _downsample(tile)
+    return out
+
+
+def _material_quads(seed: int, m: int) -> list[np.ndarray]:
+    return _mip_quads(_make_tile(MATERIALS[m].name, np.random.default_rng([seed, 7919, m])))
+
+
 @functools.lru_cache(maxsize=4)
 def build_atlas(seed: int) -> TextureAtlas:
     """Every material's tile and mipmaps, drawn from `seed` (the same seed gives the same atlas;
     cached, read-only)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    # each material draws from its own generator, so building them in threads (numpy releases
+    # the GIL in the array work) gives the same bytes as building them one after the other
+    with ThreadPoolExecutor(max_workers=2, thread_name_prefix="synth-atlas") as pool:
+        per_material = list(pool.map(lambda m: _material_quads(seed, m), range(len(MATERIALS))))
     chunks, offsets, pos = [], np.zeros((len(MATERIALS), LEVELS), np.int64), 0
-    for m, material in enumerate(MATERIALS):
-        tile = _make_tile(material.name, np.random.default_rng([seed, 7919, m]))
-        for level in range(LEVELS):
+    for m, levels in enumerate(per_material):
+        for level, quad in enumerate(levels):
             offsets[m, level] = pos
-            q = np.round(np.clip(tile, 0, 1) * 255).astype(np.uint8)
-            right = np.roll(q, -1, axis=1)
-            quad = np.concatenate([q, right, np.roll(q, -1, axis=0), np.roll(right, -1, axis=0)], axis=2)
-            chunks.append(quad.reshape(-1, 12))
-            pos += tile.shape[0] * tile.shape[1]
-            if level < LEVELS - 1:
-                tile = _downsample(tile)
+            chunks.append(quad)
+            pos += len(quad)
     texel = np.array([m.texel for m in MATERIALS], np.float32)
     quads = np.ascontiguousarray(np.concatenate(chunks))
     for a in (quads, offsets, texel):
