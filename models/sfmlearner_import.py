@@ -9,7 +9,6 @@ absent ``sfmlearner-noexp``. Every key and shape is checked against our networks
 
 from __future__ import annotations
 
-import pickle
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +16,7 @@ import torch
 
 from models.dispnet import DispNet
 from models.posenet import PoseExpNet, PoseNet, num_views_from_state_dict
+from workbench.atomic import load_torch_file
 from workbench.errors import WorkbenchError
 
 __all__ = ["read_sfmlearner_state_dict", "check_state_dict", "import_sfmlearner"]
@@ -25,14 +25,7 @@ __all__ = ["read_sfmlearner_state_dict", "check_state_dict", "import_sfmlearner"
 def read_sfmlearner_state_dict(path: str | Path) -> tuple[dict[str, torch.Tensor], int | None]:
     """(state_dict, epoch) of an SfmLearner-Pytorch file (a bare state dict is accepted too)."""
     path = Path(path)
-    if not path.is_file():
-        raise WorkbenchError(f"{path}: file missing")
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError) as e:
-        raise WorkbenchError(
-            f"{path}: not a readable torch file ({type(e).__name__}: {str(e)[:200]})"
-        ) from None
+    obj = load_torch_file(path, "torch file")
     epoch = None
     if isinstance(obj, dict) and "state_dict" in obj:
         epoch = obj.get("epoch")

@@ -71,6 +71,26 @@ def atomic_save_torch(path: str | os.PathLike, obj: Any) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
+def load_torch_file(path: str | os.PathLike, what: str = "torch file") -> Any:
+    """`torch.load(path, weights_only=True)` on the CPU, as the counterpart of atomic_save_torch.
+
+    A missing or unreadable file (truncated, not a torch file, pickled code that weights_only
+    refuses) raises WorkbenchError "<path>: <what> missing" / "<path>: not a readable <what> ..."."""
+    import pickle
+
+    import torch
+
+    from workbench.errors import WorkbenchError
+
+    path = Path(path)
+    if not path.is_file():
+        raise WorkbenchError(f"{path}: {what} missing")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError) as e:
+        raise WorkbenchError(f"{path}: not a readable {what} ({type(e).__name__}: {str(e)[:200]})") from None
+
+
 def atomic_save_npz(path: str | os.PathLike, **arrays: Any) -> Path:
     import numpy as np
 

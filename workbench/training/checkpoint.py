@@ -12,7 +12,6 @@ previous file.
 
 from __future__ import annotations
 
-import pickle
 import random
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from workbench.atomic import atomic_save_torch
+from workbench.atomic import atomic_save_torch, load_torch_file
 from workbench.errors import WorkbenchError
 
 __all__ = [
@@ -82,14 +81,7 @@ def save_checkpoint(path: str | Path, ckpt: dict[str, Any]) -> Path:
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
     """Read and check a checkpoint written by this project (or by `sfmwb import-checkpoint`)."""
     path = Path(path)
-    if not path.is_file():
-        raise WorkbenchError(f"{path}: checkpoint missing")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError) as e:
-        raise WorkbenchError(
-            f"{path}: not a readable checkpoint ({type(e).__name__}: {str(e)[:200]})"
-        ) from None
+    ckpt = load_torch_file(path, "checkpoint")
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         hint = ""
         if isinstance(ckpt, dict) and "state_dict" in ckpt:
