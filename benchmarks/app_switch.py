@@ -72,12 +72,27 @@ def main(argv: list[str] | None = None) -> int:
     try:
         t = time.perf_counter()
         data = work / "data"
-        generate(data, SynthConfig(scenes=1, frames=args.frames, height=args.height, width=args.width,
-                                   moving=3, seed=0, val_scenes=0))
+        generate(
+            data,
+            SynthConfig(
+                scenes=1,
+                frames=args.frames,
+                height=args.height,
+                width=args.width,
+                moving=3,
+                seed=0,
+                val_scenes=0,
+            ),
+        )
         names = ("ours", "sfmlearner", "epi-only")
-        models = tuple((n, write_predictions_from_gt(data, work / n, depth_noise=0.05 * (k + 1), seed=k))
-                       for k, n in enumerate(names))
-        print(f"data: {args.frames} frames {args.height}x{args.width}, 3 models ({time.perf_counter() - t:.1f} s to make)")
+        models = tuple(
+            (n, write_predictions_from_gt(data, work / n, depth_noise=0.05 * (k + 1), seed=k))
+            for k, n in enumerate(names)
+        )
+        print(
+            f"data: {args.frames} frames {args.height}x{args.width}, 3 models "
+            f"({time.perf_counter() - t:.1f} s to make)"
+        )
 
         # ---- frame switch
         inputs = load_inputs(AppConfig(data=data, models=models), log=quiet)
@@ -101,19 +116,24 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             app.stop()
         med = statistics.median(callback) * 1e3
-        print(f"frame switch (slider callback, server side): median {med:.1f} ms, "
-              f"p90 {sorted(callback)[int(0.9 * len(callback))] * 1e3:.1f} ms over {len(callback)} switches "
-              f"({pts} predicted points + GT per frame); render alone median {statistics.median(render) * 1e3:.1f} ms; "
-              f"CPU time of the callback's thread median {statistics.median(cpu) * 1e3:.1f} ms; "
-              f"target < 100 ms: {'met' if med < 100 else 'NOT met'} "
-              f"(load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: "
-              "wall time above CPU time is time spent waiting for a core)")
+        print(
+            f"frame switch (slider callback, server side): median {med:.1f} ms, "
+            f"p90 {sorted(callback)[int(0.9 * len(callback))] * 1e3:.1f} ms over {len(callback)} switches "
+            f"({pts} predicted points + GT per frame); render alone median "
+            f"{statistics.median(render) * 1e3:.1f} ms; "
+            f"CPU time of the callback's thread median {statistics.median(cpu) * 1e3:.1f} ms; "
+            f"target < 100 ms: {'met' if med < 100 else 'NOT met'} "
+            f"(load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: "
+            "wall time above CPU time is time spent waiting for a core)"
+        )
 
         # ---- start-up with cached predictions, long sequence
         t = time.perf_counter()
         long_root = _long_sequence(data, work / "long_data", args.long_frames)
-        long_models = tuple((n, write_predictions_from_gt(long_root, work / f"long_{n}", depth_noise=0.05 * (k + 1), seed=k))
-                            for k, n in enumerate(names))
+        long_models = tuple(
+            (n, write_predictions_from_gt(long_root, work / f"long_{n}", depth_noise=0.05 * (k + 1), seed=k))
+            for k, n in enumerate(names)
+        )
         print(f"start-up data: {args.long_frames} frames, 3 models ({time.perf_counter() - t:.1f} s to make)")
         cfg = AppConfig(data=long_root, models=long_models)
         t = time.perf_counter()
@@ -125,9 +145,12 @@ def main(argv: list[str] | None = None) -> int:
             app = WorkbenchApp(load_inputs(cfg, log=quiet), port=8091, log=quiet).start()
             starts.append(time.perf_counter() - t)
             app.stop()
-        print(f"start-up, {args.long_frames}-frame sequence, 3 models: first start (computes and caches) {first:.1f} s; "
-              f"with cached predictions median {statistics.median(starts):.2f} s over {len(starts)} starts "
-              "(load inputs + start the server + first render)")
+        print(
+            f"start-up, {args.long_frames}-frame sequence, 3 models: first start (computes and "
+            f"caches) {first:.1f} s; "
+            f"with cached predictions median {statistics.median(starts):.2f} s over {len(starts)} starts "
+            "(load inputs + start the server + first render)"
+        )
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return 0

@@ -38,6 +38,41 @@ def median_ms(fn, warmup: int, runs: int) -> tuple[float, float]:
     return statistics.median(times), min(times)
 
 
+def timed_calls(depth_net, pose_net, autocast, x, srcs, frame, snippet) -> list:
+    """(name, call) pairs to time: each network alone on ready tensors, and from uint8 frames."""
+    import torch
+
+    from workbench.inference import images_to_tensor
+
+    def depth_only():
+        with torch.inference_mode(), autocast:
+            return depth_net(x)[0]
+
+    def depth_predict():
+        with torch.inference_mode(), autocast:
+            t = images_to_tensor([frame], x.shape[-2], x.shape[-1])
+            return (1.0 / depth_net(t)[0][0, 0].float()).numpy()
+
+    def pose_only():
+        with torch.inference_mode(), autocast:
+            return pose_net(x, srcs)
+
+    def pose_predict():
+        with torch.inference_mode(), autocast:
+            t = images_to_tensor(snippet, x.shape[-2], x.shape[-1])
+            mid = len(snippet) // 2
+            out = pose_net(t[mid : mid + 1], torch.cat([t[:mid], t[mid + 1 :]]).unsqueeze(0))
+            pose = out[0] if isinstance(out, tuple) else out
+            return pose.float().numpy()
+
+    return [
+        ("depth net", depth_only),
+        ("depth, 1242x375 frame in", depth_predict),
+        (f"pose net ({type(pose_net).__name__})", pose_only),
+        (f"pose, {len(snippet)} 1242x375 frames in", pose_predict),
+    ]
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--variants", default="ours,sfmlearner")
@@ -54,7 +89,6 @@ def main() -> int:
     import torch
 
     from models.arch import build_networks
-    from workbench.inference import images_to_tensor
     from workbench.training.config import TrainConfig, arch_for
     from workbench.training.trainer import variant_flags
 
@@ -82,33 +116,7 @@ def main() -> int:
         for precision in args.precisions.split(","):
             autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16")
 
-            def depth_only():
-                with torch.inference_mode(), autocast:
-                    return depth_net(x)[0]
-
-            def depth_predict():
-                with torch.inference_mode(), autocast:
-                    t = images_to_tensor([frame], H, W)
-                    return (1.0 / depth_net(t)[0][0, 0].float()).numpy()
-
-            def pose_only():
-                with torch.inference_mode(), autocast:
-                    return pose_net(x, srcs)
-
-            def pose_predict():
-                with torch.inference_mode(), autocast:
-                    t = images_to_tensor(snippet, H, W)
-                    mid = args.length // 2
-                    out = pose_net(t[mid : mid + 1], torch.cat([t[:mid], t[mid + 1 :]]).unsqueeze(0))
-                    pose = out[0] if isinstance(out, tuple) else out
-                    return pose.float().numpy()
-
-            rows = [
-                ("depth net", depth_only),
-                ("depth, 1242x375 frame in", depth_predict),
-                (f"pose net ({type(pose_net).__name__})", pose_only),
-                (f"pose, {args.length} 1242x375 frames in", pose_predict),
-            ]
+            rows = timed_calls(depth_net, pose_net, autocast, x, srcs, frame, snippet)
             for name, fn in rows:
                 med, best = median_ms(fn, args.warmup, args.runs)
                 print(

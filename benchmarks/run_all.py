@@ -20,7 +20,11 @@ LONG = {"learning"}  # run only when asked for by name
 
 
 def main(argv: list[str]) -> int:
-    scripts = sorted(p for p in HERE.glob("*.py") if p.name not in ("run_all.py", "__init__.py") and not p.name.startswith("_"))
+    scripts = sorted(
+        p
+        for p in HERE.glob("*.py")
+        if p.name not in ("run_all.py", "__init__.py") and not p.name.startswith("_")
+    )
     if argv:
         scripts = [p for p in scripts if any(w in p.stem for w in argv)]
     else:

@@ -34,7 +34,9 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--variants", nargs="+", default=list(ALL_VARIANTS), choices=ALL_VARIANTS)
-    ap.add_argument("--report-only", action="store_true", help="print the table of an earlier OUT/results.json")
+    ap.add_argument(
+        "--report-only", action="store_true", help="print the table of an earlier OUT/results.json"
+    )
     args = ap.parse_args(argv)
     if args.report_only:
         results = json.loads((Path(args.out) / "results.json").read_text())
@@ -42,15 +44,26 @@ def main(argv: list[str]) -> int:
         print(f"\ntimings (s): {results['timings_s']}; total {results['total_s']} s")
         return 0
     print("command: " + " ".join(shlex.quote(a) for a in [sys.executable, *sys.argv]), flush=True)
-    cfg = dataclasses.replace(PRESETS["full"], steps=args.steps, scenes=args.scenes, val_scenes=args.val_scenes,
-                              frames=args.frames, seed=args.seed, log_images_every=max(args.steps // 4, 1))
+    cfg = dataclasses.replace(
+        PRESETS["full"],
+        steps=args.steps,
+        scenes=args.scenes,
+        val_scenes=args.val_scenes,
+        frames=args.frames,
+        seed=args.seed,
+        log_images_every=max(args.steps // 4, 1),
+    )
     t0 = time.perf_counter()
     try:
-        results = run_demo(cfg, Path(args.out), Path(args.recordings), tag="ablation", variants=tuple(args.variants))
+        results = run_demo(
+            cfg, Path(args.out), Path(args.recordings), tag="ablation", variants=tuple(args.variants)
+        )
     except WorkbenchError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(f"\nablation: {len(args.variants)} variants x {args.steps} steps in {time.perf_counter() - t0:.0f} s")
+    print(
+        f"\nablation: {len(args.variants)} variants x {args.steps} steps in {time.perf_counter() - t0:.0f} s"
+    )
     print(results_table(results))
     return 0
 

@@ -49,13 +49,18 @@ def main(argv: list[str]) -> int:
     print("|---|---|---|---|---|---|")
     for t, s in PAIRS:
         T_gt = relative_pose(torch.from_numpy(poses[t]), torch.from_numpy(poses[s])).numpy()
-        img_t, img_s = read_image(DATA / "image_2" / f"{t:06d}.png"), read_image(DATA / "image_2" / f"{s:06d}.png")
+        img_t, img_s = (
+            read_image(DATA / "image_2" / f"{t:06d}.png"),
+            read_image(DATA / "image_2" / f"{s:06d}.png"),
+        )
         H, W = img_t.shape[:2]
         for label, (it, is_, K) in {
             f"{W}x{H}": (img_t, img_s, K_FULL),
-            f"{w}x{h}": (cv2.resize(img_t, (w, h), interpolation=cv2.INTER_AREA),
-                         cv2.resize(img_s, (w, h), interpolation=cv2.INTER_AREA),
-                         scale_intrinsics(torch.from_numpy(K_FULL), w / W, h / H).numpy()),
+            f"{w}x{h}": (
+                cv2.resize(img_t, (w, h), interpolation=cv2.INTER_AREA),
+                cv2.resize(img_s, (w, h), interpolation=cv2.INTER_AREA),
+                scale_intrinsics(torch.from_numpy(K_FULL), w / W, h / H).numpy(),
+            ),
         }.items():
             est = estimate_essential(it, is_, K)
             if not est.ok:

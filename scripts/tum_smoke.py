@@ -87,7 +87,8 @@ def main() -> int:
     sfmwb("eval", "depth", "--data", str(data), "--split", "all", "--predictions", str(const),
           "--max-depth", cap, "--json", str(const_json), "--no-progress")  # fmt: skip
     sfmwb("eval", "pose", "--data", str(data), "--split", "all", "--checkpoint", str(ckpt),
-          "--stride", str(args.stride), "--five-point", "--json", str(pose_json), "--no-progress")  # fmt: skip
+          "--stride", str(args.stride), "--five-point", "--json", str(pose_json),
+          "--no-progress")  # fmt: skip
 
     depth, constant, pose = (json.loads(f.read_text()) for f in (depth_json, const_json, pose_json))
     keys = ["abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"]

@@ -148,8 +148,12 @@ def test_predictions_of_another_dataset_are_refused(synth_root, tmp_path):
 def test_bad_model_is_left_out_and_app_runs(synth_root, models, tmp_path):
     bad = write_predictions_from_gt(synth_root, tmp_path / "bad", seed=4)
     text = (bad / "frames.txt").read_text()
-    (bad / "frames.txt").write_text("".join(f"{ln.split()[0]} x{ln.split()[1]}\n" for ln in text.splitlines()))
-    cfg = AppConfig(data=synth_root, models=(("ours", models["ours"]), ("bad", bad), ("gone", tmp_path / "nope")))
+    (bad / "frames.txt").write_text(
+        "".join(f"{ln.split()[0]} x{ln.split()[1]}\n" for ln in text.splitlines())
+    )
+    cfg = AppConfig(
+        data=synth_root, models=(("ours", models["ours"]), ("bad", bad), ("gone", tmp_path / "nope"))
+    )
     inputs = load_inputs(cfg, log=lambda m: None)
     assert [m.name for m in inputs.models] == ["ours"]
     assert len(inputs.problems) == 2 and "bad" in inputs.problems[0] and "frames.txt" in inputs.problems[0]
@@ -167,7 +171,9 @@ def test_port_in_use_is_reported(synth_root, models):
         s.listen()
         port = s.getsockname()[1]
         said = []
-        inputs = load_inputs(AppConfig(data=synth_root, models=(("ours", models["ours"]),)), log=lambda m: None)
+        inputs = load_inputs(
+            AppConfig(data=synth_root, models=(("ours", models["ours"]),)), log=lambda m: None
+        )
         app = WorkbenchApp(inputs, port=port, log=said.append).start()
         try:
             assert app.port != port
@@ -188,9 +194,13 @@ def test_frame_slider_updates_images_and_clouds(app):
     assert np.abs(after.astype(int) - before.astype(int)).mean() > 1.0
     assert not np.array_equal(np.array(app.scene_view.clouds["ours"].points), pts_before)
     assert set(app.scene_view.clouds) == {"ours", "sfmlearner", GT_NAME}
-    assert {"ground_truth/target", "ground_truth/source_0", "ground_truth/source_1", "ours", "sfmlearner"} <= set(
-        app.scene_view.frustums
-    )
+    assert {
+        "ground_truth/target",
+        "ground_truth/source_0",
+        "ground_truth/source_1",
+        "ours",
+        "sfmlearner",
+    } <= set(app.scene_view.frustums)
     # the image on the target frustum is the current frame's
     app.scrub.gui_next.value = True
     assert app.state.view.frame == 6 and app.scrub.gui_frame.value == 6
@@ -314,9 +324,23 @@ def test_cli_prints_url_and_stops_on_ctrl_c(synth_root, models):
     port = _free_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "workbench", "app", "--data", str(synth_root), "--model", f"ours={models['ours']}",
-         "--port", str(port)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, env=env,
+        [
+            sys.executable,
+            "-m",
+            "workbench",
+            "app",
+            "--data",
+            str(synth_root),
+            "--model",
+            f"ours={models['ours']}",
+            "--port",
+            str(port),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=ROOT,
+        env=env,
     )
     try:
         lines = []
@@ -336,7 +360,6 @@ def test_cli_prints_url_and_stops_on_ctrl_c(synth_root, models):
             proc.kill()
     with socket.socket() as s:  # the port is free again
         s.bind(("127.0.0.1", port))
-
 
 
 def test_app_without_models_shows_the_dataset(synth_root):
@@ -359,8 +382,11 @@ def test_epipolar_residual_is_zero_for_the_true_pose_and_grows_off_it():
 
     K = np.array([[60.0, 0, 47.5], [0, 60, 15.5], [0, 0, 1]])
     depth = np.random.default_rng(0).uniform(4, 20, (2, 32, 96)).astype(np.float32)
-    T = pose_vec_to_mat(torch.tensor([[[0.1, 0.0, -0.5, 0.0, 0.01, 0.0], [-0.1, 0.0, 0.5, 0.0, -0.01, 0.0]]] * 2,
-                                     dtype=torch.float64)).numpy()
+    T = pose_vec_to_mat(
+        torch.tensor(
+            [[[0.1, 0.0, -0.5, 0.0, 0.01, 0.0], [-0.1, 0.0, 0.5, 0.0, -0.01, 0.0]]] * 2, dtype=torch.float64
+        )
+    ).numpy()
     E = essential_from_pose(torch.as_tensor(T)).numpy()
     res, pix = epipolar_maps(depth, T, E, K)
     assert res.shape == (2, 2, 32, 96) and pix.shape == (2, 2, 2, 32, 96)

@@ -65,17 +65,26 @@ def _png(page) -> np.ndarray:
 def test_app_in_browser(browser, synth_root, tmp_path):
     a = write_predictions_from_gt(synth_root, tmp_path / "ours", depth_noise=0.05, seed=1)
     b = write_predictions_from_gt(synth_root, tmp_path / "sfmlearner", depth_noise=0.2, seed=2)
-    inputs = load_inputs(AppConfig(data=synth_root, models=(("ours", a), ("sfmlearner", b))), log=lambda m: None)
+    inputs = load_inputs(
+        AppConfig(data=synth_root, models=(("ours", a), ("sfmlearner", b))), log=lambda m: None
+    )
     app = WorkbenchApp(inputs, port=_free_port(), log=lambda m: None).start()
     page = browser.new_page(viewport={"width": 1600, "height": 900})
     try:
         page.goto(app.url)
-        want = ["/clouds/ours", "/clouds/sfmlearner", "/clouds/ground_truth", "/frustums/ground_truth/target",
-                "/frustums/ours", "/frustums/sfmlearner"]
+        want = [
+            "/clouds/ours",
+            "/clouds/sfmlearner",
+            "/clouds/ground_truth",
+            "/frustums/ground_truth/target",
+            "/frustums/ours",
+            "/frustums/sfmlearner",
+        ]
         page.wait_for_function(
             "(want) => window.__viserMutable && window.__viserMutable.nodeRefFromName && "
             "want.every(k => k in window.__viserMutable.nodeRefFromName)",
-            arg=want, timeout=60_000,
+            arg=want,
+            timeout=60_000,
         )
         names = page.evaluate("() => Object.keys(window.__viserMutable.nodeRefFromName)")
         assert set(want) <= set(names)
@@ -101,7 +110,9 @@ def test_app_in_browser(browser, synth_root, tmp_path):
             button = page.get_by_role("button", name="#1")
         button.first.click()
         assert _wait(lambda: app.state.view.frame == target), (app.state.view.frame, target)
-        assert _wait(lambda: slider.get_attribute("aria-valuenow") == str(target)), slider.get_attribute("aria-valuenow")
+        assert _wait(lambda: slider.get_attribute("aria-valuenow") == str(target)), slider.get_attribute(
+            "aria-valuenow"
+        )
 
         shot = os.environ.get("SFMWB_APP_SCREENSHOT")
         if shot:

@@ -20,12 +20,24 @@ def test_checkpoint_model_predicted_once_and_cached(synth_root, tmp_path, pose_n
     from workbench.training.checkpoint import make_checkpoint, save_checkpoint
 
     torch.manual_seed(0)
-    arch = {"depth_net": "DispNet", "depth_batch_norm": True, "normalize_output": False, "pose_net": pose_net,
-            "pose_batch_norm": True, "num_views": 3}
+    arch = {
+        "depth_net": "DispNet",
+        "depth_batch_norm": True,
+        "normalize_output": False,
+        "pose_net": pose_net,
+        "pose_batch_norm": True,
+        "num_views": 3,
+    }
     depth_net, pose = build_networks(arch)
     variant = "ours" if pose_net == "PoseNet" else "sfmlearner"
-    ckpt = make_checkpoint(step=1, variant=variant, config={"height": 64, "width": 208}, arch=arch,
-                           depth_net=depth_net.state_dict(), pose_net=pose.state_dict())
+    ckpt = make_checkpoint(
+        step=1,
+        variant=variant,
+        config={"height": 64, "width": 208},
+        arch=arch,
+        depth_net=depth_net.state_dict(),
+        pose_net=pose.state_dict(),
+    )
     path = save_checkpoint(tmp_path / "run" / "best.pt", ckpt)
     ds = open_dataset(synth_root)
     ds = type(ds)(root=ds.root, scenes=ds.scenes[:1], image_size=ds.image_size, fingerprints=ds.fingerprints)
@@ -55,21 +67,52 @@ def test_sfmwb_predict_output_matches_the_checkpoint_source(synth_root, tmp_path
     from workbench.training.checkpoint import make_checkpoint, save_checkpoint
 
     torch.manual_seed(1)
-    arch = {"depth_net": "DispNet", "depth_batch_norm": True, "normalize_output": False, "pose_net": "PoseNet",
-            "pose_batch_norm": True, "num_views": 3}
+    arch = {
+        "depth_net": "DispNet",
+        "depth_batch_norm": True,
+        "normalize_output": False,
+        "pose_net": "PoseNet",
+        "pose_batch_norm": True,
+        "num_views": 3,
+    }
     depth_net, pose = build_networks(arch)
-    ckpt = make_checkpoint(step=1, variant="ours", config={"height": 64, "width": 208}, arch=arch,
-                           depth_net=depth_net.state_dict(), pose_net=pose.state_dict())
+    ckpt = make_checkpoint(
+        step=1,
+        variant="ours",
+        config={"height": 64, "width": 208},
+        arch=arch,
+        depth_net=depth_net.state_dict(),
+        pose_net=pose.state_dict(),
+    )
     path = save_checkpoint(tmp_path / "run" / "best.pt", ckpt)
     out = tmp_path / "pred"
-    assert main(["predict", str(path), str(synth_root), "--split", "val", "--out", str(out), "--poses",
-                 "--device", "cpu"]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(path),
+                str(synth_root),
+                "--split",
+                "val",
+                "--out",
+                str(out),
+                "--poses",
+                "--device",
+                "cpu",
+            ]
+        )
+        == 0
+    )
     from workbench.data.folders import read_split
 
     ds = open_dataset(synth_root)
     val = read_split(synth_root, "val")
-    ds = type(ds)(root=ds.root, scenes=tuple(s for s in ds.scenes if s.name in val), image_size=ds.image_size,
-                  fingerprints=ds.fingerprints)
+    ds = type(ds)(
+        root=ds.root,
+        scenes=tuple(s for s in ds.scenes if s.name in val),
+        image_size=ds.image_size,
+        fingerprints=ds.fingerprints,
+    )
     name = ds.scenes[0].name
     from_files = load_model_predictions(PredictionsSource("p", out), ds, log=lambda m: None)[name]
     from_ckpt = load_model_predictions(CheckpointSource("c", path), ds, log=lambda m: None)[name]

@@ -28,8 +28,16 @@ def _record(path: Path, scene_names: tuple[str, ...], steps: int = 4) -> Path:
     from workbench.training.observers import RunInfo
 
     rec = TrainingRecorder.open(path, run_name="app-test", log_images_every=2)
-    rec.on_start(RunInfo(config={"variant": "ours"}, out=str(path.parent), start_step=1, total_steps=steps,
-                         variant="ours", scene_names=scene_names))
+    rec.on_start(
+        RunInfo(
+            config={"variant": "ours"},
+            out=str(path.parent),
+            start_step=1,
+            total_steps=steps,
+            variant="ours",
+            scene_names=scene_names,
+        )
+    )
     for step in range(1, steps + 1):
         rec.on_step(*make_step(step))
     rec.on_end()

@@ -5,7 +5,6 @@ import math
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,9 +19,21 @@ def demo_out(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.run(
-        [sys.executable, "-m", "workbench", "demo", "--quick", "--out", str(out / "run"),
-         "--recordings", str(out / "recordings")],
-        capture_output=True, text=True, timeout=900, env=env,
+        [
+            sys.executable,
+            "-m",
+            "workbench",
+            "demo",
+            "--quick",
+            "--out",
+            str(out / "run"),
+            "--recordings",
+            str(out / "recordings"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env=env,
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return out, proc.stdout
@@ -64,4 +75,6 @@ def test_recordings_read_back(demo_out):
 def test_prints_the_commands_to_open_results(demo_out):
     _, stdout = demo_out
     assert "sfmwb view " in stdout and "sfmwb app --data " in stdout
-    assert "| abs rel |" in stdout and "| ours |" in stdout and "| sfmlearner |" in stdout  # the results table
+    assert (
+        "| abs rel |" in stdout and "| ours |" in stdout and "| sfmlearner |" in stdout
+    )  # the results table

@@ -11,7 +11,9 @@ DTYPES = [torch.float32, torch.float64]
 
 
 def make_K(B=1, H=32, W=96, dtype=torch.float64):
-    K = torch.tensor([[0.58 * W, 0.0, (W - 1) / 2], [0.0, 0.58 * W, (H - 1) / 2], [0.0, 0.0, 1.0]], dtype=dtype)
+    K = torch.tensor(
+        [[0.58 * W, 0.0, (W - 1) / 2], [0.0, 0.58 * W, (H - 1) / 2], [0.0, 0.0, 1.0]], dtype=dtype
+    )
     return K.expand(B, 3, 3).clone()
 
 
@@ -39,7 +41,9 @@ class TestPoses:
         Rz = g.euler_to_rotation(torch.tensor([0, 0, a[2]], dtype=torch.float64))
         torch.testing.assert_close(g.euler_to_rotation(a), Rx @ Ry @ Rz)
         # A positive rz turns x towards y (right-handed rotation about z).
-        torch.testing.assert_close(Rz[:, 0], torch.tensor([math.cos(a[2]), math.sin(a[2]), 0], dtype=torch.float64))
+        torch.testing.assert_close(
+            Rz[:, 0], torch.tensor([math.cos(a[2]), math.sin(a[2]), 0], dtype=torch.float64)
+        )
 
     def test_pose_maps_target_points_to_source(self):
         vec = torch.tensor([[1.0, 2.0, 3.0, 0.0, 0.0, 0.0]], dtype=torch.float64)
@@ -159,10 +163,11 @@ class TestEssential:
         assert residual.abs().max() < tol
         # Singular values (1, 1, 0): OpenCV's normalisation.
         sv = torch.linalg.svdvals(E)
-        torch.testing.assert_close(sv, torch.tensor([1.0, 1.0, 0.0], dtype=dtype).expand(B, 3), atol=tol, rtol=0)
+        torch.testing.assert_close(
+            sv, torch.tensor([1.0, 1.0, 0.0], dtype=dtype).expand(B, 3), atol=tol, rtol=0
+        )
 
     def test_wrong_correspondences_violate_constraint(self):
-        K = make_K(1)
         T = g.pose_vec_to_mat(torch.tensor([[0.0, 0.0, 1.0, 0.0, 0.02, 0.0]], dtype=torch.float64))
         E = g.essential_from_pose(T)
         p_t = torch.tensor([0.2, 0.1, 1.0], dtype=torch.float64)

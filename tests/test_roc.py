@@ -11,7 +11,8 @@ def test_perfect_and_inverted():
 
 
 def test_hand_computed_with_ties():
-    # Positive scores {0.5, 0.7}, negatives {0.5, 0.2, 0.6}: pairs won 0.5(tie) + 1 + 0 + 1 + 1 + 1 = 4.5 of 6.
+    # Positive scores {0.5, 0.7}, negatives {0.5, 0.2, 0.6}:
+    # pairs won 0.5 (tie) + 1 + 0 + 1 + 1 + 1 = 4.5 of 6.
     scores = np.array([0.5, 0.7, 0.5, 0.2, 0.6])
     labels = np.array([1, 1, 0, 0, 0])
     assert roc_auc(scores, labels) == pytest.approx(4.5 / 6)

@@ -53,8 +53,17 @@ PRESETS = {
     "full": DemoConfig(scenes=6, val_scenes=2, frames=40, height=64, width=208, moving=3, steps=300),
     # Under 3 minutes: what the test suite runs.
     # Not smaller than 64x208: below that SIFT finds too few matches for the five-point step.
-    "quick": DemoConfig(scenes=3, val_scenes=1, frames=10, height=64, width=208, moving=2, steps=6,
-                        batch_size=2, log_images_every=3),
+    "quick": DemoConfig(
+        scenes=3,
+        val_scenes=1,
+        frames=10,
+        height=64,
+        width=208,
+        moving=2,
+        steps=6,
+        batch_size=2,
+        log_images_every=3,
+    ),
 }
 
 
@@ -80,13 +89,28 @@ def _fmt(v) -> str:
 
 def results_table(results: dict) -> str:
     """A Markdown table: one row per variant, the depth metrics, pose and moving-object AUC."""
-    cols = ["abs rel", "sq rel", "RMSE", "RMSE log", "d<1.25", "d<1.25^2", "d<1.25^3",
-            "ATE (SfMLearner)", "ATE (RMSE)", "ATDE net", "ATDE 5-pt", "moving AUC (epi weight)"]
+    cols = [
+        "abs rel",
+        "sq rel",
+        "RMSE",
+        "RMSE log",
+        "d<1.25",
+        "d<1.25^2",
+        "d<1.25^3",
+        "ATE (SfMLearner)",
+        "ATE (RMSE)",
+        "ATDE net",
+        "ATDE 5-pt",
+        "moving AUC (epi weight)",
+    ]
     lines = ["| variant | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for name, r in results["variants"].items():
         d, p = r["depth"], r["pose"]
         vals = [d.get(k) for k in DEPTH_KEYS] + [
-            p.get("ate_mean"), p.get("ate_rmse_mean"), p.get("atde_mean"), p.get("atde_five_point_mean"),
+            p.get("ate_mean"),
+            p.get("ate_rmse_mean"),
+            p.get("atde_mean"),
+            p.get("atde_five_point_mean"),
             r.get("moving_auc"),
         ]
         lines.append(f"| {name} | " + " | ".join(_fmt(v) for v in vals) + " |")
@@ -100,8 +124,9 @@ def _moving_auc(depth_report: dict, score: str) -> float | None:
     return entry.get("auc_overall") if isinstance(entry, dict) else None
 
 
-def run_demo(cfg: DemoConfig, out: Path, recordings: Path, tag: str = "demo",
-             variants: tuple[str, ...] = VARIANTS) -> dict:
+def run_demo(
+    cfg: DemoConfig, out: Path, recordings: Path, tag: str = "demo", variants: tuple[str, ...] = VARIANTS
+) -> dict:
     """Run the demo for `variants` (same data, schedule and seed for each); returns the results
     dict also written to `out/results.json`."""
     t_start = time.perf_counter()
@@ -120,37 +145,120 @@ def run_demo(cfg: DemoConfig, out: Path, recordings: Path, tag: str = "demo",
         timings[name] = round(time.perf_counter() - t0, 1)
 
     print(f"[demo] 1/4 synthetic world with moving objects -> {data}", flush=True)
-    stage("synth", ["synth", str(data), "--scenes", str(cfg.scenes), "--val-scenes", str(cfg.val_scenes),
-                    "--frames", str(cfg.frames), "--height", str(cfg.height), "--width", str(cfg.width),
-                    "--moving", str(cfg.moving), "--seed", str(cfg.seed), "--overwrite"])
+    stage(
+        "synth",
+        [
+            "synth",
+            str(data),
+            "--scenes",
+            str(cfg.scenes),
+            "--val-scenes",
+            str(cfg.val_scenes),
+            "--frames",
+            str(cfg.frames),
+            "--height",
+            str(cfg.height),
+            "--width",
+            str(cfg.width),
+            "--moving",
+            str(cfg.moving),
+            "--seed",
+            str(cfg.seed),
+            "--overwrite",
+        ],
+    )
     print("[demo] 2/4 five-point step (SIFT + RANSAC) for every snippet pair", flush=True)
     stage("essential", ["essential", str(data), "--workers", "2"])
 
-    results: dict = {"config": dataclasses.asdict(cfg), "variants": {}, "recordings": {}, "timings_s": timings}
+    results: dict = {
+        "config": dataclasses.asdict(cfg),
+        "variants": {},
+        "recordings": {},
+        "timings_s": timings,
+    }
     for i, variant in enumerate(variants, 1):
         run_dir = runs / variant
         if run_dir.exists():
             shutil.rmtree(run_dir)  # the demo's own output from an earlier run: start afresh
         train_rrd = recordings / f"{tag}-{variant}-train.rrd"
-        print(f"[demo] 3/4 training {variant} ({i}/{len(variants)}), {cfg.steps} steps, recorded to {train_rrd}",
-              flush=True)
-        stage(f"train_{variant}", [
-            "train", str(data), "--out", str(run_dir), "--variant", variant, "--steps", str(cfg.steps),
-            "--batch-size", str(cfg.batch_size), "--height", str(cfg.height), "--width", str(cfg.width),
-            "--seed", str(cfg.seed), "--val-every", str(max(cfg.steps // 3, 1)),
-            "--checkpoint-every", str(max(cfg.steps // 2, 1)),
-            "--record", str(train_rrd), "--log-images-every", str(cfg.log_images_every),
-        ])
+        print(
+            f"[demo] 3/4 training {variant} ({i}/{len(variants)}), {cfg.steps} steps, recorded to "
+            f"{train_rrd}",
+            flush=True,
+        )
+        stage(
+            f"train_{variant}",
+            [
+                "train",
+                str(data),
+                "--out",
+                str(run_dir),
+                "--variant",
+                variant,
+                "--steps",
+                str(cfg.steps),
+                "--batch-size",
+                str(cfg.batch_size),
+                "--height",
+                str(cfg.height),
+                "--width",
+                str(cfg.width),
+                "--seed",
+                str(cfg.seed),
+                "--val-every",
+                str(max(cfg.steps // 3, 1)),
+                "--checkpoint-every",
+                str(max(cfg.steps // 2, 1)),
+                "--record",
+                str(train_rrd),
+                "--log-images-every",
+                str(cfg.log_images_every),
+            ],
+        )
         ckpt = run_dir / "last.pt"
         print(f"[demo] 4/4 evaluating {variant} on the held-out scenes", flush=True)
         eval_rrd = recordings / f"{tag}-{variant}-eval.rrd"
         depth_json = reports / f"{variant}-depth.json"
         pose_json = reports / f"{variant}-pose.json"
-        stage(f"eval_depth_{variant}", ["eval", "depth", "--data", str(data), "--split", "val", "--checkpoint",
-                                        str(ckpt), "--moving", "--pointclouds", "--json", str(depth_json),
-                                        "--record", str(eval_rrd), "--device", "cpu"])
-        stage(f"eval_pose_{variant}", ["eval", "pose", "--data", str(data), "--split", "val", "--checkpoint",
-                                       str(ckpt), "--five-point", "--json", str(pose_json), "--device", "cpu"])
+        stage(
+            f"eval_depth_{variant}",
+            [
+                "eval",
+                "depth",
+                "--data",
+                str(data),
+                "--split",
+                "val",
+                "--checkpoint",
+                str(ckpt),
+                "--moving",
+                "--pointclouds",
+                "--json",
+                str(depth_json),
+                "--record",
+                str(eval_rrd),
+                "--device",
+                "cpu",
+            ],
+        )
+        stage(
+            f"eval_pose_{variant}",
+            [
+                "eval",
+                "pose",
+                "--data",
+                str(data),
+                "--split",
+                "val",
+                "--checkpoint",
+                str(ckpt),
+                "--five-point",
+                "--json",
+                str(pose_json),
+                "--device",
+                "cpu",
+            ],
+        )
         depth_report = _read_json(depth_json)
         pose_report = _read_json(pose_json)
         results["variants"][variant] = {

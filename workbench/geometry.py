@@ -51,7 +51,7 @@ _BORDER_TOL = 1e-3  # pixels: a sample this close outside the border still count
 
 def check_shape(name: str, x: torch.Tensor, shape: tuple[int | None, ...]) -> None:
     """Raise ValueError unless `x` has `shape` (None matches any size)."""
-    if x.dim() != len(shape) or any(s is not None and s != d for s, d in zip(shape, x.shape)):
+    if x.dim() != len(shape) or any(s is not None and s != d for s, d in zip(shape, x.shape, strict=True)):
         want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
         raise ValueError(f"{name}: expected shape {want}, got {tuple(x.shape)}")
 

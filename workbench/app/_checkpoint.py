@@ -109,8 +109,15 @@ def predict_scene_with_checkpoint(path: Path, scene: SceneData, offsets: Sequenc
                 else:
                     cfg_t = cfg
                 obj = compute_objective(
-                    cfg_t, tgt, srcs, disps, T.float()[None], K[None],
-                    torch.as_tensor(E, dtype=torch.float32)[None], torch.as_tensor(ok)[None], use_masks,
+                    cfg_t,
+                    tgt,
+                    srcs,
+                    disps,
+                    T.float()[None],
+                    K[None],
+                    torch.as_tensor(E, dtype=torch.float32)[None],
+                    torch.as_tensor(ok)[None],
+                    use_masks,
                 )
                 wmap = obj.maps["epipolar_weight"][0, :, 0].numpy()  # (S, h, w)
                 valid = obj.maps["valid"][0, :, 0].numpy()

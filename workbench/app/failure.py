@@ -50,8 +50,13 @@ def depth_frame_metrics(pred: np.ndarray, gt: np.ndarray, cap: float = DEPTH_CAP
     r = evaluate_image(gt, pred, DepthEvalConfig(max_depth=cap, crop="none"))
     if r is None:
         return nan
-    return {"abs_rel": r.metrics["abs_rel"], "sq_rel": r.metrics["sq_rel"], "rmse": r.metrics["rmse"],
-            "a1": r.metrics["a1"], "scale": r.scale}
+    return {
+        "abs_rel": r.metrics["abs_rel"],
+        "sq_rel": r.metrics["sq_rel"],
+        "rmse": r.metrics["rmse"],
+        "a1": r.metrics["a1"],
+        "scale": r.scale,
+    }
 
 
 def frame_metrics(
@@ -100,17 +105,25 @@ def _ranked(values: np.ndarray, descending: bool, top: int, fmt: str) -> list[Ra
     order = idx[np.argsort(values[idx], kind="stable")]
     if descending:
         order = order[::-1]
-    return [RankedFrame(int(i), float(values[i]), fmt.format(i=int(i), v=float(values[i]))) for i in order[:top]]
+    return [
+        RankedFrame(int(i), float(values[i]), fmt.format(i=int(i), v=float(values[i]))) for i in order[:top]
+    ]
 
 
-def rank_by_error(metrics: dict[str, np.ndarray], metric: str = "abs_rel", top: int = 20) -> list[RankedFrame]:
+def rank_by_error(
+    metrics: dict[str, np.ndarray], metric: str = "abs_rel", top: int = 20
+) -> list[RankedFrame]:
     """Frames with the largest error first (for a1, the smallest accuracy first)."""
     higher_is_worse = metric != "a1"
     return _ranked(metrics[metric], higher_is_worse, top, "frame {i}: " + metric + " {v:.3f}")
 
 
 def rank_by_difference(
-    ours: dict[str, np.ndarray], theirs: dict[str, np.ndarray], metric: str = "abs_rel", top: int = 20, wins: bool = False
+    ours: dict[str, np.ndarray],
+    theirs: dict[str, np.ndarray],
+    metric: str = "abs_rel",
+    top: int = 20,
+    wins: bool = False,
 ) -> list[RankedFrame]:
     """Frames where `ours` loses most to `theirs` (largest ours - theirs error) or, with
     `wins`, where it wins most (most negative)."""
@@ -126,7 +139,6 @@ def rank_by_auc(metrics: dict[str, np.ndarray], top: int = 20) -> list[RankedFra
 
 
 RANKINGS = ("largest error", "loses most to", "wins most over", "lowest moving-object AUC")
-
 
 
 def cloud_metrics(pred: np.ndarray, gt: np.ndarray) -> dict[str, float]:

@@ -15,8 +15,15 @@ __all__ = ["write_predictions_from_gt"]
 
 
 def write_predictions_from_gt(
-    data: Path, out: Path, depth_noise: float = 0.1, pose_noise: float = 0.01, scale: float = 0.3,
-    seed: int = 0, length: int = 3, stride: int = 1, blob: bool = True,
+    data: Path,
+    out: Path,
+    depth_noise: float = 0.1,
+    pose_noise: float = 0.01,
+    scale: float = 0.3,
+    seed: int = 0,
+    length: int = 3,
+    stride: int = 1,
+    blob: bool = True,
 ) -> Path:
     """Write ``out/depth.npy``, ``frames.txt`` and ``poses/<scene>/%06d.txt`` for every scene of
     `data`: depth = gt * scale * (1 + noise), smooth multiplicative noise of relative size
@@ -39,13 +46,17 @@ def write_predictions_from_gt(
             for i in range(n):
                 gt = scene.read_depth(i)
                 H, W = gt.shape
-                noise = cv2.resize(rng.normal(0, depth_noise, (H // 8 + 1, W // 8 + 1)).astype(np.float32), (W, H))
+                noise = cv2.resize(
+                    rng.normal(0, depth_noise, (H // 8 + 1, W // 8 + 1)).astype(np.float32), (W, H)
+                )
                 d = np.where(gt > 0, gt, 80.0) * scale * np.exp(noise)
                 if blob:
                     cy, cx = rng.integers(0, H), rng.integers(0, W)
                     yy, xx = np.mgrid[0:H, 0:W]
                     r = max(H, W) * rng.uniform(0.05, 0.2)
-                    d = d * (1 + rng.uniform(0.2, 1.0) * np.exp(-((yy - cy) ** 2 + (xx - cx) ** 2) / (2 * r * r)))
+                    d = d * (
+                        1 + rng.uniform(0.2, 1.0) * np.exp(-((yy - cy) ** 2 + (xx - cx) ** 2) / (2 * r * r))
+                    )
                 depths.append(d.astype(np.float32))
                 rows.append(f"{scene.name} {scene.frame_stem(i)}\n")
             if scene.poses is None:
@@ -55,7 +66,12 @@ def write_predictions_from_gt(
                 T = np.stack([relative_pose(P[t], P[t + o]).numpy() for o in offsets])  # (S, 4, 4) T_src_tgt
                 T[:, :3, 3] = T[:, :3, 3] * scale * (1 + rng.normal(0, pose_noise, (len(offsets), 1)))
                 # a small rotation error, so that warps leave the epipolar lines a little
-                T[:, :3, :3] = euler_to_rotation(torch.as_tensor(rng.normal(0, pose_noise * 0.05, (len(offsets), 3)))).numpy() @ T[:, :3, :3]
+                T[:, :3, :3] = (
+                    euler_to_rotation(
+                        torch.as_tensor(rng.normal(0, pose_noise * 0.05, (len(offsets), 3)))
+                    ).numpy()
+                    @ T[:, :3, :3]
+                )
                 T_first = snippet_poses_from_first(T)
                 first = t + offsets[0]
                 pdir = tmp / "poses" / scene.name

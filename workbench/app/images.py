@@ -120,7 +120,9 @@ def label_tile(img: np.ndarray, text: str, height: int, width: int, strip: int =
 def blank_tile(height: int, width: int, text: str = "") -> np.ndarray:
     img = np.full((height, width, 3), 24, np.uint8)
     if text:
-        cv2.putText(img, text, (8, height // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (150, 150, 150), 1, cv2.LINE_AA)
+        cv2.putText(
+            img, text, (8, height // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (150, 150, 150), 1, cv2.LINE_AA
+        )
     return img
 
 
@@ -161,5 +163,11 @@ def draw_line(img: np.ndarray, line: np.ndarray, color) -> None:
     inside = [(u, v) for u, v in pts if -1 <= u <= w and -1 <= v <= h and np.isfinite(u) and np.isfinite(v)]
     if len(inside) >= 2:
         (u0, v0), (u1, v1) = inside[0], inside[-1]
-        cv2.line(img, (int(round(u0)), int(round(v0))), (int(round(u1)), int(round(v1))),
-                 tuple(int(c) for c in color), 1, cv2.LINE_AA)
+        cv2.line(
+            img,
+            (int(round(u0)), int(round(v0))),
+            (int(round(u1)), int(round(v1))),
+            tuple(int(c) for c in color),
+            1,
+            cv2.LINE_AA,
+        )

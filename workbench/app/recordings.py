@@ -60,7 +60,9 @@ def _run_info(rec) -> dict | None:
     return info if isinstance(info, dict) else None
 
 
-def check_recording_dataset(path: Path, run_info: dict | None, frame_names: list[str], dataset: Dataset) -> str:
+def check_recording_dataset(
+    path: Path, run_info: dict | None, frame_names: list[str], dataset: Dataset
+) -> str:
     """Raise WorkbenchError if the recording names scenes the dataset does not have; return a
     note on how it was checked."""
     names = set(dataset.names)
@@ -71,7 +73,8 @@ def check_recording_dataset(path: Path, run_info: dict | None, frame_names: list
         missing = [s for s in scenes if s not in names]
         if missing:
             raise WorkbenchError(
-                f"{path}: recorded on scenes {missing[:4]}{'...' if len(missing) > 4 else ''}, which {dataset.root} "
+                f"{path}: recorded on scenes {missing[:4]}{'...' if len(missing) > 4 else ''}, "
+                f"which {dataset.root} "
                 f"does not have; it belongs to another dataset"
             )
         return f"recorded on {len(scenes)} scene(s) of this dataset"
@@ -117,15 +120,27 @@ def open_recording(path: Path, dataset: Dataset) -> RecordingData:
     note = check_recording_dataset(path, _run_info(rec), frame_names, dataset)
     scalars.sort(key=lambda e: (not e.endswith("loss/total"), "loss" not in e, e))  # the total loss first
     # the target's images first (rgb, depth, ground truth), then the maps, then the sources
-    images.sort(key=lambda e: (0 if "target/image" in e or e.startswith("world/camera") else 1 if "target" in e
-                               else 2 if e.startswith("maps/") else 3, e))
+    images.sort(
+        key=lambda e: (
+            0
+            if "target/image" in e or e.startswith("world/camera")
+            else 1
+            if "target" in e
+            else 2
+            if e.startswith("maps/")
+            else 3,
+            e,
+        )
+    )
     image_steps = [rec.steps(timeline, e) for e in images[:4]]
     steps = np.unique(np.concatenate(image_steps)) if image_steps else rec.steps(timeline)
     if len(steps) == 0:
         raise WorkbenchError(f"{path}: holds no steps")
     if getattr(rec, "truncated", False):
         note += "; the file is truncated (read up to its last complete message)"
-    return RecordingData(path, rec, timeline, steps, images[:MAX_IMAGES], scalars, points, _run_info(rec), note)
+    return RecordingData(
+        path, rec, timeline, steps, images[:MAX_IMAGES], scalars, points, _run_info(rec), note
+    )
 
 
 def _as_rgb(value: np.ndarray, arch: str) -> np.ndarray:
@@ -135,7 +150,7 @@ def _as_rgb(value: np.ndarray, arch: str) -> np.ndarray:
     if v.dtype != np.uint8:  # depth in metres
         d = v.astype(np.float32)
         ok = d[np.isfinite(d) & (d > 0)]
-        lo, hi = (np.percentile(ok, [2, 98]) if ok.size else (1.0, 80.0))
+        lo, hi = np.percentile(ok, [2, 98]) if ok.size else (1.0, 80.0)
         return im.colorize_depth(d, im.Range(float(max(lo, 1e-3)), float(max(hi, lo * 1.5 + 1e-3)), "turbo"))
     if v.ndim == 2:
         return np.repeat(v[..., None], 3, -1)
@@ -154,7 +169,9 @@ class RecordingView:
         with panel.add_tab("Recording", "chart-line"):
             self.gui_file = s.gui.add_dropdown("Recording", names, initial_value=names[0])
             first = recordings[0]
-            self.gui_step = s.gui.add_slider("Step", min=0, max=max(len(first.steps) - 1, 0), step=1, initial_value=0)
+            self.gui_step = s.gui.add_slider(
+                "Step", min=0, max=max(len(first.steps) - 1, 0), step=1, initial_value=0
+            )
             self.gui_info = s.gui.add_markdown("")
             self.gui_image = s.gui.add_image(np.zeros((8, 8, 3), np.uint8), format="jpeg", jpeg_quality=85)
             import plotly.graph_objects as go
@@ -185,8 +202,12 @@ class RecordingView:
             steps, vals = r.rec.scalars(e, r.timeline)
             fig.add_trace(go.Scatter(x=steps, y=vals, mode="lines", name=e.split("/", 1)[-1]))
         fig.update_layout(
-            height=260, margin=dict(l=40, r=10, t=30, b=30), template="plotly_dark", title="loss curves",
-            legend=dict(orientation="h", y=-0.25), xaxis_title=r.timeline,
+            height=260,
+            margin=dict(l=40, r=10, t=30, b=30),
+            template="plotly_dark",
+            title="loss curves",
+            legend=dict(orientation="h", y=-0.25),
+            xaxis_title=r.timeline,
         )
         self.fig = fig
         self.gui_plot.figure = fig
@@ -207,7 +228,9 @@ class RecordingView:
                 h, w = rgb.shape[:2]
                 f = 200 / w
                 tiles.append(im.label_tile(rgb, e, max(int(h * f), 1), 200, strip=16))
-            rows = [tiles[i : i + 3] for i in range(0, len(tiles), 3)] or [[im.blank_tile(60, 200, "no images here")]]
+            rows = [tiles[i : i + 3] for i in range(0, len(tiles), 3)] or [
+                [im.blank_tile(60, 200, "no images here")]
+            ]
             mont = im.montage(rows)
             lines = [f"**{r.name}**, {r.timeline} {step} ({k + 1} of {len(r.steps)}); {r.note}", ""]
             for e in r.scalars[:6]:
@@ -224,7 +247,11 @@ class RecordingView:
                         series = r.rec.series(e, r.timeline)
                         idx = int(np.nonzero(series.steps == step)[0][-1])
                         cols = series.extra.get("colors", [])
-                        col = np.asarray(cols[idx])[:, :3] if idx < len(cols) and len(cols[idx]) == len(pts) else (200, 200, 200)
+                        col = (
+                            np.asarray(cols[idx])[:, :3]
+                            if idx < len(cols) and len(cols[idx]) == len(pts)
+                            else (200, 200, 200)
+                        )
                     except (KeyError, IndexError):
                         pts, col = np.zeros((1, 3), np.float32), (0, 0, 0)
                     name = "/recording/" + re.sub(r"[^A-Za-z0-9_/]", "_", e)
@@ -235,6 +262,10 @@ class RecordingView:
                         )
                     else:
                         h.points = pts
-                        h.colors = col if isinstance(col, np.ndarray) else np.tile(np.array(col, np.uint8), (len(pts), 1))
+                        h.colors = (
+                            col
+                            if isinstance(col, np.ndarray)
+                            else np.tile(np.array(col, np.uint8), (len(pts), 1))
+                        )
             self.shown_step = step
             self.montage = mont

@@ -55,7 +55,9 @@ def _rays(K: np.ndarray, H: int, W: int, stride: int) -> tuple[np.ndarray, np.nd
     return _RAYS[key]
 
 
-def cloud_points(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, max_depth: float, stride: int = 1):
+def cloud_points(
+    depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, max_depth: float, stride: int = 1
+):
     """Back-project a depth map to world points.
 
     depth: (H, W) metres (0 / NaN = none), K: (3, 3), T_world_cam: (4, 4)
@@ -118,7 +120,9 @@ def align_scale(pred: np.ndarray, gt: np.ndarray | None, offsets: Sequence[int])
     return float((tg[ok] * tp[ok]).sum() / den) if den > 0 else 1.0
 
 
-def scale_trajectory(pred: np.ndarray, s: float, offsets: Sequence[int], anchor: np.ndarray | None) -> np.ndarray:
+def scale_trajectory(
+    pred: np.ndarray, s: float, offsets: Sequence[int], anchor: np.ndarray | None
+) -> np.ndarray:
     """Re-chain `pred` with every step translation multiplied by `s` (frame 0 stays put)."""
     step = min(o for o in offsets if o > 0)
     out = pred.copy()
@@ -194,8 +198,13 @@ class SceneView:
         h = self.clouds.get(name)
         if h is None:
             self.clouds[name] = self.server.scene.add_point_cloud(
-                path, spec.points, spec.colors, point_size=point_size, precision="float32",
-                point_shape="rounded", visible=visible,
+                path,
+                spec.points,
+                spec.colors,
+                point_size=point_size,
+                precision="float32",
+                point_shape="rounded",
+                visible=visible,
             )
             return
         h.points = spec.points
@@ -203,8 +212,17 @@ class SceneView:
         h.point_size = point_size
         h.visible = visible
 
-    def set_frustum(self, key: str, T_world_cam: np.ndarray | None, K: np.ndarray, size: tuple[int, int],
-                    scale: float, color, image: np.ndarray | None = None, visible: bool = True) -> None:
+    def set_frustum(
+        self,
+        key: str,
+        T_world_cam: np.ndarray | None,
+        K: np.ndarray,
+        size: tuple[int, int],
+        scale: float,
+        color,
+        image: np.ndarray | None = None,
+        visible: bool = True,
+    ) -> None:
         """A camera frustum at T_world_cam (4, 4); `image` (H, W, 3) uint8 drawn on it."""
         path = f"/frustums/{key}"
         H, W = size
@@ -215,8 +233,17 @@ class SceneView:
         if h is None:
             fov = 2 * np.arctan2(H / 2, K[1, 1])
             self.frustums[key] = self.server.scene.add_camera_frustum(
-                path, fov=float(fov), aspect=W / H, scale=scale, color=color, image=image,
-                format="jpeg", jpeg_quality=80, wxyz=wxyz, position=pos, visible=ok and visible,
+                path,
+                fov=float(fov),
+                aspect=W / H,
+                scale=scale,
+                color=color,
+                image=image,
+                format="jpeg",
+                jpeg_quality=80,
+                wxyz=wxyz,
+                position=pos,
+                visible=ok and visible,
                 thickness=scale * 0.03,
             )
             return
@@ -239,7 +266,11 @@ class SceneView:
         if h is not None:
             h.remove()
         self.trajectories[name] = self.server.scene.add_line_segments(
-            path, seg.astype(np.float32), self.color_of(name), thickness=scale * 0.02, visible=visible,
+            path,
+            seg.astype(np.float32),
+            self.color_of(name),
+            thickness=scale * 0.02,
+            visible=visible,
         )
 
     def set_marker(self, name: str, point: np.ndarray | None, scale: float) -> None:
@@ -248,7 +279,9 @@ class SceneView:
         h = self.markers.get(name)
         ok = point is not None and np.isfinite(point).all()
         if h is None:
-            h = self.server.scene.add_icosphere(path, radius=scale * 0.05, color=self.color_of(name), visible=False)
+            h = self.server.scene.add_icosphere(
+                path, radius=scale * 0.05, color=self.color_of(name), visible=False
+            )
             self.markers[name] = h
         if ok:
             h.position = tuple(float(x) for x in point)

@@ -95,7 +95,9 @@ class AppInputs:
     problems: list[str] = dataclasses.field(default_factory=list)
 
 
-def load_inputs(config: AppConfig, log: Callable[[str], None] = lambda m: print(m, file=sys.stderr), progress=None) -> AppInputs:
+def load_inputs(
+    config: AppConfig, log: Callable[[str], None] = lambda m: print(m, file=sys.stderr), progress=None
+) -> AppInputs:
     """Open the dataset (an error here stops the app) and each model and recording (an error
     there is reported and that input is left out)."""
     dataset = open_dataset(config.data)
@@ -139,8 +141,13 @@ class _SceneCache:
 class WorkbenchApp:
     """The running app. `start()` binds the server; `stop()` shuts everything down."""
 
-    def __init__(self, inputs: AppInputs, host: str = "127.0.0.1", port: int = 8080,
-                 log: Callable[[str], None] = lambda m: print(m, file=sys.stderr)):
+    def __init__(
+        self,
+        inputs: AppInputs,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        log: Callable[[str], None] = lambda m: print(m, file=sys.stderr),
+    ):
         self.inputs = inputs
         self.dataset = inputs.dataset
         self.models = inputs.models
@@ -184,8 +191,9 @@ class WorkbenchApp:
         self.server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
         if self.port != self.requested_port:
             self.log(f"port {self.requested_port} is in use; serving on port {self.port} instead")
-        self.server.gui.configure_theme(control_width="large", dark_mode=True, show_share_button=False,
-                                        brand_color=(255, 127, 14))
+        self.server.gui.configure_theme(
+            control_width="large", dark_mode=True, show_share_button=False, brand_color=(255, 127, 14)
+        )
         self._build_gui()
         self._on_scene_changed()
         self._play_thread = threading.Thread(target=self._play_loop, name="sfmwb-play", daemon=True)
@@ -241,8 +249,12 @@ class WorkbenchApp:
         self.view.gui_point_size.on_update(lambda e: self._changed(point_size=float(e.target.value)))
         self.view.gui_trajectories.on_update(lambda _: self._apply_trajectories())
         self.view.gui_camera.on_click(lambda _: self._place_camera())
-        self.epi.gui_u.on_update(lambda _: self._changed(pixel=(int(self.epi.gui_u.value), int(self.epi.gui_v.value))))
-        self.epi.gui_v.on_update(lambda _: self._changed(pixel=(int(self.epi.gui_u.value), int(self.epi.gui_v.value))))
+        self.epi.gui_u.on_update(
+            lambda _: self._changed(pixel=(int(self.epi.gui_u.value), int(self.epi.gui_v.value)))
+        )
+        self.epi.gui_v.on_update(
+            lambda _: self._changed(pixel=(int(self.epi.gui_u.value), int(self.epi.gui_v.value)))
+        )
         self.epi.gui_clear.on_click(lambda _: self._changed(pixel=None))
         f = self.failure
         for h in (f.gui_ranking, f.gui_model, f.gui_other):
@@ -358,7 +370,9 @@ class WorkbenchApp:
             if pb is None or a is b:
                 note = "_choose two different models_"
             else:
-                ranked = rank_by_difference(pa.metrics, pb.metrics, top=len(f.gui_cases), wins=ranking == "wins most over")
+                ranked = rank_by_difference(
+                    pa.metrics, pb.metrics, top=len(f.gui_cases), wins=ranking == "wins most over"
+                )
                 note = f"abs rel of **{a.name}** minus **{b.name}**"
         else:
             ranked = rank_by_auc(pa.metrics, top=len(f.gui_cases))
@@ -398,7 +412,11 @@ class WorkbenchApp:
                 if p is not None:
                     depths = [np.asarray(p.depth[i]) for i in sample if p.has_depth[i]]
                     break
-        vals = np.concatenate([d[np.isfinite(d) & (d > 1e-3)].ravel() for d in depths]) if depths else np.array([])
+        vals = (
+            np.concatenate([d[np.isfinite(d) & (d > 1e-3)].ravel() for d in depths])
+            if depths
+            else np.array([])
+        )
         if vals.size:
             lo, hi = np.percentile(vals, [2, 98])
             rng = im.Range(float(max(lo, 1e-2)), float(max(hi, lo * 1.5)), "turbo")
@@ -445,7 +463,9 @@ class WorkbenchApp:
         with self._render_lock, self.server.atomic():
             for key in [m.name for m in self.models] + [GT_NAME]:
                 T = sc.trajectories.get(key)
-                self.scene_view.set_trajectory(key, T if T is not None else np.full((2, 4, 4), np.nan), shown, sc.scale)
+                self.scene_view.set_trajectory(
+                    key, T if T is not None else np.full((2, 4, 4), np.nan), shown, sc.scale
+                )
 
     # ---------------------------------------------------------------- rendering
 
@@ -508,8 +528,16 @@ class WorkbenchApp:
             return img
         return cv2.resize(img, (208, max(1, int(round(img.shape[0] * f)))), interpolation=cv2.INTER_AREA)
 
-    def _queue_cloud_metrics(self, scene: str, frame: int, name: str, pred_depth: np.ndarray, gt_depth: np.ndarray,
-                             K: np.ndarray, max_depth: float) -> None:
+    def _queue_cloud_metrics(
+        self,
+        scene: str,
+        frame: int,
+        name: str,
+        pred_depth: np.ndarray,
+        gt_depth: np.ndarray,
+        K: np.ndarray,
+        max_depth: float,
+    ) -> None:
         """Chamfer and ICP RMSE of one model's cloud against the ground truth's (camera frame),
         computed in the worker while the frame is shown; the table updates when it is done."""
         key = (scene, frame, name)
@@ -569,18 +597,27 @@ class _FrameRenderer:
         gt = scene.read_depth(i) if scene.depth_path(i).is_file() else None
         motion = scene.read_motion(i) if scene.motion_path(i).is_file() else None
         T_gt = scene.poses[i] if scene.poses is not None else None
-        f = TILE_MAX_WIDTH / W if W > TILE_MAX_WIDTH else max(1, TILE_MIN_WIDTH // W + (TILE_MIN_WIDTH % W > 0))
+        f = (
+            TILE_MAX_WIDTH / W
+            if W > TILE_MAX_WIDTH
+            else max(1, TILE_MIN_WIDTH // W + (TILE_MIN_WIDTH % W > 0))
+        )
         th, tw = int(round(H * f)), int(round(W * f))  # small images are enlarged so labels fit
         tile = lambda img, text: im.label_tile(img, text, th, tw)  # noqa: E731
         dr = sc.depth_range
-        n_src = len(app.offsets)
 
         # ---- images
-        rows = [[tile(rgb, f"target  {scene.name} #{i}"),
-                 tile(im.colorize_depth(gt, dr), f"GT depth ({dr.lo:.1f}-{dr.hi:.0f} m)") if gt is not None
-                 else tile(im.blank_tile(th, tw, "no ground-truth depth"), "GT depth"),
-                 tile(im.colorize_ids(motion), "GT motion mask") if motion is not None
-                 else tile(im.blank_tile(th, tw, "no motion mask"), "GT motion")]]
+        rows = [
+            [
+                tile(rgb, f"target  {scene.name} #{i}"),
+                tile(im.colorize_depth(gt, dr), f"GT depth ({dr.lo:.1f}-{dr.hi:.0f} m)")
+                if gt is not None
+                else tile(im.blank_tile(th, tw, "no ground-truth depth"), "GT depth"),
+                tile(im.colorize_ids(motion), "GT motion mask")
+                if motion is not None
+                else tile(im.blank_tile(th, tw, "no motion mask"), "GT motion"),
+            ]
+        ]
         clouds: dict[str, CloudSpec | None] = {}
         epi_rows = []
         pick = None
@@ -598,16 +635,26 @@ class _FrameRenderer:
             if gt is not None:
                 with np.errstate(divide="ignore", invalid="ignore"):
                     err = np.where(gt > 1e-3, np.abs(ds - gt) / gt, np.nan)
-                row.append(tile(im.colorize(err, ERROR_RANGE), f"{m.name} abs rel error (0-{ERROR_RANGE.hi:g})"))
+                row.append(
+                    tile(im.colorize(err, ERROR_RANGE), f"{m.name} abs rel error (0-{ERROR_RANGE.hi:g})")
+                )
             else:
                 err = None
             if p.epi_log_weight is not None:
                 wr = app.weight_range
-                row.append(tile(im.colorize(_log10(np.asarray(p.epi_log_weight[i], np.float32)), wr),
-                                f"{m.name} epipolar weight exp(r), r=1e{wr.lo:.1f}..1e{wr.hi:.1f}"))
+                row.append(
+                    tile(
+                        im.colorize(_log10(np.asarray(p.epi_log_weight[i], np.float32)), wr),
+                        f"{m.name} epipolar weight exp(r), r=1e{wr.lo:.1f}..1e{wr.hi:.1f}",
+                    )
+                )
             if p.explainability is not None:
-                row.append(tile(im.colorize(np.asarray(p.explainability[i], np.float32), EXP_RANGE),
-                                f"{m.name} explainability (0-1)"))
+                row.append(
+                    tile(
+                        im.colorize(np.asarray(p.explainability[i], np.float32), EXP_RANGE),
+                        f"{m.name} explainability (0-1)",
+                    )
+                )
             rows.append(row)
             # ---- cloud (median-scaled; placed with the GT pose, else the model's own trajectory)
             traj = sc.trajectories.get(m.name)
@@ -653,19 +700,37 @@ class _FrameRenderer:
             for name, spec in clouds.items():
                 app.scene_view.set_cloud(name, spec, view.is_visible(name), view.point_size * sc.scale)
             K = scene.K
-            app.scene_view.set_frustum("ground_truth/target", T_gt, K, (H, W), sc.scale * 0.8, im.GT_COLOR,
-                                       image=app.thumbnail(scene, i))
+            app.scene_view.set_frustum(
+                "ground_truth/target",
+                T_gt,
+                K,
+                (H, W),
+                sc.scale * 0.8,
+                im.GT_COLOR,
+                image=app.thumbnail(scene, i),
+            )
             for j, o in enumerate(app.offsets):
                 k = i + o
                 ok = T_gt is not None and 0 <= k < len(scene)
                 app.scene_view.set_frustum(
-                    f"ground_truth/source_{j}", scene.poses[k] if ok else None, K, (H, W), sc.scale * 0.5,
-                    (160, 160, 160), image=app.thumbnail(scene, k) if ok else None,
+                    f"ground_truth/source_{j}",
+                    scene.poses[k] if ok else None,
+                    K,
+                    (H, W),
+                    sc.scale * 0.5,
+                    (160, 160, 160),
+                    image=app.thumbnail(scene, k) if ok else None,
                 )
             for m in app.models:
                 T = sc.trajectories.get(m.name)
-                app.scene_view.set_frustum(m.name, T[i] if T is not None else None, K, (H, W), sc.scale * 0.8,
-                                           app.scene_view.color_of(m.name))
+                app.scene_view.set_frustum(
+                    m.name,
+                    T[i] if T is not None else None,
+                    K,
+                    (H, W),
+                    sc.scale * 0.8,
+                    app.scene_view.color_of(m.name),
+                )
             for m in app.models:
                 app.scene_view.set_marker(m.name, markers.get(m.name), sc.scale)
         info["montage_shape"] = mont.shape
@@ -686,9 +751,13 @@ class _FrameRenderer:
         tgt = rgb.copy()
         im.draw_marker(tgt, (u, v), (255, 255, 255), 6)
         tiles = [tile(tgt, f"target pixel ({u}, {v})")]
-        lines = [f"**Pixel ({u}, {v})**, frame {i}; E from "
-                 + ("ground-truth poses" if scene.poses is not None else "the five-point cache"), "",
-                 "| model | source | warped (u, v) | epipolar residual | photometric |", "|---|---|---|---|---|"]
+        lines = [
+            f"**Pixel ({u}, {v})**, frame {i}; E from "
+            + ("ground-truth poses" if scene.poses is not None else "the five-point cache"),
+            "",
+            "| model | source | warped (u, v) | epipolar residual | photometric |",
+            "|---|---|---|---|---|",
+        ]
         markers = {}
         for j, o in enumerate(app.offsets):
             k = i + o

@@ -193,7 +193,9 @@ class ModelSource(Protocol):
     def check(self, dataset: Dataset) -> None:
         """Raise WorkbenchError if this model cannot describe `dataset` (e.g. other frames)."""
 
-    def predict_scene(self, scene: SceneData, offsets: Sequence[int], progress: Progress) -> RawPredictions | None:
+    def predict_scene(
+        self, scene: SceneData, offsets: Sequence[int], progress: Progress
+    ) -> RawPredictions | None:
         """Predictions for one scene, or None where the model has none for it."""
 
 
@@ -214,26 +216,35 @@ class PredictionsSource:
         self.name = name
         self.path = Path(path)
         if not (self.path / "depth.npy").is_file():
-            raise WorkbenchError(f"{self.path / 'depth.npy'}: missing (a predictions folder holds depth.npy and frames.txt)")
+            raise WorkbenchError(
+                f"{self.path / 'depth.npy'}: missing (a predictions folder holds depth.npy and frames.txt)"
+            )
         if not (self.path / "frames.txt").is_file():
-            raise WorkbenchError(f"{self.path / 'frames.txt'}: missing (one 'scene frame_stem' line per row of depth.npy)")
+            raise WorkbenchError(
+                f"{self.path / 'frames.txt'}: missing (one 'scene frame_stem' line per row of depth.npy)"
+            )
         try:
             self._depth = np.load(self.path / "depth.npy", mmap_mode="r")
         except (OSError, ValueError) as e:
             raise WorkbenchError(f"{self.path / 'depth.npy'}: cannot read ({e})") from None
         if self._depth.ndim != 3:
-            raise WorkbenchError(f"{self.path / 'depth.npy'}: expected (N, H, W), got shape {self._depth.shape}")
+            raise WorkbenchError(
+                f"{self.path / 'depth.npy'}: expected (N, H, W), got shape {self._depth.shape}"
+            )
         self._rows: list[tuple[str, str]] = []
         for lineno, line in enumerate((self.path / "frames.txt").read_text().splitlines(), 1):
             parts = line.split()
             if not parts:
                 continue
             if len(parts) != 2:
-                raise WorkbenchError(f"{self.path / 'frames.txt'}:{lineno}: expected 'scene frame_stem', got {line!r}")
+                raise WorkbenchError(
+                    f"{self.path / 'frames.txt'}:{lineno}: expected 'scene frame_stem', got {line!r}"
+                )
             self._rows.append((parts[0], parts[1]))
         if len(self._rows) != self._depth.shape[0]:
             raise WorkbenchError(
-                f"{self.path / 'frames.txt'}: {len(self._rows)} frames for {self._depth.shape[0]} rows of depth.npy"
+                f"{self.path / 'frames.txt'}: {len(self._rows)} frames for {self._depth.shape[0]} "
+                "rows of depth.npy"
             )
 
     def fingerprint(self) -> str:
@@ -259,18 +270,23 @@ class PredictionsSource:
         if not ours:
             scenes = sorted({sc for sc, _ in self._rows})
             raise WorkbenchError(
-                f"{self.path / 'frames.txt'}: none of its scenes ({', '.join(scenes[:4])}{'...' if len(scenes) > 4 else ''}) "
+                f"{self.path / 'frames.txt'}: none of its scenes "
+                f"({', '.join(scenes[:4])}{'...' if len(scenes) > 4 else ''}) "
                 f"is in {dataset.root}; these predictions belong to another dataset"
             )
         bad = [(i, sc, st) for i, sc, st in ours if st not in stems[sc]]
         if bad:
             i, sc, st = bad[0]
             raise WorkbenchError(
-                f"{self.path / 'frames.txt'}: {len(bad)} of {len(self._rows)} rows name frames that are not in "
-                f"{dataset.root} (first: line {i + 1}, scene {sc!r} frame {st!r}); these predictions belong to another dataset"
+                f"{self.path / 'frames.txt'}: {len(bad)} of {len(self._rows)} rows name frames that "
+                "are not in "
+                f"{dataset.root} (first: line {i + 1}, scene {sc!r} frame {st!r}); these "
+                "predictions belong to another dataset"
             )
 
-    def predict_scene(self, scene: SceneData, offsets: Sequence[int], progress: Progress) -> RawPredictions | None:
+    def predict_scene(
+        self, scene: SceneData, offsets: Sequence[int], progress: Progress
+    ) -> RawPredictions | None:
         import cv2
 
         index = {scene.frame_stem(i): i for i in range(len(scene))}
@@ -293,7 +309,9 @@ class PredictionsSource:
             for f in sorted(pose_dir.glob("*.txt")):
                 first = index.get(f.stem)
                 if first is None:
-                    raise WorkbenchError(f"{f}: names frame {f.stem!r}, which scene {scene.path} does not have")
+                    raise WorkbenchError(
+                        f"{f}: names frame {f.stem!r}, which scene {scene.path} does not have"
+                    )
                 _, poses = read_snippet_file(f)
                 if len(poses) != s + 1:
                     raise WorkbenchError(f"{f}: {len(poses)} poses, but snippets here have {s + 1} frames")
@@ -329,7 +347,9 @@ class CheckpointSource:
     def check(self, dataset: Dataset) -> None:
         return None
 
-    def predict_scene(self, scene: SceneData, offsets: Sequence[int], progress: Progress) -> RawPredictions | None:
+    def predict_scene(
+        self, scene: SceneData, offsets: Sequence[int], progress: Progress
+    ) -> RawPredictions | None:
         from workbench.app._checkpoint import predict_scene_with_checkpoint
 
         return predict_scene_with_checkpoint(self.path, scene, offsets, progress)
@@ -397,7 +417,9 @@ def essential_for_scene(scene: SceneData, offsets: Sequence[int]) -> tuple[np.nd
     return E, "ground-truth poses"
 
 
-def epipolar_maps(depth: np.ndarray, T_src_tgt: np.ndarray, E_ts: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def epipolar_maps(
+    depth: np.ndarray, T_src_tgt: np.ndarray, E_ts: np.ndarray, K: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Per-pixel epipolar residual of the warp of B targets to each of their S sources.
 
     depth: (B, H, W) target depths; T_src_tgt: (B, S, 4, 4); E_ts: (B, S, 3, 3) (NaN = no E);
@@ -430,7 +452,9 @@ def epipolar_maps(depth: np.ndarray, T_src_tgt: np.ndarray, E_ts: np.ndarray, K:
     return res.reshape(B, S, H, W).numpy(), pix_s.reshape(B, S, 2, H, W).numpy()
 
 
-def _derive_log_weights(raw: RawPredictions, scene: SceneData, E: np.ndarray | None, progress: Progress) -> np.ndarray | None:
+def _derive_log_weights(
+    raw: RawPredictions, scene: SceneData, E: np.ndarray | None, progress: Progress
+) -> np.ndarray | None:
     """(N, H, W) float32 log epipolar weight (the bounded residual), max over sources, or None."""
     if raw.epi_weight is not None:
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -561,7 +585,8 @@ def load_model_predictions(
         h, w = dataset.image_size[scene.name]
         if raw.depth.shape != (len(scene), h, w):
             raise WorkbenchError(
-                f"{source.path}: depth for scene {scene.name} has shape {raw.depth.shape}, expected {(len(scene), h, w)}"
+                f"{source.path}: depth for scene {scene.name} has shape {raw.depth.shape}, expected "
+                f"{(len(scene), h, w)}"
             )
         E, e_src = essential_for_scene(scene, offsets)
         weights = _derive_log_weights(raw, scene, E, progress)
@@ -581,14 +606,21 @@ def load_model_predictions(
             cached = _read_cache(folder)
             out[scene.name] = cached if cached is not None else pred
         except OSError as e:
-            log(f"warning: cannot cache predictions of {source.name} in {folder} ({e}); they are kept in memory")
+            log(
+                f"warning: cannot cache predictions of {source.name} in {folder} ({e}); they are "
+                "kept in memory"
+            )
             out[scene.name] = pred
     if not out:
-        raise WorkbenchError(f"{source.path}: model {source.name!r} has no predictions for any scene of {dataset.root}")
+        raise WorkbenchError(
+            f"{source.path}: model {source.name!r} has no predictions for any scene of {dataset.root}"
+        )
     return out
 
 
-def pixel_epipolar(depth: float, u: float, v: float, T_src_tgt: np.ndarray, E_ts: np.ndarray | None, K: np.ndarray):
+def pixel_epipolar(
+    depth: float, u: float, v: float, T_src_tgt: np.ndarray, E_ts: np.ndarray | None, K: np.ndarray
+):
     """One target pixel warped into one source: (u_s, v_s, |p~_s^T E p~_t|) (NaN residual without E).
 
     depth: the target depth at (u, v); T_src_tgt: (4, 4); E_ts: (3, 3) or None; K: (3, 3)

@@ -11,12 +11,20 @@ HELP = "open the viser workbench app: scrub a dataset, compare models, find fail
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="dataset root (sequence folders) or one scene folder")
     p.add_argument(
-        "--model", action="append", default=[], metavar="NAME=PATH",
+        "--model",
+        action="append",
+        default=[],
+        metavar="NAME=PATH",
         help="a model: a checkpoint (this project's or an imported SfmLearner-Pytorch one) or a predictions "
         "folder (depth.npy, frames.txt, poses/); repeat for several",
     )
-    p.add_argument("--recording", action="append", default=[], metavar="FILE.rrd",
-                   help="a training or evaluation recording to scrub; repeat for several")
+    p.add_argument(
+        "--recording",
+        action="append",
+        default=[],
+        metavar="FILE.rrd",
+        help="a training or evaluation recording to scrub; repeat for several",
+    )
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8080, help="port (the next free one is used if taken)")
     p.add_argument("--snippet-length", type=int, default=3, help="frames per snippet (default 3)")

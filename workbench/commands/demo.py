@@ -5,14 +5,22 @@ from __future__ import annotations
 import argparse
 
 NAME = "demo"
-HELP = "run the whole pipeline on the synthetic world: generate, five-point, train ours and sfmlearner, evaluate"
+HELP = (
+    "run the whole pipeline on the synthetic world: generate, five-point, train ours and sfmlearner, evaluate"
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--quick", action="store_true", help="a tiny schedule (under 3 minutes): what the tests run")
+    p.add_argument(
+        "--quick", action="store_true", help="a tiny schedule (under 3 minutes): what the tests run"
+    )
     p.add_argument("--out", default="demo-out", help="folder for data, runs and reports (default demo-out)")
-    p.add_argument("--recordings", default="recordings", help="folder for the .rrd files (default recordings)")
-    p.add_argument("--steps", type=int, default=None, help="training steps per variant (default: the preset's)")
+    p.add_argument(
+        "--recordings", default="recordings", help="folder for the .rrd files (default recordings)"
+    )
+    p.add_argument(
+        "--steps", type=int, default=None, help="training steps per variant (default: the preset's)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

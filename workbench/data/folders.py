@@ -186,7 +186,9 @@ def read_split(root: Path, split: str) -> list[str]:
     """Scene names listed in root/<split>.txt."""
     f = Path(root) / f"{split}.txt"
     if not f.is_file():
-        raise WorkbenchError(f"{f}: missing (a sequence-folder dataset lists its scenes in train.txt and val.txt)")
+        raise WorkbenchError(
+            f"{f}: missing (a sequence-folder dataset lists its scenes in train.txt and val.txt)"
+        )
     return [line.strip() for line in f.read_text().splitlines() if line.strip()]
 
 
@@ -201,7 +203,9 @@ def list_scenes(root: str | Path, split: str | None = None) -> list[SceneData]:
     else:
         names = read_split(root, split)
     if not names:
-        raise WorkbenchError(f"{root}: no scenes" + (f" in {split}.txt" if split else " (no folder with a cam.txt)"))
+        raise WorkbenchError(
+            f"{root}: no scenes" + (f" in {split}.txt" if split else " (no folder with a cam.txt)")
+        )
     return [load_scene(root / n) for n in names]
 
 
