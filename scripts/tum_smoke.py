@@ -91,12 +91,22 @@ def main() -> int:
           "--no-progress")  # fmt: skip
 
     depth, constant, pose = (json.loads(f.read_text()) for f in (depth_json, const_json, pose_json))
+    # reference: the ATE of predicting no motion (every frame at the first), SfMLearner's formula
+    from workbench.data.folders import read_poses_file
+
+    T = read_poses_file(data / "tum_fr3_office" / "poses.txt")
+    still = []
+    for s in pose["snippets"]:
+        T_first = np.linalg.inv(T[s["frames"][0]])
+        xyz = np.stack([(T_first @ T[f])[:3, 3] for f in s["frames"]])
+        still.append(float(np.sqrt((xyz**2).sum()) / len(xyz)))
     keys = ["abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"]
     print(f"\nTUM fr3 office, {n_frames} frames, `ours` at {args.height}x{args.width}, stride {args.stride}")
     print(
         f"training: {len(steps)} logged steps up to step {steps[-1]['step']}; loss {first:.4f} (mean of "
         f"the first {k} logged) -> {last:.4f} (last {k}); every logged loss finite: {all_finite}; "
-        f"non-finite events: {len(nonfinite)}; {t_train / 60:.1f} min including set-up"
+        f"non-finite events: {len(nonfinite)}; prepare + essential + train took "
+        f"{t_train / 60:.1f} min in this call"
     )
     if vals:
         print(f"validation loss: {vals[0]['val_loss']:.4f} (step {vals[0]['step']}) -> "
@@ -110,6 +120,7 @@ def main() -> int:
         f"+- {pose['ate_std']:.4f} m; ATDE net {pose['atde_mean']:.4f} rad, five-point "
         f"{pose['atde_five_point_mean']:.4f} rad"
     )
+    print(f"  no-motion prediction: ATE {min(still):.4f}-{max(still):.4f} m")
     return 0
 
 
