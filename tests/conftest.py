@@ -6,6 +6,8 @@
   over small defaults (2 scenes x 12 frames, 64x208, 2 moving, seed 0, folders). `path` None
   makes a fresh temporary folder. Returns the dataset root.
 - ``shared_data``: /work/shared/data (the real samples), skipped where absent.
+- ``tiny_train_argv(data, out, *extra)``: `sfmwb train` arguments for a seconds-long run
+  (32x96, batch 2, no DataLoader workers, no progress bar) followed by `extra`.
 """
 
 from __future__ import annotations
@@ -32,6 +34,15 @@ def make_synth(tmp_path_factory):
 @pytest.fixture(scope="session")
 def synth_root(make_synth, tmp_path_factory) -> Path:
     return make_synth(tmp_path_factory.mktemp("synth_root"), scenes=3, frames=12, val_scenes=1)
+
+
+@pytest.fixture(scope="session")
+def tiny_train_argv():
+    def argv(data: str | Path, out: str | Path, *extra: str) -> list[str]:
+        tiny = "--height 32 --width 96 --batch-size 2 --workers 0 --no-progress".split()
+        return ["train", str(data), "--out", str(out), *tiny, *extra]
+
+    return argv
 
 
 @pytest.fixture(scope="session")

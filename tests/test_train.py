@@ -199,27 +199,9 @@ def test_resume_refuses_another_variant_or_architecture(data, tmp_path):
 
 
 @pytest.mark.slow
-def test_cli_train_and_resume(data, tmp_path, capsys):
+def test_cli_train_and_resume(data, tmp_path, capsys, tiny_train_argv):
     out = tmp_path / "run"
-    args = [
-        "train",
-        str(data),
-        "--out",
-        str(out),
-        "--variant",
-        "norm-only",
-        "--height",
-        "32",
-        "--width",
-        "96",
-        "--batch-size",
-        "2",
-        "--workers",
-        "0",
-        "--no-progress",
-        "--val-batches",
-        "1",
-    ]
+    args = tiny_train_argv(data, out, "--variant", "norm-only", "--val-batches", "1")
     assert main(args + ["--steps", "2"]) == 0
     assert main(args + ["--steps", "3", "--resume"]) == 0
     assert load_checkpoint(out / "last.pt")["step"] == 3
@@ -227,25 +209,9 @@ def test_cli_train_and_resume(data, tmp_path, capsys):
     assert "nothing was written" in capsys.readouterr().err
 
 
-def test_epipolar_variant_needs_the_cache(make_synth, tmp_path, capsys):
+def test_epipolar_variant_needs_the_cache(make_synth, tmp_path, capsys, tiny_train_argv):
     root = make_synth(tmp_path / "d", scenes=2, frames=5, height=32, width=96, val_scenes=1)
-    args = [
-        "train",
-        str(root),
-        "--out",
-        str(tmp_path / "r"),
-        "--height",
-        "32",
-        "--width",
-        "96",
-        "--batch-size",
-        "2",
-        "--workers",
-        "0",
-        "--no-progress",
-        "--steps",
-        "1",
-    ]
+    args = tiny_train_argv(root, tmp_path / "r", "--steps", "1")
     assert main(args) == 2
     err = capsys.readouterr().err
     assert "sfmwb essential" in err and not (tmp_path / "r").exists()

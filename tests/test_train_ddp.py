@@ -13,42 +13,16 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.slow
-def test_two_gloo_processes_train_and_rank0_checkpoint_loads(make_synth, tmp_path):
+def test_two_gloo_processes_train_and_rank0_checkpoint_loads(make_synth, tmp_path, tiny_train_argv):
     torchrun = Path(sys.executable).with_name("torchrun")
     if not torchrun.exists():
         torchrun = shutil.which("torchrun")
     assert torchrun, "torchrun not found beside the interpreter"
     data = make_synth(tmp_path / "d", scenes=3, frames=7, height=32, width=96, val_scenes=1)
     out = tmp_path / "run"
-    cmd = [
-        str(torchrun),
-        "--standalone",
-        "--nproc_per_node",
-        "2",
-        "-m",
-        "workbench",
-        "train",
-        str(data),
-        "--out",
-        str(out),
-        "--variant",
-        "norm-only",
-        "--steps",
-        "3",
-        "--height",
-        "32",
-        "--width",
-        "96",
-        "--batch-size",
-        "2",
-        "--workers",
-        "0",
-        "--val-every",
-        "2",
-        "--checkpoint-every",
-        "2",
-        "--no-progress",
-    ]
+    train_argv = tiny_train_argv(data, out, "--variant", "norm-only", "--steps", "3")
+    train_argv += ["--val-every", "2", "--checkpoint-every", "2"]
+    cmd = [str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "workbench", *train_argv]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
