@@ -51,6 +51,7 @@ __all__ = [
     "DEFAULT_MAX_RESIDUAL",
     "algebraic_residual",
     "sampson_residual",
+    "sampson_residual_pixels",
     "epipolar_residual",
     "epipolar_weight",
 ]
@@ -89,6 +90,32 @@ def sampson_residual(p_src: torch.Tensor, p_tgt: torch.Tensor, E: torch.Tensor) 
     Etxs = E.transpose(1, 2) @ xs  # (N, 3, HW)
     num = (xs * Ext).sum(1).abs()
     den = Ext[:, 0] ** 2 + Ext[:, 1] ** 2 + Etxs[:, 0] ** 2 + Etxs[:, 1] ** 2
+    return (num / (den + _SAMPSON_EPS).sqrt()).reshape(N, 1, H, W)
+
+
+_PIXEL_BOUND = 1e5  # |pixel coordinate| clamp: squares stay finite in float32
+
+
+def sampson_residual_pixels(
+    ph_src: torch.Tensor, ph_tgt: torch.Tensor, E: torch.Tensor, K: torch.Tensor
+) -> torch.Tensor:
+    """Sampson distance in pixels under the fundamental matrix ``F = K^-T E K^-1``.
+
+    ph_src, ph_tgt: (N, 3, H, W) homogeneous pixel coordinates [u, v, 1]; E, K: (N, 3, 3)
+    -> (N, 1, H, W). With fx = fy = f it equals f times :func:`sampson_residual`.
+    """
+    N, _, H, W = ph_src.shape
+    check_shape("ph_tgt", ph_tgt, (N, 3, H, W))
+    check_shape("E", E, (N, 3, 3))
+    check_shape("K", K, (N, 3, 3))
+    Kinv = torch.linalg.inv(K)
+    F = Kinv.transpose(1, 2) @ E @ Kinv
+    xs = ph_src.clamp(-_PIXEL_BOUND, _PIXEL_BOUND).reshape(N, 3, -1)
+    xt = ph_tgt.clamp(-_PIXEL_BOUND, _PIXEL_BOUND).reshape(N, 3, -1)
+    Fxt = F @ xt  # (N, 3, HW)
+    Ftxs = F.transpose(1, 2) @ xs
+    num = (xs * Fxt).sum(1).abs()
+    den = Fxt[:, 0] ** 2 + Fxt[:, 1] ** 2 + Ftxs[:, 0] ** 2 + Ftxs[:, 1] ** 2
     return (num / (den + _SAMPSON_EPS).sqrt()).reshape(N, 1, H, W)
 
 

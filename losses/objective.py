@@ -7,16 +7,25 @@ the disparity's size (``F.interpolate(mode="area")``, ``intrinsics_pyramid``):
                                                    network applies the unit-mean normalisation
                                                    when ``normalize_disp`` is set)
     warp every source into the target             (workbench.geometry.inverse_warp, eq. 2)
-    photometric_l  = mean over valid pixels and sources of w(p) |I_t(p) - I^_s(p)|
+    photometric_l  = SUM over sources s of the mean over pixels of w(p) |I_t(p) - I^_s(p)|
+                     (eq. 3; ``source_reduction="mean"`` divides by S, as this project once did)
+                     mean over the valid pixels, or over all pixels with invalid ones counting 0
+                     (``photometric_mean="all"``, SfmLearner-Pytorch)
                      w = exp(epipolar residual)   ('epipolar', eq. 7; 1 where E_valid is False)
                      w = explainability mask      ('explainability', SfMLearner)
                      w = 1                        ('none')
-    smoothness_l   = edge-aware 1st order on the disparity (eq. 5) or SfMLearner's 2nd order
-    total = sum_l photometric_l + smooth_weight / 2^l * smoothness_l
+    smoothness_l   = edge-aware 1st order (eq. 5) or SfMLearner's 2nd order, on the disparity
+                     or on the depth (``smooth_target``, SfmLearner-Pytorch smooths depth)
+    total = sum_l photometric_l + smooth_weight / smooth_decay^l * smoothness_l
                   [+ exp_weight * explainability_l,  'explainability' only]
 
-Pixels that land outside the source (or behind it) are invalid and left out of every mean, for
-every variant, so that the variants are compared like for like.
+Invalid pixels (landing outside the source or behind it) never add error: with the default
+``photometric_mean="valid"`` they are also left out of the count.
+
+Epipolar weight options beyond the paper's ``exp(|p~_s^T E p~_t|)`` (see losses.epipolar):
+``residual="sampson_px"`` (Sampson distance in pixels of the scale), ``residual_temperature``
+(w = exp(r / T)) and ``weight_norm="mean"`` (w divided by its detached mean over each image's
+valid pixels, so the weighting moves emphasis between pixels without rescaling the loss).
 """
 
 from __future__ import annotations
@@ -27,13 +36,26 @@ from typing import Literal, NamedTuple
 import torch
 import torch.nn.functional as F
 
-from losses.epipolar import DEFAULT_MAX_RESIDUAL, epipolar_residual, epipolar_weight
+from losses.epipolar import (
+    DEFAULT_MAX_RESIDUAL,
+    epipolar_residual,
+    epipolar_weight,
+    sampson_residual_pixels,
+)
 from losses.explainability import explainability_regularizer
-from losses.photometric import masked_mean, photometric_error
+from losses.photometric import masked_mean, per_source_masked_mean, photometric_error
 from losses.smoothness import edge_aware_smoothness, second_order_smoothness
 from workbench.geometry import check_shape, intrinsics_pyramid, inverse_warp, pixel_grid, to_normalized
 
-__all__ = ["ObjectiveConfig", "ObjectiveOutput", "compute_objective", "Objective", "TERM_KEYS", "MAP_KEYS"]
+__all__ = [
+    "ObjectiveConfig",
+    "ObjectiveOutput",
+    "compute_objective",
+    "Objective",
+    "TERM_KEYS",
+    "MAP_KEYS",
+    "WEIGHT_STAT_KEYS",
+]
 
 _MIN_DISP = 1e-6  # depth = 1 / max(disp, this): keeps depth finite for any input
 
@@ -46,7 +68,22 @@ def TERM_KEYS(cfg: ObjectiveConfig) -> list[str]:
     keys = [f"{name}/{lvl}" for lvl in range(cfg.num_scales) for name in ("photometric", "smoothness")]
     if cfg.weighting == "explainability":
         keys += [f"explainability/{lvl}" for lvl in range(cfg.num_scales)]
-    return keys + ["epipolar_weight_mean", "epipolar_weight_max", "epipolar_clip_fraction"]
+    return keys + list(WEIGHT_STAT_KEYS)
+
+
+WEIGHT_STAT_KEYS = (
+    "epipolar_weight_mean",
+    "epipolar_weight_max",
+    "epipolar_clip_fraction",
+    "epipolar_weight_p50",
+    "epipolar_weight_p99",
+    "epipolar_residual_p50",
+    "epipolar_residual_p99",
+    "epipolar_residual_max",
+)
+"""Weight statistics every run reports: mean / max / clip fraction of the applied weight over the
+valid pixels of every scale; p50 / p99 of the applied weight and of the residual at scale 0 over
+the valid pixels of pairs with an E (the residual is computed for every variant)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,10 +102,23 @@ class ObjectiveConfig:
     ``normalize_output = normalize_disp``); the objective takes disparities as given."""
     exp_weight: float = 0.2
     """Weight of the explainability regulariser at every scale ('explainability' only)."""
-    residual: Literal["algebraic", "sampson"] = "algebraic"
-    """Epipolar residual: the paper's algebraic |p~_s^T E p~_t|, or the Sampson distance (extension)."""
+    residual: Literal["algebraic", "sampson", "sampson_px"] = "algebraic"
+    """Epipolar residual: the paper's algebraic |p~_s^T E p~_t|, or the Sampson distance in
+    normalised units or in pixels of the scale (extensions)."""
     max_residual: float = DEFAULT_MAX_RESIDUAL
-    """Bound on the residual before exp (weight <= exp(max_residual)); see losses.epipolar."""
+    """Bound on r / residual_temperature before exp (weight <= exp(max_residual)); see losses.epipolar."""
+    residual_temperature: float = 1.0
+    """w = exp(min(r / T, max_residual)): T < 1 sharpens a residual that is small in its units."""
+    weight_norm: Literal["none", "mean"] = "none"
+    """'mean': divide the epipolar weight by its (detached) mean over each image's valid pixels."""
+    source_reduction: Literal["sum", "mean"] = "sum"
+    """Photometric term over the source views: summed (eq. 3, SfMLearner-TF and -Pytorch) or averaged."""
+    photometric_mean: Literal["valid", "all"] = "valid"
+    """Per-source mean over valid pixels, or over all pixels with invalid ones as 0 (SfmLearner-Pytorch)."""
+    smooth_target: Literal["disparity", "depth"] = "disparity"
+    """What the smoothness is applied to: the (normalised) disparity, or the depth 1/disparity."""
+    smooth_decay: float = 2.0
+    """Scale l's smoothness weight is smooth_weight / smooth_decay^l (SfmLearner-Pytorch: 2.3)."""
     num_scales: int = 4
     """Scales of the disparity pyramid the objective expects."""
     padding_mode: Literal["zeros", "border"] = "zeros"
@@ -78,8 +128,12 @@ class ObjectiveConfig:
         choices = {
             "weighting": ("epipolar", "explainability", "none"),
             "smoothness": ("edge_aware", "second_order"),
-            "residual": ("algebraic", "sampson"),
+            "residual": ("algebraic", "sampson", "sampson_px"),
             "padding_mode": ("zeros", "border"),
+            "weight_norm": ("none", "mean"),
+            "source_reduction": ("sum", "mean"),
+            "photometric_mean": ("valid", "all"),
+            "smooth_target": ("disparity", "depth"),
         }
         for field, allowed in choices.items():
             if getattr(self, field) not in allowed:
@@ -89,8 +143,9 @@ class ObjectiveConfig:
         for field in ("smooth_weight", "exp_weight"):
             if not getattr(self, field) >= 0:
                 raise ValueError(f"ObjectiveConfig.{field} must be >= 0, got {getattr(self, field)}")
-        if not self.max_residual > 0:
-            raise ValueError(f"ObjectiveConfig.max_residual must be > 0, got {self.max_residual}")
+        for field in ("max_residual", "residual_temperature", "smooth_decay"):
+            if not getattr(self, field) > 0:
+                raise ValueError(f"ObjectiveConfig.{field} must be > 0, got {getattr(self, field)}")
         if not 1 <= self.num_scales <= 6:
             raise ValueError(f"ObjectiveConfig.num_scales must be in 1..6, got {self.num_scales}")
 
@@ -161,6 +216,7 @@ def compute_objective(
     E = E_ts.reshape(N, 3, 3).to(tgt_img.dtype)
     E_ok = E_valid.reshape(N).bool()
     E = torch.where(E_ok.reshape(N, 1, 1), E, torch.zeros_like(E))
+    E_ok4 = E_ok.reshape(N, 1, 1, 1)
 
     total = tgt_img.new_zeros(())
     terms: dict[str, torch.Tensor] = {}
@@ -171,6 +227,7 @@ def compute_objective(
     n_valid = tgt_img.new_zeros(())
     n_clip = tgt_img.new_zeros(())
     n_clip_base = tgt_img.new_zeros(())
+    stats0: dict[str, torch.Tensor] = {}
 
     for lvl in range(cfg.num_scales):
         h, w = H >> lvl, W >> lvl
@@ -188,32 +245,39 @@ def compute_objective(
         err = photometric_error(tgt_n, warp.warped)  # (N, 1, h, w)
 
         # Epipolar residual of the warped pixels under the five-point E (computed at scale 0 for
-        # the maps in every variant; at every scale where it weights the loss).
+        # the maps and statistics in every variant; at every scale where it weights the loss).
         residual = weight = None
         if use_epi or lvl == 0:
             with torch.set_grad_enabled(use_epi and torch.is_grad_enabled()):
-                p_t = to_normalized(grid[:2].expand(N, 2, h, w), K_l)  # (N, 3, h, w)
-                p_s = to_normalized(warp.pixels, K_l)  # (N, 3, h, w)
-                residual = epipolar_residual(p_s, p_t, E, cfg.residual)  # (N, 1, h, w)
-                residual = torch.where(E_ok.reshape(N, 1, 1, 1), residual, torch.zeros_like(residual))
+                residual = _residual(cfg.residual, grid, warp.pixels, K_l, E)  # (N, 1, h, w)
+                residual = torch.where(E_ok4, residual, torch.zeros_like(residual))
         if use_epi:
-            weight, clipped = epipolar_weight(residual, E_ok, cfg.max_residual)
-            vw = valid & E_ok.reshape(N, 1, 1, 1)
+            weight, clipped = epipolar_weight(
+                residual / cfg.residual_temperature, E_ok, cfg.max_residual
+            )
             wv = torch.where(valid, weight.detach(), torch.zeros_like(weight))
             n_clip = n_clip + (clipped & valid).sum()
-            n_clip_base = n_clip_base + vw.sum()
+            n_clip_base = n_clip_base + (valid & E_ok4).sum()
             w_sum = w_sum + wv.sum()
             w_max = torch.maximum(w_max, wv.max())  # weights are >= 1, so invalid zeros never win
             n_valid = n_valid + valid.sum()
+            if cfg.weight_norm == "mean":
+                per_image = wv.sum((1, 2, 3)) / valid.sum((1, 2, 3)).clamp(min=1)  # (N,)
+                weight = weight / per_image.clamp(min=1e-6).reshape(N, 1, 1, 1)
         elif use_exp:
             weight = exp_masks[lvl].reshape(N, 1, h, w)
 
-        photo = masked_mean(err if weight is None else weight * err, valid)
+        weighted = err if weight is None else weight * err
+        count = valid if cfg.photometric_mean == "valid" else torch.ones_like(valid)
+        per_source = per_source_masked_mean(weighted.reshape(B, S, 1, h, w), valid.reshape(B, S, 1, h, w),
+                                            count.reshape(B, S, 1, h, w))  # (S,)
+        photo = per_source.sum() if cfg.source_reduction == "sum" else per_source.mean()
+        smooth_map = disp if cfg.smooth_target == "disparity" else depth
         if cfg.smoothness == "edge_aware":
-            smooth = edge_aware_smoothness(disp, tgt_l)
+            smooth = edge_aware_smoothness(smooth_map, tgt_l)
         else:
-            smooth = second_order_smoothness(disp)
-        total = total + photo + cfg.smooth_weight / 2**lvl * smooth
+            smooth = second_order_smoothness(smooth_map)
+        total = total + photo + cfg.smooth_weight / cfg.smooth_decay**lvl * smooth
         terms[f"photometric/{lvl}"] = photo.detach()
         terms[f"smoothness/{lvl}"] = smooth.detach()
         if use_exp:
@@ -226,10 +290,12 @@ def compute_objective(
             def bs(x):
                 return x.detach().reshape(B, S, *x.shape[1:])
 
+            applied = weight if use_epi else torch.ones_like(err)
+            stats0 = _scale0_stats(residual.detach(), applied.detach(), valid & E_ok4)
             maps["warped"] = bs(warp.warped)
             maps["photometric_error"] = bs(err)
             maps["epipolar_residual"] = bs(residual)
-            maps["epipolar_weight"] = bs(weight) if use_epi else torch.ones_like(bs(err))
+            maps["epipolar_weight"] = bs(applied)
             maps["valid"] = bs(valid)
             maps["src_pixels"] = bs(warp.pixels)
             if use_exp:
@@ -240,7 +306,53 @@ def compute_objective(
     terms["epipolar_weight_mean"] = torch.where(n_valid > 0, w_sum / n_valid.clamp(min=1), one)
     terms["epipolar_weight_max"] = w_max
     terms["epipolar_clip_fraction"] = n_clip / n_clip_base.clamp(min=1)
+    terms.update(stats0)
     return ObjectiveOutput(total, terms, maps)
+
+
+def _residual(
+    kind: str, grid: torch.Tensor, src_pixels: torch.Tensor, K: torch.Tensor, E: torch.Tensor
+) -> torch.Tensor:
+    """Residual of each target pixel's warp: grid (3, h, w) homogeneous target pixels,
+    src_pixels (N, 2, h, w), K (N, 3, 3) of the scale, E (N, 3, 3) -> (N, 1, h, w)."""
+    N, _, h, w = src_pixels.shape
+    if kind == "sampson_px":
+        ones = src_pixels.new_ones(N, 1, h, w)
+        return sampson_residual_pixels(
+            torch.cat([src_pixels, ones], 1), grid.unsqueeze(0).expand(N, 3, h, w), E, K
+        )
+    p_t = to_normalized(grid[:2].expand(N, 2, h, w), K)  # (N, 3, h, w)
+    p_s = to_normalized(src_pixels, K)  # (N, 3, h, w)
+    return epipolar_residual(p_s, p_t, E, kind)
+
+
+_STAT_SAMPLE = 65536  # quantiles from at most this many pixels (a fixed stride), cheap per step
+
+
+def _scale0_stats(residual: torch.Tensor, weight: torch.Tensor, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+    """p50/p99 of the applied weight and of the residual (and its max) over `mask`; all (N, 1, h, w).
+    With no pixel in the mask (no usable E): weight 1, residual 0."""
+    r = residual[mask].float()
+    w = weight[mask].float()
+    if r.numel() == 0:
+        z, o = residual.new_zeros(()), residual.new_ones(())
+        return {
+            "epipolar_weight_p50": o,
+            "epipolar_weight_p99": o,
+            "epipolar_residual_p50": z,
+            "epipolar_residual_p99": z,
+            "epipolar_residual_max": z,
+        }
+    step = max(1, r.numel() // _STAT_SAMPLE)
+    q = torch.tensor([0.5, 0.99], dtype=r.dtype, device=r.device)
+    rq, wq = torch.quantile(r[::step], q), torch.quantile(w[::step], q)
+    return {
+        "epipolar_weight_p50": wq[0],
+        "epipolar_weight_p99": wq[1],
+        "epipolar_residual_p50": rq[0],
+        "epipolar_residual_p99": rq[1],
+        "epipolar_residual_max": r.max(),
+    }
 
 
 class Objective:

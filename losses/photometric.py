@@ -6,7 +6,7 @@ import torch
 
 from workbench.geometry import check_shape
 
-__all__ = ["photometric_error", "masked_mean", "weighted_photometric_loss"]
+__all__ = ["photometric_error", "masked_mean", "per_source_masked_mean", "weighted_photometric_loss"]
 
 
 def photometric_error(target: torch.Tensor, warped: torch.Tensor) -> torch.Tensor:
@@ -29,6 +29,20 @@ def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     zero = torch.zeros((), dtype=x.dtype, device=x.device)
     total = torch.where(mask, x, zero).sum()
     return total / mask.sum().clamp(min=1).to(x.dtype)
+
+
+def per_source_masked_mean(x: torch.Tensor, valid: torch.Tensor, count: torch.Tensor) -> torch.Tensor:
+    """Per source view, the sum of `x` over its valid pixels (all images of the batch) divided by
+    the number of pixels in `count`: ``count = valid`` is the mean over valid pixels,
+    ``count`` all True counts invalid pixels as zeros (SfmLearner-Pytorch's mean).
+
+    x: (B, S, 1, H, W), valid, count: (B, S, 1, H, W) bool -> (S,)
+    """
+    check_shape("valid", valid, tuple(x.shape))
+    check_shape("count", count, tuple(x.shape))
+    zero = torch.zeros((), dtype=x.dtype, device=x.device)
+    total = torch.where(valid, x, zero).sum((0, 2, 3, 4))
+    return total / count.sum((0, 2, 3, 4)).clamp(min=1).to(x.dtype)
 
 
 def weighted_photometric_loss(

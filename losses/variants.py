@@ -1,4 +1,5 @@
-"""The five variants of the paper's ablation (method.md section 3, Table 3 of the paper), by name.
+"""The objective presets by name: the five rows of the paper's ablation (method.md section 3,
+Table 3 of the paper) and SfmLearner-Pytorch's shipped recipe.
 
 | name               | weighting      | smoothness                  | unit-mean disp | explainability |
 |--------------------|----------------|-----------------------------|----------------|----------------|
@@ -7,6 +8,13 @@
 | ``epi-only``         | epipolar       | edge-aware 1st, 0.2/2^l     | no             | no             |
 | ``norm-only``        | none           | edge-aware 1st, 0.2/2^l     | yes            | no             |
 | ``ours``             | epipolar       | edge-aware 1st, 0.2/2^l     | yes            | no             |
+| ``sfmlearner-pytorch`` | explainability | 2nd order on DEPTH, 0.1/2.3^l | no           | reg. 0.2       |
+
+``sfmlearner`` is SfMLearner-TF's recipe, the baseline the paper compared against.
+``sfmlearner-pytorch`` is SfmLearner-Pytorch's README recipe (``train.py -m 0.2 -s 0.1``; not in
+the paper): smoothness on depth = 1/disparity, its weight divided by 2.3 per scale, and the
+photometric mean over all pixels with the invalid ones counted as 0. Every preset sums the
+photometric term over the source views (eq. 3).
 """
 
 from __future__ import annotations
@@ -37,6 +45,16 @@ VARIANTS: dict[str, ObjectiveConfig] = {
         smooth_weight=0.5,
         normalize_disp=False,
         exp_weight=0.2,
+    ),
+    "sfmlearner-pytorch": ObjectiveConfig(
+        weighting="explainability",
+        smoothness="second_order",
+        smooth_target="depth",
+        smooth_weight=0.1,
+        smooth_decay=2.3,
+        normalize_disp=False,
+        exp_weight=0.2,
+        photometric_mean="all",
     ),
 }
 

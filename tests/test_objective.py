@@ -53,11 +53,13 @@ def test_keys_and_shapes(name):
     out = compute_objective(cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks)
     expected_terms = {f"photometric/{lvl}" for lvl in range(4)} | {f"smoothness/{lvl}" for lvl in range(4)}
     expected_terms |= {"epipolar_weight_mean", "epipolar_weight_max", "epipolar_clip_fraction"}
-    if name == "sfmlearner":
+    expected_terms |= {f"epipolar_{k}_p{q}" for k in ("weight", "residual") for q in (50, 99)}
+    expected_terms |= {"epipolar_residual_max"}
+    if cfg.weighting == "explainability":
         expected_terms |= {f"explainability/{lvl}" for lvl in range(4)}
     assert set(out.terms) == expected_terms == set(TERM_KEYS(cfg))
     assert all(v.dim() == 0 and not v.requires_grad for v in out.terms.values())
-    expected_maps = set(MAP_KEYS) | ({"explainability"} if name == "sfmlearner" else set())
+    expected_maps = set(MAP_KEYS) | ({"explainability"} if cfg.weighting == "explainability" else set())
     assert set(out.maps) == expected_maps
     shapes = {
         "warped": 3,
@@ -266,7 +268,8 @@ def test_ground_truth_beats_perturbed_depth(name):
     for perturbed in perturbed_depths:
         worse = gt_objective(name, perturbed, tgt, src, T, K, E, gt_depth=depth)
         assert base.total.item() < worse.total.item(), (name, base.total.item(), worse.total.item())
-    assert base.terms["photometric/0"].item() < 0.05
+    # summed over the sources (eq. 3): under 0.05 per source
+    assert base.terms["photometric/0"].item() < 0.05 * src.shape[1]
 
 
 def test_objective_wrapper():

@@ -22,6 +22,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--resume", action="store_true", help="continue RUN/last.pt exactly (same variant and data settings)"
     )
+    p.add_argument(
+        "--objective",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a field of the variant's objective (losses.objective.ObjectiveConfig), e.g. "
+        "--objective residual=sampson_px --objective smooth_weight=0.05 (repeatable)",
+    )
     hints = typing.get_type_hints(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
         if f.metadata.get("cli", True) is False:
@@ -49,6 +57,7 @@ def config_from_args(args: argparse.Namespace):
 
     values = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if hasattr(args, f.name)}
     values["data"], values["out"] = str(args.data), str(args.out)
+    values["objective"] = tuple(args.objective)
     return TrainConfig(**values)
 
 

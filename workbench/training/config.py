@@ -14,17 +14,17 @@ from typing import Any, Literal
 
 from workbench.errors import WorkbenchError
 
-__all__ = ["TrainConfig", "Precision", "BatchNormChoice", "VARIANT_NAMES", "arch_for"]
+__all__ = ["TrainConfig", "Precision", "BatchNormChoice", "VARIANT_NAMES", "arch_for", "parse_override"]
 
 # The presets of losses.variants (spelt here so that parsing the CLI does not import torch;
 # tests/test_train.py checks the two lists agree).
-VARIANT_NAMES = ("ours", "epi-only", "norm-only", "sfmlearner-noexp", "sfmlearner")
+VARIANT_NAMES = ("ours", "epi-only", "norm-only", "sfmlearner-noexp", "sfmlearner", "sfmlearner-pytorch")
 
 Precision = Literal["fp32", "bf16"]
 BatchNormChoice = Literal["auto", "on", "off"]
 
 # Variants whose networks follow SfMLearner's own layout (no batch norm, as SfmLearner-Pytorch).
-_SFMLEARNER_FAMILY = ("sfmlearner", "sfmlearner-noexp")
+_SFMLEARNER_FAMILY = ("sfmlearner", "sfmlearner-noexp", "sfmlearner-pytorch")
 
 
 def _f(default: Any, help: str, **kw: Any) -> Any:
@@ -37,7 +37,13 @@ class TrainConfig:
 
     data: str = _f("", "sequence-folder dataset root (train.txt, val.txt, scene folders)", cli=False)
     out: str = _f("", "run folder: checkpoints last.pt / best.pt and config.json", cli=False)
-    variant: str = _f("ours", "objective preset: ours, epi-only, norm-only, sfmlearner-noexp, sfmlearner")
+    variant: str = _f("ours", "objective preset (losses.variants): " + ", ".join(VARIANT_NAMES))
+    objective: tuple[str, ...] = _f(
+        (),
+        "override one field of the variant's ObjectiveConfig, KEY=VALUE (repeatable), e.g. "
+        "residual=sampson_px or smooth_weight=0.05",
+        cli=False,
+    )
     steps: int = _f(100_000, "number of optimiser steps")
     batch_size: int = _f(4, "snippets per step (per process under torchrun)")
     lr: float = _f(2e-4, "Adam learning rate")
@@ -56,6 +62,11 @@ class TrainConfig:
     checkpoint_every: int = _f(1000, "write last.pt every N steps (and at the end)")
     val_every: int = _f(1000, "validation loss every N steps (and at the end); best.pt follows it")
     val_batches: int = _f(20, "validation batches per evaluation (0 = the whole val split)")
+    val_depth_frames: int = _f(
+        200,
+        "with validation: score median-scaled depth (abs rel ...) on up to this many frames of the val "
+        "scenes that have ground-truth depth/ (0 = off); written to metrics.jsonl",
+    )
     seed: int = _f(0, "seed of weights, data order and augmentation")
     precision: Precision = _f(
         "fp32",
@@ -86,8 +97,8 @@ class TrainConfig:
                 raise WorkbenchError(
                     f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}"
                 )
-        if self.workers < 0 or self.val_batches < 0:
-            raise WorkbenchError("--workers and --val-batches must be >= 0")
+        if self.workers < 0 or self.val_batches < 0 or self.val_depth_frames < 0:
+            raise WorkbenchError("--workers, --val-batches and --val-depth-frames must be >= 0")
         if not self.scale_max >= 1.0:
             raise WorkbenchError(f"--scale-max must be >= 1, got {self.scale_max}")
         if self.precision not in typing.get_args(Precision):
@@ -96,6 +107,9 @@ class TrainConfig:
             )
         if self.batch_norm not in typing.get_args(BatchNormChoice):
             raise WorkbenchError(f"--batch-norm must be one of {typing.get_args(BatchNormChoice)}")
+        for item in self.objective:
+            if not isinstance(item, str) or "=" not in item:
+                raise WorkbenchError(f"--objective takes KEY=VALUE, got {item!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise WorkbenchError(f"--device must be auto, cpu or cuda, got {self.device!r}")
 
@@ -105,7 +119,14 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
         names = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in names})
+        values = {k: v for k, v in d.items() if k in names}
+        if "objective" in values:  # JSON turns the tuple into a list
+            values["objective"] = tuple(values["objective"])
+        return cls(**values)
+
+    def objective_overrides(self) -> dict[str, Any]:
+        """The --objective items as typed values ('0.05' -> 0.05, 'true' -> True, else the string)."""
+        return dict(parse_override(item) for item in self.objective)
 
     def replace(self, **changes: Any) -> TrainConfig:
         return dataclasses.replace(self, **changes)
@@ -115,6 +136,21 @@ class TrainConfig:
         if self.batch_norm == "auto":
             return self.variant not in _SFMLEARNER_FAMILY
         return self.batch_norm == "on"
+
+
+def parse_override(item: str) -> tuple[str, Any]:
+    """'KEY=VALUE' -> (key, value), the value as int, float or bool where it reads as one."""
+    key, _, raw = item.partition("=")
+    key = key.strip().replace("-", "_")
+    low = raw.strip().lower()
+    if low in ("true", "false"):
+        return key, low == "true"
+    for kind in (int, float):
+        try:
+            return key, kind(raw)
+        except ValueError:
+            pass
+    return key, raw.strip()
 
 
 def arch_for(cfg: TrainConfig, explainability: bool, normalize_output: bool) -> dict[str, Any]:

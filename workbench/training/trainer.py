@@ -43,6 +43,7 @@ RESUME_MUST_MATCH = (
     "seed",
     "augment",
     "scale_max",
+    "objective",
 )
 
 
@@ -75,12 +76,29 @@ class TrainResult:
     rank: int = 0
 
 
-def variant_flags(variant: str) -> tuple[Any, bool, bool, bool]:
-    """(objective config, explainability, normalize_output, needs the five-point cache)."""
+def variant_flags(variant: str, overrides: dict[str, Any] | None = None) -> tuple[Any, bool, bool, bool]:
+    """(objective config, explainability, normalize_output, needs the five-point cache) of a
+    preset with `overrides` (TrainConfig.objective_overrides()) applied."""
     from losses.variants import variant_config
 
-    ocfg = variant_config(variant)
+    try:
+        ocfg = variant_config(variant, **(overrides or {}))
+    except (TypeError, ValueError) as e:
+        raise WorkbenchError(f"--objective: {e}") from None
     return ocfg, ocfg.weighting == "explainability", bool(ocfg.normalize_disp), ocfg.weighting == "epipolar"
+
+
+def _essential_caches_present(data: str, split: str, length: int, stride: int) -> bool:
+    """Whether every scene of the split has its five-point cache: then E is loaded for the
+    diagnostics (residual maps, weight statistics) even where the loss does not use it."""
+    from workbench.data.folders import list_scenes
+    from workbench.fivepoint import cache_path
+
+    try:
+        scenes = list_scenes(data, split)
+    except WorkbenchError:
+        return False
+    return bool(scenes) and all(cache_path(sc, length, stride).is_file() for sc in scenes)
 
 
 def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
@@ -149,7 +167,7 @@ def train(
 
     if not cfg.data or not cfg.out:
         raise WorkbenchError("train: a dataset (DATA) and a run folder (--out) are needed")
-    ocfg, explain, normalize, needs_E = variant_flags(cfg.variant)
+    ocfg, explain, normalize, needs_E = variant_flags(cfg.variant, cfg.objective_overrides())
     coarsest = (-(-cfg.height // 128)) * (-(-cfg.width // 128))  # pixels after 7 stride-2 convolutions
     if cfg.use_batch_norm and cfg.batch_size * coarsest < 2:
         raise WorkbenchError(
@@ -192,6 +210,7 @@ def _train(
 
     device = ctx.device
     want_gt = cfg.record is not None
+    load_E = needs_E or _essential_caches_present(cfg.data, "train", cfg.length, cfg.stride)
     train_ds = SnippetDataset(
         cfg.data,
         "train",
@@ -201,7 +220,7 @@ def _train(
         cfg.stride,
         augment=cfg.augment,
         scale_max=cfg.scale_max,
-        essential=needs_E,
+        essential=load_E,
         ground_truth=want_gt,
         seed=cfg.seed,
     )
@@ -215,11 +234,16 @@ def _train(
             cfg.length,
             cfg.stride,
             augment=False,
-            essential=needs_E,
+            essential=needs_E or (load_E and _essential_caches_present(cfg.data, "val", cfg.length, cfg.stride)),
             ground_truth=False,
             seed=cfg.seed,
         )
     sampler = ResumableSampler(len(train_ds), cfg.batch_size, cfg.seed, ctx.rank, ctx.world_size)
+    depth_scenes = []
+    if val_ds is not None and cfg.val_depth_frames > 0:
+        from workbench.training.heldout import scenes_with_depth
+
+        depth_scenes = scenes_with_depth(val_ds.scenes)
 
     torch.manual_seed(cfg.seed)
     depth_net, pose_net = build_networks(arch)
@@ -364,8 +388,16 @@ def _train(
                 total += float(obj.total) * bsz
                 photo += _objective_terms_photometric(obj) * bsz
                 n += bsz
+        result = {"loss": total / max(n, 1), "photometric": photo / max(n, 1)}
+        if depth_scenes:
+            from workbench.training.heldout import heldout_depth_score
+
+            scored = heldout_depth_score(
+                nets.depth_net, depth_scenes, cfg.height, cfg.width, device, max_frames=cfg.val_depth_frames
+            )
+            result.update({f"depth_{k}": v for k, v in scored.items()})
         nets.train()
-        return {"loss": total / max(n, 1), "photometric": photo / max(n, 1)}
+        return result
 
     notify(
         "on_start",
@@ -469,6 +501,11 @@ def _train(
                         v = run_validation()
                         if metrics is not None:
                             metrics.note({"event": "validation_detail", "step": step, **v})
+                        if "depth_abs_rel" in v:
+                            say(
+                                f"step {step}: val loss {v['loss']:.4f}, held-out depth abs rel "
+                                f"{v['depth_abs_rel']:.4f}, d<1.25 {v['depth_a1']:.3f} ({v['depth_images']} frames)"
+                            )
                         notify("on_validation", step, v["loss"])
                         if math.isfinite(v["loss"]) and (best_val is None or v["loss"] < best_val):
                             best_val = v["loss"]

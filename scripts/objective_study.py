@@ -1,0 +1,270 @@
+"""Which part of the objective decides whether depth is learned? One factor at a time, 1000 steps.
+
+Starts from SfmLearner-Pytorch's recipe (the `sfmlearner-pytorch` preset, which learns) and
+changes one factor at a time towards `ours` (the paper's objective); then changes `ours` one
+factor at a time back. Every run is `sfmwb train` itself (the code users run) with
+`--objective KEY=VALUE` overrides, validated every 100 steps; the held-out score is the
+trainer's own (workbench.training.heldout: median-scaled abs rel on every frame of the
+held-out scenes, 0 < gt < 80 m, no crop).
+
+    python scripts/objective_study.py --work /work/study              # all runs, 2 at a time
+    python scripts/objective_study.py --work /work/study --only spt-s0,ours-paper
+    python scripts/objective_study.py --work /work/study --report-only
+
+Data (made when WORK/data is missing): `sfmwb synth WORK/data --scenes 8 --frames 40 --height 64
+--width 208 --seed 0 --val-scenes 2` (6 train + 2 held-out scenes, 80 held-out frames; a
+constant depth scores abs rel 0.640) and its five-point cache. Runs go to WORK/runs/NAME
+(log NAME.log); a finished run is not repeated, an interrupted one resumes. Writes
+WORK/study.json, and the curve plot to --plot (default docs/objective_study.png).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SFMWB = [sys.executable, "-m", "workbench"]
+
+
+@dataclass(frozen=True)
+class Run:
+    name: str
+    variant: str
+    factor: str
+    objective: tuple[str, ...] = ()
+    extra: tuple[str, ...] = ()
+    seed: int = 0
+    group: str = "study"
+
+
+def _runs() -> list[Run]:
+    spt = "sfmlearner-pytorch"
+    runs = [
+        Run("spt-s0", spt, "SfmLearner-Pytorch's recipe (reference)", group="reference"),
+        Run("ours-paper", "ours", "the paper's objective as written", group="ours"),
+        Run("spt-s1", spt, "reference, seed 1", seed=1, group="reference"),
+        Run("spt-s2", spt, "reference, seed 2", seed=2, group="reference"),
+    ]
+    # From sfmlearner-pytorch towards ours, one factor each.
+    towards_ours = [
+        ("spt-smooth-disp", "smoothness on disparity (TF, ours) instead of depth", ("smooth_target=disparity",)),
+        ("spt-edge1", "edge-aware 1st order (ours) instead of 2nd order", ("smoothness=edge_aware",)),
+        ("spt-sw0.2", "smoothness weight 0.2 (ours) instead of 0.1", ("smooth_weight=0.2",)),
+        ("spt-decay2", "per-scale decay 2 (ours, TF) instead of 2.3", ("smooth_decay=2.0",)),
+        ("spt-validmean", "photometric mean over valid pixels (ours)", ("photometric_mean=valid",)),
+        ("spt-srcmean", "photometric averaged over sources (old code)", ("source_reduction=mean",)),
+        ("spt-norm", "unit-mean disparity (ours)", ("normalize_disp=true",)),
+        ("spt-epi", "epipolar weight (ours) instead of the mask", ("weighting=epipolar",)),
+    ]
+    for name, factor, obj in towards_ours:
+        runs.append(Run(name, spt, factor, objective=obj))
+    runs.append(Run("spt-bn", spt, "batch norm in both nets (ours)", extra=("--batch-norm", "on")))
+    # From ours, one factor each (candidates for the smallest change that makes it learn).
+    back = [
+        ("ours-sw0.02", "smoothness weight 0.02 instead of 0.2", ("smooth_weight=0.02",), ()),
+        ("ours-bnoff", "no batch norm", (), ("--batch-norm", "off")),
+        ("ours-nonorm", "no unit-mean disparity (= epi-only)", ("normalize_disp=false",), ()),
+        (
+            "ours-sampson",
+            "weight exp(Sampson px), normalised to mean 1 per image",
+            ("residual=sampson_px", "weight_norm=mean"),
+            (),
+        ),
+    ]
+    for name, factor, obj, extra in back:
+        runs.append(Run(name, "ours", factor, objective=obj, extra=extra, group="ours"))
+    return runs
+
+
+RUNS = _runs()
+
+
+def _ensure_data(data: Path) -> None:
+    if not (data / "train.txt").is_file():
+        cmd = [*SFMWB, "synth", str(data), "--scenes", "8", "--frames", "40", "--height", "64"]
+        cmd += ["--width", "208", "--seed", "0", "--val-scenes", "2"]
+        subprocess.run(cmd, check=True, cwd=ROOT)
+    subprocess.run([*SFMWB, "essential", str(data)], check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+
+
+def _read_metrics(run_dir: Path) -> list[dict]:
+    path = run_dir / "metrics.jsonl"
+    if not path.is_file():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            pass  # a line cut by a kill
+    return rows
+
+
+def _finished(run_dir: Path, steps: int) -> bool:
+    return any(
+        r.get("event") == "validation_detail" and r.get("step") == steps and "depth_abs_rel" in r
+        for r in _read_metrics(run_dir)
+    )
+
+
+def _train(run: Run, data: Path, work: Path, steps: int) -> None:
+    run_dir = work / "runs" / run.name
+    if _finished(run_dir, steps):
+        return
+    cmd = [*SFMWB, "train", str(data), "--out", str(run_dir), "--variant", run.variant]
+    cmd += ["--steps", str(steps), "--height", "64", "--width", "208", "--batch-size", "4"]
+    cmd += ["--val-every", "100", "--checkpoint-every", str(steps), "--val-depth-frames", "100000"]
+    cmd += ["--workers", "0", "--seed", str(run.seed), "--no-progress", *run.extra]
+    for item in run.objective:
+        cmd += ["--objective", item]
+    if (run_dir / "last.pt").is_file():
+        cmd.append("--resume")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}  # two 1-thread runs beat one 2-thread run here
+    t0 = time.time()
+    with open(work / "runs" / f"{run.name}.log", "a") as log:
+        log.write("command: " + shlex.join(cmd) + "\n")
+        log.flush()
+        rc = subprocess.run(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT).returncode
+    print(f"{run.name}: exit {rc} after {(time.time() - t0) / 60:.1f} min", flush=True)
+
+
+def summarise(run: Run, work: Path, steps: int) -> dict | None:
+    rows = _read_metrics(work / "runs" / run.name)
+    curve = sorted(
+        {r["step"]: r for r in rows if r.get("event") == "validation_detail" and "depth_abs_rel" in r}.values(),
+        key=lambda r: r["step"],
+    )
+    if not curve:
+        return None
+    last = curve[-1]
+    tail = [r for r in rows if r.get("event") == "step" and r["step"] > steps - 100]
+
+    def med(key):
+        vals = sorted(r[key] for r in tail if isinstance(r.get(key), (int, float)))
+        return vals[len(vals) // 2] if vals else None
+
+    return {
+        "name": run.name,
+        "variant": run.variant,
+        "factor": run.factor,
+        "objective": list(run.objective),
+        "extra": list(run.extra),
+        "seed": run.seed,
+        "group": run.group,
+        "step": last["step"],
+        "abs_rel": last["depth_abs_rel"],
+        "a1": last["depth_a1"],
+        "disp_min": last.get("depth_disp_min"),
+        "disp_max": last.get("depth_disp_max"),
+        "images": last.get("depth_images"),
+        "curve": [[r["step"], r["depth_abs_rel"]] for r in curve],
+        "weight_stats_last100": {
+            k: med(k)
+            for k in (
+                "epipolar_weight_p50",
+                "epipolar_weight_p99",
+                "epipolar_weight_max",
+                "epipolar_residual_p50",
+                "epipolar_residual_p99",
+            )
+        },
+    }
+
+
+def plot(results: list[dict], path: Path, constant: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5), sharey=True)
+    for ax, groups, title in (
+        (axes[0], ("reference", "study"), "from sfmlearner-pytorch, one factor at a time"),
+        (axes[1], ("reference", "ours"), "from ours (the paper's objective), one factor at a time"),
+    ):
+        for r in results:
+            if r["group"] not in groups or (r["group"] == "reference" and r["seed"] != 0):
+                continue
+            xs, ys = zip(*r["curve"], strict=True)
+            style = "k-" if r["group"] == "reference" else "-"
+            ax.plot(xs, ys, style, label=f"{r['name']} ({r['abs_rel']:.3f})", linewidth=2 if style == "k-" else 1)
+        ax.axhline(constant, color="grey", linestyle="--", label=f"constant depth ({constant:.3f})")
+        ax.set_title(title)
+        ax.set_xlabel("step")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("held-out abs rel (median-scaled)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def constant_depth_score(data: Path) -> float:
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT))
+    from workbench.data.folders import list_scenes
+    from workbench.evaluation.depth import DepthEvalConfig, evaluate_image, mean_metrics
+
+    cfg = DepthEvalConfig(crop="none", max_depth=80.0)
+    res = [
+        evaluate_image(sc.read_depth(i), np.ones_like(sc.read_depth(i)), cfg)
+        for sc in list_scenes(data, "val")
+        for i in range(len(sc))
+    ]
+    return mean_metrics([r for r in res if r is not None])["abs_rel"]
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--work", required=True, help="folder for data, runs and study.json")
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--jobs", type=int, default=2, help="runs at a time (each one torch thread)")
+    p.add_argument("--only", default="", help="comma-separated run names (default: all, in order)")
+    p.add_argument("--report-only", action="store_true", help="print the table of finished runs")
+    p.add_argument("--plot", default=str(ROOT / "docs" / "objective_study.png"))
+    args = p.parse_args()
+    print("command:", shlex.join([sys.executable, *sys.argv]), flush=True)
+    work = Path(args.work)
+    data = work / "data"
+    chosen = [r for r in RUNS if not args.only or r.name in args.only.split(",")]
+    if not args.report_only:
+        _ensure_data(data)
+        (work / "runs").mkdir(parents=True, exist_ok=True)
+        with ThreadPoolExecutor(args.jobs) as pool:
+            list(pool.map(lambda r: _train(r, data, work, args.steps), chosen))
+    results = [s for s in (summarise(r, work, args.steps) for r in RUNS) if s is not None]
+    constant = constant_depth_score(data)
+    (work / "study.json").write_text(json.dumps({"constant_abs_rel": constant, "runs": results}, indent=1))
+    print(f"\nconstant depth: abs rel {constant:.4f}\n")
+    print("| run | variant | factor changed | step | abs rel | d<1.25 | disp range | w p50 / p99 | r p99 |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in results:
+        ws = r["weight_stats_last100"]
+        wtxt = (
+            f"{ws['epipolar_weight_p50']:.5f} / {ws['epipolar_weight_p99']:.5f}"
+            if ws["epipolar_weight_p50"] is not None
+            else "-"
+        )
+        rtxt = f"{ws['epipolar_residual_p99']:.2e}" if ws["epipolar_residual_p99"] is not None else "-"
+        print(
+            f"| {r['name']} | {r['variant']} | {r['factor']} | {r['step']} | {r['abs_rel']:.3f} | "
+            f"{r['a1']:.3f} | {r['disp_min']:.2f}-{r['disp_max']:.2f} | {wtxt} | {rtxt} |"
+        )
+    if results:
+        plot(results, Path(args.plot), constant)
+        print(f"\nplot: {args.plot}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
