@@ -2,19 +2,30 @@
 
 A killed run therefore never leaves a file (or a scene folder) that looks whole but is not:
 either the old content, or nothing, or the complete new content is there.
+
+Temporary names carry the writer's process id (``.NAME.PID.XXXX.tmp``, ``.NAME.PID.XXXX.partial``)
+so that :func:`remove_stale_temporaries` can remove what a killed writer left behind without
+touching the files of a writer that is still running. Files and folders get the permissions an
+ordinary ``open()`` / ``mkdir()`` would give them (0666 / 0777 less the umask), not mkstemp's 0600.
+A failed write (disk full, permission denied, a folder in the way) raises WorkbenchError naming
+the file and what went wrong, and leaves no temporary behind.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import json
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from workbench.errors import WorkbenchError
 
 __all__ = [
     "atomic_write_bytes",
@@ -23,7 +34,43 @@ __all__ = [
     "atomic_save_torch",
     "atomic_save_npz",
     "atomic_directory",
+    "load_torch_file",
+    "write_error",
+    "check_file_target",
+    "remove_stale_temporaries",
 ]
+
+# .NAME.PID.RANDOM.tmp / .partial (ours), and the pid-less names of earlier versions.
+_TEMP_RE = re.compile(r"^\.(?P<name>.+?)\.(?:(?P<pid>\d+)\.)?[^.]+\.(?P<kind>tmp|partial)$")
+
+
+def _umask() -> int:
+    """The process umask, read without changing it where /proc allows."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def write_error(path: str | os.PathLike, e: OSError) -> WorkbenchError:
+    """A one-line WorkbenchError for a failed write of `path` (disk full, permissions, ...)."""
+    reason = e.strerror or str(e) or type(e).__name__
+    if e.errno == errno.ENOSPC:
+        reason = "no space left on device"
+    elif e.errno == errno.EDQUOT:
+        reason = "disk quota exceeded"
+    elif isinstance(e, IsADirectoryError):
+        reason = "is a folder, not a file"
+    other = getattr(e, "filename", None)
+    where = ""
+    if other:
+        inner = Path(str(other)).name
+        if inner not in (Path(path).name, "") and not inner.startswith(f".{Path(path).name}."):
+            where = f" (writing {inner})"
+    return WorkbenchError(f"{path}: cannot write: {reason}{where}")
 
 
 def _fsync_dir(path: Path) -> None:
@@ -35,20 +82,37 @@ def _fsync_dir(path: Path) -> None:
             os.close(fd)
 
 
+def check_file_target(path: str | os.PathLike) -> None:
+    """WorkbenchError unless `path` can be written as a file: not a folder, in a folder (call it
+    before a long computation whose result goes there)."""
+    path = Path(path)
+    if path.is_dir():
+        raise WorkbenchError(f"{path}: is a folder; give a file name (e.g. {path / 'out.json'})")
+    parent = path.parent
+    if parent.exists() and not parent.is_dir():
+        raise WorkbenchError(f"{path}: cannot write: {parent} is a file, not a folder")
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write `data` to `path` atomically (temporary file in the same folder, fsync, rename)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    check_file_target(path)
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
         with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), 0o666 & ~_umask())
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+    except BaseException as e:
+        if tmp is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+        if isinstance(e, OSError):
+            raise write_error(path, e) from None
         raise
     _fsync_dir(path.parent)
     return path
@@ -74,21 +138,23 @@ def atomic_save_torch(path: str | os.PathLike, obj: Any) -> Path:
 def load_torch_file(path: str | os.PathLike, what: str = "torch file") -> Any:
     """`torch.load(path, weights_only=True)` on the CPU, as the counterpart of atomic_save_torch.
 
-    A missing or unreadable file (truncated, not a torch file, pickled code that weights_only
-    refuses) raises WorkbenchError "<path>: <what> missing" / "<path>: not a readable <what> ..."."""
-    import pickle
-
+    A missing or unreadable file (truncated, text, not a torch file, pickled code that
+    weights_only refuses) raises WorkbenchError "<path>: <what> missing" / "<path>: not a
+    readable <what> ..."."""
     import torch
 
-    from workbench.errors import WorkbenchError
-
     path = Path(path)
+    if path.is_dir():
+        raise WorkbenchError(f"{path}: is a folder, not a {what}")
     if not path.is_file():
         raise WorkbenchError(f"{path}: {what} missing")
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError) as e:
-        raise WorkbenchError(f"{path}: not a readable {what} ({type(e).__name__}: {str(e)[:200]})") from None
+    except MemoryError:
+        raise WorkbenchError(f"{path}: not a readable {what} (too large to load)") from None
+    except Exception as e:  # pickle, zip, KeyError (a text file), ValueError, OSError, ...
+        detail = str(e).splitlines()[0][:200] if str(e) else ""
+        raise WorkbenchError(f"{path}: not a readable {what} ({type(e).__name__}: {detail})") from None
 
 
 def atomic_save_npz(path: str | os.PathLike, **arrays: Any) -> Path:
@@ -103,26 +169,80 @@ def atomic_save_npz(path: str | os.PathLike, **arrays: Any) -> Path:
 def atomic_directory(final: str | os.PathLike, overwrite: bool = False) -> Iterator[Path]:
     """Yield a temporary folder beside `final`; on success it is renamed to `final`.
 
-    On an exception the temporary folder is removed and `final` is untouched. With
-    `overwrite=True` an existing `final` is replaced only once the new one is complete.
+    On an exception the temporary folder is removed and `final` is untouched (an OSError, e.g.
+    a full disk, becomes a WorkbenchError naming `final`). With `overwrite=True` an existing
+    `final` is replaced only once the new one is complete.
     """
     final = Path(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".partial", dir=final.parent))
+    try:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(
+            tempfile.mkdtemp(prefix=f".{final.name}.{os.getpid()}.", suffix=".partial", dir=final.parent)
+        )
+        os.chmod(tmp, 0o777 & ~_umask())
+    except OSError as e:
+        raise write_error(final, e) from None
     try:
         yield tmp
-    except BaseException:
+    except BaseException as e:
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(e, OSError):
+            raise write_error(final, e) from None
+        if isinstance(e, WorkbenchError) and str(tmp) in str(e):  # name the folder the user sees
+            raise WorkbenchError(str(e).replace(str(tmp), str(final))) from None
         raise
-    if final.exists():
-        if not overwrite:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise FileExistsError(f"{final} exists")
-        old = final.with_name(f".{final.name}.old")
-        shutil.rmtree(old, ignore_errors=True)
-        os.replace(final, old)
-        os.replace(tmp, final)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, final)
+    try:
+        if final.exists():
+            if not overwrite:
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise FileExistsError(f"{final} exists")
+            old = final.with_name(f".{final.name}.{os.getpid()}.old.partial")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(final, old)
+            os.replace(tmp, final)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, final)
+    except FileExistsError:
+        raise
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise write_error(final, e) from None
     _fsync_dir(final.parent)
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
+def remove_stale_temporaries(folder: str | os.PathLike, names: Any = None) -> list[Path]:
+    """Remove the temporary files and folders (``.NAME.*.tmp`` / ``.NAME.*.partial``) that a
+    killed atomic write left in `folder` (not below it). Those of a writer that is still
+    running (its pid is alive) are kept. `names`: only temporaries of these target names
+    (None: all). Returns what was removed."""
+    folder = Path(folder)
+    removed: list[Path] = []
+    if not folder.is_dir():
+        return removed
+    for p in folder.iterdir():
+        m = _TEMP_RE.match(p.name)
+        if m is None or (names is not None and m.group("name") not in names):
+            continue
+        pid = m.group("pid")
+        if pid is not None and _pid_alive(int(pid)):
+            continue
+        with contextlib.suppress(OSError):
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+            removed.append(p)
+    return removed
