@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import re
 import signal
 import sys
 
@@ -47,6 +48,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_WORKER_PREFIX = re.compile(r"^Caught \w+ in DataLoader worker process \d+\.")
+
+
+def one_line(e: BaseException) -> str:
+    """The user-facing message of a WorkbenchError, one line.
+
+    A DataLoader worker re-raises an error in the main process as "Caught WorkbenchError in
+    DataLoader worker process 0.\nOriginal Traceback ...\nworkbench.errors.WorkbenchError: MSG";
+    that becomes MSG again."""
+    text = str(e)
+    if _WORKER_PREFIX.match(text):
+        last = [ln for ln in text.splitlines() if ln.strip()][-1]
+        for prefix in ("workbench.errors.WorkbenchError: ", "WorkbenchError: "):
+            if last.startswith(prefix):
+                return last[len(prefix) :]
+        return last
+    return " ".join(text.split("\n")) if "\n" in text else text
+
+
 def main(argv: list[str] | None = None) -> int:
     # A shell starts background jobs with SIGINT ignored, and Python then never raises
     # KeyboardInterrupt: the servers (view, app) could not be stopped with Ctrl-C / SIGINT.
@@ -57,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except WorkbenchError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
