@@ -141,6 +141,9 @@ class LoadedModel:
 
 
 def _pick_device(device: str | torch.device | None) -> torch.device:
+    from workbench.training.distributed import check_device
+
+    check_device(device)
     if device is None or device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(device)
@@ -152,7 +155,8 @@ def load_model(path: str | Path, device: str | torch.device | None = None) -> Lo
     from workbench.training.checkpoint import load_checkpoint
 
     path = Path(path)
-    ckpt = load_checkpoint(path)
+    dev = _pick_device(device)  # a bad --device fails before the file is read
+    ckpt = load_checkpoint(path)  # refuses NaN / inf weights and buffers
     try:
         depth, pose = build_networks(ckpt["arch"])
     except ValueError as e:
@@ -162,7 +166,6 @@ def load_model(path: str | Path, device: str | torch.device | None = None) -> Lo
             net.load_state_dict(ckpt[name])
         except RuntimeError as e:
             raise WorkbenchError(f"{path}: {name} does not fit its architecture: {str(e)[:300]}") from None
-    dev = _pick_device(device)
     depth.to(dev).eval()
     pose.to(dev).eval()
     return LoadedModel(

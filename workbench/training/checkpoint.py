@@ -7,7 +7,7 @@ ints and lists, never numpy objects, or None), ``data_order`` (sampler position 
 ``best_val_loss`` (float or None), and optionally ``imported_from``.
 
 Writes go through :func:`workbench.atomic.atomic_save_torch`: a kill mid-write leaves the
-previous file.
+previous file. A checkpoint with a NaN or inf in a weight or buffer is neither written nor loaded.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ __all__ = [
     "make_checkpoint",
     "save_checkpoint",
     "load_checkpoint",
+    "nonfinite_tensors",
     "capture_rng",
     "restore_rng",
 ]
@@ -73,8 +74,34 @@ def make_checkpoint(
     }
 
 
+def nonfinite_tensors(ckpt: dict[str, Any]) -> list[str]:
+    """Names ("depth_net.conv1.0.weight", "pose_net.bn.running_var", ...) of the network
+    tensors (parameters and buffers) of `ckpt` that hold NaN or inf."""
+    bad = []
+    for net in ("depth_net", "pose_net"):
+        sd = ckpt.get(net)
+        if not isinstance(sd, dict):
+            continue
+        for k, v in sd.items():
+            if isinstance(v, torch.Tensor) and v.is_floating_point() and not bool(torch.isfinite(v).all()):
+                bad.append(f"{net}.{k}")
+    return bad
+
+
+def _describe(bad: list[str]) -> str:
+    more = f" and {len(bad) - 3} more" if len(bad) > 3 else ""
+    return ", ".join(bad[:3]) + more
+
+
 def save_checkpoint(path: str | Path, ckpt: dict[str, Any]) -> Path:
-    """Write atomically (temporary file, fsync, rename)."""
+    """Write atomically (temporary file, fsync, rename). A checkpoint whose weights or buffers
+    hold NaN or inf is never written: WorkbenchError, and the file on disk stays as it was."""
+    bad = nonfinite_tensors(ckpt)
+    if bad:
+        raise WorkbenchError(
+            f"{path}: not written: the networks hold non-finite values ({_describe(bad)}); "
+            "the file on disk is unchanged"
+        )
     return atomic_save_torch(path, ckpt)
 
 
@@ -93,6 +120,12 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     if ckpt["version"] > VERSION:
         raise WorkbenchError(
             f"{path}: checkpoint version {ckpt['version']} is newer than this program ({VERSION})"
+        )
+    bad = nonfinite_tensors(ckpt)
+    if bad:
+        raise WorkbenchError(
+            f"{path}: the networks hold non-finite values ({_describe(bad)}); this checkpoint "
+            "cannot predict anything (train again, e.g. with a lower --lr)"
         )
     return ckpt
 

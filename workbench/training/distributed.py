@@ -12,7 +12,7 @@ import os
 import torch
 import torch.distributed as dist
 
-__all__ = ["DistContext", "setup", "teardown", "all_true", "barrier"]
+__all__ = ["DistContext", "check_device", "setup", "teardown", "all_true", "barrier"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -32,8 +32,33 @@ class DistContext:
         return self.world_size > 1
 
 
+def check_device(device: str | torch.device | None, what: str = "--device") -> None:
+    """WorkbenchError when `device` asks for CUDA that this torch build or machine lacks, or is
+    no device name at all (a one-line message instead of torch's AssertionError / RuntimeError)."""
+    from workbench.errors import WorkbenchError
+
+    if device is None or device == "auto":
+        return
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise WorkbenchError(f"{what} {device}: not a torch device (use auto, cpu or cuda)") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            build = "a CPU-only build" if torch.version.cuda is None else "no CUDA device visible"
+            raise WorkbenchError(
+                f"{what} {device}: CUDA is not available (torch {torch.__version__}, {build}); "
+                "use --device cpu or auto"
+            )
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise WorkbenchError(f"{what} {device}: only {torch.cuda.device_count()} CUDA device(s) visible")
+    elif dev.type != "cpu":
+        raise WorkbenchError(f"{what} {device}: unsupported device (use auto, cpu or cuda)")
+
+
 def setup(device: str = "auto") -> DistContext:
     """Join the torchrun process group if there is one; pick the device."""
+    check_device(device)
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     local = int(os.environ.get("LOCAL_RANK", "0"))
