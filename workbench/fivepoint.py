@@ -30,8 +30,10 @@ pair an epipolar weight of 1 (``EssentialCache.for_snippet`` returns ``E_valid =
 The cache of a scene is ``<scene>/essential_L{length}_s{stride}.npz`` (written atomically) with
 arrays ``targets (P,)``, ``sources (P,)``, ``E (P,3,3)``, ``R (P,3,3)``, ``t (P,3)``,
 ``inliers (P,)``, ``status (P,) int8`` and ``meta``, a JSON string with the fingerprint of the
-dataset it was computed from (frame names, image size, K, snippet options, five-point settings).
-A cache whose fingerprint does not match the scene on disk is refused.
+dataset it was computed from (frame names, image size, K, snippet options, five-point settings,
+and each frame's content: its size in bytes and CRC-32). A cache whose fingerprint does not
+match the scene on disk is refused, so a cache of another version of a dataset with the same
+frame names (another synth seed, re-prepared frames) is never used.
 
 This module imports only numpy and OpenCV (no torch), so the worker processes of
 ``sfmwb essential`` start fast.
@@ -84,7 +86,7 @@ STATUS_UNREADABLE = 3
 STATUS_NAMES = {0: "ok", 1: "too few matches", 2: "degenerate", 3: "unreadable"}
 
 CACHE_FORMAT = "sfmwb-essential"
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: the fingerprint covers the frames' content
 
 
 @dataclasses.dataclass(frozen=True)
@@ -420,15 +422,33 @@ def _image_size(scene: SceneData) -> list[int] | None:
     return None
 
 
+def frame_content(path: Path) -> list[int]:
+    """[size in bytes, CRC-32] of a frame file ([-1, 0] when unreadable): cheap (a few ms a
+    megabyte) and changes with any edit of the file."""
+    import zlib
+
+    try:
+        with open(path, "rb") as f:
+            crc, size = 0, 0
+            while chunk := f.read(1 << 20):
+                crc = zlib.crc32(chunk, crc)
+                size += len(chunk)
+    except OSError:
+        return [-1, 0]
+    return [size, crc]
+
+
 def scene_fingerprint(
     scene: SceneData, length: int, stride: int, config: FivePointConfig = FivePointConfig()
 ) -> dict:
-    """What a cache must match to be used: frame names, image size, K, snippet options, settings."""
+    """What a cache must match to be used: frame names and content, image size, K, snippet
+    options, settings."""
     return {
         "format": CACHE_FORMAT,
         "version": CACHE_VERSION,
         "scene": scene.name,
         "frames": [p.name for p in scene.image_paths],
+        "content": [frame_content(p) for p in scene.image_paths],
         "image_size": _image_size(scene),
         "K": np.round(np.asarray(scene.K, dtype=np.float64), 6).tolist(),
         "length": length,
@@ -587,6 +607,18 @@ def load_essential_cache(
         ["config"] if config else []
     )
     differ = [f for f in fields if meta.get(f) != want[f]]
+    if not differ and meta.get("content") != want["content"]:
+        have = meta.get("content") or []
+        changed = [
+            scene.image_paths[i].name
+            for i, c in enumerate(want["content"])
+            if i >= len(have) or list(have[i]) != c
+        ]
+        more = f" and {len(changed) - 1} more" if len(changed) > 1 else ""
+        raise WorkbenchError(
+            f"{path}: stale: computed from other frames ({changed[0] if changed else '?'}{more} "
+            f"changed since); rerun `sfmwb essential {scene.path.parent} --force`"
+        )
     if differ:
         raise WorkbenchError(
             f"{path}: written for another version of the dataset or other settings "

@@ -45,6 +45,12 @@ def find_scenes(root):
     for split in ("train", "val"):
         if (root / f"{split}.txt").is_file():
             names += [n for n in read_split(root, split) if n not in names]
+    if not names and any((d / "cam.txt").is_file() for d in root.iterdir() if d.is_dir()):
+        raise WorkbenchError(
+            f"{root}: no train.txt or val.txt: an incomplete dataset (synth and prepare write the "
+            "split files last, so an interrupted run leaves none); give one scene folder to "
+            "process only that scene"
+        )
     if not names:
         names = sorted(
             d.name
@@ -58,6 +64,31 @@ def find_scenes(root):
             f"{root}: no scenes (no train.txt / val.txt, no folder with a cam.txt or images)"
         )
     return [load_scene(root / n) for n in names]  # raises naming a missing cam.txt
+
+
+def check_frame_sizes(scene) -> None:
+    """WorkbenchError naming the first frame whose size differs from the scene's first frame:
+    the scene's one K (cam.txt) would be wrong for it. Unreadable frames are left to the
+    five-point step (their pairs get status 3)."""
+    from PIL import Image
+
+    from workbench.errors import WorkbenchError
+
+    first = None
+    for p in scene.image_paths:
+        try:
+            with Image.open(p) as im:
+                size = im.size
+        except Exception:
+            continue
+        if first is None:
+            first = (p, size)
+        elif size != first[1]:
+            raise WorkbenchError(
+                f"{p}: image size {size[0]}x{size[1]} differs from {first[0].name} "
+                f"({first[1][0]}x{first[1][1]}); the scene's one K ({scene.path / 'cam.txt'}) "
+                "cannot hold for both (resize it, or remove it from the scene)"
+            )
 
 
 def _work(scene, pairs, config):
@@ -118,9 +149,15 @@ def run(args) -> int:
     check_snippet_options(args.length, args.stride)
     if args.workers < 1:
         raise WorkbenchError(f"--workers must be at least 1, got {args.workers}")
+    if args.json:
+        from workbench.atomic import check_file_target
+
+        check_file_target(args.json)  # before the work, not after it
     config = FivePointConfig(ratio=args.ratio, ransac_threshold_px=args.threshold)
     scenes = find_scenes(args.data)
 
+    for scene in scenes:
+        check_frame_sizes(scene)
     todo, skipped = [], []
     for scene in scenes:
         reason = None if args.force else check_cache(scene, args.length, args.stride, config)

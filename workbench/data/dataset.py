@@ -29,7 +29,7 @@ import numpy as np
 import torch
 import torch.utils.data
 
-from workbench.data.folders import SceneData, list_scenes, read_image
+from workbench.data.folders import SceneData, check_scene_images, list_scenes, read_image
 from workbench.data.snippets import check_snippet_options, snippet_targets, source_offsets
 from workbench.errors import WorkbenchError
 
@@ -146,19 +146,9 @@ class SnippetDataset(torch.utils.data.Dataset):
 
     @staticmethod
     def _scene_size(scene: SceneData) -> tuple[int, int]:
-        """The one image size of a scene (its K holds for it); mixed sizes are refused."""
-        if not scene.image_paths:
-            return (0, 0)
-        first = image_size_of(scene.image_paths[0])
-        # Header reads are cheap; check every frame so a bad one is named before training starts.
-        for p in scene.image_paths[1:]:
-            size = image_size_of(p)
-            if size != first:
-                raise WorkbenchError(
-                    f"{p}: image size {size[1]}x{size[0]} differs from {scene.image_paths[0].name} "
-                    f"({first[1]}x{first[0]}); a scene's frames must share one size (its cam.txt)"
-                )
-        return first
+        """The one image size of a scene (its K holds for it). Every frame is checked (whole
+        file, one size) so that a damaged or odd one is named before training starts."""
+        return check_scene_images(scene)
 
     def __len__(self) -> int:
         return len(self.items)

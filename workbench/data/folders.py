@@ -28,10 +28,14 @@ from workbench.errors import WorkbenchError
 __all__ = [
     "IMAGE_SUFFIXES",
     "SceneData",
+    "read_text_file",
     "read_matrix",
+    "check_intrinsics",
     "read_poses_file",
     "format_poses",
     "read_image",
+    "check_image_file",
+    "check_scene_images",
     "load_scene",
     "read_split",
     "list_scenes",
@@ -116,13 +120,28 @@ class SceneData:
             raise WorkbenchError(f"{path}: cannot read flow ({e})") from None
 
 
+def read_text_file(path: Path, what: str = "text file") -> str:
+    """The UTF-8 text of `path`, or a WorkbenchError naming it (missing, a folder, binary)."""
+    path = Path(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise WorkbenchError(f"{path}: not a {what} (binary, not UTF-8 text at byte {e.start})") from None
+    except IsADirectoryError:
+        raise WorkbenchError(f"{path}: is a folder, not a {what}") from None
+    except FileNotFoundError:
+        raise WorkbenchError(f"{path}: missing") from None
+    except OSError as e:
+        raise WorkbenchError(f"{path}: cannot read ({e.strerror or e})") from None
+
+
 def read_matrix(path: Path, shape: tuple[int, int]) -> np.ndarray:
     """A whitespace-separated matrix file (cam.txt) as float64 of `shape`, or a WorkbenchError."""
     path = Path(path)
     if not path.is_file():
         raise WorkbenchError(f"{path}: missing")
     try:
-        values = np.array(path.read_text().split(), dtype=np.float64)
+        values = np.array(read_text_file(path, "matrix file").split(), dtype=np.float64)
     except ValueError:
         raise WorkbenchError(f"{path}: not a whitespace-separated list of numbers") from None
     if values.size != shape[0] * shape[1]:
@@ -133,11 +152,30 @@ def read_matrix(path: Path, shape: tuple[int, int]) -> np.ndarray:
     return M
 
 
+def check_intrinsics(K: np.ndarray, path: Path) -> np.ndarray:
+    """K (3, 3) as read from `path` (a cam.txt), or a WorkbenchError naming it: focal lengths
+    must be positive, the last row 0 0 1, and K invertible (the warp and the five-point step
+    use K^-1)."""
+    K = np.asarray(K, dtype=np.float64)
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise WorkbenchError(
+            f"{path}: focal lengths must be positive (fx {K[0, 0]:g}, fy {K[1, 1]:g}); "
+            "a cam.txt holds the 3x3 intrinsics fx 0 cx / 0 fy cy / 0 0 1"
+        )
+    if not np.allclose(K[2], [0.0, 0.0, 1.0], atol=1e-6):
+        raise WorkbenchError(
+            f"{path}: the last row of K must be 0 0 1, got {' '.join(f'{v:g}' for v in K[2])}"
+        )
+    if abs(np.linalg.det(K)) < 1e-12 or np.linalg.cond(K) > 1e12:
+        raise WorkbenchError(f"{path}: K is singular (not invertible)")
+    return K
+
+
 def read_poses_file(path: Path, expected: int | None = None) -> np.ndarray:
     """N lines of 12 numbers (3x4 row-major) -> (N, 4, 4) float64. KITTI odometry and poses.txt."""
     path = Path(path)
     rows = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text_file(path, "pose file").splitlines(), 1):
         if not line.strip():
             continue
         try:
@@ -169,13 +207,57 @@ def read_image(path: Path) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
+def check_image_file(path: Path) -> tuple[int, int]:
+    """(H, W) of an image file, after checking that the file is whole: a PNG's chunks and CRCs
+    (PIL's verify, no decoding), a JPEG's end marker. WorkbenchError naming the file otherwise.
+    About 0.2 ms a frame, so a dataset is checked before anything is written for it."""
+    from PIL import Image
+
+    path = Path(path)
+    try:
+        with Image.open(path) as im:
+            w, h = im.size
+            fmt = im.format
+            if fmt == "PNG":
+                im.verify()
+    except FileNotFoundError:
+        raise WorkbenchError(f"{path}: missing") from None
+    except Exception as e:  # PIL raises many types for damaged files
+        detail = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise WorkbenchError(f"{path}: unreadable or damaged image ({detail})") from None
+    if fmt == "JPEG":
+        with open(path, "rb") as f:
+            f.seek(max(0, path.stat().st_size - 64))
+            tail = f.read()
+        if b"\xff\xd9" not in tail:
+            raise WorkbenchError(f"{path}: damaged image (JPEG without its end marker: truncated)")
+    return h, w
+
+
+def check_scene_images(scene: SceneData) -> tuple[int, int]:
+    """The one image size (H, W) of a scene's frames, each checked with :func:`check_image_file`;
+    WorkbenchError naming the first damaged frame or the first of another size (a scene's
+    frames share one size, that of its cam.txt). (0, 0) for a scene without frames."""
+    if not scene.image_paths:
+        return (0, 0)
+    first = check_image_file(scene.image_paths[0])
+    for p in scene.image_paths[1:]:
+        size = check_image_file(p)
+        if size != first:
+            raise WorkbenchError(
+                f"{p}: image size {size[1]}x{size[0]} differs from {scene.image_paths[0].name} "
+                f"({first[1]}x{first[0]}); a scene's frames must share one size (its cam.txt)"
+            )
+    return first
+
+
 def load_scene(path: str | Path) -> SceneData:
     """Read one scene folder's index: frames, K and (if present) poses."""
     path = Path(path)
     if not path.is_dir():
         raise WorkbenchError(f"{path}: scene folder missing")
     images = tuple(sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()))
-    K = read_matrix(path / "cam.txt", (3, 3))
+    K = check_intrinsics(read_matrix(path / "cam.txt", (3, 3)), path / "cam.txt")
     poses = None
     if (path / "poses.txt").is_file():
         poses = read_poses_file(path / "poses.txt", expected=len(images))
@@ -189,7 +271,7 @@ def read_split(root: Path, split: str) -> list[str]:
         raise WorkbenchError(
             f"{f}: missing (a sequence-folder dataset lists its scenes in train.txt and val.txt)"
         )
-    return [line.strip() for line in f.read_text().splitlines() if line.strip()]
+    return [line.strip() for line in read_text_file(f, "split file").splitlines() if line.strip()]
 
 
 def list_scenes(root: str | Path, split: str | None = None) -> list[SceneData]:
