@@ -8,9 +8,12 @@ from typing import Literal
 from workbench.data.sizes import check_image_size
 from workbench.errors import WorkbenchError
 
-__all__ = ["LAYOUTS", "SynthConfig"]
+__all__ = ["LAYOUTS", "MAX_SIDE", "MAX_PIXELS", "MAX_FRAMES", "SynthConfig"]
 
 LAYOUTS = ("folders", "kitti-raw", "kitti-odometry")
+MAX_SIDE = 4096  # pixels: KITTI's frames are 1242x375
+MAX_PIXELS = 4 * 10**6  # a frame's float buffers stay in the hundreds of megabytes
+MAX_FRAMES = 100_000  # a scene's trajectory is drawn for every frame up front
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,13 +64,19 @@ class SynthConfig:
                 raise WorkbenchError(f"{what}: {name} must be {bound}, got {value}")
 
         need_int("scenes", self.scenes, 1, 100 if self.layout == "kitti-odometry" else 9999)
-        need_int("frames", self.frames, 3)
+        need_int("frames", self.frames, 3, MAX_FRAMES)
         need_int("moving", self.moving, 0, 50)
         need_int("seed", self.seed, 0)
         need_int("lidar_azimuths", self.lidar_azimuths, 16)
         if self.layout not in LAYOUTS:
             raise WorkbenchError(f"{what}: layout must be one of {', '.join(LAYOUTS)}, got {self.layout!r}")
         check_image_size(self.height, self.width, what)
+        if max(self.height, self.width) > MAX_SIDE or self.height * self.width > MAX_PIXELS:
+            raise WorkbenchError(
+                f"{what}: image size {self.width}x{self.height} is too large (at most {MAX_SIDE} a side "
+                f"and {MAX_PIXELS // 10**6} megapixels; the renderer holds several float arrays "
+                "of that size a frame)"
+            )
         if self.lidar and self.layout == "folders":
             raise WorkbenchError(
                 f"{what}: lidar needs a KITTI layout (sequence folders have no place for scans)"

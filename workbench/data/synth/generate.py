@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -91,6 +92,9 @@ def render_scene(cfg: SynthConfig, index: int, atlas=None) -> SceneRender:
     return SceneRender(layout, Renderer(layout, K, cfg.height, cfg.width, atlas), K, cfg)
 
 
+SPLIT_FILES = ("train.txt", "val.txt", "test_files.txt")
+
+
 def generate(
     out: str | Path,
     cfg: SynthConfig,
@@ -99,11 +103,18 @@ def generate(
 ) -> list[Path]:
     """Write `cfg.scenes` scenes under `out` in `cfg.layout`; return the scene folders.
 
-    Refuses a non-empty `out` unless `overwrite` (then scenes of the same names are replaced,
-    each only once its new version is complete). Every scene is written into a temporary folder
-    and renamed when complete; the split files come last. `progress(scene, scenes)` is called
-    after each scene.
+    Refuses a non-empty `out` unless `overwrite` (then scenes of the same names are replaced
+    and those of an earlier, larger dataset removed). The whole dataset is built in a hidden
+    temporary folder inside `out` (``.synth.PID.XXXX.partial``) and moved into place only once
+    complete, the split files last: an error (a full disk) or Ctrl-C leaves `out` as it was, and
+    what a killed run left behind is removed by the next one. `progress(scene, scenes)` is
+    called after each scene.
     """
+    import os
+    import shutil
+    import tempfile
+
+    from workbench.atomic import remove_stale_temporaries, write_error
     from workbench.data.synth.textures import build_atlas
     from workbench.data.synth.writers import LAYOUT_CLASSES
 
@@ -111,22 +122,64 @@ def generate(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise WorkbenchError(f"{out}: exists and is not a folder")
+    if out.is_dir():
+        remove_stale_temporaries(out)  # the build folder of a killed run
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise WorkbenchError(
             f"{out}: folder exists and is not empty (pass --overwrite to replace its scenes)"
         )
-    out.mkdir(parents=True, exist_ok=True)
-    atlas = build_atlas(cfg.seed)
-    K = None
-    writer = None
-    paths = []
-    for k in range(cfg.scenes):
-        scene = render_scene(cfg, k, atlas)
-        if writer is None:
-            K = scene.K
-            writer = LAYOUT_CLASSES[cfg.layout](out, K, cfg.height, cfg.width, overwrite)
-        paths.append(writer.write_scene(k, scene.frames(flow=cfg.layout == "folders")))
-        if progress is not None:
-            progress(k + 1, cfg.scenes)
-    writer.finish(cfg.num_val)
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        build = Path(tempfile.mkdtemp(prefix=f".synth.{os.getpid()}.", suffix=".partial", dir=out))
+    except OSError as e:
+        raise write_error(out, e) from None
+    try:
+        atlas = build_atlas(cfg.seed)
+        writer = None
+        paths = []
+        for k in range(cfg.scenes):
+            scene = render_scene(cfg, k, atlas)
+            if writer is None:
+                writer = LAYOUT_CLASSES[cfg.layout](build, scene.K, cfg.height, cfg.width, False)
+            path = writer.write_scene(k, scene.frames(flow=cfg.layout == "folders"))
+            paths.append(out / path.relative_to(build))
+            if progress is not None:
+                progress(k + 1, cfg.scenes)
+        writer.finish(cfg.num_val)
+        _move_into(build, out)
+        if overwrite:
+            writer.remove_stale(out)
+    except BaseException as e:
+        shutil.rmtree(build, ignore_errors=True)
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()  # absent before, absent again (unless something else appeared)
+        if isinstance(e, OSError):
+            raise write_error(out, e) from None
+        if isinstance(e, WorkbenchError) and str(build) in str(e):
+            raise WorkbenchError(str(e).replace(str(build), str(out))) from None
+        raise
+    shutil.rmtree(build, ignore_errors=True)
     return paths
+
+
+def _move_into(build: Path, out: Path) -> None:
+    """Move every entry of `build` into `out` (replacing entries of the same name), the split
+    files last, so that a dataset with split files is always complete."""
+    import os
+    import shutil
+
+    entries = sorted(build.iterdir(), key=lambda p: (p.name in SPLIT_FILES, p.name))
+    for src in entries:
+        dest = out / src.name
+        if dest.exists():
+            old = out / f".{src.name}.{os.getpid()}.old.partial"
+            os.replace(dest, old)
+            os.replace(src, dest)
+            if old.is_dir():
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                old.unlink(missing_ok=True)
+        else:
+            os.replace(src, dest)

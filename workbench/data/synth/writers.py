@@ -121,7 +121,10 @@ class FoldersLayout:
         write_split(self.root, "train", self.names[:n])
         write_split(self.root, "val", self.names[n:])
         if self.overwrite:
-            _remove_stale(self.root, r"synth_\d{3}", set(self.names))
+            self.remove_stale(self.root)
+
+    def remove_stale(self, root: Path) -> None:
+        _remove_stale(root, r"synth_\d{3}", set(self.names))
 
 
 class KittiRawLayout:
@@ -195,7 +198,10 @@ class KittiRawLayout:
             lines += [f"{KITTI_DATE}/{name}/image_02/data/{p.name}\n" for p in images]
         atomic_write_text(self.root / "test_files.txt", "".join(lines))
         if self.overwrite:
-            _remove_stale(self.date_dir, KITTI_DATE + r"_drive_\d{4}_sync", set(self.names))
+            self.remove_stale(self.root)
+
+    def remove_stale(self, root: Path) -> None:
+        _remove_stale(root / KITTI_DATE, KITTI_DATE + r"_drive_\d{4}_sync", set(self.names))
 
 
 class KittiOdometryLayout:
@@ -246,8 +252,11 @@ class KittiOdometryLayout:
         write_split(self.root, "train", self.names[:n])
         write_split(self.root, "val", self.names[n:])
         if self.overwrite:
-            _remove_stale(self.root / "sequences", r"\d{2}", set(self.names))
-            _remove_stale(self.root / "poses", r"\d{2}\.txt", {f"{name}.txt" for name in self.names})
+            self.remove_stale(self.root)
+
+    def remove_stale(self, root: Path) -> None:
+        _remove_stale(root / "sequences", r"\d{2}", set(self.names))
+        _remove_stale(root / "poses", r"\d{2}\.txt", {f"{name}.txt" for name in self.names})
 
 
 LAYOUT_CLASSES = {
