@@ -161,6 +161,13 @@ def _load_model(args):
     return load_model(args.checkpoint, device=args.device)
 
 
+def _check_json(args) -> None:
+    if args.json:
+        from workbench.atomic import check_file_target
+
+        check_file_target(args.json)  # a folder given as --json fails now, not after the evaluation
+
+
 def run(args: argparse.Namespace) -> int:
     if args.what == "depth":
         return _run_depth(args)
@@ -175,6 +182,7 @@ def _run_depth(args) -> int:
     from workbench.evaluation import report as R
     from workbench.evaluation import runner
 
+    _check_json(args)
     if (args.checkpoint is None) == (args.predictions is None):
         raise WorkbenchError("eval depth: give exactly one of --checkpoint and --predictions")
     if args.moving and (args.checkpoint is None or args.data is None):
@@ -253,6 +261,7 @@ def _run_pose(args) -> int:
     from workbench.evaluation import report as R
     from workbench.evaluation import runner
 
+    _check_json(args)
     if args.checkpoint and args.predictions:
         raise WorkbenchError("eval pose: give --checkpoint or --predictions, not both")
     if args.kitti_odometry:
@@ -279,6 +288,8 @@ def _run_pose(args) -> int:
             progress=_progress(args),
             trajectory_out=traj if recorder is not None else None,
         )
+        if rep.get("n_missing_files"):
+            _warn_missing(rep)
         table = R.pose_table(rep, rep["length"])
         if recorder is not None:
             _record_trajectory(recorder, traj, args.stride)
@@ -291,6 +302,20 @@ def _run_pose(args) -> int:
         R.write_report(args.json, rep)
         print(f"wrote {args.json}")
     return 0
+
+
+def _warn_missing(rep) -> None:
+    """Say on stderr which snippet files were missing (the score covers the others only)."""
+    import sys
+
+    n, names = rep["n_missing_files"], rep.get("missing_files", [])
+    total = n + rep["n_snippets"]
+    shown = ", ".join(names[:3]) + (f" and {n - 3} more" if n > 3 else "")
+    print(
+        f"warning: {n} of {total} snippet pose files missing ({shown}); the scores cover the other "
+        f"{rep['n_snippets']} only (n_missing_files in the report)",
+        file=sys.stderr,
+    )
 
 
 def _record_trajectory(recorder, traj, stride: int) -> None:

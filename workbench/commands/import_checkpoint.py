@@ -19,10 +19,12 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from models.sfmlearner_import import import_sfmlearner
+    from workbench.atomic import check_file_target
     from workbench.errors import WorkbenchError
     from workbench.training.checkpoint import save_checkpoint
 
     out = Path(args.out)
+    check_file_target(out)
     if out.exists() and not args.force:
         raise WorkbenchError(f"{out}: exists (pass --force to overwrite)")
     ckpt = import_sfmlearner(args.dispnet, args.posenet)

@@ -52,14 +52,14 @@ def _sources(data, split, root):
     """-> (kind, list of (scene name, frame stem, image path), scenes or None)."""
     from pathlib import Path
 
-    from workbench.data.folders import IMAGE_SUFFIXES, list_scenes
+    from workbench.data.folders import IMAGE_SUFFIXES, list_scenes, read_text_file
     from workbench.errors import WorkbenchError
 
     data = Path(data)
     if data.is_file():
         base = Path(root) if root else data.parent
         items = []
-        for lineno, line in enumerate(data.read_text().splitlines(), 1):
+        for lineno, line in enumerate(read_text_file(data, "split list").splitlines(), 1):
             rel = line.strip().split()[0] if line.strip() else ""
             if not rel:
                 continue
@@ -137,6 +137,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.batch_size < 1 or args.stride < 1:
         raise WorkbenchError("--batch-size and --stride must be at least 1")
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise WorkbenchError(f"{args.out}: is a file; --out names the folder for depth.npy and frames.txt")
     model = load_model(args.checkpoint, device=args.device)
     kind, items, scenes = _sources(args.data, args.split, args.root)
     if args.poses and kind != "folders":

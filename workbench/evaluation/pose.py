@@ -119,7 +119,9 @@ def read_snippet_file(path: str | Path, expected_lines: int | None = None) -> tu
     if not path.is_file():
         raise WorkbenchError(f"{path}: snippet pose file missing")
     rows = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    from workbench.data.folders import read_text_file
+
+    for lineno, line in enumerate(read_text_file(path, "snippet pose file").splitlines(), 1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         try:

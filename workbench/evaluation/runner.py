@@ -185,9 +185,10 @@ def _frames_txt_keys(path: Path, kitti_raw: bool) -> list[tuple]:
     either a prepared test scene ``<drive>_<cam>`` (``sfmwb prepare kitti-raw --split test``) or
     the image folder ``<date>/<drive>/image_0k/data`` (``sfmwb predict CKPT test_files_eigen.txt``)."""
     from workbench.data import kitti
+    from workbench.data.folders import read_text_file
 
     keys = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text_file(path, "frames list").splitlines(), 1):
         parts = line.split()
         if not parts:
             continue
@@ -563,7 +564,10 @@ def _infer_length(pred_dir: Path) -> int:
     files = sorted(p for p in pred_dir.rglob("*.txt") if p.stem.isdigit())
     if not files:
         raise WorkbenchError(f"{pred_dir}: no snippet pose files (%06d.txt)")
-    n = sum(1 for ln in files[0].read_text().splitlines() if ln.strip() and not ln.lstrip().startswith("#"))
+    from workbench.data.folders import read_text_file
+
+    text = read_text_file(files[0], "snippet pose file")
+    n = sum(1 for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#"))
     if n < 2:
         raise WorkbenchError(f"{files[0]}: {n} poses; a snippet has at least 2")
     return n
@@ -611,6 +615,7 @@ def run_pose(
     target_index = L // 2
     results = []
     n_missing = 0
+    missing: list[str] = []
     fp_status: dict[str, int] = {}
     all_snips = [(seq, s) for seq in sequences for s in _snippets(seq, L, stride)]
     if not all_snips:
@@ -632,6 +637,7 @@ def run_pose(
             f = next((c for c in cand if c.is_file()), None)
             if f is None:
                 n_missing += 1
+                missing.append(str(cand[0]))
                 continue
             _, pred = read_snippet_file(f, expected_lines=L)
         fp_t = None
@@ -662,6 +668,7 @@ def run_pose(
                 else "five-point only"
             ),
             "n_missing_files": n_missing,
+            "missing_files": missing[:100],
             "five_point_status": fp_status,
             "formulas": {
                 "ate": "SfMLearner: sqrt(sum_i ||s pred_i - gt_i||^2) / n, first poses aligned, "
