@@ -30,17 +30,36 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _stop_on_sigterm() -> None:
+    """SIGTERM (kill, systemd, a CI runner) ends the command like Ctrl-C: the `finally` below
+    stops the viewer server instead of leaving it listening."""
+    import signal
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
 def run(args: argparse.Namespace) -> int:
-    import subprocess
     import time
 
-    from workbench.recording.viewer import native_viewer_command, start_web_viewer
+    from workbench.recording.viewer import (
+        native_viewer_command,
+        start_server_process,
+        start_web_viewer,
+        stop_process_group,
+    )
 
+    _stop_on_sigterm()
     if args.native:
+        proc = start_server_process(native_viewer_command(args.file))
         try:
-            return subprocess.call(native_viewer_command(args.file))
+            return proc.wait()
         except KeyboardInterrupt:
             return 0
+        finally:
+            stop_process_group(proc)
     viewer = start_web_viewer(
         args.file, host=args.host, web_port=args.port or None, grpc_port=args.grpc_port or None
     )
