@@ -8,13 +8,81 @@
 - ``shared_data``: /work/shared/data (the real samples), skipped where absent.
 - ``tiny_train_argv(data, out, *extra)``: `sfmwb train` arguments for a seconds-long run
   (32x96, batch 2, no DataLoader workers, no progress bar) followed by `extra`.
+- ``leftover_processes()``: the processes this test session started that are still running
+  (children, and any process started with this session's environment marker); the session
+  fails if any is left when it ends (e.g. a Rerun server a test did not stop).
 """
 
 from __future__ import annotations
 
+import os
+import signal
+import sys
+import time
 from pathlib import Path
 
 import pytest
+
+# Every process the suite starts inherits this marker (Popen passes os.environ on), so one that
+# outlives its test (reparented to init) can still be found in /proc/PID/environ.
+_MARK = f"SFMWB_TEST_SESSION={os.getpid()}-{time.time_ns()}"
+os.environ["SFMWB_TEST_SESSION"] = _MARK.split("=", 1)[1]
+
+
+# multiprocessing's helpers, which exit when this process does (they read a pipe from it)
+_EXIT_WITH_US = ("multiprocessing.resource_tracker", "multiprocessing.forkserver")
+
+
+def _leftover_processes() -> list[tuple[int, str]]:
+    """(pid, command line) of live processes of this session other than this one."""
+    proc = Path("/proc")
+    if not proc.is_dir():
+        return []
+    me, found = os.getpid(), []
+    for d in proc.iterdir():
+        if not d.name.isdigit() or int(d.name) == me:
+            continue
+        try:
+            status = (d / "status").read_text()
+            if "\nState:\tZ" in status:  # a zombie holds nothing
+                continue
+            ppid = int(status.split("\nPPid:\t", 1)[1].split()[0])
+            ours = ppid == me or _MARK.encode() in (d / "environ").read_bytes().split(b"\0")
+            if ours:
+                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+                if any(helper in cmd for helper in _EXIT_WITH_US):
+                    continue
+                found.append((int(d.name), cmd))
+        except (OSError, IndexError, ValueError):
+            continue
+    return found
+
+
+@pytest.fixture
+def leftover_processes():
+    return _leftover_processes
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Fail the session if a process it started is still running (after a 5 s grace), and end it."""
+    deadline = time.monotonic() + 5
+    left = _leftover_processes()
+    while left and time.monotonic() < deadline:
+        time.sleep(0.2)
+        left = _leftover_processes()
+    if not left:
+        return
+    for pid, _ in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+    lines = "\n".join(f"  {pid}: {cmd[:200]}" for pid, cmd in left)
+    sys.stderr.write(
+        f"\nerror: the test session left {len(left)} process(es) running (now killed):\n{lines}\n"
+    )
+    session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
 
 SMALL = dict(scenes=2, frames=12, height=64, width=208, moving=2, seed=0, layout="folders")
 

@@ -349,13 +349,15 @@ def test_refuses_to_log_from_a_dataloader_worker(tmp_path, monkeypatch):
 def test_live_viewer_target(tmp_path):
     """`--record grpc://HOST:PORT` streams to a running viewer's gRPC server."""
     from workbench.recording.stream import grpc_url, is_live_target
-    from workbench.recording.viewer import free_port
+    from workbench.recording.viewer import free_port, rerun_command, start_server_process, stop_process_group
 
     assert is_live_target("grpc://127.0.0.1:9876") and not is_live_target(tmp_path / "x.rrd")
     assert grpc_url("grpc://127.0.0.1:9876") == "rerun+http://127.0.0.1:9876/proxy"
     port = free_port()
-    server = subprocess.Popen(
-        [sys.executable, "-m", "rerun", "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
+    # its own process group, ended as a group: `python -m rerun` is a wrapper whose child (the
+    # `rerun` binary) outlived terminate() of the wrapper
+    server = start_server_process(
+        [*rerun_command(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     try:
@@ -374,8 +376,9 @@ def test_live_viewer_target(tmp_path):
         rec.on_end()
         assert server.poll() is None  # the server took the data and is still serving
     finally:
-        server.terminate()
-        server.wait(10)
+        stop_process_group(server)
+    with socket.socket() as s:
+        assert s.connect_ex(("127.0.0.1", port)) != 0  # nothing listens there any more
 
 
 def test_reader_errors_name_what_is_missing(recorded):
