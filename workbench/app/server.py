@@ -109,6 +109,9 @@ def load_inputs(
     for name, path in config.models:
         try:
             source = make_source(name, path)
+            for w in getattr(source, "warnings", ()):  # e.g. NaN rows in a predictions folder
+                inputs.problems.append(f"model {name!r}: {w}")
+                log(f"warning: {w}")
             kwargs = {} if progress is None else {"progress": progress}
             preds = load_model_predictions(source, dataset, offsets, log=log, **kwargs)
             inputs.models.append(LoadedModel(name, source.kind, Path(path), preds))

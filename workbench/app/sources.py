@@ -207,6 +207,15 @@ def _file_print(path: Path, head_bytes: int = 1 << 20) -> str:
     return h.hexdigest()[:16]
 
 
+def _nonfinite_rows(depth: np.ndarray, chunk: int = 64) -> int:
+    """How many rows of an (N, H, W) array (memory-mapped: read in chunks) hold NaN or inf."""
+    n = 0
+    for i in range(0, depth.shape[0], chunk):
+        block = np.asarray(depth[i : i + chunk])
+        n += int((~np.isfinite(block)).reshape(len(block), -1).any(1).sum())
+    return n
+
+
 class PredictionsSource:
     """SfMLearner-format predictions in a folder (``sfmwb predict`` writes this format)."""
 
@@ -230,6 +239,16 @@ class PredictionsSource:
         if self._depth.ndim != 3:
             raise WorkbenchError(
                 f"{self.path / 'depth.npy'}: expected (N, H, W), got shape {self._depth.shape}"
+            )
+        self.warnings: list[str] = []
+        bad = _nonfinite_rows(self._depth)
+        if bad:
+            where = f"{self.path / 'depth.npy'}"
+            if bad == self._depth.shape[0]:
+                raise WorkbenchError(f"{where}: every row holds NaN or inf; no usable depth")
+            self.warnings.append(
+                f"{where}: {bad} of {self._depth.shape[0]} rows hold NaN or inf (those frames show "
+                "no depth and are left out of the metrics)"
             )
         self._rows: list[tuple[str, str]] = []
         for lineno, line in enumerate((self.path / "frames.txt").read_text().splitlines(), 1):
