@@ -13,9 +13,13 @@ KITTI odometry::
     ROOT/sequences/NN/image_2/%06d.png, ROOT/sequences/NN/calib.txt (P0..P3, Tr), times.txt
     ROOT/poses/NN.txt                      3x4 row-major camera 0 -> world per line
 
-The depth map follows the reference systems (SfMLearner's and monodepth2's evaluation): velodyne
-points with x >= 0 are projected with ``P_rect_0k @ R_rect_00 @ T_cam0_velo``; the depth is the
-projected z; pixel = round(u) - 1, round(v) - 1 (the KITTI development kit's 1-based rounding,
+The depth map follows the reference systems (SfMLearner's eval_depth and monodepth2's
+export_gt_depth, both ``generate_depth_map(..., vel_depth=True)``): velodyne points with x >= 0
+are projected with ``P_rect_0k @ R_rect_00 @ T_cam0_velo``; the depth of a point is its velodyne
+forward distance x (``depth_kind="velodyne_x"``, the published convention and the default), or
+the camera z of the projection (``depth_kind="camera_z"``, geometrically the z-depth a network
+predicts; it differs from x by the velodyne-to-camera offset, about 0.27 m, and the small
+rotation); pixel = round(u) - 1, round(v) - 1 (the KITTI development kit's 1-based rounding,
 which the reference evaluations keep; ``pixel_offset=0`` drops it);
 points outside the image are dropped; where several points land on one pixel the nearest wins;
 no interpolation.
@@ -31,12 +35,16 @@ import numpy as np
 
 from workbench.errors import WorkbenchError
 
+DEPTH_KINDS = ("velodyne_x", "camera_z")
+"""Ground-truth depth of a velodyne point: its forward distance x (published) or the camera z."""
+
 __all__ = [
     "read_calib_file",
     "CamToCam",
     "read_cam_to_cam",
     "read_velo_to_cam",
     "read_velodyne",
+    "DEPTH_KINDS",
     "velodyne_depth_map",
     "raw_depth_map",
     "OdometryCalib",
@@ -159,6 +167,7 @@ def velodyne_depth_map(
     P_rect: np.ndarray,
     image_size: tuple[int, int],
     pixel_offset: int = 1,
+    depth_kind: str = "velodyne_x",
 ) -> np.ndarray:
     """Project velodyne points into a rectified camera: the sparse ground-truth depth map.
 
@@ -167,7 +176,10 @@ def velodyne_depth_map(
     pixel_offset: 1 (the protocol: pixel = round(u) - 1, as the KITTI devkit, SfMLearner and
     monodepth2 do) or 0 (pixel = round(u), exact for pixel centres at integer coordinates, e.g.
     the synthetic world; the reference protocol's ground truth sits one pixel up and left).
+    depth_kind: "velodyne_x" (the published convention) or "camera_z" (see the module docstring).
     """
+    if depth_kind not in DEPTH_KINDS:
+        raise ValueError(f"depth_kind must be one of {DEPTH_KINDS}, got {depth_kind!r}")
     H, W = image_size
     pts = np.asarray(points, dtype=np.float64)[:, :3]
     pts = pts[pts[:, 0] >= 0]  # in front of the velodyne (x forward)
@@ -182,10 +194,10 @@ def velodyne_depth_map(
         + P_velo_to_img[r, 3]
         for r in range(3)
     )
-    z = w
+    z = w if depth_kind == "camera_z" else pts[:, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.round(x / z) - pixel_offset  # KITTI devkit: 1-based pixel rounding
-        v = np.round(y / z) - pixel_offset
+        u = np.round(x / w) - pixel_offset  # KITTI devkit: 1-based pixel rounding
+        v = np.round(y / w) - pixel_offset
     ok = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (v >= 0) & (u < W) & (v < H)
     u, v, z = u[ok].astype(np.int64), v[ok].astype(np.int64), z[ok]
     # Several points on one pixel: the nearest wins (sort by pixel, then depth; keep each first).
@@ -201,17 +213,23 @@ def velodyne_depth_map(
 
 
 def raw_depth_map(
-    raw_root: str | Path, date: str, drive: str, frame: str | int, cam: int = 2, pixel_offset: int = 1
+    raw_root: str | Path,
+    date: str,
+    drive: str,
+    frame: str | int,
+    cam: int = 2,
+    pixel_offset: int = 1,
+    depth_kind: str = "velodyne_x",
 ) -> np.ndarray:
     """The Eigen-protocol ground truth of one KITTI raw frame: (H, W) float32 metres, 0 = none.
     `drive` is the folder name ``<date>_drive_<nnnn>_sync``; H, W from S_rect_0{cam};
-    pixel_offset as :func:`velodyne_depth_map`."""
+    pixel_offset and depth_kind as :func:`velodyne_depth_map`."""
     raw_root = Path(raw_root)
     cal = read_cam_to_cam(raw_root / date / "calib_cam_to_cam.txt", cam)
     T = read_velo_to_cam(raw_root / date / "calib_velo_to_cam.txt")
     fid = int(frame)
     velo = read_velodyne(raw_root / date / drive / "velodyne_points" / "data" / f"{fid:010d}.bin")
-    return velodyne_depth_map(velo, T, cal.R_rect_00, cal.P_rect, cal.image_size, pixel_offset)
+    return velodyne_depth_map(velo, T, cal.R_rect_00, cal.P_rect, cal.image_size, pixel_offset, depth_kind)
 
 
 @dataclasses.dataclass(frozen=True)
