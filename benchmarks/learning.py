@@ -1,13 +1,14 @@
-"""Does training learn? `ours` on the synthetic world: before/after numbers on held-out scenes.
+"""Does training learn? A variant on the synthetic world: held-out abs rel against steps.
 
 Generates the synthetic world (default generator, 64x208) into WORK/data, computes its five-point
-cache, scores the untrained network, trains (WORK/run; a second call resumes it), and scores
-the trained one. Printed: validation photometric loss (sum over the 4 scales, mean over the
-held-out snippets) and median-scaled depth abs rel over every frame of the held-out scenes
-(ground-truth depth, 0 < gt < 80 m, no crop), untrained against trained.
+cache, scores the untrained network, trains (WORK/run; a second call resumes it) with a
+validation every --val-every steps, and prints and plots (WORK/learning.png) the trainer's own
+held-out score at each (workbench.training.heldout: median-scaled abs rel over every frame of
+the held-out scenes, 0 < gt < 80 m, no crop) beside the constant-depth reference.
 
     python benchmarks/learning.py --work /tmp/learn --steps 6000     # the ~1 hour schedule (2 cores)
     python benchmarks/learning.py --work /tmp/learn --steps 150      # a few minutes
+    python benchmarks/learning.py --work /tmp/spt --variant sfmlearner-pytorch --steps 6000
 """
 
 from __future__ import annotations
@@ -22,51 +23,58 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def score(nets, ocfg, val_ds, device, batch_size: int = 4) -> dict[str, float]:
-    """Validation photometric loss and median-scaled abs rel of `nets` on `val_ds` (no augmentation)."""
+def heldout(nets, val_ds, device) -> dict[str, float]:
+    """The trainer's own held-out score (workbench.training.heldout) of `nets`."""
+    from workbench.training.heldout import heldout_depth_score
+
+    return heldout_depth_score(nets.depth_net, val_ds.scenes, val_ds.height, val_ds.width, device)
+
+
+def curve_from_metrics(path: Path) -> list[tuple[int, float, float]]:
+    """(step, abs rel, val loss) of every validation in RUN/metrics.jsonl (last one per step)."""
+    import json
+
+    rows = {}
+    for line in path.read_text().splitlines():
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if r.get("event") == "validation_detail" and "depth_abs_rel" in r:
+            rows[r["step"]] = (r["step"], r["depth_abs_rel"], r["loss"])
+    return [rows[k] for k in sorted(rows)]
+
+
+def plot_curve(curve, before: float, constant: float, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [0] + [c[0] for c in curve]
+    values = [before] + [c[1] for c in curve]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(steps, values, "o-", markersize=3, label="held-out abs rel")
+    ax.axhline(constant, color="grey", linestyle="--", label=f"constant depth ({constant:.3f})")
+    ax.set_xlabel("step")
+    ax.set_ylabel("median-scaled abs rel")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def constant_score(val_ds) -> float:
     import numpy as np
-    import torch
 
-    from losses.objective import compute_objective
     from workbench.evaluation.depth import DepthEvalConfig, evaluate_image, mean_metrics
-    from workbench.geometry import pose_vec_to_mat
 
-    nets.eval()
-    photo, n = 0.0, 0
-    loader = torch.utils.data.DataLoader(val_ds, batch_size=batch_size, shuffle=False)
-    with torch.no_grad():
-        for b in loader:
-            b = {k: v.to(device) for k, v in b.items()}
-            disps, pose_vec, masks = nets(b["tgt_img"], b["src_imgs"])
-            obj = compute_objective(
-                ocfg,
-                b["tgt_img"],
-                b["src_imgs"],
-                disps,
-                pose_vec_to_mat(pose_vec),
-                b["K"],
-                b["E_ts"],
-                b["E_valid"],
-                masks,
-            )
-            photo += sum(float(v) for k, v in obj.terms.items() if k.startswith("photometric/")) * len(
-                b["tgt_img"]
-            )
-            n += len(b["tgt_img"])
-        results = []
-        cfg = DepthEvalConfig(crop="none", max_depth=80.0)
-        from workbench.inference import images_to_tensor
-
-        for sc in val_ds.scenes:
-            for i in range(len(sc)):
-                x = images_to_tensor([sc.read_image(i)], val_ds.height, val_ds.width).to(device)
-                disp = nets.depth_net(x)[0][0, 0].float().cpu().numpy()
-                r = evaluate_image(sc.read_depth(i), 1.0 / np.maximum(disp, 1e-6), cfg)
-                if r is not None:
-                    results.append(r)
-    nets.train()
-    m = mean_metrics(results)
-    return {"photometric": photo / max(n, 1), "abs_rel": m["abs_rel"], "a1": m["a1"], "images": len(results)}
+    cfg = DepthEvalConfig(crop="none", max_depth=80.0)
+    res = [
+        evaluate_image(sc.read_depth(i), np.ones((8, 8)), cfg) for sc in val_ds.scenes for i in range(len(sc))
+    ]
+    return mean_metrics([r for r in res if r is not None])["abs_rel"]
 
 
 def main() -> int:
@@ -83,10 +91,12 @@ def main() -> int:
     p.add_argument("--width", type=int, default=208)
     p.add_argument("--batch-size", type=int, default=4)
     p.add_argument("--lr", type=float, default=2e-4)
-    p.add_argument("--val-every", type=int, default=500)
+    p.add_argument("--val-every", type=int, default=100, help="validation (and a point of the curve) every N")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--precision", default="fp32")
+    p.add_argument("--objective", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--plot", default=None, help="curve PNG (default WORK/learning.png)")
     args = p.parse_args()
     print("command:", shlex.join([sys.executable, *sys.argv]), flush=True)
 
@@ -134,8 +144,10 @@ def main() -> int:
         seed=args.seed,
         precision=args.precision,
         progress=False,
+        val_depth_frames=100_000,
+        objective=tuple(args.objective),
     )
-    ocfg, explain, normalize, needs_E = variant_flags(args.variant)
+    ocfg, explain, normalize, needs_E = variant_flags(args.variant, cfg.objective_overrides())
     if needs_E:
         if cli(["essential", str(data)]) != 0:
             return 2
@@ -144,10 +156,11 @@ def main() -> int:
 
     torch.manual_seed(args.seed)  # the trainer's initialisation
     untrained = Networks(*build_networks(arch_for(cfg, explain, normalize)))
-    before = score(untrained, ocfg, val_ds, device)
+    before = heldout(untrained, val_ds, device)
+    constant = constant_score(val_ds)
     print(
-        f"untrained: val photometric {before['photometric']:.4f}, abs rel {before['abs_rel']:.4f}, "
-        f"d<1.25 {before['a1']:.3f} ({before['images']} held-out frames)",
+        f"untrained: abs rel {before['abs_rel']:.4f}, d<1.25 {before['a1']:.3f} "
+        f"({before['images']} held-out frames; a constant depth scores {constant:.4f})",
         flush=True,
     )
 
@@ -161,17 +174,21 @@ def main() -> int:
     trained = Networks(*build_networks(ckpt["arch"]))
     trained.depth_net.load_state_dict(ckpt["depth_net"])
     trained.pose_net.load_state_dict(ckpt["pose_net"])
-    after = score(trained, ocfg, val_ds, device)
+    after = heldout(trained, val_ds, device)
+    curve = curve_from_metrics(run / "metrics.jsonl")
+    print("step  abs rel  val loss")
+    for step, abs_rel, val_loss in curve:
+        print(f"{step:5d}  {abs_rel:.4f}  {val_loss:.4f}")
     print(
-        f"trained ({ckpt['step']} steps, {elapsed / 60:.1f} min this call): val photometric "
-        f"{after['photometric']:.4f}, abs rel {after['abs_rel']:.4f}, d<1.25 {after['a1']:.3f}"
+        f"trained ({ckpt['step']} steps, {elapsed / 60:.1f} min this call): "
+        f"abs rel {before['abs_rel']:.4f} -> "
+        f"{after['abs_rel']:.4f} ({100 * (after['abs_rel'] / before['abs_rel'] - 1):+.1f}%), d<1.25 "
+        f"{after['a1']:.3f}; constant depth {constant:.4f}"
     )
-    print(
-        f"photometric {before['photometric']:.4f} -> {after['photometric']:.4f} "
-        f"({100 * (after['photometric'] / before['photometric'] - 1):+.1f}%); "
-        f"abs rel {before['abs_rel']:.4f} -> {after['abs_rel']:.4f} "
-        f"({100 * (after['abs_rel'] / before['abs_rel'] - 1):+.1f}%)"
-    )
+    plot = Path(args.plot) if args.plot else work / "learning.png"
+    title = f"{args.variant} {' '.join(args.objective)}, {args.height}x{args.width}, seed {args.seed}"
+    plot_curve(curve, before["abs_rel"], constant, plot, title)
+    print(f"curve: {plot}")
     return 0
 
 

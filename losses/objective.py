@@ -43,7 +43,7 @@ from losses.epipolar import (
     sampson_residual_pixels,
 )
 from losses.explainability import explainability_regularizer
-from losses.photometric import masked_mean, per_source_masked_mean, photometric_error
+from losses.photometric import per_source_masked_mean, photometric_error
 from losses.smoothness import edge_aware_smoothness, second_order_smoothness
 from workbench.geometry import check_shape, intrinsics_pyramid, inverse_warp, pixel_grid, to_normalized
 
@@ -252,9 +252,7 @@ def compute_objective(
                 residual = _residual(cfg.residual, grid, warp.pixels, K_l, E)  # (N, 1, h, w)
                 residual = torch.where(E_ok4, residual, torch.zeros_like(residual))
         if use_epi:
-            weight, clipped = epipolar_weight(
-                residual / cfg.residual_temperature, E_ok, cfg.max_residual
-            )
+            weight, clipped = epipolar_weight(residual / cfg.residual_temperature, E_ok, cfg.max_residual)
             wv = torch.where(valid, weight.detach(), torch.zeros_like(weight))
             n_clip = n_clip + (clipped & valid).sum()
             n_clip_base = n_clip_base + (valid & E_ok4).sum()
@@ -269,8 +267,9 @@ def compute_objective(
 
         weighted = err if weight is None else weight * err
         count = valid if cfg.photometric_mean == "valid" else torch.ones_like(valid)
-        per_source = per_source_masked_mean(weighted.reshape(B, S, 1, h, w), valid.reshape(B, S, 1, h, w),
-                                            count.reshape(B, S, 1, h, w))  # (S,)
+        per_source = per_source_masked_mean(
+            weighted.reshape(B, S, 1, h, w), valid.reshape(B, S, 1, h, w), count.reshape(B, S, 1, h, w)
+        )  # (S,)
         photo = per_source.sum() if cfg.source_reduction == "sum" else per_source.mean()
         smooth_map = disp if cfg.smooth_target == "disparity" else depth
         if cfg.smoothness == "edge_aware":
@@ -329,7 +328,9 @@ def _residual(
 _STAT_SAMPLE = 65536  # quantiles from at most this many pixels (a fixed stride), cheap per step
 
 
-def _scale0_stats(residual: torch.Tensor, weight: torch.Tensor, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+def _scale0_stats(
+    residual: torch.Tensor, weight: torch.Tensor, mask: torch.Tensor
+) -> dict[str, torch.Tensor]:
     """p50/p99 of the applied weight and of the residual (and its max) over `mask`; all (N, 1, h, w).
     With no pixel in the mask (no usable E): weight 1, residual 0."""
     r = residual[mask].float()

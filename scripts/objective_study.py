@@ -28,7 +28,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,7 +56,11 @@ def _runs() -> list[Run]:
     ]
     # From sfmlearner-pytorch towards ours, one factor each.
     towards_ours = [
-        ("spt-smooth-disp", "smoothness on disparity (TF, ours) instead of depth", ("smooth_target=disparity",)),
+        (
+            "spt-smooth-disp",
+            "smoothness on disparity (TF, ours) instead of depth",
+            ("smooth_target=disparity",),
+        ),
         ("spt-edge1", "edge-aware 1st order (ours) instead of 2nd order", ("smoothness=edge_aware",)),
         ("spt-sw0.2", "smoothness weight 0.2 (ours) instead of 0.1", ("smooth_weight=0.2",)),
         ("spt-decay2", "per-scale decay 2 (ours, TF) instead of 2.3", ("smooth_decay=2.0",)),
@@ -140,7 +144,9 @@ def _train(run: Run, data: Path, work: Path, steps: int) -> None:
 def summarise(run: Run, work: Path, steps: int) -> dict | None:
     rows = _read_metrics(work / "runs" / run.name)
     curve = sorted(
-        {r["step"]: r for r in rows if r.get("event") == "validation_detail" and "depth_abs_rel" in r}.values(),
+        {
+            r["step"]: r for r in rows if r.get("event") == "validation_detail" and "depth_abs_rel" in r
+        }.values(),
         key=lambda r: r["step"],
     )
     if not curve:
@@ -196,7 +202,9 @@ def plot(results: list[dict], path: Path, constant: float) -> None:
                 continue
             xs, ys = zip(*r["curve"], strict=True)
             style = "k-" if r["group"] == "reference" else "-"
-            ax.plot(xs, ys, style, label=f"{r['name']} ({r['abs_rel']:.3f})", linewidth=2 if style == "k-" else 1)
+            ax.plot(
+                xs, ys, style, label=f"{r['name']} ({r['abs_rel']:.3f})", linewidth=2 if style == "k-" else 1
+            )
         ax.axhline(constant, color="grey", linestyle="--", label=f"constant depth ({constant:.3f})")
         ax.set_title(title)
         ax.set_xlabel("step")

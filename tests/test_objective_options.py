@@ -57,7 +57,9 @@ def test_photometric_sum_over_sources_mean_and_all_pixel_normalisation():
         ("sum", "all"): (per_source * frac).sum(),
     }
     for (reduction, mean), want in got.items():
-        cfg = variant_config("norm-only", normalize_disp=False, source_reduction=reduction, photometric_mean=mean)
+        cfg = variant_config(
+            "norm-only", normalize_disp=False, source_reduction=reduction, photometric_mean=mean
+        )
         value = _run(cfg, inputs).terms["photometric/0"]
         assert value.item() == pytest.approx(want.item(), rel=1e-5), (reduction, mean)
     assert base.source_reduction == "sum"  # eq. 3: every preset sums over the sources
@@ -68,11 +70,17 @@ def test_smoothness_target_and_decay():
     disps, tgt = inputs[2], inputs[0]
     cfg = variant_config("sfmlearner-noexp", smooth_target="depth", smooth_decay=2.3, smooth_weight=0.1)
     out = _run(cfg, inputs)
-    assert out.terms["smoothness/0"].item() == pytest.approx(second_order_smoothness(1 / disps[0]).item(), rel=1e-6)
+    assert out.terms["smoothness/0"].item() == pytest.approx(
+        second_order_smoothness(1 / disps[0]).item(), rel=1e-6
+    )
     cfg1 = variant_config("norm-only", normalize_disp=False)
     out1 = _run(cfg1, inputs)
-    assert out1.terms["smoothness/0"].item() == pytest.approx(edge_aware_smoothness(disps[0], tgt).item(), rel=1e-6)
-    total = sum(out.terms[f"photometric/{lvl}"] + 0.1 / 2.3**lvl * out.terms[f"smoothness/{lvl}"] for lvl in range(4))
+    assert out1.terms["smoothness/0"].item() == pytest.approx(
+        edge_aware_smoothness(disps[0], tgt).item(), rel=1e-6
+    )
+    total = sum(
+        out.terms[f"photometric/{lvl}"] + 0.1 / 2.3**lvl * out.terms[f"smoothness/{lvl}"] for lvl in range(4)
+    )
     assert out.total.item() == pytest.approx(total.item(), rel=1e-5)
 
 
@@ -121,7 +129,9 @@ def test_weight_norm_mean_keeps_the_mean_and_temperature_sharpens():
             assert w[b, s][valid[b, s]].mean().item() == pytest.approx(1.0, rel=1e-4)
     assert out.terms["epipolar_weight_p99"] > out.terms["epipolar_weight_p50"]  # it reweights
     plain = _run(variant_config("ours", normalize_disp=False, residual="sampson_px"), inputs)
-    sharp = _run(variant_config("ours", normalize_disp=False, residual="sampson_px", residual_temperature=0.5), inputs)
+    sharp = _run(
+        variant_config("ours", normalize_disp=False, residual="sampson_px", residual_temperature=0.5), inputs
+    )
     r = plain.maps["epipolar_residual"]
     ok = r < 2.0  # below the bound for both (5 * 0.5)
     assert torch.allclose(sharp.maps["epipolar_weight"][ok], torch.exp(r[ok] / 0.5), rtol=1e-5)
@@ -202,7 +212,11 @@ def test_heldout_depth_score_of_a_constant_and_of_the_truth(make_synth, tmp_path
     score = heldout_depth_score(_ConstantDepth(0.5), scenes, 32, 96, torch.device("cpu"), batch_size=3)
     cfg = DepthEvalConfig(crop="none", max_depth=80.0)
     want = mean_metrics(
-        [evaluate_image(sc.read_depth(i), np.full((32, 96), 2.0), cfg) for sc in scenes for i in range(len(sc))]
+        [
+            evaluate_image(sc.read_depth(i), np.full((32, 96), 2.0), cfg)
+            for sc in scenes
+            for i in range(len(sc))
+        ]
     )
     assert score["images"] == 5 and score["abs_rel"] == pytest.approx(want["abs_rel"], rel=1e-6)
     assert score["disp_min"] == score["disp_max"] == 0.5
