@@ -92,13 +92,29 @@ def _essential_caches_present(data: str, split: str, length: int, stride: int) -
     """Whether every scene of the split has its five-point cache: then E is loaded for the
     diagnostics (residual maps, weight statistics) even where the loss does not use it."""
     from workbench.data.folders import list_scenes
-    from workbench.fivepoint import cache_path
+    from workbench.fivepoint import cache_path, check_cache
 
     try:
         scenes = list_scenes(data, split)
     except WorkbenchError:
         return False
-    return bool(scenes) and all(cache_path(sc, length, stride).is_file() for sc in scenes)
+    # a stale cache (another version of the frames) is refused where the loss needs E; for the
+    # diagnostics alone it is simply not used
+    return bool(scenes) and all(
+        cache_path(sc, length, stride).is_file() and check_cache(sc, length, stride) is None for sc in scenes
+    )
+
+
+class _NonFiniteObjective:
+    """Stands in for the ObjectiveOutput of a step whose network outputs were not finite."""
+
+    total = torch.tensor(float("nan"))
+    terms: dict = {}
+    maps: dict = {}
+
+
+def _all_finite(tensors) -> bool:
+    return all(bool(torch.isfinite(t.detach()).all()) for t in tensors)
 
 
 def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
@@ -140,6 +156,17 @@ def _check_resume(path: Path, ckpt: dict, cfg: TrainConfig, arch: dict) -> None:
     if diff:
         raise WorkbenchError(
             f"{path}: cannot resume with other settings ({'; '.join(diff)}); nothing was written"
+        )
+    old_data = old.get("data")
+    if old_data and Path(old_data).resolve() != Path(cfg.data).resolve():
+        raise WorkbenchError(
+            f"{path}: trained on {old_data}, not {cfg.data}; resume with the same DATA (or train "
+            "into another --out); nothing was written"
+        )
+    if cfg.steps < int(ckpt["step"]):
+        raise WorkbenchError(
+            f"{path}: already at step {ckpt['step']}, beyond --steps {cfg.steps}; give --steps "
+            f"{ckpt['step']} or more to continue; nothing was written"
         )
     if ckpt.get("optimizer") is None or ckpt.get("data_order") is None:
         raise WorkbenchError(
@@ -205,7 +232,13 @@ def _train(
     from workbench.data.dataset import ResumableSampler, SnippetDataset
     from workbench.geometry import pose_vec_to_mat
     from workbench.training import distributed as D
-    from workbench.training.checkpoint import capture_rng, make_checkpoint, restore_rng, save_checkpoint
+    from workbench.training.checkpoint import (
+        capture_rng,
+        make_checkpoint,
+        nonfinite_tensors,
+        restore_rng,
+        save_checkpoint,
+    )
     from workbench.training.progress import MetricsLog, ProgressBar
 
     device = ctx.device
@@ -298,13 +331,22 @@ def _train(
         else nullcontext
     )
 
+    def say_early(msg: str) -> None:
+        print(msg, file=sys.stderr)
+
     # --- observers: rank 0 only -----------------------------------------------------------------
     active: list[Any] = []
     bar = None
     metrics = None
     if ctx.is_main:
+        from workbench.atomic import remove_stale_temporaries
+
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "config.json", cfg.to_dict())
+        # what a kill during a checkpoint write left (.last.pt.PID.XXXX.tmp, hundreds of MB each)
+        for p in remove_stale_temporaries(out):
+            say_early(f"note: removed {p.name}, left by an interrupted write")
+        if ckpt is None:  # a resumed run's config.json changes only together with last.pt
+            atomic_write_json(out / "config.json", cfg.to_dict())
         metrics = MetricsLog(out / "metrics.jsonl")
         active.append(metrics)
         if cfg.progress:
@@ -342,7 +384,8 @@ def _train(
                 )
                 active.remove(obs)
 
-    def checkpoint_dict() -> dict:
+    def checkpoint_dict(with_optimizer: bool = True) -> dict:
+        """last.pt holds Adam's state (to resume); best.pt does not (a third of the size)."""
         return make_checkpoint(
             step=step,
             variant=cfg.variant,
@@ -350,7 +393,7 @@ def _train(
             arch=arch,
             depth_net=nets.depth_net.state_dict(),
             pose_net=nets.pose_net.state_dict(),
-            optimizer=opt.state_dict(),
+            optimizer=opt.state_dict() if with_optimizer else None,
             rng=capture_rng(),
             data_order={
                 "epoch": epoch,
@@ -360,6 +403,20 @@ def _train(
             },
             best_val_loss=best_val,
         )
+
+    def save_finite(path: Path, ck: dict) -> bool:
+        """Write a checkpoint unless a weight or buffer is NaN / inf (then say so and keep the
+        file on disk); True when written."""
+        bad = nonfinite_tensors(ck)
+        if bad:
+            say(
+                f"step {step}: {path} not written: {bad[0]}"
+                f"{f' and {len(bad) - 1} more' if len(bad) > 1 else ''} hold non-finite values"
+                f"; the file on disk is kept"
+            )
+            return False
+        save_checkpoint(path, ck)
+        return True
 
     def run_validation() -> dict[str, float]:
         nets.eval()
@@ -416,6 +473,7 @@ def _train(
 
     nets.train()
     params = [p for p in nets.parameters() if p.requires_grad]
+    buffers = [b for b in nets.buffers() if b is not None]
     nonfinite_run, first_bad, last_loss = 0, None, float("nan")
     last_saved = int(ckpt["step"]) if ckpt is not None else None
     t_prev = time.perf_counter()
@@ -425,24 +483,34 @@ def _train(
             for batch in loader:
                 t0 = time.perf_counter()
                 batch = _to(batch, device)
+                # The training-mode forward updates batch norm's running statistics; a skipped
+                # step must leave them (and every weight) as they were, or NaN reaches last.pt.
+                saved_buffers = [b.detach().clone() for b in buffers]
                 with autocast():
                     disps, pose_vec, masks = model(batch["tgt_img"], batch["src_imgs"])
                 disps = [d.float() for d in disps]
                 pose_vec = pose_vec.float()
                 masks = None if masks is None else [m.float() for m in masks]
                 T_src_tgt = pose_vec_to_mat(pose_vec)
-                obj = objective_fn(
-                    ocfg,
-                    batch["tgt_img"],
-                    batch["src_imgs"],
-                    disps,
-                    T_src_tgt,
-                    batch["K"],
-                    batch["E_ts"],
-                    batch["E_valid"],
-                    masks,
-                )
-                loss = float(obj.total.detach())
+                try:
+                    obj = objective_fn(
+                        ocfg,
+                        batch["tgt_img"],
+                        batch["src_imgs"],
+                        disps,
+                        T_src_tgt,
+                        batch["K"],
+                        batch["E_ts"],
+                        batch["E_valid"],
+                        masks,
+                    )
+                    loss = float(obj.total.detach())
+                except RuntimeError:
+                    # a loss term that refuses NaN input (binary cross-entropy of the
+                    # explainability mask): a non-finite step like any other
+                    if _all_finite([*disps, pose_vec, *(masks or [])]):
+                        raise
+                    obj, loss = _NonFiniteObjective(), float("nan")
                 finite = D.all_true(math.isfinite(loss), ctx)
                 grad_norm = float("nan")
                 if finite:
@@ -459,6 +527,10 @@ def _train(
                 if finite:
                     nonfinite_run, first_bad, last_loss = 0, None, loss
                 else:
+                    with torch.no_grad():
+                        for b, old_b in zip(buffers, saved_buffers, strict=True):
+                            b.copy_(old_b)
+                    opt.zero_grad(set_to_none=True)
                     nonfinite_run += 1
                     first_bad = first_bad or step
                     say(
@@ -484,7 +556,7 @@ def _train(
                         exp_masks=None if masks is None else [m.detach() for m in masks],
                     )
                     notify("on_step", info, batch, out_m, obj)
-                del obj, disps, masks
+                del obj, disps, masks, saved_buffers
                 if nonfinite_run >= cfg.max_nonfinite:
                     kept = (
                         f"{last_path} (step {last_saved}) is kept"
@@ -504,17 +576,19 @@ def _train(
                         if "depth_abs_rel" in v:
                             say(
                                 f"step {step}: val loss {v['loss']:.4f}, held-out depth abs rel "
-                                f"{v['depth_abs_rel']:.4f}, d<1.25 {v['depth_a1']:.3f} ({v['depth_images']} frames)"
+                                f"{v['depth_abs_rel']:.4f}, d<1.25 {v['depth_a1']:.3f} "
+                                f"({v['depth_images']} frames)"
                             )
                         notify("on_validation", step, v["loss"])
                         if math.isfinite(v["loss"]) and (best_val is None or v["loss"] < best_val):
                             best_val = v["loss"]
-                            save_checkpoint(best_path, checkpoint_dict())
+                            save_finite(best_path, checkpoint_dict(with_optimizer=False))
                     D.barrier(ctx)
                 if step % cfg.checkpoint_every == 0 or end:
-                    if ctx.is_main:
-                        save_checkpoint(last_path, checkpoint_dict())
-                        atomic_write_json(out / "config.json", cfg.to_dict())
+                    if ctx.is_main and not finite:
+                        say(f"step {step}: skipped, so {last_path} is not updated")
+                    elif ctx.is_main and save_finite(last_path, checkpoint_dict()):
+                        atomic_write_json(out / "config.json", cfg.to_dict())  # the config of last.pt
                         last_saved = step
                     D.barrier(ctx)
                 t_prev = time.perf_counter()
