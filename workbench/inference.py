@@ -111,7 +111,18 @@ class LoadedModel:
             out.append(self.depth_net(x)[0][:, 0].float().cpu())
         if not out:
             return np.zeros((0, self.height, self.width), np.float32)
-        return torch.cat(out).numpy()
+        disp = torch.cat(out).numpy()
+        self._check_finite(disp, "depth")
+        return disp
+
+    def _check_finite(self, values: np.ndarray, what: str) -> None:
+        """A diverged checkpoint (finite but huge weights) predicts NaN / inf: refuse it rather
+        than write or score such predictions."""
+        if not np.all(np.isfinite(values)):
+            raise WorkbenchError(
+                f"{self.path}: the {what} network predicts NaN or inf (a diverged checkpoint, step "
+                f"{self.step}); train again, e.g. with a lower --lr"
+            )
 
     def predict_depth(self, images: Sequence[np.ndarray], batch_size: int = 8) -> np.ndarray:
         """List of (H, W, 3) uint8 RGB -> (N, height, width) float32 depth = 1 / disparity
@@ -131,7 +142,9 @@ class LoadedModel:
         srcs = torch.cat([x[:mid], x[mid + 1 :]]).unsqueeze(0)  # (1, S, 3, h, w)
         out = self.pose_net(tgt, srcs)
         pose = out[0] if isinstance(out, tuple) else out
-        return pose[0].double().cpu().numpy()
+        vecs = pose[0].double().cpu().numpy()
+        self._check_finite(vecs, "pose")
+        return vecs
 
     def predict_poses(self, snippet: Sequence[np.ndarray]) -> np.ndarray:
         """L images, target in the middle -> (L-1, 4, 4) float64 T_src_tgt, sources in temporal order."""

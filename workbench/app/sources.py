@@ -601,6 +601,10 @@ def load_model_predictions(
         raw = source.predict_scene(scene, offsets, progress)
         if raw is None:
             continue
+        if source.kind == "checkpoint" and not np.all(np.isfinite(raw.depth)):
+            raise WorkbenchError(
+                f"{source.path}: predicts NaN or inf depth for scene {scene.name} (a diverged checkpoint)"
+            )
         h, w = dataset.image_size[scene.name]
         if raw.depth.shape != (len(scene), h, w):
             raise WorkbenchError(
