@@ -180,7 +180,7 @@ def test_images_round_trip(recorded):
             warped = r.at(paths.src_map(i, "warped"), step)
             # hard edges where the warp leaves the image ring under JPEG: a looser bound
             assert np.abs(warped.astype(float) - _u8(obj.maps["warped"][0, i])).mean() < 8
-            for name in ("photometric_error", "epipolar_weight", "explainability"):
+            for name in ("photometric_error", "epipolar_residual", "epipolar_weight", "explainability"):
                 assert r.at(paths.src_map(i, name), step).shape == (H, W, 3)
             valid = r.at(paths.src_map(i, "valid"), step)
             assert valid.shape == (H, W)
@@ -194,6 +194,21 @@ def test_images_round_trip(recorded):
         mot = r.at(paths.TARGET_GT_MOTION, step)
         np.testing.assert_array_equal(mot, batch["gt_motion"][0, 0].numpy())
         assert r.at(paths.INV_DEPTH, step).shape == (H, W, 3)
+
+
+def test_weight_and_residual_histograms(recorded):
+    _, r, logged = recorded
+    for step in IMAGE_STEPS:
+        _, batch, _, obj = logged[step]
+        valid = obj.maps["valid"][0].numpy() & batch["E_valid"][0].numpy().reshape(-1, 1, 1, 1)
+        res = r.at(paths.HIST_RESIDUAL, step)
+        assert res["values"].sum() == valid.sum()  # every valid pixel of the pairs with an E
+        want = np.log10(obj.maps["epipolar_residual"][0].numpy()[valid])
+        assert res["abscissa"].min() >= want.min() - 1e-6 and res["abscissa"].max() <= want.max() + 1e-6
+        mean = (res["values"] * res["abscissa"]).sum() / res["values"].sum()
+        assert mean == pytest.approx(want.mean(), abs=np.diff(res["abscissa"])[0])
+        w = r.at(paths.HIST_WEIGHT, step)
+        assert w["values"].sum() == valid.sum() and len(w["widths"]) == len(w["values"]) == 40
 
 
 def test_cameras_points_and_trajectories(recorded):

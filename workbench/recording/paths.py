@@ -50,6 +50,8 @@ __all__ = [
     "STEP_TIME",
     "SAMPLES_PER_S",
     "VAL_LOSS",
+    "HIST_WEIGHT",
+    "HIST_RESIDUAL",
     "RUN_INFO",
     "term_path",
     "src_camera",
@@ -137,12 +139,13 @@ def gt_src_image(i: int) -> str:
 
 
 # Per-source maps on the target's pixel grid.
-SRC_MAPS = ("warped", "photometric_error", "epipolar_weight", "valid", "explainability")
+SRC_MAPS = ("warped", "photometric_error", "epipolar_residual", "epipolar_weight", "valid", "explainability")
 
 
 def src_map(i: int, name: str) -> str:
-    """maps/src<i>/<name> for name in SRC_MAPS: warped (JPEG RGB), photometric_error and
-    epipolar_weight and explainability (JPEG, colour-mapped), valid (PNG, 0/255)."""
+    """maps/src<i>/<name> for name in SRC_MAPS: warped (JPEG RGB), photometric_error,
+    epipolar_residual (of the network's warp under the five-point E, every variant), epipolar_weight
+    (the weight applied) and explainability (JPEG, colour-mapped), valid (PNG, 0/255)."""
     if name not in SRC_MAPS:
         raise ValueError(f"unknown source map {name!r}; known: {SRC_MAPS}")
     return f"maps/src{i}/{name}"
@@ -157,6 +160,9 @@ GRAD_NORM = "train/optim/grad_norm"
 STEP_TIME = "train/speed/step_time_s"
 SAMPLES_PER_S = "train/speed/samples_per_s"
 VAL_LOSS = "train/val/loss"
+# BarChart at image steps, over the valid pixels of pairs with a five-point E (both sources):
+HIST_WEIGHT = "train/histograms/epipolar_weight"  # abscissa: the weight applied
+HIST_RESIDUAL = "train/histograms/epipolar_residual_log10"  # abscissa: log10 of the residual
 RUN_INFO = "run_info"  # TextDocument (static): the run's configuration
 
 _SAFE = re.compile(r"[^A-Za-z0-9_/]")
@@ -245,7 +251,8 @@ def training_blueprint(num_sources: int = 2) -> rrb.Blueprint:
             rrb.Grid(
                 view2d(src_map(i, "warped"), f"warped source {i}"),
                 view2d(src_map(i, "photometric_error"), f"photometric error {i}"),
-                view2d(src_map(i, "epipolar_weight"), f"epipolar weight {i}"),
+                view2d(src_map(i, "epipolar_residual"), f"epipolar residual {i}"),
+                view2d(src_map(i, "epipolar_weight"), f"epipolar weight {i} (applied)"),
                 view2d(src_map(i, "valid"), f"valid {i}"),
                 view2d(src_map(i, "explainability"), f"explainability {i}"),
                 grid_columns=3,
@@ -273,6 +280,10 @@ def training_blueprint(num_sources: int = 2) -> rrb.Blueprint:
     plots = rrb.Vertical(
         rrb.TimeSeriesView(origin="train/loss", name="losses"),
         rrb.TimeSeriesView(origin="train/epipolar", name="epipolar weight"),
+        rrb.Horizontal(
+            rrb.BarChartView(origin=HIST_WEIGHT, name="weight histogram"),
+            rrb.BarChartView(origin=HIST_RESIDUAL, name="log10 residual histogram"),
+        ),
         rrb.TimeSeriesView(origin="train/optim", name="optimiser"),
         rrb.TimeSeriesView(origin="train/speed", name="speed"),
         rrb.TimeSeriesView(origin="train/val", name="validation"),

@@ -285,6 +285,7 @@ def _decode(entity: str, arch: str, steps: np.ndarray, cols: dict) -> Series:
         "Pinhole": "Pinhole:image_from_camera",
         "TextDocument": "TextDocument:text",
         "TextLog": "TextLog:text",
+        "BarChart": "BarChart:values",
     }.get(arch)
     if main is None and arch != "Transform3D":
         main = next(iter(cols))
@@ -348,6 +349,15 @@ def _decode(entity: str, arch: str, steps: np.ndarray, cols: dict) -> Series:
                 put("resolution", tuple(int(x) for x in _row(r, i).as_py()))
         elif arch in ("TextDocument", "TextLog"):
             values.append(str(_row(cols[f"{arch}:text"], i).as_py()))
+        elif arch == "BarChart":  # -> {"values", "abscissa", "widths"} as float64 arrays (or None)
+            bar = {}
+            for key in ("values", "abscissa", "widths"):
+                c = cols.get(f"BarChart:{key}")
+                cell = c[i].as_py() if c is not None and c[i].is_valid else None
+                if isinstance(cell, list) and cell and isinstance(cell[0], dict):  # TensorData
+                    cell = cell[0]["buffer"]
+                bar[key] = None if cell is None else np.asarray(cell, np.float64)
+            values.append(bar)
         else:
             values.append({k: (c[i].as_py() if c[i].is_valid else None) for k, c in cols.items()})
     return Series(entity, arch, steps[rows] if rows else np.zeros(0, np.int64), values, extra)

@@ -277,6 +277,40 @@ class TrainingRecorder:
         if n and not skipped and (step % n == 0 or not self.image_steps):
             self.log_images(step, batch, model_out, objective)
 
+    @staticmethod
+    def _log_histograms(rec, rr, maps: dict, E_valid, b: int) -> None:
+        """Histograms of the applied weight and of log10 residual over the valid pixels of the
+        sources with a five-point E (item b of the batch); cleared where there is none."""
+        if "epipolar_residual" not in maps or "valid" not in maps:
+            return
+        valid = to_numpy(maps["valid"][b]).astype(bool)  # (S, 1, H, W)
+        if E_valid is not None:
+            valid &= to_numpy(E_valid[b]).astype(bool).reshape(-1, 1, 1, 1)
+        if not valid.any():
+            rec.log(paths.HIST_WEIGHT, rr.Clear(recursive=False))
+            rec.log(paths.HIST_RESIDUAL, rr.Clear(recursive=False))
+            return
+        residual = to_numpy(maps["epipolar_residual"][b])[valid].astype(np.float64)
+        log_r = np.log10(np.maximum(residual, 1e-12))
+        for path, values in ((paths.HIST_RESIDUAL, log_r), (paths.HIST_WEIGHT, None)):
+            if values is None:
+                if "epipolar_weight" not in maps:
+                    continue
+                values = to_numpy(maps["epipolar_weight"][b])[valid].astype(np.float64)
+            lo, hi = float(values.min()), float(values.max())
+            if not (math.isfinite(lo) and math.isfinite(hi)):
+                continue
+            hi = hi if hi > lo else lo + 1e-6
+            counts, edges = np.histogram(values, bins=40, range=(lo, hi))
+            rec.log(
+                path,
+                rr.BarChart(
+                    counts.astype(np.float64),
+                    abscissa=0.5 * (edges[1:] + edges[:-1]),
+                    widths=np.diff(edges).astype(np.float32),
+                ),
+            )
+
     def on_validation(self, step: int, val_loss: float) -> None:
         self._set_time(int(step))
         self.rec.log(paths.VAL_LOSS, self._rr.Scalars(float(val_loss)))
@@ -450,8 +484,17 @@ class TrainingRecorder:
                     invalid=None if valid is None else ~valid,
                 )
                 rec.log(paths.src_map(i, "photometric_error"), _jpeg(rr, err, qm))
+            if "epipolar_residual" in maps:
+                r = colorize(
+                    maps["epipolar_residual"][b, i, 0],
+                    vmin=0.0,
+                    cmap="inferno",
+                    invalid=None if valid is None else ~valid,
+                )
+                rec.log(paths.src_map(i, "epipolar_residual"), _jpeg(rr, r, qm))
             if "epipolar_weight" in maps:
-                w = colorize(maps["epipolar_weight"][b, i, 0], vmin=1.0, cmap="inferno")
+                w_map = to_numpy(maps["epipolar_weight"][b, i, 0])
+                w = colorize(w_map, vmin=min(1.0, float(np.min(w_map))), cmap="inferno")
                 rec.log(paths.src_map(i, "epipolar_weight"), _jpeg(rr, w, qm))
             if valid is not None:
                 png = encode_png(valid.astype(np.uint8) * 255)
@@ -459,6 +502,8 @@ class TrainingRecorder:
             if maps.get("explainability") is not None:
                 e = colorize(maps["explainability"][b, i, 0], vmin=0.0, vmax=1.0, cmap="viridis")
                 rec.log(paths.src_map(i, "explainability"), _jpeg(rr, e, qm))
+
+        self._log_histograms(rec, rr, maps, batch.get("E_valid"), b)
 
         # --- the snippet trajectory (camera centres in temporal order)
         k = target_index_in_snippet(S)
