@@ -237,14 +237,19 @@ def main() -> int:
     p.add_argument("--work", required=True, help="folder for data, runs and study.json")
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--jobs", type=int, default=2, help="runs at a time (each one torch thread)")
-    p.add_argument("--only", default="", help="comma-separated run names (default: all, in order)")
+    p.add_argument("--only", default="", help="comma-separated run names, run in that order (default: all)")
     p.add_argument("--report-only", action="store_true", help="print the table of finished runs")
     p.add_argument("--plot", default=str(ROOT / "docs" / "objective_study.png"))
     args = p.parse_args()
     print("command:", shlex.join([sys.executable, *sys.argv]), flush=True)
     work = Path(args.work)
     data = work / "data"
-    chosen = [r for r in RUNS if not args.only or r.name in args.only.split(",")]
+    by_name = {r.name: r for r in RUNS}
+    wanted = [n for n in args.only.split(",") if n] if args.only else list(by_name)
+    unknown = [n for n in wanted if n not in by_name]
+    if unknown:
+        p.error(f"unknown run(s) {unknown}; known: {', '.join(by_name)}")
+    chosen = [by_name[n] for n in wanted]  # in the order given
     if not args.report_only:
         _ensure_data(data)
         (work / "runs").mkdir(parents=True, exist_ok=True)

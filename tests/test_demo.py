@@ -42,7 +42,7 @@ def demo_out(tmp_path_factory):
 def test_results_json_has_every_metric_finite(demo_out):
     out, _ = demo_out
     results = json.loads((out / "run" / "results.json").read_text())
-    assert set(results["variants"]) == {"ours", "sfmlearner"}
+    assert set(results["variants"]) == {"ours", "sfmlearner-pytorch"}
     for name, r in results["variants"].items():
         for k in DEPTH_KEYS:
             assert math.isfinite(r["depth"][k]), (name, k, r["depth"][k])
@@ -52,14 +52,14 @@ def test_results_json_has_every_metric_finite(demo_out):
         assert r["pose"]["n_snippets"] > 0
         assert 0.0 <= r["moving_auc"] <= 1.0, (name, r["moving_auc"])
         assert 0.0 < r["depth"]["a1"] <= r["depth"]["a2"] <= r["depth"]["a3"] <= 1.0
-    sfml = results["variants"]["sfmlearner"]
+    sfml = results["variants"]["sfmlearner-pytorch"]
     assert 0.0 <= sfml["moving_auc_explainability"] <= 1.0
 
 
 def test_recordings_read_back(demo_out):
     out, _ = demo_out
     rec_dir = out / "recordings"
-    for variant in ("ours", "sfmlearner"):
+    for variant in ("ours", "sfmlearner-pytorch"):
         train = open_recording(rec_dir / f"demo-quick-{variant}-train.rrd")
         assert train.has_blueprint
         steps, loss = train.scalars(paths.LOSS_TOTAL)
@@ -76,5 +76,5 @@ def test_prints_the_commands_to_open_results(demo_out):
     _, stdout = demo_out
     assert "sfmwb view " in stdout and "sfmwb app --data " in stdout
     assert (
-        "| abs rel |" in stdout and "| ours |" in stdout and "| sfmlearner |" in stdout
+        "| abs rel |" in stdout and "| ours |" in stdout and "| sfmlearner-pytorch |" in stdout
     )  # the results table

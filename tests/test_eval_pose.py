@@ -81,6 +81,22 @@ class TestAtde:
         np.testing.assert_allclose(res.atde_five_point, [0.01, 0.01], atol=1e-9)
         summary = P.summarize([res])
         assert summary["atde_five_point_mean"] == pytest.approx(0.01) and summary["atde_mean"] is None
+        assert summary["n_pairs_common"] == 0 and summary["atde_common_mean"] is None
+
+    def test_atde_compared_on_the_same_pairs(self):
+        T = _trajectory(3, seed=3)
+        first_gt = np.linalg.inv(T[0])[None] @ T
+        gt_t = P.src_tgt_from_snippet(first_gt, 1)[:, :3, 3]
+        c, s = math.cos(0.02), math.sin(0.02)
+        Ry = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+        fp = (Ry @ gt_t.T).T / np.linalg.norm(gt_t, axis=1, keepdims=True)
+        fp[1] = np.nan  # the five-point algorithm failed on the second pair
+        # the network is exact on both pairs; only the pair both have is compared
+        res = P.evaluate_snippet("s", [4, 5, 6], T, first_gt, 1, five_point_t=fp)
+        summary = P.summarize([res])
+        assert (summary["n_pairs"], summary["n_pairs_five_point"], summary["n_pairs_common"]) == (2, 1, 1)
+        assert summary["atde_common_mean"] == pytest.approx(0, abs=1e-6)
+        assert summary["atde_five_point_common_mean"] == pytest.approx(0.02, abs=1e-9)
 
 
 class TestSnippetFiles:

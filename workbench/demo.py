@@ -1,7 +1,7 @@
 """`sfmwb demo`: the whole story on the built-in synthetic world, end to end.
 
-Synthetic world with moving objects -> five-point step -> train `ours` and `sfmlearner` (recorded
-to Rerun) -> evaluate both (depth metrics, snippet ATE, ATDE against five-point, moving-object
+Synthetic world with moving objects -> five-point step -> train `ours` and the SfMLearner
+baseline (recorded to Rerun) -> evaluate both (depth metrics, snippet ATE, ATDE against five-point, moving-object
 AUC; recorded) -> a results table and JSON -> the commands that open the recording and the app.
 
 The demo composes the same subcommands a user runs by hand (through `workbench.cli.main`), so
@@ -23,9 +23,20 @@ from workbench.errors import WorkbenchError
 
 __all__ = ["DemoConfig", "PRESETS", "run_demo"]
 
-VARIANTS = ("ours", "sfmlearner")
+# The baseline is SfmLearner-Pytorch's recipe: SfMLearner-TF's (`sfmlearner`, what the paper
+# compared against) collapses to a constant depth on this world (docs/results.md section 1).
+VARIANTS = ("ours", "sfmlearner-pytorch")
 DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
-POSE_KEYS = ("ate_mean", "ate_std", "ate_rmse_mean", "atde_mean", "atde_five_point_mean")
+POSE_KEYS = (
+    "ate_mean",
+    "ate_std",
+    "ate_rmse_mean",
+    "atde_mean",
+    "atde_five_point_mean",
+    "atde_common_mean",
+    "atde_five_point_common_mean",
+    "n_pairs_common",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,8 +110,8 @@ def results_table(results: dict) -> str:
         "d<1.25^3",
         "ATE (SfMLearner)",
         "ATE (RMSE)",
-        "ATDE net",
-        "ATDE 5-pt",
+        "ATDE net (same pairs)",
+        "ATDE 5-pt (same pairs)",
         "moving AUC (epi weight)",
     ]
     lines = ["| variant | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
@@ -109,8 +120,8 @@ def results_table(results: dict) -> str:
         vals = [d.get(k) for k in DEPTH_KEYS] + [
             p.get("ate_mean"),
             p.get("ate_rmse_mean"),
-            p.get("atde_mean"),
-            p.get("atde_five_point_mean"),
+            p.get("atde_common_mean"),
+            p.get("atde_five_point_common_mean"),
             r.get("moving_auc"),
         ]
         lines.append(f"| {name} | " + " | ".join(_fmt(v) for v in vals) + " |")

@@ -250,9 +250,13 @@ def _nanstd(values: list[float]) -> float | None:
 
 def summarize(results: Sequence[SnippetResult]) -> dict:
     """Means over snippets (ATE, its std, true RMSE) and over pairs (ATDE of network and five-point).
-    A mean with nothing to average is None."""
+    A mean with nothing to average is None. ``atde_mean`` / ``atde_five_point_mean`` average every
+    pair each one has (the five-point algorithm has only its ok pairs); ``atde_common_mean`` /
+    ``atde_five_point_common_mean`` average the same pairs, those both have (``n_pairs_common``):
+    the comparison to report."""
     atde = [a for r in results for a in r.atde]
     atde_fp = [a for r in results for a in r.atde_five_point]
+    both = [(a, b) for a, b in zip(atde, atde_fp, strict=True) if np.isfinite(a) and np.isfinite(b)]
     return {
         "ate_mean": _nanmean([r.ate for r in results]),
         "ate_std": _nanstd([r.ate for r in results]),
@@ -265,6 +269,9 @@ def summarize(results: Sequence[SnippetResult]) -> dict:
         "n_snippets": len(results),
         "n_pairs": int(np.isfinite(np.array(atde, dtype=float)).sum()) if atde else 0,
         "n_pairs_five_point": int(np.isfinite(np.array(atde_fp, dtype=float)).sum()) if atde_fp else 0,
+        "atde_common_mean": _nanmean([a for a, _ in both]),
+        "atde_five_point_common_mean": _nanmean([b for _, b in both]),
+        "n_pairs_common": len(both),
     }
 
 

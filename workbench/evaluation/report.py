@@ -74,11 +74,19 @@ def pose_table(summary: Mapping[str, Any], length: int | None) -> str:
         "snippets",
         "ATE sqrt(sum e^2)/n (SfMLearner)",
         "ATE true RMSE",
-        "ATDE network (rad)",
-        "ATDE five-point (rad)",
+        "ATDE network / five-point, same pairs (rad)",
+        "ATDE network, all pairs / five-point, its ok pairs (rad)",
     ]
     n = f"{summary.get('n_snippets', 0)} x {length}" if length else str(summary.get("n_snippets", 0))
-    rows = [[n, ate, rmse, _f(summary.get("atde_mean")), _f(summary.get("atde_five_point_mean"))]]
+    same = (
+        f"{_f(summary.get('atde_common_mean'))} / {_f(summary.get('atde_five_point_common_mean'))} "
+        f"({summary.get('n_pairs_common', 0)} pairs)"
+    )
+    each = (
+        f"{_f(summary.get('atde_mean'))} ({summary.get('n_pairs', 0)}) / "
+        f"{_f(summary.get('atde_five_point_mean'))} ({summary.get('n_pairs_five_point', 0)})"
+    )
+    rows = [[n, ate, rmse, same, each]]
     return _table(header, rows)
 
 
