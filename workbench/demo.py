@@ -1,8 +1,8 @@
 """`sfmwb demo`: the whole story on the built-in synthetic world, end to end.
 
 Synthetic world with moving objects -> five-point step -> train `ours` and the SfMLearner
-baseline (recorded to Rerun) -> evaluate both (depth metrics, snippet ATE, ATDE against five-point, moving-object
-AUC; recorded) -> a results table and JSON -> the commands that open the recording and the app.
+baseline (recorded to Rerun) -> evaluate both (depth metrics, snippet ATE, ATDE against five-point,
+moving-object AUC; recorded) -> a results table and JSON -> the commands that open the recording and the app.
 
 The demo composes the same subcommands a user runs by hand (through `workbench.cli.main`), so
 what it shows is exactly what the CLI does.
