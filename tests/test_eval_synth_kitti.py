@@ -135,8 +135,8 @@ def test_lidar_ground_truth_matches_rendered_depth(synth_raw, tmp_path):
         dense.append(np.where(d > 0, d, 1000.0))  # sky: beyond the cap
     np.save(tmp_path / "dense.npy", np.stack(dense).astype(np.float32))
     out = {}
-    for offset in ("0", "1"):
-        f = tmp_path / f"r{offset}.json"
+    for offset, kind in (("0", "camera-z"), ("1", "camera-z"), ("0", "velodyne-x")):
+        f = tmp_path / f"r{offset}{kind}.json"
         assert (
             main(
                 [
@@ -150,6 +150,8 @@ def test_lidar_ground_truth_matches_rendered_depth(synth_raw, tmp_path):
                     str(tmp_path / "dense.npy"),
                     "--gt-pixel-offset",
                     offset,
+                    "--gt-depth",
+                    kind,
                     "--no-median-scaling",
                     "--json",
                     str(f),
@@ -158,10 +160,13 @@ def test_lidar_ground_truth_matches_rendered_depth(synth_raw, tmp_path):
             )
             == 0
         )
-        out[offset] = json.loads(f.read_text())
-        assert out[offset]["protocol"]["gt_pixel_offset"] == int(offset)
-    assert out["0"]["abs_rel"] < 0.05 and out["0"]["a1"] > 0.95
-    assert out["0"]["abs_rel"] < out["1"]["abs_rel"]
+        rep = out[offset, kind] = json.loads(f.read_text())
+        assert rep["protocol"]["gt_pixel_offset"] == int(offset) and rep["protocol"]["gt_depth"] == kind
+    # the rendered z-depth against camera-z ground truth: near perfect with plain rounding
+    assert out["0", "camera-z"]["abs_rel"] < 0.05 and out["0", "camera-z"]["a1"] > 0.95
+    assert out["0", "camera-z"]["abs_rel"] < out["1", "camera-z"]["abs_rel"]
+    # the published convention (velodyne forward distance) is not the camera's z: further off
+    assert out["0", "camera-z"]["abs_rel"] < out["0", "velodyne-x"]["abs_rel"]
 
 
 def test_sfmwb_predict_on_the_split_list_then_eval(synth_raw, tmp_path):

@@ -66,6 +66,20 @@ class TestDepthMap:
         assert d[24, 59] == pytest.approx(20.0)
         assert np.count_nonzero(d) == 2
 
+    def test_velodyne_forward_distance_or_camera_z(self):
+        # the camera 0.3 m ahead of the velodyne and 0.1 m below it: x and z differ by 0.3 m
+        T = np.eye(4)
+        T[:3, :3] = T_CAM_VELO[:3, :3]
+        T[:3, 3] = [0.0, 0.1, -0.3]
+        pts = np.array([[10.0, 0.0, 0.0, 0], [20.0, -2.0, -1.0, 0]], np.float32)
+        x = kitti.velodyne_depth_map(pts, T, np.eye(3), _P(K), (40, 100), pixel_offset=0)
+        z = kitti.velodyne_depth_map(pts, T, np.eye(3), _P(K), (40, 100), 0, depth_kind="camera_z")
+        assert sorted(x[x > 0].tolist()) == pytest.approx([10.0, 20.0])  # the published default
+        assert sorted(z[z > 0].tolist()) == pytest.approx([9.7, 19.7])
+        assert np.array_equal(x > 0, z > 0)  # same pixels
+        with pytest.raises(ValueError, match="depth_kind"):
+            kitti.velodyne_depth_map(pts, T, np.eye(3), _P(K), (40, 100), depth_kind="range")
+
     def test_raw_tree_and_missing_files(self, tmp_path):
         date, drive = "2011_09_26", "2011_09_26_drive_0001_sync"
         (tmp_path / date / drive / "velodyne_points" / "data").mkdir(parents=True)

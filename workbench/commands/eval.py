@@ -84,6 +84,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="--kitti-raw: velodyne pixel = round(u) - 1 as the KITTI devkit, SfMLearner and monodepth2 "
         "(1, default), or round(u) (0: exact for integer pixel centres, e.g. synthetic data)",
     )
+    p.add_argument(
+        "--gt-depth",
+        choices=("velodyne-x", "camera-z"),
+        default="velodyne-x",
+        help="--kitti-raw: the depth of a velodyne point is its forward distance x, as SfMLearner's "
+        "eval_depth and monodepth2's export_gt_depth (generate_depth_map vel_depth=True; default), or "
+        "the camera z of its projection",
+    )
     p.add_argument("--no-median-scaling", action="store_true", help="score the raw predicted scale")
     p.add_argument(
         "--moving",
@@ -191,7 +199,9 @@ def _run_depth(args) -> int:
         )
     if args.kitti_raw:
         split_file = Path(args.split) if args.split else splits_dir() / "test_files_eigen.txt"
-        items = runner.kitti_raw_items(Path(args.kitti_raw), split_file, args.gt_pixel_offset)
+        items = runner.kitti_raw_items(
+            Path(args.kitti_raw), split_file, args.gt_pixel_offset, args.gt_depth.replace("-", "_")
+        )
         split_name = str(split_file)
         crop = "eigen" if args.crop == "auto" else args.crop
     else:
@@ -235,6 +245,7 @@ def _run_depth(args) -> int:
         rep["split"] = split_name
         if args.kitti_raw:
             rep["protocol"]["gt_pixel_offset"] = args.gt_pixel_offset
+            rep["protocol"]["gt_depth"] = args.gt_depth
         table = R.depth_table({f"cap {k} m": v for k, v in rep["caps"].items() if v})
         if recorder is not None:
             recorder.log_summary(table)

@@ -61,8 +61,11 @@ class DepthItem:
     index: int = -1
 
 
-def kitti_raw_items(raw: Path, split_file: Path, pixel_offset: int = 1) -> list[DepthItem]:
-    """The images of a split list over a KITTI raw tree (ground truth: velodyne, no interpolation)."""
+def kitti_raw_items(
+    raw: Path, split_file: Path, pixel_offset: int = 1, depth_kind: str = "velodyne_x"
+) -> list[DepthItem]:
+    """The images of a split list over a KITTI raw tree (ground truth: velodyne, no interpolation;
+    depth_kind as workbench.data.kitti.velodyne_depth_map)."""
     from workbench.data import kitti
 
     raw = Path(raw)
@@ -78,7 +81,7 @@ def kitti_raw_items(raw: Path, split_file: Path, pixel_offset: int = 1) -> list[
         drive_path = raw / e.date / e.drive
 
         def gt(e=e):
-            return kitti.raw_depth_map(raw, e.date, e.drive, e.frame, e.cam, pixel_offset)
+            return kitti.raw_depth_map(raw, e.date, e.drive, e.frame, e.cam, pixel_offset, depth_kind)
 
         def img(e=e, drive_path=drive_path):
             from workbench.data.folders import read_image
