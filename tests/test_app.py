@@ -398,3 +398,28 @@ def test_epipolar_residual_is_zero_for_the_true_pose_and_grows_off_it():
     E_none = E.copy()
     E_none[0, 1] = np.nan  # no E for one pair: no residual there
     assert np.isnan(epipolar_maps(depth, T, E_none, K)[0][0, 1]).all()
+
+
+def test_weight_histogram_of_a_frame():
+    from workbench.app.panels import HIST_BINS, weight_histogram_figure
+
+    rng = np.random.default_rng(0)
+    r_a = 10 ** rng.uniform(-5, -3, 5000)  # an inert weight: exp(r) ~ 1.0001
+    r_b = np.concatenate([10 ** rng.uniform(-1, 0.5, 900), [np.nan] * 100])  # one that matters
+    fig = weight_histogram_figure({"a": r_a, "b": r_b, "none": np.array([np.nan])})
+    assert [t.name.split(":")[0] for t in fig.data] == ["a", "b"]  # nothing to show: no trace
+    a, b = fig.data
+    assert sum(a.y) == pytest.approx(1.0) and sum(b.y) == pytest.approx(1.0)  # NaN left out
+    centres = np.asarray(a.x)
+    assert len(centres) == len(HIST_BINS) - 1
+    mean_a = float(np.dot(centres, a.y))
+    mean_b = float(np.dot(centres, b.y))
+    assert -5 < mean_a < -3 and -1 < mean_b < 0.5
+    w99 = float(b.name.split("p99 ")[1])
+    assert w99 == pytest.approx(np.exp(np.nanpercentile(r_b, 99)), rel=1e-3)
+
+
+def test_app_shows_the_weight_histogram(app):
+    assert app.images.gui_weight_hist is not None
+    app.render(app.state.view, force=True)
+    assert "epipolar residual" in app.images.gui_weight_hist.figure.layout.title.text

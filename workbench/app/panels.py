@@ -72,6 +72,7 @@ class ImagePanel:
     gui_image: object
     gui_metrics: object
     gui_notices: object
+    gui_weight_hist: object = None
 
 
 def build_scrub_panel(server, scenes: Sequence[str], n_frames: int) -> ScrubPanel:
@@ -127,7 +128,44 @@ def build_image_panel(server, placeholder: np.ndarray):
         gui_notices = server.gui.add_markdown("", visible=False)
         gui_image = server.gui.add_image(placeholder, format="jpeg", jpeg_quality=85)
         gui_metrics = server.gui.add_markdown("")
-    return panel, ImagePanel(gui_image, gui_metrics, gui_notices)
+        gui_weight_hist = server.gui.add_plotly(weight_histogram_figure({}), aspect=2.6)
+    return panel, ImagePanel(gui_image, gui_metrics, gui_notices, gui_weight_hist)
+
+
+HIST_BINS = np.linspace(-7.0, 1.0, 33)  # log10 of the epipolar residual r (weight exp(r))
+
+
+def weight_histogram_figure(residuals: dict[str, np.ndarray]):
+    """Plotly bars of each model's log10 epipolar residual on one frame (valid pixels), with the
+    weight exp(r) it implies: median and 99th percentile in the legend. residuals: name -> r (n,)."""
+    import plotly.graph_objects as go
+
+    fig = go.Figure()
+    centres = 0.5 * (HIST_BINS[1:] + HIST_BINS[:-1])
+    for name, r in residuals.items():
+        r = r[np.isfinite(r) & (r >= 0)]
+        if r.size == 0:
+            continue
+        counts, _ = np.histogram(np.log10(np.maximum(r, 10 ** HIST_BINS[0])), bins=HIST_BINS)
+        w50, w99 = np.exp(np.percentile(r, [50, 99]))
+        fig.add_trace(
+            go.Bar(
+                x=centres,
+                y=counts / r.size,
+                name=f"{name}: exp(r) p50 {w50:.4f}, p99 {w99:.4f}",
+                opacity=0.6,
+            )
+        )
+    fig.update_layout(
+        barmode="overlay",
+        margin=dict(l=40, r=10, t=28, b=30),
+        title=dict(text="epipolar residual of this frame (weight = exp(r))", font=dict(size=12)),
+        xaxis_title="log10 r",
+        yaxis_title="fraction of pixels",
+        legend=dict(font=dict(size=10), orientation="h", y=-0.35),
+        height=230,
+    )
+    return fig
 
 
 def _fmt(x: float, spec: str = ".3f") -> str:

@@ -29,6 +29,7 @@ from workbench.app.panels import (
     build_scrub_panel,
     build_view_panel,
     metrics_markdown,
+    weight_histogram_figure,
 )
 from workbench.app.scene import (
     GT_NAME,
@@ -622,6 +623,7 @@ class _FrameRenderer:
             ]
         ]
         clouds: dict[str, CloudSpec | None] = {}
+        residuals: dict[str, np.ndarray] = {}
         epi_rows = []
         pick = None
         info = {"models": {}, "frame": i, "scene": view.scene}
@@ -644,6 +646,7 @@ class _FrameRenderer:
             else:
                 err = None
             if p.epi_log_weight is not None:
+                residuals[m.name] = np.asarray(p.epi_log_weight[i], np.float32).ravel()
                 wr = app.weight_range
                 row.append(
                     tile(
@@ -699,6 +702,8 @@ class _FrameRenderer:
         with app.server.atomic():
             app.images.gui_image.image = mont
             app.images.gui_metrics.content = app._metrics_text(view)
+            if app.images.gui_weight_hist is not None:
+                app.images.gui_weight_hist.figure = weight_histogram_figure(residuals)
             app.epi.gui_info.content = epi_text
             for name, spec in clouds.items():
                 app.scene_view.set_cloud(name, spec, view.is_visible(name), view.point_size * sc.scale)
