@@ -155,7 +155,7 @@ def main() -> int:
     device = torch.device("cpu")
 
     torch.manual_seed(args.seed)  # the trainer's initialisation
-    untrained = Networks(*build_networks(arch_for(cfg, explain, normalize)))
+    untrained = Networks(*build_networks(arch_for(cfg, explain, normalize, ocfg.normalized_disp_mean)))
     before = heldout(untrained, val_ds, device)
     constant = constant_score(val_ds)
     print(

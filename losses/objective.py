@@ -100,6 +100,10 @@ class ObjectiveConfig:
     normalize_disp: bool = True
     """Unit-mean inverse depth. Applied by the DispNet (the trainer builds it with
     ``normalize_output = normalize_disp``); the objective takes disparities as given."""
+    normalized_disp_mean: float = 1.0
+    """With normalize_disp: the mean each inverse-depth map is normalised to (the paper: 1). The
+    pose net's output is scaled by 0.01 (SfMLearner), so the mean sets which translation scale the
+    pose net must reach: SfMLearner's unnormalised disparity starts at 10 * sigmoid(0) = 5."""
     exp_weight: float = 0.2
     """Weight of the explainability regulariser at every scale ('explainability' only)."""
     residual: Literal["algebraic", "sampson", "sampson_px"] = "algebraic"
@@ -143,7 +147,7 @@ class ObjectiveConfig:
         for field in ("smooth_weight", "exp_weight"):
             if not getattr(self, field) >= 0:
                 raise ValueError(f"ObjectiveConfig.{field} must be >= 0, got {getattr(self, field)}")
-        for field in ("max_residual", "residual_temperature", "smooth_decay"):
+        for field in ("max_residual", "residual_temperature", "smooth_decay", "normalized_disp_mean"):
             if not getattr(self, field) > 0:
                 raise ValueError(f"ObjectiveConfig.{field} must be > 0, got {getattr(self, field)}")
         if not 1 <= self.num_scales <= 6:

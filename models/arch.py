@@ -2,6 +2,7 @@
 
 {"depth_net": "DispNet", "depth_batch_norm": bool, "normalize_output": bool,
  "pose_net": "PoseNet" | "PoseExpNet", "pose_batch_norm": bool, "num_views": int}
+and, optionally, "disp_mean": float (the normalised disparity's mean; 1 when absent).
 """
 
 from __future__ import annotations
@@ -36,7 +37,9 @@ def build_networks(arch: dict[str, Any]) -> tuple[DispNet, nn.Module]:
     """(depth_net, pose_net) for an architecture record, freshly initialised."""
     check_arch(arch)
     depth = DispNet(
-        batch_norm=bool(arch["depth_batch_norm"]), normalize_output=bool(arch["normalize_output"])
+        batch_norm=bool(arch["depth_batch_norm"]),
+        normalize_output=bool(arch["normalize_output"]),
+        output_mean=float(arch.get("disp_mean", 1.0)),
     )
     pose_cls = PoseExpNet if arch["pose_net"] == "PoseExpNet" else PoseNet
     pose = pose_cls(num_views=int(arch["num_views"]), batch_norm=bool(arch["pose_batch_norm"]))

@@ -60,12 +60,14 @@ class DispNet(nn.Module):
     batch_norm: batch norm after every non-output convolution (the paper); False gives
         SfmLearner-Pytorch's DispNetS layout exactly.
     normalize_output: divide each disparity map by its per-image mean (unit-mean inverse depth).
+    output_mean: with normalize_output, the mean each map is given instead of 1.
     """
 
-    def __init__(self, batch_norm: bool = True, normalize_output: bool = False):
+    def __init__(self, batch_norm: bool = True, normalize_output: bool = False, output_mean: float = 1.0):
         super().__init__()
         self.batch_norm = batch_norm
         self.normalize_output = normalize_output
+        self.output_mean = float(output_mean)
         cin = 3
         for i, (c, k) in enumerate(zip(CONV_PLANES, CONV_KERNELS, strict=False), 1):
             setattr(self, f"conv{i}", _down_block(cin, c, k, batch_norm))
@@ -121,5 +123,5 @@ class DispNet(nn.Module):
         raw1 = DISP_ALPHA * self.predict_disp1(i1) + DISP_BETA
         disps = [raw1, raw2, raw3, raw4]
         if self.normalize_output:
-            disps = [d / d.mean(dim=(1, 2, 3), keepdim=True) for d in disps]
+            disps = [self.output_mean * d / d.mean(dim=(1, 2, 3), keepdim=True) for d in disps]
         return disps

@@ -74,6 +74,12 @@ def _runs() -> list[Run]:
     runs.append(Run("spt-bn", spt, "batch norm in both nets (ours)", extra=("--batch-norm", "on")))
     # From ours, one factor each (candidates for the smallest change that makes it learn).
     back = [
+        (
+            "ours-dmean5",
+            "inverse depth normalised to mean 5 (SfMLearner's initial disparity) instead of 1",
+            ("normalized_disp_mean=5",),
+            (),
+        ),
         ("ours-sw0.02", "smoothness weight 0.02 instead of 0.2", ("smooth_weight=0.02",), ()),
         ("ours-bnoff", "no batch norm", (), ("--batch-norm", "off")),
         ("ours-nonorm", "no unit-mean disparity (= epi-only)", ("normalize_disp=false",), ()),
@@ -186,6 +192,64 @@ def summarise(run: Run, work: Path, steps: int) -> dict | None:
     }
 
 
+def gradient_ratio(run: Run, data: Path, batches: int = 4) -> dict[str, float]:
+    """Why a recipe stalls, at initialisation: the norm of the smoothness term's gradient on the
+    depth net against the photometric (+ mask) terms', over the first `batches` training batches
+    (the trainer's seed, initialisation and data; no augmentation). The smoothness gradient is
+    the difference of the gradients with and without the term."""
+    import dataclasses
+
+    import torch
+
+    sys.path.insert(0, str(ROOT))
+    from losses.objective import compute_objective
+    from models.arch import build_networks
+    from workbench.data.dataset import SnippetDataset
+    from workbench.geometry import pose_vec_to_mat
+    from workbench.training.config import TrainConfig, arch_for
+    from workbench.training.trainer import Networks, variant_flags
+
+    extra = dict(zip(run.extra[::2], run.extra[1::2], strict=True))
+    cfg = TrainConfig(
+        variant=run.variant,
+        height=64,
+        width=208,
+        seed=run.seed,
+        objective=run.objective,
+        batch_norm=extra.get("--batch-norm", "auto"),
+    )
+    ocfg, explain, normalize, _ = variant_flags(cfg.variant, cfg.objective_overrides())
+    torch.manual_seed(cfg.seed)
+    arch = arch_for(cfg, explain, normalize, ocfg.normalized_disp_mean)
+    nets = Networks(*build_networks(arch)).train()
+    ds = SnippetDataset(data, "train", 64, 208, augment=False, essential=True)
+    loader = torch.utils.data.DataLoader(ds, batch_size=4, shuffle=False)
+
+    def grad(c, batch) -> torch.Tensor:
+        nets.zero_grad(set_to_none=True)
+        disps, pose_vec, masks = nets(batch["tgt_img"], batch["src_imgs"])
+        args = (batch["tgt_img"], batch["src_imgs"], disps, pose_vec_to_mat(pose_vec), batch["K"])
+        compute_objective(c, *args, batch["E_ts"], batch["E_valid"], masks).total.backward()
+        return torch.cat([p.grad.flatten() for p in nets.depth_net.parameters() if p.grad is not None])
+
+    ratios, photo_norms, smooth_norms = [], [], []
+    for k, batch in enumerate(loader):
+        if k >= batches:
+            break
+        g_all = grad(ocfg, batch)
+        g_photo = grad(dataclasses.replace(ocfg, smooth_weight=0.0), batch)
+        g_smooth = g_all - g_photo
+        photo_norms.append(float(g_photo.norm()))
+        smooth_norms.append(float(g_smooth.norm()))
+        ratios.append(smooth_norms[-1] / max(photo_norms[-1], 1e-30))
+    ratios.sort()
+    return {
+        "grad_ratio_smooth_over_photo": ratios[len(ratios) // 2],
+        "grad_photo": sorted(photo_norms)[len(photo_norms) // 2],
+        "grad_smooth": sorted(smooth_norms)[len(smooth_norms) // 2],
+    }
+
+
 def plot(results: list[dict], path: Path, constant: float) -> None:
     import matplotlib
 
@@ -256,11 +320,21 @@ def main() -> int:
         with ThreadPoolExecutor(args.jobs) as pool:
             list(pool.map(lambda r: _train(r, data, work, args.steps), chosen))
     results = [s for s in (summarise(r, work, args.steps) for r in RUNS) if s is not None]
+    cache = work / "gradients.json"
+    grads = json.loads(cache.read_text()) if cache.is_file() else {}
+    for r in results:
+        if r["name"] not in grads:
+            grads[r["name"]] = gradient_ratio(next(x for x in RUNS if x.name == r["name"]), data)
+            cache.write_text(json.dumps(grads, indent=1))
+        r.update(grads[r["name"]])
     constant = constant_depth_score(data)
     (work / "study.json").write_text(json.dumps({"constant_abs_rel": constant, "runs": results}, indent=1))
     print(f"\nconstant depth: abs rel {constant:.4f}\n")
-    print("| run | variant | factor changed | step | abs rel | d<1.25 | disp range | w p50 / p99 | r p99 |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print(
+        "| run | variant | factor changed | step | abs rel | d<1.25 | disp range | w p50 / p99 | r p99 "
+        "| smooth/photo gradient at init |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         ws = r["weight_stats_last100"]
         wtxt = (
@@ -271,7 +345,8 @@ def main() -> int:
         rtxt = f"{ws['epipolar_residual_p99']:.2e}" if ws["epipolar_residual_p99"] is not None else "-"
         print(
             f"| {r['name']} | {r['variant']} | {r['factor']} | {r['step']} | {r['abs_rel']:.3f} | "
-            f"{r['a1']:.3f} | {r['disp_min']:.2f}-{r['disp_max']:.2f} | {wtxt} | {rtxt} |"
+            f"{r['a1']:.3f} | {r['disp_min']:.2f}-{r['disp_max']:.2f} | {wtxt} | {rtxt} | "
+            f"{r['grad_ratio_smooth_over_photo']:.3g} |"
         )
     if results:
         plot(results, Path(args.plot), constant)

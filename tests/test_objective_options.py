@@ -223,3 +223,23 @@ def test_heldout_depth_score_of_a_constant_and_of_the_truth(make_synth, tmp_path
     assert score["abs_rel"] > 0.2  # a constant is far from the truth
     sub = heldout_depth_score(_ConstantDepth(0.5), scenes, 32, 96, torch.device("cpu"), max_frames=2)
     assert sub["images"] == 2
+
+
+def test_normalised_disparity_mean_reaches_the_network_and_the_checkpoint_record():
+    from models.arch import build_networks
+    from workbench.training.config import arch_for
+    from workbench.training.trainer import variant_flags
+
+    cfg = TrainConfig(variant="ours", objective=("normalized_disp_mean=5",))
+    ocfg, explain, normalize, _ = variant_flags(cfg.variant, cfg.objective_overrides())
+    arch = arch_for(cfg, explain, normalize, ocfg.normalized_disp_mean)
+    assert arch["disp_mean"] == 5.0
+    assert "disp_mean" not in arch_for(cfg, explain, normalize)  # the paper's 1: old records unchanged
+    torch.manual_seed(0)
+    depth_net, _ = build_networks(arch)
+    depth_net.eval()
+    disps = depth_net(torch.rand(2, 3, 32, 96) * 2 - 1)
+    for d in disps:
+        assert torch.allclose(d.mean(dim=(1, 2, 3)), torch.full((2,), 5.0), rtol=1e-5)
+    with pytest.raises(WorkbenchError, match="normalized_disp_mean"):
+        variant_flags("ours", {"normalized_disp_mean": 0})

@@ -153,9 +153,14 @@ def parse_override(item: str) -> tuple[str, Any]:
     return key, raw.strip()
 
 
-def arch_for(cfg: TrainConfig, explainability: bool, normalize_output: bool) -> dict[str, Any]:
-    """The architecture record stored in a checkpoint (see models.arch)."""
+def arch_for(
+    cfg: TrainConfig, explainability: bool, normalize_output: bool, disp_mean: float = 1.0
+) -> dict[str, Any]:
+    """The architecture record stored in a checkpoint (see models.arch); ``disp_mean`` is written
+    only where it is not the paper's 1, so older checkpoints keep their records."""
+    extra = {"disp_mean": float(disp_mean)} if normalize_output and disp_mean != 1.0 else {}
     return {
+        **extra,
         "depth_net": "DispNet",
         "depth_batch_norm": cfg.use_batch_norm,
         "normalize_output": normalize_output,

@@ -201,7 +201,7 @@ def train(
             f"--batch-size {cfg.batch_size} at {cfg.height}x{cfg.width} leaves one value per channel at the "
             "deepest layer, which batch norm cannot normalise; use --batch-size 2 or more"
         )
-    arch = arch_for(cfg, explain, normalize)
+    arch = arch_for(cfg, explain, normalize, ocfg.normalized_disp_mean)
     out = Path(cfg.out)
     last_path, best_path = out / "last.pt", out / "best.pt"
 
@@ -243,7 +243,8 @@ def _train(
 
     device = ctx.device
     want_gt = cfg.record is not None
-    load_E = needs_E or _essential_caches_present(cfg.data, "train", cfg.length, cfg.stride)
+    snippet = (cfg.length, cfg.stride)
+    load_E = needs_E or _essential_caches_present(cfg.data, "train", *snippet)
     train_ds = SnippetDataset(
         cfg.data,
         "train",
@@ -267,7 +268,7 @@ def _train(
             cfg.length,
             cfg.stride,
             augment=False,
-            essential=needs_E or (load_E and _essential_caches_present(cfg.data, "val", cfg.length, cfg.stride)),
+            essential=load_E and (needs_E or _essential_caches_present(cfg.data, "val", *snippet)),
             ground_truth=False,
             seed=cfg.seed,
         )
