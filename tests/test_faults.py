@@ -366,9 +366,9 @@ def test_text_file_as_checkpoint(capsys, tmp_path, data):
 @pytest.mark.parametrize("which", ["--dispnet", "--posenet"])
 def test_text_file_in_import_checkpoint(capsys, tmp_path, which):
     text = tmp_path / "notes.pth.tar"
-    text.write_text("not a torch file\n")
+    text.write_text("epoch 10\nbest 0.12\n")  # torch.load: IndexError, not an unpickling error
     other = tmp_path / "other.pth.tar"
-    other.write_text("not one either\n")
+    other.write_text("these are my notes\n")
     args = {"--dispnet": other, "--posenet": other, which: text}
     out = tmp_path / "imported.pt"
     argv = ["import-checkpoint", *[x for k, v in args.items() for x in (k, v)], "--out", out]
@@ -424,7 +424,8 @@ def test_device_cuda_without_cuda_predict(capsys, tmp_path, data, nan_ckpt):
 
 @needs_cpu_only
 def test_device_cuda_without_cuda_train(capsys, tmp_path, data, tiny_train_argv):
-    argv = tiny_train_argv(data, tmp_path / "run", "--variant", "norm-only", "--device", "cuda")
+    extra = ("--variant", "norm-only", "--device", "cuda", "--steps", "2")
+    argv = tiny_train_argv(data, tmp_path / "run", *extra)
     fails(capsys, *argv, needles=["--device cuda", "CUDA is not available"])
     assert not (tmp_path / "run").exists()
 
@@ -452,7 +453,8 @@ BAD_K = {
 def test_bad_cam_txt_in_training(capsys, copy, tmp_path, tiny_train_argv, kind):
     cam = copy / "synth_000" / "cam.txt"
     cam.write_text(BAD_K[kind])
-    fails(capsys, *tiny_train_argv(copy, tmp_path / "run", "--variant", "norm-only"), needles=[cam])
+    argv = tiny_train_argv(copy, tmp_path / "run", "--variant", "norm-only", "--steps", "2")
+    fails(capsys, *argv, needles=[cam])
     assert not (tmp_path / "run").exists()  # refused before last.pt (or anything) is written
 
 
@@ -542,7 +544,7 @@ def test_stale_fivepoint_cache_of_another_seed(capsys, make_synth, tmp_path, tin
     for npz in a.rglob("essential_L3_s1.npz"):
         shutil.copy(npz, b / npz.parent.name / npz.name)
     capsys.readouterr()
-    fails(capsys, *tiny_train_argv(b, tmp_path / "run", "--variant", "ours"),
+    fails(capsys, *tiny_train_argv(b, tmp_path / "run", "--variant", "ours", "--steps", "2"),
           needles=[b / "synth_000" / "essential_L3_s1.npz", "stale", "000000.png"])  # fmt: skip
     assert not (tmp_path / "run").exists()
 
@@ -582,7 +584,7 @@ def test_root_without_split_files_is_refused(capsys, copy, tmp_path, tiny_train_
         fails(capsys, "essential", copy, "--workers", "1", "--no-progress", needles=[copy, "train.txt"])
         assert not list(copy.rglob("essential_*.npz"))
     else:
-        fails(capsys, *tiny_train_argv(copy, tmp_path / "run", "--variant", "norm-only"),
+        fails(capsys, *tiny_train_argv(copy, tmp_path / "run", "--variant", "norm-only", "--steps", "2"),
               needles=[copy / "train.txt", "missing"])  # fmt: skip
         assert not (tmp_path / "run").exists()
 
