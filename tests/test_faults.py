@@ -500,6 +500,20 @@ def test_disk_full_during_synth(capsys, tmp_path, monkeypatch):
     assert not out.exists()
 
 
+def test_disk_full_when_opencv_writes_a_frame(capsys, tmp_path, monkeypatch):
+    """cv2.imwrite only returns False on a full disk: the message still says why."""
+    import shutil as sh
+
+    import workbench.data.folders as folders
+
+    monkeypatch.setattr(folders.cv2, "imwrite", lambda *a, **k: False)
+    monkeypatch.setattr(sh, "disk_usage", lambda p: sh._ntuple_diskusage(10**9, 10**9, 0))
+    out = tmp_path / "world"
+    fails(capsys, "synth", out, "--scenes", "2", "--frames", "4", "--height", "32", "--width", "96",
+          needles=[out / "synth_000" / "000000.png", "no space left on device"])  # fmt: skip
+    assert not out.exists()
+
+
 def test_disk_full_during_a_checkpoint(capsys, tmp_path, data, tiny_train_argv, monkeypatch):
     _enospc_on(monkeypatch, ".last.pt.")
     out = tmp_path / "run"

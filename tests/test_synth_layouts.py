@@ -274,7 +274,11 @@ class TestBadInput:
         out = tmp_path / "out"
         with pytest.raises(RuntimeError):
             generate(out, SynthConfig(scenes=1, frames=4, height=32, width=96, moving=1))
-        assert list(out.iterdir()) == []
+        assert not out.exists()  # absent before, absent after: a dataset is complete or not there
+        out.mkdir()
+        with pytest.raises(RuntimeError):
+            generate(out, SynthConfig(scenes=1, frames=4, height=32, width=96, moving=1))
+        assert list(out.iterdir()) == []  # an empty folder given stays empty
 
     def test_check_image_size(self):
         check_image_size(128, 416, "x")

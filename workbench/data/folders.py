@@ -297,6 +297,17 @@ def write_split(root: Path, split: str, names: Sequence[str]) -> None:
     atomic_write_text(Path(root) / f"{split}.txt", "".join(f"{n}\n" for n in names))
 
 
+def why_not_written(folder: Path) -> str:
+    """OpenCV's imwrite only returns False: say when the disk is (nearly) full."""
+    import shutil
+
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:
+        return ""
+    return ": no space left on device" if free < (1 << 20) else ""
+
+
 class SceneWriter:
     """Writes one scene folder frame by frame (into whatever folder it is given; callers use
     :func:`workbench.atomic.atomic_directory` so the scene appears only when complete)."""
@@ -328,7 +339,9 @@ class SceneWriter:
         bgr = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)
         params = [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality] if self.image_ext == "jpg" else []
         if not cv2.imwrite(str(self.path / f"{stem}.{self.image_ext}"), bgr, params):
-            raise WorkbenchError(f"{self.path / stem}.{self.image_ext}: cannot write")
+            raise WorkbenchError(
+                f"{self.path / stem}.{self.image_ext}: cannot write{why_not_written(self.path)}"
+            )
         if pose is not None:
             self.poses.append(np.asarray(pose, dtype=np.float64))
         if depth is not None:

@@ -47,7 +47,7 @@ import cv2
 import numpy as np
 
 from workbench.atomic import atomic_directory, atomic_write_text
-from workbench.data.folders import SceneWriter, format_poses, write_split
+from workbench.data.folders import SceneWriter, format_poses, why_not_written, write_split
 from workbench.errors import WorkbenchError
 
 __all__ = [
@@ -73,7 +73,7 @@ def _imwrite(path: Path, img: np.ndarray) -> None:
         img = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2BGR)
     path.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), img):
-        raise WorkbenchError(f"{path}: cannot write")
+        raise WorkbenchError(f"{path}: cannot write{why_not_written(path.parent)}")
 
 
 def _remove_stale(folder: Path, pattern: str, keep: set[str]) -> None:
