@@ -80,7 +80,7 @@ def write_nan_checkpoint(path: Path) -> Path:
     from workbench.training.config import TrainConfig, arch_for
     from workbench.training.trainer import variant_flags
 
-    cfg = TrainConfig(data="x", out="y", variant="norm-only", height=32, width=96)
+    cfg = TrainConfig(data="x", out="y", variant="norm-only", height=32, width=96, batch_norm="on")
     _, explain, normalize, _ = variant_flags(cfg.variant)
     arch = arch_for(cfg, explain, normalize)
     depth, pose = build_networks(arch)
@@ -138,7 +138,7 @@ def nan_ckpt(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def run3(data, tmp_path_factory, tiny_train_argv) -> Path:
-    """A finished 3-step run (norm-only: batch norm, no five-point cache). Read-only."""
+    """A finished 3-step run (norm-only: no five-point cache). Read-only."""
     out = tmp_path_factory.mktemp("run3") / "run"
     argv = tiny_train_argv(data, out, "--variant", "norm-only", "--steps", "3", "--val-every", "2")
     assert main(argv) == 0
@@ -147,13 +147,14 @@ def run3(data, tmp_path_factory, tiny_train_argv) -> Path:
 
 @pytest.fixture(scope="module")
 def diverged(data, tmp_path_factory, tiny_train_argv):
-    """The run of issue 14: --lr 1e30 --max-nonfinite 2 --checkpoint-every 1. -> (code, err, out)."""
+    """The run of issue 14 (batch norm on): --lr 1e30 --max-nonfinite 2 --checkpoint-every 1.
+    -> (code, err, out)."""
     import contextlib
     import io
 
     out = tmp_path_factory.mktemp("diverged") / "run"
     argv = tiny_train_argv(
-        data, out, "--variant", "norm-only", "--lr", "1e30", "--max-nonfinite", "2",
+        data, out, "--variant", "norm-only", "--batch-norm", "on", "--lr", "1e30", "--max-nonfinite", "2",
         "--checkpoint-every", "1", "--steps", "8",
     )  # fmt: skip
     err = io.StringIO()
@@ -200,7 +201,7 @@ def test_skipped_step_leaves_every_weight_and_buffer(data, tmp_path, monkeypatch
             }
 
     cfg = TrainConfig(
-        data=str(data), out=str(tmp_path / "run"), variant="norm-only", height=32, width=96,
+        data=str(data), out=str(tmp_path / "run"), variant="norm-only", batch_norm="on", height=32, width=96,
         batch_size=2, workers=0, progress=False, steps=3, checkpoint_every=100, val_every=100,
     )  # fmt: skip
     train(cfg, observers=[Snapshot()], objective_fn=objective)
