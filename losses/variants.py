@@ -1,14 +1,21 @@
 """The objective presets by name: the five rows of the paper's ablation (method.md section 3,
-Table 3 of the paper) and SfmLearner-Pytorch's shipped recipe.
+Table 3 of the paper), the paper's exact form, and SfmLearner-Pytorch's shipped recipe.
 
-| name               | weighting      | smoothness                  | unit-mean disp | explainability |
-|--------------------|----------------|-----------------------------|----------------|----------------|
-| ``sfmlearner``       | explainability | 2nd order on disp, 0.5/2^l  | no             | reg. 0.2       |
-| ``sfmlearner-noexp`` | none           | 2nd order on disp, 0.5/2^l  | no             | no             |
-| ``epi-only``         | epipolar       | edge-aware 1st, 0.2/2^l     | no             | no             |
-| ``norm-only``        | none           | edge-aware 1st, 0.2/2^l     | yes            | no             |
-| ``ours``             | epipolar       | edge-aware 1st, 0.2/2^l     | yes            | no             |
-| ``sfmlearner-pytorch`` | explainability | 2nd order on DEPTH, 0.1/2.3^l | no           | reg. 0.2       |
+| name                   | weighting      | smoothness                 | unit-mean | mask     | BN* |
+|------------------------|----------------|----------------------------|-----------|----------|-----|
+| ``sfmlearner``         | explainability | 2nd order, disp, 0.5/2^l   | no        | reg. 0.2 | no  |
+| ``sfmlearner-noexp``   | none           | 2nd order, disp, 0.5/2^l   | no        | no       | no  |
+| ``epi-only``           | epipolar       | edge-aware 1st, 0.2/2^l    | no        | no       | no  |
+| ``norm-only``          | none           | edge-aware 1st, 0.2/2^l    | yes       | no       | no  |
+| ``ours``               | epipolar       | edge-aware 1st, 0.2/2^l    | yes       | no       | no  |
+| ``ours-paper``         | epipolar       | edge-aware 1st, 0.2/2^l    | yes       | no       | yes |
+| ``sfmlearner-pytorch`` | explainability | 2nd order, DEPTH, 0.1/2.3^l | no       | reg. 0.2 | no  |
+
+*batch norm is the trainer's ``--batch-norm auto`` (workbench.training.config), not part of the
+objective: ``ours-paper`` is the paper as written (batch norm on every non-output layer of both
+nets); ``ours`` is the same objective on SfMLearner's networks without batch norm, the smallest
+change that makes it learn at least as fast as ``sfmlearner-pytorch`` at batch 4 (docs/results.md
+section 1: held-out abs rel about 0.21 against 0.316 for ``ours-paper`` after 1000 steps).
 
 ``sfmlearner`` is SfMLearner-TF's recipe, the baseline the paper compared against.
 ``sfmlearner-pytorch`` is SfmLearner-Pytorch's README recipe (``train.py -m 0.2 -s 0.1``; not in
@@ -28,6 +35,9 @@ __all__ = ["VARIANTS", "variant_config", "variant_names"]
 
 VARIANTS: dict[str, ObjectiveConfig] = {
     "ours": ObjectiveConfig(
+        weighting="epipolar", smoothness="edge_aware", smooth_weight=0.2, normalize_disp=True
+    ),
+    "ours-paper": ObjectiveConfig(
         weighting="epipolar", smoothness="edge_aware", smooth_weight=0.2, normalize_disp=True
     ),
     "epi-only": ObjectiveConfig(

@@ -21,7 +21,15 @@ from pathlib import Path
 from workbench.demo import PRESETS, results_table, run_demo
 from workbench.errors import WorkbenchError
 
-ALL_VARIANTS = ("ours", "epi-only", "norm-only", "sfmlearner-noexp", "sfmlearner")
+ALL_VARIANTS = (
+    "ours",
+    "ours-paper",
+    "epi-only",
+    "norm-only",
+    "sfmlearner-noexp",
+    "sfmlearner",
+    "sfmlearner-pytorch",
+)
 
 
 def main(argv: list[str]) -> int:

@@ -1,8 +1,11 @@
 """Which part of the objective decides whether depth is learned? One factor at a time, 1000 steps.
 
 Starts from SfmLearner-Pytorch's recipe (the `sfmlearner-pytorch` preset, which learns) and
-changes one factor at a time towards `ours` (the paper's objective); then changes `ours` one
-factor at a time back. Every run is `sfmwb train` itself (the code users run) with
+changes one factor at a time towards `ours-paper` (the paper's objective and networks); then
+changes `ours-paper` one factor at a time back. The run that learned (`ours-bnoff`: the paper's
+objective without batch norm) became the `ours` preset; it is repeated over seeds.
+
+Every run is `sfmwb train` itself (the code users run) with
 `--objective KEY=VALUE` overrides, validated every 100 steps; the held-out score is the
 trainer's own (workbench.training.heldout: median-scaled abs rel on every frame of the
 held-out scenes, 0 < gt < 80 m, no crop).
@@ -50,7 +53,7 @@ def _runs() -> list[Run]:
     spt = "sfmlearner-pytorch"
     runs = [
         Run("spt-s0", spt, "SfmLearner-Pytorch's recipe (reference)", group="reference"),
-        Run("ours-paper", "ours", "the paper's objective as written", group="ours"),
+        Run("ours-paper", "ours-paper", "the paper's objective and networks as written", group="ours"),
         Run("spt-s1", spt, "reference, seed 1", seed=1, group="reference"),
         Run("spt-s2", spt, "reference, seed 2", seed=2, group="reference"),
     ]
@@ -91,7 +94,22 @@ def _runs() -> list[Run]:
         ),
     ]
     for name, factor, obj, extra in back:
-        runs.append(Run(name, "ours", factor, objective=obj, extra=extra, group="ours"))
+        runs.append(Run(name, "ours-paper", factor, objective=obj, extra=extra, group="ours"))
+    # The smallest change that makes ours learn (batch norm off: the `ours` preset), over seeds,
+    # and the weight forms on it. (--batch-norm off is ours' default; spelt out, as it was run.)
+    off = ("--batch-norm", "off")
+    runs += [
+        Run("ours-bnoff-s1", "ours", "no batch norm, seed 1", extra=off, seed=1, group="fixed"),
+        Run("ours-bnoff-s2", "ours", "no batch norm, seed 2", extra=off, seed=2, group="fixed"),
+        Run(
+            "ours-bnoff-sampson",
+            "ours",
+            "no batch norm; weight exp(Sampson px), normalised to mean 1 per image",
+            objective=("residual=sampson_px", "weight_norm=mean"),
+            extra=off,
+            group="fixed",
+        ),
+    ]
     return runs
 
 

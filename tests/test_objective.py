@@ -91,11 +91,12 @@ def test_total_is_the_documented_sum():
         cfg = variant_config(name)
         out = compute_objective(cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks)
         want = sum(
-            out.terms[f"photometric/{lvl}"] + cfg.smooth_weight / 2**lvl * out.terms[f"smoothness/{lvl}"]
+            out.terms[f"photometric/{lvl}"]
+            + cfg.smooth_weight / cfg.smooth_decay**lvl * out.terms[f"smoothness/{lvl}"]
             for lvl in range(4)
         )
-        if name == "sfmlearner":
-            want = want + 0.2 * sum(out.terms[f"explainability/{lvl}"] for lvl in range(4))
+        if cfg.weighting == "explainability":
+            want = want + cfg.exp_weight * sum(out.terms[f"explainability/{lvl}"] for lvl in range(4))
         torch.testing.assert_close(out.total, want)
 
 

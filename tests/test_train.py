@@ -190,7 +190,7 @@ def test_resume_refuses_another_variant_or_architecture(data, tmp_path):
     with pytest.raises(WorkbenchError, match="variant 'norm-only'.*nothing was written"):
         train(cfg_for(data, out, steps=2, variant="sfmlearner-noexp"), resume=True)
     with pytest.raises(WorkbenchError, match="architecture differs"):
-        train(cfg_for(data, out, steps=2, batch_norm="off"), resume=True)
+        train(cfg_for(data, out, steps=2, batch_norm="on"), resume=True)  # auto is off for norm-only
     with pytest.raises(WorkbenchError, match="cannot resume with other settings.*height"):
         train(cfg_for(data, out, steps=2, height=40), resume=True)
     with pytest.raises(WorkbenchError, match="exists; pass --resume"):

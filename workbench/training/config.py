@@ -18,13 +18,23 @@ __all__ = ["TrainConfig", "Precision", "BatchNormChoice", "VARIANT_NAMES", "arch
 
 # The presets of losses.variants (spelt here so that parsing the CLI does not import torch;
 # tests/test_train.py checks the two lists agree).
-VARIANT_NAMES = ("ours", "epi-only", "norm-only", "sfmlearner-noexp", "sfmlearner", "sfmlearner-pytorch")
+VARIANT_NAMES = (
+    "ours",
+    "ours-paper",
+    "epi-only",
+    "norm-only",
+    "sfmlearner-noexp",
+    "sfmlearner",
+    "sfmlearner-pytorch",
+)
 
 Precision = Literal["fp32", "bf16"]
 BatchNormChoice = Literal["auto", "on", "off"]
 
-# Variants whose networks follow SfMLearner's own layout (no batch norm, as SfmLearner-Pytorch).
-_SFMLEARNER_FAMILY = ("sfmlearner", "sfmlearner-noexp", "sfmlearner-pytorch")
+# Variants whose networks have batch norm by default: only the paper's exact form. Batch norm at
+# batch 4 is what held `ours` back (docs/results.md section 1: held-out abs rel 0.316 with it,
+# about 0.21 without, at 1000 steps); every other preset uses SfMLearner's nets without it.
+_BATCH_NORM_VARIANTS = ("ours-paper",)
 
 
 def _f(default: Any, help: str, **kw: Any) -> Any:
@@ -57,7 +67,8 @@ class TrainConfig:
     scale_max: float = _f(1.15, "largest random scale factor of the augmentation")
     batch_norm: BatchNormChoice = _f(
         "auto",
-        "batch norm in both nets: auto = on for ours/epi-only/norm-only, off for the SfMLearner variants",
+        "batch norm in both nets: auto = on for ours-paper (the paper's networks), off for every other "
+        "variant (SfMLearner's networks; batch norm at batch 4 slows learning, docs/results.md)",
     )
     checkpoint_every: int = _f(1000, "write last.pt every N steps (and at the end)")
     val_every: int = _f(1000, "validation loss every N steps (and at the end); best.pt follows it")
@@ -134,7 +145,7 @@ class TrainConfig:
     @property
     def use_batch_norm(self) -> bool:
         if self.batch_norm == "auto":
-            return self.variant not in _SFMLEARNER_FAMILY
+            return self.variant in _BATCH_NORM_VARIANTS
         return self.batch_norm == "on"
 
 
