@@ -47,6 +47,8 @@ class Run:
     extra: tuple[str, ...] = ()
     seed: int = 0
     group: str = "study"
+    world: int = 0
+    """Seed of the synthetic world (0: WORK/data; k: WORK/data-w<k>, the same generator)."""
 
 
 def _runs() -> list[Run]:
@@ -110,16 +112,25 @@ def _runs() -> list[Run]:
             group="fixed",
         ),
     ]
+    # The comparison on a world of another seed (same generator and sizes).
+    runs += [
+        Run("w1-spt", spt, "world seed 1: sfmlearner-pytorch", world=1, group="world1"),
+        Run("w1-ours", "ours", "world seed 1: ours", world=1, group="world1"),
+    ]
     return runs
 
 
 RUNS = _runs()
 
 
-def _ensure_data(data: Path) -> None:
+def data_dir(work: Path, world: int) -> Path:
+    return work / ("data" if world == 0 else f"data-w{world}")
+
+
+def _ensure_data(data: Path, world: int = 0) -> None:
     if not (data / "train.txt").is_file():
         cmd = [*SFMWB, "synth", str(data), "--scenes", "8", "--frames", "40", "--height", "64"]
-        cmd += ["--width", "208", "--seed", "0", "--val-scenes", "2"]
+        cmd += ["--width", "208", "--seed", str(world), "--val-scenes", "2"]
         subprocess.run(cmd, check=True, cwd=ROOT)
     subprocess.run([*SFMWB, "essential", str(data)], check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
 
@@ -190,6 +201,7 @@ def summarise(run: Run, work: Path, steps: int) -> dict | None:
         "extra": list(run.extra),
         "seed": run.seed,
         "group": run.group,
+        "world": run.world,
         "step": last["step"],
         "abs_rel": last["depth_abs_rel"],
         "a1": last["depth_a1"],
@@ -277,7 +289,11 @@ def plot(results: list[dict], path: Path, constant: float) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(13, 5), sharey=True)
     for ax, groups, title in (
         (axes[0], ("reference", "study"), "from sfmlearner-pytorch, one factor at a time"),
-        (axes[1], ("reference", "ours"), "from ours (the paper's objective), one factor at a time"),
+        (
+            axes[1],
+            ("reference", "ours", "fixed"),
+            "from ours-paper (the paper as written), one factor at a time",
+        ),
     ):
         for r in results:
             if r["group"] not in groups or (r["group"] == "reference" and r["seed"] != 0):
@@ -333,19 +349,23 @@ def main() -> int:
         p.error(f"unknown run(s) {unknown}; known: {', '.join(by_name)}")
     chosen = [by_name[n] for n in wanted]  # in the order given
     if not args.report_only:
-        _ensure_data(data)
+        for world in sorted({r.world for r in chosen}):
+            _ensure_data(data_dir(work, world), world)
         (work / "runs").mkdir(parents=True, exist_ok=True)
         with ThreadPoolExecutor(args.jobs) as pool:
-            list(pool.map(lambda r: _train(r, data, work, args.steps), chosen))
+            list(pool.map(lambda r: _train(r, data_dir(work, r.world), work, args.steps), chosen))
     results = [s for s in (summarise(r, work, args.steps) for r in RUNS) if s is not None]
     cache = work / "gradients.json"
     grads = json.loads(cache.read_text()) if cache.is_file() else {}
     for r in results:
         if r["name"] not in grads:
-            grads[r["name"]] = gradient_ratio(next(x for x in RUNS if x.name == r["name"]), data)
+            run = next(x for x in RUNS if x.name == r["name"])
+            grads[r["name"]] = gradient_ratio(run, data_dir(work, run.world))
             cache.write_text(json.dumps(grads, indent=1))
         r.update(grads[r["name"]])
     constant = constant_depth_score(data)
+    for world in sorted({r["world"] for r in results} - {0}):
+        print(f"constant depth on world {world}: abs rel {constant_depth_score(data_dir(work, world)):.4f}")
     (work / "study.json").write_text(json.dumps({"constant_abs_rel": constant, "runs": results}, indent=1))
     print(f"\nconstant depth: abs rel {constant:.4f}\n")
     print(
