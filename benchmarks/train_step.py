@@ -1,7 +1,8 @@
 """Training step time and peak memory: `ours` and `sfmlearner`, fp32 and bf16.
 
-One step = both networks forward (under autocast for bf16), the objective (fp32), backward,
-Adam (the trainer's make_optimizer). Inputs are a random batch of the given size with a valid
+One step = the trainer's own step (workbench.training.step.TrainStep: both networks forward
+under autocast for bf16, the objective in fp32, backward, Adam from the trainer's
+make_optimizer, the non-finite guard). Inputs are a random batch of the given size with a valid
 five-point E per source (data loading is not timed). Each configuration runs in its own
 process so that its peak memory (max RSS on CPU, max allocated on CUDA) is its own.
 
@@ -29,10 +30,10 @@ def one(args: argparse.Namespace) -> dict:
     import torch
 
     sys.path.insert(0, str(ROOT))
-    from losses.objective import compute_objective
     from models.arch import build_networks
     from workbench.geometry import essential_from_pose, pose_vec_to_mat
     from workbench.training.config import TrainConfig, arch_for
+    from workbench.training.step import TrainStep
     from workbench.training.trainer import Networks, make_optimizer, variant_flags
 
     if args.threads:
@@ -65,25 +66,21 @@ def one(args: argparse.Namespace) -> dict:
     T = pose_vec_to_mat(torch.tensor([0.0, 0.0, 0.3, 0.0, 0.01, 0.0]).expand(B, S, 6))
     E = essential_from_pose(T).to(dev)
     E_valid = torch.ones(B, S, dtype=torch.bool, device=dev)
-    autocast = torch.autocast(dev.type, dtype=torch.bfloat16, enabled=args.precision == "bf16")
+    batch = {"tgt_img": tgt, "src_imgs": srcs, "K": K, "E_ts": E, "E_valid": E_valid}
+
+    def autocast():
+        return torch.autocast(dev.type, dtype=torch.bfloat16, enabled=args.precision == "bf16")
+
+    train_step = TrainStep(nets, nets, opt, ocfg, autocast)  # the trainer's own step
 
     def step() -> float:
         if dev.type == "cuda":
             torch.cuda.synchronize()
         t0 = time.perf_counter()
-        with autocast:
-            disps, pose_vec, masks = nets(tgt, srcs)
-        disps = [d.float() for d in disps]
-        masks = None if masks is None else [m.float() for m in masks]
-        obj = compute_objective(
-            ocfg, tgt, srcs, disps, pose_vec_to_mat(pose_vec.float()), K, E, E_valid, masks
-        )
-        opt.zero_grad(set_to_none=True)
-        obj.total.backward()
-        opt.step()
+        result = train_step(batch)
         if dev.type == "cuda":
             torch.cuda.synchronize()
-        return time.perf_counter() - t0, float(obj.total)
+        return time.perf_counter() - t0, result.loss
 
     for _ in range(args.warmup):
         step()

@@ -29,6 +29,7 @@ import torch.nn as nn
 from workbench.errors import WorkbenchError
 from workbench.training.config import TrainConfig, arch_for
 from workbench.training.observers import ModelOutputs, RunInfo, StepInfo
+from workbench.training.step import TrainStep, forward, score
 
 __all__ = ["Networks", "TrainResult", "train", "make_optimizer", "variant_flags", "RESUME_MUST_MATCH"]
 
@@ -103,18 +104,6 @@ def _essential_caches_present(data: str, split: str, length: int, stride: int) -
     return bool(scenes) and all(
         cache_path(sc, length, stride).is_file() and check_cache(sc, length, stride) is None for sc in scenes
     )
-
-
-class _NonFiniteObjective:
-    """Stands in for the ObjectiveOutput of a step whose network outputs were not finite."""
-
-    total = torch.tensor(float("nan"))
-    terms: dict = {}
-    maps: dict = {}
-
-
-def _all_finite(tensors) -> bool:
-    return all(bool(torch.isfinite(t.detach()).all()) for t in tensors)
 
 
 def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
@@ -230,7 +219,6 @@ def _train(
     from models.arch import build_networks
     from workbench.atomic import atomic_write_json
     from workbench.data.dataset import ResumableSampler, SnippetDataset
-    from workbench.geometry import pose_vec_to_mat
     from workbench.training import distributed as D
     from workbench.training.checkpoint import (
         capture_rng,
@@ -427,21 +415,7 @@ def _train(
                 if cfg.val_batches and i >= cfg.val_batches:
                     break
                 vb = _to(vb, device)
-                with autocast():
-                    disps, pose_vec, masks = nets(vb["tgt_img"], vb["src_imgs"])
-                disps = [d.float() for d in disps]
-                masks = None if masks is None else [m.float() for m in masks]
-                obj = objective_fn(
-                    ocfg,
-                    vb["tgt_img"],
-                    vb["src_imgs"],
-                    disps,
-                    pose_vec_to_mat(pose_vec.float()),
-                    vb["K"],
-                    vb["E_ts"],
-                    vb["E_valid"],
-                    masks,
-                )
+                obj = score(ocfg, forward(nets, vb, autocast), vb, objective_fn)
                 bsz = vb["tgt_img"].shape[0]
                 total += float(obj.total) * bsz
                 photo += _objective_terms_photometric(obj) * bsz
@@ -473,8 +447,7 @@ def _train(
         say(f"note: {cfg.data}/val.txt missing: no validation, no best.pt")
 
     nets.train()
-    params = [p for p in nets.parameters() if p.requires_grad]
-    buffers = [b for b in nets.buffers() if b is not None]
+    train_step = TrainStep(model, nets, opt, ocfg, autocast, objective_fn, lambda flag: D.all_true(flag, ctx))
     nonfinite_run, first_bad, last_loss = 0, None, float("nan")
     last_saved = int(ckpt["step"]) if ckpt is not None else None
     t_prev = time.perf_counter()
@@ -484,43 +457,8 @@ def _train(
             for batch in loader:
                 t0 = time.perf_counter()
                 batch = _to(batch, device)
-                # The training-mode forward updates batch norm's running statistics; a skipped
-                # step must leave them (and every weight) as they were, or NaN reaches last.pt.
-                saved_buffers = [b.detach().clone() for b in buffers]
-                with autocast():
-                    disps, pose_vec, masks = model(batch["tgt_img"], batch["src_imgs"])
-                disps = [d.float() for d in disps]
-                pose_vec = pose_vec.float()
-                masks = None if masks is None else [m.float() for m in masks]
-                T_src_tgt = pose_vec_to_mat(pose_vec)
-                try:
-                    obj = objective_fn(
-                        ocfg,
-                        batch["tgt_img"],
-                        batch["src_imgs"],
-                        disps,
-                        T_src_tgt,
-                        batch["K"],
-                        batch["E_ts"],
-                        batch["E_valid"],
-                        masks,
-                    )
-                    loss = float(obj.total.detach())
-                except RuntimeError:
-                    # a loss term that refuses NaN input (binary cross-entropy of the
-                    # explainability mask): a non-finite step like any other
-                    if _all_finite([*disps, pose_vec, *(masks or [])]):
-                        raise
-                    obj, loss = _NonFiniteObjective(), float("nan")
-                finite = D.all_true(math.isfinite(loss), ctx)
-                grad_norm = float("nan")
-                if finite:
-                    opt.zero_grad(set_to_none=True)
-                    obj.total.backward()
-                    grad_norm = float(torch.nn.utils.clip_grad_norm_(params, float("inf")))
-                    finite = D.all_true(math.isfinite(grad_norm), ctx)
-                    if finite:
-                        opt.step()
+                result = train_step(batch)
+                finite, loss, grad_norm = result.finite, result.loss, result.grad_norm
                 step += 1
                 batch_in_epoch += 1
                 if batch_in_epoch >= sampler.batches_per_epoch:
@@ -528,10 +466,6 @@ def _train(
                 if finite:
                     nonfinite_run, first_bad, last_loss = 0, None, loss
                 else:
-                    with torch.no_grad():
-                        for b, old_b in zip(buffers, saved_buffers, strict=True):
-                            b.copy_(old_b)
-                    opt.zero_grad(set_to_none=True)
                     nonfinite_run += 1
                     first_bad = first_bad or step
                     say(
@@ -550,14 +484,15 @@ def _train(
                         loss=loss,
                         epoch=epoch,
                     )
+                    o = result.outputs
                     out_m = ModelOutputs(
-                        disps=[d.detach() for d in disps],
-                        pose_vec=pose_vec.detach(),
-                        T_src_tgt=T_src_tgt.detach(),
-                        exp_masks=None if masks is None else [m.detach() for m in masks],
+                        disps=[d.detach() for d in o.disps],
+                        pose_vec=o.pose_vec.detach(),
+                        T_src_tgt=o.T_src_tgt.detach(),
+                        exp_masks=None if o.exp_masks is None else [m.detach() for m in o.exp_masks],
                     )
-                    notify("on_step", info, batch, out_m, obj)
-                del obj, disps, masks, saved_buffers
+                    notify("on_step", info, batch, out_m, result.objective)
+                del result
                 if nonfinite_run >= cfg.max_nonfinite:
                     kept = (
                         f"{last_path} (step {last_saved}) is kept"
