@@ -280,13 +280,20 @@ def gradient_ratio(run: Run, data: Path, batches: int = 4) -> dict[str, float]:
     }
 
 
+SEED_SETS = {
+    "sfmlearner-pytorch": ("spt-s0", "spt-s1", "spt-s2"),
+    "ours": ("ours-bnoff", "ours-bnoff-s1", "ours-bnoff-s2"),
+}
+
+
 def plot(results: list[dict], path: Path, constant: float) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5), sharey=True)
+    fig, axes = plt.subplots(1, 3, figsize=(19, 5), sharey=True)
     for ax, groups, title in (
         (axes[0], ("reference", "study"), "from sfmlearner-pytorch, one factor at a time"),
         (
@@ -303,15 +310,33 @@ def plot(results: list[dict], path: Path, constant: float) -> None:
             ax.plot(
                 xs, ys, style, label=f"{r['name']} ({r['abs_rel']:.3f})", linewidth=2 if style == "k-" else 1
             )
-        ax.axhline(constant, color="grey", linestyle="--", label=f"constant depth ({constant:.3f})")
         ax.set_title(title)
+    by_name = {r["name"]: r for r in results}
+    for (label, names), colour in zip(SEED_SETS.items(), ("black", "tab:red"), strict=True):
+        curves = [dict(map(tuple, by_name[n]["curve"])) for n in names if n in by_name]
+        steps = sorted(set.intersection(*(set(c) for c in curves))) if curves else []
+        if not steps:
+            continue
+        vals = np.array([[c[s] for s in steps] for c in curves])
+        axes[2].plot(
+            steps, vals.mean(0), color=colour, linewidth=2, label=f"{label}: mean of {len(curves)} seeds"
+        )
+        axes[2].fill_between(steps, vals.min(0), vals.max(0), color=colour, alpha=0.15)
+    for r in results:
+        if r["group"] == "world1":
+            xs, ys = zip(*r["curve"], strict=True)
+            colour = "black" if r["variant"] == "sfmlearner-pytorch" else "tab:red"
+            axes[2].plot(xs, ys, "--", color=colour, label=f"{r['name']}, another world ({r['abs_rel']:.3f})")
+    axes[2].set_title("ours against sfmlearner-pytorch: seeds (band: min-max)")
+    for ax in axes:
+        ax.axhline(constant, color="grey", linestyle="--", label=f"constant depth ({constant:.3f})")
         ax.set_xlabel("step")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     axes[0].set_ylabel("held-out abs rel (median-scaled)")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
 
 
 def constant_depth_score(data: Path) -> float:
