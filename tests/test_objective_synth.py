@@ -95,7 +95,11 @@ def test_ground_truth_depth_and_pose_beat_perturbed_depth(batch, name):
     for what, d in perturbed.items():
         d = torch.where(depth > 0, d, depth)  # keep the sky where it is
         worse = objective(name, batch, d)
-        assert base.total.item() < worse.total.item(), (name, what, base.total.item(), worse.total.item())
+        if not (what == "scaled" and variant_config(name).smooth_target == "depth"):
+            assert base.total.item() < worse.total.item(), (name, what, base.total.item(), worse.total.item())
+        # Smoothness on depth (SfmLearner-Pytorch) is not scale-free: in metres it dwarfs the
+        # photometric term and prefers nearer depths, so only the photometric term must prefer
+        # the true scale (with the true pose).
         assert base.terms["photometric/0"].item() < worse.terms["photometric/0"].item(), (name, what)
     # With the true geometry the five-point weights stay close to 1 on valid pixels.
     if variant_config(name).weighting == "epipolar":
