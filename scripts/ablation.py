@@ -20,16 +20,9 @@ from pathlib import Path
 
 from workbench.demo import PRESETS, results_table, run_demo
 from workbench.errors import WorkbenchError
+from workbench.training.config import VARIANT_NAMES
 
-ALL_VARIANTS = (
-    "ours",
-    "ours-paper",
-    "epi-only",
-    "norm-only",
-    "sfmlearner-noexp",
-    "sfmlearner",
-    "sfmlearner-pytorch",
-)
+ALL_VARIANTS = VARIANT_NAMES
 
 
 def main(argv: list[str]) -> int:

@@ -476,22 +476,12 @@ class TrainingRecorder:
             if "warped" in maps:
                 img = encode_jpeg(rgb_uint8(maps["warped"][b, i]), q)
                 rec.log(paths.src_map(i, "warped"), rr.EncodedImage(contents=img, media_type="image/jpeg"))
-            if "photometric_error" in maps:
-                err = colorize(
-                    maps["photometric_error"][b, i, 0],
-                    vmin=0.0,
-                    cmap="magma",
-                    invalid=None if valid is None else ~valid,
-                )
-                rec.log(paths.src_map(i, "photometric_error"), _jpeg(rr, err, qm))
-            if "epipolar_residual" in maps:
-                r = colorize(
-                    maps["epipolar_residual"][b, i, 0],
-                    vmin=0.0,
-                    cmap="inferno",
-                    invalid=None if valid is None else ~valid,
-                )
-                rec.log(paths.src_map(i, "epipolar_residual"), _jpeg(rr, r, qm))
+            for name, cmap in (("photometric_error", "magma"), ("epipolar_residual", "inferno")):
+                if name in maps:
+                    m = colorize(
+                        maps[name][b, i, 0], vmin=0.0, cmap=cmap, invalid=None if valid is None else ~valid
+                    )
+                    rec.log(paths.src_map(i, name), _jpeg(rr, m, qm))
             if "epipolar_weight" in maps:
                 w_map = to_numpy(maps["epipolar_weight"][b, i, 0])
                 w = colorize(w_map, vmin=min(1.0, float(np.min(w_map))), cmap="inferno")
