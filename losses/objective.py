@@ -81,9 +81,10 @@ WEIGHT_STAT_KEYS = (
     "epipolar_residual_p99",
     "epipolar_residual_max",
 )
-"""Weight statistics every run reports: mean / max / clip fraction of the applied weight over the
-valid pixels of every scale; p50 / p99 of the applied weight and of the residual at scale 0 over
-the valid pixels of pairs with an E (the residual is computed for every variant)."""
+"""Weight statistics every run reports: mean / max / clip fraction of exp(min(r / T, bound)) over
+the valid pixels of every scale (before ``weight_norm``); p50 / p99 of the weight applied (after
+it) and of the residual at scale 0 over the valid pixels of pairs with an E (the residual is
+computed for every variant)."""
 
 
 @dataclasses.dataclass(frozen=True)
