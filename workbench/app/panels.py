@@ -128,7 +128,7 @@ def build_image_panel(server, placeholder: np.ndarray):
         gui_notices = server.gui.add_markdown("", visible=False)
         gui_image = server.gui.add_image(placeholder, format="jpeg", jpeg_quality=85)
         gui_metrics = server.gui.add_markdown("")
-        gui_weight_hist = server.gui.add_plotly(weight_histogram_figure({}), aspect=2.6)
+        gui_weight_hist = server.gui.add_plotly(weight_histogram_figure({}), aspect=0.45)
     return panel, ImagePanel(gui_image, gui_metrics, gui_notices, gui_weight_hist)
 
 
@@ -162,8 +162,7 @@ def weight_histogram_figure(residuals: dict[str, np.ndarray]):
         title=dict(text="epipolar residual of this frame (weight = exp(r))", font=dict(size=12)),
         xaxis_title="log10 r",
         yaxis_title="fraction of pixels",
-        legend=dict(font=dict(size=10), orientation="h", y=-0.35),
-        height=230,
+        legend=dict(font=dict(size=10), x=0.01, y=0.99, bgcolor="rgba(255,255,255,0.6)"),
     )
     return fig
 
