@@ -65,18 +65,6 @@ def plot_curve(curve, before: float, constant: float, path: Path, title: str) ->
     fig.savefig(path, dpi=110)
 
 
-def constant_score(val_ds) -> float:
-    import numpy as np
-
-    from workbench.evaluation.depth import DepthEvalConfig, evaluate_image, mean_metrics
-
-    cfg = DepthEvalConfig(crop="none", max_depth=80.0)
-    res = [
-        evaluate_image(sc.read_depth(i), np.ones((8, 8)), cfg) for sc in val_ds.scenes for i in range(len(sc))
-    ]
-    return mean_metrics([r for r in res if r is not None])["abs_rel"]
-
-
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--work", required=True, help="folder for the data and the run (reused by later calls)")
@@ -157,7 +145,9 @@ def main() -> int:
     torch.manual_seed(args.seed)  # the trainer's initialisation
     untrained = Networks(*build_networks(arch_for(cfg, explain, normalize, ocfg.normalized_disp_mean)))
     before = heldout(untrained, val_ds, device)
-    constant = constant_score(val_ds)
+    from workbench.training.heldout import constant_depth_score
+
+    constant = constant_depth_score(val_ds.scenes)
     print(
         f"untrained: abs rel {before['abs_rel']:.4f}, d<1.25 {before['a1']:.3f} "
         f"({before['images']} held-out frames; a constant depth scores {constant:.4f})",

@@ -340,19 +340,11 @@ def plot(results: list[dict], path: Path, constant: float) -> None:
 
 
 def constant_depth_score(data: Path) -> float:
-    import numpy as np
-
     sys.path.insert(0, str(ROOT))
     from workbench.data.folders import list_scenes
-    from workbench.evaluation.depth import DepthEvalConfig, evaluate_image, mean_metrics
+    from workbench.training import heldout
 
-    cfg = DepthEvalConfig(crop="none", max_depth=80.0)
-    res = [
-        evaluate_image(sc.read_depth(i), np.ones_like(sc.read_depth(i)), cfg)
-        for sc in list_scenes(data, "val")
-        for i in range(len(sc))
-    ]
-    return mean_metrics([r for r in res if r is not None])["abs_rel"]
+    return heldout.constant_depth_score(list_scenes(data, "val"))
 
 
 def main() -> int:

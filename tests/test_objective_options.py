@@ -221,6 +221,9 @@ def test_heldout_depth_score_of_a_constant_and_of_the_truth(make_synth, tmp_path
     assert score["images"] == 5 and score["abs_rel"] == pytest.approx(want["abs_rel"], rel=1e-6)
     assert score["disp_min"] == score["disp_max"] == 0.5
     assert score["abs_rel"] > 0.2  # a constant is far from the truth
+    from workbench.training.heldout import constant_depth_score
+
+    assert constant_depth_score(scenes) == pytest.approx(score["abs_rel"], rel=1e-6)
     sub = heldout_depth_score(_ConstantDepth(0.5), scenes, 32, 96, torch.device("cpu"), max_frames=2)
     assert sub["images"] == 2
 

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["heldout_depth_score", "scenes_with_depth"]
+__all__ = ["heldout_depth_score", "scenes_with_depth", "constant_depth_score"]
 
 
 def scenes_with_depth(scenes: Sequence[Any]) -> list[Any]:
@@ -70,3 +70,14 @@ def heldout_depth_score(
     if not results:
         return {}
     return {**mean_metrics(results), "images": len(results), "disp_min": lo, "disp_max": hi}
+
+
+def constant_depth_score(scenes: Sequence[Any]) -> float:
+    """Abs rel of a constant depth on every frame of `scenes`, scored as heldout_depth_score
+    scores a network (median scaling makes the constant's value irrelevant): the reference a
+    learning curve is read against."""
+    from workbench.evaluation.depth import DepthEvalConfig, evaluate_image, mean_metrics
+
+    cfg = DepthEvalConfig(crop="none", max_depth=80.0)
+    res = [evaluate_image(sc.read_depth(i), np.ones((8, 8)), cfg) for sc in scenes for i in range(len(sc))]
+    return mean_metrics([r for r in res if r is not None])["abs_rel"]
