@@ -49,6 +49,8 @@ class Run:
     group: str = "study"
     world: int = 0
     """Seed of the synthetic world (0: WORK/data; k: WORK/data-w<k>, the same generator)."""
+    flip: bool = False
+    """Random horizontal flips (`sfmwb train --flip`); the runs before the option existed had none."""
 
 
 def _runs() -> list[Run]:
@@ -117,6 +119,16 @@ def _runs() -> list[Run]:
         Run("w1-spt", spt, "world seed 1: sfmlearner-pytorch", world=1, group="world1"),
         Run("w1-ours", "ours", "world seed 1: ours", world=1, group="world1"),
     ]
+    # SfmLearner-Pytorch also mirrors half its training snippets; our trainer did not until then.
+    for seed in range(3):
+        runs += [
+            Run(f"spt-flip-s{seed}", spt, f"with flips, seed {seed}", seed=seed, group="flip", flip=True),
+            Run(f"ours-flip-s{seed}", "ours", f"with flips, seed {seed}", seed=seed, group="flip", flip=True),
+        ]
+    runs += [
+        Run("w1-spt-flip", spt, "world seed 1, with flips", world=1, group="world1", flip=True),
+        Run("w1-ours-flip", "ours", "world seed 1, with flips", world=1, group="world1", flip=True),
+    ]
     return runs
 
 
@@ -163,6 +175,7 @@ def _train(run: Run, data: Path, work: Path, steps: int) -> None:
     cmd += ["--steps", str(steps), "--height", "64", "--width", "208", "--batch-size", "4"]
     cmd += ["--val-every", "100", "--checkpoint-every", str(steps), "--val-depth-frames", "100000"]
     cmd += ["--workers", "0", "--seed", str(run.seed), "--no-progress", *run.extra]
+    cmd.append("--flip" if run.flip else "--no-flip")
     for item in run.objective:
         cmd += ["--objective", item]
     if (run_dir / "last.pt").is_file():

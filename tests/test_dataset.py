@@ -169,3 +169,64 @@ def test_missing_cache_says_run_essential(tmp_path):
     make_dataset(tmp_path)
     with pytest.raises(WorkbenchError, match="sfmwb essential"):
         SnippetDataset(tmp_path, "train", 32, 96, essential=True)
+
+
+def _flipped_key(ds, want: bool, index: int = 2) -> tuple[int, int]:
+    """An (index, epoch) whose drawn augmentation is (not) mirrored."""
+    for epoch in range(50):
+        if bool(ds[(index, epoch)]["flipped"]) == want:
+            return index, epoch
+    raise AssertionError("no such epoch in 50")
+
+
+def test_flip_mirrors_pixels_consistently_with_K(tmp_path):
+    """A mirrored item shows at p' the original pixel K0 F K^-1 p' (F = diag(-1, 1, 1)): the
+    mirrored image is the camera of the mirrored world, K from flip_intrinsics."""
+    ds = SnippetDataset(make_dataset(tmp_path), "train", 32, 96, augment=True, flip=True)
+    seen = {bool(ds[(3, e)]["flipped"]) for e in range(20)}
+    assert seen == {False, True}  # a coin, not always one side
+    item = ds[_flipped_key(ds, True)]
+    K = item["K"].double().numpy()
+    assert K[0, 0] > 0  # the mirrored world's camera, not a negative focal length
+    v, u = np.mgrid[0:32, 0:96]
+    p = np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3).T
+    expect = (K0 @ np.diag([-1.0, 1.0, 1.0]) @ np.linalg.inv(K) @ p)[:2].T.reshape(32, 96, 2)
+    for img in [item["tgt_img"], *item["src_imgs"]]:
+        np.testing.assert_allclose(decode(img)[2:-2, 2:-2], expect[2:-2, 2:-2], atol=0.6)
+
+
+def test_flip_mirrors_poses_and_E_with_the_world(tmp_path):
+    """Mirrored scene points project through K, T and E of the mirrored item exactly where the
+    mirrored images show them; E stays essential_from_pose(T) of the mirrored T."""
+    root = make_dataset(tmp_path, cache=True)
+    plain = SnippetDataset(root, "train", 32, 96, augment=False, essential=True)
+    ds = SnippetDataset(root, "train", 32, 96, augment=True, scale_max=1.0, flip=True, essential=True)
+    a, b = plain[2], ds[_flipped_key(ds, True)]
+    T = b["gt_T_src_tgt"].double()
+    torch.testing.assert_close(b["E_ts"].double(), essential_from_pose(T), atol=1e-5, rtol=0)
+    assert not torch.allclose(T, a["gt_T_src_tgt"].double())  # x-translation and yaw change sign
+    torch.testing.assert_close(b["tgt_img"], a["tgt_img"].flip(-1))
+    Ka, Kb = a["K"].double().numpy(), b["K"].double().numpy()
+    rng = np.random.default_rng(1)
+    X = np.concatenate([rng.uniform(-3, 3, (40, 2)), rng.uniform(4, 20, (40, 1))], 1).T
+    Xm = np.diag([-1.0, 1.0, 1.0]) @ X  # the same points in the mirrored world
+    for s in range(2):
+        Ta = a["gt_T_src_tgt"][s].double().numpy()
+        pa = Ka @ (Ta[:3, :3] @ X + Ta[:3, 3:])
+        pb = Kb @ (T[s, :3, :3].numpy() @ Xm + T[s, :3, 3:].numpy())
+        pa, pb = pa[:2] / pa[2], pb[:2] / pb[2]
+        np.testing.assert_allclose(pb[0], 95 - pa[0], atol=1e-9)  # u' = W - 1 - u
+        np.testing.assert_allclose(pb[1], pa[1], atol=1e-9)
+        qt, qs = np.linalg.inv(Kb) @ (Kb @ Xm), np.linalg.inv(Kb) @ np.vstack([pb, np.ones(40)])
+        res = np.abs(np.sum(qs * (b["E_ts"][s].double().numpy() @ qt), 0))
+        assert res.max() < 1e-5
+
+
+def test_no_flip_keeps_the_crops_of_earlier_runs(tmp_path):
+    root = make_dataset(tmp_path)
+    a = SnippetDataset(root, "train", 32, 96, augment=True, flip=False, seed=5)
+    b = SnippetDataset(root, "train", 32, 96, augment=True, flip=True, seed=5)
+    for key in [(0, 0), (1, 3), (4, 2)]:
+        if not bool(b[key]["flipped"]):
+            torch.testing.assert_close(a[key]["K"], b[key]["K"])
+        assert not bool(a[key]["flipped"])

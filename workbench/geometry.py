@@ -42,6 +42,9 @@ __all__ = [
     "to_normalized",
     "scale_intrinsics",
     "crop_intrinsics",
+    "flip_intrinsics",
+    "mirror_pose_x",
+    "mirror_essential_x",
     "intrinsics_pyramid",
 ]
 
@@ -303,6 +306,31 @@ def crop_intrinsics(K: torch.Tensor, x0: float, y0: float) -> torch.Tensor:
     out[..., 0, 2] = K[..., 0, 2] - x0
     out[..., 1, 2] = K[..., 1, 2] - y0
     return out
+
+
+def flip_intrinsics(K: torch.Tensor, width: int) -> torch.Tensor:
+    """Intrinsics of an image mirrored left-right (``u' = W - 1 - u``), seen as the camera of the
+    mirrored world ``x' = -x`` (so fx stays positive): ``cx' = W - 1 - cx``, skew negated.
+    K: (..., 3, 3) -> (..., 3, 3)"""
+    out = K.clone()
+    out[..., 0, 1] = -K[..., 0, 1]
+    out[..., 0, 2] = (width - 1) - K[..., 0, 2]
+    return out
+
+
+def mirror_pose_x(T: torch.Tensor) -> torch.Tensor:
+    """A rigid transform in the world mirrored by ``x' = -x``: ``M T M``, M = diag(-1, 1, 1, 1)
+    (still a rotation: the two reflections cancel). T: (..., 4, 4) -> (..., 4, 4)"""
+    m = torch.tensor([-1.0, 1.0, 1.0, 1.0], dtype=T.dtype, device=T.device)
+    return T * m[:, None] * m[None, :]
+
+
+def mirror_essential_x(E: torch.Tensor) -> torch.Tensor:
+    """The essential matrix of ``mirror_pose_x(T)`` from that of T: ``-F E F``, F = diag(-1, 1, 1)
+    (``[F t]_x = -F [t]_x F``), so ``essential_from_pose`` commutes with the mirror exactly.
+    E: (..., 3, 3) -> (..., 3, 3)"""
+    f = torch.tensor([-1.0, 1.0, 1.0], dtype=E.dtype, device=E.device)
+    return -(E * f[:, None] * f[None, :])
 
 
 def intrinsics_pyramid(K: torch.Tensor, num_scales: int) -> list[torch.Tensor]:

@@ -9,7 +9,11 @@ Images are resized to the network size (``height x width``) and K with them. Wit
 the whole snippet is scaled by one random factor in ``[1, scale_max]`` and cropped back to
 ``height x width`` at one random offset (SfMLearner's scale-and-crop), K updated with
 ``scale_intrinsics`` / ``crop_intrinsics``. Normalised coordinates ``K^-1 p`` of a scene point do
-not change under that, so a five-point E (and a ground-truth E) stays valid as it is.
+not change under that, so a five-point E (and a ground-truth E) stays valid as it is. With
+``flip`` as well, half the snippets are mirrored left-right (SfmLearner-Pytorch's augmentation):
+the images, depth and motion ids, and the world with them, so K gets ``flip_intrinsics``, the
+ground-truth poses ``mirror_pose_x`` and E ``mirror_essential_x`` (the pose net sees a mirrored
+video and must predict the mirrored motion). ``flipped`` says which items were.
 
 Randomness: an item is addressed either by its index (no augmentation randomness: the
 crop is drawn from ``(seed, index)``) or by ``(index, epoch)`` from :class:`ResumableSampler`;
@@ -32,6 +36,7 @@ import torch.utils.data
 from workbench.data.folders import SceneData, check_scene_images, list_scenes, read_image
 from workbench.data.snippets import check_snippet_options, snippet_targets, source_offsets
 from workbench.errors import WorkbenchError
+from workbench.geometry import mirror_essential_x, mirror_pose_x, relative_pose
 
 __all__ = ["AugmentParams", "draw_augmentation", "SnippetDataset", "ResumableSampler", "image_size_of"]
 
@@ -56,38 +61,45 @@ class AugmentParams:
     scaled_w: int
     x0: int
     y0: int
+    flip: bool = False  # mirror left-right after the crop
 
 
 def draw_augmentation(
-    rng: np.random.Generator | None, height: int, width: int, scale_max: float
+    rng: np.random.Generator | None, height: int, width: int, scale_max: float, flip: bool = False
 ) -> AugmentParams:
-    """One random scale in [1, scale_max] and a crop offset; rng None: no augmentation."""
-    if rng is None or scale_max <= 1.0:
+    """One random scale in [1, scale_max] and a crop offset, then (with `flip`) a coin for the
+    mirror; rng None: no augmentation. The flip is drawn last so that the crops of a run without
+    it stay what they were."""
+    if rng is None:
         return AugmentParams(height, width, 0, 0)
-    s = float(rng.uniform(1.0, scale_max))
-    sh, sw = int(round(height * s)), int(round(width * s))
-    x0 = int(rng.integers(0, sw - width + 1))
-    y0 = int(rng.integers(0, sh - height + 1))
-    return AugmentParams(sh, sw, x0, y0)
+    sh, sw, x0, y0 = height, width, 0, 0
+    if scale_max > 1.0:
+        s = float(rng.uniform(1.0, scale_max))
+        sh, sw = int(round(height * s)), int(round(width * s))
+        x0 = int(rng.integers(0, sw - width + 1))
+        y0 = int(rng.integers(0, sh - height + 1))
+    mirror = bool(flip and rng.random() < 0.5)
+    return AugmentParams(sh, sw, x0, y0, mirror)
 
 
-def _intrinsics_after(K: np.ndarray, h0: int, w0: int, p: AugmentParams) -> np.ndarray:
-    from workbench.geometry import crop_intrinsics, scale_intrinsics
+def _intrinsics_after(K: np.ndarray, h0: int, w0: int, p: AugmentParams, width: int) -> np.ndarray:
+    from workbench.geometry import crop_intrinsics, flip_intrinsics, scale_intrinsics
 
     Kt = torch.as_tensor(K, dtype=torch.float64)
-    Kt = scale_intrinsics(Kt, p.scaled_w / w0, p.scaled_h / h0)
-    return crop_intrinsics(Kt, p.x0, p.y0).numpy()
+    Kt = crop_intrinsics(scale_intrinsics(Kt, p.scaled_w / w0, p.scaled_h / h0), p.x0, p.y0)
+    return (flip_intrinsics(Kt, width) if p.flip else Kt).numpy()
 
 
 def _apply(img: np.ndarray, p: AugmentParams, height: int, width: int, nearest: bool = False) -> np.ndarray:
-    """Resize (half-pixel aligned, as scale_intrinsics assumes) then crop."""
+    """Resize (half-pixel aligned, as scale_intrinsics assumes), crop, mirror."""
     if img.shape[:2] != (p.scaled_h, p.scaled_w):
         if nearest:
             interp = cv2.INTER_NEAREST
         else:
             interp = cv2.INTER_AREA if p.scaled_h < img.shape[0] else cv2.INTER_LINEAR
         img = cv2.resize(img, (p.scaled_w, p.scaled_h), interpolation=interp)
-    return img[p.y0 : p.y0 + height, p.x0 : p.x0 + width]
+    img = img[p.y0 : p.y0 + height, p.x0 : p.x0 + width]
+    return img[:, ::-1] if p.flip else img
 
 
 class SnippetDataset(torch.utils.data.Dataset):
@@ -108,6 +120,7 @@ class SnippetDataset(torch.utils.data.Dataset):
         stride: int = 1,
         augment: bool = False,
         scale_max: float = 1.15,
+        flip: bool = False,
         essential: bool = False,
         ground_truth: bool = True,
         seed: int = 0,
@@ -119,7 +132,7 @@ class SnippetDataset(torch.utils.data.Dataset):
         self.height, self.width = int(height), int(width)
         self.length, self.stride = length, stride
         self.offsets = source_offsets(length, stride)
-        self.augment, self.scale_max = augment, float(scale_max)
+        self.augment, self.scale_max, self.flip = augment, float(scale_max), bool(flip)
         self.seed = int(seed)
         self.scenes: list[SceneData] = list(scenes) if scenes is not None else list_scenes(self.root, split)
         self.sizes: list[tuple[int, int]] = []
@@ -176,14 +189,14 @@ class SnippetDataset(torch.utils.data.Dataset):
         scene = self.scenes[si]
         h0, w0 = self.sizes[si]
         rng = np.random.default_rng([self.seed, epoch, index]) if self.augment else None
-        p = draw_augmentation(rng, self.height, self.width, self.scale_max)
+        p = draw_augmentation(rng, self.height, self.width, self.scale_max, self.flip)
         sources = [t + o for o in self.offsets]
 
         def image(i: int) -> torch.Tensor:
             img = _apply(self._read(scene, i, (h0, w0)), p, self.height, self.width)
             return torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1).float() / 127.5 - 1.0
 
-        K = _intrinsics_after(scene.K, h0, w0, p)
+        K = _intrinsics_after(scene.K, h0, w0, p, self.width)
         out: dict[str, Any] = {
             "tgt_img": image(t),
             "src_imgs": torch.stack([image(s) for s in sources]),
@@ -192,7 +205,8 @@ class SnippetDataset(torch.utils.data.Dataset):
         S = len(sources)
         if self.caches is not None:
             E, valid = self.caches[si].for_snippet(t, sources)
-            out["E_ts"] = torch.from_numpy(np.ascontiguousarray(E, dtype=np.float32))
+            E = torch.from_numpy(np.ascontiguousarray(E, dtype=np.float32))
+            out["E_ts"] = mirror_essential_x(E) if p.flip else E
             out["E_valid"] = torch.from_numpy(np.asarray(valid, dtype=bool))
         else:
             out["E_ts"] = torch.zeros(S, 3, 3)
@@ -204,10 +218,10 @@ class SnippetDataset(torch.utils.data.Dataset):
             m = _apply(scene.read_motion(t).astype(np.int32), p, self.height, self.width, nearest=True)
             out["gt_motion"] = torch.from_numpy(np.ascontiguousarray(m, dtype=np.int64))[None]
         if self.has_poses:
-            from workbench.geometry import relative_pose
-
             P = torch.from_numpy(scene.poses)
-            out["gt_T_src_tgt"] = relative_pose(P[t].expand(S, 4, 4), P[sources]).float()
+            T = relative_pose(P[t].expand(S, 4, 4), P[sources]).float()
+            out["gt_T_src_tgt"] = mirror_pose_x(T) if p.flip else T
+        out["flipped"] = torch.tensor(p.flip)
         out["scene_index"] = torch.tensor(si, dtype=torch.int64)
         out["tgt_index"] = torch.tensor(t, dtype=torch.int64)
         return out

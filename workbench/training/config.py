@@ -65,6 +65,11 @@ class TrainConfig:
     stride: int = _f(1, "frame stride inside a snippet")
     augment: bool = _f(True, "random scale 1..scale_max and crop back, K updated")
     scale_max: float = _f(1.15, "largest random scale factor of the augmentation")
+    flip: bool = _f(
+        True,
+        "with --augment, mirror half the snippets left-right (K, poses and E mirrored with them), "
+        "as SfmLearner-Pytorch does",
+    )
     batch_norm: BatchNormChoice = _f(
         "auto",
         "batch norm in both nets: auto = on for ours-paper (the paper's networks), off for every other "

@@ -44,8 +44,11 @@ RESUME_MUST_MATCH = (
     "seed",
     "augment",
     "scale_max",
+    "flip",
     "objective",
 )
+# What a checkpoint written before an option existed was trained with (its config lacks the key).
+_BEFORE_OPTION = {"flip": False, "objective": ()}
 
 
 class Networks(nn.Module):
@@ -138,9 +141,9 @@ def _check_resume(path: Path, ckpt: dict, cfg: TrainConfig, arch: dict) -> None:
         )
     old = ckpt["config"]
     diff = [
-        f"{k} {old.get(k)!r} -> {getattr(cfg, k)!r}"
+        f"{k} {old.get(k, _BEFORE_OPTION.get(k))!r} -> {getattr(cfg, k)!r}"
         for k in RESUME_MUST_MATCH
-        if old.get(k) != getattr(cfg, k)
+        if old.get(k, _BEFORE_OPTION.get(k)) != getattr(cfg, k)
     ]
     if diff:
         raise WorkbenchError(
@@ -242,6 +245,7 @@ def _train(
         cfg.stride,
         augment=cfg.augment,
         scale_max=cfg.scale_max,
+        flip=cfg.flip,
         essential=load_E,
         ground_truth=want_gt,
         seed=cfg.seed,
