@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from workbench import geometry
+from workbench import geometry_np as gn
 from workbench.errors import WorkbenchError
 from workbench.evaluation import pose as P
 
@@ -61,9 +62,9 @@ class TestAtde:
         T_src_tgt = torch.stack(
             [geometry.relative_pose(T[1], T[0]), geometry.relative_pose(T[1], T[2])]
         ).numpy()
-        first = P.snippet_from_src_tgt(T_src_tgt, target_index=1)
+        first = gn.snippet_from_src_tgt(T_src_tgt, target_index=1)
         np.testing.assert_allclose(first[:, :3, 3], P.snippet_positions(T.numpy()), atol=1e-12)
-        np.testing.assert_allclose(P.src_tgt_from_snippet(first, 1), T_src_tgt, atol=1e-12)
+        np.testing.assert_allclose(gn.src_tgt_from_snippet(first, 1), T_src_tgt, atol=1e-12)
 
     def test_evaluate_snippet(self):
         T = _trajectory(3, seed=3)
@@ -72,7 +73,7 @@ class TestAtde:
         assert res.ate == pytest.approx(0, abs=1e-12)
         assert max(res.atde) == pytest.approx(0, abs=1e-6)
         # a five-point translation rotated by 0.01 rad about y against the true direction
-        gt_t = P.src_tgt_from_snippet(first_gt, 1)[:, :3, 3]
+        gt_t = gn.src_tgt_from_snippet(first_gt, 1)[:, :3, 3]
         c, s = math.cos(0.01), math.sin(0.01)
         Ry = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
         fp = (Ry @ gt_t.T).T / np.linalg.norm(gt_t, axis=1, keepdims=True)
@@ -86,7 +87,7 @@ class TestAtde:
     def test_atde_compared_on_the_same_pairs(self):
         T = _trajectory(3, seed=3)
         first_gt = np.linalg.inv(T[0])[None] @ T
-        gt_t = P.src_tgt_from_snippet(first_gt, 1)[:, :3, 3]
+        gt_t = gn.src_tgt_from_snippet(first_gt, 1)[:, :3, 3]
         c, s = math.cos(0.02), math.sin(0.02)
         Ry = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
         fp = (Ry @ gt_t.T).T / np.linalg.norm(gt_t, axis=1, keepdims=True)

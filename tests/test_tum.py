@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from workbench import geometry_np as gn
 from workbench.data import tum
 from workbench.errors import WorkbenchError
 
@@ -16,12 +17,12 @@ TUM_DIR = SHARED / "tum_fr3_office"
 
 class TestQuaternion:
     def test_identity(self):
-        np.testing.assert_allclose(tum.quaternion_to_rotation(np.array([0, 0, 0, 1.0])), np.eye(3))
+        np.testing.assert_allclose(gn.quaternion_to_rotation(np.array([0, 0, 0, 1.0])), np.eye(3))
 
     def test_rotation_about_z(self):
         a = 0.3
         q = np.array([0, 0, np.sin(a / 2), np.cos(a / 2)])
-        R = tum.quaternion_to_rotation(q)
+        R = gn.quaternion_to_rotation(q)
         expect = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
         np.testing.assert_allclose(R, expect, atol=1e-12)
 
@@ -30,9 +31,9 @@ class TestQuaternion:
         q = rng.normal(size=(20, 4))
         q /= np.linalg.norm(q, axis=1, keepdims=True)
         q[q[:, 3] < 0] *= -1
-        R = tum.quaternion_to_rotation(q)
+        R = gn.quaternion_to_rotation(q)
         np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.tile(np.eye(3), (20, 1, 1)), atol=1e-12)
-        np.testing.assert_allclose(tum.rotation_to_quaternion(R), q, atol=1e-10)
+        np.testing.assert_allclose(gn.rotation_to_quaternion(R), q, atol=1e-10)
 
 
 class TestAssociate:

@@ -19,8 +19,10 @@ import cv2
 import numpy as np
 import torch
 
-from workbench.data.tum import rotation_to_quaternion  # re-exported: predict writes SfMLearner's quaternions
 from workbench.errors import WorkbenchError
+
+# rotation_to_quaternion is re-exported: predict writes SfMLearner's quaternions
+from workbench.geometry_np import rotation_to_quaternion, snippet_from_src_tgt
 
 __all__ = [
     "LoadedModel",
@@ -60,17 +62,13 @@ def center_crop_to_aspect(img: np.ndarray, height: int, width: int) -> np.ndarra
 
 
 def snippet_poses_from_first(T_src_tgt: np.ndarray) -> np.ndarray:
-    """Poses of every frame of a snippet in the first frame's camera coordinates.
+    """Poses of every frame of a snippet in the first frame's camera coordinates (the target in
+    the middle, as :meth:`LoadedModel.predict_poses` takes it).
 
-    T_src_tgt: (L-1, 4, 4) for the sources in temporal order (target in the middle)
-    -> (L, 4, 4) T_first_frame: maps frame-i camera points to first-frame camera points
-    (SfMLearner's snippet convention; frame 0 is the identity).
+    T_src_tgt: (L-1, 4, 4) for the sources in temporal order -> (L, 4, 4) T_first_frame
+    (:func:`workbench.geometry_np.snippet_from_src_tgt`; frame 0 is the identity).
     """
-    S = T_src_tgt.shape[0]
-    half = S // 2
-    T_f_tgt = np.concatenate([T_src_tgt[:half], np.eye(4)[None], T_src_tgt[half:]], 0)  # (L, 4, 4) T_i_tgt
-    T_first_tgt = T_f_tgt[0]
-    return np.stack([T_first_tgt @ np.linalg.inv(T) for T in T_f_tgt])
+    return snippet_from_src_tgt(T_src_tgt)
 
 
 @dataclasses.dataclass

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from workbench.errors import WorkbenchError
+from workbench.geometry_np import quaternion_to_rotation
 
 __all__ = [
     "DEPTH_SCALE",
@@ -28,8 +29,6 @@ __all__ = [
     "read_file_list",
     "read_image_list",
     "read_groundtruth",
-    "quaternion_to_rotation",
-    "rotation_to_quaternion",
     "associate",
     "associate_map",
     "read_depth_png",
@@ -82,56 +81,6 @@ def read_image_list(path: str | Path) -> tuple[np.ndarray, list[Path]]:
         times.append(t)
         files.append(path.parent / rest[0])
     return np.array(times, dtype=np.float64), files
-
-
-def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
-    """Unit quaternions [qx, qy, qz, qw] (..., 4) -> rotation matrices (..., 3, 3).
-    The quaternion is normalised first."""
-    q = np.asarray(q, dtype=np.float64)
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
-    if np.any(n < 1e-12):
-        raise ValueError("zero quaternion")
-    x, y, z, w = np.moveaxis(q / n, -1, 0)
-    R = np.stack(
-        [
-            1 - 2 * (y * y + z * z),
-            2 * (x * y - z * w),
-            2 * (x * z + y * w),
-            2 * (x * y + z * w),
-            1 - 2 * (x * x + z * z),
-            2 * (y * z - x * w),
-            2 * (x * z - y * w),
-            2 * (y * z + x * w),
-            1 - 2 * (x * x + y * y),
-        ],
-        -1,
-    )
-    return R.reshape(q.shape[:-1] + (3, 3))
-
-
-def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) -> unit quaternions [qx, qy, qz, qw] (..., 4), qw >= 0."""
-    R = np.asarray(R, dtype=np.float64)
-    flat = R.reshape(-1, 3, 3)
-    out = np.empty((flat.shape[0], 4))
-    for k, M in enumerate(flat):
-        tr = np.trace(M)
-        if tr > 0:
-            s = 2.0 * np.sqrt(tr + 1.0)
-            w, x, y, z = 0.25 * s, (M[2, 1] - M[1, 2]) / s, (M[0, 2] - M[2, 0]) / s, (M[1, 0] - M[0, 1]) / s
-        elif M[0, 0] > M[1, 1] and M[0, 0] > M[2, 2]:
-            s = 2.0 * np.sqrt(1.0 + M[0, 0] - M[1, 1] - M[2, 2])
-            w, x, y, z = (M[2, 1] - M[1, 2]) / s, 0.25 * s, (M[0, 1] + M[1, 0]) / s, (M[0, 2] + M[2, 0]) / s
-        elif M[1, 1] > M[2, 2]:
-            s = 2.0 * np.sqrt(1.0 + M[1, 1] - M[0, 0] - M[2, 2])
-            w, x, y, z = (M[0, 2] - M[2, 0]) / s, (M[0, 1] + M[1, 0]) / s, 0.25 * s, (M[1, 2] + M[2, 1]) / s
-        else:
-            s = 2.0 * np.sqrt(1.0 + M[2, 2] - M[0, 0] - M[1, 1])
-            w, x, y, z = (M[1, 0] - M[0, 1]) / s, (M[0, 2] + M[2, 0]) / s, (M[1, 2] + M[2, 1]) / s, 0.25 * s
-        q = np.array([x, y, z, w])
-        q /= np.linalg.norm(q)
-        out[k] = -q if q[3] < 0 else q
-    return out.reshape(R.shape[:-2] + (4,))
 
 
 def read_groundtruth(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

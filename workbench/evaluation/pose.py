@@ -25,13 +25,17 @@ from pathlib import Path
 import numpy as np
 
 from workbench.errors import WorkbenchError
+from workbench.geometry_np import (
+    invert_pose,
+    quaternion_to_rotation,
+    rotation_to_quaternion,
+    src_tgt_from_snippet,
+)
 
 __all__ = [
     "snippet_positions",
     "snippet_ate",
     "translation_angle",
-    "snippet_from_src_tgt",
-    "src_tgt_from_snippet",
     "read_snippet_file",
     "format_snippet",
     "SnippetResult",
@@ -41,23 +45,12 @@ __all__ = [
 ]
 
 
-def _inv(T: np.ndarray) -> np.ndarray:
-    """Exact inverse of rigid transforms (..., 4, 4)."""
-    out = np.zeros_like(T)
-    R = T[..., :3, :3]
-    Rt = np.swapaxes(R, -1, -2)
-    out[..., :3, :3] = Rt
-    out[..., :3, 3] = -(Rt @ T[..., :3, 3:])[..., 0]
-    out[..., 3, 3] = 1.0
-    return out
-
-
 def snippet_positions(T_world_cam: np.ndarray) -> np.ndarray:
     """Positions of a snippet's cameras in the first camera's frame.
 
     T_world_cam: (n, 4, 4) camera-to-world (or camera-to-anything) -> (n, 3); row 0 is zero.
     """
-    T_first = _inv(T_world_cam[0])[None] @ T_world_cam
+    T_first = invert_pose(T_world_cam[0])[None] @ T_world_cam
     return T_first[:, :3, 3]
 
 
@@ -92,29 +85,8 @@ def translation_angle(t_pred: np.ndarray, t_gt: np.ndarray) -> np.ndarray:
     return np.where((na > 0) & (nb > 0), ang, np.nan)
 
 
-def snippet_from_src_tgt(T_src_tgt: np.ndarray, target_index: int) -> np.ndarray:
-    """A network's per-source poses to the snippet's poses relative to its first frame.
-
-    T_src_tgt: (n-1, 4, 4) for the sources in temporal order (target left out);
-    target_index: the target's position in the snippet -> T_first_i (n, 4, 4).
-    """
-    S = T_src_tgt.shape[0]
-    T_tgt_i = np.tile(np.eye(4), (S + 1, 1, 1))
-    others = [i for i in range(S + 1) if i != target_index]
-    T_tgt_i[others] = _inv(T_src_tgt)  # camera i to target camera
-    return _inv(T_tgt_i[0])[None] @ T_tgt_i
-
-
-def src_tgt_from_snippet(T_first_i: np.ndarray, target_index: int) -> np.ndarray:
-    """Inverse of :func:`snippet_from_src_tgt`: (n, 4, 4) -> T_src_tgt (n-1, 4, 4)."""
-    others = [i for i in range(len(T_first_i)) if i != target_index]
-    return _inv(T_first_i[others]) @ T_first_i[target_index][None]
-
-
 def read_snippet_file(path: str | Path, expected_lines: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """An SfMLearner snippet file -> (times (n,), T_first_i (n, 4, 4))."""
-    from workbench.data.tum import quaternion_to_rotation
-
     path = Path(path)
     if not path.is_file():
         raise WorkbenchError(f"{path}: snippet pose file missing")
@@ -152,8 +124,6 @@ def read_snippet_file(path: str | Path, expected_lines: int | None = None) -> tu
 
 def format_snippet(times: Sequence[float], T_first_i: np.ndarray) -> str:
     """(n,) times and (n, 4, 4) poses -> the text of an SfMLearner snippet file."""
-    from workbench.data.tum import rotation_to_quaternion
-
     q = rotation_to_quaternion(T_first_i[:, :3, :3])
     lines = []
     for t, T, qq in zip(times, T_first_i, q, strict=True):
@@ -212,7 +182,7 @@ def evaluate_snippet(
     n = len(frames)
     if T_world_gt.shape != (n, 4, 4):
         raise ValueError(f"T_world_gt must be ({n}, 4, 4), got {T_world_gt.shape}")
-    gt_src_tgt = src_tgt_from_snippet(_inv(T_world_gt[0])[None] @ T_world_gt, target_index)
+    gt_src_tgt = src_tgt_from_snippet(invert_pose(T_world_gt[0])[None] @ T_world_gt, target_index)
     nan = np.full(n - 1, np.nan)
     if T_first_pred is not None:
         if T_first_pred.shape != (n, 4, 4):
