@@ -53,6 +53,7 @@ from workbench.atomic import atomic_save_npz
 from workbench.data.folders import SceneData, read_image
 from workbench.data.snippets import check_snippet_options, snippet_pairs, snippet_targets
 from workbench.errors import WorkbenchError
+from workbench.geometry_np import rotvec_to_rotation, skew, to_normalized
 
 __all__ = [
     "STATUS_OK",
@@ -245,18 +246,6 @@ def _match(f_t: Features, f_s: Features, ratio: float) -> tuple[np.ndarray, np.n
     return f_t.xy[it].astype(np.float64), f_s.xy[is_].astype(np.float64)
 
 
-def _skew_np(t: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
-
-
-def _rotvec_to_matrix(w: np.ndarray) -> np.ndarray:
-    theta = float(np.linalg.norm(w))
-    if theta < 1e-12:
-        return np.eye(3)
-    k = _skew_np(w / theta)
-    return np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
-
-
 def sampson_errors(E: np.ndarray, x_t: np.ndarray, x_s: np.ndarray) -> np.ndarray:
     """Signed Sampson errors of correspondences, normalised units. E (3, 3), x_t, x_s (M, 3)
     homogeneous normalised coordinates -> (M,)"""
@@ -275,7 +264,7 @@ def refine_pose(
     t = t / np.linalg.norm(t)
 
     def residuals(R_, t_):
-        return sampson_errors(_skew_np(t_) @ R_, x_t, x_s)
+        return sampson_errors(skew(t_) @ R_, x_t, x_s)
 
     r = residuals(R, t)
     cost = float(r @ r)
@@ -288,7 +277,7 @@ def refine_pose(
 
         def step(p, R=R, t=t, b1=b1, b2=b2):
             t2 = t + p[3] * b1 + p[4] * b2
-            return _rotvec_to_matrix(p[:3]) @ R, t2 / np.linalg.norm(t2)
+            return rotvec_to_rotation(p[:3]) @ R, t2 / np.linalg.norm(t2)
 
         J = np.empty((len(r), 5))
         for k in range(5):  # forward differences: 5 parameters, cheap
@@ -357,17 +346,15 @@ def estimate_from_features(
     t = t.astype(np.float64).reshape(3)
     inl = pose_mask.ravel() > 0
     if config.refine_rounds > 0:
-        K_inv = np.linalg.inv(K)
-        x_t = np.c_[pts_t, np.ones(n)] @ K_inv.T
-        x_s = np.c_[pts_s, np.ones(n)] @ K_inv.T
+        x_t, x_s = to_normalized(pts_t, K), to_normalized(pts_s, K)  # (n, 3) each
         thresh = config.ransac_threshold_px / np.sqrt(K[0, 0] * K[1, 1])  # pixels -> normalised
         ransac_inl = mask.ravel() > 0
         for _ in range(config.refine_rounds):
             R, t = refine_pose(R, t, x_t[ransac_inl], x_s[ransac_inl])
-            ransac_inl = np.abs(sampson_errors(_skew_np(t) @ R, x_t, x_s)) < thresh
+            ransac_inl = np.abs(sampson_errors(skew(t) @ R, x_t, x_s)) < thresh
             if ransac_inl.sum() < config.min_inliers:
                 return _failed(STATUS_DEGENERATE, n, motion, int(ransac_inl.sum()))
-        E = _skew_np(t) @ R
+        E = skew(t) @ R
         inl = ransac_inl
         good = int(inl.sum())
     # Parallax left after removing the rotation: zero for pure rotation (t unobservable).

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.geometry_np import backproject_pixels
+
 __all__ = ["PointCloudConfig", "backproject_depth", "compare_clouds", "write_ply", "read_ply_points"]
 
 
@@ -45,10 +47,7 @@ def backproject_depth(
     if mask is not None:
         m &= mask
     v, u = np.nonzero(m)
-    d = depth[v, u]
-    Kinv = np.linalg.inv(K)
-    rays = Kinv @ np.stack([u, v, np.ones_like(u)], 0).astype(np.float64)  # (3, N)
-    pts = (rays * d).T
+    pts = backproject_pixels(u, v, depth[v, u], K)  # (N, 3)
     cols = None if rgb is None else np.asarray(rgb)[v, u].astype(np.uint8)
     return pts, cols
 

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from workbench.geometry_np import backproject_pixels, transform_points
 from workbench.recording import paths
 from workbench.recording.colormaps import colorize, encode_depth_png, encode_jpeg, rgb_uint8, to_numpy
 
@@ -174,9 +175,8 @@ class EvaluationRecorder:
         vs, us = np.mgrid[0:H:stride, 0:W:stride]
         d = depth[vs, us]
         ok = np.isfinite(d) & (d > 0)
-        rays = np.stack([us[ok], vs[ok], np.ones(ok.sum())], 0).astype(np.float64)
-        cam = np.linalg.inv(K) @ rays * d[ok]  # (3, N)
-        world = (T[:3, :3] @ cam + T[:3, 3:]).T.astype(np.float32)
+        cam = backproject_pixels(us[ok], vs[ok], d[ok], K)  # (N, 3)
+        world = transform_points(T, cam).astype(np.float32)  # (N, 3)
         colors = rgb[vs[ok], us[ok]] if rgb is not None else np.array([[80, 220, 80]], np.uint8)
         self.rec.log(entity, rr.Points3D(world, colors=colors, radii=rr.Radius.ui_points(1.5)))
 
