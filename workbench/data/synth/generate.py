@@ -11,6 +11,7 @@ import numpy as np
 
 from workbench.data.synth.config import SynthConfig
 from workbench.errors import WorkbenchError
+from workbench.geometry_np import relative_pose
 
 __all__ = ["FrameData", "SceneRender", "render_scene", "generate"]
 
@@ -56,7 +57,7 @@ class SceneRender:
             motion=f.motion,
             flow_next=r.flow(i, i + 1, f.depth, f.motion) if flow and i + 1 < n else None,
             flow_prev=r.flow(i, i - 1, f.depth, f.motion) if flow and i > 0 else None,
-            pose=np.linalg.inv(self.layout.T_world_cam[0]) @ self.layout.T_world_cam[i],
+            pose=relative_pose(self.layout.T_world_cam[i], self.layout.T_world_cam[0]),  # T_first_i
             lidar=scan(r, i, lidar_dirs) if lidar_dirs is not None else None,
         )
 

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from workbench.geometry_np import euler_to_rotation
+
 __all__ = ["T_CAM_VELO", "velo_to_cam", "beam_directions", "scan", "MAX_RANGE"]
 
 MAX_RANGE = 120.0
@@ -22,19 +24,13 @@ ELEVATION_DEG = (2.0, -24.9)  # HDL-64E vertical field of view
 BEAMS = 64
 
 
-def _rot(axis: int, deg: float) -> np.ndarray:
-    a = np.deg2rad(deg)
-    c, s = np.cos(a), np.sin(a)
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    R = np.eye(3)
-    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
-    return R
-
-
 def velo_to_cam() -> tuple[np.ndarray, np.ndarray]:
     """KITTI-style calib_velo_to_cam: R (3, 3), T (3,) with ``X_cam = R X_velo + T``."""
     axes = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
-    R = axes @ _rot(2, 0.4) @ _rot(1, -0.3) @ _rot(0, 0.2)
+    turn_z, turn_y, turn_x = (
+        euler_to_rotation(np.deg2rad(a)) for a in ([0, 0, 0.4], [0, -0.3, 0], [0.2, 0, 0])
+    )
+    R = axes @ turn_z @ turn_y @ turn_x
     T = np.array([-0.004, -0.076, -0.272])
     return R, T
 

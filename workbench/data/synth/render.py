@@ -19,6 +19,7 @@ import numpy as np
 
 from workbench.data.synth.textures import MATERIAL_INDEX, MATERIALS, TextureAtlas, road_markings
 from workbench.data.synth.world import SceneLayout, Soup
+from workbench.geometry_np import invert_pose, relative_pose, to_normalized
 
 __all__ = ["Frame", "Hits", "Renderer", "intrinsics"]
 
@@ -115,7 +116,7 @@ class Renderer:
         )
         pix = np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3)
         self.pixels = pix[:, :2].reshape(height, width, 2).astype(np.float32)
-        self.dirs_cam = pix @ np.linalg.inv(self.K).T  # (HW, 3), z = 1
+        self.dirs_cam = to_normalized(pix[:, :2], self.K)  # (HW, 3), z = 1
         self._rays_soa = np.ascontiguousarray(self.dirs_cam.T.astype(np.float32))  # (3, HW)
         self._u = pix[:, 0].astype(np.float32)
         self._v = pix[:, 1].astype(np.float32)
@@ -190,7 +191,7 @@ class Renderer:
         H, W = self.height, self.width
         if not len(self._moving_obj):
             return np.zeros(0, np.int64)
-        T_cam_world = np.linalg.inv(self.layout.T_world_cam[i])
+        T_cam_world = invert_pose(self.layout.T_world_cam[i])
         mask = np.zeros((H, W), bool)
         for obj, corners in zip(self.layout.moving, self._corners, strict=True):
             M = T_cam_world @ obj.poses[i]
@@ -267,7 +268,7 @@ class Renderer:
         depth: (H, W) float32 as written; motion: (H, W) ids.
         """
         Ti, Tj = self.layout.T_world_cam[i], self.layout.T_world_cam[j]
-        T_j_i = np.linalg.inv(Tj) @ Ti  # camera i -> camera j, static world
+        T_j_i = relative_pose(Ti, Tj)  # camera i -> camera j, static world
         d = depth.reshape(-1)
         ids = motion.reshape(-1)
         X = self._rays_soa * d  # (3, HW) camera i, channel-major
@@ -278,7 +279,7 @@ class Renderer:
         for k in np.unique(ids[ids > 0]):
             obj = self.layout.moving[int(k) - 1]
             # camera i -> world -> the object's own motion from i to j -> camera j
-            M = np.linalg.inv(Tj) @ obj.poses[j] @ np.linalg.inv(obj.poses[i]) @ Ti
+            M = invert_pose(Tj) @ obj.poses[j] @ invert_pose(obj.poses[i]) @ Ti
             sel = np.flatnonzero(ids == k)
             Y[:, sel] = rotate_soa(M[:3, :3], X[:, sel], M[:3, 3])
         K = self.K
