@@ -185,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_depth(args) -> int:
     from pathlib import Path
 
-    from workbench.data.prepare import splits_dir
+    from workbench.data.kitti import splits_dir
     from workbench.errors import WorkbenchError
     from workbench.evaluation import report as R
     from workbench.evaluation import runner

@@ -53,6 +53,7 @@ __all__ = [
     "RawDrive",
     "list_raw_drives",
     "raw_frame_ids",
+    "splits_dir",
     "EigenEntry",
     "parse_eigen_file_line",
     "read_eigen_files",
@@ -333,6 +334,12 @@ class EigenEntry:
     @property
     def key(self) -> tuple[str, int, int]:
         return (self.drive, self.cam, self.frame)
+
+
+def splits_dir() -> Path:
+    """The shipped Eigen split lists (workbench/data/splits: test_files_eigen.txt,
+    test_scenes_eigen.txt, static_frames.txt)."""
+    return Path(__file__).resolve().parent / "splits"
 
 
 def parse_eigen_file_line(line: str, where: str = "") -> EigenEntry:

@@ -31,16 +31,14 @@ import numpy as np
 
 from workbench.data import kitti, tum
 from workbench.data.folders import IMAGE_SUFFIXES, SceneWriter, read_image, read_matrix, write_split
+from workbench.data.kitti import splits_dir
+from workbench.data.resize import resize_depth_nearest, resize_rgb, scaled_K
 from workbench.errors import WorkbenchError
 
 __all__ = [
     "PrepareConfig",
     "PrepareReport",
-    "splits_dir",
     "consecutive_runs",
-    "resize_rgb",
-    "resize_depth_nearest",
-    "scaled_K",
     "prepare_kitti_raw",
     "prepare_kitti_raw_test",
     "prepare_kitti_odometry",
@@ -94,11 +92,6 @@ class PrepareReport:
         return s
 
 
-def splits_dir() -> Path:
-    """The shipped Eigen split lists (workbench/data/splits)."""
-    return Path(__file__).resolve().parent / "splits"
-
-
 def consecutive_runs(ids: Iterable[int], step: int = 1) -> list[list[int]]:
     """Sorted ids -> runs where each id is the previous + step, e.g. [1,2,3,5,6] -> [[1,2,3],[5,6]]."""
     runs: list[list[int]] = []
@@ -108,37 +101,6 @@ def consecutive_runs(ids: Iterable[int], step: int = 1) -> list[list[int]]:
         else:
             runs.append([i])
     return runs
-
-
-def resize_rgb(rgb: np.ndarray, height: int, width: int) -> np.ndarray:
-    """(H0, W0, 3) uint8 -> (height, width, 3); area averaging when shrinking, bilinear when
-    growing (both half-pixel aligned, matching :func:`workbench.geometry.scale_intrinsics`)."""
-    import cv2
-
-    if rgb.shape[:2] == (height, width):
-        return rgb
-    shrink = height < rgb.shape[0] and width < rgb.shape[1]
-    return cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-
-
-def resize_depth_nearest(depth: np.ndarray, height: int, width: int) -> np.ndarray:
-    """(H0, W0) metres -> (height, width) by nearest neighbour (no mixing of depths across edges)."""
-    import cv2
-
-    if depth.shape == (height, width):
-        return depth.astype(np.float32)
-    return cv2.resize(depth.astype(np.float32), (width, height), interpolation=cv2.INTER_NEAREST)
-
-
-def scaled_K(K: np.ndarray, src_size: tuple[int, int], dst_size: tuple[int, int]) -> np.ndarray:
-    """K (3, 3) of an image of src_size (H, W) after resizing to dst_size (H, W)."""
-    import torch
-
-    from workbench.geometry import scale_intrinsics
-
-    sy = dst_size[0] / src_size[0]
-    sx = dst_size[1] / src_size[1]
-    return scale_intrinsics(torch.from_numpy(np.asarray(K, dtype=np.float64)), sx, sy).numpy()
 
 
 def intrinsics_from_values(

@@ -284,7 +284,7 @@ def run_depth(
     """Score every item under each cap. Returns the report (means of the first cap at top level,
     every cap under 'caps', per-image metrics under 'images'). Nothing is written here except
     PLY files under ply_dir (each atomic)."""
-    from workbench.data.prepare import resize_rgb
+    from workbench.data.resize import resize_rgb
 
     cfgs = [D.DepthEvalConfig(max_depth=float(c), crop=crop, median_scaling=median_scaling) for c in caps]
     per_cap: list[list[D.ImageDepthResult]] = [[] for _ in cfgs]
@@ -595,7 +595,8 @@ def run_pose(
     ``DIR/%06d.txt``), or neither (five-point only). five_point: 'auto' (use a scene's cache where
     there is one), 'on' (cache, else compute on the fly), 'off'.
     """
-    from workbench.evaluation.pose import evaluate_snippet, read_snippet_file, snippet_from_src_tgt, summarize
+    from workbench.evaluation.pose import evaluate_snippet, read_snippet_file, summarize
+    from workbench.geometry_np import snippet_from_src_tgt
 
     if model is not None:
         L = model.num_views

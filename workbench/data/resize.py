@@ -1,0 +1,41 @@
+"""Images and intrinsics at another size, as preparation writes them and evaluation reads them.
+
+Every resize is half-pixel aligned (OpenCV's ``INTER_AREA`` / ``INTER_LINEAR`` / ``INTER_NEAREST``),
+the alignment :func:`workbench.geometry.scale_intrinsics` assumes, so ``scaled_K`` is the K of
+the resized image.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from workbench.geometry_np import scale_intrinsics
+
+__all__ = ["resize_rgb", "resize_depth_nearest", "scaled_K"]
+
+
+def resize_rgb(rgb: np.ndarray, height: int, width: int) -> np.ndarray:
+    """(H0, W0, 3) uint8 -> (height, width, 3); area averaging when shrinking, bilinear when
+    growing (both half-pixel aligned, matching :func:`workbench.geometry.scale_intrinsics`)."""
+    import cv2
+
+    if rgb.shape[:2] == (height, width):
+        return rgb
+    shrink = height < rgb.shape[0] and width < rgb.shape[1]
+    return cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
+def resize_depth_nearest(depth: np.ndarray, height: int, width: int) -> np.ndarray:
+    """(H0, W0) metres -> (height, width) float32 by nearest neighbour (no mixing of depths across edges)."""
+    import cv2
+
+    if depth.shape == (height, width):
+        return depth.astype(np.float32)
+    return cv2.resize(depth.astype(np.float32), (width, height), interpolation=cv2.INTER_NEAREST)
+
+
+def scaled_K(K: np.ndarray, src_size: tuple[int, int], dst_size: tuple[int, int]) -> np.ndarray:
+    """K (3, 3) of an image of src_size (H, W) after resizing to dst_size (H, W) -> (3, 3) float64."""
+    sy = dst_size[0] / src_size[0]
+    sx = dst_size[1] / src_size[1]
+    return scale_intrinsics(K, sx, sy)
