@@ -408,7 +408,7 @@ class TestPoseOdometry:
 
     def test_snippet_files_from_scaled_gt(self, tmp_path):
         from workbench.data.folders import read_poses_file
-        from workbench.evaluation.pose import format_snippet
+        from workbench.evaluation.predictions import format_snippet
 
         gt = read_poses_file(ODOM / "poses" / "06.txt")
         pred_dir = tmp_path / "pred"

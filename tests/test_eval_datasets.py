@@ -10,7 +10,7 @@ import pytest
 
 from workbench.cli import main
 from workbench.data.folders import load_scene
-from workbench.evaluation.pose import format_snippet, read_snippet_file
+from workbench.evaluation.predictions import format_snippet, read_snippet_file
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 TUM = SHARED / "tum_fr3_office"

@@ -10,7 +10,7 @@ import pytest
 from workbench.cli import main
 from workbench.data import kitti
 from workbench.data.folders import load_scene, read_poses_file, read_split
-from workbench.evaluation.pose import format_snippet
+from workbench.evaluation.predictions import format_snippet
 
 
 @pytest.fixture(scope="module")

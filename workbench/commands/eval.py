@@ -188,7 +188,10 @@ def _run_depth(args) -> int:
     from workbench.data.kitti import splits_dir
     from workbench.errors import WorkbenchError
     from workbench.evaluation import report as R
-    from workbench.evaluation import runner
+    from workbench.evaluation.items import folder_items, kitti_raw_items
+    from workbench.evaluation.predictions import array_predictions, model_predictions
+    from workbench.evaluation.run_depth import run_depth
+    from workbench.evaluation.run_moving import run_moving
 
     _check_json(args)
     if (args.checkpoint is None) == (args.predictions is None):
@@ -199,20 +202,20 @@ def _run_depth(args) -> int:
         )
     if args.kitti_raw:
         split_file = Path(args.split) if args.split else splits_dir() / "test_files_eigen.txt"
-        items = runner.kitti_raw_items(
+        items = kitti_raw_items(
             Path(args.kitti_raw), split_file, args.gt_pixel_offset, args.gt_depth.replace("-", "_")
         )
         split_name = str(split_file)
         crop = "eigen" if args.crop == "auto" else args.crop
     else:
-        items = runner.folder_items(Path(args.data), args.split)
+        items = folder_items(Path(args.data), args.split)
         split_name = f"{args.data} ({args.split or 'default split'})"
         crop = "none" if args.crop == "auto" else args.crop
     model = _load_model(args)
     if model is not None:
-        preds = runner.model_predictions(model, items)
+        preds = model_predictions(model, items)
     else:
-        preds = runner.array_predictions(
+        preds = array_predictions(
             Path(args.predictions),
             items,
             split_name,
@@ -225,11 +228,11 @@ def _run_depth(args) -> int:
     try:
         moving_maps: dict = {}
         moving = (
-            runner.run_moving(model, items, maps_out=moving_maps if recorder is not None else None)
+            run_moving(model, items, maps_out=moving_maps if recorder is not None else None)
             if args.moving
             else None
         )
-        rep = runner.run_depth(
+        rep = run_depth(
             items,
             preds,
             caps=args.max_depth,
@@ -270,26 +273,25 @@ def _run_pose(args) -> int:
 
     from workbench.errors import WorkbenchError
     from workbench.evaluation import report as R
-    from workbench.evaluation import runner
+    from workbench.evaluation.items import folder_pose_sequences, odometry_pose_sequence, parse_frame_range
+    from workbench.evaluation.run_pose import run_pose
 
     _check_json(args)
     if args.checkpoint and args.predictions:
         raise WorkbenchError("eval pose: give --checkpoint or --predictions, not both")
     if args.kitti_odometry:
         seqs = [
-            runner.odometry_pose_sequence(
-                Path(args.kitti_odometry), args.sequence, runner.parse_frame_range(args.frames)
-            )
+            odometry_pose_sequence(Path(args.kitti_odometry), args.sequence, parse_frame_range(args.frames))
         ]
     else:
         if args.frames:
             raise WorkbenchError("--frames works with --kitti-odometry only")
-        seqs = runner.folder_pose_sequences(Path(args.data), args.split)
+        seqs = folder_pose_sequences(Path(args.data), args.split)
     model = _load_model(args)
     recorder = _open_recorder(args, "eval pose")
     try:
         traj: list = []
-        rep = runner.run_pose(
+        rep = run_pose(
             seqs,
             model=model,
             pred_dir=Path(args.predictions) if args.predictions else None,

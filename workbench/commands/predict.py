@@ -103,7 +103,7 @@ def write_snippet_poses(model, scene, out_dir, stride: int) -> int:
 
     from workbench.atomic import atomic_write_text
     from workbench.data.snippets import snippet_targets, source_offsets
-    from workbench.evaluation.pose import format_snippet
+    from workbench.evaluation.predictions import format_snippet
     from workbench.inference import snippet_poses_from_first
 
     L = model.num_views

@@ -11,33 +11,26 @@ frame; the predicted positions are shifted so that the first ones coincide, one 
 ATDE. For each (target, source) pair, the angle in radians between the predicted and the true
 translation direction of ``T_src_tgt``, with no scale; the same for the five-point algorithm.
 
-SfMLearner's snippet files: one text file per snippet, ``%06d.txt`` after the first frame,
-n lines ``t tx ty tz qx qy qz qw``: the pose of frame i in the first frame's coordinates
-(``T_first_i``, camera i to camera first).
+Predicted snippets come as SfMLearner's ``T_first_i`` (camera i to the snippet's first camera);
+their files are read and written by :mod:`workbench.evaluation.predictions`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
-from workbench.errors import WorkbenchError
-from workbench.geometry_np import (
-    invert_pose,
-    quaternion_to_rotation,
-    rotation_to_quaternion,
-    src_tgt_from_snippet,
-)
+# The snippet file format lives in workbench.evaluation.predictions; re-exported here for
+# workbench.app (sources.py, fake.py), which imports it from this module.
+from workbench.evaluation.predictions import format_snippet, read_snippet_file  # noqa: F401
+from workbench.geometry_np import invert_pose, src_tgt_from_snippet
 
 __all__ = [
     "snippet_positions",
     "snippet_ate",
     "translation_angle",
-    "read_snippet_file",
-    "format_snippet",
     "SnippetResult",
     "evaluate_snippet",
     "summarize",
@@ -83,53 +76,6 @@ def translation_angle(t_pred: np.ndarray, t_gt: np.ndarray) -> np.ndarray:
         cos = np.sum(a * b, -1) / (na * nb)
     ang = np.arccos(np.clip(cos, -1.0, 1.0))
     return np.where((na > 0) & (nb > 0), ang, np.nan)
-
-
-def read_snippet_file(path: str | Path, expected_lines: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """An SfMLearner snippet file -> (times (n,), T_first_i (n, 4, 4))."""
-    path = Path(path)
-    if not path.is_file():
-        raise WorkbenchError(f"{path}: snippet pose file missing")
-    rows = []
-    from workbench.data.folders import read_text_file
-
-    for lineno, line in enumerate(read_text_file(path, "snippet pose file").splitlines(), 1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        try:
-            vals = [float(v) for v in line.split()]
-        except ValueError:
-            raise WorkbenchError(f"{path}:{lineno}: not numbers") from None
-        if len(vals) != 8:
-            raise WorkbenchError(
-                f"{path}:{lineno}: expected 8 numbers (t tx ty tz qx qy qz qw), found {len(vals)}"
-            )
-        rows.append(vals)
-    if expected_lines is not None and len(rows) != expected_lines:
-        raise WorkbenchError(
-            f"{path}: {len(rows)} poses, expected {expected_lines} (one per frame of the snippet)"
-        )
-    if len(rows) < 2:
-        raise WorkbenchError(f"{path}: {len(rows)} poses; a snippet has at least 2")
-    a = np.array(rows)
-    if not np.all(np.isfinite(a)):
-        raise WorkbenchError(f"{path}: holds non-finite values")
-    if np.any(np.linalg.norm(a[:, 4:], axis=1) < 1e-12):
-        raise WorkbenchError(f"{path}: holds a zero quaternion")
-    T = np.tile(np.eye(4), (len(a), 1, 1))
-    T[:, :3, :3] = quaternion_to_rotation(a[:, 4:])
-    T[:, :3, 3] = a[:, 1:4]
-    return a[:, 0], T
-
-
-def format_snippet(times: Sequence[float], T_first_i: np.ndarray) -> str:
-    """(n,) times and (n, 4, 4) poses -> the text of an SfMLearner snippet file."""
-    q = rotation_to_quaternion(T_first_i[:, :3, :3])
-    lines = []
-    for t, T, qq in zip(times, T_first_i, q, strict=True):
-        vals = [T[0, 3], T[1, 3], T[2, 3], *qq]
-        lines.append(f"{float(t):.6f} " + " ".join(f"{v:.10f}" for v in vals))
-    return "\n".join(lines) + "\n"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,0 +1,45 @@
+"""The five-point inputs of the evaluation runs (moving-object AUC, ATDE of the five-point
+algorithm): each scene's cache (``sfmwb essential``), loaded once, else an estimate on the fly."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from workbench.errors import WorkbenchError
+
+__all__ = ["SceneEssentialCaches", "estimate_or_none"]
+
+
+class SceneEssentialCaches:
+    """The five-point caches of the scenes of a run, for snippets of `length` frames at `stride`;
+    each scene is looked up once, and :meth:`get` is None for a scene without one."""
+
+    def __init__(self, length: int, stride: int):
+        self.length = length
+        self.stride = stride
+        self._by_scene: dict[str, Any] = {}
+
+    def get(self, scene):
+        """scene: a workbench.data.folders.SceneData -> its EssentialCache, or None."""
+        from workbench import fivepoint
+
+        if scene.name not in self._by_scene:
+            try:
+                self._by_scene[scene.name] = fivepoint.load_essential_cache(scene, self.length, self.stride)
+            except WorkbenchError:
+                self._by_scene[scene.name] = None
+        return self._by_scene[scene.name]
+
+
+def estimate_or_none(img_t, img_s, K):
+    """workbench.fivepoint.estimate_essential of (H, W, 3) uint8 target and source images and K (3, 3),
+    or None where OpenCV itself fails on a pair (cv2.error inside findEssentialMat on
+    near-degenerate input): the pair counts as unusable."""
+    import cv2
+
+    from workbench import fivepoint
+
+    try:
+        return fivepoint.estimate_essential(img_t, img_s, K)
+    except cv2.error:
+        return None
