@@ -90,12 +90,6 @@ class TestAgainstTorch:
         np.testing.assert_allclose(np.linalg.norm(E, axis=(1, 2)), np.sqrt(2), atol=1e-12)
         assert not gn.normalize_essential(np.zeros((3, 3))).any()
 
-    def test_scale_intrinsics(self):
-        K = make_K()
-        np.testing.assert_array_equal(
-            gn.scale_intrinsics(K, 0.37, 2.5), g.scale_intrinsics(t64(K), 0.37, 2.5).numpy()
-        )
-
 
 class TestNumpyOnly:
     def test_rotvec_matches_single_axis_euler(self):

@@ -34,7 +34,6 @@ __all__ = [
     "skew",
     "normalize_essential",
     "essential_from_pose",
-    "scale_intrinsics",
     "rotvec_to_rotation",
     "quaternion_to_rotation",
     "rotation_to_quaternion",
@@ -150,19 +149,6 @@ def project(points: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     cam = np.asarray(points, dtype=np.float64) @ np.asarray(K, dtype=np.float64).T  # (..., 3)
     pixels = cam[..., :2] / np.maximum(cam[..., 2:3], _EPS_Z)
     return pixels, np.asarray(points)[..., 2]
-
-
-def scale_intrinsics(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
-    """Intrinsics of an image resized by factors (sx, sy) (new size = old size * s), half-pixel
-    aligned: ``fx' = sx fx``, ``cx' = sx (cx + 0.5) - 0.5``. K: (..., 3, 3) -> (..., 3, 3) float64"""
-    K = np.asarray(K, dtype=np.float64)
-    out = K.copy()
-    out[..., 0, 0] = K[..., 0, 0] * sx
-    out[..., 0, 1] = K[..., 0, 1] * sx
-    out[..., 0, 2] = (K[..., 0, 2] + 0.5) * sx - 0.5
-    out[..., 1, 1] = K[..., 1, 1] * sy
-    out[..., 1, 2] = (K[..., 1, 2] + 0.5) * sy - 0.5
-    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from workbench.geometry_np import scale_intrinsics
-
 __all__ = ["resize_rgb", "resize_depth_nearest", "scaled_K"]
 
 
@@ -36,6 +34,10 @@ def resize_depth_nearest(depth: np.ndarray, height: int, width: int) -> np.ndarr
 
 def scaled_K(K: np.ndarray, src_size: tuple[int, int], dst_size: tuple[int, int]) -> np.ndarray:
     """K (3, 3) of an image of src_size (H, W) after resizing to dst_size (H, W) -> (3, 3) float64."""
+    import torch
+
+    from workbench.geometry import scale_intrinsics
+
     sy = dst_size[0] / src_size[0]
     sx = dst_size[1] / src_size[1]
-    return scale_intrinsics(K, sx, sy)
+    return scale_intrinsics(torch.from_numpy(np.asarray(K, dtype=np.float64)), sx, sy).numpy()
