@@ -63,7 +63,10 @@ def main(argv: list[str] | None = None) -> int:
     import cv2
 
     cv2.setNumThreads(1)  # as `sfmwb app` does
-    from workbench.app.fake import write_predictions_from_gt
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test doubles
+    from support.app import wait_idle
+    from support.fake import write_predictions_from_gt
+
     from workbench.app.server import AppConfig, WorkbenchApp, load_inputs
     from workbench.data.synth import SynthConfig, generate
 
@@ -112,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
                 render.append(app.last_render_s)
                 time.sleep(0.05)  # a person scrubbing, not a tight loop: lets the metrics worker run
             pts = sum(v["points"] for v in app.last_frame_info["models"].values())
-            app.wait_idle(60)
+            wait_idle(app, 60)
         finally:
             app.stop()
         med = statistics.median(callback) * 1e3

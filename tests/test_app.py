@@ -13,12 +13,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.app import wait_idle
+from support.fake import write_predictions_from_gt
 
+from workbench.app.cache import load_model_predictions
+from workbench.app.dataset import open_dataset
 from workbench.app.failure import rank_by_auc, rank_by_difference, rank_by_error
-from workbench.app.fake import write_predictions_from_gt
+from workbench.app.folder_source import PredictionsSource
 from workbench.app.scene import GT_NAME, chain_trajectory, cloud_points, pick_pixel
 from workbench.app.server import AppConfig, WorkbenchApp, load_inputs
-from workbench.app.sources import PredictionsSource, load_model_predictions, open_dataset
 from workbench.errors import WorkbenchError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -276,7 +279,7 @@ def test_epipolar_pixel_by_sliders_and_click(app):
 
 def test_point_cloud_metrics_beside_images(app):
     app.scrub.gui_frame.value = 3
-    app.wait_idle()
+    wait_idle(app)
     md = app.images.gui_metrics.content
     assert "chamfer" in md
     row = next(line for line in md.splitlines() if line.startswith("| ours |"))
@@ -372,32 +375,6 @@ def test_app_without_models_shows_the_dataset(synth_root):
         assert "no predictions" in app.failure.gui_note.content
     finally:
         app.stop()
-
-
-def test_epipolar_residual_is_zero_for_the_true_pose_and_grows_off_it():
-    import torch
-
-    from workbench.app.sources import epipolar_maps
-    from workbench.geometry import essential_from_pose, pose_vec_to_mat
-
-    K = np.array([[60.0, 0, 47.5], [0, 60, 15.5], [0, 0, 1]])
-    depth = np.random.default_rng(0).uniform(4, 20, (2, 32, 96)).astype(np.float32)
-    T = pose_vec_to_mat(
-        torch.tensor(
-            [[[0.1, 0.0, -0.5, 0.0, 0.01, 0.0], [-0.1, 0.0, 0.5, 0.0, -0.01, 0.0]]] * 2, dtype=torch.float64
-        )
-    ).numpy()
-    E = essential_from_pose(torch.as_tensor(T)).numpy()
-    res, pix = epipolar_maps(depth, T, E, K)
-    assert res.shape == (2, 2, 32, 96) and pix.shape == (2, 2, 2, 32, 96)
-    assert np.nanmax(res) < 1e-5 and np.isfinite(res).mean() > 0.5  # any depth: on the epipolar line
-    T_off = T.copy()
-    T_off[:, :, 0, 3] += 0.3  # a pose that disagrees with E
-    res_off, _ = epipolar_maps(depth, T_off, E, K)
-    assert np.nanmedian(res_off) > 1e-3
-    E_none = E.copy()
-    E_none[0, 1] = np.nan  # no E for one pair: no residual there
-    assert np.isnan(epipolar_maps(depth, T, E_none, K)[0][0, 1]).all()
 
 
 def test_weight_histogram_of_a_frame():

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.fake import write_predictions_from_gt
 
-from workbench.app.fake import write_predictions_from_gt
 from workbench.app.server import AppConfig, WorkbenchApp, load_inputs
 
 pytestmark = pytest.mark.browser

@@ -8,15 +8,17 @@ import time
 import numpy as np
 import pytest
 
-from workbench.app.sources import load_model_predictions, open_dataset
+from workbench.app.cache import load_model_predictions
+from workbench.app.dataset import open_dataset
 
 
 @pytest.mark.parametrize("pose_net", [pytest.param("PoseNet", marks=pytest.mark.slow), "PoseExpNet"])
-def test_checkpoint_model_predicted_once_and_cached(synth_root, tmp_path, pose_net):
+def test_checkpoint_model_predicted_once_and_cached(synth_root, tmp_path, pose_net, monkeypatch):
     import torch
 
     from models.arch import build_networks
-    from workbench.app.sources import CheckpointSource
+    from workbench.app import checkpoint
+    from workbench.app.checkpoint import CheckpointSource
     from workbench.training.checkpoint import make_checkpoint, save_checkpoint
 
     torch.manual_seed(0)
@@ -41,14 +43,42 @@ def test_checkpoint_model_predicted_once_and_cached(synth_root, tmp_path, pose_n
     path = save_checkpoint(tmp_path / "run" / "best.pt", ckpt)
     ds = open_dataset(synth_root)
     ds = type(ds)(root=ds.root, scenes=ds.scenes[:1], image_size=ds.image_size, fingerprints=ds.fingerprints)
+    seen = []  # images through the depth net: each frame once (a target's forward gives its depth)
+    real = checkpoint._model
+
+    def counted(*a):
+        model = real(*a)
+        if not seen:
+            model.depth_net.register_forward_hook(lambda mod, inp, out: seen.append(inp[0].shape[0]))
+            seen.append(0)
+        return model
+
+    monkeypatch.setattr(checkpoint, "_model", counted)
     first = load_model_predictions(CheckpointSource("ck", path), ds, log=lambda m: None)
+    assert sum(seen) == len(ds.scenes[0])
     p = first[ds.scenes[0].name]
     n = len(ds.scenes[0])
     assert p.depth.shape == (n, 64, 208) and p.has_depth.all()
     assert np.isfinite(p.T_src_tgt[1:-1]).all() and np.isnan(p.T_src_tgt[0]).all()
-    w = np.asarray(p.epi_log_weight[1:-1], np.float32)  # NaN only where no source has a valid warp
-    assert np.isfinite(w).any() and np.nanmin(w) >= 0
-    assert (p.explainability is not None) == (pose_net == "PoseExpNet")
+    m = p.maps
+    # the residual an untrained net's warp would see under E is a real map: it varies over the
+    # pixels of each target (an all-zero or constant map fails), for both variants
+    w = np.asarray(m.ours_log_weight[1:-1], np.float32)
+    assert (np.nanmax(w.reshape(n - 2, -1), 1) > np.nanmin(w.reshape(n - 2, -1), 1) + 1e-4).all()
+    assert np.isnan(m.ours_log_weight[0]).all() and np.isnan(m.residual[-1]).all()  # no snippet there
+    assert m.e_source in ("five-point cache", "five-point on the fly")
+    assert np.isfinite(m.E[1:-1]).any()
+    # the applied weight: only a variant that weights by the residual has one, and for `ours` it
+    # is the weight `ours` would apply
+    if variant == "ours":
+        np.testing.assert_allclose(
+            np.asarray(m.applied_log_weight, np.float32), np.asarray(m.ours_log_weight, np.float32), atol=1e-3
+        )
+    else:
+        assert m.applied_log_weight is None and m.weighting == "explainability"
+    assert (m.explainability is not None) == (pose_net == "PoseExpNet")
+    aucs = p.metrics["auc"][np.isfinite(p.metrics["auc"])]
+    assert len(aucs) >= 3 and np.ptp(aucs) > 1e-3 and not np.allclose(aucs, 0.5)
     assert (path.parent / "app_cache").is_dir()
     t0 = time.perf_counter()
     again = load_model_predictions(CheckpointSource("ck", path), ds, log=lambda m: None)
@@ -62,7 +92,8 @@ def test_sfmwb_predict_output_matches_the_checkpoint_source(synth_root, tmp_path
     import torch
 
     from models.arch import build_networks
-    from workbench.app.sources import CheckpointSource, PredictionsSource
+    from workbench.app.checkpoint import CheckpointSource
+    from workbench.app.folder_source import PredictionsSource
     from workbench.cli import main
     from workbench.training.checkpoint import make_checkpoint, save_checkpoint
 

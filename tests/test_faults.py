@@ -313,7 +313,7 @@ def test_app_warns_on_nan_predictions(data, tmp_path):
 
 
 def test_app_refuses_all_nan_predictions(data, tmp_path):
-    from workbench.app.sources import PredictionsSource
+    from workbench.app.folder_source import PredictionsSource
 
     pred = _predictions_folder(tmp_path / "pred", data, nan_rows=None)
     with pytest.raises(WorkbenchError, match="every row holds NaN"):

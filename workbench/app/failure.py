@@ -2,21 +2,20 @@
 
 Depth metrics follow the Eigen protocol of method.md section 6 per frame (valid ground truth in
 (1e-3, cap), prediction median-scaled to the ground truth and clamped to [1e-3, cap]); the
-moving-object AUC asks how well the epipolar weight separates moving-object pixels from the
-rest (``workbench.evaluation.moving.frame_auc``, the score ``sfmwb eval`` uses); the point-cloud
+moving-object AUC (how well the weight ``ours`` would give each model's warp separates
+moving-object pixels from the rest) comes with the maps of ``workbench.diagnostics``, taken
+the way ``sfmwb eval depth --moving`` takes it; the point-cloud
 comparison is ``workbench.evaluation.pointcloud.compare_clouds``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import warnings
 from collections.abc import Callable
 
 import numpy as np
 
 from workbench.data.folders import SceneData
-from workbench.evaluation.moving import frame_auc
 
 __all__ = [
     "DEPTH_CAP",
@@ -63,29 +62,26 @@ def frame_metrics(
     scene: SceneData,
     depth: np.ndarray,
     has_depth: np.ndarray,
-    epi_log_weight: np.ndarray | None,
+    auc: np.ndarray | None,
     progress: Callable | None = None,
 ) -> dict[str, np.ndarray]:
     """Every frame's metrics of one model on one scene.
 
-    depth: (N, H, W), has_depth: (N,) bool, epi_log_weight: (N, H, W) or None
+    depth: (N, H, W), has_depth: (N,) bool, auc: (N,) moving-object AUCs (workbench.app.maps,
+    taken from the diagnostics) or None
     -> dict of (N,) float64 arrays (METRIC_NAMES), NaN where there is no ground truth or prediction.
     """
     n = len(scene)
     out = {k: np.full(n, np.nan) for k in METRIC_NAMES}
-    if not scene.has_depth and not (scene.has_motion and epi_log_weight is not None):
+    if auc is not None:
+        out["auc"] = np.asarray(auc, np.float64).copy()
+    if not scene.has_depth:
         return out
     bar = progress(f"per-frame metrics {scene.name}", n) if progress else None
     for i in range(n):
         if has_depth[i] and scene.depth_path(i).is_file():
             for k, v in depth_frame_metrics(np.asarray(depth[i]), scene.read_depth(i)).items():
                 out[k][i] = v
-        if epi_log_weight is not None and scene.has_motion and scene.motion_path(i).is_file():
-            w = np.asarray(epi_log_weight[i], np.float32)
-            if np.isfinite(w).any():
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    out["auc"][i] = frame_auc(w, scene.read_motion(i))
         if bar:
             bar.update(1)
     if bar:

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from workbench.app import images as im
-from workbench.app.sources import Dataset
+from workbench.app.dataset import Dataset
 from workbench.errors import WorkbenchError
 
 __all__ = ["RecordingData", "open_recording", "check_recording_dataset", "RecordingView"]

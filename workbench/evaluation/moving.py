@@ -1,8 +1,9 @@
 """Moving objects: ROC AUC of a per-pixel score against the ground-truth motion mask.
 
-Scores: the model's epipolar weight ``exp(|p~_s^T E p~_t|)`` (higher = violates the five-point
-epipolar geometry = more likely moving), averaged over the snippet's sources where the warp is
-valid, and SfMLearner's explainability mask inverted (``1 - mask``, averaged likewise).
+Scores (``workbench.diagnostics``): the epipolar weight ``ours`` would give the model's warp,
+``exp(min(|p~_s^T E p~_t|, bound))`` (higher = violates the five-point epipolar geometry = more
+likely moving), for every variant, averaged over the snippet's sources where the warp is
+valid; and SfMLearner's explainability mask inverted (``1 - mask``, averaged likewise).
 Labels: motion id > 0. Pixels where no source gives a valid warp are left out.
 
 Reported per frame and overall: ``auc_overall`` pools every scored pixel of every frame into one
@@ -71,59 +72,26 @@ class MovingAccumulator:
 
 
 def snippet_score_maps(
-    model, images: list[np.ndarray], K: np.ndarray, E: np.ndarray, E_valid: np.ndarray
+    model,
+    images: list[np.ndarray],
+    K: np.ndarray,
+    E: np.ndarray,
+    E_valid: np.ndarray,
+    e_source: str = "five-point cache",
 ) -> dict:
-    """Run a loaded model (workbench.inference.LoadedModel) on one snippet and return its score maps.
+    """A loaded model (workbench.inference.LoadedModel) on one snippet -> its score maps, from
+    ``workbench.diagnostics`` (the maps the recorder and the app show).
 
     images: L (H, W, 3) uint8 RGB, target in the middle; K: (3, 3) at that size; E: (S, 3, 3)
-    five-point essential matrices (normalised coordinates, so they hold at any image size);
-    E_valid: (S,) bool -> {"epipolar_weight": (S, h, w), "valid": (S, h, w) bool,
-    "explainability": (S, h, w) or absent} at the model's input size h x w.
+    five-point essential matrices; E_valid: (S,) bool -> {"epipolar_weight": (S, h, w) the weight
+    ``ours`` would apply, "valid": (S, h, w) bool, "explainability": (S, h, w) or absent} at the
+    model's input size h x w.
     """
-    import torch
+    from workbench.diagnostics import diagnose_snippet
 
-    from losses.epipolar import DEFAULT_MAX_RESIDUAL, epipolar_weight
-    from losses.objective import ObjectiveConfig, compute_objective
-    from workbench.data.prepare import scaled_K
-    from workbench.geometry import pose_vec_to_mat
-    from workbench.inference import images_to_tensor
-
-    h, w = model.height, model.width
-    dev = model.device
-    x = images_to_tensor(images, h, w).to(dev)  # (L, 3, h, w)
-    mid = len(images) // 2
-    tgt = x[mid : mid + 1]
-    srcs = torch.cat([x[:mid], x[mid + 1 :]]).unsqueeze(0)  # (1, S, 3, h, w)
-    S = srcs.shape[1]
-    with torch.no_grad():
-        disps = model.depth_net(tgt)
-        out = model.pose_net(tgt, srcs)
-        pose, exp_masks = out if isinstance(out, tuple) else (out, None)
-        T = pose_vec_to_mat(pose)  # (1, S, 4, 4)
-        Ks = torch.from_numpy(scaled_K(K, images[0].shape[:2], (h, w))).float().to(dev)[None]
-        E_t = torch.from_numpy(np.asarray(E, np.float32)).to(dev)[None]
-        Ev = torch.from_numpy(np.asarray(E_valid, bool)).to(dev)[None]
-        cfg = ObjectiveConfig(
-            weighting="explainability" if exp_masks is not None else "none", num_scales=len(disps)
-        )
-        res = compute_objective(
-            cfg,
-            tgt,
-            srcs,
-            list(disps),
-            T,
-            Ks,
-            E_t,
-            Ev,
-            exp_masks=list(exp_masks) if exp_masks is not None else None,
-        )
-        residual = res.maps["epipolar_residual"][0]  # (S, 1, h, w)
-        weight, _ = epipolar_weight(residual, Ev[0], DEFAULT_MAX_RESIDUAL)
-    out_maps = {
-        "epipolar_weight": weight[:, 0].cpu().numpy(),
-        "valid": res.maps["valid"][0, :, 0].cpu().numpy(),
-    }
-    if "explainability" in res.maps:
-        out_maps["explainability"] = res.maps["explainability"][0, :, 0].cpu().numpy()
-    assert out_maps["epipolar_weight"].shape == (S, h, w)
-    return out_maps
+    _, diag = diagnose_snippet(model, images, K, E, E_valid, e_source)
+    maps = diag.numpy(0)
+    out = {"epipolar_weight": maps["ours_weight"], "valid": maps["valid"]}
+    if "explainability" in maps:
+        out["explainability"] = maps["explainability"]
+    return out

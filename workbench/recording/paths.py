@@ -52,6 +52,9 @@ __all__ = [
     "VAL_LOSS",
     "HIST_WEIGHT",
     "HIST_RESIDUAL",
+    "MOVING_SCORE",
+    "E_SOURCE",
+    "moving_auc_path",
     "RUN_INFO",
     "term_path",
     "src_camera",
@@ -139,13 +142,23 @@ def gt_src_image(i: int) -> str:
 
 
 # Per-source maps on the target's pixel grid.
-SRC_MAPS = ("warped", "photometric_error", "epipolar_residual", "epipolar_weight", "valid", "explainability")
+SRC_MAPS = (
+    "warped",
+    "photometric_error",
+    "epipolar_residual",
+    "epipolar_weight",
+    "ours_weight",
+    "valid",
+    "explainability",
+)
 
 
 def src_map(i: int, name: str) -> str:
     """maps/src<i>/<name> for name in SRC_MAPS: warped (JPEG RGB), photometric_error,
     epipolar_residual (of the network's warp under the five-point E, every variant), epipolar_weight
-    (the weight applied) and explainability (JPEG, colour-mapped), valid (PNG, 0/255)."""
+    (the weight applied: only variants that weight by the residual), ours_weight (the weight
+    ``ours`` would apply to that residual, every variant) and explainability (JPEG,
+    colour-mapped), valid (PNG, 0/255)."""
     if name not in SRC_MAPS:
         raise ValueError(f"unknown source map {name!r}; known: {SRC_MAPS}")
     return f"maps/src{i}/{name}"
@@ -164,6 +177,17 @@ VAL_LOSS = "train/val/loss"
 HIST_WEIGHT = "train/histograms/epipolar_weight"  # abscissa: the weight applied
 HIST_RESIDUAL = "train/histograms/epipolar_residual_log10"  # abscissa: log10 of the residual
 RUN_INFO = "run_info"  # TextDocument (static): the run's configuration
+# At image steps (workbench.diagnostics): the moving-object score of the sample (the weight ``ours``
+# would apply, averaged over the valid sources; NaN where none) as a float32 DepthImage, its AUC
+# against the GT motion mask per score name, and where E came from.
+MOVING_SCORE = "maps/moving_score"
+E_SOURCE = "train/diagnostics/e_source"  # TextDocument
+
+
+def moving_auc_path(score: str) -> str:
+    """``epipolar_weight`` -> ``train/moving/auc_epipolar_weight`` (workbench.diagnostics.MOVING_SCORES)."""
+    return "train/moving/auc_" + _SAFE.sub("_", score)
+
 
 _SAFE = re.compile(r"[^A-Za-z0-9_/]")
 
@@ -245,6 +269,7 @@ def training_blueprint(num_sources: int = 2) -> rrb.Blueprint:
         view2d(INV_DEPTH, "inverse depth (pred)"),
         image_view(TARGET_IMAGE, "depth (GT)", "gt_depth"),
         image_view(TARGET_IMAGE, "motion (GT)", "gt_motion"),
+        view2d(MOVING_SCORE, "moving score (ours' weight)"),
     )
     source_tabs = rrb.Tabs(
         *[
@@ -253,6 +278,7 @@ def training_blueprint(num_sources: int = 2) -> rrb.Blueprint:
                 view2d(src_map(i, "photometric_error"), f"photometric error {i}"),
                 view2d(src_map(i, "epipolar_residual"), f"epipolar residual {i}"),
                 view2d(src_map(i, "epipolar_weight"), f"epipolar weight {i} (applied)"),
+                view2d(src_map(i, "ours_weight"), f"weight ours would apply {i}"),
                 view2d(src_map(i, "valid"), f"valid {i}"),
                 view2d(src_map(i, "explainability"), f"explainability {i}"),
                 grid_columns=3,

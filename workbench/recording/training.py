@@ -10,9 +10,12 @@ pixels in each source view under the five-point E with the warped position of ea
 pixels on its line, and in 3D the target point cloud, the cameras at predicted and GT poses and
 the snippet trajectory. Entity paths: :mod:`workbench.recording.paths`.
 
-Nothing is recomputed: the maps come from ``ObjectiveOutput.maps`` and the poses from
-``ModelOutputs``. The recorder runs in the trainer's main process (it refuses to run inside a
-DataLoader worker, where rows would be silently lost).
+Nothing is recomputed: the maps come from ``ObjectiveOutput.maps`` through
+``workbench.diagnostics.from_objective`` (the maps ``sfmwb eval`` and the app show: the residual
+of every variant's warp under the five-point E, the weight the variant applies where it weights
+by it, the weight ``ours`` would apply, the moving-object score and its AUC against the GT
+motion mask) and the poses from ``ModelOutputs``. The recorder runs in the trainer's main
+process (it refuses to run inside a DataLoader worker, where rows would be silently lost).
 
 3D scale: the world is the target camera's frame. Where the batch has GT poses, the predicted
 scene (depth, point cloud and predicted camera translations, which share one unknown scale) is
@@ -221,6 +224,7 @@ class TrainingRecorder:
         self._owns_stream = owns_stream
         self._t0: float | None = None
         self._static_done = False
+        self._weighting: str | None = None  # the variant's, from on_start's run info
         self.image_steps: list[int] = []  # the steps at which images were logged
 
     # -- construction --------------------------------------------------------------------------
@@ -254,6 +258,14 @@ class TrainingRecorder:
         self.rec.log(paths.WORLD, rr.ViewCoordinates.RDF, static=True)
         self.rec.log(paths.TARGET, rr.Transform3D(translation=[0.0, 0.0, 0.0]), static=True)
         info = _as_dict(run_info)
+        if isinstance(info, dict) and info.get("variant"):
+            from workbench.diagnostics import objective_for
+
+            config = info.get("config") or {}
+            ocfg = objective_for(
+                str(info["variant"]), config.get("objective") if isinstance(config, dict) else None
+            )
+            self._weighting = ocfg.weighting if ocfg is not None else None
         if info is not None:
             text = json.dumps(info, indent=2, default=str, sort_keys=True)
             self.rec.log(
@@ -433,7 +445,8 @@ class TrainingRecorder:
 
         E_ts = batch.get("E_ts")
         E_valid = batch.get("E_valid")
-        src_pixels = maps.get("src_pixels")
+        diag = self._diagnostics(batch, objective, b)
+        src_pixels = diag.src_pixels if diag is not None else None
         for i in range(S):
             # the source camera at its predicted pose
             rec.log(
@@ -472,27 +485,10 @@ class TrainingRecorder:
                     rr.Points2D(warped_uv, colors=colors, radii=rr.Radius.ui_points(4.0)),
                 )
             # maps on the target grid
-            valid = to_numpy(maps["valid"][b, i, 0]).astype(bool) if "valid" in maps else None
-            if "warped" in maps:
-                img = encode_jpeg(rgb_uint8(maps["warped"][b, i]), q)
-                rec.log(paths.src_map(i, "warped"), rr.EncodedImage(contents=img, media_type="image/jpeg"))
-            for name, cmap in (("photometric_error", "magma"), ("epipolar_residual", "inferno")):
-                if name in maps:
-                    m = colorize(
-                        maps[name][b, i, 0], vmin=0.0, cmap=cmap, invalid=None if valid is None else ~valid
-                    )
-                    rec.log(paths.src_map(i, name), _jpeg(rr, m, qm))
-            if "epipolar_weight" in maps:
-                w_map = to_numpy(maps["epipolar_weight"][b, i, 0])
-                w = colorize(w_map, vmin=min(1.0, float(np.min(w_map))), cmap="inferno")
-                rec.log(paths.src_map(i, "epipolar_weight"), _jpeg(rr, w, qm))
-            if valid is not None:
-                png = encode_png(valid.astype(np.uint8) * 255)
-                rec.log(paths.src_map(i, "valid"), rr.EncodedImage(contents=png, media_type="image/png"))
-            if maps.get("explainability") is not None:
-                e = colorize(maps["explainability"][b, i, 0], vmin=0.0, vmax=1.0, cmap="viridis")
-                rec.log(paths.src_map(i, "explainability"), _jpeg(rr, e, qm))
-
+            if diag is not None:
+                self._log_source_maps(i, diag, b)
+        if diag is not None:
+            self._log_moving(diag, batch, b)
         self._log_histograms(rec, rr, maps, batch.get("E_valid"), b)
 
         # --- the snippet trajectory (camera centres in temporal order)
@@ -503,6 +499,83 @@ class TrainingRecorder:
             c = list(T_world_src_gt[:k, :3, 3]) + [np.zeros(3)] + list(T_world_src_gt[k:, :3, 3])
             rec.log(paths.TRAJ_GT, rr.LineStrips3D([np.array(c, np.float32)], colors=[[80, 220, 80]]))
         self.image_steps.append(step)
+
+    def _diagnostics(self, batch: Mapping[str, Any], objective: Any, b: int):
+        """workbench.diagnostics.Diagnostics of the step's objective, or None where its maps are
+        missing (a skipped step)."""
+        from workbench.diagnostics import batch_e_source, from_objective
+
+        maps = getattr(objective, "maps", {}) or {}
+        if "epipolar_residual" not in maps or "E_valid" not in batch:
+            return None
+        weighting = self._weighting
+        if weighting is None:  # no run info: what the maps show
+            weighting = "explainability" if "explainability" in maps else "none"
+        return from_objective(objective, batch, weighting, batch_e_source(batch, b))
+
+    def _log_source_maps(self, i: int, diag: Any, b: int) -> None:
+        """Source i's maps of item b: warped, photometric error, residual, the applied weight
+        (only where the variant weights by the residual), the weight ours would apply, valid,
+        explainability."""
+        rr, rec, cfg = self._rr, self.rec, self.config
+        q, qm = cfg.jpeg_quality, cfg.map_jpeg_quality
+        valid = to_numpy(diag.valid[b, i, 0]).astype(bool)
+        img = encode_jpeg(rgb_uint8(diag.warped[b, i]), q)
+        rec.log(paths.src_map(i, "warped"), rr.EncodedImage(contents=img, media_type="image/jpeg"))
+        for name, value, cmap in (
+            ("photometric_error", diag.photometric_error, "magma"),
+            ("epipolar_residual", diag.residual, "inferno"),
+        ):
+            rec.log(
+                paths.src_map(i, name),
+                _jpeg(rr, colorize(value[b, i, 0], vmin=0.0, cmap=cmap, invalid=~valid), qm),
+            )
+        weights = [("ours_weight", diag.ours_weight)]
+        if diag.weights_by_residual:
+            weights.append(("epipolar_weight", diag.applied_weight))
+        else:  # a variant that does not weight by the residual applies none: nothing to show
+            rec.log(paths.src_map(i, "epipolar_weight"), rr.Clear(recursive=False))
+        for name, value in weights:
+            w_map = to_numpy(value[b, i, 0])
+            w = colorize(w_map, vmin=min(1.0, float(np.min(w_map))), cmap="inferno")
+            rec.log(paths.src_map(i, name), _jpeg(rr, w, qm))
+        png = encode_png(valid.astype(np.uint8) * 255)
+        rec.log(paths.src_map(i, "valid"), rr.EncodedImage(contents=png, media_type="image/png"))
+        if diag.explainability is not None:
+            e = colorize(diag.explainability[b, i, 0], vmin=0.0, vmax=1.0, cmap="viridis")
+            rec.log(paths.src_map(i, "explainability"), _jpeg(rr, e, qm))
+
+    def _log_moving(self, diag: Any, batch: Mapping[str, Any], b: int) -> None:
+        """The moving-object score of item b (float32, exact), its AUC per score where the batch
+        has the GT motion mask, and the E source."""
+        from workbench.diagnostics import frame_aucs
+
+        rr, rec = self._rr, self.rec
+        score, _ = diag.moving_scores(b)["epipolar_weight"]
+        rec.log(paths.MOVING_SCORE, rr.DepthImage(score.astype(np.float32), meter=1.0, colormap="inferno"))
+        rec.log(paths.E_SOURCE, rr.TextDocument(diag.e_source))
+        motion = batch.get("gt_motion")
+        if motion is not None:
+            sub = dataclasses.replace(diag, **{f: _item(getattr(diag, f), b) for f in _BATCHED})
+            for name, auc in frame_aucs(sub, to_numpy(motion[b : b + 1, 0])).items():
+                rec.log(paths.moving_auc_path(name), rr.Scalars(float(auc[0])))
+
+
+_BATCHED = (
+    "warped",
+    "photometric_error",
+    "valid",
+    "src_pixels",
+    "residual",
+    "applied_weight",
+    "ours_weight",
+    "explainability",
+    "E_valid",
+)
+
+
+def _item(x: Any, b: int) -> Any:
+    return None if x is None else x[b : b + 1]
 
 
 def _jpeg(rr, rgb: np.ndarray, quality: int):

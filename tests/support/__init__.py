@@ -1,0 +1,1 @@
+"""Test doubles and hooks shared by the tests and the app benchmark (never imported by workbench/)."""

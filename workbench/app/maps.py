@@ -1,0 +1,209 @@
+"""The diagnostics maps of one model on one scene, frame by frame, at the size the app shows.
+
+Every map comes from ``workbench.diagnostics`` (the objective's own maps of the model's warp):
+the app resizes them for display and keeps per-frame arrays; it computes none of them itself.
+The moving-object AUC of each frame is taken at the maps' own size, before resizing, the way
+``sfmwb eval depth --moving`` takes it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from workbench.app.predictions import Progress, RawPredictions
+from workbench.data.folders import SceneData
+
+__all__ = ["SceneMaps", "SceneMapsBuilder", "motion_at", "maps_of_predictions", "log_score"]
+
+
+def motion_at(motion: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Motion ids (H, W) at the maps' size (h, w), nearest neighbour (as eval resizes them)."""
+    import cv2
+
+    m = np.asarray(motion).astype(np.int32)
+    if m.shape == (h, w):
+        return m
+    return cv2.resize(m.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST).astype(np.int32)
+
+
+def log_score(score: np.ndarray) -> np.ndarray:
+    """log of a weight score >= 1 (0 = on the epipolar lines); NaN stays NaN. The app keeps the
+    log (about the residual r behind w = exp(r)), which its colour maps show on a log scale."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.log(np.maximum(score, 1.0))
+
+
+@dataclasses.dataclass
+class SceneMaps:
+    """N frames, S sources, at the display size (H, W); NaN where a frame is no target or a
+    pixel has no valid warp.
+
+    residual, photometric: (N, S, H, W) the epipolar residual of the warp under E (NaN also where
+        the pair has no E) and the photometric error before weighting
+    src_pixels: (N, S, 2, H, W) float32 [u, v] where each target pixel lands in each source
+    ours_log_weight: (N, H, W) log of the weight ``ours`` would apply, averaged over the valid
+        sources (the moving-object score of ``sfmwb eval``): what every model's warp "would see"
+    applied_log_weight: (N, H, W) log of the variant's own weight (same average), or None where
+        the variant does not weight by the residual
+    explainability: (N, H, W) mask averaged over the sources, or None
+    E: (N, S, 3, 3) float64 the E the residual used, NaN where none
+    auc: (N,) moving-object AUC of ours_log_weight's score; auc_explainability: (N,) or None
+    e_source: where E came from (workbench.diagnostics.E_SOURCES; several joined by ' + ')
+    weighting: the variant's weighting ('epipolar', 'explainability', 'none')
+    """
+
+    residual: np.ndarray
+    photometric: np.ndarray
+    src_pixels: np.ndarray
+    ours_log_weight: np.ndarray
+    applied_log_weight: np.ndarray | None
+    explainability: np.ndarray | None
+    E: np.ndarray
+    auc: np.ndarray
+    auc_explainability: np.ndarray | None
+    e_source: str
+    weighting: str
+
+    ARRAYS = (
+        "residual",
+        "photometric",
+        "src_pixels",
+        "ours_log_weight",
+        "applied_log_weight",
+        "explainability",
+        "E",
+        "auc",
+        "auc_explainability",
+    )
+
+
+class SceneMapsBuilder:
+    """Collects the Diagnostics of each snippet target of a scene into a SceneMaps."""
+
+    def __init__(self, n: int, S: int, H: int, W: int, weighting: str, has_explainability: bool):
+        nan = np.float32(np.nan)
+        self.H, self.W = H, W
+        self.weighting = weighting
+        self.residual = np.full((n, S, H, W), nan, np.float32)  # residuals of 1e-5 are common
+        self.photometric = np.full((n, S, H, W), nan, np.float16)
+        self.src_pixels = np.full((n, S, 2, H, W), nan, np.float32)
+        # float32: the weights sit just above 1 and their logs near 0, where float16 is coarse
+        self.ours = np.full((n, H, W), nan, np.float32)
+        self.applied = np.full((n, H, W), nan, np.float32) if weighting == "epipolar" else None
+        self.expl = np.full((n, H, W), nan, np.float16) if has_explainability else None
+        self.E = np.full((n, S, 3, 3), np.nan)
+        self.auc = np.full(n, np.nan)
+        self.auc_expl = np.full(n, np.nan) if has_explainability else None
+        self.e_sources: set[str] = set()
+
+    def _show(self, x: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+        """(..., h, w) at the model's size -> (..., H, W) bilinear, NaN where `valid` (nearest) is False."""
+        import cv2
+
+        lead, (h, w) = x.shape[:-2], x.shape[-2:]
+        ok = np.isfinite(x) if valid is None else (np.asarray(valid, bool) & np.isfinite(x))
+        if (h, w) == (self.H, self.W):
+            return np.where(ok, x, np.nan).astype(np.float32)
+        flat = np.nan_to_num(x.reshape(-1, h, w).astype(np.float32))
+        okf = ok.reshape(-1, h, w).astype(np.uint8)
+        out = np.empty((len(flat), self.H, self.W), np.float32)
+        for k in range(len(flat)):
+            v = cv2.resize(flat[k], (self.W, self.H), interpolation=cv2.INTER_LINEAR)
+            m = cv2.resize(okf[k], (self.W, self.H), interpolation=cv2.INTER_NEAREST).astype(bool)
+            out[k] = np.where(m, v, np.nan)
+        return out.reshape(*lead, self.H, self.W)
+
+    def add(self, t: int, diag, E: np.ndarray, motion: np.ndarray | None) -> None:
+        """The Diagnostics of target t (a batch of one; maps at the model's size h x w), the E it
+        used (S, 3, 3), and the ground-truth motion ids (H, W) or None."""
+        from workbench.evaluation.moving import frame_auc
+
+        m = diag.numpy(0)
+        S, h, w = m["valid"].shape
+        valid = m["valid"]
+        has_E = m["E_valid"][:, None, None]
+        self.residual[t] = self._show(m["residual"], valid & has_E)
+        self.photometric[t] = self._show(m["photometric_error"], valid)
+        pix = self._show(m["src_pixels"], np.repeat(valid[:, None], 2, 1))  # (S, 2, H, W) model pixels
+        # half-pixel aligned resize: u' = (u + 0.5) W / w - 0.5
+        self.src_pixels[t, :, 0] = (pix[:, 0] + 0.5) * (self.W / w) - 0.5
+        self.src_pixels[t, :, 1] = (pix[:, 1] + 0.5) * (self.H / h) - 0.5
+        self.E[t] = np.where(has_E, E, np.nan)
+        scores = diag.moving_scores(0)
+        score, ok = scores["epipolar_weight"]
+        self.ours[t] = self._show(log_score(score), ok)
+        if self.applied is not None:
+            from workbench.evaluation.moving import source_mean
+
+            applied, ok_a = source_mean(m["applied_weight"], valid)
+            self.applied[t] = self._show(log_score(applied), ok_a)
+        motion_hw = None if motion is None else motion_at(motion, h, w)
+        if motion_hw is not None:
+            self.auc[t] = frame_auc(score, motion_hw, ok)
+        if self.expl is not None and "explainability_inverted" in scores:
+            inv, ok_e = scores["explainability_inverted"]
+            self.expl[t] = self._show(1.0 - inv, ok_e)
+            if motion_hw is not None:
+                self.auc_expl[t] = frame_auc(inv, motion_hw, ok_e)
+        self.e_sources.add(diag.e_source)
+
+    def build(self) -> SceneMaps:
+        return SceneMaps(
+            residual=self.residual,
+            photometric=self.photometric,
+            src_pixels=self.src_pixels,
+            ours_log_weight=self.ours,
+            applied_log_weight=self.applied,
+            explainability=self.expl,
+            E=self.E,
+            auc=self.auc,
+            auc_explainability=self.auc_expl,
+            e_source=" + ".join(sorted(self.e_sources)) or "none",
+            weighting=self.weighting,
+        )
+
+
+def snippet_targets_of(n: int, offsets: Sequence[int]) -> list[int]:
+    """The frames of a scene of n frames that have every source of `offsets`."""
+    return [t for t in range(n) if 0 <= t + min(offsets) and t + max(offsets) < n]
+
+
+def read_motion(scene: SceneData, t: int) -> np.ndarray | None:
+    return scene.read_motion(t) if scene.has_motion and scene.motion_path(t).is_file() else None
+
+
+def maps_of_predictions(
+    raw: RawPredictions,
+    scene: SceneData,
+    offsets: Sequence[int],
+    read_image: Callable[[int], np.ndarray],
+    progress: Progress,
+) -> SceneMaps | None:
+    """The maps of predictions without networks (depth and poses), through
+    ``workbench.diagnostics.diagnose_prediction``; None where no frame has both."""
+    from workbench.diagnostics import diagnose_prediction, snippet_essential
+
+    n, H, W = raw.depth.shape
+    todo = [
+        t
+        for t in snippet_targets_of(n, offsets)
+        if np.isfinite(raw.depth[t]).all() and np.isfinite(raw.T_src_tgt[t]).all()
+    ]
+    if not todo:
+        return None
+    b = SceneMapsBuilder(n, len(offsets), H, W, "none", False)
+    bar = progress(f"epipolar maps {scene.name}", len(todo))
+    for t in todo:
+        srcs = [t + o for o in offsets]
+        frames = {i: read_image(i) for i in sorted({t, *srcs})}
+        E, ok, e_src = snippet_essential(scene, t, srcs, frames)
+        mid = len(srcs) // 2
+        snippet = [frames[i] for i in srcs[:mid]] + [frames[t]] + [frames[i] for i in srcs[mid:]]
+        diag = diagnose_prediction(raw.depth[t], raw.T_src_tgt[t], snippet, scene.K, E, ok, e_src)
+        b.add(t, diag, E, read_motion(scene, t))
+        bar.update(1)
+    bar.close()
+    return b.build()

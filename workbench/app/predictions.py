@@ -1,0 +1,87 @@
+"""What the app holds per model and scene, and the protocol of a model source (types only: the
+sources, the maps and the cache import this module, it imports none of them)."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from workbench.app.dataset import Dataset
+    from workbench.app.maps import SceneMaps
+    from workbench.data.folders import SceneData
+
+__all__ = ["Progress", "tqdm_progress", "RawPredictions", "ScenePredictions", "ModelSource"]
+
+Progress = Callable[[str, int], "object"]  # (description, total) -> tqdm-like (update(), close())
+
+
+def tqdm_progress(desc: str, total: int):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, leave=False)
+
+
+@dataclasses.dataclass
+class RawPredictions:
+    """What a source predicts for one scene of N frames with S sources per snippet.
+
+    depth: (N, H, W) float32 metres (up to scale), NaN rows where there is no prediction
+    T_src_tgt: (N, S, 4, 4) float64, NaN where the frame is no snippet target or has no pose
+    maps: the diagnostics maps where the source made them in the same pass (a checkpoint), else
+        None (made from depth and poses by ``workbench.app.maps.maps_of_predictions``)
+    """
+
+    depth: np.ndarray
+    T_src_tgt: np.ndarray
+    maps: SceneMaps | None = None
+
+
+@dataclasses.dataclass
+class ScenePredictions:
+    """One model on one scene, as the app uses it (arrays may be read-only memory maps).
+
+    depth: (N, H, W) float32, NaN rows where no prediction; has_depth: (N,) bool
+    T_src_tgt: (N, S, 4, 4) float64, NaN where none
+    maps: workbench.app.maps.SceneMaps (residual, weights, warps, E and its source), or None
+        where the model has no poses or there is no E
+    metrics: per-frame arrays (N,), NaN where undefined: abs_rel, sq_rel, rmse, a1, scale
+        (median(gt) / median(pred)), auc (moving-object AUC of the weight ``ours`` would apply)
+    """
+
+    depth: np.ndarray
+    has_depth: np.ndarray
+    T_src_tgt: np.ndarray
+    maps: SceneMaps | None
+    metrics: dict[str, np.ndarray]
+
+    @property
+    def e_source(self) -> str:
+        return self.maps.e_source if self.maps is not None else "none"
+
+
+class ModelSource(Protocol):
+    """Where a model's predictions come from."""
+
+    name: str
+    kind: str  # "checkpoint" or "predictions"
+    path: Path
+
+    def fingerprint(self) -> str:
+        """Changes whenever the predictions would change (file contents, sizes, times)."""
+
+    def cache_root(self) -> Path:
+        """Folder beside the model where the app may cache what it derives."""
+
+    def check(self, dataset: Dataset) -> None:
+        """Raise WorkbenchError if this model cannot describe `dataset` (e.g. other frames)."""
+
+    def predict_scene(
+        self, scene: SceneData, offsets: Sequence[int], progress: Progress
+    ) -> RawPredictions | None:
+        """Predictions for one scene, or None where the model has none for it."""

@@ -1,0 +1,298 @@
+"""One render of one view: the image montage, the point clouds, the frustums and the epipolar
+readout of the chosen pixel, all set in one ``server.atomic()`` update.
+
+Every per-pixel value shown comes from the model's stored maps (``workbench.app.maps``, made by
+``workbench.diagnostics``): the render reads them, it recomputes no warp or residual. Tiles say
+what each map is: the weight a model's variant *applies* (only variants that weight by the
+epipolar residual have one), and the weight ``ours`` would give that model's warp, the
+"residual it would see" (every model with poses), with the source of E.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from workbench.app import images as im
+from workbench.app.panels import metrics_markdown, weight_histogram_figure
+from workbench.app.scene import GT_NAME, MAX_POINTS, CloudSpec, cloud_points, error_colors
+from workbench.app.scene_cache import log10_weight
+from workbench.app.state import ViewState
+from workbench.data.folders import SceneData
+
+if TYPE_CHECKING:  # pragma: no cover
+    from workbench.app.server import WorkbenchApp
+
+__all__ = ["FrameRenderer", "metrics_text", "ERROR_RANGE", "EXP_RANGE"]
+
+TILE_MAX_WIDTH = 320  # the panel shows about 220 px a tile: larger tiles only cost JPEG time
+TILE_MIN_WIDTH = 300
+ERROR_RANGE = im.Range(0.0, 0.5, "magma")
+EXP_RANGE = im.Range(0.0, 1.0, "viridis")
+
+
+def metrics_text(app: WorkbenchApp, view: ViewState) -> str:
+    rows, sources = [], []
+    for m in app.models:
+        p = m.scene(view.scene)
+        if p is None:
+            continue
+        row = {k: float(v[view.frame]) for k, v in p.metrics.items()}
+        row.update(app.cloud_metrics.of(view.scene, view.frame, m.name))
+        rows.append((m.name, row))
+        sources.append(f"{m.name}: {p.e_source}")
+    text = metrics_markdown(view.frame, rows)
+    if sources:
+        text += "\n\nmoving AUC: of the weight `ours` would apply to each model's warp. E from " + "; ".join(
+            sources
+        )
+    return text
+
+
+class FrameRenderer:
+    """Builds and shows one view (call :meth:`run` under the app's render lock)."""
+
+    def __init__(self, app: WorkbenchApp, view: ViewState):
+        self.app, self.view = app, view
+        self.scene: SceneData = app.dataset.scene(view.scene)
+        self.sc = app.scene_caches[view.scene]
+        self.i = view.frame
+
+    def run(self) -> dict:
+        app, scene, i, view, sc = self.app, self.scene, self.i, self.view, self.sc
+        rgb = app.frames.read(scene, i)
+        H, W = rgb.shape[:2]
+        gt = scene.read_depth(i) if scene.depth_path(i).is_file() else None
+        motion = scene.read_motion(i) if scene.motion_path(i).is_file() else None
+        T_gt = scene.poses[i] if scene.poses is not None else None
+        f = (
+            TILE_MAX_WIDTH / W
+            if W > TILE_MAX_WIDTH
+            else max(1, TILE_MIN_WIDTH // W + (TILE_MIN_WIDTH % W > 0))
+        )
+        th, tw = int(round(H * f)), int(round(W * f))  # small images are enlarged so labels fit
+        tile = lambda img, text: im.label_tile(img, text, th, tw)  # noqa: E731
+        dr = sc.depth_range
+        wr = app.weight_range
+
+        # ---- images
+        rows = [
+            [
+                tile(rgb, f"target  {scene.name} #{i}"),
+                tile(im.colorize_depth(gt, dr), f"GT depth ({dr.lo:.1f}-{dr.hi:.0f} m)")
+                if gt is not None
+                else tile(im.blank_tile(th, tw, "no ground-truth depth"), "GT depth"),
+                tile(im.colorize_ids(motion), "GT motion mask")
+                if motion is not None
+                else tile(im.blank_tile(th, tw, "no motion mask"), "GT motion"),
+            ]
+        ]
+        clouds: dict[str, CloudSpec | None] = {}
+        residuals: dict[str, np.ndarray] = {}
+        pick = None
+        info = {"models": {}, "frame": i, "scene": view.scene}
+        for m in app.models:
+            p = m.scene(view.scene)
+            if p is None or not p.has_depth[i]:
+                rows.append([tile(im.blank_tile(th, tw, "no prediction"), f"{m.name} depth")])
+                clouds[m.name] = None
+                continue
+            d = np.asarray(p.depth[i], np.float32)
+            s = float(p.metrics["scale"][i]) if np.isfinite(p.metrics["scale"][i]) else 1.0
+            ds = d * s
+            row = [tile(im.colorize_depth(ds, dr), f"{m.name} depth (x{s:.2f})")]
+            if gt is not None:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    err = np.where(gt > 1e-3, np.abs(ds - gt) / gt, np.nan)
+                row.append(
+                    tile(im.colorize(err, ERROR_RANGE), f"{m.name} abs rel error (0-{ERROR_RANGE.hi:g})")
+                )
+            else:
+                err = None
+            mp = p.maps
+            tiles_info = {}
+            if mp is not None:
+                r = np.asarray(mp.residual[i], np.float32)
+                if np.isfinite(r).any():
+                    residuals[m.name] = r.ravel()
+                rng = f"r=1e{wr.lo:.1f}..1e{wr.hi:.1f}"
+                if mp.applied_log_weight is not None:
+                    row.append(
+                        tile(
+                            im.colorize(log10_weight(mp.applied_log_weight[i]), wr),
+                            f"{m.name} APPLIED weight exp(r), {rng}",
+                        )
+                    )
+                    tiles_info["applied"] = np.asarray(mp.applied_log_weight[i], np.float32)
+                row.append(
+                    tile(
+                        im.colorize(log10_weight(mp.ours_log_weight[i]), wr),
+                        f"{m.name} residual it would see: ours' exp(r), {rng}",
+                    )
+                )
+                tiles_info["would_see"] = np.asarray(mp.ours_log_weight[i], np.float32)
+                if mp.explainability is not None:
+                    row.append(
+                        tile(
+                            im.colorize(np.asarray(mp.explainability[i], np.float32), EXP_RANGE),
+                            f"{m.name} explainability mask (0-1)",
+                        )
+                    )
+            rows.append(row)
+            # ---- cloud (median-scaled; placed with the GT pose, else the model's own trajectory)
+            traj = sc.trajectories.get(m.name)
+            T_wc = T_gt if T_gt is not None else (traj[i] if traj is not None else np.eye(4))
+            if not np.isfinite(T_wc).all():
+                T_wc = np.eye(4)
+            # where the ground truth says "no surface" (sky) a predicted depth has no meaning: left out
+            shown = np.where(gt > 0, ds, np.nan) if gt is not None else ds
+            pts, pix = cloud_points(shown, scene.K, T_wc, max_depth=dr.hi * 1.5, stride=_stride(H, W))
+            if view.color_mode == "error" and err is not None:
+                cols = error_colors(_at(err, pix, W), ERROR_RANGE)
+            else:
+                cols = _at(rgb, pix, W)
+            clouds[m.name] = CloudSpec(pts, cols)
+            if pick is None:
+                pick = (pts, pix)
+            if gt is not None:
+                app.cloud_metrics.queue(view.scene, i, m.name, shown, gt, scene.K, dr.hi * 1.5)
+            info["models"][m.name] = {
+                "points": len(pts),
+                "scale": s,
+                "e_source": p.e_source,
+                "maps": tiles_info,
+            }
+        if gt is not None:
+            T_wc = T_gt if T_gt is not None else np.eye(4)
+            pts, pix = cloud_points(gt, scene.K, T_wc, max_depth=dr.hi * 1.5, stride=_stride(H, W))
+            clouds[GT_NAME] = CloudSpec(pts, _at(rgb, pix, W))
+            pick = (pts, pix)
+        else:
+            clouds[GT_NAME] = None
+        if pick is not None:
+            app.pick = pick
+
+        # ---- epipolar inspection
+        epi_text = "_no pixel chosen: move the u / v sliders or click a point in the 3D view_"
+        markers: dict[str, np.ndarray | None] = {}
+        if view.pixel is not None:
+            epi_rows, epi_text, markers = self._epipolar(rgb, gt, T_gt, tile, th, tw)
+            rows.extend(epi_rows)
+        mont = im.montage(rows)
+
+        # ---- one atomic update of GUI and scene
+        with app.server.atomic():
+            app.images.gui_image.image = mont
+            app.images.gui_metrics.content = metrics_text(app, view)
+            if app.images.gui_weight_hist is not None:
+                app.images.gui_weight_hist.figure = weight_histogram_figure(residuals)
+            app.epi.gui_info.content = epi_text
+            for name, spec in clouds.items():
+                app.scene_view.set_cloud(name, spec, view.is_visible(name), view.point_size * sc.scale)
+            K = scene.K
+            app.scene_view.set_frustum(
+                "ground_truth/target",
+                T_gt,
+                K,
+                (H, W),
+                sc.scale * 0.8,
+                im.GT_COLOR,
+                image=app.frames.thumbnail(scene, i),
+            )
+            for j, o in enumerate(app.offsets):
+                k = i + o
+                ok = T_gt is not None and 0 <= k < len(scene)
+                app.scene_view.set_frustum(
+                    f"ground_truth/source_{j}",
+                    scene.poses[k] if ok else None,
+                    K,
+                    (H, W),
+                    sc.scale * 0.5,
+                    (160, 160, 160),
+                    image=app.frames.thumbnail(scene, k) if ok else None,
+                )
+            for m in app.models:
+                T = sc.trajectories.get(m.name)
+                app.scene_view.set_frustum(
+                    m.name,
+                    T[i] if T is not None else None,
+                    K,
+                    (H, W),
+                    sc.scale * 0.8,
+                    app.scene_view.color_of(m.name),
+                )
+            for m in app.models:
+                app.scene_view.set_marker(m.name, markers.get(m.name), sc.scale)
+        info["montage_shape"] = mont.shape
+        info["montage"] = mont
+        return info
+
+    def _epipolar(self, rgb, gt, T_gt, tile, th, tw):
+        """Rows of the montage for the chosen pixel, the markdown readout, and 3D markers; the
+        warped pixel, residual and photometric error are read from each model's maps."""
+        app, scene, i = self.app, self.scene, self.i
+        u, v = self.view.pixel
+        H, W = rgb.shape[:2]
+        u, v = min(max(u, 0), W - 1), min(max(v, 0), H - 1)
+        K = scene.K
+        Kinv = np.linalg.inv(K)
+        n = len(scene)
+        tgt = rgb.copy()
+        im.draw_marker(tgt, (u, v), (255, 255, 255), 6)
+        tiles = [tile(tgt, f"target pixel ({u}, {v})")]
+        with_maps = [(m, m.scene(scene.name)) for m in app.models]
+        with_maps = [(m, p) for m, p in with_maps if p is not None and p.maps is not None and p.has_depth[i]]
+        sources = sorted({p.e_source for _, p in with_maps}) or ["none"]
+        lines = [
+            f"**Pixel ({u}, {v})**, frame {i}; E from {', '.join(sources)}",
+            "",
+            "| model | source | warped (u, v) | epipolar residual | photometric |",
+            "|---|---|---|---|---|",
+        ]
+        markers = {}
+        for j, o in enumerate(app.offsets):
+            k = i + o
+            if not 0 <= k < n:
+                tiles.append(tile(im.blank_tile(th, tw, "outside the sequence"), f"source {o:+d}"))
+                continue
+            src = app.frames.read(scene, k).copy()
+            E = next((p.maps.E[i, j] for _, p in with_maps if np.isfinite(p.maps.E[i, j]).all()), None)
+            if E is not None:
+                F = Kinv.T @ E @ Kinv
+                im.draw_line(src, F @ np.array([u, v, 1.0]), (255, 255, 255))
+            if gt is not None and T_gt is not None and gt[v, u] > 0:
+                # where the ground truth puts the pixel (GT depth, GT pose), for reference
+                X = gt[v, u] * (Kinv @ np.array([u, v, 1.0]))
+                T = np.linalg.inv(scene.poses[k]) @ T_gt
+                q = K @ (T[:3, :3] @ X + T[:3, 3])
+                im.draw_marker(src, (q[0] / q[2], q[1] / q[2]), (255, 255, 255), 5)
+            for m, p in with_maps:
+                us, vs = (float(x) for x in p.maps.src_pixels[i, j, :, v, u])
+                if not (np.isfinite(us) and np.isfinite(vs)):
+                    lines.append(f"| {m.name} | {o:+d} | outside the source | | |")
+                    continue
+                res = float(p.maps.residual[i, j, v, u])
+                photo = float(p.maps.photometric[i, j, v, u])
+                im.draw_marker(src, (us, vs), app.scene_view.color_of(m.name), 4)
+                lines.append(f"| {m.name} | {o:+d} | ({us:.1f}, {vs:.1f}) | {res:.2e} | {photo:.3f} |")
+                if j == 0:
+                    s = float(p.metrics["scale"][i]) if np.isfinite(p.metrics["scale"][i]) else 1.0
+                    T_wc = T_gt if T_gt is not None else np.eye(4)
+                    X = s * float(p.depth[i][v, u]) * (Kinv @ np.array([u, v, 1.0]))
+                    markers[m.name] = T_wc[:3, :3] @ X + T_wc[:3, 3]
+            tiles.append(tile(src, f"source {o:+d}: epipolar line, warps (GT white)"))
+        return [tiles], "\n".join(lines), markers
+
+
+def _at(img: np.ndarray, pix: np.ndarray, W: int) -> np.ndarray:
+    """img (H, W, ...) at pixels pix (M, 2) [u, v] -> (M, ...), by flat index (one gather)."""
+    flat = img.reshape((-1,) + img.shape[2:])
+    return flat[pix[:, 1] * W + pix[:, 0]]
+
+
+def _stride(H: int, W: int) -> int:
+    s = 1
+    while (H // s) * (W // s) > MAX_POINTS:
+        s += 1
+    return s

@@ -1,0 +1,373 @@
+"""The maps the workbench shows for a model on a snippet, for every variant, from one place.
+
+    E, E_valid, e_source = snippet_essential(scene, target, sources, images)   # five-point E
+    outputs, diag = diagnose_snippet(model, images, K, E, E_valid, e_source)   # one forward
+    scores = diag.moving_scores(0)                                             # per-pixel scores
+    aucs = frame_aucs(diag, motion)                                            # moving-object AUC
+
+Everything is built on :func:`workbench.training.step.forward` and :func:`~workbench.training.
+step.score`: the maps are the objective's own scale-0 maps (``ObjectiveOutput.maps``), so what
+``sfmwb eval depth --moving``, the training recorder and the app show is what the loss saw.
+On top of them this module adds what the loss of a variant does not need but the workbench
+shows for every variant:
+
+- the epipolar residual under the five-point E even where the variant does not weight by it
+  (E is loaded for diagnostics: the scene's five-point cache, else estimated on the fly, else
+  from the ground-truth poses; ``e_source`` says which);
+- the weight ``ours`` would apply to that residual (``ours_weight``), beside the weight the
+  variant applies (``applied_weight``: all ones for variants that do not weight);
+- the per-pixel moving-object scores and their AUCs (``workbench.evaluation.moving``).
+
+Shapes: B batch, S sources, maps at the model's input size (H, W).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    import torch
+
+__all__ = [
+    "E_SOURCES",
+    "Diagnostics",
+    "objective_for",
+    "ours_weight",
+    "from_objective",
+    "batch_e_source",
+    "diagnose",
+    "snippet_batch",
+    "diagnose_snippet",
+    "diagnose_prediction",
+    "snippet_essential",
+    "frame_aucs",
+    "MOVING_SCORES",
+]
+
+E_SOURCES = ("five-point cache", "five-point on the fly", "ground-truth poses", "none")
+"""Where the E of the diagnostics came from (the app and the recording say it)."""
+
+MOVING_SCORES = ("epipolar_weight", "explainability_inverted")
+"""The moving-object scores: the weight ``ours`` would apply (higher = off the epipolar lines),
+and 1 - the explainability mask (variants with a mask); both averaged over the valid sources."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Diagnostics:
+    """The maps of one batch (detached tensors, scale 0).
+
+    warped (B,S,3,H,W); photometric_error (B,S,1,H,W) before weighting; valid (B,S,1,H,W) bool;
+    src_pixels (B,S,2,H,W) [u, v]; residual (B,S,1,H,W) under the five-point E (0 where no E);
+    applied_weight (B,S,1,H,W) the variant's photometric weight (ones where it does not weight
+    by the residual; the explainability mask is separate); ours_weight (B,S,1,H,W) the weight
+    ``ours`` would apply; explainability (B,S,1,H,W) or None; E_valid (B,S) bool.
+    weighting: the variant's ('epipolar', 'explainability', 'none'); e_source: one of E_SOURCES.
+    """
+
+    warped: torch.Tensor
+    photometric_error: torch.Tensor
+    valid: torch.Tensor
+    src_pixels: torch.Tensor
+    residual: torch.Tensor
+    applied_weight: torch.Tensor
+    ours_weight: torch.Tensor
+    explainability: torch.Tensor | None
+    E_valid: torch.Tensor
+    weighting: str
+    e_source: str
+
+    @property
+    def weights_by_residual(self) -> bool:
+        """Whether the variant's own weight is the epipolar one (else it is all ones)."""
+        return self.weighting == "epipolar"
+
+    def moving_scores(self, b: int = 0) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Per-pixel moving-object scores of item b: {name: (score (H, W) float64, NaN where no
+        source is valid; any-valid (H, W) bool)}, names from MOVING_SCORES."""
+        from workbench.evaluation.moving import source_mean
+
+        valid = self.valid[b, :, 0].cpu().numpy()
+        out = {"epipolar_weight": source_mean(self.ours_weight[b, :, 0].cpu().numpy(), valid)}
+        if self.explainability is not None:
+            out["explainability_inverted"] = source_mean(
+                1.0 - self.explainability[b, :, 0].cpu().numpy(), valid
+            )
+        return out
+
+    def numpy(self, b: int = 0) -> dict[str, np.ndarray]:
+        """Item b as numpy: each map (S, H, W) (warped (S, H, W, 3) in [-1, 1]), E_valid (S,)."""
+        out = {
+            "warped": self.warped[b].permute(0, 2, 3, 1).cpu().numpy(),
+            "src_pixels": self.src_pixels[b].cpu().numpy(),
+            "E_valid": self.E_valid[b].cpu().numpy(),
+        }
+        for name in ("photometric_error", "valid", "residual", "applied_weight", "ours_weight"):
+            out[name] = getattr(self, name)[b, :, 0].cpu().numpy()
+        if self.explainability is not None:
+            out["explainability"] = self.explainability[b, :, 0].cpu().numpy()
+        return out
+
+
+def objective_for(variant: str, overrides: dict | None = None, has_mask: bool = True):
+    """The ObjectiveConfig a checkpoint of `variant` was trained with (`overrides`: its config's
+    objective overrides), or None for a variant this version does not know. A mask variant
+    whose pose net has no mask is scored without one (an imported SfmLearner-Pytorch pose net)."""
+    from losses.variants import variant_config
+    from workbench.errors import WorkbenchError
+
+    try:
+        cfg = variant_config(variant, **(overrides or {}))
+    except (WorkbenchError, TypeError, ValueError):
+        try:
+            cfg = variant_config(variant)
+        except WorkbenchError:
+            return None
+    if cfg.weighting == "explainability" and not has_mask:
+        cfg = dataclasses.replace(cfg, weighting="none")
+    return cfg
+
+
+def ours_weight(residual: torch.Tensor, E_valid: torch.Tensor) -> torch.Tensor:
+    """The weight ``ours`` applies to a residual: residual (B,S,1,H,W), E_valid (B,S) -> (B,S,1,H,W)
+    ``exp(min(r / T, max_residual))`` with ours' T and bound, 1 where there is no E."""
+    from losses.epipolar import epipolar_weight
+    from losses.variants import variant_config
+
+    ours = variant_config("ours")
+    B, S = E_valid.shape
+    r = residual.reshape(B * S, *residual.shape[2:])
+    w, _ = epipolar_weight(r / ours.residual_temperature, E_valid.reshape(B * S).bool(), ours.max_residual)
+    return w.reshape(residual.shape)
+
+
+def from_objective(
+    objective, batch: dict[str, Any], weighting: str, e_source: str, outputs=None
+) -> Diagnostics:
+    """The Diagnostics of an objective already computed on `batch` (the trainer's step: the
+    recorder reads this, nothing is recomputed). weighting: that of the ObjectiveConfig it was
+    computed with; e_source: where the batch's E came from (:func:`batch_e_source`); outputs:
+    the ModelOutputs, whose explainability mask is shown where the variant does not use it."""
+    maps = objective.maps
+    explainability = maps.get("explainability")
+    if explainability is None and outputs is not None and outputs.exp_masks is not None:
+        explainability = outputs.exp_masks[0].detach().unsqueeze(2)  # (B, S, 1, H, W)
+    E_valid = batch["E_valid"].bool()
+    residual = maps["epipolar_residual"]
+    return Diagnostics(
+        warped=maps["warped"],
+        photometric_error=maps["photometric_error"],
+        valid=maps["valid"].bool(),
+        src_pixels=maps["src_pixels"],
+        residual=residual,
+        applied_weight=maps["epipolar_weight"],
+        ours_weight=ours_weight(residual, E_valid.to(residual.device)),
+        explainability=explainability,
+        E_valid=E_valid,
+        weighting=weighting,
+        e_source=e_source,
+    )
+
+
+def batch_e_source(batch: dict[str, Any], b: int = 0) -> str:
+    """Where item b's E came from: the batch's ``E_source`` (an index into E_SOURCES) where the
+    dataset says, else the five-point cache where it has a usable E (the trainer loads E only
+    from the cache), else none."""
+    code = batch.get("E_source")
+    if code is not None:
+        return E_SOURCES[int(code[b])]
+    return "five-point cache" if bool(batch["E_valid"][b].any()) else "none"
+
+
+def diagnose(ocfg, outputs, batch: dict[str, Any], e_source: str):
+    """score() of `ocfg` on a batch and its ModelOutputs -> (ObjectiveOutput, Diagnostics)."""
+    import torch
+
+    from workbench.training.step import score
+
+    with torch.no_grad():
+        objective = score(ocfg, outputs, batch)
+    return objective, from_objective(objective, batch, ocfg.weighting, e_source, outputs)
+
+
+def snippet_batch(
+    images: Sequence[np.ndarray], K: np.ndarray, E: np.ndarray, E_valid: np.ndarray, height: int, width: int
+) -> dict[str, torch.Tensor]:
+    """One snippet as a batch of one at the model's size.
+
+    images: L (H0, W0, 3) uint8 RGB in temporal order, target in the middle; K: (3, 3) at
+    (H0, W0); E: (S, 3, 3) five-point E (normalised coordinates: any image size); E_valid: (S,)
+    -> tgt_img (1,3,h,w), src_imgs (1,S,3,h,w), K (1,3,3) at (h, w), E_ts (1,S,3,3), E_valid (1,S).
+    """
+    import torch
+
+    from workbench.geometry import scale_intrinsics
+    from workbench.inference import images_to_tensor
+
+    H0, W0 = images[0].shape[:2]
+    x = images_to_tensor(images, height, width)  # (L, 3, h, w)
+    mid = len(images) // 2
+    K_hw = scale_intrinsics(torch.as_tensor(np.asarray(K, np.float64)), width / W0, height / H0)
+    E = np.nan_to_num(np.asarray(E, np.float32))
+    return {
+        "tgt_img": x[mid : mid + 1],
+        "src_imgs": torch.cat([x[:mid], x[mid + 1 :]]).unsqueeze(0),
+        "K": K_hw.float()[None],
+        "E_ts": torch.from_numpy(E)[None],
+        "E_valid": torch.from_numpy(np.asarray(E_valid, bool))[None],
+    }
+
+
+class _Nets:
+    """A LoadedModel's two networks in the shape training.step.forward calls."""
+
+    def __init__(self, model):
+        self.model = model
+
+    def __call__(self, tgt, srcs):
+        disps = self.model.depth_net(tgt)
+        out = self.model.pose_net(tgt, srcs)
+        return (disps, out[0], out[1]) if isinstance(out, tuple) else (disps, out, None)
+
+
+def diagnose_snippet(
+    model,
+    images: Sequence[np.ndarray],
+    K: np.ndarray,
+    E: np.ndarray,
+    E_valid: np.ndarray,
+    e_source: str,
+    ocfg=None,
+):
+    """A loaded checkpoint (workbench.inference.LoadedModel) on one snippet: each network runs
+    once. images, K, E, E_valid as :func:`snippet_batch`; ocfg: the objective to score with
+    (default: the checkpoint's own, :func:`objective_for`; a variant this version does not know
+    is scored as 'none', so its residual maps still exist).
+    -> (ModelOutputs of the batch of one, Diagnostics)."""
+    import torch
+
+    from losses.objective import ObjectiveConfig
+    from workbench.training.step import forward
+
+    if ocfg is None:
+        ocfg = objective_for(model.variant, model.config.get("objective"), model.has_explainability)
+    batch = {
+        k: v.to(model.device)
+        for k, v in snippet_batch(images, K, E, E_valid, model.height, model.width).items()
+    }
+    with torch.no_grad():
+        outputs = forward(_Nets(model), batch)
+    if ocfg is None:
+        ocfg = ObjectiveConfig(weighting="none", num_scales=len(outputs.disps))
+    _, diag = diagnose(ocfg, outputs, batch, e_source)
+    return outputs, diag
+
+
+def snippet_essential(
+    scene, target: int, sources: Sequence[int], images: dict[int, np.ndarray] | None = None
+):
+    """E for the diagnostics of one snippet: the scene's five-point cache if it has a usable one,
+    else the five-point algorithm on the fly (needs `images`: frame index -> (H, W, 3) uint8), else
+    the ground-truth poses. -> (E (S,3,3) float32, E_valid (S,) bool, e_source in E_SOURCES)."""
+    from workbench import fivepoint
+    from workbench.errors import WorkbenchError
+
+    S = len(sources)
+    offsets = [s - target for s in sources]
+    length, stride = S + 1, max(abs(o) for o in offsets) // max(S // 2, 1)
+    cache = _cache(scene, length, stride)
+    if cache is not None:
+        try:
+            E, ok = cache.for_snippet(target, sources)
+            return np.asarray(E, np.float32), np.asarray(ok, bool), "five-point cache"
+        except WorkbenchError:
+            pass
+    if images is not None:
+        import cv2
+
+        Es, ok = [], []
+        for s in sources:
+            try:
+                est = fivepoint.estimate_essential(images[target], images[s], scene.K)
+            except cv2.error:  # OpenCV itself fails on near-degenerate pairs: no usable E
+                est = None
+            Es.append(np.zeros((3, 3), np.float32) if est is None or not est.ok else est.E.astype(np.float32))
+            ok.append(est is not None and est.ok)
+        if any(ok) or scene.poses is None:
+            return np.stack(Es), np.array(ok, bool), "five-point on the fly"
+    if scene.poses is not None:
+        import torch
+
+        from workbench.geometry import essential_from_pose, relative_pose
+
+        P = torch.as_tensor(scene.poses)
+        E = essential_from_pose(relative_pose(P[target].expand(S, 4, 4), P[list(sources)])).numpy()
+        ok = np.abs(E).sum((1, 2)) > 0  # no translation: no epipolar constraint
+        return E.astype(np.float32), ok, "ground-truth poses"
+    return np.zeros((S, 3, 3), np.float32), np.zeros(S, bool), "none"
+
+
+_CACHES: dict = {}
+
+
+def _cache(scene, length: int, stride: int):
+    """The scene's five-point cache, or None where it has none that matches its frames
+    (kept per file and modification time: loading checks every frame's content)."""
+    from workbench import fivepoint
+    from workbench.errors import WorkbenchError
+
+    path = fivepoint.cache_path(scene, length, stride)
+    if not path.is_file():
+        return None
+    key = (str(path), path.stat().st_mtime_ns)
+    if key not in _CACHES:
+        try:
+            _CACHES[key] = fivepoint.load_essential_cache(scene, length, stride)
+        except WorkbenchError:
+            _CACHES[key] = None
+    return _CACHES[key]
+
+
+def frame_aucs(diag: Diagnostics, motion: np.ndarray) -> dict[str, np.ndarray]:
+    """Moving-object AUC of each score of each item: motion (B, H, W) ids (0 = static) at the
+    maps' size -> {score name: (B,) float64, NaN where a frame lacks a class}."""
+    from workbench.evaluation.moving import frame_auc
+
+    motion = np.asarray(motion)
+    out: dict[str, list[float]] = {}
+    for b in range(motion.shape[0]):
+        for name, (score, ok) in diag.moving_scores(b).items():
+            out.setdefault(name, []).append(frame_auc(score, motion[b], ok))
+    return {k: np.array(v, np.float64) for k, v in out.items()}
+
+
+def diagnose_prediction(
+    depth: np.ndarray,
+    T_src_tgt: np.ndarray,
+    images: Sequence[np.ndarray],
+    K: np.ndarray,
+    E: np.ndarray,
+    E_valid: np.ndarray,
+    e_source: str,
+) -> Diagnostics:
+    """Predictions without networks (an SfMLearner-format folder) on one snippet, scored as a
+    model without weighting at one scale, at the images' own size.
+
+    depth: (H, W) target depth > 0; T_src_tgt: (S, 4, 4); images, K, E, E_valid as
+    :func:`snippet_batch` -> Diagnostics (applied_weight all ones)."""
+    import torch
+
+    from losses.objective import ObjectiveConfig
+    from workbench.training.observers import ModelOutputs
+
+    H, W = images[0].shape[:2]
+    batch = snippet_batch(images, K, E, E_valid, H, W)
+    d = torch.from_numpy(np.asarray(depth, np.float32)).clamp(min=1e-6)[None, None]  # (1, 1, H, W)
+    T = torch.from_numpy(np.asarray(T_src_tgt, np.float32))[None]  # (1, S, 4, 4)
+    # no pose vector: the objective reads only the matrices
+    outputs = ModelOutputs(disps=[1.0 / d], pose_vec=None, T_src_tgt=T, exp_masks=None)
+    _, diag = diagnose(ObjectiveConfig(weighting="none", num_scales=1), outputs, batch, e_source)
+    return diag
