@@ -41,6 +41,7 @@ __all__ = [
     "batch_e_source",
     "diagnose",
     "snippet_batch",
+    "Networks",
     "diagnose_snippet",
     "diagnose_prediction",
     "snippet_essential",
@@ -221,7 +222,7 @@ def snippet_batch(
     }
 
 
-class _Nets:
+class Networks:
     """A LoadedModel's two networks in the shape training.step.forward calls."""
 
     def __init__(self, model):
@@ -259,7 +260,7 @@ def diagnose_snippet(
         for k, v in snippet_batch(images, K, E, E_valid, model.height, model.width).items()
     }
     with torch.no_grad():
-        outputs = forward(_Nets(model), batch)
+        outputs = forward(Networks(model), batch)
     if ocfg is None:
         ocfg = ObjectiveConfig(weighting="none", num_scales=len(outputs.disps))
     _, diag = diagnose(ocfg, outputs, batch, e_source)
@@ -272,7 +273,6 @@ def snippet_essential(
     """E for the diagnostics of one snippet: the scene's five-point cache if it has a usable one,
     else the five-point algorithm on the fly (needs `images`: frame index -> (H, W, 3) uint8), else
     the ground-truth poses. -> (E (S,3,3) float32, E_valid (S,) bool, e_source in E_SOURCES)."""
-    from workbench import fivepoint
     from workbench.errors import WorkbenchError
 
     S = len(sources)
@@ -286,14 +286,11 @@ def snippet_essential(
         except WorkbenchError:
             pass
     if images is not None:
-        import cv2
+        from workbench.evaluation.essentials import estimate_or_none
 
         Es, ok = [], []
         for s in sources:
-            try:
-                est = fivepoint.estimate_essential(images[target], images[s], scene.K)
-            except cv2.error:  # OpenCV itself fails on near-degenerate pairs: no usable E
-                est = None
+            est = estimate_or_none(images[target], images[s], scene.K)
             Es.append(np.zeros((3, 3), np.float32) if est is None or not est.ok else est.E.astype(np.float32))
             ok.append(est is not None and est.ok)
         if any(ok) or scene.poses is None:

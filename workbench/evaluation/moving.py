@@ -49,9 +49,9 @@ class MovingAccumulator:
 
     def add(self, frame: str, score: np.ndarray, motion: np.ndarray, valid: np.ndarray) -> float:
         mask = np.asarray(valid, bool) & np.isfinite(score)
-        s = score[mask].astype(np.float32)
         y = np.asarray(motion)[mask] > 0
-        auc = roc_auc(s, y)
+        auc = frame_auc(score, motion, valid)  # in float64, as the recorder and the app take it
+        s = score[mask].astype(np.float32)  # the pooled pixels: float32 to halve their memory
         self.frames.append({"frame": frame, "auc": auc, "moving_pixels": int(y.sum()), "pixels": int(y.size)})
         self._scores.append(s)
         self._labels.append(y)
