@@ -125,3 +125,60 @@ def test_app_in_browser(browser, synth_root, tmp_path):
     finally:
         page.close()
         app.stop()
+
+
+def test_demo_models_in_browser(browser, make_synth, tmp_path):
+    """The demo's two models (`ours` and the baseline `sfmlearner-pytorch`) as checkpoints: both
+    show the residual their warp would see as a real map (ours also its applied weight, the
+    baseline its explainability mask), and the lowest-moving-AUC ranking orders the frames
+    differently for each. With SFMWB_APP_SCREENSHOT_DEMO=FILE the page is saved there."""
+    from test_diagnostics import _checkpoint
+
+    from workbench.cli import main
+    from workbench.demo import VARIANTS
+
+    data = make_synth(tmp_path / "data", scenes=1, frames=10, moving=3, seed=3)
+    assert main(["essential", str(data), "--workers", "1", "--no-progress"]) == 0
+    models = tuple((v, _checkpoint(tmp_path / v / "best.pt", v, seed=k)) for k, v in enumerate(VARIANTS))
+    assert [n for n, _ in models] == ["ours", "sfmlearner-pytorch"]
+    inputs = load_inputs(AppConfig(data=data, models=models), log=lambda m: None)
+    assert not inputs.problems
+    app = WorkbenchApp(inputs, port=_free_port(), log=lambda m: None).start()
+    page = browser.new_page(viewport={"width": 1600, "height": 900})
+    try:
+        page.goto(app.url)
+        page.wait_for_function(
+            "() => window.__viserMutable && window.__viserMutable.nodeRefFromName && "
+            "'/clouds/sfmlearner-pytorch' in window.__viserMutable.nodeRefFromName",
+            timeout=60_000,
+        )
+        app.scrub.gui_frame.value = 4
+        assert _wait(lambda: app.last_frame_info.get("frame") == 4)
+        info = app.last_frame_info["models"]
+        for name in ("ours", "sfmlearner-pytorch"):
+            seen = info[name]["maps"]["would_see"]
+            assert np.isfinite(seen).mean() > 0.5 and np.nanmax(seen) > np.nanmin(seen) + 1e-5, name
+            assert info[name]["e_source"] == "five-point cache"
+        assert "applied" not in info["sfmlearner-pytorch"]["maps"]
+        assert "applied" in info["ours"]["maps"]
+        assert "five-point cache" in app.images.gui_metrics.content
+
+        orders = {}
+        app.failure.gui_ranking.value = "lowest moving-object AUC"
+        for name in ("ours", "sfmlearner-pytorch"):
+            app.failure.gui_model.value = name
+            assert _wait(lambda: len(app.ranked) >= 4)
+            values = [r.value for r in app.ranked]
+            assert max(values) - min(values) > 1e-3 and max(abs(v - 0.5) for v in values) > 1e-3
+            orders[name] = [r.frame for r in app.ranked]
+        assert orders["ours"] != orders["sfmlearner-pytorch"], orders
+
+        time.sleep(2.0)  # let the images arrive and render
+        shot = _png(page)
+        assert shot.std() > 5  # the page shows something
+        path = os.environ.get("SFMWB_APP_SCREENSHOT_DEMO")
+        if path:
+            page.screenshot(path=path)
+    finally:
+        page.close()
+        app.stop()

@@ -230,3 +230,18 @@ def test_no_flip_keeps_the_crops_of_earlier_runs(tmp_path):
         if not bool(b[key]["flipped"]):
             torch.testing.assert_close(a[key]["K"], b[key]["K"])
         assert not bool(a[key]["flipped"])
+
+
+def test_essential_from_poses_where_there_is_no_cache(synth_root):
+    """For a recording of a variant whose loss needs no E, E comes from the ground-truth poses
+    where the scenes have no five-point cache, and the batch says so (E_source)."""
+    from workbench.diagnostics import E_SOURCES
+    from workbench.geometry import essential_from_pose
+
+    ds = SnippetDataset(synth_root, "train", 32, 96, essential_from_poses=True)
+    item = ds[2]
+    assert E_SOURCES[int(item["E_source"])] == "ground-truth poses"
+    assert bool(item["E_valid"].all())
+    np.testing.assert_allclose(item["E_ts"], essential_from_pose(item["gt_T_src_tgt"]), atol=1e-5)
+    plain = SnippetDataset(synth_root, "train", 32, 96)[2]
+    assert E_SOURCES[int(plain["E_source"])] == "none" and not bool(plain["E_valid"].any())

@@ -121,3 +121,20 @@ def test_training_without_record_does_not_import_rerun(data, tmp_path):
     res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=170)
     assert res.returncode == 0, res.stderr[-2000:]
     assert "no rerun" in res.stdout
+
+
+@pytest.mark.parametrize("variant, cached", [("sfmlearner", True), ("norm-only", False)])
+def test_every_variant_records_epipolar_lines_and_the_residual(data, make_synth, tmp_path, variant, cached):
+    """Variants whose loss does not use E still record the epipolar lines, the residual of their
+    warp and the weight ours would apply: E from the five-point cache, else the GT poses."""
+    root = data if cached else make_synth(tmp_path / "nocache", scenes=2, frames=7, height=64, width=208)
+    rrd = tmp_path / f"{variant}.rrd"
+    assert _train(root, tmp_path / "run", variant, rrd, steps=2) == 0
+    r = open_recording(rrd)
+    assert r.series(paths.E_SOURCE).values[0] == ("five-point cache" if cached else "ground-truth poses")
+    assert sum(len(v) for i in range(2) for v in r.series(paths.src_epilines(i)).values) > 0
+    for name in ("epipolar_residual", "ours_weight"):
+        values = r.series(paths.src_map(0, name)).values
+        assert values and values[0].std() > 0, name  # a map, not a constant
+    score = r.series(paths.MOVING_SCORE).values[0]
+    assert np.nanmax(score) > np.nanmin(score) >= 1.0

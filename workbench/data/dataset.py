@@ -35,6 +35,7 @@ import torch.utils.data
 
 from workbench.data.folders import SceneData, check_scene_images, list_scenes, read_image
 from workbench.data.snippets import check_snippet_options, snippet_targets, source_offsets
+from workbench.diagnostics import E_SOURCES
 from workbench.errors import WorkbenchError
 from workbench.geometry import mirror_essential_x, mirror_pose_x, relative_pose
 
@@ -107,6 +108,9 @@ class SnippetDataset(torch.utils.data.Dataset):
 
     essential: join the five-point cache (the epipolar variants); a missing cache raises a
         WorkbenchError telling the user to run `sfmwb essential`. False: E_ts zeros, E_valid False.
+    essential_from_poses: without the cache, E_ts from the ground-truth poses where the scenes
+        have them, for the diagnostics of a recording (a variant whose loss uses E has the cache).
+        ``E_source`` (an index into workbench.diagnostics.E_SOURCES) says where E came from.
     ground_truth: add gt_depth / gt_motion / gt_T_src_tgt where every scene has them.
     """
 
@@ -125,6 +129,7 @@ class SnippetDataset(torch.utils.data.Dataset):
         ground_truth: bool = True,
         seed: int = 0,
         scenes: Sequence[SceneData] | None = None,
+        essential_from_poses: bool = False,
     ):
         check_snippet_options(length, stride)
         self.root = Path(root)
@@ -156,6 +161,7 @@ class SnippetDataset(torch.utils.data.Dataset):
         self.has_depth = ground_truth and all(sc.has_depth for sc in self.scenes)
         self.has_motion = ground_truth and all(sc.has_motion for sc in self.scenes)
         self.has_poses = ground_truth and all(sc.poses is not None for sc in self.scenes)
+        self.E_from_poses = self.caches is None and essential_from_poses
 
     @staticmethod
     def _scene_size(scene: SceneData) -> tuple[int, int]:
@@ -208,9 +214,20 @@ class SnippetDataset(torch.utils.data.Dataset):
             E = torch.from_numpy(np.ascontiguousarray(E, dtype=np.float32))
             out["E_ts"] = mirror_essential_x(E) if p.flip else E
             out["E_valid"] = torch.from_numpy(np.asarray(valid, dtype=bool))
+            out["E_source"] = torch.tensor(E_SOURCES.index("five-point cache"))
+        elif self.E_from_poses and scene.poses is not None:
+            from workbench.geometry import essential_from_pose
+
+            P = torch.from_numpy(scene.poses)
+            T = relative_pose(P[t].expand(S, 4, 4), P[sources]).float()
+            E = essential_from_pose(mirror_pose_x(T) if p.flip else T)
+            out["E_ts"] = E
+            out["E_valid"] = E.flatten(1).abs().sum(1) > 0  # no translation: no epipolar constraint
+            out["E_source"] = torch.tensor(E_SOURCES.index("ground-truth poses"))
         else:
             out["E_ts"] = torch.zeros(S, 3, 3)
             out["E_valid"] = torch.zeros(S, dtype=torch.bool)
+            out["E_source"] = torch.tensor(E_SOURCES.index("none"))
         if self.has_depth:
             d = _apply(scene.read_depth(t), p, self.height, self.width, nearest=True)
             out["gt_depth"] = torch.from_numpy(np.ascontiguousarray(d, dtype=np.float32))[None]

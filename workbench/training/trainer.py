@@ -249,6 +249,8 @@ def _train(
         essential=load_E,
         ground_truth=want_gt,
         seed=cfg.seed,
+        # a recording shows every variant's residual: E from the GT poses where there is no cache
+        essential_from_poses=want_gt,
     )
     val_ds = None
     if (Path(cfg.data) / "val.txt").is_file():
