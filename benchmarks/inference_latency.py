@@ -89,8 +89,7 @@ def main() -> int:
     import torch
 
     from models.arch import build_networks
-    from workbench.training.config import TrainConfig, arch_for
-    from workbench.training.trainer import variant_flags
+    from workbench.training.config import TrainConfig
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -107,10 +106,9 @@ def main() -> int:
     x = torch.rand(1, 3, H, W) * 2 - 1
     srcs = torch.rand(1, args.length - 1, 3, H, W) * 2 - 1
     for variant in args.variants.split(","):
-        _, explain, normalize, _ = variant_flags(variant)
         cfg = TrainConfig(variant=variant, height=H, width=W, length=args.length)
         torch.manual_seed(0)
-        depth_net, pose_net = build_networks(arch_for(cfg, explain, normalize))
+        depth_net, pose_net = build_networks(cfg.arch())
         depth_net.eval()
         pose_net.eval()
         for precision in args.precisions.split(","):

@@ -95,8 +95,8 @@ def main() -> int:
     from workbench.data.dataset import SnippetDataset
     from workbench.data.synth import SynthConfig, generate
     from workbench.training.checkpoint import load_checkpoint
-    from workbench.training.config import TrainConfig, arch_for
-    from workbench.training.trainer import Networks, train, variant_flags
+    from workbench.training.config import TrainConfig
+    from workbench.training.trainer import Networks, train
 
     work = Path(args.work)
     data, run = work / "data", work / "run"
@@ -135,7 +135,7 @@ def main() -> int:
         val_depth_frames=100_000,
         objective=tuple(args.objective),
     )
-    ocfg, explain, normalize, needs_E = variant_flags(args.variant, cfg.objective_overrides())
+    needs_E = cfg.variant_spec.needs_essential
     if needs_E:
         if cli(["essential", str(data)]) != 0:
             return 2
@@ -143,7 +143,7 @@ def main() -> int:
     device = torch.device("cpu")
 
     torch.manual_seed(args.seed)  # the trainer's initialisation
-    untrained = Networks(*build_networks(arch_for(cfg, explain, normalize, ocfg.normalized_disp_mean)))
+    untrained = Networks(*build_networks(cfg.arch()))
     before = heldout(untrained, val_ds, device)
     from workbench.training.heldout import constant_depth_score
 

@@ -32,9 +32,9 @@ def one(args: argparse.Namespace) -> dict:
     sys.path.insert(0, str(ROOT))
     from models.arch import build_networks
     from workbench.geometry import essential_from_pose, pose_vec_to_mat
-    from workbench.training.config import TrainConfig, arch_for
+    from workbench.training.config import TrainConfig
     from workbench.training.step import TrainStep
-    from workbench.training.trainer import Networks, make_optimizer, variant_flags
+    from workbench.training.trainer import Networks, make_optimizer
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -49,9 +49,9 @@ def one(args: argparse.Namespace) -> dict:
         batch_size=args.batch_size,
         precision=args.precision,
     )
-    ocfg, explain, normalize, _ = variant_flags(args.variant)
+    ocfg = cfg.objective_config
     torch.manual_seed(0)
-    nets = Networks(*build_networks(arch_for(cfg, explain, normalize))).to(dev).train()
+    nets = Networks(*build_networks(cfg.arch())).to(dev).train()
     opt = make_optimizer(nets.parameters(), cfg)
     B, S, H, W = args.batch_size, args.length - 1, args.height, args.width
     gen = torch.Generator().manual_seed(0)

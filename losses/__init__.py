@@ -2,18 +2,27 @@
 
 Public face: ``ObjectiveConfig``, ``ObjectiveOutput``, ``compute_objective``, ``Objective`` and the
 presets ``VARIANTS`` / ``variant_config``; the terms live in ``losses.photometric``,
-``losses.epipolar``, ``losses.smoothness`` and ``losses.explainability``.
+``losses.epipolar``, ``losses.smoothness`` and ``losses.explainability``. The names are resolved
+on first use, so that ``losses.config`` and ``losses.variants`` (no torch) load without torch:
+``sfmwb train --help`` builds its options from them.
 """
 
-from losses.objective import Objective, ObjectiveConfig, ObjectiveOutput, compute_objective
-from losses.variants import VARIANTS, variant_config, variant_names
+import importlib
 
-__all__ = [
-    "Objective",
-    "ObjectiveConfig",
-    "ObjectiveOutput",
-    "compute_objective",
-    "VARIANTS",
-    "variant_config",
-    "variant_names",
-]
+_HOME = {
+    "Objective": "losses.objective",
+    "ObjectiveOutput": "losses.objective",
+    "compute_objective": "losses.objective",
+    "ObjectiveConfig": "losses.config",
+    "VARIANTS": "losses.variants",
+    "variant_config": "losses.variants",
+    "variant_names": "losses.variants",
+}
+
+__all__ = list(_HOME)
+
+
+def __getattr__(name: str):
+    if name not in _HOME:
+        raise AttributeError(f"module 'losses' has no attribute {name!r}")
+    return getattr(importlib.import_module(_HOME[name]), name)

@@ -44,6 +44,7 @@ from typing import Literal
 
 import torch
 
+from losses.config import DEFAULT_MAX_RESIDUAL
 from workbench.geometry import check_shape
 
 __all__ = [
@@ -57,7 +58,6 @@ __all__ = [
 ]
 
 NORMALIZED_BOUND = 1000.0
-DEFAULT_MAX_RESIDUAL = 5.0
 _SAMPSON_EPS = 1e-12
 
 

@@ -30,14 +30,13 @@ valid pixels, so the weighting moves emphasis between pixels without rescaling t
 
 from __future__ import annotations
 
-import dataclasses
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
 
+from losses.config import ObjectiveConfig
 from losses.epipolar import (
-    DEFAULT_MAX_RESIDUAL,
     epipolar_residual,
     epipolar_weight,
     sampson_residual_pixels,
@@ -85,77 +84,6 @@ WEIGHT_STAT_KEYS = (
 the valid pixels of every scale (before ``weight_norm``); p50 / p99 of the weight applied (after
 it) and of the residual at scale 0 over the valid pixels of pairs with an E (the residual is
 computed for every variant)."""
-
-
-@dataclasses.dataclass(frozen=True)
-class ObjectiveConfig:
-    """What the objective computes; presets in ``losses.variants.VARIANTS``."""
-
-    weighting: Literal["epipolar", "explainability", "none"] = "epipolar"
-    """How each pixel's photometric error is weighted: exp(epipolar residual) (the paper),
-    SfMLearner's explainability mask, or not at all."""
-    smoothness: Literal["edge_aware", "second_order"] = "edge_aware"
-    """Edge-aware first order on inverse depth (eq. 5) or SfMLearner's second order on disparity."""
-    smooth_weight: float = 0.2
-    """lambda_smooth at scale 0; scale l uses smooth_weight / 2^l."""
-    normalize_disp: bool = True
-    """Unit-mean inverse depth. Applied by the DispNet (the trainer builds it with
-    ``normalize_output = normalize_disp``); the objective takes disparities as given."""
-    normalized_disp_mean: float = 1.0
-    """With normalize_disp: the mean each inverse-depth map is normalised to (the paper: 1). The
-    pose net's output is scaled by 0.01 (SfMLearner), so the mean sets which translation scale the
-    pose net must reach: SfMLearner's unnormalised disparity starts at 10 * sigmoid(0) = 5."""
-    exp_weight: float = 0.2
-    """Weight of the explainability regulariser at every scale ('explainability' only)."""
-    residual: Literal["algebraic", "sampson", "sampson_px"] = "algebraic"
-    """Epipolar residual: the paper's algebraic |p~_s^T E p~_t|, or the Sampson distance in
-    normalised units or in pixels of the scale (extensions)."""
-    max_residual: float = DEFAULT_MAX_RESIDUAL
-    """Bound on r / residual_temperature before exp (weight <= exp(max_residual)); see losses.epipolar."""
-    residual_temperature: float = 1.0
-    """w = exp(min(r / T, max_residual)): T < 1 sharpens a residual that is small in its units."""
-    weight_norm: Literal["none", "mean"] = "none"
-    """'mean': divide the epipolar weight by its (detached) mean over each image's valid pixels."""
-    source_reduction: Literal["sum", "mean"] = "sum"
-    """Photometric term over the source views: summed (eq. 3, SfMLearner-TF and -Pytorch) or averaged."""
-    photometric_mean: Literal["valid", "all"] = "valid"
-    """Per-source mean over valid pixels, or over all pixels with invalid ones as 0 (SfmLearner-Pytorch)."""
-    smooth_target: Literal["disparity", "depth"] = "disparity"
-    """What the smoothness is applied to: the (normalised) disparity, or the depth 1/disparity."""
-    smooth_decay: float = 2.0
-    """Scale l's smoothness weight is smooth_weight / smooth_decay^l (SfmLearner-Pytorch: 2.3)."""
-    num_scales: int = 4
-    """Scales of the disparity pyramid the objective expects."""
-    padding_mode: Literal["zeros", "border"] = "zeros"
-    """grid_sample padding for the warp (invalid pixels are excluded either way)."""
-
-    def __post_init__(self):
-        choices = {
-            "weighting": ("epipolar", "explainability", "none"),
-            "smoothness": ("edge_aware", "second_order"),
-            "residual": ("algebraic", "sampson", "sampson_px"),
-            "padding_mode": ("zeros", "border"),
-            "weight_norm": ("none", "mean"),
-            "source_reduction": ("sum", "mean"),
-            "photometric_mean": ("valid", "all"),
-            "smooth_target": ("disparity", "depth"),
-        }
-        for field, allowed in choices.items():
-            if getattr(self, field) not in allowed:
-                raise ValueError(
-                    f"ObjectiveConfig.{field} must be one of {allowed}, got {getattr(self, field)!r}"
-                )
-        for field in ("smooth_weight", "exp_weight"):
-            if not getattr(self, field) >= 0:
-                raise ValueError(f"ObjectiveConfig.{field} must be >= 0, got {getattr(self, field)}")
-        for field in ("max_residual", "residual_temperature", "smooth_decay", "normalized_disp_mean"):
-            if not getattr(self, field) > 0:
-                raise ValueError(f"ObjectiveConfig.{field} must be > 0, got {getattr(self, field)}")
-        if not 1 <= self.num_scales <= 6:
-            raise ValueError(f"ObjectiveConfig.num_scales must be in 1..6, got {self.num_scales}")
-
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
 
 
 class ObjectiveOutput(NamedTuple):

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from losses.objective import ObjectiveConfig
+from losses.config import ObjectiveConfig
 from workbench.errors import WorkbenchError
 
 __all__ = ["VARIANTS", "variant_config", "variant_names"]

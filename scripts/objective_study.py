@@ -249,8 +249,8 @@ def gradient_ratio(run: Run, data: Path, batches: int = 4) -> dict[str, float]:
     from models.arch import build_networks
     from workbench.data.dataset import SnippetDataset
     from workbench.geometry import pose_vec_to_mat
-    from workbench.training.config import TrainConfig, arch_for
-    from workbench.training.trainer import Networks, variant_flags
+    from workbench.training.config import TrainConfig
+    from workbench.training.trainer import Networks
 
     extra = dict(zip(run.extra[::2], run.extra[1::2], strict=True))
     cfg = TrainConfig(
@@ -261,9 +261,9 @@ def gradient_ratio(run: Run, data: Path, batches: int = 4) -> dict[str, float]:
         objective=run.objective,
         batch_norm=extra.get("--batch-norm", "auto"),
     )
-    ocfg, explain, normalize, _ = variant_flags(cfg.variant, cfg.objective_overrides())
+    ocfg = cfg.objective_config
     torch.manual_seed(cfg.seed)
-    arch = arch_for(cfg, explain, normalize, ocfg.normalized_disp_mean)
+    arch = cfg.arch()
     nets = Networks(*build_networks(arch)).train()
     ds = SnippetDataset(data, "train", 64, 208, augment=False, essential=True)
     loader = torch.utils.data.DataLoader(ds, batch_size=4, shuffle=False)

@@ -77,12 +77,10 @@ def write_nan_checkpoint(path: Path) -> Path:
     from models.arch import build_networks
     from workbench.atomic import atomic_save_torch
     from workbench.training.checkpoint import make_checkpoint
-    from workbench.training.config import TrainConfig, arch_for
-    from workbench.training.trainer import variant_flags
+    from workbench.training.config import TrainConfig
 
     cfg = TrainConfig(data="x", out="y", variant="norm-only", height=32, width=96, batch_norm="on")
-    _, explain, normalize, _ = variant_flags(cfg.variant)
-    arch = arch_for(cfg, explain, normalize)
+    arch = cfg.arch().to_dict()
     depth, pose = build_networks(arch)
     sd = depth.state_dict()
     key = next(k for k in sd if k.endswith("running_var"))

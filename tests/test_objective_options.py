@@ -164,14 +164,18 @@ def test_objective_overrides_parse_and_refuse():
     assert TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
     with pytest.raises(WorkbenchError, match="KEY=VALUE"):
         TrainConfig(objective=("smooth_weight",))
-    from workbench.training.trainer import variant_flags
+    from workbench.training.config import variant_spec
 
     with pytest.raises(WorkbenchError, match="unknown objective option"):
-        variant_flags("ours", {"smooth_wieght": 0.1})
+        variant_spec("ours", {"smooth_wieght": 0.1})
     with pytest.raises(WorkbenchError, match="residual"):
-        variant_flags("ours", {"residual": "geometric"})
-    ocfg, explain, normalize, needs_E = variant_flags("sfmlearner-pytorch", {"weighting": "epipolar"})
-    assert (explain, normalize, needs_E) == (False, False, True)
+        TrainConfig(objective=("residual=geometric",))  # refused when the config is made
+    spec = variant_spec("sfmlearner-pytorch", {"weighting": "epipolar"})
+    assert (spec.explainability, spec.normalize_output, spec.needs_essential) == (False, False, True)
+    # the nested, resolved objective: the preset with the overrides, saved for readers
+    assert cfg.objective_config.smooth_weight == 0.05 and cfg.objective_config.residual == "sampson_px"
+    assert cfg.to_dict()["objective_config"]["residual"] == "sampson_px"
+    assert cfg.replace(variant="sfmlearner").objective_config.weighting == "explainability"
 
 
 def test_train_cli_objective_override_reaches_the_run(make_synth, tmp_path, tiny_train_argv):
@@ -180,9 +184,17 @@ def test_train_cli_objective_override_reaches_the_run(make_synth, tmp_path, tiny
     data = make_synth(tmp_path / "data", scenes=2, frames=6, height=32, width=96, val_scenes=1)
     out = tmp_path / "run"
     argv = tiny_train_argv(data, out, "--steps", "2", "--val-every", "2", "--variant", "sfmlearner-pytorch")
-    assert main([*argv, "--objective", "smooth_weight=0.3", "--objective", "smooth_decay=2"]) == 0
+    argv += ["--objective", "smooth_weight=0.3", "--objective", "smooth_decay=2", "--residual", "sampson_px"]
+    assert main([*argv, "--no-normalize-disp"]) == 0
     saved = json.loads((out / "config.json").read_text())
-    assert saved["objective"] == ["smooth_weight=0.3", "smooth_decay=2"]
+    want = ["smooth_weight=0.3", "smooth_decay=2", "normalize_disp=false", "residual=sampson_px"]
+    assert saved["objective"] == want  # named options follow, as KEY=VALUE, in field order
+    resolved = saved["objective_config"]  # the nested, typed objective of the run
+    assert (resolved["smooth_weight"], resolved["residual"], resolved["smoothness"]) == (
+        0.3,
+        "sampson_px",
+        "second_order",
+    )
     lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     detail = [r for r in lines if r.get("event") == "validation_detail"]
     assert detail and 0 < detail[-1]["depth_abs_rel"] < 10 and detail[-1]["depth_images"] == 6
@@ -229,15 +241,15 @@ def test_heldout_depth_score_of_a_constant_and_of_the_truth(make_synth, tmp_path
 
 
 def test_normalised_disparity_mean_reaches_the_network_and_the_checkpoint_record():
-    from models.arch import build_networks
-    from workbench.training.config import arch_for
-    from workbench.training.trainer import variant_flags
+    from models.arch import ArchConfig, build_networks
+    from workbench.training.config import variant_spec
 
     cfg = TrainConfig(variant="ours", objective=("normalized_disp_mean=5",))
-    ocfg, explain, normalize, _ = variant_flags(cfg.variant, cfg.objective_overrides())
-    arch = arch_for(cfg, explain, normalize, ocfg.normalized_disp_mean)
-    assert arch["disp_mean"] == 5.0
-    assert "disp_mean" not in arch_for(cfg, explain, normalize)  # the paper's 1: old records unchanged
+    arch = cfg.arch().to_dict()
+    assert arch["disp_mean"] == 5.0 and ArchConfig.from_dict(arch) == cfg.arch()
+    assert (
+        "disp_mean" not in TrainConfig(variant="ours").arch().to_dict()
+    )  # the paper's 1: old records unchanged
     torch.manual_seed(0)
     depth_net, _ = build_networks(arch)
     depth_net.eval()
@@ -245,4 +257,4 @@ def test_normalised_disparity_mean_reaches_the_network_and_the_checkpoint_record
     for d in disps:
         assert torch.allclose(d.mean(dim=(1, 2, 3)), torch.full((2,), 5.0), rtol=1e-5)
     with pytest.raises(WorkbenchError, match="normalized_disp_mean"):
-        variant_flags("ours", {"normalized_disp_mean": 0})
+        variant_spec("ours", {"normalized_disp_mean": 0})

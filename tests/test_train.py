@@ -94,10 +94,23 @@ def run_interrupted(data, out, steps, kill_at, every, val_every=None):
     return train(cfg, resume=True)
 
 
-def test_variant_names_agree_with_losses():
-    from losses.variants import variant_names
+def test_train_options_parse_without_torch():
+    """The variants and ObjectiveConfig (whose fields are options) load without torch, so that
+    `sfmwb train --help` and bad options answer at once."""
+    import subprocess
+    import sys
 
-    assert tuple(variant_names()) == VARIANT_NAMES
+    code = (
+        "import argparse, sys\n"
+        "from workbench.commands import train\n"
+        "p = argparse.ArgumentParser(); train.add_arguments(p)\n"
+        "a = p.parse_args(['D', '--out', 'R', '--residual', 'sampson_px', '--variant', 'ours'])\n"
+        "assert a.residual == 'sampson_px', a\n"
+        "print('torch' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    assert "sfmlearner-pytorch" in VARIANT_NAMES
 
 
 def test_resume_is_exact(data, tmp_path):

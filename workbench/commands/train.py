@@ -6,17 +6,18 @@ Under `torchrun --nproc_per_node N -m workbench train ...` it trains with Distri
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import typing
+
+# neither imports torch: parsing (and --help) answers at once
+from losses.config import ObjectiveConfig
+from workbench.training.config import VARIANT_NAMES, TrainConfig
 
 NAME = "train"
 HELP = "train the depth and pose networks on a sequence-folder dataset (resumable, DDP under torchrun)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    import dataclasses
-    import typing
-
-    from workbench.training.config import TrainConfig
-
     p.add_argument("data", metavar="DATA", help="sequence-folder dataset root (train.txt, val.txt, scenes)")
     p.add_argument("--out", required=True, metavar="RUN", help="run folder: last.pt, best.pt, config.json")
     p.add_argument(
@@ -30,34 +31,44 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="override a field of the variant's objective (losses.objective.ObjectiveConfig), e.g. "
         "--objective residual=sampson_px --objective smooth_weight=0.05 (repeatable)",
     )
-    hints = typing.get_type_hints(TrainConfig)
-    for f in dataclasses.fields(TrainConfig):
-        if f.metadata.get("cli", True) is False:
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        hint = hints[f.name]
-        help_text = f"{f.metadata.get('help', '')} (default: {f.default})"
-        if hint is bool:
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, help=help_text)
-        elif typing.get_origin(hint) is typing.Literal:
-            p.add_argument(flag, choices=typing.get_args(hint), default=f.default, help=help_text)
-        elif f.name == "variant":
-            from workbench.training.config import VARIANT_NAMES  # no torch import at parse time
-
-            p.add_argument(flag, choices=VARIANT_NAMES, default=f.default, help=help_text)
-        else:
-            kind = {int: int, float: float}.get(hint, str)
-            p.add_argument(flag, type=kind, default=f.default, help=help_text)
+    for f, hint in _fields(TrainConfig):
+        _add_option(p, f, hint, f.default, f"{f.metadata.get('help', '')} (default: {f.default})")
+    group = p.add_argument_group(
+        "objective (losses.config.ObjectiveConfig; each option replaces the --variant preset's value, "
+        "like --objective KEY=VALUE)"
+    )
+    for f, hint in _fields(ObjectiveConfig):
+        _add_option(group, f, hint, None, f"{f.metadata['help']} (default: the variant's)")
 
 
-def config_from_args(args: argparse.Namespace):
-    import dataclasses
+def _fields(cls):
+    """(field, type hint) of the dataclass fields that are options."""
+    hints = typing.get_type_hints(cls)
+    return [(f, hints[f.name]) for f in dataclasses.fields(cls) if f.init and f.metadata.get("cli", True)]
 
-    from workbench.training.config import TrainConfig
 
-    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if hasattr(args, f.name)}
+def _add_option(p, f, hint, default, help_text: str) -> None:
+    flag = "--" + f.name.replace("_", "-")
+    if hint is bool:
+        p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_text)
+    elif typing.get_origin(hint) is typing.Literal:
+        p.add_argument(flag, choices=typing.get_args(hint), default=default, help=help_text)
+    elif f.name == "variant":
+        p.add_argument(flag, choices=VARIANT_NAMES, default=default, help=help_text)
+    else:
+        p.add_argument(flag, type={int: int, float: float}.get(hint, str), default=default, help=help_text)
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    values = {f.name: getattr(args, f.name) for f, _ in _fields(TrainConfig) if hasattr(args, f.name)}
     values["data"], values["out"] = str(args.data), str(args.out)
-    values["objective"] = tuple(args.objective)
+    # --residual sampson_px is --objective residual=sampson_px: one record of the run's overrides
+    named = [
+        f"{f.name}={str(v).lower() if isinstance(v, bool) else v}"
+        for f, _ in _fields(ObjectiveConfig)
+        if (v := getattr(args, f.name, None)) is not None
+    ]
+    values["objective"] = (*args.objective, *named)
     return TrainConfig(**values)
 
 

@@ -2,7 +2,11 @@
 
 One frozen dataclass; every field carries its help text in ``metadata["help"]``, from which
 ``sfmwb train``'s options are generated (``batch_size`` -> ``--batch-size``), so the CLI, the
-saved config and the code never drift apart.
+saved config and the code never drift apart. Nested in it, typed: ``objective_config`` (the
+variant's ``losses.config.ObjectiveConfig`` with the run's overrides, whose fields are options
+too: ``--residual sampson_px``), ``variant_spec`` (what the variant needs of the networks and the
+data) and ``arch()`` (``models.arch.ArchConfig``). A run is defined by ``variant`` and the
+``objective`` overrides; ``objective_config`` is derived from them, saved for readers.
 """
 
 from __future__ import annotations
@@ -10,23 +14,23 @@ from __future__ import annotations
 import dataclasses
 import typing
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
+from losses.config import ObjectiveConfig
+from losses.variants import variant_config, variant_names
 from workbench.errors import WorkbenchError
 
-__all__ = ["TrainConfig", "Precision", "BatchNormChoice", "VARIANT_NAMES", "arch_for", "parse_override"]
+__all__ = [
+    "TrainConfig",
+    "VariantSpec",
+    "variant_spec",
+    "Precision",
+    "BatchNormChoice",
+    "VARIANT_NAMES",
+    "parse_override",
+]
 
-# The presets of losses.variants (spelt here so that parsing the CLI does not import torch;
-# tests/test_train.py checks the two lists agree).
-VARIANT_NAMES = (
-    "ours",
-    "ours-paper",
-    "epi-only",
-    "norm-only",
-    "sfmlearner-noexp",
-    "sfmlearner",
-    "sfmlearner-pytorch",
-)
+VARIANT_NAMES = tuple(variant_names())  # losses.variants has no torch: the CLI parses without it
 
 Precision = Literal["fp32", "bf16"]
 BatchNormChoice = Literal["auto", "on", "off"]
@@ -96,6 +100,8 @@ class TrainConfig:
     record: str | None = _f(None, "write a Rerun recording of training to this .rrd file")
     log_images_every: int = _f(100, "with --record: log images, depth and warps every N steps")
     progress: bool = _f(True, "show a progress bar")
+    objective_config: ObjectiveConfig = field(init=False, repr=False, metadata={"cli": False})
+    """The variant's objective with the ``objective`` overrides applied (derived, not an input)."""
 
     def __post_init__(self) -> None:
         from workbench.data.sizes import check_image_size
@@ -128,13 +134,17 @@ class TrainConfig:
                 raise WorkbenchError(f"--objective takes KEY=VALUE, got {item!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise WorkbenchError(f"--device must be auto, cpu or cuda, got {self.device!r}")
+        # frozen: the derived field is set once here (dataclasses.replace re-derives it)
+        object.__setattr__(
+            self, "objective_config", variant_spec(self.variant, self.objective_overrides()).objective
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
-        names = {f.name for f in dataclasses.fields(cls)}
+        names = {f.name for f in dataclasses.fields(cls) if f.init}  # objective_config is re-derived
         values = {k: v for k, v in d.items() if k in names}
         if "objective" in values:  # JSON turns the tuple into a list
             values["objective"] = tuple(values["objective"])
@@ -153,6 +163,47 @@ class TrainConfig:
             return self.variant in _BATCH_NORM_VARIANTS
         return self.batch_norm == "on"
 
+    @property
+    def variant_spec(self) -> VariantSpec:
+        return variant_spec(self.variant, self.objective_overrides())
+
+    def arch(self) -> Any:
+        """The networks of this run: models.arch.ArchConfig (imports torch)."""
+        from models.arch import ArchConfig
+
+        spec = self.variant_spec
+        return ArchConfig(
+            depth_batch_norm=self.use_batch_norm,
+            normalize_output=spec.normalize_output,
+            pose_net="PoseExpNet" if spec.explainability else "PoseNet",
+            pose_batch_norm=self.use_batch_norm,
+            num_views=self.length,
+            disp_mean=spec.objective.normalized_disp_mean,
+        )
+
+
+class VariantSpec(NamedTuple):
+    """What a variant (with overrides) is: its objective, and what it needs of nets and data."""
+
+    objective: ObjectiveConfig
+    explainability: bool
+    """The pose net predicts SfMLearner's explainability masks (PoseExpNet)."""
+    normalize_output: bool
+    """The depth net normalises its inverse depth to a fixed mean (ObjectiveConfig.normalize_disp)."""
+    needs_essential: bool
+    """The loss uses the five-point E (the training data must have its cache)."""
+
+
+def variant_spec(variant: str, overrides: dict[str, Any] | None = None) -> VariantSpec:
+    """The VariantSpec of a preset with `overrides` (TrainConfig.objective_overrides()) applied."""
+    try:
+        ocfg = variant_config(variant, **(overrides or {}))
+    except (TypeError, ValueError) as e:
+        raise WorkbenchError(f"--objective: {e}") from None
+    return VariantSpec(
+        ocfg, ocfg.weighting == "explainability", bool(ocfg.normalize_disp), ocfg.weighting == "epipolar"
+    )
+
 
 def parse_override(item: str) -> tuple[str, Any]:
     """'KEY=VALUE' -> (key, value), the value as int, float or bool where it reads as one."""
@@ -167,20 +218,3 @@ def parse_override(item: str) -> tuple[str, Any]:
         except ValueError:
             pass
     return key, raw.strip()
-
-
-def arch_for(
-    cfg: TrainConfig, explainability: bool, normalize_output: bool, disp_mean: float = 1.0
-) -> dict[str, Any]:
-    """The architecture record stored in a checkpoint (see models.arch); ``disp_mean`` is written
-    only where it is not the paper's 1, so older checkpoints keep their records."""
-    extra = {"disp_mean": float(disp_mean)} if normalize_output and disp_mean != 1.0 else {}
-    return {
-        **extra,
-        "depth_net": "DispNet",
-        "depth_batch_norm": cfg.use_batch_norm,
-        "normalize_output": normalize_output,
-        "pose_net": "PoseExpNet" if explainability else "PoseNet",
-        "pose_batch_norm": cfg.use_batch_norm,
-        "num_views": cfg.length,
-    }

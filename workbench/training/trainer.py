@@ -27,11 +27,11 @@ import torch
 import torch.nn as nn
 
 from workbench.errors import WorkbenchError
-from workbench.training.config import TrainConfig, arch_for
+from workbench.training.config import TrainConfig
 from workbench.training.observers import ModelOutputs, RunInfo, StepInfo
 from workbench.training.step import TrainStep, forward, score
 
-__all__ = ["Networks", "TrainResult", "train", "make_optimizer", "variant_flags", "RESUME_MUST_MATCH"]
+__all__ = ["Networks", "TrainResult", "train", "make_optimizer", "RESUME_MUST_MATCH"]
 
 # Config fields a resumed run must share with its checkpoint (they define the data order and the nets).
 RESUME_MUST_MATCH = (
@@ -78,18 +78,6 @@ class TrainResult:
     best_val_loss: float | None
     out: Path
     rank: int = 0
-
-
-def variant_flags(variant: str, overrides: dict[str, Any] | None = None) -> tuple[Any, bool, bool, bool]:
-    """(objective config, explainability, normalize_output, needs the five-point cache) of a
-    preset with `overrides` (TrainConfig.objective_overrides()) applied."""
-    from losses.variants import variant_config
-
-    try:
-        ocfg = variant_config(variant, **(overrides or {}))
-    except (TypeError, ValueError) as e:
-        raise WorkbenchError(f"--objective: {e}") from None
-    return ocfg, ocfg.weighting == "explainability", bool(ocfg.normalize_disp), ocfg.weighting == "epipolar"
 
 
 def _essential_caches_present(data: str, split: str, length: int, stride: int) -> bool:
@@ -186,14 +174,14 @@ def train(
 
     if not cfg.data or not cfg.out:
         raise WorkbenchError("train: a dataset (DATA) and a run folder (--out) are needed")
-    ocfg, explain, normalize, needs_E = variant_flags(cfg.variant, cfg.objective_overrides())
+    ocfg, needs_E = cfg.objective_config, cfg.variant_spec.needs_essential
     coarsest = (-(-cfg.height // 128)) * (-(-cfg.width // 128))  # pixels after 7 stride-2 convolutions
     if cfg.use_batch_norm and cfg.batch_size * coarsest < 2:
         raise WorkbenchError(
             f"--batch-size {cfg.batch_size} at {cfg.height}x{cfg.width} leaves one value per channel at the "
             "deepest layer, which batch norm cannot normalise; use --batch-size 2 or more"
         )
-    arch = arch_for(cfg, explain, normalize, ocfg.normalized_disp_mean)
+    arch = cfg.arch().to_dict()
     out = Path(cfg.out)
     last_path, best_path = out / "last.pt", out / "best.pt"
 

@@ -1,0 +1,111 @@
+"""The objective's typed configuration, without torch (``sfmwb train`` builds its options from it).
+
+``ObjectiveConfig`` says what ``losses.objective.compute_objective`` computes; the presets by name
+are ``losses.variants.VARIANTS``; ``workbench.training.config.TrainConfig`` holds the resolved one
+of a run (preset + overrides) as ``TrainConfig.objective_config``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from typing import Any, Literal
+
+__all__ = ["ObjectiveConfig", "DEFAULT_MAX_RESIDUAL", "objective_field_help"]
+
+DEFAULT_MAX_RESIDUAL = 5.0
+"""The paper's bound on the epipolar residual before exp: weights <= e^5."""
+
+
+def _f(default: Any, help: str) -> Any:
+    return dataclasses.field(default=default, metadata={"help": help})
+
+
+@dataclasses.dataclass(frozen=True)
+class ObjectiveConfig:
+    """What the objective computes; presets in ``losses.variants.VARIANTS``. Each field's help
+    (``metadata["help"]``) is also its ``sfmwb train`` option's help (``--max-residual``)."""
+
+    weighting: Literal["epipolar", "explainability", "none"] = _f(
+        "epipolar",
+        "How each pixel's photometric error is weighted: exp(epipolar residual) (the paper), SfMLearner's "
+        "explainability mask, or not at all.",
+    )
+    smoothness: Literal["edge_aware", "second_order"] = _f(
+        "edge_aware",
+        "Edge-aware first order on inverse depth (eq. 5) or SfMLearner's second order on disparity.",
+    )
+    smooth_weight: float = _f(0.2, "lambda_smooth at scale 0; scale l uses smooth_weight / smooth_decay^l.")
+    normalize_disp: bool = _f(
+        True,
+        "Unit-mean inverse depth. Applied by the DispNet (the trainer builds it with ``normalize_output = "
+        "normalize_disp``); the objective takes disparities as given.",
+    )
+    normalized_disp_mean: float = _f(
+        1.0,
+        "With normalize_disp: the mean each inverse-depth map is normalised to (the paper: 1). The pose "
+        "net's output is scaled by 0.01 (SfMLearner), so the mean sets which translation scale the pose net "
+        "must reach: SfMLearner's unnormalised disparity starts at 10 * sigmoid(0) = 5.",
+    )
+    exp_weight: float = _f(
+        0.2, "Weight of the explainability regulariser at every scale ('explainability' only)."
+    )
+    residual: Literal["algebraic", "sampson", "sampson_px"] = _f(
+        "algebraic",
+        "Epipolar residual: the paper's algebraic |p~_s^T E p~_t|, or the Sampson distance in normalised "
+        "units or in pixels of the scale (extensions).",
+    )
+    max_residual: float = _f(
+        DEFAULT_MAX_RESIDUAL,
+        "Bound on r / residual_temperature before exp (weight <= exp(max_residual)); see losses.epipolar.",
+    )
+    residual_temperature: float = _f(
+        1.0, "w = exp(min(r / T, max_residual)): T < 1 sharpens a residual that is small in its units."
+    )
+    weight_norm: Literal["none", "mean"] = _f(
+        "none", "'mean': divide the epipolar weight by its (detached) mean over each image's valid pixels."
+    )
+    source_reduction: Literal["sum", "mean"] = _f(
+        "sum",
+        "Photometric term over the source views: summed (eq. 3, SfMLearner-TF and -Pytorch) or averaged.",
+    )
+    photometric_mean: Literal["valid", "all"] = _f(
+        "valid",
+        "Per-source mean over valid pixels, or over all pixels with invalid ones as 0 (SfmLearner-Pytorch).",
+    )
+    smooth_target: Literal["disparity", "depth"] = _f(
+        "disparity",
+        "What the smoothness is applied to: the (normalised) disparity, or the depth 1/disparity.",
+    )
+    smooth_decay: float = _f(
+        2.0, "Scale l's smoothness weight is smooth_weight / smooth_decay^l (SfmLearner-Pytorch: 2.3)."
+    )
+    num_scales: int = _f(4, "Scales of the disparity pyramid the objective expects.")
+    padding_mode: Literal["zeros", "border"] = _f(
+        "zeros", "grid_sample padding for the warp (invalid pixels are excluded either way)."
+    )
+
+    def __post_init__(self):
+        hints = typing.get_type_hints(ObjectiveConfig)
+        for f in dataclasses.fields(self):
+            allowed = typing.get_args(hints[f.name]) if typing.get_origin(hints[f.name]) is Literal else ()
+            if allowed and getattr(self, f.name) not in allowed:
+                raise ValueError(
+                    f"ObjectiveConfig.{f.name} must be one of {allowed}, got {getattr(self, f.name)!r}"
+                )
+        for field in ("smooth_weight", "exp_weight"):
+            if not getattr(self, field) >= 0:
+                raise ValueError(f"ObjectiveConfig.{field} must be >= 0, got {getattr(self, field)}")
+        for field in ("max_residual", "residual_temperature", "smooth_decay", "normalized_disp_mean"):
+            if not getattr(self, field) > 0:
+                raise ValueError(f"ObjectiveConfig.{field} must be > 0, got {getattr(self, field)}")
+        if not 1 <= self.num_scales <= 6:
+            raise ValueError(f"ObjectiveConfig.num_scales must be in 1..6, got {self.num_scales}")
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def objective_field_help() -> dict[str, str]:
+    """Field name -> help text of every ObjectiveConfig field."""
+    return {f.name: f.metadata["help"] for f in dataclasses.fields(ObjectiveConfig)}
