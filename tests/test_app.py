@@ -400,3 +400,36 @@ def test_app_shows_the_weight_histogram(app):
     assert app.images.gui_weight_hist is not None
     app.render(app.state.view, force=True)
     assert "epipolar residual" in app.images.gui_weight_hist.figure.layout.title.text
+
+
+def test_metrics_from_an_eval_report(synth_root, models, tmp_path):
+    """--eval NAME=REPORT.json: the model's per-frame metrics are the report's (frames it names);
+    a report that is not one is left out with its file named."""
+    import json
+
+    from workbench.cli import main
+
+    report = tmp_path / "ours-depth.json"
+    pred = str(models["ours"] / "depth.npy")
+    argv = ["eval", "depth", "--data", str(synth_root), "--split", "all", "--predictions", pred]
+    assert main([*argv, "--json", str(report), "--no-progress"]) == 0
+    images = json.loads(report.read_text())["images"]
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    cfg = AppConfig(
+        data=synth_root,
+        models=tuple(models.items()),
+        evals=(("ours", report), ("sfmlearner", bad), ("nobody", report)),
+    )
+    inputs = load_inputs(cfg, log=lambda m: None)
+    ours = next(m for m in inputs.models if m.name == "ours")
+    assert ours.metrics_from == report
+    by_frame = {}
+    for name, p in ours.predictions.items():
+        scene = inputs.dataset.scene(name)
+        for i in range(len(scene)):
+            by_frame[f"{name} {scene.frame_stem(i)}"] = (p.metrics["abs_rel"][i], p.metrics["scale"][i])
+    for rec in images:
+        assert by_frame[rec["frame"]] == (rec["abs_rel"], rec["scale"])
+    assert any(str(bad) in p and "not an `sfmwb eval depth --json` report" in p for p in inputs.problems)
+    assert any("no model named 'nobody'" in p for p in inputs.problems)

@@ -26,6 +26,8 @@ class AppConfig:
     data: Path
     models: tuple[tuple[str, Path], ...] = ()
     recordings: tuple[Path, ...] = ()
+    evals: tuple[tuple[str, Path], ...] = ()
+    """(model name, `sfmwb eval depth --json` report): that model's per-frame metrics from it."""
     host: str = "127.0.0.1"
     port: int = 8080
     snippet_length: int = 3
@@ -38,6 +40,7 @@ class LoadedModel:
     kind: str
     path: Path
     predictions: dict[str, ScenePredictions]
+    metrics_from: Path | None = None  # the eval report its per-frame metrics come from, if any
 
     def scene(self, name: str) -> ScenePredictions | None:
         return self.predictions.get(name)
@@ -76,6 +79,20 @@ def load_inputs(
             inputs.models.append(LoadedModel(name, source.kind, Path(path), preds))
         except WorkbenchError as e:
             msg = f"model {name!r} left out: {e}"
+            inputs.problems.append(msg)
+            log(f"warning: {msg}")
+    for name, path in config.evals:
+        model = next((m for m in inputs.models if m.name == name), None)
+        try:
+            if model is None:
+                raise WorkbenchError(f"no model named {name!r} (give it with --model {name}=PATH)")
+            from workbench.app.eval_report import apply_eval_metrics, read_eval_metrics
+
+            n = apply_eval_metrics(model.predictions, read_eval_metrics(Path(path), dataset))
+            model.metrics_from = Path(path)
+            log(f"model {name!r}: metrics of {n} frames from {path}")
+        except WorkbenchError as e:
+            msg = f"eval report {path} left out: {e}"
             inputs.problems.append(msg)
             log(f"warning: {msg}")
     for path in config.recordings:

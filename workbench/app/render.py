@@ -43,6 +43,9 @@ def metrics_text(app: WorkbenchApp, view: ViewState) -> str:
         rows.append((m.name, row))
         sources.append(f"{m.name}: {p.e_source}")
     text = metrics_markdown(view.frame, rows)
+    reports = [f"{m.name}: `{m.metrics_from.name}`" for m in app.models if m.metrics_from is not None]
+    if reports:
+        text += "\n\ndepth metrics and AUC from `sfmwb eval` reports (" + "; ".join(reports) + ")"
     if sources:
         text += "\n\nmoving AUC: of the weight `ours` would apply to each model's warp. E from " + "; ".join(
             sources

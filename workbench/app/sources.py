@@ -14,11 +14,11 @@ from workbench.errors import WorkbenchError
 __all__ = ["parse_model_arg", "make_source"]
 
 
-def parse_model_arg(text: str) -> tuple[str, Path]:
+def parse_model_arg(text: str, option: str = "--model") -> tuple[str, Path]:
     """``NAME=PATH`` -> (name, path)."""
     name, sep, path = text.partition("=")
     if not sep or not name or not path:
-        raise WorkbenchError(f"--model {text!r}: expected NAME=PATH")
+        raise WorkbenchError(f"{option} {text!r}: expected NAME=PATH")
     return name, Path(path)
 
 

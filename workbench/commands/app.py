@@ -25,6 +25,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="FILE.rrd",
         help="a training or evaluation recording to scrub; repeat for several",
     )
+    p.add_argument(
+        "--eval",
+        action="append",
+        default=[],
+        metavar="NAME=REPORT.json",
+        help="per-frame metrics of model NAME from its `sfmwb eval depth --json` report instead of the "
+        "app's own; repeat for several",
+    )
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8080, help="port (the next free one is used if taken)")
     p.add_argument("--snippet-length", type=int, default=3, help="frames per snippet (default 3)")
@@ -46,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
         data=Path(args.data),
         models=tuple(parse_model_arg(m) for m in args.model),
         recordings=tuple(Path(r) for r in args.recording),
+        evals=tuple(parse_model_arg(e, "--eval") for e in args.eval),
         host=args.host,
         port=args.port,
         snippet_length=args.snippet_length,

@@ -1,0 +1,75 @@
+"""Per-frame metrics of a model from its ``sfmwb eval depth --json`` report, where there is one
+(``sfmwb app --eval NAME=REPORT.json``): the app shows and ranks what the evaluation measured
+(its crop, caps and scaling) instead of recomputing it.
+
+Read: ``images`` (per image: ``frame`` = "scene frame_stem", abs_rel, sq_rel, rmse, a1, scale)
+and ``moving.epipolar_weight.per_frame`` (``frame``, ``auc``). Frames the report does not name
+keep the app's own values.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from workbench.app.dataset import Dataset
+from workbench.app.predictions import ScenePredictions
+from workbench.errors import WorkbenchError
+
+__all__ = ["DEPTH_KEYS", "read_eval_metrics", "apply_eval_metrics"]
+
+DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "a1", "scale")
+
+
+def read_eval_metrics(path: Path, dataset: Dataset) -> dict[str, dict[str, np.ndarray]]:
+    """{scene: {metric: (N,) float64, NaN where the report has no value}} for the scenes of
+    `dataset` the report names. Raises WorkbenchError naming the file when it is no eval report
+    or names none of the dataset's frames."""
+    path = Path(path)
+    try:
+        report = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise WorkbenchError(f"{path}: cannot read an eval report ({e})") from None
+    if not isinstance(report, dict) or "images" not in report:
+        raise WorkbenchError(f"{path}: not an `sfmwb eval depth --json` report (no 'images')")
+    index = {f"{s.name} {s.frame_stem(i)}": (s.name, i) for s in dataset.scenes for i in range(len(s))}
+    out: dict[str, dict[str, np.ndarray]] = {}
+
+    def put(frame, key: str, value) -> None:
+        where = index.get(frame)
+        if where is None or value is None:
+            return
+        scene, i = where
+        n = len(dataset.scene(scene))
+        out.setdefault(scene, {}).setdefault(key, np.full(n, np.nan))[i] = float(value)
+
+    for rec in report["images"]:
+        for k in DEPTH_KEYS:
+            put(rec.get("frame"), k, rec.get(k))
+    moving = (report.get("moving") or {}).get("epipolar_weight") or {}
+    for rec in moving.get("per_frame", []):
+        put(rec.get("frame"), "auc", rec.get("auc"))
+    if not out:
+        raise WorkbenchError(f"{path}: names no frame of {dataset.root} (an eval report of another dataset?)")
+    return out
+
+
+def apply_eval_metrics(preds: dict[str, ScenePredictions], metrics: dict[str, dict[str, np.ndarray]]) -> int:
+    """Replace the app's per-frame metrics by the report's where it has them -> how many frames
+    got a value from the report."""
+    n = 0
+    for scene, by_key in metrics.items():
+        p = preds.get(scene)
+        if p is None:
+            continue
+        got = np.zeros(len(p.has_depth), bool)
+        for key, values in by_key.items():
+            have = np.isfinite(values)
+            mine = np.array(p.metrics[key], np.float64)  # a copy: the cached arrays stay as they are
+            mine[have] = values[have]
+            p.metrics[key] = mine
+            got |= have
+        n += int(got.sum())
+    return n
