@@ -43,13 +43,18 @@ def metrics_text(app: WorkbenchApp, view: ViewState) -> str:
         rows.append((m.name, row))
         sources.append(f"{m.name}: {p.e_source}")
     text = metrics_markdown(view.frame, rows)
+    wr = app.weight_range
+    text += (
+        "\n\nTiles: *residual it would see* = the weight exp(r) `ours` would give that model's warp, "
+        "r the epipolar residual under the five-point E (every model); *applied weight* = the weight "
+        "its own loss applies (epipolar variants only); *applied mask* = its explainability mask. "
+        f"Weights coloured by log10 r in [{wr.lo:.1f}, {wr.hi:.1f}]."
+    )
     reports = [f"{m.name}: `{m.metrics_from.name}`" for m in app.models if m.metrics_from is not None]
     if reports:
         text += "\n\ndepth metrics and AUC from `sfmwb eval` reports (" + "; ".join(reports) + ")"
     if sources:
-        text += "\n\nmoving AUC: of the weight `ours` would apply to each model's warp. E from " + "; ".join(
-            sources
-        )
+        text += "\n\nmoving AUC: of the residual each model would see. E from " + "; ".join(sources)
     return text
 
 
@@ -119,27 +124,27 @@ class FrameRenderer:
                 r = np.asarray(mp.residual[i], np.float32)
                 if np.isfinite(r).any():
                     residuals[m.name] = r.ravel()
-                rng = f"r=1e{wr.lo:.1f}..1e{wr.hi:.1f}"
+                # the same column for every model: what it would see, then what it applies
+                row.append(
+                    tile(
+                        im.colorize(log10_weight(mp.ours_log_weight[i]), wr),
+                        f"{m.name}: residual it would see",
+                    )
+                )
+                tiles_info["would_see"] = np.asarray(mp.ours_log_weight[i], np.float32)
                 if mp.applied_log_weight is not None:
                     row.append(
                         tile(
                             im.colorize(log10_weight(mp.applied_log_weight[i]), wr),
-                            f"{m.name} APPLIED weight exp(r), {rng}",
+                            f"{m.name}: applied weight",
                         )
                     )
                     tiles_info["applied"] = np.asarray(mp.applied_log_weight[i], np.float32)
-                row.append(
-                    tile(
-                        im.colorize(log10_weight(mp.ours_log_weight[i]), wr),
-                        f"{m.name} residual it would see: ours' exp(r), {rng}",
-                    )
-                )
-                tiles_info["would_see"] = np.asarray(mp.ours_log_weight[i], np.float32)
                 if mp.explainability is not None:
                     row.append(
                         tile(
                             im.colorize(np.asarray(mp.explainability[i], np.float32), EXP_RANGE),
-                            f"{m.name} explainability mask (0-1)",
+                            f"{m.name}: applied mask (0-1)",
                         )
                     )
             rows.append(row)
