@@ -34,6 +34,8 @@ __all__ = [
     "skew",
     "normalize_essential",
     "essential_from_pose",
+    "fundamental_from_essential",
+    "pixel_grid",
     "rotvec_to_rotation",
     "quaternion_to_rotation",
     "rotation_to_quaternion",
@@ -176,6 +178,19 @@ def essential_from_pose(T_src_tgt: np.ndarray) -> np.ndarray:
     Frobenius norm sqrt(2); zero where t = 0."""
     T = np.asarray(T_src_tgt, dtype=np.float64)
     return normalize_essential(skew(T[..., :3, 3]) @ T[..., :3, :3])
+
+
+def fundamental_from_essential(E: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``F = K^-T E K^-1``: the epipolar constraint in pixels, ``p_s^T F p_t = 0`` with p = [u, v, 1].
+    E: (..., 3, 3), K: (3, 3) -> (..., 3, 3)."""
+    Kinv = np.linalg.inv(np.asarray(K, dtype=np.float64))
+    return Kinv.T @ np.asarray(E, dtype=np.float64) @ Kinv
+
+
+def pixel_grid(height: int, width: int) -> np.ndarray:
+    """Homogeneous pixel coordinates [u, v, 1] of every pixel (centres at integers). -> (H, W, 3) float64."""
+    v, u = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing="ij")
+    return np.stack([u, v, np.ones_like(u)], -1)
 
 
 # --------------------------------------------------------------------------------------------

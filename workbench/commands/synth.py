@@ -14,7 +14,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=100, help="frames per scene, 10 per second (default 100)")
     p.add_argument("--height", type=int, default=128, help="image height, divisible by 8 (default 128)")
     p.add_argument("--width", type=int, default=416, help="image width, divisible by 8 (default 416)")
-    p.add_argument("--moving", type=int, default=3, help="independently moving objects per scene (default 3)")
+    p.add_argument(
+        "--moving",
+        type=int,
+        default=None,
+        help="independently moving objects per scene, cars along and against the ego direction and "
+        "people crossing in rotation (default 3; with --motion-mix: its total, or leave it out)",
+    )
+    p.add_argument(
+        "--motion-mix",
+        metavar="KIND=N,...",
+        default=None,
+        help="moving objects by kind instead of the default rotation, e.g. "
+        "crossing=2,pedestrian=1,lane-change=1,along=1. Kinds: along (same direction, outer lane), "
+        "ahead (ego lane ahead: moves with the camera), oncoming, pedestrian (every second a "
+        "cyclist, crossing the road), crossing (a car crossing at an intersection), lane-change. "
+        "The last three move across the epipolar lines. Deterministic per seed",
+    )
+    p.add_argument(
+        "--ego-turn",
+        type=float,
+        default=0.0,
+        metavar="DEG",
+        help="stretches (one per ~60 m) where the ego camera swerves inside its lane and turns by up "
+        "to DEG degrees of yaw, 0 to 30 (default 0: the camera follows the road)",
+    )
     p.add_argument(
         "--seed", type=int, default=0, help="random seed; the same seed gives the same bytes (default 0)"
     )
@@ -39,13 +63,24 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from workbench.data.synth import SynthConfig, generate
+    from workbench.data.synth.config import parse_motion_mix
+    from workbench.errors import WorkbenchError
 
+    mix = parse_motion_mix(args.motion_mix) if args.motion_mix is not None else None
+    total = sum(n for _, n in mix) if mix is not None else None
+    if mix is not None and args.moving is not None and args.moving != total:
+        raise WorkbenchError(
+            f"sfmwb synth: --moving {args.moving} differs from the --motion-mix total ({total}); "
+            "leave --moving out with a mix"
+        )
     cfg = SynthConfig(
         scenes=args.scenes,
         frames=args.frames,
         height=args.height,
         width=args.width,
-        moving=args.moving,
+        moving=args.moving if args.moving is not None else (total if total is not None else 3),
+        motion_mix=mix,
+        ego_turn_deg=args.ego_turn,
         seed=args.seed,
         layout=args.layout,
         val_scenes=args.val_scenes,

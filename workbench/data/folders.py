@@ -10,6 +10,16 @@ Layout of a dataset root::
     root/<scene>/motion/000000.png   optional ground truth: uint16 (H, W) moving-object id, 0 = static
     root/<scene>/flow/000000_next.npy  optional ground truth: float32 (H, W, 2) [du, dv] to frame i+1
     root/<scene>/flow/000000_prev.npy  and to frame i-1 (absent at the sequence ends)
+    root/<scene>/epipolar/000000_next.npz  optional ground truth of what an epipolar test can see,
+    root/<scene>/epipolar/000000_prev.npz  per frame and source (i+1, i-1; beside each flow):
+        distance (H, W) float32   px from the true correspondence (p + flow) to its true epipolar
+                                  line (ground-truth poses), NaN without flow or without baseline
+        ids (M,) int32            moving-object ids of the frame (as in motion/)
+        classes (M,) int8         1 across the lines (median distance > 1 px), 2 along them,
+                                  3 with the camera (moves like a point at infinity, median
+                                  < 0.5 px from the rotation-only motion), 0 none (camera still)
+        median_distance, median_infinity (M,) float32 px; pixels (M,) int32
+      (definitions and thresholds: workbench.data.epipolar_truth)
 
 The ground-truth subfolders are this project's extension; every other tool ignores them.
 """
@@ -81,6 +91,11 @@ class SceneData:
             raise ValueError(f"direction must be 'next' or 'prev', got {direction!r}")
         return self.path / "flow" / f"{self.frame_stem(i)}_{direction}.npy"
 
+    def epipolar_path(self, i: int, direction: str) -> Path:
+        if direction not in ("next", "prev"):
+            raise ValueError(f"direction must be 'next' or 'prev', got {direction!r}")
+        return self.path / "epipolar" / f"{self.frame_stem(i)}_{direction}.npz"
+
     @property
     def has_depth(self) -> bool:
         return bool(self.image_paths) and self.depth_path(0).is_file()
@@ -88,6 +103,10 @@ class SceneData:
     @property
     def has_motion(self) -> bool:
         return bool(self.image_paths) and self.motion_path(0).is_file()
+
+    @property
+    def has_epipolar(self) -> bool:
+        return len(self.image_paths) > 1 and self.epipolar_path(0, "next").is_file()
 
     def read_image(self, i: int) -> np.ndarray:
         return read_image(self.image_paths[i])
@@ -118,6 +137,13 @@ class SceneData:
             return np.load(path).astype(np.float32, copy=False)
         except (OSError, ValueError) as e:
             raise WorkbenchError(f"{path}: cannot read flow ({e})") from None
+
+    def read_epipolar(self, i: int, direction: str):
+        """The epipolar ground truth of frame i against frame i+1 ('next') or i-1 ('prev'):
+        a workbench.data.epipolar_truth.EpipolarTruth (distance (H, W), ids, classes, ...)."""
+        from workbench.data.epipolar_truth import read_epipolar_truth
+
+        return read_epipolar_truth(self.epipolar_path(i, direction))
 
 
 def read_text_file(path: Path, what: str = "text file") -> str:
@@ -331,9 +357,12 @@ class SceneWriter:
         motion: np.ndarray | None = None,
         flow_next: np.ndarray | None = None,
         flow_prev: np.ndarray | None = None,
+        epipolar_next=None,
+        epipolar_prev=None,
     ) -> int:
         """Write frame `count`: rgb (H, W, 3) uint8, pose (4, 4) T_world_cam, depth (H, W) float32,
-        motion (H, W) ids, flows (H, W, 2) float32. Returns its index."""
+        motion (H, W) ids, flows (H, W, 2) float32, epipolar ground truth (EpipolarTruth of each
+        flow's pair). Returns its index."""
         i = self.count
         stem = f"{i:06d}"
         bgr = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)
@@ -354,6 +383,12 @@ class SceneWriter:
             if flow is not None:
                 (self.path / "flow").mkdir(exist_ok=True)
                 np.save(self.path / "flow" / f"{stem}_{name}.npy", flow.astype(np.float32))
+        for name, truth in (("next", epipolar_next), ("prev", epipolar_prev)):
+            if truth is not None:
+                from workbench.data.epipolar_truth import write_epipolar_truth
+
+                (self.path / "epipolar").mkdir(exist_ok=True)
+                write_epipolar_truth(self.path / "epipolar" / f"{stem}_{name}.npz", truth)
         self.count += 1
         return i
 

@@ -17,6 +17,14 @@ What is written (see `writers` for the paths of each layout):
   (back-project, move with the object's own motion if the pixel is on a moving object, project);
   sky pixels get the rotation-only flow of a point at infinity; a point that ends behind the
   other camera (a car passing right beside it) gets NaN.
+- Epipolar ground truth (folders layout, beside each flow): per pair, the distance in pixels of
+  every pixel's true correspondence from its true epipolar line and a motion class per object
+  (across the lines, along them, with the camera); see ``workbench.data.epipolar_truth``.
+- Moving objects: by default cars along and against the ego direction and people crossing, in
+  rotation (``moving``); ``motion_mix`` (``--motion-mix``) sets counts per kind instead, among
+  them movers that cross the epipolar lines (cars crossing at intersections, lane changes);
+  ``ego_turn_deg`` (``--ego-turn``) adds stretches where the camera swerves and turns. Both
+  off, a seed gives the same bytes as before they existed.
 - Poses T_world_cam, world = the camera at frame 0 (so the first pose is the identity). Camera
   1.65 m above the road, x right, y down, z forward; K with fx = fy = 0.58 W, principal point at
   the image centre. About 1 m per frame at 10 frames/s, with stretches standing exactly still

@@ -22,7 +22,9 @@ class FrameData:
 
     rgb (H, W, 3) uint8; depth (H, W) float32 z-depth metres, 0 = sky; motion (H, W) uint16 ids;
     flow_next / flow_prev (H, W, 2) float32 or None at the ends; pose (4, 4) T_world_cam with the
-    world frame = camera at frame 0; lidar (P, 4) float32 velodyne-frame x, y, z, reflectance or None.
+    world frame = camera at frame 0; lidar (P, 4) float32 velodyne-frame x, y, z, reflectance or None;
+    epipolar_next / epipolar_prev: the pair's workbench.data.epipolar_truth.EpipolarTruth (with
+    the flows; None where they are).
     """
 
     rgb: np.ndarray
@@ -32,6 +34,8 @@ class FrameData:
     flow_prev: np.ndarray | None
     pose: np.ndarray
     lidar: np.ndarray | None
+    epipolar_next: object | None = None
+    epipolar_prev: object | None = None
 
 
 @dataclasses.dataclass
@@ -46,19 +50,33 @@ class SceneRender:
     def frame(self, i: int, lidar_dirs: np.ndarray | None = None, flow: bool = True) -> FrameData:
         """Render frame i with its flows (unless `flow` is False) and a LiDAR scan when
         `lidar_dirs` is given."""
+        from workbench.data.epipolar_truth import compute_epipolar_truth
         from workbench.data.synth.lidar import scan
 
         r = self.renderer
-        n = len(self.layout.T_world_cam)
+        T = self.layout.T_world_cam
+        n = len(T)
         f = r.render(i)
+        flow_next = r.flow(i, i + 1, f.depth, f.motion) if flow and i + 1 < n else None
+        flow_prev = r.flow(i, i - 1, f.depth, f.motion) if flow and i > 0 else None
+
+        def truth(fl, j):
+            return (
+                None
+                if fl is None
+                else compute_epipolar_truth(fl, f.motion, relative_pose(T[i], T[j]), self.K)
+            )
+
         return FrameData(
             rgb=f.rgb,
             depth=f.depth,
             motion=f.motion,
-            flow_next=r.flow(i, i + 1, f.depth, f.motion) if flow and i + 1 < n else None,
-            flow_prev=r.flow(i, i - 1, f.depth, f.motion) if flow and i > 0 else None,
-            pose=relative_pose(self.layout.T_world_cam[i], self.layout.T_world_cam[0]),  # T_first_i
+            flow_next=flow_next,
+            flow_prev=flow_prev,
+            pose=relative_pose(T[i], T[0]),  # T_first_i
             lidar=scan(r, i, lidar_dirs) if lidar_dirs is not None else None,
+            epipolar_next=truth(flow_next, i + 1),
+            epipolar_prev=truth(flow_prev, i - 1),
         )
 
     def frames(self, workers: int = 2, flow: bool = True) -> Iterator[FrameData]:
@@ -88,7 +106,9 @@ def render_scene(cfg: SynthConfig, index: int, atlas=None) -> SceneRender:
     from workbench.data.synth.world import build_scene
 
     atlas = atlas if atlas is not None else build_atlas(cfg.seed)
-    layout = build_scene(np.random.default_rng([cfg.seed, index]), cfg.frames, cfg.moving)
+    layout = build_scene(
+        np.random.default_rng([cfg.seed, index]), cfg.frames, cfg.moving, cfg.mix_dict, cfg.ego_turn_deg
+    )
     K = intrinsics(cfg.height, cfg.width)
     return SceneRender(layout, Renderer(layout, K, cfg.height, cfg.width, atlas), K, cfg)
 

@@ -29,6 +29,8 @@ __all__ = [
     "Road",
     "Soup",
     "MovingObject",
+    "MOTION_KINDS",
+    "mix_order",
     "SceneLayout",
     "build_scene",
     "road_frame",
@@ -333,57 +335,197 @@ def _cam_rotation(yaw: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z], -1)
 
 
-def _moving_objects(rng, road: Road, s_ego: np.ndarray, count: int) -> list[MovingObject]:
+MOTION_KINDS = ("along", "ahead", "oncoming", "pedestrian", "crossing", "lane-change")
+"""The kinds of moving object (``sfmwb synth --motion-mix KIND=COUNT,...``):
+
+- ``along``: a car driving the ego direction in the outer lane, overtaking or overtaken;
+- ``ahead``: a car ahead in the ego lane, never caught up (it moves with the camera: image
+  motion like that of a point at infinity, where monocular depth gets "holes");
+- ``oncoming``: a car in one of the two oncoming lanes;
+- ``pedestrian``: a pedestrian or (every second one) a cyclist crossing the road ahead;
+- ``crossing``: a car crossing the road at an intersection ahead (a side street cut through
+  the buildings);
+- ``lane-change``: a car ahead changing between the outer and the ego-direction inner lane.
+
+Under forward ego motion the first three move (nearly) along the epipolar lines; the last three
+cross them. The default world (no mix) cycles along / oncoming / pedestrian, every second
+``along`` being an ``ahead`` car and every second pedestrian a cyclist."""
+
+DEFAULT_ROTATION = ("along", "oncoming", "pedestrian")
+
+
+def _car_along(rng, road: Road, s_ego: np.ndarray, in_ego_lane: bool) -> MovingObject:
+    """Same direction, outer lane (or ahead in the ego lane), level with the camera about 10 m
+    ahead at a random moment."""
     n = len(s_ego)
     t = np.arange(n, dtype=np.float64)
+    lane = EGO_LANE if in_ego_lane else -5.25
+    v = rng.uniform(1.3, 1.9) if lane == EGO_LANE else rng.uniform(0.5, 1.9)
+    tm = rng.uniform(0.2, 0.6) * (n - 1)
+    ahead = rng.uniform(7, 14)
+    s = np.interp(tm, t, s_ego) + ahead + v * (t - tm) + 0.8 * _smooth_noise(rng, n)
+    if lane == EGO_LANE:  # never caught up: stay ahead of the camera
+        s = np.maximum(s, s_ego + 6.0)
+    d = lane + 0.25 * _smooth_noise(rng, n)
+    yaw = np.arctan2(np.gradient(d), np.maximum(np.gradient(s), 1e-3))
+    soup = car_model(rng)
+    return MovingObject("ahead" if in_ego_lane else "along", soup, road_frame(road, s, d, 0.0, yaw))
+
+
+def _car_oncoming(rng, road: Road, s_ego: np.ndarray, inner: bool) -> MovingObject:
+    n = len(s_ego)
+    t = np.arange(n, dtype=np.float64)
+    lane = 1.75 if inner else 5.25
+    v = rng.uniform(0.8, 1.5)
+    tm = rng.uniform(0.5, 0.9) * (n - 1)
+    s = np.interp(tm, t, s_ego) + 3.0 - v * (t - tm) + 0.5 * _smooth_noise(rng, n)
+    d = lane + 0.25 * _smooth_noise(rng, n)
+    yaw = np.pi + np.arctan2(-np.gradient(d), np.maximum(-np.gradient(s), 1e-3))
+    soup = car_model(rng)
+    return MovingObject("oncoming", soup, road_frame(road, s, d, 0.0, yaw))
+
+
+def _walker(rng, road: Road, s_ego: np.ndarray, cyclist: bool) -> MovingObject:
+    """Crosses the centre line at frame tm, 12-20 m ahead of the camera then. Walking to the
+    left it is past the ego lane before the camera arrives; walking to the right it must have
+    cleared the ego lane (d < -3.5) by the time the camera (at most 1.3 m/frame) can reach it,
+    so it starts far enough ahead."""
+    n = len(s_ego)
+    t = np.arange(n, dtype=np.float64)
+    v = rng.uniform(0.3, 0.5) if cyclist else rng.uniform(0.15, 0.3)
+    direction = rng.choice([-1.0, 1.0])
+    tm = rng.uniform(0.2, 0.7) * (n - 1)
+    ahead = rng.uniform(12, 20)
+    if direction < 0:
+        ahead = max(ahead, 1.3 * 4.5 / v)
+    s0 = np.interp(tm, t, s_ego) + ahead
+    d = direction * v * (t - tm)
+    s = s0 + 0.3 * _smooth_noise(rng, n)
+    yaw = np.full(n, direction * np.pi / 2)
+    soup = cyclist_model(rng) if cyclist else person_model(rng)
+    return MovingObject("pedestrian", soup, road_frame(road, s, d, 0.0, yaw))
+
+
+SIDE_STREET_WIDTH = 12.0  # metres of road surface across the main road at an intersection
+
+
+def _car_crossing(rng, road: Road, s_ego: np.ndarray) -> tuple[MovingObject, float]:
+    """A car on a side street crossing the road ahead: it passes the centre line at frame tm,
+    10-25 m ahead of the camera then, at 0.6-1.4 m/frame, and at least far enough ahead that it
+    is 6 m clear of the centre line before the camera (at most 1.3 m/frame) can get there.
+    Returns the object and the arc length of the intersection (the static world leaves a gap
+    there)."""
+    n = len(s_ego)
+    t = np.arange(n, dtype=np.float64)
+    v = rng.uniform(0.6, 1.4)
+    direction = rng.choice([-1.0, 1.0])
+    tm = rng.uniform(0.2, 0.7) * (n - 1)
+    ahead = max(rng.uniform(10, 25), 1.3 * 6.0 / v)
+    s_c = float(np.interp(tm, t, s_ego) + ahead)
+    lane = -direction * 1.75  # drives on the right of the side street
+    d = direction * v * (t - tm)
+    s = np.full(n, s_c + lane)
+    yaw = np.full(n, direction * np.pi / 2)
+    soup = car_model(rng)
+    return MovingObject("crossing", soup, road_frame(road, s, d, 0.0, yaw)), s_c
+
+
+def _car_lane_change(rng, road: Road, s_ego: np.ndarray) -> MovingObject:
+    """A car ahead in the ego direction that moves from the outer lane to the inner one (or
+    back) over 10-20 frames, 8-20 m ahead of the camera while it does; it drives a little
+    faster than the camera so that it stays ahead."""
+    n = len(s_ego)
+    t = np.arange(n, dtype=np.float64)
+    v = rng.uniform(1.2, 1.6)
+    tm = rng.uniform(0.2, 0.7) * (n - 1)
+    duration = rng.uniform(10, 20)
+    ahead = rng.uniform(8, 20)
+    s = np.interp(tm, t, s_ego) + ahead + v * (t - tm)
+    s = np.maximum(s, s_ego + 8.0)
+    g = np.clip((t - tm) / duration + 0.5, 0.0, 1.0)
+    g = g * g * (3 - 2 * g)
+    d0, d1 = (-5.25, EGO_LANE) if rng.random() < 0.5 else (EGO_LANE, -5.25)
+    d = d0 + (d1 - d0) * g
+    yaw = np.arctan2(np.gradient(d), np.maximum(np.gradient(s), 1e-3))
+    soup = car_model(rng)
+    return MovingObject("lane-change", soup, road_frame(road, s, d, 0.0, yaw))
+
+
+def _moving_objects(rng, road: Road, s_ego: np.ndarray, count: int) -> list[MovingObject]:
+    """The default world's movers: along / oncoming / pedestrian in rotation."""
     out = []
-    kinds = ["along", "against", "crossing"]
     for k in range(count):
-        kind = kinds[k % 3]
+        kind = DEFAULT_ROTATION[k % 3]
+        second = (k // 3) % 2 == 1
         if kind == "along":
-            # same direction, outer lane (or, for every second such car, ahead in the ego lane),
-            # level with the camera about 10 m ahead at a random moment
-            lane = -5.25 if (k // 3) % 2 == 0 else EGO_LANE
-            v = rng.uniform(1.3, 1.9) if lane == EGO_LANE else rng.uniform(0.5, 1.9)
-            tm = rng.uniform(0.2, 0.6) * (n - 1)
-            ahead = rng.uniform(7, 14)
-            s = np.interp(tm, t, s_ego) + ahead + v * (t - tm) + 0.8 * _smooth_noise(rng, n)
-            if lane == EGO_LANE:  # never caught up: stay ahead of the camera
-                s = np.maximum(s, s_ego + 6.0)
-            d = lane + 0.25 * _smooth_noise(rng, n)
-            yaw = np.arctan2(np.gradient(d), np.maximum(np.gradient(s), 1e-3))
-            soup = car_model(rng)
-        elif kind == "against":
-            lane = 1.75 if (k // 3) % 2 == 0 else 5.25
-            v = rng.uniform(0.8, 1.5)
-            tm = rng.uniform(0.5, 0.9) * (n - 1)
-            s = np.interp(tm, t, s_ego) + 3.0 - v * (t - tm) + 0.5 * _smooth_noise(rng, n)
-            d = lane + 0.25 * _smooth_noise(rng, n)
-            yaw = np.pi + np.arctan2(-np.gradient(d), np.maximum(-np.gradient(s), 1e-3))
-            soup = car_model(rng)
+            out.append(_car_along(rng, road, s_ego, in_ego_lane=second))
+        elif kind == "oncoming":
+            out.append(_car_oncoming(rng, road, s_ego, inner=not second))
         else:
-            cyclist = (k // 3) % 2 == 1
-            v = rng.uniform(0.3, 0.5) if cyclist else rng.uniform(0.15, 0.3)
-            # crosses the centre line at frame tm, 12-20 m ahead of the camera then. Walking to
-            # the left it is past the ego lane before the camera arrives; walking to the right it
-            # must have cleared the ego lane (d < -3.5) by the time the camera (at most 1.3
-            # m/frame) can reach it, so it starts far enough ahead
-            direction = rng.choice([-1.0, 1.0])
-            tm = rng.uniform(0.2, 0.7) * (n - 1)
-            ahead = rng.uniform(12, 20)
-            if direction < 0:
-                ahead = max(ahead, 1.3 * 4.5 / v)
-            s0 = np.interp(tm, t, s_ego) + ahead
-            d = direction * v * (t - tm)
-            s = s0 + 0.3 * _smooth_noise(rng, n)
-            yaw = np.full(n, direction * np.pi / 2)
-            soup = cyclist_model(rng) if cyclist else person_model(rng)
-        poses = road_frame(road, s, d, 0.0, yaw)
-        out.append(MovingObject(kind, soup, poses))
+            out.append(_walker(rng, road, s_ego, cyclist=second))
     return out
 
 
-def _static_objects(rng, road: Road, s0: float, s1: float) -> list[Soup]:
+def mix_order(mix: dict[str, int]) -> list[str]:
+    """The kinds of a motion mix in the order their objects get ids: round robin over the kinds
+    in MOTION_KINDS order, so that every kind gets low ids. {kind: count} -> [kind, ...]."""
+    left = {k: int(mix.get(k, 0)) for k in MOTION_KINDS}
+    order = []
+    while any(left.values()):
+        for k in MOTION_KINDS:
+            if left[k] > 0:
+                order.append(k)
+                left[k] -= 1
+    return order
+
+
+def _mixed_objects(
+    rng, road: Road, s_ego: np.ndarray, mix: dict[str, int]
+) -> tuple[list[MovingObject], list[float]]:
+    """Movers of a motion mix (see MOTION_KINDS) and the arc lengths of the intersections."""
+    out, intersections = [], []
+    seen: dict[str, int] = {}
+    for kind in mix_order(mix):
+        second = seen.get(kind, 0) % 2 == 1
+        seen[kind] = seen.get(kind, 0) + 1
+        if kind in ("along", "ahead"):
+            out.append(_car_along(rng, road, s_ego, in_ego_lane=kind == "ahead"))
+        elif kind == "oncoming":
+            out.append(_car_oncoming(rng, road, s_ego, inner=not second))
+        elif kind == "pedestrian":
+            out.append(_walker(rng, road, s_ego, cyclist=second))
+        elif kind == "crossing":
+            obj, s_c = _car_crossing(rng, road, s_ego)
+            out.append(obj)
+            intersections.append(s_c)
+        else:
+            out.append(_car_lane_change(rng, road, s_ego))
+    return out, intersections
+
+
+def _side_streets(road: Road, intersections: list[float]) -> list[Soup]:
+    """Road surface of each side street on both sides beyond the main road (whose own surface
+    covers the middle): thin slabs level with the sidewalks."""
+    parts = []
+    far = SIDEWALK_OUT + 48.0
+    for s_c in intersections:
+        T = road_frame(road, s_c, 0.0, 0.0, 0.0)[0]
+        for side in (-1.0, 1.0):
+            centre = [0.0, side * (ROAD_HALF + far) / 2, CURB + 0.01]
+            slab = box([SIDE_STREET_WIDTH, far - ROAD_HALF, 0.02], centre, "road", [1, 1, 1], [0.0, 0.0])
+            parts.append(slab.transformed(T))
+    return parts
+
+
+def _in_gap(s_lo: float, s_hi: float, gaps: list[float]) -> bool:
+    """Whether [s_lo, s_hi] overlaps an intersection (its side street plus 2 m either side)."""
+    half = SIDE_STREET_WIDTH / 2 + 2.0
+    return any(s_lo < g + half and s_hi > g - half for g in gaps)
+
+
+def _static_objects(rng, road: Road, s0: float, s1: float, gaps: list[float] = ()) -> list[Soup]:
+    """Buildings, parked cars, poles and trees on both sides; nothing is placed across an
+    intersection in `gaps` (arc lengths), and the random draws are the same with or without."""
     parts = []
     for side in (-1.0, 1.0):
         # buildings, with gaps and varying setback
@@ -400,7 +542,8 @@ def _static_objects(rng, road: Road, s0: float, s1: float) -> list[Soup]:
             material = "brick" if rng.random() < 0.5 else "plaster"
             tint = _tint(rng, 0.2)
             soup = box([width, depth, height], [0, 0, height / 2], material, tint, rng.uniform(0, 10, 2))
-            parts.append(soup.transformed(road_frame(road, sc, d, CURB, 0.0)[0]))
+            if not _in_gap(s, s + width, gaps):
+                parts.append(soup.transformed(road_frame(road, sc, d, CURB, 0.0)[0]))
             s += width + rng.uniform(0, 1.5)
         # parked cars
         s = s0 + rng.uniform(0, 8)
@@ -410,7 +553,9 @@ def _static_objects(rng, road: Road, s0: float, s1: float) -> list[Soup]:
                 T = road_frame(
                     road, s, side * 8.0 + rng.uniform(-0.2, 0.2), 0.0, yaw + rng.uniform(-0.05, 0.05)
                 )[0]
-                parts.append(car_model(rng).transformed(T))
+                car = car_model(rng)
+                if not _in_gap(s - 2.5, s + 2.5, gaps):
+                    parts.append(car.transformed(T))
             s += rng.uniform(5.5, 9)
         # poles
         s = s0 + rng.uniform(0, 20)
@@ -428,7 +573,8 @@ def _static_objects(rng, road: Road, s0: float, s1: float) -> list[Soup]:
                     ),
                 ]
             )
-            parts.append(pole.transformed(T))
+            if not _in_gap(s - 1.0, s + 1.0, gaps):
+                parts.append(pole.transformed(T))
             s += rng.uniform(18, 35)
         # trees
         s = s0 + rng.uniform(0, 10)
@@ -455,14 +601,52 @@ def _static_objects(rng, road: Road, s0: float, s1: float) -> list[Soup]:
                         ),
                     ]
                 )
-                parts.append(tree.transformed(T))
+                if not _in_gap(s - r, s + r, gaps):
+                    parts.append(tree.transformed(T))
             s += rng.uniform(9, 20)
     return parts
 
 
-def build_scene(rng: np.random.Generator, frames: int, moving: int) -> SceneLayout:
+def _ego_turns(rng, s_ego: np.ndarray, max_yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """Stretches where the ego camera turns: an S-shaped swerve inside its lane, its heading
+    following its path. In each stretch of length P the lateral offset is
+    ``sign * A P / (2 pi) * (1 - cos(2 pi u))`` (u = arc length into the stretch / P), so the
+    heading turns by up to ``atan(A)`` = max_yaw (radians) and back, and the camera returns to
+    its lane centre; P is set so the swerve reaches 1.25 m. One stretch per ~60 m driven (at
+    least one), 10-40 m apart. -> (yaw (N,) radians to add, lateral offset (N,) metres)."""
+    A = np.tan(max_yaw)
+    P = np.pi * 1.25 / A
+    end = float(s_ego[-1])
+    yaw, shift = np.zeros_like(s_ego), np.zeros_like(s_ego)
+    cursor = rng.uniform(0.0, 10.0)
+    starts = []
+    while cursor + P <= end or not starts:
+        starts.append(min(cursor, max(end - P, 0.0)))
+        cursor = starts[-1] + P + rng.uniform(10.0, 40.0)
+    for s0 in starts:
+        sign = rng.choice([-1.0, 1.0])
+        u = np.clip((s_ego - s0) / P, 0.0, 1.0)
+        shift += sign * A * P / (2 * np.pi) * (1 - np.cos(2 * np.pi * u))
+        yaw += np.arctan(sign * A * np.sin(2 * np.pi * u))
+    return yaw, shift
+
+
+def build_scene(
+    rng: np.random.Generator,
+    frames: int,
+    moving: int,
+    motion_mix: dict[str, int] | None = None,
+    ego_turn_deg: float = 0.0,
+) -> SceneLayout:
     """Draw one scene: the ego path first (it fixes how much road is needed), then the road, the
-    static world along it and the moving objects."""
+    static world along it and the moving objects.
+
+    Without `motion_mix` the movers are the default rotation (`moving` of them) and, with
+    `ego_turn_deg` 0, the draws are those of every earlier version (the same bytes per seed).
+    With a mix ({kind: count}, kinds in MOTION_KINDS; `moving` is ignored) the movers are drawn
+    before the static world, which leaves the intersections of crossing cars free.
+    `ego_turn_deg` > 0 adds stretches where the camera swerves and turns by up to that many
+    degrees (drawn last)."""
     v = ego_speed(rng, frames)
     s_ego = np.concatenate([[0.0], np.cumsum(v)])
     s0, s1 = -30.0, s_ego[-1] + 160.0
@@ -476,12 +660,20 @@ def build_scene(rng: np.random.Generator, frames: int, moving: int) -> SceneLayo
             road.strip(side * ROAD_HALF, side * SIDEWALK_OUT, CURB, CURB, "sidewalk"),
             road.strip(side * SIDEWALK_OUT, side * 60.0, CURB, CURB, "grass"),
         ]
-    static += _static_objects(rng, road, s0, s1)
-    objects = _moving_objects(rng, road, s_ego, moving)
+    if motion_mix is None:
+        static += _static_objects(rng, road, s0, s1)
+        objects = _moving_objects(rng, road, s_ego, moving)
+    else:
+        objects, intersections = _mixed_objects(rng, road, s_ego, motion_mix)
+        static += _side_streets(road, intersections)
+        static += _static_objects(rng, road, s0, s1, intersections)
     # camera: lane centre with a gentle weave, looking along the road (plus a slight yaw wobble),
     # both functions of the distance driven, so that standing still is exactly still
     d_ego = EGO_LANE + 0.15 * _smooth_noise(rng, frames, period=(40.0, 120.0), at=s_ego)
     yaw = 0.01 * _smooth_noise(rng, frames, period=(30.0, 90.0), at=s_ego)
+    if ego_turn_deg > 0:
+        turn_yaw, shift = _ego_turns(rng, s_ego, np.deg2rad(ego_turn_deg))
+        yaw, d_ego = yaw + turn_yaw, d_ego + shift
     T = road_frame(road, s_ego, d_ego, CAMERA_HEIGHT, yaw)
     T_world_cam = T.copy()
     T_world_cam[:, :3, :3] = _cam_rotation(road.heading_at(s_ego) + yaw)

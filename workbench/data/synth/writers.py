@@ -4,7 +4,7 @@ renamed when complete (workbench.atomic.atomic_directory).
 ``folders`` (method.md section 7 plus our ground truth; see workbench/data/folders.py)::
 
     OUT/train.txt, OUT/val.txt              scene names (val: the last `val_scenes` scenes)
-    OUT/synth_000/000000.png ... cam.txt poses.txt depth/ motion/ flow/
+    OUT/synth_000/000000.png ... cam.txt poses.txt depth/ motion/ flow/ epipolar/
 
 ``kitti-raw`` (KITTI raw's names; DATE = 2000_01_01, drives numbered from 0001)::
 
@@ -111,7 +111,16 @@ class FoldersLayout:
         with atomic_directory(final, overwrite=self.overwrite) as tmp:
             writer = SceneWriter(tmp, self.K)
             for f in frames:
-                writer.add_frame(f.rgb, f.pose, f.depth, f.motion, f.flow_next, f.flow_prev)
+                writer.add_frame(
+                    f.rgb,
+                    f.pose,
+                    f.depth,
+                    f.motion,
+                    f.flow_next,
+                    f.flow_prev,
+                    f.epipolar_next,
+                    f.epipolar_prev,
+                )
             writer.close()
         self.names.append(final.name)
         return final
