@@ -3,7 +3,8 @@
 Frame switch: one 128x416 synthetic sequence, three models (SfMLearner-format predictions made
 from the ground truth), so each switch rebuilds three predicted point clouds plus the
 ground-truth one, the frustum images and the image montage, inside one ``server.atomic()``.
-Timed on the server (no browser): the median over many switches of the slider's callback.
+Timed on the server (no browser): the median over many switches from setting the slider until
+the render loop has shown the frame.
 Target: median under 100 ms.
 
 Start-up: a 500-frame sequence (the synthetic frames repeated along a continuing trajectory),
@@ -64,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
 
     cv2.setNumThreads(1)  # as `sfmwb app` does
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test doubles
-    from support.app import wait_idle
+    from support.app import wait_idle, wait_rendered
     from support.fake import write_predictions_from_gt
 
     from workbench.app.server import AppConfig, WorkbenchApp, load_inputs
@@ -110,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
                     f = (f + 1) % n
                 t, c = time.perf_counter(), time.thread_time()
                 app.scrub.gui_frame.value = f
+                wait_rendered(app, 60)  # the render runs in the app's render loop
                 callback.append(time.perf_counter() - t)
                 cpu.append(time.thread_time() - c)
                 render.append(app.last_render_s)
@@ -120,11 +122,12 @@ def main(argv: list[str] | None = None) -> int:
             app.stop()
         med = statistics.median(callback) * 1e3
         print(
-            f"frame switch (slider callback, server side): median {med:.1f} ms, "
+            f"frame switch (slider to rendered frame, server side): median {med:.1f} ms, "
             f"p90 {sorted(callback)[int(0.9 * len(callback))] * 1e3:.1f} ms over {len(callback)} switches "
             f"({pts} predicted points + GT per frame); render alone median "
             f"{statistics.median(render) * 1e3:.1f} ms; "
-            f"CPU time of the callback's thread median {statistics.median(cpu) * 1e3:.1f} ms; "
+            f"CPU time of the setting thread (not the render loop) "
+            f"median {statistics.median(cpu) * 1e3:.1f} ms; "
             f"target < 100 ms: {'met' if med < 100 else 'NOT met'} "
             f"(load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: "
             "wall time above CPU time is time spent waiting for a core)"

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support.app import wait_idle
+from support.app import wait_idle, wait_rendered
 from support.fake import write_predictions_from_gt
 
 from workbench.app.cache import load_model_predictions
@@ -163,6 +163,7 @@ def test_bad_model_is_left_out_and_app_runs(synth_root, models, tmp_path):
     app = WorkbenchApp(inputs, port=_free_port(), log=lambda m: None).start()
     try:
         assert app.images.gui_notices.visible and "bad" in app.images.gui_notices.content
+        wait_rendered(app)
         assert "ours" in app.scene_view.clouds
     finally:
         app.stop()
@@ -189,10 +190,12 @@ def test_port_in_use_is_reported(synth_root, models):
 
 
 def test_frame_slider_updates_images_and_clouds(app):
+    wait_rendered(app)
     before = app.last_frame_info["montage"].copy()
     pts_before = np.array(app.scene_view.clouds["ours"].points)
     app.scrub.gui_frame.value = 5
     assert app.state.view.frame == 5
+    wait_rendered(app)
     after = app.last_frame_info["montage"]
     assert np.abs(after.astype(int) - before.astype(int)).mean() > 1.0
     assert not np.array_equal(np.array(app.scene_view.clouds["ours"].points), pts_before)
@@ -217,17 +220,20 @@ def test_sequence_dropdown_switches_scene(app, synth_root):
     app.scrub.gui_scene.value = other
     assert app.state.view.scene == other and app.state.view.frame == 0
     assert app.scrub.gui_frame.value == 0
+    wait_rendered(app)
     assert (app.last_frame_info["scene"], app.last_frame_info["frame"]) == (other, 0)
 
 
 def test_toggles_and_colour_mode(app):
     app.view.gui_visible["sfmlearner"].value = False
     assert not app.state.view.is_visible("sfmlearner")
+    wait_rendered(app)
     assert app.scene_view.clouds["sfmlearner"].visible is False
     assert app.scene_view.clouds["ours"].visible is True
     colors_img = np.array(app.scene_view.clouds["ours"].colors)
     app.view.gui_color.value = "error"
     assert app.state.view.color_mode == "error"
+    wait_rendered(app)
     assert not np.array_equal(np.array(app.scene_view.clouds["ours"].colors), colors_img)
     app.view.gui_point_size.value = 0.2
     assert app.state.view.point_size == pytest.approx(0.2)
@@ -257,6 +263,7 @@ def test_epipolar_pixel_by_sliders_and_click(app):
     app.epi.gui_u.value = 60
     app.epi.gui_v.value = 40
     assert app.state.view.pixel == (60, 40)
+    wait_rendered(app)
     text = app.epi.gui_info.content
     assert "Pixel (60, 40)" in text and text.count("| ours |") == 2 and text.count("| sfmlearner |") == 2
     assert app.scene_view.markers["ours"].visible
@@ -270,15 +277,18 @@ def test_epipolar_pixel_by_sliders_and_click(app):
         ray_direction = tuple(T[:3, :3] @ ray_cam)
 
     if scene.read_depth(4)[20, 30] > 0:
+        wait_rendered(app)  # the click picks among the points shown
         app._on_scene_click(Click())
         assert app.state.view.pixel == (30, 20)
         assert (app.epi.gui_u.value, app.epi.gui_v.value) == (30, 20)
     app.epi.gui_clear.value = True
+    wait_rendered(app)
     assert app.state.view.pixel is None and "no pixel" in app.epi.gui_info.content
 
 
 def test_point_cloud_metrics_beside_images(app):
     app.scrub.gui_frame.value = 3
+    wait_rendered(app)
     wait_idle(app)
     md = app.images.gui_metrics.content
     assert "chamfer" in md
@@ -319,6 +329,7 @@ def test_concurrent_callbacks_keep_state_consistent(app):
         t.join()
     assert not errors
     app.request_render()
+    wait_rendered(app)
     # after the storm the scene shows the state's frame
     assert app.last_frame_info["frame"] == app.state.view.frame
 
@@ -370,6 +381,7 @@ def test_app_without_models_shows_the_dataset(synth_root):
     app = WorkbenchApp(inputs, port=_free_port(), log=lambda m: None).start()
     try:
         app.scrub.gui_frame.value = 4
+        wait_rendered(app)
         assert app.state.view.frame == 4 and app.last_frame_info["frame"] == 4
         assert app.scene_view.clouds[GT_NAME].visible
         assert "no predictions" in app.failure.gui_note.content

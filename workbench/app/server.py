@@ -1,8 +1,9 @@
 """The running app: the viser server, its panels and callbacks, and the render loop.
 
 Callbacks only record what changed in :class:`~workbench.app.state.AppState` and ask for a
-render; renders are serialised by one lock and coalesced (a request that arrives while a render
-runs makes that render run once more with the newest state), and each render
+render; one render loop (its own thread, as viser's colmap example's main loop) renders the
+newest state whenever one was asked for (requests that arrive during a render merge into the
+next one), and each render
 (:class:`~workbench.app.render.FrameRenderer`) updates the scene inside ``server.atomic()``.
 Threads: viser calls the callbacks from its thread pool (and synchronously when Python assigns a
 handle's value); a play loop advances the frame; a worker computes point-cloud metrics
@@ -58,15 +59,15 @@ class WorkbenchApp:
         self.state = AppState(ViewState(scene=first.name), {s.name: len(s) for s in self.dataset.scenes})
         self._render_lock = threading.RLock()
         self._pending_lock = threading.Lock()
-        self._pending = False
-        self._rendering = False
+        self._render_wanted = threading.Event()
         self._hold = 0
-        self._rendered_version = -1
+        self.rendered_version = -1  # the state version the scene shows
         self.scene_caches = SceneCaches(self.dataset, self.models, self.offsets)
         self.frames = FrameCache()
         self.cloud_metrics = CloudMetrics(self._is_shown, self._cloud_metrics_done, log)
         self._stop = threading.Event()
         self._play_thread: threading.Thread | None = None
+        self._render_thread: threading.Thread | None = None
         self.pick: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros((0, 2), int))
         self.weight_range = weight_range(self.models)
         self.server = None
@@ -94,6 +95,8 @@ class WorkbenchApp:
             control_width="large", dark_mode=True, show_share_button=False, brand_color=(255, 127, 14)
         )
         self._build_gui()
+        self._render_thread = threading.Thread(target=self._render_loop, name="sfmwb-render", daemon=True)
+        self._render_thread.start()
         self._on_scene_changed()
         self._play_thread = threading.Thread(target=self._play_loop, name="sfmwb-play", daemon=True)
         self._play_thread.start()
@@ -101,8 +104,9 @@ class WorkbenchApp:
 
     def stop(self) -> None:
         self._stop.set()
-        if self._play_thread is not None:
-            self._play_thread.join(timeout=2)
+        for thread in (self._play_thread, self._render_thread):
+            if thread is not None:
+                thread.join(timeout=5)
         self.cloud_metrics.stop()
         if self.server is not None:
             self.server.stop()
@@ -311,39 +315,38 @@ class WorkbenchApp:
     # ---------------------------------------------------------------- rendering
 
     def request_render(self) -> None:
-        """Render the newest state; returns at once if another thread is rendering (that one
-        picks up this request)."""
-        with self._pending_lock:
-            self._pending = True
-            if self._rendering or self._hold:
-                return
-            self._rendering = True
-        try:
-            while True:
-                with self._pending_lock:
-                    if not self._pending or self._hold:
-                        self._rendering = False
-                        return
-                    self._pending = False
-                self.render(self.state.view)
-        except BaseException:
-            with self._pending_lock:
-                self._rendering = False
-            raise
+        """Ask the render loop to show the newest state (returns at once)."""
+        self._render_wanted.set()
 
-    def render(self, view: ViewState, force: bool = False) -> None:
-        """Update every image and scene node for `view` (under the render lock, in one atomic
-        scene update)."""
+    def _render_loop(self) -> None:
+        while not self._stop.is_set():
+            if not self._render_wanted.wait(0.1):
+                continue
+            with self._pending_lock:
+                held = self._hold > 0
+                if not held:
+                    self._render_wanted.clear()
+            if held:  # several handles are being set: render once they all are
+                self._stop.wait(0.005)
+                continue
+            try:
+                self.render()
+            except Exception as e:  # a failing render is reported; the next request tries again
+                self.log(f"warning: render failed: {type(e).__name__}: {e}")
+
+    def render(self, view: ViewState | None = None, force: bool = False) -> None:
+        """Update every image and scene node for `view` (default: the newest state) under the
+        render lock, in one atomic scene update."""
         with self._render_lock:
-            version = self.state.version
-            if not force and version == self._rendered_version:
+            version = self.state.version  # read before the view: the view is at least this new
+            view = view if view is not None else self.state.view
+            if not force and version == self.rendered_version:
                 return
             t0 = time.perf_counter()
             frame = FrameRenderer(self, view).run()
-            self._rendered_version = version
+            self.rendered_version = version
             self.last_frame_info = frame
             self.last_render_s = time.perf_counter() - t0
-
 
 def serve(app: WorkbenchApp, ready: Callable[[str], None] | None = None) -> None:
     """Run until Ctrl-C (or SIGTERM), then stop the server cleanly."""
