@@ -17,6 +17,7 @@ COMMAND_ORDER = [
     "synth",
     "prepare",
     "essential",
+    "flow",
     "train",
     "predict",
     "eval",

@@ -78,6 +78,9 @@ __all__ = [
     "write_essential_cache",
     "load_essential_cache",
     "check_cache",
+    "frame_content",
+    "image_size",
+    "refuse_mismatch",
 ]
 
 STATUS_OK = 0
@@ -400,7 +403,7 @@ def cache_path(scene: SceneData | Path, length: int, stride: int) -> Path:
     return folder / f"essential_L{length}_s{stride}.npz"
 
 
-def _image_size(scene: SceneData) -> list[int] | None:
+def image_size(scene: SceneData) -> list[int] | None:
     """(H, W) of the first frame that can be read, or None."""
     for p in scene.image_paths[:3]:
         img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
@@ -436,7 +439,7 @@ def scene_fingerprint(
         "scene": scene.name,
         "frames": [p.name for p in scene.image_paths],
         "content": [frame_content(p) for p in scene.image_paths],
-        "image_size": _image_size(scene),
+        "image_size": image_size(scene),
         "K": np.round(np.asarray(scene.K, dtype=np.float64), 6).tolist(),
         "length": length,
         "stride": stride,
@@ -560,6 +563,33 @@ def check_cache(
     return None
 
 
+def refuse_mismatch(
+    path: Path, meta: dict, want: dict, fields: Sequence[str], scene: SceneData, rerun: str
+) -> None:
+    """The fingerprint rule of every per-scene cache: WorkbenchError naming `path` when one of
+    `fields` of the stored `meta` differs from `want` (another dataset version or other
+    settings), or, those matching, when the frames' content differs (stale: the frames were
+    edited since), naming the first changed frame. `rerun`: the command that rebuilds it."""
+    differ = [f for f in fields if meta.get(f) != want[f]]
+    if not differ and meta.get("content") != want["content"]:
+        have = meta.get("content") or []
+        changed = [
+            scene.image_paths[i].name
+            for i, c in enumerate(want["content"])
+            if i >= len(have) or list(have[i]) != c
+        ]
+        more = f" and {len(changed) - 1} more" if len(changed) > 1 else ""
+        raise WorkbenchError(
+            f"{path}: stale: computed from other frames ({changed[0] if changed else '?'}{more} "
+            f"changed since); rerun `{rerun}`"
+        )
+    if differ:
+        raise WorkbenchError(
+            f"{path}: written for another version of the dataset or other settings "
+            f"({', '.join(differ)} differ from the scene on disk); rerun `{rerun}`"
+        )
+
+
 def load_essential_cache(
     scene: SceneData, length: int, stride: int, config: FivePointConfig | None = None
 ) -> EssentialCache:
@@ -593,25 +623,7 @@ def load_essential_cache(
     fields = ["format", "version", "frames", "image_size", "K", "length", "stride"] + (
         ["config"] if config else []
     )
-    differ = [f for f in fields if meta.get(f) != want[f]]
-    if not differ and meta.get("content") != want["content"]:
-        have = meta.get("content") or []
-        changed = [
-            scene.image_paths[i].name
-            for i, c in enumerate(want["content"])
-            if i >= len(have) or list(have[i]) != c
-        ]
-        more = f" and {len(changed) - 1} more" if len(changed) > 1 else ""
-        raise WorkbenchError(
-            f"{path}: stale: computed from other frames ({changed[0] if changed else '?'}{more} "
-            f"changed since); rerun `sfmwb essential {scene.path.parent} --force`"
-        )
-    if differ:
-        raise WorkbenchError(
-            f"{path}: written for another version of the dataset or other settings "
-            f"({', '.join(differ)} differ from the scene on disk); "
-            f"rerun `sfmwb essential {scene.path.parent} --force`"
-        )
+    refuse_mismatch(path, meta, want, fields, scene, f"sfmwb essential {scene.path.parent} --force")
     P = len(arrays["targets"])
     expected = snippet_pairs(len(scene), length, stride)
     if P != len(expected) or arrays["E"].shape != (P, 3, 3) or arrays["status"].shape != (P,):
