@@ -44,6 +44,7 @@ __all__ = [
     "Networks",
     "diagnose_snippet",
     "diagnose_prediction",
+    "snippet_score_maps",
     "snippet_essential",
     "frame_aucs",
     "MOVING_SCORES",
@@ -368,3 +369,27 @@ def diagnose_prediction(
     outputs = ModelOutputs(disps=[1.0 / d], pose_vec=None, T_src_tgt=T, exp_masks=None)
     _, diag = diagnose(ObjectiveConfig(weighting="none", num_scales=1), outputs, batch, e_source)
     return diag
+
+
+def snippet_score_maps(
+    model,
+    images: list[np.ndarray],
+    K: np.ndarray,
+    E: np.ndarray,
+    E_valid: np.ndarray,
+    e_source: str = "five-point cache",
+) -> dict:
+    """A loaded model (workbench.inference.LoadedModel) on one snippet -> the score maps of
+    ``sfmwb eval depth --moving`` (the maps the recorder and the app show).
+
+    images: L (H, W, 3) uint8 RGB, target in the middle; K: (3, 3) at that size; E: (S, 3, 3)
+    five-point essential matrices; E_valid: (S,) bool -> {"epipolar_weight": (S, h, w) the weight
+    ``ours`` would apply, "valid": (S, h, w) bool, "explainability": (S, h, w) or absent} at the
+    model's input size h x w.
+    """
+    _, diag = diagnose_snippet(model, images, K, E, E_valid, e_source)
+    maps = diag.numpy(0)
+    out = {"epipolar_weight": maps["ours_weight"], "valid": maps["valid"]}
+    if "explainability" in maps:
+        out["explainability"] = maps["explainability"]
+    return out

@@ -8,15 +8,14 @@ The moving-object AUC of each frame is taken at the maps' own size, before resiz
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from workbench.app.predictions import Progress, RawPredictions
+from workbench.app.predictions import Progress, RawPredictions, SceneMaps
 from workbench.data.folders import SceneData
 
-__all__ = ["SceneMaps", "SceneMapsBuilder", "motion_at", "maps_of_predictions", "log_score"]
+__all__ = ["SceneMapsBuilder", "motion_at", "maps_of_predictions", "log_score"]
 
 
 def motion_at(motion: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -34,50 +33,6 @@ def log_score(score: np.ndarray) -> np.ndarray:
     log (about the residual r behind w = exp(r)), which its colour maps show on a log scale."""
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.log(np.maximum(score, 1.0))
-
-
-@dataclasses.dataclass
-class SceneMaps:
-    """N frames, S sources, at the display size (H, W); NaN where a frame is no target or a
-    pixel has no valid warp.
-
-    residual, photometric: (N, S, H, W) the epipolar residual of the warp under E (NaN also where
-        the pair has no E) and the photometric error before weighting
-    src_pixels: (N, S, 2, H, W) float32 [u, v] where each target pixel lands in each source
-    ours_log_weight: (N, H, W) log of the weight ``ours`` would apply, averaged over the valid
-        sources (the moving-object score of ``sfmwb eval``): what every model's warp "would see"
-    applied_log_weight: (N, H, W) log of the variant's own weight (same average), or None where
-        the variant does not weight by the residual
-    explainability: (N, H, W) mask averaged over the sources, or None
-    E: (N, S, 3, 3) float64 the E the residual used, NaN where none
-    auc: (N,) moving-object AUC of ours_log_weight's score; auc_explainability: (N,) or None
-    e_source: where E came from (workbench.diagnostics.E_SOURCES; several joined by ' + ')
-    weighting: the variant's weighting ('epipolar', 'explainability', 'none')
-    """
-
-    residual: np.ndarray
-    photometric: np.ndarray
-    src_pixels: np.ndarray
-    ours_log_weight: np.ndarray
-    applied_log_weight: np.ndarray | None
-    explainability: np.ndarray | None
-    E: np.ndarray
-    auc: np.ndarray
-    auc_explainability: np.ndarray | None
-    e_source: str
-    weighting: str
-
-    ARRAYS = (
-        "residual",
-        "photometric",
-        "src_pixels",
-        "ours_log_weight",
-        "applied_log_weight",
-        "explainability",
-        "E",
-        "auc",
-        "auc_explainability",
-    )
 
 
 class SceneMapsBuilder:

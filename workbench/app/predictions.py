@@ -13,10 +13,9 @@ import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
     from workbench.app.dataset import Dataset
-    from workbench.app.maps import SceneMaps
     from workbench.data.folders import SceneData
 
-__all__ = ["Progress", "tqdm_progress", "RawPredictions", "ScenePredictions", "ModelSource"]
+__all__ = ["Progress", "tqdm_progress", "SceneMaps", "RawPredictions", "ScenePredictions", "ModelSource"]
 
 Progress = Callable[[str, int], "object"]  # (description, total) -> tqdm-like (update(), close())
 
@@ -25,6 +24,50 @@ def tqdm_progress(desc: str, total: int):
     from tqdm import tqdm
 
     return tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, leave=False)
+
+
+@dataclasses.dataclass
+class SceneMaps:
+    """N frames, S sources, at the display size (H, W); NaN where a frame is no target or a
+    pixel has no valid warp.
+
+    residual, photometric: (N, S, H, W) the epipolar residual of the warp under E (NaN also where
+        the pair has no E) and the photometric error before weighting
+    src_pixels: (N, S, 2, H, W) float32 [u, v] where each target pixel lands in each source
+    ours_log_weight: (N, H, W) log of the weight ``ours`` would apply, averaged over the valid
+        sources (the moving-object score of ``sfmwb eval``): what every model's warp "would see"
+    applied_log_weight: (N, H, W) log of the variant's own weight (same average), or None where
+        the variant does not weight by the residual
+    explainability: (N, H, W) mask averaged over the sources, or None
+    E: (N, S, 3, 3) float64 the E the residual used, NaN where none
+    auc: (N,) moving-object AUC of ours_log_weight's score; auc_explainability: (N,) or None
+    e_source: where E came from (workbench.diagnostics.E_SOURCES; several joined by ' + ')
+    weighting: the variant's weighting ('epipolar', 'explainability', 'none')
+    """
+
+    residual: np.ndarray
+    photometric: np.ndarray
+    src_pixels: np.ndarray
+    ours_log_weight: np.ndarray
+    applied_log_weight: np.ndarray | None
+    explainability: np.ndarray | None
+    E: np.ndarray
+    auc: np.ndarray
+    auc_explainability: np.ndarray | None
+    e_source: str
+    weighting: str
+
+    ARRAYS = (
+        "residual",
+        "photometric",
+        "src_pixels",
+        "ours_log_weight",
+        "applied_log_weight",
+        "explainability",
+        "E",
+        "auc",
+        "auc_explainability",
+    )
 
 
 @dataclasses.dataclass
@@ -48,7 +91,7 @@ class ScenePredictions:
 
     depth: (N, H, W) float32, NaN rows where no prediction; has_depth: (N,) bool
     T_src_tgt: (N, S, 4, 4) float64, NaN where none
-    maps: workbench.app.maps.SceneMaps (residual, weights, warps, E and its source), or None
+    maps: SceneMaps (residual, weights, warps, E and its source), or None
         where the model has no poses or there is no E
     metrics: per-frame arrays (N,), NaN where undefined: abs_rel, sq_rel, rmse, a1, scale
         (median(gt) / median(pred)), auc (moving-object AUC of the weight ``ours`` would apply)

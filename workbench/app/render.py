@@ -10,7 +10,7 @@ epipolar residual have one), and the weight ``ours`` would give that model's war
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 
@@ -21,9 +21,6 @@ from workbench.app.scene_cache import log10_weight
 from workbench.app.state import ViewState
 from workbench.data.folders import SceneData
 
-if TYPE_CHECKING:  # pragma: no cover
-    from workbench.app.server import WorkbenchApp
-
 __all__ = ["FrameRenderer", "metrics_text", "ERROR_RANGE", "EXP_RANGE"]
 
 TILE_MAX_WIDTH = 320  # the panel shows about 220 px a tile: larger tiles only cost JPEG time
@@ -32,7 +29,8 @@ ERROR_RANGE = im.Range(0.0, 0.5, "magma")
 EXP_RANGE = im.Range(0.0, 1.0, "viridis")
 
 
-def metrics_text(app: WorkbenchApp, view: ViewState) -> str:
+def metrics_text(app: Any, view: ViewState) -> str:
+    """The metrics table of one frame; app: the running workbench.app.server.WorkbenchApp."""
     rows, sources = [], []
     for m in app.models:
         p = m.scene(view.scene)
@@ -61,7 +59,7 @@ def metrics_text(app: WorkbenchApp, view: ViewState) -> str:
 class FrameRenderer:
     """Builds and shows one view (call :meth:`run` under the app's render lock)."""
 
-    def __init__(self, app: WorkbenchApp, view: ViewState):
+    def __init__(self, app: Any, view: ViewState):  # app: the running WorkbenchApp
         self.app, self.view = app, view
         self.scene: SceneData = app.dataset.scene(view.scene)
         self.sc = app.scene_caches[view.scene]

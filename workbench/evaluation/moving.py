@@ -1,9 +1,10 @@
 """Moving objects: ROC AUC of a per-pixel score against the ground-truth motion mask.
 
-Scores (``workbench.diagnostics``): the epipolar weight ``ours`` would give the model's warp,
-``exp(min(|p~_s^T E p~_t|, bound))`` (higher = violates the five-point epipolar geometry = more
-likely moving), for every variant, averaged over the snippet's sources where the warp is
-valid; and SfMLearner's explainability mask inverted (``1 - mask``, averaged likewise).
+Scores (made by ``workbench.diagnostics``, which imports this module): the epipolar weight
+``ours`` would give the model's warp, ``exp(min(|p~_s^T E p~_t|, bound))`` (higher = violates
+the five-point epipolar geometry = more likely moving), for every variant, averaged over the
+snippet's sources where the warp is valid; and SfMLearner's explainability mask inverted
+(``1 - mask``, averaged likewise).
 Labels: motion id > 0. Pixels where no source gives a valid warp are left out.
 
 Reported per frame and overall: ``auc_overall`` pools every scored pixel of every frame into one
@@ -18,7 +19,7 @@ import numpy as np
 
 from workbench.evaluation.roc import roc_auc
 
-__all__ = ["source_mean", "frame_auc", "MovingAccumulator", "snippet_score_maps"]
+__all__ = ["source_mean", "frame_auc", "MovingAccumulator"]
 
 
 def source_mean(maps: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -69,29 +70,3 @@ class MovingAccumulator:
             "n_frames": int(ok.sum()),
             "per_frame": self.frames,
         }
-
-
-def snippet_score_maps(
-    model,
-    images: list[np.ndarray],
-    K: np.ndarray,
-    E: np.ndarray,
-    E_valid: np.ndarray,
-    e_source: str = "five-point cache",
-) -> dict:
-    """A loaded model (workbench.inference.LoadedModel) on one snippet -> its score maps, from
-    ``workbench.diagnostics`` (the maps the recorder and the app show).
-
-    images: L (H, W, 3) uint8 RGB, target in the middle; K: (3, 3) at that size; E: (S, 3, 3)
-    five-point essential matrices; E_valid: (S,) bool -> {"epipolar_weight": (S, h, w) the weight
-    ``ours`` would apply, "valid": (S, h, w) bool, "explainability": (S, h, w) or absent} at the
-    model's input size h x w.
-    """
-    from workbench.diagnostics import diagnose_snippet
-
-    _, diag = diagnose_snippet(model, images, K, E, E_valid, e_source)
-    maps = diag.numpy(0)
-    out = {"epipolar_weight": maps["ours_weight"], "valid": maps["valid"]}
-    if "explainability" in maps:
-        out["explainability"] = maps["explainability"]
-    return out

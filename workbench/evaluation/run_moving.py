@@ -22,8 +22,9 @@ def run_moving(model, items: Sequence[DepthItem], stride: int = 1, maps_out: dic
     import cv2
 
     from workbench.data.snippets import source_offsets
+    from workbench.diagnostics import snippet_score_maps
     from workbench.evaluation.essentials import SceneEssentialCaches
-    from workbench.evaluation.moving import MovingAccumulator, snippet_score_maps, source_mean
+    from workbench.evaluation.moving import MovingAccumulator, source_mean
 
     L = model.num_views
     offsets = source_offsets(L, stride)
