@@ -138,3 +138,5 @@ def test_every_variant_records_epipolar_lines_and_the_residual(data, make_synth,
         assert values and values[0].std() > 0, name  # a map, not a constant
     score = r.series(paths.MOVING_SCORE).values[0]
     assert np.nanmax(score) > np.nanmin(score) >= 1.0
+    # a variant that does not weight by the residual has no applied-weight map
+    assert paths.src_map(0, "epipolar_weight") not in r.entities()

@@ -531,10 +531,8 @@ class TrainingRecorder:
                 _jpeg(rr, colorize(value[b, i, 0], vmin=0.0, cmap=cmap, invalid=~valid), qm),
             )
         weights = [("ours_weight", diag.ours_weight)]
-        if diag.weights_by_residual:
+        if diag.weights_by_residual:  # other variants apply no such weight: nothing to show
             weights.append(("epipolar_weight", diag.applied_weight))
-        else:  # a variant that does not weight by the residual applies none: nothing to show
-            rec.log(paths.src_map(i, "epipolar_weight"), rr.Clear(recursive=False))
         for name, value in weights:
             w_map = to_numpy(value[b, i, 0])
             w = colorize(w_map, vmin=min(1.0, float(np.min(w_map))), cmap="inferno")
