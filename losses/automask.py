@@ -11,8 +11,8 @@ Ties count as static (the warp does no better than not warping; monodepth2 break
 noise of 1e-5). Pixels whose warp left the source image (`valid` False) take no part in the
 minimum; a pixel without any valid source is not static.
 
-:func:`auto_mask_margin` is the continuous form, ``min_s e(I^_s) - min_s e(I_s)`` (>= 0 static),
-a score for ROC curves; :func:`auto_mask` is its sign.
+:func:`auto_mask_margin` gives ``min_s e(I^_s) - min_s e(I_s)``: the mask is ``margin >= 0``,
+and the margin itself is a score for ROC curves.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import torch
 from losses.photometric import photometric_error
 from workbench.geometry import check_shape
 
-__all__ = ["auto_mask_margin", "auto_mask"]
+__all__ = ["auto_mask_margin"]
 
 
 def auto_mask_margin(
@@ -32,7 +32,8 @@ def auto_mask_margin(
     valid: torch.Tensor | None = None,
     per_source: bool = False,
 ) -> torch.Tensor:
-    """``warped error - identity error``, positive where the unwarped source fits better.
+    """``warped error - identity error``: the auto-mask is ``margin >= 0`` (static relative to
+    the camera), the margin a score.
 
     tgt_img: (B, C, H, W); src_imgs, warped: (B, S, C, H, W) (source views and their warps into
     the target); valid: optional (B, S, 1, H, W) bool. -> (B, 1, H, W) with the minimum over
@@ -53,17 +54,3 @@ def auto_mask_margin(
         e_id, e_warp = e_id.min(1).values, e_warp.min(1).values
         valid = valid.any(1)
     return torch.where(valid, e_warp - e_id, -inf)
-
-
-def auto_mask(
-    tgt_img: torch.Tensor,
-    src_imgs: torch.Tensor,
-    warped: torch.Tensor,
-    valid: torch.Tensor | None = None,
-    per_source: bool = False,
-) -> torch.Tensor:
-    """True where the pixel is static relative to the camera (see the module docstring).
-
-    Shapes as :func:`auto_mask_margin` -> (B, 1, H, W) bool, or (B, S, 1, H, W) with `per_source`.
-    """
-    return auto_mask_margin(tgt_img, src_imgs, warped, valid, per_source) >= 0

@@ -7,8 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from losses.automask import auto_mask, auto_mask_margin
+from losses.automask import auto_mask_margin
 from workbench.geometry import inverse_warp, pose_vec_to_mat
+
+
+def auto_mask(*args, **kwargs) -> torch.Tensor:
+    return auto_mask_margin(*args, **kwargs) >= 0
 
 
 def _img(a: np.ndarray) -> torch.Tensor:

@@ -207,13 +207,16 @@ class TestRenderer:
         assert (K[0, 2], K[1, 2]) == (207.5, 63.5)
 
 
-def test_camera_never_inside_a_moving_object():
-    """Over long scenes, no moving object's box ever contains the camera (crossing people are
-    timed to clear the ego lane, cars in the ego lane stay ahead)."""
-    from workbench.data.synth.world import build_scene
+@pytest.mark.parametrize("mix, ego_turn", [(None, 0.0), ("every kind twice", 12.0)])
+def test_camera_never_inside_a_moving_object(mix, ego_turn):
+    """Over long scenes, no moving object's box ever contains the camera (crossing people and
+    cars are timed to clear the ego lane, cars in the ego lane stay ahead), also with every kind
+    of the motion mix and a turning camera."""
+    from workbench.data.synth.world import MOTION_KINDS, build_scene
 
+    mix = None if mix is None else {kind: 2 for kind in MOTION_KINDS}
     for k in range(6):
-        layout = build_scene(np.random.default_rng([2, k]), 100, 6)
+        layout = build_scene(np.random.default_rng([2, k]), 100, 6, mix, ego_turn_deg=ego_turn)
         cams = layout.T_world_cam[:, :3, 3]
         for obj in layout.moving:
             pts = obj.soup.tris.reshape(-1, 3)

@@ -83,20 +83,6 @@ class TestMotionMix:
         assert _tree_hash(tmp_path / "a", skip="") == _tree_hash(tmp_path / "b", skip="")
         assert _tree_hash(tmp_path / "a", skip="") != _tree_hash(tmp_path / "c", skip="")
 
-    def test_camera_never_inside_a_moving_object(self):
-        from workbench.data.synth.world import MOTION_KINDS, build_scene
-
-        mix = {k: 2 for k in MOTION_KINDS}
-        for k in range(4):
-            layout = build_scene(np.random.default_rng([5, k]), 100, 0, mix, ego_turn_deg=12.0)
-            cams = layout.T_world_cam[:, :3, 3]
-            for obj in layout.moving:
-                pts = obj.soup.tris.reshape(-1, 3)
-                lo, hi = pts.min(0) - 0.3, pts.max(0) + 0.3
-                local = np.einsum("nji,nj->ni", obj.poses[:, :3, :3], cams - obj.poses[:, :3, 3])
-                inside = np.all((local > lo) & (local < hi), axis=1)
-                assert not inside.any(), (k, obj.kind, np.flatnonzero(inside))
-
     def test_ego_turn_yaws_and_returns_to_its_lane(self):
         from workbench.data.synth.world import EGO_LANE, build_scene
 

@@ -165,6 +165,25 @@ def atomic_save_npz(path: str | os.PathLike, **arrays: Any) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
+def load_npz_arrays(path: str | os.PathLike, keys: tuple[str, ...], what: str, hint: str = "") -> dict:
+    """The arrays `keys` of an existing .npz (no pickles), the counterpart of atomic_save_npz.
+    WorkbenchError "<path>: not a <what> (arrays [...] missing)<hint>" or "<path>: unreadable
+    <what> (<error type>)<hint>" for a file without them or a damaged one."""
+    import numpy as np
+
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in keys if k not in z.files]
+            if missing:
+                raise WorkbenchError(f"{path}: not a {what} (arrays {missing} missing){hint}")
+            return {k: z[k] for k in keys}
+    except WorkbenchError:
+        raise
+    except Exception as e:  # zipfile / format / OS errors of a damaged file
+        raise WorkbenchError(f"{path}: unreadable {what} ({type(e).__name__}){hint}") from None
+
+
 @contextlib.contextmanager
 def atomic_directory(final: str | os.PathLike, overwrite: bool = False) -> Iterator[Path]:
     """Yield a temporary folder beside `final`; on success it is renamed to `final`.

@@ -29,11 +29,11 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from workbench.atomic import atomic_save_npz
+from workbench.atomic import atomic_save_npz, load_npz_arrays
 from workbench.data.folders import SceneData, read_image
 from workbench.data.snippets import check_snippet_options, snippet_pairs
 from workbench.errors import WorkbenchError
-from workbench.fivepoint import frame_content, image_size, refuse_mismatch, sampson_errors
+from workbench.fivepoint import frames_fingerprint, image_size, refuse_mismatch, sampson_errors
 from workbench.geometry_np import fundamental_from_essential, pixel_grid
 
 __all__ = [
@@ -142,10 +142,7 @@ def flow_fingerprint(scene: SceneData, length: int, stride: int, config: FlowCon
     return {
         "format": CACHE_FORMAT,
         "version": CACHE_VERSION,
-        "scene": scene.name,
-        "frames": [p.name for p in scene.image_paths],
-        "content": [frame_content(p) for p in scene.image_paths],
-        "image_size": image_size(scene),
+        **frames_fingerprint(scene),
         "length": length,
         "stride": stride,
         "config": config.as_dict(),
@@ -230,17 +227,10 @@ def load_flow_cache(
             f"{path}: flow cache missing; run `sfmwb flow {scene.path.parent} --length {length} "
             f"--stride {stride}` first"
         )
-    keys = ("targets", "sources", "flow", "meta")
+    arrays = load_npz_arrays(path, ("targets", "sources", "flow", "meta"), "flow cache", f"; rerun `{rerun}`")
     try:
-        with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in keys if k not in z.files]
-            if missing:
-                raise WorkbenchError(f"{path}: not a flow cache (arrays {missing} missing); rerun `{rerun}`")
-            arrays = {k: z[k] for k in keys}
         meta = json.loads(str(arrays.pop("meta")))
-    except WorkbenchError:
-        raise
-    except Exception as e:  # zipfile / json errors of a damaged file
+    except ValueError as e:
         raise WorkbenchError(f"{path}: unreadable flow cache ({type(e).__name__}); rerun `{rerun}`") from None
     want = flow_fingerprint(scene, length, stride, config or FlowConfig())
     fields = ["format", "version", "frames", "image_size", "length", "stride"] + (

@@ -79,6 +79,7 @@ __all__ = [
     "load_essential_cache",
     "check_cache",
     "frame_content",
+    "frames_fingerprint",
     "image_size",
     "refuse_mismatch",
 ]
@@ -428,6 +429,17 @@ def frame_content(path: Path) -> list[int]:
     return [size, crc]
 
 
+def frames_fingerprint(scene: SceneData) -> dict:
+    """The part of every per-scene cache's fingerprint that says which frames it was computed
+    from: scene name, frame names, each frame's content (frame_content) and the image size."""
+    return {
+        "scene": scene.name,
+        "frames": [p.name for p in scene.image_paths],
+        "content": [frame_content(p) for p in scene.image_paths],
+        "image_size": image_size(scene),
+    }
+
+
 def scene_fingerprint(
     scene: SceneData, length: int, stride: int, config: FivePointConfig = FivePointConfig()
 ) -> dict:
@@ -436,10 +448,7 @@ def scene_fingerprint(
     return {
         "format": CACHE_FORMAT,
         "version": CACHE_VERSION,
-        "scene": scene.name,
-        "frames": [p.name for p in scene.image_paths],
-        "content": [frame_content(p) for p in scene.image_paths],
-        "image_size": image_size(scene),
+        **frames_fingerprint(scene),
         "K": np.round(np.asarray(scene.K, dtype=np.float64), 6).tolist(),
         "length": length,
         "stride": stride,

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.atomic import load_npz_arrays
 from workbench.errors import WorkbenchError
 from workbench.geometry_np import essential_from_pose, fundamental_from_essential, pixel_grid
 
@@ -157,16 +158,7 @@ def read_epipolar_truth(path: Path) -> EpipolarTruth:
             f"{path}: epipolar ground truth missing (written by `sfmwb synth` beside motion/; "
             "regenerate the dataset)"
         )
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in _KEYS if k not in z.files]
-            if missing:
-                raise WorkbenchError(f"{path}: not an epipolar ground-truth file (arrays {missing} missing)")
-            arrays = {k: z[k] for k in _KEYS}
-    except WorkbenchError:
-        raise
-    except Exception as e:  # zipfile / format errors of a damaged file
-        raise WorkbenchError(f"{path}: unreadable epipolar ground truth ({type(e).__name__}: {e})") from None
+    arrays = load_npz_arrays(path, _KEYS, "epipolar ground-truth file")
     M = len(arrays["ids"])
     if arrays["distance"].ndim != 2 or any(arrays[k].shape != (M,) for k in _KEYS[1:]):
         raise WorkbenchError(f"{path}: inconsistent array shapes in epipolar ground truth")
