@@ -29,15 +29,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "crossing=2,pedestrian=1,lane-change=1,along=1. Kinds: along (same direction, outer lane), "
         "ahead (ego lane ahead: moves with the camera), oncoming, pedestrian (every second a "
         "cyclist, crossing the road), crossing (a car crossing at an intersection), lane-change. "
-        "The last three move across the epipolar lines. Deterministic per seed",
+        "The last three move across their epipolar lines much of the time (epipolar/ holds the "
+        "class per frame). Deterministic per seed",
     )
     p.add_argument(
         "--ego-turn",
         type=float,
         default=0.0,
         metavar="DEG",
-        help="stretches (one per ~60 m) where the ego camera swerves inside its lane and turns by up "
-        "to DEG degrees of yaw, 0 to 30 (default 0: the camera follows the road)",
+        help="stretches 10-40 m apart where the ego camera swerves inside its lane (1.25 m) and turns "
+        "by up to DEG degrees of yaw, 0 to 30 (default 0: the camera follows the road)",
     )
     p.add_argument(
         "--seed", type=int, default=0, help="random seed; the same seed gives the same bytes (default 0)"

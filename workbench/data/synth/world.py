@@ -348,8 +348,11 @@ MOTION_KINDS = ("along", "ahead", "oncoming", "pedestrian", "crossing", "lane-ch
 - ``lane-change``: a car ahead changing between the outer and the ego-direction inner lane.
 
 Under forward ego motion the first three move (nearly) along the epipolar lines; the last three
-cross them. The default world (no mix) cycles along / oncoming / pedestrian, every second
-``along`` being an ``ahead`` car and every second pedestrian a cyclist."""
+cross them much of the time (a crossing car near the horizon at the side of the image moves along
+its line; the ground truth in epipolar/ classifies each object per frame).
+
+The default world (no mix) cycles along / oncoming / pedestrian, every second ``along`` being an
+``ahead`` car and every second pedestrian a cyclist."""
 
 DEFAULT_ROTATION = ("along", "oncoming", "pedestrian")
 
@@ -612,8 +615,8 @@ def _ego_turns(rng, s_ego: np.ndarray, max_yaw: float) -> tuple[np.ndarray, np.n
     following its path. In each stretch of length P the lateral offset is
     ``sign * A P / (2 pi) * (1 - cos(2 pi u))`` (u = arc length into the stretch / P), so the
     heading turns by up to ``atan(A)`` = max_yaw (radians) and back, and the camera returns to
-    its lane centre; P is set so the swerve reaches 1.25 m. One stretch per ~60 m driven (at
-    least one), 10-40 m apart. -> (yaw (N,) radians to add, lateral offset (N,) metres)."""
+    its lane centre; P is set so the swerve reaches 1.25 m (22 m at 10 degrees). Stretches
+    10-40 m apart, at least one. -> (yaw (N,) radians to add, lateral offset (N,) metres)."""
     A = np.tan(max_yaw)
     P = np.pi * 1.25 / A
     end = float(s_ego[-1])
