@@ -174,7 +174,6 @@ def train(
 
     if not cfg.data or not cfg.out:
         raise WorkbenchError("train: a dataset (DATA) and a run folder (--out) are needed")
-    ocfg, needs_E = cfg.objective_config, cfg.variant_spec.needs_essential
     coarsest = (-(-cfg.height // 128)) * (-(-cfg.width // 128))  # pixels after 7 stride-2 convolutions
     if cfg.use_batch_norm and cfg.batch_size * coarsest < 2:
         raise WorkbenchError(
@@ -183,7 +182,7 @@ def train(
         )
     arch = cfg.arch().to_dict()
     out = Path(cfg.out)
-    last_path, best_path = out / "last.pt", out / "best.pt"
+    last_path = out / "last.pt"
 
     # --- everything that can refuse comes before anything is written -------------------------
     ckpt = None
@@ -199,146 +198,162 @@ def train(
 
     ctx = D.setup(cfg.device)
     try:
-        return _train(cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, last_path, best_path)
+        run = _Run(cfg, ctx, ckpt, arch, observers, objective_fn)
+        try:
+            return run.loop()
+        finally:
+            run.notify("on_end")
     finally:
         D.teardown(ctx)
 
 
-def _train(
-    cfg, ctx, ckpt, ocfg, arch, needs_E, observers, objective_fn, out, last_path, best_path
-) -> TrainResult:
-    from models.arch import build_networks
-    from workbench.atomic import atomic_write_json
-    from workbench.data.dataset import ResumableSampler, SnippetDataset
-    from workbench.training import distributed as D
-    from workbench.training.checkpoint import (
-        capture_rng,
-        make_checkpoint,
-        nonfinite_tensors,
-        restore_rng,
-        save_checkpoint,
-    )
-    from workbench.training.progress import MetricsLog, ProgressBar
+class _Run:
+    """One training run, in the jobs of its life: set up (data, networks, optimiser, state from a
+    checkpoint, observers), step, validate, checkpoint. Only `train` makes one."""
 
-    device = ctx.device
-    want_gt = cfg.record is not None
-    snippet = (cfg.length, cfg.stride)
-    load_E = needs_E or _essential_caches_present(cfg.data, "train", *snippet)
-    train_ds = SnippetDataset(
-        cfg.data,
-        "train",
-        cfg.height,
-        cfg.width,
-        cfg.length,
-        cfg.stride,
-        augment=cfg.augment,
-        scale_max=cfg.scale_max,
-        flip=cfg.flip,
-        essential=load_E,
-        ground_truth=want_gt,
-        seed=cfg.seed,
-        # a recording shows every variant's residual: E from the GT poses where there is no cache
-        essential_from_poses=want_gt,
-    )
-    val_ds = None
-    if (Path(cfg.data) / "val.txt").is_file():
-        val_ds = SnippetDataset(
+    def __init__(self, cfg: TrainConfig, ctx: Any, ckpt: dict | None, arch: dict, observers, objective_fn):
+        self.cfg, self.ctx, self.arch, self.objective_fn = cfg, ctx, arch, objective_fn
+        self.ocfg = cfg.objective_config
+        self.out = Path(cfg.out)
+        self.last_path, self.best_path = self.out / "last.pt", self.out / "best.pt"
+        self.device = ctx.device
+        self._setup_data()
+        self._setup_model(ckpt)
+        self.autocast = (
+            (lambda: torch.autocast(self.device.type, dtype=torch.bfloat16))
+            if cfg.precision == "bf16"
+            else nullcontext
+        )
+        self.active: list[Any] = []
+        self.bar = None
+        self.metrics = None
+        if ctx.is_main:
+            self._open_observers(observers, first_start=ckpt is None)
+
+    # --- setup -----------------------------------------------------------------------------------
+    def _setup_data(self) -> None:
+        from workbench.data.dataset import ResumableSampler, SnippetDataset
+
+        cfg, ctx = self.cfg, self.ctx
+        needs_E = cfg.variant_spec.needs_essential
+        want_gt = cfg.record is not None
+        snippet = (cfg.length, cfg.stride)
+        load_E = needs_E or _essential_caches_present(cfg.data, "train", *snippet)
+        self.train_ds = SnippetDataset(
             cfg.data,
-            "val",
+            "train",
             cfg.height,
             cfg.width,
             cfg.length,
             cfg.stride,
-            augment=False,
-            essential=load_E and (needs_E or _essential_caches_present(cfg.data, "val", *snippet)),
-            ground_truth=False,
+            augment=cfg.augment,
+            scale_max=cfg.scale_max,
+            flip=cfg.flip,
+            essential=load_E,
+            ground_truth=want_gt,
             seed=cfg.seed,
+            # a recording shows every variant's residual: E from the GT poses where there is no cache
+            essential_from_poses=want_gt,
         )
-    sampler = ResumableSampler(len(train_ds), cfg.batch_size, cfg.seed, ctx.rank, ctx.world_size)
-    depth_scenes = []
-    if val_ds is not None and cfg.val_depth_frames > 0:
-        from workbench.training.heldout import scenes_with_depth
-
-        depth_scenes = scenes_with_depth(val_ds.scenes)
-
-    torch.manual_seed(cfg.seed)
-    depth_net, pose_net = build_networks(arch)
-    nets = Networks(depth_net, pose_net).to(device)
-    opt = make_optimizer(nets.parameters(), cfg)
-
-    step, epoch, batch_in_epoch, best_val = 0, 0, 0, None
-    if ckpt is not None:
-        nets.depth_net.load_state_dict(ckpt["depth_net"])
-        nets.pose_net.load_state_dict(ckpt["pose_net"])
-        opt.load_state_dict(ckpt["optimizer"])
-        step = int(ckpt["step"])
-        best_val = ckpt.get("best_val_loss")
-        order = ckpt["data_order"]
-        epoch, batch_in_epoch = int(order["epoch"]), int(order["batch"])
-        if int(order.get("world_size", 1)) != ctx.world_size:
-            consumed = batch_in_epoch * cfg.batch_size * int(order.get("world_size", 1))
-            batch_in_epoch = min(consumed // (cfg.batch_size * ctx.world_size), sampler.batches_per_epoch - 1)
-            print(
-                f"warning: resuming with {ctx.world_size} processes, "
-                f"checkpoint had {order.get('world_size')}; "
-                "the data order continues approximately",
-                file=sys.stderr,
+        self.val_ds = None
+        if (Path(cfg.data) / "val.txt").is_file():
+            self.val_ds = SnippetDataset(
+                cfg.data,
+                "val",
+                cfg.height,
+                cfg.width,
+                cfg.length,
+                cfg.stride,
+                augment=False,
+                essential=load_E and (needs_E or _essential_caches_present(cfg.data, "val", *snippet)),
+                ground_truth=False,
+                seed=cfg.seed,
             )
-        if ckpt.get("rng") is not None:
-            restore_rng(ckpt["rng"])
-
-    model: nn.Module = nets
-    if ctx.distributed:
-        model = nn.parallel.DistributedDataParallel(
-            nets, device_ids=[device.index] if device.type == "cuda" else None
+        self.sampler = ResumableSampler(
+            len(self.train_ds), cfg.batch_size, cfg.seed, ctx.rank, ctx.world_size
         )
+        self.depth_scenes = []
+        if self.val_ds is not None and cfg.val_depth_frames > 0:
+            from workbench.training.heldout import scenes_with_depth
 
-    loader = torch.utils.data.DataLoader(
-        train_ds,
-        batch_size=cfg.batch_size,
-        sampler=sampler,
-        num_workers=cfg.workers,
-        drop_last=True,
-        pin_memory=device.type == "cuda",
-        persistent_workers=False,
-    )
-    val_loader = None
-    if val_ds is not None:
-        val_loader = torch.utils.data.DataLoader(
-            val_ds, batch_size=cfg.batch_size, shuffle=False, num_workers=min(cfg.workers, 1), drop_last=False
+            self.depth_scenes = scenes_with_depth(self.val_ds.scenes)
+        self.loader = torch.utils.data.DataLoader(
+            self.train_ds,
+            batch_size=cfg.batch_size,
+            sampler=self.sampler,
+            num_workers=cfg.workers,
+            drop_last=True,
+            pin_memory=self.device.type == "cuda",
+            persistent_workers=False,
         )
+        self.val_loader = None
+        if self.val_ds is not None:
+            self.val_loader = torch.utils.data.DataLoader(
+                self.val_ds,
+                batch_size=cfg.batch_size,
+                shuffle=False,
+                num_workers=min(cfg.workers, 1),
+                drop_last=False,
+            )
 
-    autocast = (
-        (lambda: torch.autocast(device.type, dtype=torch.bfloat16))
-        if cfg.precision == "bf16"
-        else nullcontext
-    )
+    def _setup_model(self, ckpt: dict | None) -> None:
+        from models.arch import build_networks
+        from workbench.training.checkpoint import restore_rng
 
-    def say_early(msg: str) -> None:
-        print(msg, file=sys.stderr)
+        cfg, ctx = self.cfg, self.ctx
+        torch.manual_seed(cfg.seed)
+        self.nets = Networks(*build_networks(self.arch)).to(self.device)
+        self.opt = make_optimizer(self.nets.parameters(), cfg)
+        self.step, self.epoch, self.batch_in_epoch, self.best_val = 0, 0, 0, None
+        self.last_saved = None
+        if ckpt is not None:
+            self.nets.depth_net.load_state_dict(ckpt["depth_net"])
+            self.nets.pose_net.load_state_dict(ckpt["pose_net"])
+            self.opt.load_state_dict(ckpt["optimizer"])
+            self.step = self.last_saved = int(ckpt["step"])
+            self.best_val = ckpt.get("best_val_loss")
+            order = ckpt["data_order"]
+            self.epoch, self.batch_in_epoch = int(order["epoch"]), int(order["batch"])
+            if int(order.get("world_size", 1)) != ctx.world_size:
+                consumed = self.batch_in_epoch * cfg.batch_size * int(order.get("world_size", 1))
+                self.batch_in_epoch = min(
+                    consumed // (cfg.batch_size * ctx.world_size), self.sampler.batches_per_epoch - 1
+                )
+                print(
+                    f"warning: resuming with {ctx.world_size} processes, "
+                    f"checkpoint had {order.get('world_size')}; "
+                    "the data order continues approximately",
+                    file=sys.stderr,
+                )
+            if ckpt.get("rng") is not None:
+                restore_rng(ckpt["rng"])
+        self.model: nn.Module = self.nets
+        if ctx.distributed:
+            self.model = nn.parallel.DistributedDataParallel(
+                self.nets, device_ids=[self.device.index] if self.device.type == "cuda" else None
+            )
 
-    # --- observers: rank 0 only -----------------------------------------------------------------
-    active: list[Any] = []
-    bar = None
-    metrics = None
-    if ctx.is_main:
-        from workbench.atomic import remove_stale_temporaries
+    def _open_observers(self, observers, first_start: bool) -> None:
+        """Rank 0: run folder, config.json, metrics.jsonl, progress bar, recorder, the caller's."""
+        from workbench.atomic import atomic_write_json, remove_stale_temporaries
+        from workbench.training.progress import MetricsLog, ProgressBar
 
+        cfg, out = self.cfg, self.out
         out.mkdir(parents=True, exist_ok=True)
         # what a kill during a checkpoint write left (.last.pt.PID.XXXX.tmp, hundreds of MB each)
         for p in remove_stale_temporaries(out):
-            say_early(f"note: removed {p.name}, left by an interrupted write")
-        if ckpt is None:  # a resumed run's config.json changes only together with last.pt
+            print(f"note: removed {p.name}, left by an interrupted write", file=sys.stderr)
+        if first_start:  # a resumed run's config.json changes only together with last.pt
             atomic_write_json(out / "config.json", cfg.to_dict())
-        metrics = MetricsLog(out / "metrics.jsonl")
-        active.append(metrics)
+        self.metrics = MetricsLog(out / "metrics.jsonl")
+        self.active.append(self.metrics)
         if cfg.progress:
-            bar = ProgressBar()
-            active.append(bar)
+            self.bar = ProgressBar()
+            self.active.append(self.bar)
         if cfg.record:
             from workbench.recording.training import TrainingRecorder
 
-            active.append(
+            self.active.append(
                 TrainingRecorder.open(
                     cfg.record,
                     run_name=out.name or "train",
@@ -346,54 +361,61 @@ def _train(
                     num_sources=cfg.length - 1,
                 )
             )
-        active.extend(observers)
+        self.active.extend(observers)
 
-    def say(msg: str) -> None:
-        if not ctx.is_main:
+    # --- messages and observers ------------------------------------------------------------------
+    def say(self, msg: str) -> None:
+        if not self.ctx.is_main:
             return
-        if bar is not None:
-            bar.write(msg)
+        if self.bar is not None:
+            self.bar.write(msg)
         else:
             print(msg, file=sys.stderr)
 
-    def notify(method: str, *args: Any) -> None:
-        for obs in list(active):
+    def notify(self, method: str, *args: Any) -> None:
+        for obs in list(self.active):
             try:
                 getattr(obs, method)(*args)
             except Exception as e:  # a failing observer is dropped; training goes on
-                say(
+                self.say(
                     f"warning: observer {type(obs).__name__}.{method} failed "
                     f"({type(e).__name__}: {e}); dropped"
                 )
-                active.remove(obs)
+                self.active.remove(obs)
 
-    def checkpoint_dict(with_optimizer: bool = True) -> dict:
+    # --- checkpoints -----------------------------------------------------------------------------
+    def checkpoint_dict(self, with_optimizer: bool = True) -> dict:
         """last.pt holds Adam's state (to resume); best.pt does not (a third of the size)."""
+        from workbench.training.checkpoint import capture_rng, make_checkpoint
+
+        cfg = self.cfg
         return make_checkpoint(
-            step=step,
+            step=self.step,
             variant=cfg.variant,
             config=cfg.to_dict(),
-            arch=arch,
-            depth_net=nets.depth_net.state_dict(),
-            pose_net=nets.pose_net.state_dict(),
-            optimizer=opt.state_dict() if with_optimizer else None,
+            arch=self.arch,
+            depth_net=self.nets.depth_net.state_dict(),
+            pose_net=self.nets.pose_net.state_dict(),
+            optimizer=self.opt.state_dict() if with_optimizer else None,
             rng=capture_rng(),
             data_order={
-                "epoch": epoch,
-                "batch": batch_in_epoch,
+                "epoch": self.epoch,
+                "batch": self.batch_in_epoch,
                 "seed": cfg.seed,
-                "world_size": ctx.world_size,
+                "world_size": self.ctx.world_size,
             },
-            best_val_loss=best_val,
+            best_val_loss=self.best_val,
         )
 
-    def save_finite(path: Path, ck: dict) -> bool:
+    def save_finite(self, path: Path, ck: dict) -> bool:
         """Write a checkpoint unless a weight or buffer is NaN / inf (then say so and keep the
         file on disk); True when written."""
+        from workbench.training.checkpoint import nonfinite_tensors, save_checkpoint
+
         bad = nonfinite_tensors(ck)
         if bad:
-            say(
-                f"step {step}: {path} not written: {bad[0]}"
+            self.say(
+                f"step {self.step}: {path} not written: {bad[0]}"
                 f"{f' and {len(bad) - 1} more' if len(bad) > 1 else ''} hold non-finite values"
                 f"; the file on disk is kept"
             )
@@ -401,129 +423,160 @@ def _train(
         save_checkpoint(path, ck)
         return True
 
-    def run_validation() -> dict[str, float]:
+    def save_last(self, finite: bool) -> None:
+        from workbench.atomic import atomic_write_json
+        from workbench.training import distributed as D
+
+        if self.ctx.is_main and not finite:
+            self.say(f"step {self.step}: skipped, so {self.last_path} is not updated")
+        elif self.ctx.is_main and self.save_finite(self.last_path, self.checkpoint_dict()):
+            atomic_write_json(self.out / "config.json", self.cfg.to_dict())  # the config of last.pt
+            self.last_saved = self.step
+        D.barrier(self.ctx)
+
+    # --- validation ------------------------------------------------------------------------------
+    def validate(self) -> dict[str, float]:
+        """Loss and photometric term over the val batches, and the held-out depth score."""
+        cfg, nets = self.cfg, self.nets
         nets.eval()
         total, photo, n = 0.0, 0.0, 0
         with torch.no_grad():
-            for i, vb in enumerate(val_loader):
+            for i, vb in enumerate(self.val_loader):
                 if cfg.val_batches and i >= cfg.val_batches:
                     break
-                vb = _to(vb, device)
-                obj = score(ocfg, forward(nets, vb, autocast), vb, objective_fn)
+                vb = _to(vb, self.device)
+                obj = score(self.ocfg, forward(nets, vb, self.autocast), vb, self.objective_fn)
                 bsz = vb["tgt_img"].shape[0]
                 total += float(obj.total) * bsz
                 photo += _objective_terms_photometric(obj) * bsz
                 n += bsz
         result = {"loss": total / max(n, 1), "photometric": photo / max(n, 1)}
-        if depth_scenes:
+        if self.depth_scenes:
             from workbench.training.heldout import heldout_depth_score
 
             scored = heldout_depth_score(
-                nets.depth_net, depth_scenes, cfg.height, cfg.width, device, max_frames=cfg.val_depth_frames
+                nets.depth_net,
+                self.depth_scenes,
+                cfg.height,
+                cfg.width,
+                self.device,
+                max_frames=cfg.val_depth_frames,
             )
             result.update({f"depth_{k}": v for k, v in scored.items()})
         nets.train()
         return result
 
-    notify(
-        "on_start",
-        RunInfo(
-            config=cfg.to_dict(),
-            out=str(out),
-            start_step=step,
-            total_steps=cfg.steps,
-            variant=cfg.variant,
-            scene_names=tuple(s.name for s in train_ds.scenes),
-            world_size=ctx.world_size,
-        ),
-    )
-    if val_ds is None:
-        say(f"note: {cfg.data}/val.txt missing: no validation, no best.pt")
+    def validate_and_keep_best(self) -> None:
+        from workbench.training import distributed as D
 
-    nets.train()
-    train_step = TrainStep(model, nets, opt, ocfg, autocast, objective_fn, lambda flag: D.all_true(flag, ctx))
-    nonfinite_run, first_bad, last_loss = 0, None, float("nan")
-    last_saved = int(ckpt["step"]) if ckpt is not None else None
-    t_prev = time.perf_counter()
-    try:
-        while step < cfg.steps:
-            sampler.set_epoch(epoch, batch_in_epoch)
-            for batch in loader:
+        if self.ctx.is_main:
+            v = self.validate()
+            if self.metrics is not None:
+                self.metrics.note({"event": "validation_detail", "step": self.step, **v})
+            if "depth_abs_rel" in v:
+                self.say(
+                    f"step {self.step}: val loss {v['loss']:.4f}, held-out depth abs rel "
+                    f"{v['depth_abs_rel']:.4f}, d<1.25 {v['depth_a1']:.3f} ({v['depth_images']} frames)"
+                )
+            self.notify("on_validation", self.step, v["loss"])
+            if math.isfinite(v["loss"]) and (self.best_val is None or v["loss"] < self.best_val):
+                self.best_val = v["loss"]
+                self.save_finite(self.best_path, self.checkpoint_dict(with_optimizer=False))
+        D.barrier(self.ctx)
+
+    # --- the loop --------------------------------------------------------------------------------
+    def _report_step(self, result: Any, batch: dict, t0: float, t1: float, t_prev: float) -> None:
+        cfg = self.cfg
+        info = StepInfo(
+            step=self.step,
+            lr=self.opt.param_groups[0]["lr"],
+            grad_norm=result.grad_norm,
+            step_time=t1 - t0,
+            samples_per_s=cfg.batch_size * self.ctx.world_size / max(t1 - t_prev, 1e-9),
+            skipped=not result.finite,
+            loss=result.loss,
+            epoch=self.epoch,
+        )
+        o = result.outputs
+        out_m = ModelOutputs(
+            disps=[d.detach() for d in o.disps],
+            pose_vec=o.pose_vec.detach(),
+            T_src_tgt=o.T_src_tgt.detach(),
+            exp_masks=None if o.exp_masks is None else [m.detach() for m in o.exp_masks],
+        )
+        self.notify("on_step", info, batch, out_m, result.objective)
+
+    def loop(self) -> TrainResult:
+        from workbench.training import distributed as D
+
+        cfg, ctx = self.cfg, self.ctx
+        self.notify(
+            "on_start",
+            RunInfo(
+                config=cfg.to_dict(),
+                out=str(self.out),
+                start_step=self.step,
+                total_steps=cfg.steps,
+                variant=cfg.variant,
+                scene_names=tuple(s.name for s in self.train_ds.scenes),
+                world_size=ctx.world_size,
+            ),
+        )
+        if self.val_ds is None:
+            self.say(f"note: {cfg.data}/val.txt missing: no validation, no best.pt")
+        self.nets.train()
+        train_step = TrainStep(
+            self.model,
+            self.nets,
+            self.opt,
+            self.ocfg,
+            self.autocast,
+            self.objective_fn,
+            lambda flag: D.all_true(flag, ctx),
+        )
+        nonfinite_run, first_bad, last_loss = 0, None, float("nan")
+        t_prev = time.perf_counter()
+        while self.step < cfg.steps:
+            self.sampler.set_epoch(self.epoch, self.batch_in_epoch)
+            for batch in self.loader:
                 t0 = time.perf_counter()
-                batch = _to(batch, device)
+                batch = _to(batch, self.device)
                 result = train_step(batch)
-                finite, loss, grad_norm = result.finite, result.loss, result.grad_norm
-                step += 1
-                batch_in_epoch += 1
-                if batch_in_epoch >= sampler.batches_per_epoch:
-                    epoch, batch_in_epoch = epoch + 1, 0
-                if finite:
-                    nonfinite_run, first_bad, last_loss = 0, None, loss
+                self.step += 1
+                self.batch_in_epoch += 1
+                if self.batch_in_epoch >= self.sampler.batches_per_epoch:
+                    self.epoch, self.batch_in_epoch = self.epoch + 1, 0
+                if result.finite:
+                    nonfinite_run, first_bad, last_loss = 0, None, result.loss
                 else:
                     nonfinite_run += 1
-                    first_bad = first_bad or step
-                    say(
-                        f"step {step}: non-finite loss ({loss}) or gradient; step skipped "
+                    first_bad = first_bad or self.step
+                    self.say(
+                        f"step {self.step}: non-finite loss ({result.loss}) or gradient; step skipped "
                         f"({nonfinite_run} in a row, limit {cfg.max_nonfinite})"
                     )
-                t1 = time.perf_counter()
                 if ctx.is_main:
-                    info = StepInfo(
-                        step=step,
-                        lr=opt.param_groups[0]["lr"],
-                        grad_norm=grad_norm,
-                        step_time=t1 - t0,
-                        samples_per_s=cfg.batch_size * ctx.world_size / max(t1 - t_prev, 1e-9),
-                        skipped=not finite,
-                        loss=loss,
-                        epoch=epoch,
-                    )
-                    o = result.outputs
-                    out_m = ModelOutputs(
-                        disps=[d.detach() for d in o.disps],
-                        pose_vec=o.pose_vec.detach(),
-                        T_src_tgt=o.T_src_tgt.detach(),
-                        exp_masks=None if o.exp_masks is None else [m.detach() for m in o.exp_masks],
-                    )
-                    notify("on_step", info, batch, out_m, result.objective)
+                    self._report_step(result, batch, t0, time.perf_counter(), t_prev)
+                finite = result.finite
                 del result
                 if nonfinite_run >= cfg.max_nonfinite:
                     kept = (
-                        f"{last_path} (step {last_saved}) is kept"
-                        if last_saved is not None
+                        f"{self.last_path} (step {self.last_saved}) is kept"
+                        if self.last_saved is not None
                         else "no checkpoint was written"
                     )
                     raise WorkbenchError(
-                        f"{cfg.max_nonfinite} non-finite losses in a row (steps {first_bad}..{step}); "
+                        f"{cfg.max_nonfinite} non-finite losses in a row (steps {first_bad}..{self.step}); "
                         f"training stopped; the last good checkpoint {kept}. Lower --lr or check the data."
                     )
-                end = step >= cfg.steps
-                if val_loader is not None and (step % cfg.val_every == 0 or end):
-                    if ctx.is_main:
-                        v = run_validation()
-                        if metrics is not None:
-                            metrics.note({"event": "validation_detail", "step": step, **v})
-                        if "depth_abs_rel" in v:
-                            say(
-                                f"step {step}: val loss {v['loss']:.4f}, held-out depth abs rel "
-                                f"{v['depth_abs_rel']:.4f}, d<1.25 {v['depth_a1']:.3f} "
-                                f"({v['depth_images']} frames)"
-                            )
-                        notify("on_validation", step, v["loss"])
-                        if math.isfinite(v["loss"]) and (best_val is None or v["loss"] < best_val):
-                            best_val = v["loss"]
-                            save_finite(best_path, checkpoint_dict(with_optimizer=False))
-                    D.barrier(ctx)
-                if step % cfg.checkpoint_every == 0 or end:
-                    if ctx.is_main and not finite:
-                        say(f"step {step}: skipped, so {last_path} is not updated")
-                    elif ctx.is_main and save_finite(last_path, checkpoint_dict()):
-                        atomic_write_json(out / "config.json", cfg.to_dict())  # the config of last.pt
-                        last_saved = step
-                    D.barrier(ctx)
+                end = self.step >= cfg.steps
+                if self.val_loader is not None and (self.step % cfg.val_every == 0 or end):
+                    self.validate_and_keep_best()
+                if self.step % cfg.checkpoint_every == 0 or end:
+                    self.save_last(finite)
                 t_prev = time.perf_counter()
                 if end:
                     break
-    finally:
-        notify("on_end")
-    return TrainResult(step=step, last_loss=last_loss, best_val_loss=best_val, out=out, rank=ctx.rank)
+        return TrainResult(
+            step=self.step, last_loss=last_loss, best_val_loss=self.best_val, out=self.out, rank=ctx.rank
+        )
