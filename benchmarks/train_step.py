@@ -1,190 +1,273 @@
-"""Training step time and peak memory: `ours` and `sfmlearner`, fp32 and bf16.
+"""Training step time and peak memory of every variant, fp32 and bf16, measured in one process.
 
 One step = the trainer's own step (workbench.training.step.TrainStep: both networks forward
 under autocast for bf16, the objective in fp32, backward, Adam from the trainer's
-make_optimizer, the non-finite guard). Inputs are a random batch of the given size with a valid
-five-point E per source (data loading is not timed). Each configuration runs in its own
-process so that its peak memory (max RSS on CPU, max allocated on CUDA) is its own.
+make_optimizer, the non-finite guard) on a random batch of the given size with a valid E per
+source (data loading is not timed). Every configuration is built once; then `--rounds` rounds
+each time one step of every configuration, in an order that rotates from round to round, so that
+a change in the machine's load falls on all of them alike. Reported: the median step time of each
+and the median over rounds of its ratio to the first configuration.
 
-    python benchmarks/train_step.py                     # 128x416, batch 4, 3 frames, 2 warm-up + 5 timed
-    python benchmarks/train_step.py --height 64 --width 208 --steps 3
+With `--reference DIR` (a checkout of ClementPinard/SfmLearner-Pytorch; its modules are imported
+from there, nothing of it is copied here) its own step joins the rotation as
+`sfmlearner-pytorch-ref`: DispNetS, PoseExpNet with the mask, its photometric, explainability
+and smoothness losses with its README weights (1, 0.2, 0.1), its Adam as its train.py builds it,
+in fp32, and every variant's ratio to it is printed against the targets (0.6 fp32, 0.35 bf16).
+
+Peak memory: on CPU the max RSS is one number per process, so each configuration also runs
+alone for `--memory-steps` steps in a child process (skip with --memory-steps 0).
+
+    python benchmarks/train_step.py                              # 128x416, every variant, fp32 + bf16
+    python benchmarks/train_step.py --height 64 --width 208 --rounds 5 --variants ours,sfmlearner-pytorch
+    python benchmarks/train_step.py --reference /path/to/SfmLearner-Pytorch --variants ours
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import shlex
+import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+REFERENCE = "sfmlearner-pytorch-ref"
 
 
-def one(args: argparse.Namespace) -> dict:
-    import resource
-
+def make_batch(B: int, S: int, H: int, W: int, dev):
     import torch
 
-    sys.path.insert(0, str(ROOT))
-    from models.arch import build_networks
     from workbench.geometry import essential_from_pose, pose_vec_to_mat
+
+    gen = torch.Generator().manual_seed(0)
+    f = 0.58 * W
+    K = torch.tensor([[f, 0, (W - 1) / 2], [0, 1.9 * f * H / W, (H - 1) / 2], [0, 0, 1]]).expand(B, 3, 3)
+    T = pose_vec_to_mat(torch.tensor([0.0, 0.0, 0.3, 0.0, 0.01, 0.0]).expand(B, S, 6))
+    batch = {
+        "tgt_img": torch.rand(B, 3, H, W, generator=gen) * 2 - 1,
+        "src_imgs": torch.rand(B, S, 3, H, W, generator=gen) * 2 - 1,
+        "K": K.contiguous(),
+        "E_ts": essential_from_pose(T),
+        "E_valid": torch.ones(B, S, dtype=torch.bool),
+    }
+    return {k: v.to(dev) for k, v in batch.items()}
+
+
+def ours_step(variant: str, precision: str, args, dev):
+    """A zero-argument callable doing one trainer step of `variant` -> loss."""
+    import torch
+
+    from models.arch import build_networks
     from workbench.training.config import TrainConfig
     from workbench.training.step import TrainStep
     from workbench.training.trainer import Networks, make_optimizer
+
+    cfg = TrainConfig(variant=variant, height=args.height, width=args.width, length=args.length)
+    torch.manual_seed(0)
+    nets = Networks(*build_networks(cfg.arch())).to(dev).train()
+    opt = make_optimizer(nets.parameters(), cfg)
+    batch = make_batch(args.batch_size, args.length - 1, args.height, args.width, dev)
+
+    def autocast():
+        return torch.autocast(dev.type, dtype=torch.bfloat16, enabled=precision == "bf16")
+
+    step = TrainStep(nets, nets, opt, cfg.objective_config, autocast)  # the trainer's own step
+    return lambda: step(batch).loss
+
+
+def _import_from(directory: Path, name: str, alias: str):
+    """Import `directory`/`name` (a package or module) under `alias`, so that the reference's
+    `models` package does not shadow this project's."""
+    path = directory / name
+    if path.is_dir():
+        spec = importlib.util.spec_from_file_location(
+            alias, path / "__init__.py", submodule_search_locations=[str(path)]
+        )
+    else:
+        spec = importlib.util.spec_from_file_location(alias, path.with_suffix(".py"))
+    if spec is None or spec.loader is None:
+        raise SystemExit(f"{path}: not importable (is --reference a SfmLearner-Pytorch checkout?)")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[alias] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def reference_step(directory: Path, args, dev):
+    """One step of SfmLearner-Pytorch's train.py recipe, through its own modules."""
+    import torch
+
+    if not (directory / "loss_functions.py").is_file():
+        raise SystemExit(f"{directory}: no loss_functions.py (is --reference a SfmLearner-Pytorch checkout?)")
+    sys.path.insert(0, str(directory))  # its loss_functions imports inverse_warp by top-level name
+    ref_models = _import_from(directory, "models", "sfmlearner_pytorch_models")
+    losses = _import_from(directory, "loss_functions", "sfmlearner_pytorch_losses")
+    torch.manual_seed(0)
+    disp_net = ref_models.DispNetS().to(dev)
+    pose_net = ref_models.PoseExpNet(nb_ref_imgs=args.length - 1, output_exp=True).to(dev)
+    disp_net.init_weights()
+    pose_net.init_weights()
+    disp_net.train()
+    pose_net.train()
+    params = [{"params": disp_net.parameters(), "lr": 2e-4}, {"params": pose_net.parameters(), "lr": 2e-4}]
+    opt = torch.optim.Adam(params, betas=(0.9, 0.999), weight_decay=0)  # as its train.py builds it
+    b = make_batch(args.batch_size, args.length - 1, args.height, args.width, dev)
+    tgt, refs, K = b["tgt_img"], list(b["src_imgs"].unbind(1)), b["K"]
+
+    def step() -> float:
+        disparities = disp_net(tgt)
+        depth = [1 / d for d in disparities]
+        mask, pose = pose_net(tgt, refs)
+        photo, _, _ = losses.photometric_reconstruction_loss(
+            tgt, refs, K, depth, mask, pose, "euler", "zeros"
+        )
+        loss = photo + 0.2 * losses.explainability_loss(mask) + 0.1 * losses.smooth_loss(depth)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        return float(loss.detach())
+
+    return step
+
+
+def peak_memory(variant: str, precision: str, args) -> float | None:
+    """Max RSS (GiB) of a child process doing `--memory-steps` steps of one configuration."""
+    cmd = [sys.executable, __file__, "--memory-child", "--variants", variant, "--precisions", precision]
+    cmd += ["--height", str(args.height), "--width", str(args.width), "--batch-size", str(args.batch_size)]
+    cmd += ["--length", str(args.length), "--memory-steps", str(args.memory_steps), "--device", args.device]
+    cmd += ["--threads", str(args.threads)]
+    if args.reference:
+        cmd += ["--reference", args.reference]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if res.returncode != 0:
+        print(f"{variant} {precision}: memory run failed\n{res.stderr[-1500:]}", file=sys.stderr)
+        return None
+    return float(res.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--variants", default="all", help="comma-separated, or all (every preset)")
+    p.add_argument("--precisions", default="fp32,bf16")
+    p.add_argument("--height", type=int, default=128)
+    p.add_argument("--width", type=int, default=416)
+    p.add_argument("--batch-size", type=int, default=4)
+    p.add_argument("--length", type=int, default=3)
+    p.add_argument("--warmup", type=int, default=2, help="untimed steps of each configuration first")
+    p.add_argument(
+        "--rounds", type=int, default=5, help="timed rounds (one step of every configuration each)"
+    )
+    p.add_argument("--memory-steps", type=int, default=3, help="steps of the per-configuration memory run")
+    p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
+    p.add_argument("--device", default="auto")
+    p.add_argument("--reference", default=None, help="a SfmLearner-Pytorch checkout to time beside ours")
+    p.add_argument("--json", default=None, help="also write the results to this JSON file")
+    p.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
+    args = p.parse_args()
+
+    sys.path.insert(0, str(ROOT))
+    import resource
+
+    import torch
 
     if args.threads:
         torch.set_num_threads(args.threads)
     dev = torch.device(
         args.device if args.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu")
     )
-    cfg = TrainConfig(
-        variant=args.variant,
-        height=args.height,
-        width=args.width,
-        length=args.length,
-        batch_size=args.batch_size,
-        precision=args.precision,
-    )
-    ocfg = cfg.objective_config
-    torch.manual_seed(0)
-    nets = Networks(*build_networks(cfg.arch())).to(dev).train()
-    opt = make_optimizer(nets.parameters(), cfg)
-    B, S, H, W = args.batch_size, args.length - 1, args.height, args.width
-    gen = torch.Generator().manual_seed(0)
-    tgt = (torch.rand(B, 3, H, W, generator=gen) * 2 - 1).to(dev)
-    srcs = (torch.rand(B, S, 3, H, W, generator=gen) * 2 - 1).to(dev)
-    f = 0.58 * W
-    K = (
-        torch.tensor([[f, 0, (W - 1) / 2], [0, 1.9 * f * H / W, (H - 1) / 2], [0, 0, 1]])
-        .expand(B, 3, 3)
-        .to(dev)
-    )
-    T = pose_vec_to_mat(torch.tensor([0.0, 0.0, 0.3, 0.0, 0.01, 0.0]).expand(B, S, 6))
-    E = essential_from_pose(T).to(dev)
-    E_valid = torch.ones(B, S, dtype=torch.bool, device=dev)
-    batch = {"tgt_img": tgt, "src_imgs": srcs, "K": K, "E_ts": E, "E_valid": E_valid}
+    if args.variants == "all":
+        from workbench.training.config import VARIANT_NAMES
 
-    def autocast():
-        return torch.autocast(dev.type, dtype=torch.bfloat16, enabled=args.precision == "bf16")
-
-    train_step = TrainStep(nets, nets, opt, ocfg, autocast)  # the trainer's own step
-
-    def step() -> float:
-        if dev.type == "cuda":
-            torch.cuda.synchronize()
-        t0 = time.perf_counter()
-        result = train_step(batch)
-        if dev.type == "cuda":
-            torch.cuda.synchronize()
-        return time.perf_counter() - t0, result.loss
-
-    for _ in range(args.warmup):
-        step()
-    if dev.type == "cuda":
-        torch.cuda.reset_peak_memory_stats()
-    times, losses = [], []
-    for _ in range(args.steps):
-        t, loss = step()
-        times.append(t)
-        losses.append(loss)
-    times.sort()
-    if dev.type == "cuda":
-        peak = torch.cuda.max_memory_allocated() / 2**30
-        peak_kind = "cuda max allocated"
+        variants = list(VARIANT_NAMES)
     else:
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB -> GiB
-        peak_kind = "max RSS"
-    return {
-        "variant": args.variant,
-        "precision": args.precision,
-        "median_s": times[len(times) // 2],
-        "min_s": times[0],
-        "max_s": times[-1],
-        "peak_gib": peak,
-        "peak_kind": peak_kind,
-        "device": str(dev),
-        "threads": torch.get_num_threads(),
-        "losses": losses,
-    }
+        variants = [v for v in args.variants.split(",") if v]
+    configs = [(v, pr) for v in variants for pr in args.precisions.split(",") if pr]
+    if args.reference:
+        configs.append((REFERENCE, "fp32"))
 
+    def build(variant: str, precision: str):
+        if variant == REFERENCE:
+            return reference_step(Path(args.reference), args, dev)
+        return ours_step(variant, precision, args, dev)
 
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--variants", default="ours,sfmlearner")
-    p.add_argument("--precisions", default="fp32,bf16")
-    p.add_argument("--height", type=int, default=128)
-    p.add_argument("--width", type=int, default=416)
-    p.add_argument("--batch-size", type=int, default=4)
-    p.add_argument("--length", type=int, default=3)
-    p.add_argument("--warmup", type=int, default=2)
-    p.add_argument("--steps", type=int, default=5)
-    p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
-    p.add_argument("--device", default="auto")
-    p.add_argument("--json", default=None, help="also write the results to this JSON file")
-    p.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
-    p.add_argument("--variant", default="ours", help=argparse.SUPPRESS)
-    p.add_argument("--precision", default="fp32", help=argparse.SUPPRESS)
-    args = p.parse_args()
-    if args.one:
-        print(json.dumps(one(args)))
+    if args.memory_child:  # one configuration alone: its peak memory
+        fn = build(*configs[0])
+        for _ in range(args.memory_steps):
+            fn()
+        print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20)  # KiB -> GiB
         return 0
 
     print("command:", shlex.join([sys.executable, *sys.argv]))
+    load_before = os.getloadavg()[0]
     print(
-        f"{args.height}x{args.width}, batch {args.batch_size}, {args.length} frames; "
-        f"{args.warmup} warm-up + {args.steps} timed steps; load average {os.getloadavg()[0]:.1f} "
-        f"on {os.cpu_count()} CPUs"
+        f"{args.height}x{args.width}, batch {args.batch_size}, {args.length} frames; {args.warmup} warm-up "
+        f"steps, then {args.rounds} rotating rounds of one step each; {torch.get_num_threads()} torch "
+        f"threads on {dev}; load average {load_before:.1f} on {os.cpu_count()} CPUs before"
     )
+    # before this process grows: a child's max RSS counts the pages of the parent it forked from
+    memory = {cfg: peak_memory(*cfg, args) if args.memory_steps > 0 else None for cfg in configs}
+    steps = {}
+    for cfg in configs:
+        steps[cfg] = build(*cfg)
+        for _ in range(args.warmup):
+            steps[cfg]()
+
+    def sync():
+        if dev.type == "cuda":
+            torch.cuda.synchronize()
+
+    times = {cfg: [] for cfg in configs}
+    losses = {cfg: [] for cfg in configs}
+    for r in range(args.rounds):
+        order = configs[r % len(configs) :] + configs[: r % len(configs)]
+        for cfg in order:
+            sync()
+            t0 = time.perf_counter()
+            losses[cfg].append(float(steps[cfg]()))
+            sync()
+            times[cfg].append(time.perf_counter() - t0)
+    load_after = os.getloadavg()[0]
+
+    base = (REFERENCE, "fp32") if args.reference else configs[0]
     rows = []
-    for variant in args.variants.split(","):
-        for precision in args.precisions.split(","):
-            cmd = [
-                sys.executable,
-                __file__,
-                "--one",
-                "--variant",
-                variant,
-                "--precision",
-                precision,
-                "--height",
-                str(args.height),
-                "--width",
-                str(args.width),
-                "--batch-size",
-                str(args.batch_size),
-                "--length",
-                str(args.length),
-                "--warmup",
-                str(args.warmup),
-                "--steps",
-                str(args.steps),
-                "--threads",
-                str(args.threads),
-                "--device",
-                args.device,
-            ]
-            res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
-            if res.returncode != 0:
-                print(f"{variant} {precision}: failed\n{res.stderr[-2000:]}")
-                continue
-            r = json.loads(res.stdout.strip().splitlines()[-1])
-            rows.append(r)
-            print(
-                f"{variant:12s} {precision:5s} median {r['median_s']:.3f} s/step (min {r['min_s']:.3f}, "
-                f"max {r['max_s']:.3f}); peak {r['peak_gib']:.2f} GiB ({r['peak_kind']}); {r['device']}, "
-                f"{r['threads']} threads; losses {', '.join(f'{x:.4f}' for x in r['losses'])}"
-            )
-    ours = [r for r in rows if r["variant"] == "ours" and r["precision"] == "fp32"]
-    if ours:
-        verdict = "meets" if ours[0]["median_s"] <= 0.9 else "misses"
-        print(
-            f"target: ours fp32 <= 0.9 s/step (0.6 x SfmLearner-Pytorch's 1.5 s): {verdict} "
-            f"({ours[0]['median_s']:.3f} s)"
+    for cfg in configs:
+        ratios = [a / b for a, b in zip(times[cfg], times[base], strict=True)]
+        mem = memory[cfg]
+        rows.append(
+            {
+                "variant": cfg[0],
+                "precision": cfg[1],
+                "median_s": statistics.median(times[cfg]),
+                "min_s": min(times[cfg]),
+                "max_s": max(times[cfg]),
+                "ratio_to": f"{base[0]} {base[1]}",
+                "median_ratio": statistics.median(ratios),
+                "peak_gib": mem,
+                "losses": losses[cfg],
+            }
         )
+        r = rows[-1]
+        mem_txt = f"{mem:.2f} GiB max RSS alone" if mem is not None else "memory not measured"
+        print(
+            f"{cfg[0]:22s} {cfg[1]:5s} median {r['median_s']:.3f} s/step (min {r['min_s']:.3f}, max "
+            f"{r['max_s']:.3f}); x{r['median_ratio']:.2f} of {r['ratio_to']}; {mem_txt}"
+        )
+    print(f"load average {load_after:.1f} after ({load_before:.1f} before)")
+    if args.reference:
+        for r in rows:
+            if r["variant"] == REFERENCE:
+                continue
+            target = 0.6 if r["precision"] == "fp32" else 0.35
+            verdict = "meets" if r["median_ratio"] <= target else "misses"
+            print(
+                f"target {r['variant']} {r['precision']} <= {target} x SfmLearner-Pytorch's step: {verdict} "
+                f"(x{r['median_ratio']:.2f}, median of {args.rounds} rounds)"
+            )
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
     return 0
