@@ -3,7 +3,7 @@
 On a small synthetic dataset with two models: the page connects; the scene graph holds each
 model's point cloud and the frustums; moving the frame slider (keyboard, in the page) changes the
 images; clicking a failure case moves the slider. With SFMWB_APP_SCREENSHOT=FILE the final page
-is also saved there (docs/app.png is made that way).
+is also saved there. docs/app.png: see test_demo_models_in_browser.
 """
 
 from __future__ import annotations
@@ -131,17 +131,26 @@ def test_demo_models_in_browser(browser, make_synth, tmp_path):
     """The demo's two models (`ours` and the baseline `sfmlearner-pytorch`) as checkpoints: both
     show the residual their warp would see as a real map (ours also its applied weight, the
     baseline its explainability mask), and the lowest-moving-AUC ranking orders the frames
-    differently for each. With SFMWB_APP_SCREENSHOT_DEMO=FILE the page is saved there."""
+    differently for each. With SFMWB_APP_DEMO_OUT=DIR (an `sfmwb demo --out DIR` folder) the
+    demo's trained models, data and eval reports are used instead of untrained checkpoints, and
+    with SFMWB_APP_SCREENSHOT_DEMO=FILE the page is saved there (docs/app.png is made that way)."""
     from test_diagnostics import _checkpoint
 
     from workbench.cli import main
     from workbench.demo import VARIANTS
 
-    data = make_synth(tmp_path / "data", scenes=1, frames=10, moving=3, seed=3)
-    assert main(["essential", str(data), "--workers", "1", "--no-progress"]) == 0
-    models = tuple((v, _checkpoint(tmp_path / v / "best.pt", v, seed=k)) for k, v in enumerate(VARIANTS))
+    demo = os.environ.get("SFMWB_APP_DEMO_OUT")  # an `sfmwb demo --out DIR` folder: its trained models
+    if demo:
+        data = Path(demo) / "data"
+        models = tuple((v, Path(demo) / "runs" / v / "last.pt") for v in VARIANTS)
+        evals = tuple((v, Path(demo) / "reports" / f"{v}-depth.json") for v in VARIANTS)
+    else:
+        data = make_synth(tmp_path / "data", scenes=1, frames=10, moving=3, seed=3)
+        assert main(["essential", str(data), "--workers", "1", "--no-progress"]) == 0
+        models = tuple((v, _checkpoint(tmp_path / v / "best.pt", v, seed=k)) for k, v in enumerate(VARIANTS))
+        evals = ()
     assert [n for n, _ in models] == ["ours", "sfmlearner-pytorch"]
-    inputs = load_inputs(AppConfig(data=data, models=models), log=lambda m: None)
+    inputs = load_inputs(AppConfig(data=data, models=models, evals=evals), log=lambda m: None)
     assert not inputs.problems
     app = WorkbenchApp(inputs, port=_free_port(), log=lambda m: None).start()
     page = browser.new_page(viewport={"width": 1600, "height": 900})
@@ -152,8 +161,12 @@ def test_demo_models_in_browser(browser, make_synth, tmp_path):
             "'/clouds/sfmlearner-pytorch' in window.__viserMutable.nodeRefFromName",
             timeout=60_000,
         )
+        if demo:  # a held-out scene (the eval reports cover those)
+            app.scrub.gui_scene.value = app.dataset.names[-1]
         app.scrub.gui_frame.value = 4
-        assert _wait(lambda: app.last_frame_info.get("frame") == 4)
+        assert _wait(
+            lambda: app.last_frame_info.get("frame") == 4 and app.rendered_version == app.state.version
+        )
         info = app.last_frame_info["models"]
         for name in ("ours", "sfmlearner-pytorch"):
             seen = info[name]["maps"]["would_see"]
@@ -173,10 +186,18 @@ def test_demo_models_in_browser(browser, make_synth, tmp_path):
             orders[name] = [r.frame for r in app.ranked]
         assert orders["ours"] != orders["sfmlearner-pytorch"], orders
 
-        time.sleep(2.0)  # let the images arrive and render
+        path = os.environ.get("SFMWB_APP_SCREENSHOT_DEMO")
+        if path:  # docs/app.png: a frame with the pixel inspection open
+            app.scrub.gui_frame.value = int(os.environ.get("SFMWB_APP_SCREENSHOT_FRAME", "4"))
+            app.epi.gui_u.value, app.epi.gui_v.value = (
+                int(x) for x in os.environ.get("SFMWB_APP_SCREENSHOT_PIXEL", "150,40").split(",")
+            )
+            close = page.locator(".mantine-Notification-closeButton")  # the software-WebGL notice
+            if close.count():
+                close.first.click()
+        time.sleep(3.0)  # let the images arrive and render
         shot = _png(page)
         assert shot.std() > 5  # the page shows something
-        path = os.environ.get("SFMWB_APP_SCREENSHOT_DEMO")
         if path:
             page.screenshot(path=path)
     finally:

@@ -376,7 +376,9 @@ class TestDepthFolders:
         )
         mv = json.loads(out.read_text())["moving"]
         e = mv["epipolar_weight"]
-        assert e["n_frames"] == 2 and len(e["per_frame"]) == 2  # targets 1 and 2 have a full snippet
+        assert len(e["per_frame"]) == 2  # targets 1 and 2 have a full snippet
+        # scored where the five-point step found an E (these tiny frames may have none)
+        assert e["n_frames"] == sum(f["auc"] is not None for f in e["per_frame"])
         assert e["auc_overall"] is None or 0 <= e["auc_overall"] <= 1
 
 

@@ -134,9 +134,12 @@ def test_moving_with_explainability_recorded(tmp_path):
     )
     mv = json.loads(out.read_text())["moving"]
     for name in ("epipolar_weight", "explainability_inverted"):
-        assert mv[name]["n_frames"] == 2
         assert [f["frame"] for f in mv[name]["per_frame"]] == ["s0 000001", "s0 000002"]
-        assert all(0 <= f["auc"] <= 1 for f in mv[name]["per_frame"])
+        assert all(f["auc"] is None or 0 <= f["auc"] <= 1 for f in mv[name]["per_frame"])
+    assert mv["explainability_inverted"]["n_frames"] == 2
+    # a frame without a usable five-point E has no epipolar AUC (its weight is 1 everywhere)
+    epi = mv["epipolar_weight"]
+    assert epi["n_frames"] == sum(f["auc"] is not None for f in epi["per_frame"])
     rec = open_recording(rrd)
     assert rec.steps(paths.FRAME, paths.EVAL_EPI_WEIGHT).tolist() == [1, 2]
     assert rec.steps(paths.FRAME, paths.EVAL_MOTION).tolist() == [1, 2]

@@ -89,11 +89,14 @@ class Diagnostics:
 
     def moving_scores(self, b: int = 0) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Per-pixel moving-object scores of item b: {name: (score (H, W) float64, NaN where no
-        source is valid; any-valid (H, W) bool)}, names from MOVING_SCORES."""
+        source is valid; any-valid (H, W) bool)}, names from MOVING_SCORES. The epipolar score
+        averages the sources with a five-point E only (a frame without one has no score)."""
         from workbench.evaluation.moving import source_mean
 
         valid = self.valid[b, :, 0].cpu().numpy()
-        out = {"epipolar_weight": source_mean(self.ours_weight[b, :, 0].cpu().numpy(), valid)}
+        # a source without a five-point E has weight 1 everywhere: no evidence, left out
+        with_E = valid & self.E_valid[b].cpu().numpy()[:, None, None]
+        out = {"epipolar_weight": source_mean(self.ours_weight[b, :, 0].cpu().numpy(), with_E)}
         if self.explainability is not None:
             out["explainability_inverted"] = source_mean(
                 1.0 - self.explainability[b, :, 0].cpu().numpy(), valid
@@ -384,12 +387,17 @@ def snippet_score_maps(
 
     images: L (H, W, 3) uint8 RGB, target in the middle; K: (3, 3) at that size; E: (S, 3, 3)
     five-point essential matrices; E_valid: (S,) bool -> {"epipolar_weight": (S, h, w) the weight
-    ``ours`` would apply, "valid": (S, h, w) bool, "explainability": (S, h, w) or absent} at the
-    model's input size h x w.
+    ``ours`` would apply, "valid": (S, h, w) bool, "epipolar_valid": valid on the sources with an
+    E (where the epipolar score is taken), "explainability": (S, h, w) or absent} at the model's
+    input size h x w.
     """
     _, diag = diagnose_snippet(model, images, K, E, E_valid, e_source)
     maps = diag.numpy(0)
-    out = {"epipolar_weight": maps["ours_weight"], "valid": maps["valid"]}
+    out = {
+        "epipolar_weight": maps["ours_weight"],
+        "valid": maps["valid"],
+        "epipolar_valid": maps["valid"] & maps["E_valid"][:, None, None],
+    }
     if "explainability" in maps:
         out["explainability"] = maps["explainability"]
     return out

@@ -123,13 +123,12 @@ class FrameRenderer:
                 if np.isfinite(r).any():
                     residuals[m.name] = r.ravel()
                 # the same column for every model: what it would see, then what it applies
-                row.append(
-                    tile(
-                        im.colorize(log10_weight(mp.ours_log_weight[i]), wr),
-                        f"{m.name}: residual it would see",
-                    )
-                )
-                tiles_info["would_see"] = np.asarray(mp.ours_log_weight[i], np.float32)
+                seen = np.asarray(mp.ours_log_weight[i], np.float32)
+                if np.isfinite(seen).any():
+                    row.append(tile(im.colorize(log10_weight(seen), wr), f"{m.name}: residual it would see"))
+                    tiles_info["would_see"] = seen
+                else:  # the five-point step found no usable E for this frame (or it is no target)
+                    row.append(tile(im.blank_tile(th, tw, "no five-point E here"), f"{m.name}: residual"))
                 if mp.applied_log_weight is not None:
                     row.append(
                         tile(

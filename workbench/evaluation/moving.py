@@ -5,7 +5,8 @@ Scores (made by ``workbench.diagnostics``, which imports this module): the epipo
 the five-point epipolar geometry = more likely moving), for every variant, averaged over the
 snippet's sources where the warp is valid; and SfMLearner's explainability mask inverted
 (``1 - mask``, averaged likewise).
-Labels: motion id > 0. Pixels where no source gives a valid warp are left out.
+Labels: motion id > 0. Pixels where no source gives a valid warp are left out (for the
+epipolar score: no source with a five-point E; a frame without one has no AUC).
 
 Reported per frame and overall: ``auc_overall`` pools every scored pixel of every frame into one
 ROC; ``auc_frame_mean`` averages the per-frame AUCs over frames that have both classes.

@@ -53,7 +53,7 @@ def run_moving(model, items: Sequence[DepthItem], stride: int = 1, maps_out: dic
         motion = cv2.resize(
             item.load_motion().astype(np.int32).astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST
         )
-        score, ok = source_mean(maps["epipolar_weight"], maps["valid"])
+        score, ok = source_mean(maps["epipolar_weight"], maps["epipolar_valid"])
         epi.add(item.label, score, motion, ok)
         if maps_out is not None:
             maps_out[item.label] = (np.where(ok, score, 1.0).astype(np.float32), motion.astype(np.int32))
