@@ -24,7 +24,7 @@ from workbench.errors import WorkbenchError
 
 __all__ = ["CACHE_VERSION", "load_model_predictions"]
 
-CACHE_VERSION = 4  # 4: the maps of workbench.diagnostics (residual for every variant, E source)
+CACHE_VERSION = 5  # 5: the maps of workbench.diagnostics; the moving score from sources with an E
 
 
 def _cache_key(source: ModelSource, dataset: Dataset, scene: SceneData, offsets: Sequence[int]) -> str:
