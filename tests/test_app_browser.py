@@ -162,7 +162,7 @@ def test_demo_models_in_browser(browser, make_synth, tmp_path):
             timeout=60_000,
         )
         if demo:  # a held-out scene (the eval reports cover those)
-            app.scrub.gui_scene.value = app.dataset.names[-1]
+            app.scrub.gui_scene.value = os.environ.get("SFMWB_APP_SCREENSHOT_SCENE", app.dataset.names[-1])
         app.scrub.gui_frame.value = 4
         assert _wait(
             lambda: app.last_frame_info.get("frame") == 4 and app.rendered_version == app.state.version
