@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import shutil
 import sys
 import time
@@ -56,12 +57,26 @@ class DemoConfig:
     """Training steps per variant."""
     batch_size: int = 4
     log_images_every: int = 25
+    val_every: int | None = None
+    """Validation (held-out abs rel in the log) every N steps; None: a third of the steps."""
     seed: int = 0
 
 
 PRESETS = {
-    # About 10-12 minutes on 2 cores.
-    "full": DemoConfig(scenes=6, val_scenes=2, frames=40, height=64, width=208, moving=3, steps=300),
+    # The world and schedule of the learning study (docs/results.md section 1: both variants reach
+    # held-out abs rel ~0.2-0.25 by 1000 steps, a constant depth 0.64); the two trainings run
+    # side by side, one core each.
+    "full": DemoConfig(
+        scenes=8,
+        val_scenes=2,
+        frames=40,
+        height=64,
+        width=208,
+        moving=3,
+        steps=1000,
+        log_images_every=100,
+        val_every=250,
+    ),
     # Under 3 minutes: what the test suite runs.
     # Not smaller than 64x208: below that SIFT finds too few matches for the five-point step.
     "quick": DemoConfig(
@@ -135,6 +150,91 @@ def _moving_auc(depth_report: dict, score: str) -> float | None:
     return entry.get("auc_overall") if isinstance(entry, dict) else None
 
 
+def _threads_each(n_jobs: int) -> int:
+    return max(1, (os.cpu_count() or 1) // max(n_jobs, 1))
+
+
+def _train_argv(cfg: DemoConfig, data: Path, run_dir: Path, rrd: Path, variant: str) -> list[str]:
+    return [
+        "train",
+        str(data),
+        "--out",
+        str(run_dir),
+        "--variant",
+        variant,
+        "--steps",
+        str(cfg.steps),
+        "--batch-size",
+        str(cfg.batch_size),
+        "--height",
+        str(cfg.height),
+        "--width",
+        str(cfg.width),
+        "--seed",
+        str(cfg.seed),
+        "--val-every",
+        str(cfg.val_every or max(cfg.steps // 3, 1)),
+        "--checkpoint-every",
+        str(max(cfg.steps // 2, 1)),
+        "--record",
+        str(rrd),
+        "--log-images-every",
+        str(cfg.log_images_every),
+        "--workers",
+        "0",  # the cores go to the trainings; decoding a small snippet costs ~1% of a step
+        "--no-progress",
+    ]
+
+
+def train_variants(
+    cfg: DemoConfig, data: Path, runs: Path, recordings: Path, tag: str, variants: tuple[str, ...]
+) -> None:
+    """Train every variant at once, one `sfmwb train` process each with cores / n torch threads
+    (two one-thread trainings make about twice the progress of one two-thread training on 2
+    cores), each logging to RUN/train.log; the held-out scores are echoed as they come. Raises
+    WorkbenchError naming the log of any training that failed (the others are stopped)."""
+    import subprocess
+
+    env = {**os.environ, "OMP_NUM_THREADS": str(_threads_each(len(variants)))}
+    jobs = []
+    for variant in variants:
+        run_dir = runs / variant
+        if run_dir.exists():
+            shutil.rmtree(run_dir)  # the demo's own output from an earlier run: start afresh
+        run_dir.mkdir(parents=True)
+        argv = _train_argv(cfg, data, run_dir, recordings / f"{tag}-{variant}-train.rrd", variant)
+        print(f"$ sfmwb {' '.join(argv)}", flush=True)
+        log_path = run_dir / "train.log"
+        log = open(log_path, "w")  # noqa: SIM115 (closed below, after the process ends)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "workbench", *argv], stdout=log, stderr=subprocess.STDOUT, env=env
+        )
+        jobs.append((variant, proc, log, log_path))
+    shown = {variant: 0 for variant in variants}
+    try:
+        while True:
+            for variant, _, log, log_path in jobs:
+                log.flush()
+                lines = log_path.read_text(errors="replace").splitlines()
+                for line in lines[shown[variant] :]:
+                    if "held-out depth abs rel" in line or line.startswith(("error", "warning")):
+                        print(f"[demo]   {variant}: {line}", flush=True)
+                shown[variant] = len(lines)
+            failed = [(v, lp, p.returncode) for v, p, _, lp in jobs if p.poll() not in (None, 0)]
+            if failed:
+                v, lp, rc = failed[0]
+                raise WorkbenchError(f"{lp}: training {v} failed (exit {rc}); its log says why")
+            if all(p.poll() == 0 for _, p, _, _ in jobs):
+                return
+            time.sleep(1.0)
+    finally:
+        for _, proc, log, _ in jobs:
+            if proc.poll() is None:
+                proc.terminate()
+                proc.wait()
+            log.close()
+
+
 def run_demo(
     cfg: DemoConfig, out: Path, recordings: Path, tag: str = "demo", variants: tuple[str, ...] = VARIANTS
 ) -> dict:
@@ -187,45 +287,17 @@ def run_demo(
         "recordings": {},
         "timings_s": timings,
     }
-    for i, variant in enumerate(variants, 1):
+    print(
+        f"[demo] 3/4 training {', '.join(variants)} side by side ({cfg.steps} steps each, "
+        f"{_threads_each(len(variants))} torch thread(s) each), recorded to {recordings}",
+        flush=True,
+    )
+    t0 = time.perf_counter()
+    train_variants(cfg, data, runs, recordings, tag, variants)
+    timings["train"] = round(time.perf_counter() - t0, 1)
+    for variant in variants:
         run_dir = runs / variant
-        if run_dir.exists():
-            shutil.rmtree(run_dir)  # the demo's own output from an earlier run: start afresh
         train_rrd = recordings / f"{tag}-{variant}-train.rrd"
-        print(
-            f"[demo] 3/4 training {variant} ({i}/{len(variants)}), {cfg.steps} steps, recorded to "
-            f"{train_rrd}",
-            flush=True,
-        )
-        stage(
-            f"train_{variant}",
-            [
-                "train",
-                str(data),
-                "--out",
-                str(run_dir),
-                "--variant",
-                variant,
-                "--steps",
-                str(cfg.steps),
-                "--batch-size",
-                str(cfg.batch_size),
-                "--height",
-                str(cfg.height),
-                "--width",
-                str(cfg.width),
-                "--seed",
-                str(cfg.seed),
-                "--val-every",
-                str(max(cfg.steps // 3, 1)),
-                "--checkpoint-every",
-                str(max(cfg.steps // 2, 1)),
-                "--record",
-                str(train_rrd),
-                "--log-images-every",
-                str(cfg.log_images_every),
-            ],
-        )
         ckpt = run_dir / "last.pt"
         print(f"[demo] 4/4 evaluating {variant} on the held-out scenes", flush=True)
         eval_rrd = recordings / f"{tag}-{variant}-eval.rrd"
@@ -281,11 +353,23 @@ def run_demo(
         }
         results["recordings"][variant] = {"train": str(train_rrd), "eval": str(eval_rrd)}
 
+    from workbench.data.folders import list_scenes
+    from workbench.training.heldout import constant_depth_score
+
+    results["constant_depth_abs_rel"] = constant_depth_score(list_scenes(data, "val"))
     results["total_s"] = round(time.perf_counter() - t_start, 1)
     atomic_write_json(out / "results.json", results)
     print("\n[demo] results on the held-out synthetic scenes (depth median-scaled, 80 m cap):")
     print(results_table(results))
+    best = min(variants, key=lambda v: results["variants"][v]["depth"].get("abs_rel") or math.inf)
+    print(
+        f"[demo] best held-out abs rel: {best} {_fmt(results['variants'][best]['depth'].get('abs_rel'))}, "
+        f"against {results['constant_depth_abs_rel']:.4f} for a constant depth (the score of a model "
+        "that has learned nothing)"
+    )
     models = " ".join(f"--model {v}={runs / v / 'last.pt'}" for v in variants)
+    # the held-out frames show the metrics the evaluation measured
+    models += "".join(f" --eval {v}={reports / f'{v}-depth.json'}" for v in variants)
     print(f"\n[demo] done in {results['total_s']:.0f} s; results in {out / 'results.json'}")
     print("[demo] open the training recording in Rerun's web viewer:")
     first = results["recordings"][variants[0]]["train"]
