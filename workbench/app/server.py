@@ -348,6 +348,7 @@ class WorkbenchApp:
             self.last_frame_info = frame
             self.last_render_s = time.perf_counter() - t0
 
+
 def serve(app: WorkbenchApp, ready: Callable[[str], None] | None = None) -> None:
     """Run until Ctrl-C (or SIGTERM), then stop the server cleanly."""
     import signal
