@@ -26,6 +26,7 @@ __all__ = [
     "rank_by_difference",
     "rank_by_auc",
     "RANKINGS",
+    "rank_frames",
 ]
 
 DEPTH_CAP = 80.0
@@ -135,6 +136,25 @@ def rank_by_auc(metrics: dict[str, np.ndarray], top: int = 20) -> list[RankedFra
 
 
 RANKINGS = ("largest error", "loses most to", "wins most over", "lowest moving-object AUC")
+
+
+def rank_frames(ranking: str, pa, pb, name_a: str, name_b: str, top: int) -> tuple[list[RankedFrame], str]:
+    """The failure panel's list: `ranking` (one of RANKINGS) of model a's ScenePredictions `pa`
+    (against model b's `pb`, None where there is none or it is a itself) -> (ranked frames, a
+    markdown note saying what is ranked or why nothing is)."""
+    if pa is None:
+        return [], "_no predictions of this model for this sequence_"
+    if ranking == "largest error":
+        ranked, note = rank_by_error(pa.metrics, top=top), ""
+    elif ranking in ("loses most to", "wins most over"):
+        if pb is None:
+            return [], "_choose two different models_"
+        ranked = rank_by_difference(pa.metrics, pb.metrics, top=top, wins=ranking == "wins most over")
+        note = f"abs rel of **{name_a}** minus **{name_b}**"
+    else:
+        ranked = rank_by_auc(pa.metrics, top=top)
+        note = "" if ranked else "_no moving-object AUC (needs ground-truth motion masks and a five-point E)_"
+    return ranked, note or ("" if ranked else "_no ground truth to rank by_")
 
 
 def cloud_metrics(pred: np.ndarray, gt: np.ndarray) -> dict[str, float]:

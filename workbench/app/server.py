@@ -22,7 +22,7 @@ from collections.abc import Callable
 import numpy as np
 
 from workbench.app.cloud_metrics import CloudMetrics
-from workbench.app.failure import rank_by_auc, rank_by_difference, rank_by_error
+from workbench.app.failure import rank_frames
 from workbench.app.frames import FrameCache
 from workbench.app.inputs import AppConfig, AppInputs, LoadedModel, load_inputs
 from workbench.app.panels import (
@@ -265,27 +265,10 @@ class WorkbenchApp:
         ranking = f.gui_ranking.value
         a, b = self._model(f.gui_model.value), self._model(f.gui_other.value)
         pa = a.scene(scene) if a else None
-        pb = b.scene(scene) if b else None
-        note = ""
-        ranked = []
-        if pa is None:
-            note = "_no predictions of this model for this sequence_"
-        elif ranking == "largest error":
-            ranked = rank_by_error(pa.metrics, top=len(f.gui_cases))
-        elif ranking in ("loses most to", "wins most over"):
-            if pb is None or a is b:
-                note = "_choose two different models_"
-            else:
-                ranked = rank_by_difference(
-                    pa.metrics, pb.metrics, top=len(f.gui_cases), wins=ranking == "wins most over"
-                )
-                note = f"abs rel of **{a.name}** minus **{b.name}**"
-        else:
-            ranked = rank_by_auc(pa.metrics, top=len(f.gui_cases))
-            if not ranked:
-                note = "_no moving-object AUC (needs ground-truth motion masks and epipolar weights)_"
-        if not ranked and not note:
-            note = "_no ground truth to rank by_"
+        pb = b.scene(scene) if b is not None and b is not a else None
+        ranked, note = rank_frames(
+            ranking, pa, pb, a.name if a else "", b.name if b else "", top=len(f.gui_cases)
+        )
         self.ranked = ranked
         with self.server.atomic():
             f.gui_note.content = note
