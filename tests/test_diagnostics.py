@@ -198,3 +198,18 @@ def test_residual_of_a_prediction_is_zero_for_the_true_pose_and_grows_off_it():
     none = diagnose_prediction(depth, T_off, imgs, K, E, np.array([True, False]), "ground-truth poses")
     assert float(none.residual[0, 1].abs().max()) == 0.0 and bool((none.ours_weight[0, 1] == 1).all())
     assert float(none.ours_weight[0, 0].max()) > 1.0
+
+
+def test_objective_of_a_checkpoint_follows_its_saved_config():
+    from workbench.diagnostics import objective_for
+    from workbench.training.config import TrainConfig
+
+    saved = TrainConfig(
+        data="d", out="o", variant="ours", objective=("residual=sampson", "max_residual=3")
+    ).to_dict()
+    for config in (saved, {"objective": ["residual=sampson", "max_residual=3"]}):
+        cfg = objective_for("ours", config)
+        assert (cfg.residual, cfg.max_residual, cfg.weighting) == ("sampson", 3.0, "epipolar")
+    assert objective_for("ours").residual == "algebraic"
+    assert objective_for("sfmlearner", {}, has_mask=False).weighting == "none"
+    assert objective_for("no-such-variant") is None

@@ -117,20 +117,38 @@ class Diagnostics:
         return out
 
 
-def objective_for(variant: str, overrides: dict | None = None, has_mask: bool = True):
-    """The ObjectiveConfig a checkpoint of `variant` was trained with (`overrides`: its config's
-    objective overrides), or None for a variant this version does not know. A mask variant
-    whose pose net has no mask is scored without one (an imported SfmLearner-Pytorch pose net)."""
+def objective_for(variant: str, config: dict | None = None, has_mask: bool = True):
+    """The ObjectiveConfig a checkpoint of `variant` was trained with, or None for a variant this
+    version does not know. config: the run's config as saved (TrainConfig.to_dict()): its
+    resolved ``objective_config`` where it has one, else its ``objective`` KEY=VALUE overrides
+    (older checkpoints: a dict of overrides). A mask variant whose pose net has no mask is
+    scored without one (an imported SfmLearner-Pytorch pose net)."""
+    from losses.objective import ObjectiveConfig
     from losses.variants import variant_config
     from workbench.errors import WorkbenchError
 
-    try:
-        cfg = variant_config(variant, **(overrides or {}))
-    except (WorkbenchError, TypeError, ValueError):
+    config = config if isinstance(config, dict) else {}
+    cfg = None
+    saved = config.get("objective_config")
+    if isinstance(saved, dict):
+        fields = {f.name for f in dataclasses.fields(ObjectiveConfig)}
         try:
-            cfg = variant_config(variant)
-        except WorkbenchError:
-            return None
+            cfg = ObjectiveConfig(**{k: v for k, v in saved.items() if k in fields})
+        except (TypeError, ValueError):
+            cfg = None  # written by another version: fall back to the variant's preset
+    if cfg is None:
+        overrides = config.get("objective") or {}
+        if isinstance(overrides, (list, tuple)):
+            from workbench.training.config import parse_override
+
+            overrides = dict(parse_override(str(item)) for item in overrides)
+        try:
+            cfg = variant_config(variant, **overrides)
+        except (WorkbenchError, TypeError, ValueError):
+            try:
+                cfg = variant_config(variant)
+            except WorkbenchError:
+                return None
     if cfg.weighting == "explainability" and not has_mask:
         cfg = dataclasses.replace(cfg, weighting="none")
     return cfg
@@ -258,7 +276,7 @@ def diagnose_snippet(
     from workbench.training.step import forward
 
     if ocfg is None:
-        ocfg = objective_for(model.variant, model.config.get("objective"), model.has_explainability)
+        ocfg = objective_for(model.variant, model.config, model.has_explainability)
     batch = {
         k: v.to(model.device)
         for k, v in snippet_batch(images, K, E, E_valid, model.height, model.width).items()

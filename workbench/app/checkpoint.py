@@ -83,7 +83,7 @@ def predict_scene_with_checkpoint(
             f"{path}: the pose net takes snippets of {model.num_views} frames; the app was started with "
             f"{len(offsets) + 1} (use --snippet-length {model.num_views})"
         )
-    ocfg = objective_for(model.variant, model.config.get("objective"), model.has_explainability)
+    ocfg = objective_for(model.variant, model.config, model.has_explainability)
     n = len(scene)
     imgs = [scene.read_image(i) for i in range(n)]
     H, W = imgs[0].shape[:2]

@@ -261,10 +261,7 @@ class TrainingRecorder:
         if isinstance(info, dict) and info.get("variant"):
             from workbench.diagnostics import objective_for
 
-            config = info.get("config") or {}
-            ocfg = objective_for(
-                str(info["variant"]), config.get("objective") if isinstance(config, dict) else None
-            )
+            ocfg = objective_for(str(info["variant"]), info.get("config"))
             self._weighting = ocfg.weighting if ocfg is not None else None
         if info is not None:
             text = json.dumps(info, indent=2, default=str, sort_keys=True)
