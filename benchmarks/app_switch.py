@@ -32,11 +32,12 @@ def _long_sequence(src_root: Path, out: Path, frames: int) -> Path:
     import numpy as np
 
     from workbench.data.folders import SceneWriter, list_scenes, write_split
+    from workbench.geometry_np import relative_pose
 
     scene = list_scenes(src_root)[0]
     n = len(scene)
     P = scene.poses
-    step = np.linalg.inv(P[-2]) @ P[-1]
+    step = relative_pose(P[-1], P[-2])  # the last frame in the one before it
     writer = SceneWriter(out / "long", scene.K)
     base = np.eye(4)
     for k in range(frames):

@@ -93,12 +93,12 @@ def main() -> int:
     depth, constant, pose = (json.loads(f.read_text()) for f in (depth_json, const_json, pose_json))
     # reference: the ATE of predicting no motion (every frame at the first), SfMLearner's formula
     from workbench.data.folders import read_poses_file
+    from workbench.geometry_np import relative_pose
 
     T = read_poses_file(data / "tum_fr3_office" / "poses.txt")
     still = []
     for s in pose["snippets"]:
-        T_first = np.linalg.inv(T[s["frames"][0]])
-        xyz = np.stack([(T_first @ T[f])[:3, 3] for f in s["frames"]])
+        xyz = relative_pose(T[s["frames"]], T[s["frames"][0]])[:, :3, 3]  # each frame in the first's
         still.append(float(np.sqrt((xyz**2).sum()) / len(xyz)))
     keys = ["abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"]
     print(f"\nTUM fr3 office, {n_frames} frames, `ours` at {args.height}x{args.width}, stride {args.stride}")

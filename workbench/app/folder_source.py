@@ -16,7 +16,8 @@ from workbench.app.dataset import Dataset
 from workbench.app.predictions import Progress, RawPredictions
 from workbench.data.folders import SceneData, read_image
 from workbench.errors import WorkbenchError
-from workbench.evaluation.pose import read_snippet_file
+from workbench.evaluation.predictions import read_snippet_file
+from workbench.geometry_np import src_tgt_from_snippet
 
 __all__ = ["PredictionsSource", "file_print"]
 
@@ -159,9 +160,5 @@ class PredictionsSource:
                 tgt = first + half
                 if tgt >= n:
                     raise WorkbenchError(f"{f}: snippet runs past the end of scene {scene.path} ({n} frames)")
-                k_tgt = half // stride
-                src_ks = [k for k in range(s + 1) if k != k_tgt]
-                T_first_tgt = poses[k_tgt]
-                for j, k in enumerate(src_ks):
-                    T[tgt, j] = np.linalg.inv(poses[k]) @ T_first_tgt
+                T[tgt] = src_tgt_from_snippet(poses, half // stride)
         return RawPredictions(depth=depth, T_src_tgt=T)

@@ -20,6 +20,7 @@ from workbench.app.scene import GT_NAME, MAX_POINTS, CloudSpec, cloud_points, er
 from workbench.app.scene_cache import log10_weight
 from workbench.app.state import ViewState
 from workbench.data.folders import SceneData
+from workbench.geometry_np import fundamental_from_essential, relative_pose, to_normalized, transform_points
 
 __all__ = ["FrameRenderer", "metrics_text", "ERROR_RANGE", "EXP_RANGE"]
 
@@ -241,7 +242,7 @@ class FrameRenderer:
         H, W = rgb.shape[:2]
         u, v = min(max(u, 0), W - 1), min(max(v, 0), H - 1)
         K = scene.K
-        Kinv = np.linalg.inv(K)
+        ray = to_normalized(np.array([u, v], np.float64), K)  # K^-1 [u, v, 1] (3,)
         n = len(scene)
         tgt = rgb.copy()
         im.draw_marker(tgt, (u, v), (255, 255, 255), 6)
@@ -264,13 +265,12 @@ class FrameRenderer:
             src = app.frames.read(scene, k).copy()
             E = next((p.maps.E[i, j] for _, p in with_maps if np.isfinite(p.maps.E[i, j]).all()), None)
             if E is not None:
-                F = Kinv.T @ E @ Kinv
+                F = fundamental_from_essential(E, K)
                 im.draw_line(src, F @ np.array([u, v, 1.0]), (255, 255, 255))
             if gt is not None and T_gt is not None and gt[v, u] > 0:
                 # where the ground truth puts the pixel (GT depth, GT pose), for reference
-                X = gt[v, u] * (Kinv @ np.array([u, v, 1.0]))
-                T = np.linalg.inv(scene.poses[k]) @ T_gt
-                q = K @ (T[:3, :3] @ X + T[:3, 3])
+                T_src_tgt = relative_pose(T_gt, scene.poses[k])
+                q = K @ transform_points(T_src_tgt, gt[v, u] * ray)
                 im.draw_marker(src, (q[0] / q[2], q[1] / q[2]), (255, 255, 255), 5)
             for m, p in with_maps:
                 us, vs = (float(x) for x in p.maps.src_pixels[i, j, :, v, u])
@@ -284,8 +284,7 @@ class FrameRenderer:
                 if j == 0:
                     s = float(p.metrics["scale"][i]) if np.isfinite(p.metrics["scale"][i]) else 1.0
                     T_wc = T_gt if T_gt is not None else np.eye(4)
-                    X = s * float(p.depth[i][v, u]) * (Kinv @ np.array([u, v, 1.0]))
-                    markers[m.name] = T_wc[:3, :3] @ X + T_wc[:3, 3]
+                    markers[m.name] = transform_points(T_wc, s * float(p.depth[i][v, u]) * ray)
             tiles.append(tile(src, f"source {o:+d}: epipolar line, warps (GT white)"))
         return [tiles], "\n".join(lines), markers
 

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from workbench.app.images import GT_COLOR, MODEL_COLORS, Range, colorize
+from workbench.geometry_np import invert_pose, relative_pose, rotation_to_quaternion, to_normalized
 
 __all__ = [
     "GT_NAME",
@@ -48,10 +49,10 @@ def _rays(K: np.ndarray, H: int, W: int, stride: int) -> tuple[np.ndarray, np.nd
     if key not in _RAYS:
         v, u = np.mgrid[0:H:stride, 0:W:stride]
         pix = np.stack([u.ravel(), v.ravel()], 1)
-        rays = np.linalg.inv(K) @ np.stack([pix[:, 0], pix[:, 1], np.ones(len(pix))]).astype(np.float64)
+        rays = to_normalized(pix, K)  # (M, 3)
         if len(_RAYS) > 16:
             _RAYS.clear()
-        _RAYS[key] = (np.ascontiguousarray(rays.T, np.float32), pix)
+        _RAYS[key] = (np.ascontiguousarray(rays, np.float32), pix)
     return _RAYS[key]
 
 
@@ -96,7 +97,7 @@ def chain_trajectory(T_src_tgt: np.ndarray, offsets: Sequence[int], anchor: np.n
             if np.isfinite(T_src_tgt[i, j_back]).all():
                 rel = T_src_tgt[i, j_back]
             elif np.isfinite(T_src_tgt[prev, j_fwd]).all():
-                rel = np.linalg.inv(T_src_tgt[prev, j_fwd])
+                rel = invert_pose(T_src_tgt[prev, j_fwd])
         if rel is not None and np.isfinite(out[prev]).all():
             out[i] = out[prev] @ rel
         elif anchor is not None:
@@ -112,8 +113,8 @@ def align_scale(pred: np.ndarray, gt: np.ndarray | None, offsets: Sequence[int])
     if gt is None:
         return 1.0
     step = min(o for o in offsets if o > 0)
-    a = np.linalg.inv(pred[:-step]) @ pred[step:]
-    b = np.linalg.inv(gt[:-step]) @ gt[step:]
+    a = relative_pose(pred[step:], pred[:-step])  # T_{i-step <- i}
+    b = relative_pose(gt[step:], gt[:-step])
     tp, tg = a[:, :3, 3], b[:, :3, 3]
     ok = np.isfinite(tp).all(1) & np.isfinite(tg).all(1)
     den = float((tp[ok] * tp[ok]).sum())
@@ -127,7 +128,7 @@ def scale_trajectory(
     step = min(o for o in offsets if o > 0)
     out = pred.copy()
     for i in range(step, len(pred)):
-        rel = np.linalg.inv(pred[i - step]) @ pred[i]
+        rel = relative_pose(pred[i], pred[i - step])  # T_{i-step <- i}
         if not np.isfinite(rel).all() or not np.isfinite(out[i - step]).all():
             continue
         rel[:3, 3] *= s
@@ -156,10 +157,8 @@ def pick_pixel(origin, direction, points: np.ndarray, pix: np.ndarray, max_angle
 
 
 def rotation_to_wxyz(R: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation -> (4,) quaternion [w, x, y, z]."""
-    import viser.transforms as vtf
-
-    return vtf.SO3.from_matrix(R).wxyz
+    """(3, 3) rotation -> (4,) quaternion [w, x, y, z] (viser's order; geometry_np's is [x, y, z, w])."""
+    return np.roll(rotation_to_quaternion(R), 1)
 
 
 @dataclasses.dataclass

@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from workbench.geometry_np import backproject_pixels, fundamental_from_essential, invert_pose
 from workbench.recording import paths
 from workbench.recording.colormaps import (
     colorize,
@@ -118,8 +119,7 @@ def epipolar_line_segments(E: np.ndarray, K: np.ndarray, pix_t: np.ndarray, heig
     -> list of N arrays, each (2, 2) [[u0, v0], [u1, v1]] or (0, 2) where the line misses the image.
     In pixels the line of p_t is ``l = K^-T E K^-1 p_t``: ``l . [u, v, 1] = 0``.
     """
-    Kinv = np.linalg.inv(K.astype(np.float64))
-    F = Kinv.T @ E.astype(np.float64) @ Kinv
+    F = fundamental_from_essential(E, K)
     homog = np.concatenate([pix_t.astype(np.float64), np.ones((len(pix_t), 1))], 1)
     lines = homog @ F.T  # (N, 3) [a, b, c]
     x0, x1, y0, y1 = 0.0, float(width - 1), 0.0, float(height - 1)
@@ -160,18 +160,6 @@ def _fit_scale(pred_t: np.ndarray, gt_t: np.ndarray) -> float:
         return 1.0
     s = float((pred_t * gt_t).sum()) / den
     return s if np.isfinite(s) and s > 1e-9 else 1.0
-
-
-def _inv_rigid(T: np.ndarray) -> np.ndarray:
-    """(..., 4, 4) -> (..., 4, 4) exact rigid inverse."""
-    out = np.zeros_like(T)
-    R = T[..., :3, :3]
-    t = T[..., :3, 3]
-    Rt = np.swapaxes(R, -1, -2)
-    out[..., :3, :3] = Rt
-    out[..., :3, 3] = -(Rt @ t[..., None])[..., 0]
-    out[..., 3, 3] = 1.0
-    return out
 
 
 _PALETTE = np.array(
@@ -383,9 +371,9 @@ class TrainingRecorder:
 
             T_src_tgt = pose_vec_to_mat(model_out.pose_vec)
         T_src_tgt = to_numpy(T_src_tgt[b]).astype(np.float64)  # (S, 4, 4)
-        T_world_src = _inv_rigid(T_src_tgt)  # the world is the target frame
+        T_world_src = invert_pose(T_src_tgt)  # the world is the target frame
         gt_T = batch.get("gt_T_src_tgt")
-        T_world_src_gt = _inv_rigid(to_numpy(gt_T[b]).astype(np.float64)) if gt_T is not None else None
+        T_world_src_gt = invert_pose(to_numpy(gt_T[b])) if gt_T is not None else None
         scale = 1.0
         if T_world_src_gt is not None:
             scale = _fit_scale(T_world_src[:, :3, 3], T_world_src_gt[:, :3, 3])
@@ -426,8 +414,7 @@ class TrainingRecorder:
         vs, us = np.mgrid[0:H:stride, 0:W:stride]
         d = depth[vs, us] * scale
         ok = np.isfinite(d) & (d > 0)
-        rays = np.stack([us[ok], vs[ok], np.ones(ok.sum())], 0).astype(np.float64)
-        pts = (np.linalg.inv(K) @ rays * d[ok]).T.astype(np.float32)  # (N, 3)
+        pts = backproject_pixels(us[ok], vs[ok], d[ok], K).astype(np.float32)  # (N, 3)
         rec.log(
             paths.TARGET_POINTS, rr.Points3D(pts, colors=tgt[vs[ok], us[ok]], radii=rr.Radius.ui_points(2.0))
         )
