@@ -12,6 +12,7 @@ from workbench import geometry
 from workbench import geometry_np as gn
 from workbench.errors import WorkbenchError
 from workbench.evaluation import pose as P
+from workbench.evaluation.predictions import format_snippet, read_snippet_file
 
 
 def _trajectory(n=7, seed=0) -> np.ndarray:
@@ -105,8 +106,8 @@ class TestSnippetFiles:
         T = _trajectory(5, seed=2)
         first = np.linalg.inv(T[0])[None] @ T
         f = tmp_path / "000010.txt"
-        f.write_text(P.format_snippet([0.1, 0.2, 0.3, 0.4, 0.5], first))
-        times, back = P.read_snippet_file(f, expected_lines=5)
+        f.write_text(format_snippet([0.1, 0.2, 0.3, 0.4, 0.5], first))
+        times, back = read_snippet_file(f, expected_lines=5)
         np.testing.assert_allclose(times, [0.1, 0.2, 0.3, 0.4, 0.5])
         np.testing.assert_allclose(back, first, atol=1e-8)
 
@@ -114,13 +115,13 @@ class TestSnippetFiles:
         f = tmp_path / "000003.txt"
         f.write_text("0 0 0 0 0 0 0 1\n0.1 1 0 0 0 0 0 1\n")
         with pytest.raises(WorkbenchError, match=r"000003.txt: 2 poses, expected 3"):
-            P.read_snippet_file(f, expected_lines=3)
+            read_snippet_file(f, expected_lines=3)
 
     def test_bad_line(self, tmp_path):
         f = tmp_path / "000003.txt"
         f.write_text("0 0 0 0 0 0 0 1\n0.1 1 0 0 0 0 1\n")
         with pytest.raises(WorkbenchError, match=r"000003.txt:2"):
-            P.read_snippet_file(f)
+            read_snippet_file(f)
 
 
 def test_chain_snippets_rebuilds_trajectory():

@@ -565,7 +565,7 @@ def test_stale_fivepoint_cache_of_another_seed(capsys, make_synth, tmp_path, tin
 def test_eval_pose_names_missing_snippet_files(capsys, tmp_path, data):
     from workbench.data.folders import list_scenes
     from workbench.data.snippets import snippet_targets
-    from workbench.evaluation.pose import format_snippet
+    from workbench.evaluation.predictions import format_snippet
 
     pred = tmp_path / "pred"
     n = 0

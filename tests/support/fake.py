@@ -33,7 +33,7 @@ def write_predictions_from_gt(
     import cv2
     import torch
 
-    from workbench.evaluation.pose import format_snippet
+    from workbench.evaluation.predictions import format_snippet
     from workbench.geometry import euler_to_rotation, relative_pose
     from workbench.inference import snippet_poses_from_first
 

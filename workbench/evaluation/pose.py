@@ -22,9 +22,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-# The snippet file format lives in workbench.evaluation.predictions; re-exported here for
-# workbench.app (sources.py, fake.py), which imports it from this module.
-from workbench.evaluation.predictions import format_snippet, read_snippet_file  # noqa: F401
 from workbench.geometry_np import invert_pose, src_tgt_from_snippet
 
 __all__ = [
