@@ -62,33 +62,18 @@ class DemoConfig:
     seed: int = 0
 
 
+# The world and schedule of the learning study (docs/results.md section 1: both variants reach
+# held-out abs rel ~0.2-0.25 by 1000 steps, a constant depth 0.64); the two trainings run side
+# by side, one core each.
+_FULL = DemoConfig(
+    scenes=8, val_scenes=2, frames=40, height=64, width=208, moving=3, steps=1000, log_images_every=100
+)
 PRESETS = {
-    # The world and schedule of the learning study (docs/results.md section 1: both variants reach
-    # held-out abs rel ~0.2-0.25 by 1000 steps, a constant depth 0.64); the two trainings run
-    # side by side, one core each.
-    "full": DemoConfig(
-        scenes=8,
-        val_scenes=2,
-        frames=40,
-        height=64,
-        width=208,
-        moving=3,
-        steps=1000,
-        log_images_every=100,
-        val_every=250,
-    ),
-    # Under 3 minutes: what the test suite runs.
-    # Not smaller than 64x208: below that SIFT finds too few matches for the five-point step.
-    "quick": DemoConfig(
-        scenes=3,
-        val_scenes=1,
-        frames=10,
-        height=64,
-        width=208,
-        moving=2,
-        steps=6,
-        batch_size=2,
-        log_images_every=3,
+    "full": dataclasses.replace(_FULL, val_every=250),
+    # Under 3 minutes: what the test suite runs. Not smaller than 64x208: below that SIFT finds
+    # too few matches for the five-point step.
+    "quick": dataclasses.replace(
+        _FULL, scenes=3, val_scenes=1, frames=10, moving=2, steps=6, batch_size=2, log_images_every=3
     ),
 }
 
