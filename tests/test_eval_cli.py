@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.checkpoints import random_checkpoint
 from test_kitti_tree import WALL, make_kitti_raw
 
 from workbench.cli import main
@@ -26,30 +27,7 @@ def _split(tmp_path: Path, drive: int, frames) -> Path:
 
 
 def _checkpoint(path: Path, height=32, width=96, pose_net="PoseNet") -> Path:
-    import torch
-
-    from models.arch import build_networks
-    from workbench.training.checkpoint import make_checkpoint, save_checkpoint
-
-    torch.manual_seed(0)
-    arch = {
-        "depth_net": "DispNet",
-        "depth_batch_norm": True,
-        "normalize_output": False,
-        "pose_net": pose_net,
-        "pose_batch_norm": True,
-        "num_views": 3,
-    }
-    depth, pose = build_networks(arch)
-    ckpt = make_checkpoint(
-        step=0,
-        variant="ours",
-        config={"height": height, "width": width},
-        arch=arch,
-        depth_net=depth.state_dict(),
-        pose_net=pose.state_dict(),
-    )
-    return save_checkpoint(path, ckpt)
+    return random_checkpoint(path, height, width, pose_net)
 
 
 class TestDepthKittiRaw:

@@ -16,7 +16,11 @@ shows for every variant:
   from the ground-truth poses; ``e_source`` says which);
 - the weight ``ours`` would apply to that residual (``ours_weight``), beside the weight the
   variant applies (``applied_weight``: all ones for variants that do not weight);
-- the per-pixel moving-object scores and their AUCs (``workbench.evaluation.moving``).
+- the per-pixel moving-object scores and their AUCs (``workbench.evaluation.moving``);
+- monodepth2's auto-mask margin of the network's warp (``losses.automask``), and, from outside the
+  network, the flow-epipolar residual (``workbench.dense_flow``: the scene's DIS flow cache, else
+  DIS on the fly; ``flow_source`` says which) and the per-pixel motion class of the ground truth
+  (``workbench.data.epipolar_truth``): :func:`snippet_flow_residual`, :func:`snippet_motion_classes`.
 
 Shapes: B batch, S sources, maps at the model's input size (H, W).
 """
@@ -48,6 +52,11 @@ __all__ = [
     "snippet_essential",
     "frame_aucs",
     "MOVING_SCORES",
+    "EVIDENCE",
+    "FLOW_SOURCES",
+    "MOTION_CLASSES",
+    "snippet_flow_residual",
+    "snippet_motion_classes",
 ]
 
 E_SOURCES = ("five-point cache", "five-point on the fly", "ground-truth poses", "none")
@@ -56,6 +65,18 @@ E_SOURCES = ("five-point cache", "five-point on the fly", "ground-truth poses", 
 MOVING_SCORES = ("epipolar_weight", "explainability_inverted")
 """The moving-object scores: the weight ``ours`` would apply (higher = off the epipolar lines),
 and 1 - the explainability mask (variants with a mask); both averaged over the valid sources."""
+
+EVIDENCE = (*MOVING_SCORES, "auto_mask", "flow_residual")
+"""Every moving-object evidence map (higher = more likely moving): the two MOVING_SCORES, the
+auto-mask margin of the network's warp (:meth:`Diagnostics.evidence`; >= 0 is monodepth2's
+"static relative to the camera"), and the flow-epipolar residual in Sampson px
+(:func:`snippet_flow_residual`, averaged over the sources with a five-point E)."""
+
+FLOW_SOURCES = ("flow cache", "DIS on the fly", "none")
+"""Where the flow of the flow-epipolar residual came from."""
+
+MOTION_CLASSES = ("across", "along", "with-camera")
+"""The motion classes of workbench.data.epipolar_truth (codes 1, 2, 3), in that order."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,6 +89,8 @@ class Diagnostics:
     by the residual; the explainability mask is separate); ours_weight (B,S,1,H,W) the weight
     ``ours`` would apply; explainability (B,S,1,H,W) or None; E_valid (B,S) bool.
     weighting: the variant's ('epipolar', 'explainability', 'none'); e_source: one of E_SOURCES.
+    auto_mask_margin (B,1,H,W) or None: ``losses.automask.auto_mask_margin`` of the warp (min over
+    sources; -inf where no source is valid).
     """
 
     warped: torch.Tensor
@@ -81,6 +104,7 @@ class Diagnostics:
     E_valid: torch.Tensor
     weighting: str
     e_source: str
+    auto_mask_margin: torch.Tensor | None = None
 
     @property
     def weights_by_residual(self) -> bool:
@@ -101,6 +125,16 @@ class Diagnostics:
             out["explainability_inverted"] = source_mean(
                 1.0 - self.explainability[b, :, 0].cpu().numpy(), valid
             )
+        return out
+
+    def evidence(self, b: int = 0) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """:meth:`moving_scores` and the auto-mask margin ("auto_mask", where computed) of item b,
+        same form (the names of EVIDENCE that come from the network's warp)."""
+        out = self.moving_scores(b)
+        if self.auto_mask_margin is not None:
+            m = self.auto_mask_margin[b, 0].cpu().numpy().astype(np.float64)
+            ok = np.isfinite(m)
+            out["auto_mask"] = (np.where(ok, m, np.nan), ok)
         return out
 
     def numpy(self, b: int = 0) -> dict[str, np.ndarray]:
@@ -180,6 +214,16 @@ def from_objective(
         explainability = outputs.exp_masks[0].detach().unsqueeze(2)  # (B, S, 1, H, W)
     E_valid = batch["E_valid"].bool()
     residual = maps["epipolar_residual"]
+    margin = None
+    if "tgt_img" in batch and "src_imgs" in batch:
+        import torch
+
+        from losses.automask import auto_mask_margin
+
+        with torch.no_grad():
+            margin = auto_mask_margin(
+                batch["tgt_img"], batch["src_imgs"], maps["warped"], maps["valid"].bool()
+            )
     return Diagnostics(
         warped=maps["warped"],
         photometric_error=maps["photometric_error"],
@@ -192,6 +236,7 @@ def from_objective(
         E_valid=E_valid,
         weighting=weighting,
         e_source=e_source,
+        auto_mask_margin=margin,
     )
 
 
@@ -418,4 +463,98 @@ def snippet_score_maps(
     }
     if "explainability" in maps:
         out["explainability"] = maps["explainability"]
+    return out
+
+
+def snippet_flow_residual(
+    scene,
+    target: int,
+    sources: Sequence[int],
+    E: np.ndarray,
+    E_valid: np.ndarray,
+    images: dict[int, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """The flow-epipolar residual of one snippet at the scene's image size: Sampson px of each
+    pixel's DIS flow correspondence under the snippet's five-point E
+    (``workbench.dense_flow.flow_epipolar_residual``). Flow from the scene's flow cache
+    (``sfmwb flow DATA``), else DIS on the fly (needs `images`: frame index -> (H, W, 3) uint8;
+    a few ms a pair at 64x208), else none.
+
+    E: (S, 3, 3), E_valid: (S,) as :func:`snippet_essential` ->
+    (residual (S, H, W) float32, NaN where no flow or no E; valid (S, H, W) bool; flow_source in
+    FLOW_SOURCES)."""
+    from workbench import dense_flow
+    from workbench.errors import WorkbenchError
+
+    S = len(sources)
+    offsets = [s - target for s in sources]
+    length, stride = S + 1, max(abs(o) for o in offsets) // max(S // 2, 1)
+    cache = _flow_cache(scene, length, stride)
+    flows, source = [], "flow cache"
+    for s in sources:
+        f = None
+        if cache is not None:
+            try:
+                f = cache.for_pair(target, s)
+            except WorkbenchError:  # a pair the cache lacks: the on-the-fly flow below
+                f = None
+        if f is None:
+            if images is None:
+                H, W = scene.read_image(target).shape[:2]
+                return np.full((S, H, W), np.nan, np.float32), np.zeros((S, H, W), bool), "none"
+            f = dense_flow.dis_flow(images[target], images[s])
+            source = "DIS on the fly"
+        flows.append(f)
+    res = np.full((S, *flows[0].shape[:2]), np.nan, np.float32)
+    for i, (f, e, ok) in enumerate(zip(flows, E, E_valid, strict=True)):
+        if ok:
+            res[i] = dense_flow.flow_epipolar_residual(f, np.asarray(e, np.float64), scene.K)
+    return res, np.isfinite(res), source
+
+
+_FLOW_CACHES: dict = {}
+
+
+def _flow_cache(scene, length: int, stride: int):
+    """The scene's DIS flow cache, or None where it has none that matches its frames
+    (kept per file and modification time, like :func:`_cache`)."""
+    from workbench import dense_flow
+    from workbench.errors import WorkbenchError
+
+    path = dense_flow.flow_cache_path(scene, length, stride)
+    if not path.is_file():
+        return None
+    key = (str(path), path.stat().st_mtime_ns)
+    if key not in _FLOW_CACHES:
+        _FLOW_CACHES.clear()  # one scene's flows at a time: they are the largest arrays here
+        try:
+            _FLOW_CACHES[key] = dense_flow.load_flow_cache(scene, length, stride)
+        except WorkbenchError:
+            _FLOW_CACHES[key] = None
+    return _FLOW_CACHES[key]
+
+
+def snippet_motion_classes(
+    scene, target: int, sources: Sequence[int], motion: np.ndarray
+) -> np.ndarray | None:
+    """Per-pixel motion class of a snippet's target (codes of workbench.data.epipolar_truth: 0
+    static or unknown, 1 across, 2 along, 3 with-camera), or None where the scene has no
+    ``epipolar/``. An object's class over the snippet: across where it is across against any
+    source i +- 1 that has a file, else along where it is along against any, else with-camera
+    (an epipolar test over the snippet sees what it sees against one source).
+
+    motion: (H, W) ids of the target -> (H, W) int8. A damaged file raises WorkbenchError naming it."""
+    from workbench.data.epipolar_truth import CLASS_ACROSS, CLASS_ALONG, CLASS_WITH_CAMERA
+
+    if not scene.has_epipolar:
+        return None
+    near = [d for d, o in (("next", 1), ("prev", -1)) if 0 <= target + o < len(scene)]
+    dirs = [d for d in near if target + (1 if d == "next" else -1) in sources] or near
+    if not dirs:
+        return np.zeros(np.shape(motion), np.int8)
+    maps = [scene.read_epipolar(target, d).class_map(motion) for d in dirs]
+    stack = np.stack(maps)
+    out = np.zeros(stack.shape[1:], np.int8)
+    for code in (CLASS_WITH_CAMERA, CLASS_ALONG, CLASS_ACROSS):  # later codes win
+        out[(stack == code).any(0)] = code
     return out

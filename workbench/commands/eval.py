@@ -96,8 +96,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--moving",
         action="store_true",
-        help="moving-object AUC of the epipolar weight (and inverted explainability) vs motion/ masks "
-        "(needs --checkpoint and --data with motion/)",
+        help="moving objects vs motion/ masks: AUC of each evidence map (network-warp epipolar weight, "
+        "inverted explainability, auto-mask, flow-epipolar residual), per motion class where the data "
+        "has epipolar/, and depth on moving pixels with the hole rate (needs --data with motion/; "
+        "prediction folders get the flow residual and the depth keys)",
     )
     p.add_argument(
         "--pointclouds", action="store_true", help="chamfer distance and ICP RMSE/fitness per frame"
@@ -188,6 +190,7 @@ def _run_depth(args) -> int:
     from workbench.data.kitti import splits_dir
     from workbench.errors import WorkbenchError
     from workbench.evaluation import report as R
+    from workbench.evaluation.depth import DepthEvalConfig
     from workbench.evaluation.items import folder_items, kitti_raw_items
     from workbench.evaluation.predictions import array_predictions, model_predictions
     from workbench.evaluation.run_depth import run_depth
@@ -196,10 +199,8 @@ def _run_depth(args) -> int:
     _check_json(args)
     if (args.checkpoint is None) == (args.predictions is None):
         raise WorkbenchError("eval depth: give exactly one of --checkpoint and --predictions")
-    if args.moving and (args.checkpoint is None or args.data is None):
-        raise WorkbenchError(
-            "eval depth --moving: needs --checkpoint and --data (sequence folders with motion/)"
-        )
+    if args.moving and args.data is None:
+        raise WorkbenchError("eval depth --moving: needs --data (sequence folders with motion/)")
     if args.kitti_raw:
         split_file = Path(args.split) if args.split else splits_dir() / "test_files_eigen.txt"
         items = kitti_raw_items(
@@ -228,7 +229,15 @@ def _run_depth(args) -> int:
     try:
         moving_maps: dict = {}
         moving = (
-            run_moving(model, items, maps_out=moving_maps if recorder is not None else None)
+            run_moving(
+                model,
+                items,
+                maps_out=moving_maps if recorder is not None else None,
+                preds=preds,
+                depth_cfg=DepthEvalConfig(
+                    max_depth=float(args.max_depth[0]), crop=crop, median_scaling=not args.no_median_scaling
+                ),
+            )
             if args.moving
             else None
         )
@@ -259,7 +268,22 @@ def _run_depth(args) -> int:
     if rep.get("n_skipped"):
         print(f"note: {rep['n_skipped']} images had no valid ground truth and were skipped")
     if moving:
-        print(R.moving_table({k: v for k, v in moving.items() if isinstance(v, dict)}))
+        print(R.moving_table({k: v for k, v in moving.items() if isinstance(v, dict) and "auc_overall" in v}))
+        by_class = {
+            f"{cls}: {name}": v
+            for cls, d in moving.get("by_class", {}).items()
+            if cls != "all"
+            for name, v in d.items()
+            if "auc_overall" in v
+        }
+        if by_class:
+            print(R.moving_table(by_class))
+        if "depth" in moving:
+            d = moving["depth"]
+            print(
+                f"moving pixels: abs rel {d['abs_rel_moving']:.4f} (static {d['abs_rel_static']:.4f}), "
+                f"hole rate {d['hole_rate']:.4f} ({d['n_holes']} of {d['n_moving']})"
+            )
     if args.pointclouds:
         print(R.pointcloud_table(rep["pointclouds"]))
     if args.json:

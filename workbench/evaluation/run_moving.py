@@ -1,6 +1,29 @@
-"""`sfmwb eval depth --moving`: the moving-object AUC of a checkpoint on the frames of a depth
-evaluation that have a motion mask and a full snippet. The scores and their AUC are
-:mod:`workbench.evaluation.moving`'s; this module picks the snippets and their five-point E.
+"""`sfmwb eval depth --moving`: moving objects on the frames of a depth evaluation that have a
+motion mask: how well each evidence map finds them (ROC AUC against the static pixels), per motion
+class, and the depth on them (abs rel on moving vs static pixels, hole rate). Every map comes from
+:mod:`workbench.diagnostics` (the maps the recorder and the app show); the AUC is
+:mod:`workbench.evaluation.moving`'s, the depth errors :mod:`workbench.evaluation.holes`'s. This
+module picks the frames and pools them.
+
+Report keys (under ``moving``; each ``<evidence>`` a summary ``{auc_overall, auc_frame_mean,
+n_frames, per_frame}``, ``auc_overall`` pooling every scored pixel, ``auc_frame_mean`` the mean of
+the per-frame AUCs). Evidence (``diagnostics.EVIDENCE``, higher = more likely moving):
+``epipolar_weight`` (the weight ``ours`` would give the network's warp residual),
+``explainability_inverted`` (checkpoints with a mask), ``auto_mask`` (monodepth2's margin of the
+network's warp, warp error - identity error) and ``flow_residual`` (Sampson px of the DIS flow
+under the five-point E; needs no network, so prediction folders get it too). The top-level
+``moving.<evidence>`` are all moving pixels against static ones (the keys of earlier versions);
+``moving.by_class.<class>.<evidence>`` the pixels of one motion class (``across``, ``along``,
+``with-camera``, ``diagnostics.MOTION_CLASSES``, from the scene's ``epipolar/``; ``all`` repeats
+the top level) against the static pixels, other movers left out; absent without ``epipolar/``.
+``moving.depth`` (checkpoints and prediction folders alike: it needs only depth):
+``abs_rel_moving``, ``abs_rel_static``, ``hole_rate``, ``n_moving``, ``n_static``, ``n_holes``,
+``scale`` pooled pixel-weighted over the images, and ``per_frame`` (one row an image with its
+``frame``); ``moving.by_class.<class>.depth``: ``abs_rel_moving``, ``hole_rate``, ``n_moving``,
+``n_holes`` of that class's pixels. Where the inputs came from: ``five_point`` ("cache", or
+"computed on the fly for N frames", ...), ``e_sources`` ({``diagnostics.E_SOURCES`` name: frames}),
+``flow`` ({``diagnostics.FLOW_SOURCES`` name: frames}). A damaged ``epipolar/`` file stops the
+run with a WorkbenchError naming it.
 """
 
 from __future__ import annotations
@@ -9,72 +32,140 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from workbench.evaluation.depth import DepthEvalConfig
+from workbench.evaluation.holes import NO_CROP
 from workbench.evaluation.items import DepthItem
 
 __all__ = ["run_moving"]
 
 
-def run_moving(model, items: Sequence[DepthItem], stride: int = 1, maps_out: dict | None = None) -> dict:
-    """Moving-object AUC on the frames of `items` that have a motion mask and a full snippet.
-    E from the scene's five-point cache, computed on the fly where there is none.
-    -> {score name: summary}. maps_out, if given, receives {label: (epipolar weight (h, w), motion (h, w))}
-    at the model's size (for the recording)."""
-    import cv2
+def run_moving(
+    model,
+    items: Sequence[DepthItem],
+    stride: int = 1,
+    maps_out: dict | None = None,
+    preds=None,
+    depth_cfg: DepthEvalConfig = NO_CROP,
+    length: int = 3,
+) -> dict:
+    """The moving-object report (keys: the module docstring) on the frames of `items` that have a
+    motion mask: evidence AUCs on those with a full snippet, depth errors on all of them.
 
+    model: a LoadedModel, or None for a prediction folder (then only the flow residual among the
+    evidence maps); preds: workbench.evaluation.predictions.Predictions of `items` (the depth
+    keys; None: none); depth_cfg: the depth protocol of the holes; length: snippet length without
+    a model. maps_out, if given, receives {label: (epipolar weight (h, w), motion (h, w))} at the
+    model's size (for the recording)."""
     from workbench.data.snippets import source_offsets
-    from workbench.diagnostics import snippet_score_maps
-    from workbench.evaluation.essentials import SceneEssentialCaches
+    from workbench.diagnostics import (
+        MOTION_CLASSES,
+        diagnose_snippet,
+        snippet_essential,
+        snippet_flow_residual,
+        snippet_motion_classes,
+    )
+    from workbench.evaluation.holes import moving_depth_errors, pool_moving_depth
     from workbench.evaluation.moving import MovingAccumulator, source_mean
 
-    L = model.num_views
+    L = model.num_views if model is not None else length
     offsets = source_offsets(L, stride)
-    epi = MovingAccumulator("epipolar_weight")
-    exp = MovingAccumulator("explainability_inverted") if model.has_explainability else None
-    caches = SceneEssentialCaches(L, stride)
-    n_on_the_fly = 0
-    for item in items:
+    acc: dict[str, dict[str, MovingAccumulator]] = {}  # evidence -> {"all" or class: accumulator}
+    depth_all, depth_rows = [], []
+    depth_cls: dict[str, list] = {c: [] for c in MOTION_CLASSES}
+    e_sources: dict[str, int] = {}
+    flow_sources: dict[str, int] = {}
+    any_classes = False
+
+    def add(name: str, label: str, score, ok, motion, classes) -> None:
+        by = acc.setdefault(name, {})
+        by.setdefault("all", MovingAccumulator(name)).add(label, score, motion, ok)
+        if classes is None:
+            return
+        for code, cls in enumerate(MOTION_CLASSES, start=1):
+            in_cls = classes == code
+            keep = ok & ((motion == 0) | in_cls)  # the class against the static pixels
+            by.setdefault(cls, MovingAccumulator(name)).add(label, score, in_cls.astype(np.int32), keep)
+
+    for k, item in enumerate(items):
         scene = item.scene
         if scene is None or item.load_motion is None:
             continue
         t = item.index
         srcs = [t + o for o in offsets]
+        motion0 = item.load_motion().astype(np.int32)
+        classes0 = snippet_motion_classes(scene, t, srcs, motion0)
+        any_classes |= classes0 is not None
+        if preds is not None:
+            gt = item.load_gt()
+            pred = np.asarray(preds.get(k), np.float32)
+            mot_gt, cls_gt = _at(motion0, gt.shape), None if classes0 is None else _at(classes0, gt.shape)
+            r = moving_depth_errors(gt, pred, mot_gt > 0, depth_cfg)
+            depth_all.append(r)
+            depth_rows.append({"frame": item.label, **r.as_dict()})
+            for code, cls in enumerate(MOTION_CLASSES, start=1):
+                if cls_gt is not None:
+                    depth_cls[cls].append(moving_depth_errors(gt, pred, cls_gt == code, depth_cfg))
         if min(srcs) < 0 or max(srcs) >= len(scene):
             continue
         frames = sorted([t, *srcs])
-        imgs = [scene.read_image(i) for i in frames]
-        cache = caches.get(scene)
-        if cache is not None:
-            E, E_valid = cache.for_snippet(t, srcs)
+        by_frame = {i: scene.read_image(i) for i in frames}
+        E, E_valid, e_src = snippet_essential(scene, t, srcs, by_frame)
+        e_sources[e_src] = e_sources.get(e_src, 0) + 1
+        evidence: dict = {}
+        if model is not None:
+            _, diag = diagnose_snippet(model, [by_frame[i] for i in frames], scene.K, E, E_valid, e_src)
+            evidence = diag.evidence(0)
+            h, w = diag.valid.shape[-2:]
         else:
-            E, E_valid = _essentials_on_the_fly(scene.K, t, srcs, dict(zip(frames, imgs, strict=True)))
-            n_on_the_fly += 1
-        maps = snippet_score_maps(model, imgs, scene.K, E, E_valid)
-        h, w = maps["valid"].shape[1:]
-        motion = cv2.resize(
-            item.load_motion().astype(np.int32).astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST
-        )
-        score, ok = source_mean(maps["epipolar_weight"], maps["epipolar_valid"])
-        epi.add(item.label, score, motion, ok)
-        if maps_out is not None:
-            maps_out[item.label] = (np.where(ok, score, 1.0).astype(np.float32), motion.astype(np.int32))
-        if exp is not None and "explainability" in maps:
-            s2, ok2 = source_mean(1.0 - maps["explainability"], maps["valid"])
-            exp.add(item.label, s2, motion, ok2)
-    out = {"epipolar_weight": epi.summary()}
-    if exp is not None:
-        out["explainability_inverted"] = exp.summary()
-    out["five_point"] = "cache" if n_on_the_fly == 0 else f"computed on the fly for {n_on_the_fly} frames"
+            h, w = motion0.shape
+        res, res_ok, f_src = snippet_flow_residual(scene, t, srcs, E, E_valid, by_frame)
+        flow_sources[f_src] = flow_sources.get(f_src, 0) + 1
+        score, ok = source_mean(res, res_ok)
+        evidence["flow_residual"] = (_at(score, (h, w)), _at(ok, (h, w)))
+        motion = _at(motion0, (h, w))
+        classes = None if classes0 is None else _at(classes0, (h, w))
+        for name, (s, v) in evidence.items():
+            add(name, item.label, s, v, motion, classes)
+        if maps_out is not None and "epipolar_weight" in evidence:
+            s, v = evidence["epipolar_weight"]
+            maps_out[item.label] = (np.where(v, s, 1.0).astype(np.float32), motion)
+    out: dict = {name: by["all"].summary() for name, by in acc.items()}
+    if any_classes:
+        out["by_class"] = {
+            cls: {name: by[cls].summary() for name, by in acc.items() if cls in by} for cls in MOTION_CLASSES
+        }
+        out["by_class"]["all"] = {name: out[name] for name in acc}
+    if preds is not None:
+        out["depth"] = {**pool_moving_depth(depth_all).as_dict(), "per_frame": depth_rows}
+        for cls, results in depth_cls.items():
+            if any_classes:
+                p = pool_moving_depth(results)
+                out["by_class"][cls]["depth"] = {
+                    k: getattr(p, k) for k in ("abs_rel_moving", "hole_rate", "n_moving", "n_holes")
+                }
+        if any_classes:
+            out["by_class"]["all"]["depth"] = {k: v for k, v in out["depth"].items() if k != "per_frame"}
+    said = {
+        "five-point on the fly": "computed on the fly",
+        "ground-truth poses": "from the ground-truth poses",
+    }
+    parts = [
+        f"{said.get(src, src)} for {n} frames" for src, n in e_sources.items() if src != "five-point cache"
+    ]
+    out["five_point"] = "; ".join(parts) or "cache"
+    out["e_sources"] = e_sources
+    out["flow"] = flow_sources
     return out
 
 
-def _essentials_on_the_fly(K, t: int, srcs: Sequence[int], by_frame: dict) -> tuple[np.ndarray, np.ndarray]:
-    """Five-point E of target t against each source, estimated now: K (3, 3), by_frame {frame: image}
-    -> (E (S, 3, 3) float32, zeros where unusable; E_valid (S,) bool)."""
-    from workbench.evaluation.essentials import estimate_or_none
+def _at(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """A per-pixel map (labels, masks or scores) at another size, nearest neighbour (same array
+    when the size is already right)."""
+    import cv2
 
-    Es, valid = [], []
-    for s in srcs:
-        est = estimate_or_none(by_frame[t], by_frame[s], K)
-        Es.append(np.zeros((3, 3), np.float32) if est is None else est.E.astype(np.float32))
-        valid.append(est is not None and est.ok)
-    return np.stack(Es), np.array(valid)
+    a = np.asarray(a)
+    if a.shape == tuple(shape):
+        return a
+    dtype = a.dtype
+    r = cv2.resize(a.astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
+    return r.astype(dtype) if dtype != np.float64 else r.astype(np.float64)
