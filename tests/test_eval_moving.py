@@ -116,6 +116,17 @@ class TestPredictionFolder:
         along = mv["by_class"]["along"]["flow_residual"]["auc_overall"]
         assert across > 0.5 and across > along
 
+    def test_snippet_poses_give_the_warps_evidence(self, world, tmp_path):
+        from support.fake import write_predictions_from_gt
+
+        out = write_predictions_from_gt(world, tmp_path / "pred", blob=False)
+        mv = _eval(world, "--predictions", str(out / "depth.npy"), json_out=tmp_path / "r.json")
+        for name in ("epipolar_weight", "auto_mask", "flow_residual"):
+            assert mv[name]["n_frames"] == 10 and _in_unit(mv[name]["auc_overall"])
+            assert _in_unit(mv["by_class"]["across"][name]["auc_overall"])
+        assert "explainability_inverted" not in mv
+        assert _in_unit(mv["depth"]["hole_rate"])
+
     def test_flow_cache_gives_the_same_residual(self, world, tmp_path):
         root = tmp_path / "w"
         shutil.copytree(world, root)

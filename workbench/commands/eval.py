@@ -225,6 +225,12 @@ def _run_depth(args) -> int:
         )
     if args.limit is not None:
         items = items[: args.limit]
+    pose_dir, length = None, 3
+    if args.moving and args.predictions and (Path(args.predictions).parent / "poses").is_dir():
+        from workbench.evaluation.predictions import snippet_length
+
+        pose_dir = Path(args.predictions).parent / "poses"  # sfmwb predict's OUT/poses
+        length = snippet_length(pose_dir)
     recorder = _open_recorder(args, "eval depth")
     try:
         moving_maps: dict = {}
@@ -234,6 +240,8 @@ def _run_depth(args) -> int:
                 items,
                 maps_out=moving_maps if recorder is not None else None,
                 preds=preds,
+                length=length,
+                pose_dir=pose_dir,
                 depth_cfg=DepthEvalConfig(
                     max_depth=float(args.max_depth[0]), crop=crop, median_scaling=not args.no_median_scaling
                 ),

@@ -11,7 +11,8 @@ the per-frame AUCs). Evidence (``diagnostics.EVIDENCE``, higher = more likely mo
 ``epipolar_weight`` (the weight ``ours`` would give the network's warp residual),
 ``explainability_inverted`` (checkpoints with a mask), ``auto_mask`` (monodepth2's margin of the
 network's warp, warp error - identity error) and ``flow_residual`` (Sampson px of the DIS flow
-under the five-point E; needs no network, so prediction folders get it too). The top-level
+under the five-point E; needs no network, so prediction folders get it too; a prediction
+folder with snippet poses (``poses/``) gets the warp's ``epipolar_weight`` and ``auto_mask``). The top-level
 ``moving.<evidence>`` are all moving pixels against static ones (the keys of earlier versions);
 ``moving.by_class.<class>.<evidence>`` the pixels of one motion class (``across``, ``along``,
 ``with-camera``, ``diagnostics.MOTION_CLASSES``, from the scene's ``epipolar/``; ``all`` repeats
@@ -29,6 +30,7 @@ run with a WorkbenchError naming it.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -47,14 +49,17 @@ def run_moving(
     preds=None,
     depth_cfg: DepthEvalConfig = NO_CROP,
     length: int = 3,
+    pose_dir: Path | None = None,
 ) -> dict:
     """The moving-object report (keys: the module docstring) on the frames of `items` that have a
     motion mask: evidence AUCs on those with a full snippet, depth errors on all of them.
 
     model: a LoadedModel, or None for a prediction folder (then only the flow residual among the
-    evidence maps); preds: workbench.evaluation.predictions.Predictions of `items` (the depth
-    keys; None: none); depth_cfg: the depth protocol of the holes; length: snippet length without
-    a model. maps_out, if given, receives {label: (epipolar weight (h, w), motion (h, w))} at the
+    evidence maps, and those of the warp where `pose_dir` has the snippet's pose file); preds:
+    workbench.evaluation.predictions.Predictions of `items` (the depth keys; None: none);
+    depth_cfg: the depth protocol of the holes; length: snippet length without a model; pose_dir:
+    a prediction folder's SfMLearner snippet files (``<scene>/%06d.txt``, `sfmwb predict`'s
+    OUT/poses). maps_out, if given, receives {label: (epipolar weight (h, w), motion (h, w))} at the
     model's size (for the recording)."""
     from workbench.data.snippets import source_offsets
     from workbench.diagnostics import (
@@ -118,6 +123,10 @@ def run_moving(
             h, w = diag.valid.shape[-2:]
         else:
             h, w = motion0.shape
+            if pose_dir is not None and preds is not None:
+                evidence = _prediction_evidence(
+                    pose_dir, scene, t, frames, by_frame, pred, (E, E_valid, e_src)
+                )
         res, res_ok, f_src = snippet_flow_residual(scene, t, srcs, E, E_valid, by_frame)
         flow_sources[f_src] = flow_sources.get(f_src, 0) + 1
         score, ok = source_mean(res, res_ok)
@@ -156,6 +165,26 @@ def run_moving(
     out["e_sources"] = e_sources
     out["flow"] = flow_sources
     return out
+
+
+def _prediction_evidence(
+    pose_dir: Path, scene, t: int, frames: list[int], by_frame: dict, pred, E_info
+) -> dict:
+    """The warp's evidence maps of a prediction folder's depth and snippet poses on one snippet
+    (``diagnostics.diagnose_prediction``, at the images' size); {} where it has no pose file."""
+    from workbench.diagnostics import diagnose_prediction
+    from workbench.evaluation.depth import resize_depth
+    from workbench.evaluation.predictions import find_snippet_file, read_snippet_file
+    from workbench.geometry_np import src_tgt_from_snippet
+
+    f, _ = find_snippet_file(pose_dir, scene.name, frames[0])
+    if f is None:
+        return {}
+    _, poses = read_snippet_file(f, len(frames))
+    T_src_tgt = src_tgt_from_snippet(poses, frames.index(t))
+    images = [by_frame[i] for i in frames]
+    depth = resize_depth(np.asarray(pred, np.float32), images[0].shape[:2])
+    return diagnose_prediction(depth, T_src_tgt, images, scene.K, *E_info).evidence(0)
 
 
 def _at(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
