@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from support.checkpoints import random_checkpoint
 
 from workbench.app.cache import load_model_predictions
 from workbench.app.dataset import open_dataset
@@ -14,33 +15,11 @@ from workbench.app.dataset import open_dataset
 
 @pytest.mark.parametrize("pose_net", [pytest.param("PoseNet", marks=pytest.mark.slow), "PoseExpNet"])
 def test_checkpoint_model_predicted_once_and_cached(synth_root, tmp_path, pose_net, monkeypatch):
-    import torch
-
-    from models.arch import build_networks
     from workbench.app import checkpoint
     from workbench.app.checkpoint import CheckpointSource
-    from workbench.training.checkpoint import make_checkpoint, save_checkpoint
 
-    torch.manual_seed(0)
-    arch = {
-        "depth_net": "DispNet",
-        "depth_batch_norm": True,
-        "normalize_output": False,
-        "pose_net": pose_net,
-        "pose_batch_norm": True,
-        "num_views": 3,
-    }
-    depth_net, pose = build_networks(arch)
     variant = "ours" if pose_net == "PoseNet" else "sfmlearner"
-    ckpt = make_checkpoint(
-        step=1,
-        variant=variant,
-        config={"height": 64, "width": 208},
-        arch=arch,
-        depth_net=depth_net.state_dict(),
-        pose_net=pose.state_dict(),
-    )
-    path = save_checkpoint(tmp_path / "run" / "best.pt", ckpt)
+    path = random_checkpoint(tmp_path / "run" / "best.pt", 64, 208, pose_net, variant, step=1)
     ds = open_dataset(synth_root)
     ds = type(ds)(root=ds.root, scenes=ds.scenes[:1], image_size=ds.image_size, fingerprints=ds.fingerprints)
     seen = []  # images through the depth net: each frame once (a target's forward gives its depth)

@@ -15,6 +15,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from support.checkpoints import random_checkpoint
 
 from workbench.cli import main
 
@@ -36,21 +37,7 @@ def _arch(variant: str) -> dict:
 
 
 def _checkpoint(path, variant: str, seed: int = 0):
-    from models.arch import build_networks
-    from workbench.training.checkpoint import make_checkpoint, save_checkpoint
-
-    torch.manual_seed(seed)
-    arch = _arch(variant)
-    depth, pose = build_networks(arch)
-    ckpt = make_checkpoint(
-        step=1,
-        variant=variant,
-        config={"height": H, "width": W},
-        arch=arch,
-        depth_net=depth.state_dict(),
-        pose_net=pose.state_dict(),
-    )
-    return save_checkpoint(path, ckpt)
+    return random_checkpoint(path, H, W, variant=variant, seed=seed, step=1, arch=_arch(variant))
 
 
 @pytest.fixture(scope="module")

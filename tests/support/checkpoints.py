@@ -12,15 +12,18 @@ def random_checkpoint(
     pose_net: str = "PoseNet",
     variant: str = "ours",
     seed: int = 0,
+    step: int = 0,
+    arch: dict | None = None,
 ) -> Path:
-    """Save a step-0 checkpoint of freshly initialised DispNet + `pose_net` (3 views) at `path`."""
+    """Save a checkpoint of freshly initialised networks at `path`: DispNet + `pose_net` (3 views,
+    batch norm), or `arch` where given (models.arch's keys)."""
     import torch
 
     from models.arch import build_networks
     from workbench.training.checkpoint import make_checkpoint, save_checkpoint
 
     torch.manual_seed(seed)
-    arch = {
+    arch = arch or {
         "depth_net": "DispNet",
         "depth_batch_norm": True,
         "normalize_output": False,
@@ -30,7 +33,7 @@ def random_checkpoint(
     }
     depth, pose = build_networks(arch)
     ckpt = make_checkpoint(
-        step=0,
+        step=step,
         variant=variant,
         config={"height": height, "width": width},
         arch=arch,
