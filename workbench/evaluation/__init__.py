@@ -1,12 +1,13 @@
 """Evaluation under the reference protocols (method.md section 6).
 
 Metrics: ``depth`` (Eigen metrics, crop, caps, median scaling), ``pose`` (snippet ATE in
-SfMLearner's formula and as a true RMSE, ATDE), ``moving`` (moving-object ROC AUC of the
-epipolar weight / inverted explainability), ``pointcloud`` (open3d chamfer and ICP, PLY export),
+SfMLearner's formula and as a true RMSE, ATDE), ``moving`` (moving-object ROC AUC of a score
+map), ``holes`` (depth on moving pixels, hole rate), ``pointcloud`` (open3d chamfer and ICP, PLY export),
 ``roc`` (numpy ROC AUC), ``report`` (tables, atomic JSON).
 
 The runs behind ``sfmwb eval``: ``items`` (what is evaluated: depth images, pose sequences),
 ``predictions`` (prediction files: SfMLearner's depth ``.npy`` with ``frames.txt``, snippet pose
 files), ``essentials`` (the five-point E / t of a run: cache, else on the fly), ``run_depth``,
-``run_pose``, ``run_moving`` (each one run, returning its report).
+``run_pose``, ``run_moving`` (each one run, returning its report; ``run_moving``'s evidence maps,
+per motion class, come from ``workbench.diagnostics``).
 """
