@@ -80,6 +80,17 @@ class ObjectiveConfig:
     smooth_decay: float = _f(
         2.0, "Scale l's smoothness weight is smooth_weight / smooth_decay^l (SfmLearner-Pytorch: 2.3)."
     )
+    moving_evidence: Literal["none", "flow", "automask", "flow+automask"] = _f(
+        "none",
+        "ours-flow: turn the photometric weight of moving pixels down. 'flow': times exp(-r_flow / "
+        "flow_tau_px), r_flow the Sampson distance (px, scale 0) of the pixel's DIS flow correspondence to "
+        "the five-point epipolar line (batch key flow_residual, from `sfmwb flow`); 'automask': times 0 "
+        "where the unwarped sources match the target at least as well as the warps (monodepth2's "
+        "auto-mask: objects moving with the camera, a still camera); or both.",
+    )
+    flow_tau_px: float = _f(
+        1.0, "With moving_evidence 'flow': the residual (px) at which a pixel's weight falls to 1/e."
+    )
     num_scales: int = _f(4, "Scales of the disparity pyramid the objective expects.")
     padding_mode: Literal["zeros", "border"] = _f(
         "zeros", "grid_sample padding for the warp (invalid pixels are excluded either way)."
@@ -96,7 +107,13 @@ class ObjectiveConfig:
         for field in ("smooth_weight", "exp_weight"):
             if not getattr(self, field) >= 0:
                 raise ValueError(f"ObjectiveConfig.{field} must be >= 0, got {getattr(self, field)}")
-        for field in ("max_residual", "residual_temperature", "smooth_decay", "normalized_disp_mean"):
+        for field in (
+            "max_residual",
+            "residual_temperature",
+            "smooth_decay",
+            "normalized_disp_mean",
+            "flow_tau_px",
+        ):
             if not getattr(self, field) > 0:
                 raise ValueError(f"ObjectiveConfig.{field} must be > 0, got {getattr(self, field)}")
         if not 1 <= self.num_scales <= 6:

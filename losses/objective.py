@@ -35,6 +35,7 @@ from typing import NamedTuple
 import torch
 import torch.nn.functional as F
 
+from losses.automask import auto_mask_margin
 from losses.config import ObjectiveConfig
 from losses.epipolar import (
     epipolar_residual,
@@ -113,14 +114,18 @@ def compute_objective(
     E_ts: torch.Tensor,
     E_valid: torch.Tensor,
     exp_masks: list[torch.Tensor] | None = None,
+    flow_residual: torch.Tensor | None = None,
 ) -> ObjectiveOutput:
     """The objective of one batch.
 
     tgt_img: (B, 3, H, W) in [-1, 1]; src_imgs: (B, S, 3, H, W); disps: num_scales tensors
     (B, 1, H/2^l, W/2^l) of the target (positive); T_src_tgt: (B, S, 4, 4) predicted poses;
     K: (B, 3, 3) at scale 0; E_ts: (B, S, 3, 3) five-point E; E_valid: (B, S) bool;
-    exp_masks: num_scales tensors (B, S, H/2^l, W/2^l) in (0, 1), 'explainability' only.
-    -> ObjectiveOutput(total, terms, maps)
+    exp_masks: num_scales tensors (B, S, H/2^l, W/2^l) in (0, 1), 'explainability' only;
+    flow_residual: (B, S, 1, H, W) Sampson px of the DIS flow to the five-point lines (0 where no
+    E), for ``moving_evidence`` 'flow' (ours-flow).
+    -> ObjectiveOutput(total, terms, maps); maps gain ``moving_factor`` (B, S, 1, H, W), the
+    factor the moving evidence applied at scale 0, where the config uses it.
     """
     B, C, H, W = tgt_img.shape
     S = src_imgs.shape[1]
@@ -142,6 +147,15 @@ def compute_objective(
         for lvl, m in enumerate(exp_masks):
             check_shape(f"exp_masks[{lvl}]", m, (B, S, H >> lvl, W >> lvl))
     use_epi = cfg.weighting == "epipolar"
+    use_flow = cfg.moving_evidence in ("flow", "flow+automask")
+    use_auto = cfg.moving_evidence in ("automask", "flow+automask")
+    flow_factor = None
+    if use_flow:
+        if flow_residual is None:
+            raise ValueError("moving_evidence 'flow' needs flow_residual (the DIS flow cache: sfmwb flow)")
+        check_shape("flow_residual", flow_residual, (B, S, 1, H, W))
+        flow_factor = torch.exp(-flow_residual.detach().to(tgt_img.dtype) / cfg.flow_tau_px)
+        flow_factor = flow_factor.reshape(B * S, 1, H, W)
 
     N = B * S
     Ks = intrinsics_pyramid(K, cfg.num_scales)
@@ -198,6 +212,22 @@ def compute_objective(
         elif use_exp:
             weight = exp_masks[lvl].reshape(N, 1, h, w)
 
+        moving = None
+        if use_flow:
+            moving = _area(flow_factor, (h, w))
+        if use_auto:
+            with torch.no_grad():
+                margin = auto_mask_margin(
+                    tgt_l,
+                    src_l.reshape(B, S, C, h, w),
+                    warp.warped.reshape(B, S, C, h, w),
+                    valid.reshape(B, S, 1, h, w),
+                )  # (B, 1, h, w); >= 0: static relative to the camera
+            keep = (margin < 0).to(err.dtype).repeat_interleave(S, 0)
+            moving = keep if moving is None else moving * keep
+        if moving is not None:
+            weight = moving if weight is None else weight * moving
+
         weighted = err if weight is None else weight * err
         count = valid if cfg.photometric_mean == "valid" else torch.ones_like(valid)
         per_source = per_source_masked_mean(
@@ -232,6 +262,8 @@ def compute_objective(
             maps["src_pixels"] = bs(warp.pixels)
             if use_exp:
                 maps["explainability"] = exp_masks[0].detach().unsqueeze(2)  # (B, S, 1, H, W)
+            if moving is not None:
+                maps["moving_factor"] = bs(moving)
 
     one = tgt_img.new_ones(())
     # Over the valid pixels of every scale; the clip fraction over those of pairs with an E.

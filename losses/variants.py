@@ -10,6 +10,7 @@ Table 3 of the paper), the paper's exact form, and SfmLearner-Pytorch's shipped 
 | ``ours``               | epipolar       | edge-aware 1st, 0.2/2^l    | yes       | no       | no  |
 | ``ours-paper``         | epipolar       | edge-aware 1st, 0.2/2^l    | yes       | no       | yes |
 | ``sfmlearner-pytorch`` | explainability | 2nd order, DEPTH, 0.1/2.3^l | no       | reg. 0.2 | no  |
+| ``ours-flow``          | epipolar x moving evidence | edge-aware 1st, 0.2/2^l | yes | no   | no  |
 
 *batch norm is the trainer's ``--batch-norm auto`` (workbench.training.config), not part of the
 objective: ``ours-paper`` is the paper as written (batch norm on every non-output layer of both
@@ -22,6 +23,20 @@ section 1: held-out abs rel about 0.21 against 0.316 for ``ours-paper`` after 10
 the paper): smoothness on depth = 1/disparity, its weight divided by 2.3 per scale, and the
 photometric mean over all pixels with the invalid ones counted as 0. Every preset sums the
 photometric term over the source views (eq. 3).
+
+``ours-flow`` is ``ours`` with the paper's stated intent carried out ("give moving objects a lower
+weight", which exp(r) of the network's own warp does not do: docs/results.md), from the dense
+flow (evidence that does not depend on the networks) and monodepth2's auto-mask: the
+photometric weight of a pixel and source is
+
+    w = exp(min(r, 5)) * exp(-r_flow / 1 px) * [not auto-masked]
+
+with r the paper's algebraic residual of the warp, r_flow the Sampson distance in pixels of the
+pixel's DIS optical-flow correspondence to the five-point epipolar line (``sfmwb flow``; 0 where
+the pair has no E), and the auto-mask of monodepth2 (the pixel is left out where the unwarped
+sources match the target at least as well as the warps: objects moving with the camera, a
+camera standing still). Both factors are computed without gradient; at scale l the flow factor
+is area-downsampled and the auto-mask recomputed from that scale's images.
 """
 
 from __future__ import annotations
@@ -65,6 +80,14 @@ VARIANTS: dict[str, ObjectiveConfig] = {
         normalize_disp=False,
         exp_weight=0.2,
         photometric_mean="all",
+    ),
+    "ours-flow": ObjectiveConfig(
+        weighting="epipolar",
+        smoothness="edge_aware",
+        smooth_weight=0.2,
+        normalize_disp=True,
+        moving_evidence="flow+automask",
+        flow_tau_px=1.0,
     ),
 }
 

@@ -1,11 +1,13 @@
-"""The paper's ablation (method.md's five variants) on the synthetic world with moving objects.
+"""The ablation on the synthetic world with moving objects: every preset (method.md's five
+variants, ours-paper, sfmlearner-pytorch, ours-flow) unless --variants says otherwise.
 
     .venv/bin/python scripts/ablation.py --steps 600 --out ablation-out
 
 Same data, schedule and seed for every variant; evaluation on the held-out (val) scenes:
 the seven depth metrics (median-scaled, 80 m cap), snippet ATE (both formulas), ATDE of the
 network and of the five-point algorithm, moving-object AUC. Prints a table (Markdown) and
-writes OUT/results.json. It is the demo's pipeline with all five variants.
+writes OUT/results.json. It is the demo's pipeline with all the variants (trained side by side,
+one per core).
 """
 
 from __future__ import annotations

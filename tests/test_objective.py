@@ -16,6 +16,15 @@ from workbench.geometry import essential_from_pose, inverse_warp, pose_vec_to_ma
 B, S, H, W = 2, 2, 32, 96
 
 
+def flow_kw(cfg, src_imgs):
+    """ours-flow's flow_residual for a variant that needs it: zeros (every pixel on its line, so
+    the flow factor is 1 and the variant reduces to its other terms)."""
+    if cfg.moving_evidence not in ("flow", "flow+automask"):
+        return {}
+    B, S, _, H, W = src_imgs.shape
+    return {"flow_residual": torch.zeros(B, S, 1, H, W)}
+
+
 def make_K(b=B, f=60.0):
     K = torch.tensor([[f, 0.0, (W - 1) / 2], [0.0, f, (H - 1) / 2], [0.0, 0.0, 1.0]])
     return K.expand(b, 3, 3).clone()
@@ -50,7 +59,9 @@ def random_inputs(seed=0, extreme=False):
 def test_keys_and_shapes(name):
     cfg = variant_config(name)
     tgt, src, disps, vec, E, E_valid, masks = random_inputs()
-    out = compute_objective(cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks)
+    out = compute_objective(
+        cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks, **flow_kw(cfg, src)
+    )
     expected_terms = {f"photometric/{lvl}" for lvl in range(4)} | {f"smoothness/{lvl}" for lvl in range(4)}
     expected_terms |= {"epipolar_weight_mean", "epipolar_weight_max", "epipolar_clip_fraction"}
     expected_terms |= {f"epipolar_{k}_p{q}" for k in ("weight", "residual") for q in (50, 99)}
@@ -60,6 +71,7 @@ def test_keys_and_shapes(name):
     assert set(out.terms) == expected_terms == set(TERM_KEYS(cfg))
     assert all(v.dim() == 0 and not v.requires_grad for v in out.terms.values())
     expected_maps = set(MAP_KEYS) | ({"explainability"} if cfg.weighting == "explainability" else set())
+    expected_maps |= {"moving_factor"} if cfg.moving_evidence != "none" else set()
     assert set(out.maps) == expected_maps
     shapes = {
         "warped": 3,
@@ -69,6 +81,7 @@ def test_keys_and_shapes(name):
         "valid": 1,
         "src_pixels": 2,
         "explainability": 1,
+        "moving_factor": 1,
     }
     for k, v in out.maps.items():
         assert v.shape == (B, S, shapes[k], H, W), k
@@ -77,7 +90,9 @@ def test_keys_and_shapes(name):
     assert out.total.dim() == 0 and out.total.requires_grad is False  # no input needs grad here
     # The maps are the residual of the five-point E, 0 for pairs without one.
     assert (out.maps["epipolar_residual"][0, 1] == 0).all()
-    if cfg.weighting != "epipolar":
+    if cfg.moving_evidence != "none":  # ours-flow: the applied weight includes the moving factor
+        assert (out.maps["epipolar_weight"] <= 1.0001 * torch.exp(out.maps["epipolar_residual"])).all()
+    elif cfg.weighting != "epipolar":
         assert (out.maps["epipolar_weight"] == 1).all()
         assert out.terms["epipolar_weight_mean"].item() == 1.0
     else:
@@ -89,7 +104,9 @@ def test_total_is_the_documented_sum():
     tgt, src, disps, vec, E, E_valid, masks = random_inputs()
     for name in VARIANTS:
         cfg = variant_config(name)
-        out = compute_objective(cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks)
+        out = compute_objective(
+            cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks, **flow_kw(cfg, src)
+        )
         want = sum(
             out.terms[f"photometric/{lvl}"]
             + cfg.smooth_weight / cfg.smooth_decay**lvl * out.terms[f"smoothness/{lvl}"]
@@ -108,7 +125,9 @@ def test_gradients_finite_for_random_and_extreme_inputs(name, seed):
     disps = [d.requires_grad_() for d in disps]
     vec.requires_grad_()
     masks = [m.requires_grad_() for m in masks]
-    out = compute_objective(cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks)
+    out = compute_objective(
+        cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks, **flow_kw(cfg, src)
+    )
     assert torch.isfinite(out.total)
     assert all(torch.isfinite(v) for v in out.terms.values())
     out.total.backward()
@@ -251,7 +270,16 @@ def gt_objective(name, depth, tgt, src, T, K, E, gt_depth=None):
         T[..., :3, 3] = T[..., :3, 3] * m.reshape(-1, 1, 1)
     masks = [torch.full((1, S, H >> lvl, W >> lvl), 0.9) for lvl in range(4)]
     return compute_objective(
-        cfg, tgt, src, disp_pyramid(disp), T, K, E, torch.ones(1, S, dtype=torch.bool), masks
+        cfg,
+        tgt,
+        src,
+        disp_pyramid(disp),
+        T,
+        K,
+        E,
+        torch.ones(1, S, dtype=torch.bool),
+        masks,
+        **flow_kw(cfg, src),
     )
 
 

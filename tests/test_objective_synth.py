@@ -69,8 +69,12 @@ def objective(name, b, depth):
         T[..., :3, 3] *= gt_disp.mean()
     disps = [disp] + [F.interpolate(disp, scale_factor=0.5**lvl, mode="area") for lvl in range(1, 4)]
     masks = [torch.full((1, 2, H >> lvl, W >> lvl), 0.9) for lvl in range(4)]
+    # ours-flow: no flow evidence here (its auto-mask still acts); the flow factor has its own tests
+    extra = (
+        {"flow_residual": torch.zeros_like(b["src_imgs"][:, :, :1])} if "flow" in cfg.moving_evidence else {}
+    )
     return compute_objective(
-        cfg, b["tgt_img"], b["src_imgs"], disps, T, b["K"], b["E_ts"], b["E_valid"], masks
+        cfg, b["tgt_img"], b["src_imgs"], disps, T, b["K"], b["E_ts"], b["E_valid"], masks, **extra
     )
 
 

@@ -135,8 +135,13 @@ def _moving_auc(depth_report: dict, score: str) -> float | None:
     return entry.get("auc_overall") if isinstance(entry, dict) else None
 
 
-def _threads_each(n_jobs: int) -> int:
-    return max(1, (os.cpu_count() or 1) // max(n_jobs, 1))
+def _concurrent(n_variants: int) -> int:
+    """Trainings at a time: one per core at most (the ablation has more variants than cores)."""
+    return max(1, min(n_variants, os.cpu_count() or 1))
+
+
+def _threads_each(n_variants: int) -> int:
+    return max(1, (os.cpu_count() or 1) // _concurrent(n_variants))
 
 
 def _train_argv(cfg: DemoConfig, data: Path, run_dir: Path, rrd: Path, variant: str) -> list[str]:
@@ -174,15 +179,18 @@ def _train_argv(cfg: DemoConfig, data: Path, run_dir: Path, rrd: Path, variant: 
 def train_variants(
     cfg: DemoConfig, data: Path, runs: Path, recordings: Path, tag: str, variants: tuple[str, ...]
 ) -> None:
-    """Train every variant at once, one `sfmwb train` process each with cores / n torch threads
-    (two one-thread trainings make about twice the progress of one two-thread training on 2
-    cores), each logging to RUN/train.log; the held-out scores are echoed as they come. Raises
-    WorkbenchError naming the log of any training that failed (the others are stopped)."""
+    """Train the variants side by side, up to one `sfmwb train` process per core, each with
+    cores / n torch threads (two one-thread trainings make about twice the progress of one
+    two-thread training on 2 cores), each logging to RUN/train.log; the held-out scores are
+    echoed as they come. Raises WorkbenchError naming the log of any training that failed (the
+    others are stopped)."""
     import subprocess
 
     env = {**os.environ, "OMP_NUM_THREADS": str(_threads_each(len(variants)))}
     jobs = []
-    for variant in variants:
+    waiting = list(variants)
+
+    def start(variant: str) -> None:
         run_dir = runs / variant
         if run_dir.exists():
             shutil.rmtree(run_dir)  # the demo's own output from an earlier run: start afresh
@@ -195,9 +203,12 @@ def train_variants(
             [sys.executable, "-m", "workbench", *argv], stdout=log, stderr=subprocess.STDOUT, env=env
         )
         jobs.append((variant, proc, log, log_path))
+
     shown = {variant: 0 for variant in variants}
     try:
         while True:
+            while waiting and sum(p.poll() is None for _, p, _, _ in jobs) < _concurrent(len(variants)):
+                start(waiting.pop(0))
             for variant, _, log, log_path in jobs:
                 log.flush()
                 lines = log_path.read_text(errors="replace").splitlines()
@@ -209,7 +220,7 @@ def train_variants(
             if failed:
                 v, lp, rc = failed[0]
                 raise WorkbenchError(f"{lp}: training {v} failed (exit {rc}); its log says why")
-            if all(p.poll() == 0 for _, p, _, _ in jobs):
+            if not waiting and all(p.poll() == 0 for _, p, _, _ in jobs):
                 return
             time.sleep(1.0)
     finally:
@@ -265,6 +276,11 @@ def run_demo(
     )
     print("[demo] 2/4 five-point step (SIFT + RANSAC) for every snippet pair", flush=True)
     stage("essential", ["essential", str(data), "--workers", "2"])
+    from workbench.training.config import variant_spec
+
+    if any(variant_spec(v).needs_flow for v in variants):
+        print("[demo] 2b/4 DIS optical flow for every snippet pair (ours-flow's evidence)", flush=True)
+        stage("flow", ["flow", str(data), "--no-progress"])
 
     results: dict = {
         "config": dataclasses.asdict(cfg),

@@ -322,16 +322,40 @@ def diagnose_snippet(
 
     if ocfg is None:
         ocfg = objective_for(model.variant, model.config, model.has_explainability)
-    batch = {
-        k: v.to(model.device)
-        for k, v in snippet_batch(images, K, E, E_valid, model.height, model.width).items()
-    }
+    batch = snippet_batch(images, K, E, E_valid, model.height, model.width)
+    if ocfg is not None and ocfg.moving_evidence in ("flow", "flow+automask"):  # ours-flow
+        batch["flow_residual"] = _flow_residual_batch(images, K, E, E_valid, model.height, model.width)
+    batch = {k: v.to(model.device) for k, v in batch.items()}
     with torch.no_grad():
         outputs = forward(Networks(model), batch)
     if ocfg is None:
         ocfg = ObjectiveConfig(weighting="none", num_scales=len(outputs.disps))
     _, diag = diagnose(ocfg, outputs, batch, e_source)
     return outputs, diag
+
+
+def _flow_residual_batch(
+    images: Sequence[np.ndarray], K: np.ndarray, E: np.ndarray, E_valid: np.ndarray, height: int, width: int
+):
+    """ours-flow's input for one snippet, as the training batch has it: (1, S, 1, h, w) Sampson px
+    of the DIS flow (on the fly) under E, resized to the model size with its pixels; 0 without E."""
+    import cv2
+    import torch
+
+    from workbench import dense_flow
+
+    mid = len(images) // 2
+    W0 = images[0].shape[1]
+    maps = []
+    for k, src in enumerate(im for i, im in enumerate(images) if i != mid):
+        r = np.zeros((height, width), np.float32)
+        if E_valid[k]:
+            full = dense_flow.flow_epipolar_residual(
+                dense_flow.dis_flow(images[mid], src), np.asarray(E[k]), K
+            )
+            r = cv2.resize(np.nan_to_num(full) * (width / W0), (width, height), interpolation=cv2.INTER_AREA)
+        maps.append(r)
+    return torch.from_numpy(np.stack(maps).astype(np.float32))[None, :, None]
 
 
 def snippet_essential(

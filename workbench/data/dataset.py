@@ -108,6 +108,7 @@ class SnippetDataset(torch.utils.data.Dataset):
 
     essential: join the five-point cache (the epipolar variants); a missing cache raises a
         WorkbenchError telling the user to run `sfmwb essential`. False: E_ts zeros, E_valid False.
+    flow: join the DIS flow cache (`sfmwb flow`) as ``flow_residual`` (S, 1, H, W) (ours-flow).
     essential_from_poses: without the cache, E_ts from the ground-truth poses where the scenes
         have them, for the diagnostics of a recording (a variant whose loss uses E has the cache).
         ``E_source`` (an index into workbench.diagnostics.E_SOURCES) says where E came from.
@@ -130,6 +131,7 @@ class SnippetDataset(torch.utils.data.Dataset):
         seed: int = 0,
         scenes: Sequence[SceneData] | None = None,
         essential_from_poses: bool = False,
+        flow: bool = False,
     ):
         check_snippet_options(length, stride)
         self.root = Path(root)
@@ -162,6 +164,13 @@ class SnippetDataset(torch.utils.data.Dataset):
         self.has_motion = ground_truth and all(sc.has_motion for sc in self.scenes)
         self.has_poses = ground_truth and all(sc.poses is not None for sc in self.scenes)
         self.E_from_poses = self.caches is None and essential_from_poses
+        self.flow_caches = None
+        if flow:
+            if self.caches is None:
+                raise ValueError("flow=True needs essential=True: the flow residual is measured against E")
+            from workbench.dense_flow import load_flow_cache
+
+            self.flow_caches = [load_flow_cache(sc, length, stride) for sc in self.scenes]
 
     @staticmethod
     def _scene_size(scene: SceneData) -> tuple[int, int]:
@@ -185,6 +194,24 @@ class SnippetDataset(torch.utils.data.Dataset):
                 f"from the scene's {size[1]}x{size[0]}"
             )
         return img
+
+    def _flow_residual(self, si: int, t: int, sources: list[int], E, valid, p: AugmentParams) -> torch.Tensor:
+        """(S, 1, H, W) Sampson px of each pixel's DIS flow correspondence to the five-point line of
+        its pair (0 where the pair has no E), in the augmented frame: resized and cropped like the
+        images, its pixels scaled with them; a distance, so the mirror leaves it as it is."""
+        from workbench.dense_flow import flow_epipolar_residual
+
+        scene = self.scenes[si]
+        h0, w0 = self.sizes[si]
+        maps = []
+        for k, s in enumerate(sources):
+            if valid[k]:
+                r = flow_epipolar_residual(self.flow_caches[si].for_pair(t, s), E[k].numpy(), scene.K)
+                r = np.nan_to_num(r, nan=0.0) * (p.scaled_w / w0)
+            else:
+                r = np.zeros((h0, w0), np.float32)
+            maps.append(np.ascontiguousarray(_apply(r, p, self.height, self.width), dtype=np.float32))
+        return torch.from_numpy(np.stack(maps))[:, None]
 
     def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Any]:
         if isinstance(key, (tuple, list)):
@@ -215,6 +242,8 @@ class SnippetDataset(torch.utils.data.Dataset):
             out["E_ts"] = mirror_essential_x(E) if p.flip else E
             out["E_valid"] = torch.from_numpy(np.asarray(valid, dtype=bool))
             out["E_source"] = torch.tensor(E_SOURCES.index("five-point cache"))
+            if self.flow_caches is not None:
+                out["flow_residual"] = self._flow_residual(si, t, sources, E, valid, p)
         elif self.E_from_poses and scene.poses is not None:
             from workbench.geometry import essential_from_pose
 

@@ -553,6 +553,7 @@ _BATCHED = (
     "ours_weight",
     "explainability",
     "E_valid",
+    "auto_mask_margin",  # (B, 1, H, W): sliced with the rest, so item b is scored on its own map
 )
 
 

@@ -192,6 +192,8 @@ class VariantSpec(NamedTuple):
     """The depth net normalises its inverse depth to a fixed mean (ObjectiveConfig.normalize_disp)."""
     needs_essential: bool
     """The loss uses the five-point E (the training data must have its cache)."""
+    needs_flow: bool
+    """The loss uses the DIS flow's epipolar residual (the training data must have its flow cache)."""
 
 
 def variant_spec(variant: str, overrides: dict[str, Any] | None = None) -> VariantSpec:
@@ -200,8 +202,13 @@ def variant_spec(variant: str, overrides: dict[str, Any] | None = None) -> Varia
         ocfg = variant_config(variant, **(overrides or {}))
     except (TypeError, ValueError) as e:
         raise WorkbenchError(f"--objective: {e}") from None
+    needs_flow = ocfg.moving_evidence in ("flow", "flow+automask")
     return VariantSpec(
-        ocfg, ocfg.weighting == "explainability", bool(ocfg.normalize_disp), ocfg.weighting == "epipolar"
+        ocfg,
+        ocfg.weighting == "explainability",
+        bool(ocfg.normalize_disp),
+        ocfg.weighting == "epipolar" or needs_flow,  # the flow residual is measured against E's lines
+        needs_flow,
     )
 
 

@@ -59,6 +59,9 @@ def score(
         batch["E_ts"],
         batch["E_valid"],
         outputs.exp_masks,
+        # only where the batch has it (ours-flow), so that a plugged-in objective_fn of the
+        # nine arguments keeps working
+        **({"flow_residual": batch["flow_residual"]} if "flow_residual" in batch else {}),
     )
 
 

@@ -254,6 +254,7 @@ class _Run:
             seed=cfg.seed,
             # a recording shows every variant's residual: E from the GT poses where there is no cache
             essential_from_poses=want_gt,
+            flow=cfg.variant_spec.needs_flow,
         )
         self.val_ds = None
         if (Path(cfg.data) / "val.txt").is_file():
@@ -268,6 +269,7 @@ class _Run:
                 essential=load_E and (needs_E or _essential_caches_present(cfg.data, "val", *snippet)),
                 ground_truth=False,
                 seed=cfg.seed,
+                flow=cfg.variant_spec.needs_flow,
             )
         self.sampler = ResumableSampler(
             len(self.train_ds), cfg.batch_size, cfg.seed, ctx.rank, ctx.world_size
