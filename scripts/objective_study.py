@@ -215,6 +215,7 @@ def summarise(run: Run, work: Path, steps: int) -> dict | None:
         "seed": run.seed,
         "group": run.group,
         "world": run.world,
+        "flip": run.flip,
         "step": last["step"],
         "abs_rel": last["depth_abs_rel"],
         "a1": last["depth_a1"],
@@ -336,11 +337,13 @@ def plot(results: list[dict], path: Path, constant: float) -> None:
         )
         axes[2].fill_between(steps, vals.min(0), vals.max(0), color=colour, alpha=0.15)
     for r in results:
-        if r["group"] == "world1":
+        if r["group"] in ("world1", "flip"):
             xs, ys = zip(*r["curve"], strict=True)
             colour = "black" if r["variant"] == "sfmlearner-pytorch" else "tab:red"
-            axes[2].plot(xs, ys, "--", color=colour, label=f"{r['name']}, another world ({r['abs_rel']:.3f})")
-    axes[2].set_title("ours against sfmlearner-pytorch: seeds (band: min-max)")
+            style = ("-." if r["flip"] else "--") if r["group"] == "world1" else ":"
+            where = ", another world" if r["group"] == "world1" else ""
+            axes[2].plot(xs, ys, style, color=colour, label=f"{r['name']}{where} ({r['abs_rel']:.3f})")
+    axes[2].set_title("ours against sfmlearner-pytorch: seeds (band: min-max), flips (dotted, dash-dot)")
     for ax in axes:
         ax.axhline(constant, color="grey", linestyle="--", label=f"constant depth ({constant:.3f})")
         ax.set_xlabel("step")
