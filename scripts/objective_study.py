@@ -343,7 +343,7 @@ def plot(results: list[dict], path: Path, constant: float) -> None:
             style = ("-." if r["flip"] else "--") if r["group"] == "world1" else ":"
             where = ", another world" if r["group"] == "world1" else ""
             axes[2].plot(xs, ys, style, color=colour, label=f"{r['name']}{where} ({r['abs_rel']:.3f})")
-    axes[2].set_title("ours against sfmlearner-pytorch: seeds (band: min-max), flips (dotted, dash-dot)")
+    axes[2].set_title("ours vs sfmlearner-pytorch: seeds (band), flips (dotted), world 1 (dashed)")
     for ax in axes:
         ax.axhline(constant, color="grey", linestyle="--", label=f"constant depth ({constant:.3f})")
         ax.set_xlabel("step")
