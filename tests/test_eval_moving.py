@@ -74,6 +74,8 @@ class TestCheckpoint:
             world,
             "--checkpoint",
             str(random_checkpoint(tmp_path / "m.pt", pose_net="PoseExpNet", variant="sfmlearner")),
+            "--record",
+            str(tmp_path / "m.rrd"),
             json_out=tmp_path / "r.json",
         )
         evidence = ("epipolar_weight", "explainability_inverted", "auto_mask", "flow_residual")
@@ -96,6 +98,23 @@ class TestCheckpoint:
         assert n_cls <= d["n_moving"]
         assert mv["flow"] == {"DIS on the fly": 10}  # targets 1..10 have a full snippet, no flow cache
         assert sum(mv["e_sources"].values()) == 10
+        self._recorded_evidence(tmp_path / "m.rrd")
+
+    @staticmethod
+    def _recorded_evidence(rrd: Path) -> None:
+        """The recording carries the flow residual and the auto-mask of the 10 frames scored."""
+        from workbench.recording import paths
+        from workbench.recording.reader import open_recording
+
+        rec = open_recording(rrd)
+        frames = rec.steps(paths.FRAME, paths.EVAL_FLOW_RESIDUAL).tolist()
+        assert frames == list(range(1, 11)) == rec.steps(paths.FRAME, paths.EVAL_AUTO_MASK).tolist()
+        for k in frames:
+            flow = rec.at(paths.EVAL_FLOW_RESIDUAL, k, paths.FRAME)
+            assert flow.dtype == np.float32 and np.isfinite(flow).mean() > 0.5
+            assert np.nanstd(flow) > 0.01 and np.nanmin(flow) >= 0  # Sampson px, not constant
+            mask = rec.at(paths.EVAL_AUTO_MASK, k, paths.FRAME)
+            assert mask.shape == flow.shape and 0 < (mask > 127).mean() < 1
 
 
 class TestPredictionFolder:

@@ -143,6 +143,17 @@ def test_moving_with_explainability_recorded(tmp_path):
     rec = open_recording(rrd)
     assert rec.steps(paths.FRAME, paths.EVAL_EPI_WEIGHT).tolist() == [1, 2]
     assert rec.steps(paths.FRAME, paths.EVAL_MOTION).tolist() == [1, 2]
+    # the flow-epipolar residual (float32 px, NaN where none) and the auto-mask of the warp
+    assert rec.steps(paths.FRAME, paths.EVAL_FLOW_RESIDUAL).tolist() == [1, 2]
+    assert rec.steps(paths.FRAME, paths.EVAL_AUTO_MASK).tolist() == [1, 2]
+    H, W = rec.at(paths.EVAL_RGB, 1, paths.FRAME).shape[:2]
+    flows = [rec.at(paths.EVAL_FLOW_RESIDUAL, k, paths.FRAME) for k in (1, 2)]
+    masks = [rec.at(paths.EVAL_AUTO_MASK, k, paths.FRAME) for k in (1, 2)]
+    assert all(f.shape == (H, W) and f.dtype == np.float32 for f in flows)
+    assert all(m.shape == (H, W) and set(np.unique(m)) <= {0, 255} for m in masks)
+    # identity poses give no five-point E here: no residual (values: tests/test_eval_moving.py)
+    assert not any(np.isfinite(f).any() for f in flows)
+    assert any(0 < (m > 127).mean() < 1 for m in masks)
 
 
 def test_pose_trajectories_recorded(tmp_path):

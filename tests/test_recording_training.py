@@ -97,6 +97,8 @@ def make_step(step: int, explainability: bool = True, seed: int = 0, H: int = H,
         "gt_T_src_tgt": gt_T,
         "scene_index": torch.zeros(B, dtype=torch.int64),
         "tgt_index": torch.arange(B),
+        # the flow cache's Sampson px (variants with needs_flow): drawn last, so the rest is unchanged
+        "flow_residual": torch.rand(B, S, 1, H, W, generator=g) * 3.0,
     }
     out = ModelOutputs(disps, pose_vec, T, [maps.get("explainability", torch.zeros(B, S, 1, H, W))[:, :, 0]])
     obj = FakeObjective(torch.tensor(1.0 + step, requires_grad=True) * 1.0, terms, maps)
@@ -194,6 +196,31 @@ def test_images_round_trip(recorded):
         mot = r.at(paths.TARGET_GT_MOTION, step)
         np.testing.assert_array_equal(mot, batch["gt_motion"][0, 0].numpy())
         assert r.at(paths.INV_DEPTH, step).shape == (H, W, 3)
+
+
+def test_flow_residual_and_auto_mask_maps(recorded):
+    """The moving-object evidence beside the weight maps: the batch's flow residual per source
+    (exact float32, NaN where invalid or without an E) and the auto-mask of the step's warp."""
+    from losses.automask import auto_mask_margin
+
+    _, r, logged = recorded
+    assert r.steps(entity=paths.src_map(0, "flow_residual")).tolist() == IMAGE_STEPS
+    for step in IMAGE_STEPS:
+        _, batch, _, obj = logged[step]
+        for i in range(S):
+            got = r.at(paths.src_map(i, "flow_residual"), step)
+            assert got.shape == (H, W) and got.dtype == np.float32
+            ok = obj.maps["valid"][0, i, 0].numpy() & bool(batch["E_valid"][0, i])
+            want = batch["flow_residual"][0, i, 0].numpy()
+            np.testing.assert_array_equal(np.isfinite(got), ok)
+            np.testing.assert_allclose(got[ok], want[ok], rtol=1e-6)
+            if ok.any():
+                assert np.nanstd(got) > 0.1
+        mask = r.at(paths.AUTO_MASK, step)
+        margin = auto_mask_margin(batch["tgt_img"], batch["src_imgs"], obj.maps["warped"], obj.maps["valid"])
+        m = margin[0, 0].numpy()
+        np.testing.assert_array_equal(mask > 127, np.isfinite(m) & (m >= 0))
+        assert 0 < (mask > 127).mean() < 1  # neither all masked nor none
 
 
 def test_weight_and_residual_histograms(recorded):

@@ -89,14 +89,12 @@ def run_depth(
             if moving_maps and item.label in moving_maps:
                 import cv2
 
-                weight, motion = moving_maps[item.label]
                 size = (gt.shape[1], gt.shape[0])
-                extra = {
-                    "epipolar_weight": cv2.resize(weight, size, interpolation=cv2.INTER_LINEAR),
-                    "motion_mask": cv2.resize(
-                        motion.astype(np.float32), size, interpolation=cv2.INTER_NEAREST
-                    ).astype(np.int32),
-                }
+                for key, m in moving_maps[item.label].items():
+                    # the weight is smooth; the motion ids and the maps with NaN holes are not
+                    how = cv2.INTER_LINEAR if key == "epipolar_weight" else cv2.INTER_NEAREST
+                    extra[key] = cv2.resize(m.astype(np.float32), size, interpolation=how)
+                extra["motion_mask"] = extra["motion_mask"].astype(np.int32)
             recorder.log_frame(
                 k,
                 image=img,

@@ -59,7 +59,8 @@ def run_moving(
     workbench.evaluation.predictions.Predictions of `items` (the depth keys; None: none);
     depth_cfg: the depth protocol of the holes; length: snippet length without a model; pose_dir:
     a prediction folder's SfMLearner snippet files (``<scene>/%06d.txt``, `sfmwb predict`'s
-    OUT/poses). maps_out, if given, receives {label: (epipolar weight (h, w), motion (h, w))} at the
+    OUT/poses). maps_out, if given, receives {label: {motion_mask, epipolar_weight, flow_residual,
+    auto_mask_margin: (h, w)}} (those computed; :func:`_recorded_maps`) at the
     model's size (for the recording)."""
     from workbench.data.snippets import source_offsets
     from workbench.diagnostics import (
@@ -135,9 +136,8 @@ def run_moving(
         classes = None if classes0 is None else _at(classes0, (h, w))
         for name, (s, v) in evidence.items():
             add(name, item.label, s, v, motion, classes)
-        if maps_out is not None and "epipolar_weight" in evidence:
-            s, v = evidence["epipolar_weight"]
-            maps_out[item.label] = (np.where(v, s, 1.0).astype(np.float32), motion)
+        if maps_out is not None:
+            maps_out[item.label] = _recorded_maps(evidence, motion)
     out: dict = {name: by["all"].summary() for name, by in acc.items()}
     if any_classes:
         out["by_class"] = {
@@ -164,6 +164,22 @@ def run_moving(
     out["five_point"] = "; ".join(parts) or "cache"
     out["e_sources"] = e_sources
     out["flow"] = flow_sources
+    return out
+
+
+def _recorded_maps(evidence: dict, motion: np.ndarray) -> dict[str, np.ndarray]:
+    """What the evaluation recording shows of one frame's evidence (workbench.recording.evaluation
+    ``log_frame``'s keywords): the epipolar weight (1 where none), the flow residual and the
+    auto-mask margin (NaN where none), each where computed, and the motion mask."""
+    out: dict[str, np.ndarray] = {"motion_mask": motion}
+    for name, key, fill in (
+        ("epipolar_weight", "epipolar_weight", 1.0),
+        ("flow_residual", "flow_residual", np.nan),
+        ("auto_mask", "auto_mask_margin", np.nan),
+    ):
+        if name in evidence:
+            s, v = evidence[name]
+            out[key] = np.where(v, s, fill).astype(np.float32)
     return out
 
 

@@ -16,6 +16,7 @@ __all__ = [
     "colorize",
     "encode_jpeg",
     "encode_png",
+    "encode_auto_mask_png",
     "decode_image",
     "encode_depth_png",
     "decode_depth_png",
@@ -114,6 +115,14 @@ def encode_png(img: np.ndarray) -> bytes:
     if not ok:  # pragma: no cover
         raise ValueError("PNG encoding failed")
     return buf.tobytes()
+
+
+def encode_auto_mask_png(margin) -> bytes:
+    """Auto-mask margin (H, W) (``losses.automask.auto_mask_margin``; -inf or NaN where no source
+    is valid) -> PNG, 255 where it is >= 0 (monodepth2 masks the pixel out: the unwarped source
+    does at least as well as the warp), 0 elsewhere."""
+    m = to_numpy(margin).astype(np.float64)
+    return encode_png((np.isfinite(m) & (m >= 0)).astype(np.uint8) * 255)
 
 
 def decode_image(data: bytes) -> np.ndarray:

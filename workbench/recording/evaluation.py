@@ -30,7 +30,14 @@ import numpy as np
 
 from workbench.geometry_np import backproject_pixels, transform_points
 from workbench.recording import paths
-from workbench.recording.colormaps import colorize, encode_depth_png, encode_jpeg, rgb_uint8, to_numpy
+from workbench.recording.colormaps import (
+    colorize,
+    encode_auto_mask_png,
+    encode_depth_png,
+    encode_jpeg,
+    rgb_uint8,
+    to_numpy,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     import rerun as rr
@@ -99,6 +106,8 @@ class EvaluationRecorder:
         metrics: dict[str, float] | None = None,
         epipolar_weight=None,
         motion_mask=None,
+        flow_residual=None,
+        auto_mask_margin=None,
         T_world_cam=None,
         T_world_cam_gt=None,
         name: str | None = None,
@@ -108,6 +117,9 @@ class EvaluationRecorder:
         image: (H, W, 3) uint8 or (3, H, W) float in [-1, 1]; K: (3, 3) at the image's size;
         pred_depth, gt_depth: (H, W) metres (0 = none); metrics: name -> value (NaN skipped);
         epipolar_weight: (H, W) >= 1, motion_mask: (H, W) int ids (0 static);
+        flow_residual: (H, W) Sampson px of the DIS flow (NaN where none), logged as float32;
+        auto_mask_margin: (H, W) ``Diagnostics.evidence``'s "auto_mask" (NaN where none), logged
+        as a 0/255 PNG, 255 where >= 0 (masked out);
         T_world_cam: (4, 4) camera-to-world pose the 3D is drawn at (e.g. the aligned chained
         prediction; identity if None); T_world_cam_gt: (4, 4) GT pose for the GT point cloud
         (defaults to T_world_cam); name: e.g. "scene 000123", logged as text.
@@ -160,6 +172,12 @@ class EvaluationRecorder:
         if motion_mask is not None:
             m = np.ascontiguousarray(to_numpy(motion_mask).reshape(H, W).astype(np.uint16))
             rec.log(paths.EVAL_MOTION, rr.SegmentationImage(m, opacity=0.5, draw_order=10.0))
+        if flow_residual is not None:
+            r = _depth2d(flow_residual).astype(np.float32)
+            rec.log(paths.EVAL_FLOW_RESIDUAL, rr.DepthImage(r, meter=1.0, colormap="inferno"))
+        if auto_mask_margin is not None:
+            png = encode_auto_mask_png(_depth2d(auto_mask_margin))
+            rec.log(paths.EVAL_AUTO_MASK, rr.EncodedImage(contents=png, media_type="image/png"))
         for key, value in (metrics or {}).items():
             v = float(value)
             if math.isfinite(v):

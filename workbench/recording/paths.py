@@ -53,6 +53,7 @@ __all__ = [
     "HIST_WEIGHT",
     "HIST_RESIDUAL",
     "MOVING_SCORE",
+    "AUTO_MASK",
     "E_SOURCE",
     "moving_auc_path",
     "RUN_INFO",
@@ -74,6 +75,8 @@ __all__ = [
     "EVAL_ERROR",
     "EVAL_EPI_WEIGHT",
     "EVAL_MOTION",
+    "EVAL_FLOW_RESIDUAL",
+    "EVAL_AUTO_MASK",
     "EVAL_POINTS_PRED",
     "EVAL_POINTS_GT",
     "EVAL_TRAJ_PRED",
@@ -150,6 +153,7 @@ SRC_MAPS = (
     "ours_weight",
     "valid",
     "explainability",
+    "flow_residual",
 )
 
 
@@ -158,7 +162,8 @@ def src_map(i: int, name: str) -> str:
     epipolar_residual (of the network's warp under the five-point E, every variant), epipolar_weight
     (the weight applied: only variants that weight by the residual), ours_weight (the weight
     ``ours`` would apply to that residual, every variant) and explainability (JPEG,
-    colour-mapped), valid (PNG, 0/255)."""
+    colour-mapped), valid (PNG, 0/255), flow_residual (float32 DepthImage, Sampson px of the DIS flow
+    to the five-point line: the batch's ``flow_residual``, where the variant loads the flow cache)."""
     if name not in SRC_MAPS:
         raise ValueError(f"unknown source map {name!r}; known: {SRC_MAPS}")
     return f"maps/src{i}/{name}"
@@ -182,6 +187,9 @@ RUN_INFO = "run_info"  # TextDocument (static): the run's configuration
 # against the GT motion mask per score name, and where E came from.
 MOVING_SCORE = "maps/moving_score"
 E_SOURCE = "train/diagnostics/e_source"  # TextDocument
+# monodepth2's auto-mask of the step's warp (workbench.diagnostics, min over the sources): PNG,
+# 255 where the unwarped source matches the target at least as well as the warp (masked out).
+AUTO_MASK = "maps/target/auto_mask"
 
 
 def moving_auc_path(score: str) -> str:
@@ -215,6 +223,10 @@ EVAL_GT_DEPTH = "world/camera/image/gt_depth"  # EncodedDepthImage (PNG), metres
 EVAL_ERROR = "maps/abs_rel_error"  # EncodedImage (JPEG, colour-mapped) |d - d*| / d*
 EVAL_EPI_WEIGHT = "maps/epipolar_weight"  # EncodedImage (JPEG, colour-mapped)
 EVAL_MOTION = "maps/epipolar_weight/motion"  # SegmentationImage over the weight
+# the flow-epipolar residual (Sampson px, mean over the sources with an E; float32 DepthImage,
+# NaN where none) and the auto-mask (PNG, 255 = masked out) of workbench.diagnostics.evidence
+EVAL_FLOW_RESIDUAL = "maps/flow_residual"
+EVAL_AUTO_MASK = "maps/auto_mask"
 EVAL_POINTS_PRED = "world/points/pred"  # Points3D in world, predicted depth
 EVAL_POINTS_GT = "world/points/gt"  # Points3D in world, GT depth
 EVAL_TRAJ_PRED = "world/trajectory/pred"  # LineStrips3D (static), aligned to GT
@@ -270,6 +282,7 @@ def training_blueprint(num_sources: int = 2) -> rrb.Blueprint:
         image_view(TARGET_IMAGE, "depth (GT)", "gt_depth"),
         image_view(TARGET_IMAGE, "motion (GT)", "gt_motion"),
         view2d(MOVING_SCORE, "moving score (ours' weight)"),
+        view2d(AUTO_MASK, "auto-mask (white: masked out)"),
     )
     source_tabs = rrb.Tabs(
         *[
@@ -281,6 +294,7 @@ def training_blueprint(num_sources: int = 2) -> rrb.Blueprint:
                 view2d(src_map(i, "ours_weight"), f"weight ours would apply {i}"),
                 view2d(src_map(i, "valid"), f"valid {i}"),
                 view2d(src_map(i, "explainability"), f"explainability {i}"),
+                view2d(src_map(i, "flow_residual"), f"flow-epipolar residual {i} (px)"),
                 grid_columns=3,
                 name=f"source {i} maps",
             )
@@ -344,6 +358,12 @@ def evaluation_blueprint() -> rrb.Blueprint:
                     rrb.Spatial2DView(origin=EVAL_ERROR, name="abs rel error", contents=["$origin"]),
                     rrb.Spatial2DView(
                         origin=EVAL_EPI_WEIGHT, name="epipolar weight vs motion", contents=["$origin/**"]
+                    ),
+                    rrb.Spatial2DView(
+                        origin=EVAL_FLOW_RESIDUAL, name="flow-epipolar residual (px)", contents=["$origin"]
+                    ),
+                    rrb.Spatial2DView(
+                        origin=EVAL_AUTO_MASK, name="auto-mask (white: masked out)", contents=["$origin"]
                     ),
                 ),
             ),

@@ -50,6 +50,7 @@ from workbench.geometry_np import backproject_pixels, fundamental_from_essential
 from workbench.recording import paths
 from workbench.recording.colormaps import (
     colorize,
+    encode_auto_mask_png,
     encode_depth_png,
     encode_jpeg,
     encode_png,
@@ -470,7 +471,7 @@ class TrainingRecorder:
                 )
             # maps on the target grid
             if diag is not None:
-                self._log_source_maps(i, diag, b)
+                self._log_source_maps(i, diag, b, batch.get("flow_residual"))
         if diag is not None:
             self._log_moving(diag, batch, b)
         self._log_histograms(rec, rr, maps, batch.get("E_valid"), b)
@@ -497,10 +498,11 @@ class TrainingRecorder:
             weighting = "explainability" if "explainability" in maps else "none"
         return from_objective(objective, batch, weighting, batch_e_source(batch, b))
 
-    def _log_source_maps(self, i: int, diag: Any, b: int) -> None:
+    def _log_source_maps(self, i: int, diag: Any, b: int, flow_residual: Any = None) -> None:
         """Source i's maps of item b: warped, photometric error, residual, the applied weight
         (only where the variant weights by the residual), the weight ours would apply, valid,
-        explainability."""
+        explainability, and the flow-epipolar residual where the batch has one
+        (``flow_residual`` (B, S, 1, H, W), float32 px, NaN where invalid or without an E)."""
         rr, rec, cfg = self._rr, self.rec, self.config
         q, qm = cfg.jpeg_quality, cfg.map_jpeg_quality
         valid = to_numpy(diag.valid[b, i, 0]).astype(bool)
@@ -526,6 +528,11 @@ class TrainingRecorder:
         if diag.explainability is not None:
             e = colorize(diag.explainability[b, i, 0], vmin=0.0, vmax=1.0, cmap="viridis")
             rec.log(paths.src_map(i, "explainability"), _jpeg(rr, e, qm))
+        if flow_residual is not None:
+            r = to_numpy(flow_residual[b, i, 0]).astype(np.float32)
+            ok = valid & bool(to_numpy(diag.E_valid[b, i])) & np.isfinite(r)
+            r = np.where(ok, r, np.float32(np.nan))
+            rec.log(paths.src_map(i, "flow_residual"), rr.DepthImage(r, meter=1.0, colormap="inferno"))
 
     def _log_moving(self, diag: Any, batch: Mapping[str, Any], b: int) -> None:
         """The moving-object score of item b (float32, exact), its AUC per score where the batch
@@ -536,6 +543,9 @@ class TrainingRecorder:
         score, _ = diag.moving_scores(b)["epipolar_weight"]
         rec.log(paths.MOVING_SCORE, rr.DepthImage(score.astype(np.float32), meter=1.0, colormap="inferno"))
         rec.log(paths.E_SOURCE, rr.TextDocument(diag.e_source))
+        if diag.auto_mask_margin is not None:
+            png = encode_auto_mask_png(diag.auto_mask_margin[b, 0])
+            rec.log(paths.AUTO_MASK, rr.EncodedImage(contents=png, media_type="image/png"))
         motion = batch.get("gt_motion")
         if motion is not None:
             sub = dataclasses.replace(diag, **{f: _item(getattr(diag, f), b) for f in _BATCHED})
