@@ -18,7 +18,7 @@ from support.fake import write_predictions_from_gt
 
 from workbench.app.cache import load_model_predictions
 from workbench.app.dataset import open_dataset
-from workbench.app.failure import rank_by_auc, rank_by_difference, rank_by_error
+from workbench.app.failure import rank_by_auc, rank_by_difference, rank_by_error, rank_by_hole_rate
 from workbench.app.folder_source import PredictionsSource
 from workbench.app.scene import GT_NAME, chain_trajectory, cloud_points, pick_pixel
 from workbench.app.server import AppConfig, WorkbenchApp, load_inputs
@@ -59,6 +59,9 @@ def test_rankings_order_frames():
     assert [r.frame for r in rank_by_difference(a, b)][:2] == [1, 3]  # loses most: 0.5 - 0.1
     assert rank_by_difference(a, b, wins=True)[0].frame == 0  # wins most: 0.1 - 0.3
     assert [r.frame for r in rank_by_auc(a)] == [1, 2, 0]
+    assert rank_by_hole_rate(a) == []  # the app computes no hole rate: only eval reports give one
+    holes = rank_by_hole_rate({"hole_rate": np.array([0.2, np.nan, 0.6, 0.0])})
+    assert [r.frame for r in holes] == [2, 0, 3] and holes[0].label == "frame 2: hole rate 0.600"
 
 
 def test_cloud_and_pick_roundtrip():
@@ -445,3 +448,72 @@ def test_metrics_from_an_eval_report(synth_root, models, tmp_path):
         assert by_frame[rec["frame"]] == (rec["abs_rel"], rec["scale"])
     assert any(str(bad) in p and "not an `sfmwb eval depth --json` report" in p for p in inputs.problems)
     assert any("no model named 'nobody'" in p for p in inputs.problems)
+
+
+def test_hole_rate_ranking_from_an_eval_report(synth_root, models, tmp_path):
+    """--eval with an `sfmwb eval depth --moving` report: "highest hole rate" ranks the frames by
+    its moving.depth.per_frame; without one the ranking says what it needs."""
+    import json
+
+    from workbench.app.failure import RANKINGS, rank_frames
+
+    assert "highest hole rate" in RANKINGS
+    scene = open_dataset(synth_root).scenes[0]
+    n = len(scene)
+    holes = [0.1 * (k % 5) for k in range(n)]
+    frames = [f"{scene.name} {scene.frame_stem(k)}" for k in range(n)]
+    report = tmp_path / "ours.json"
+    report.write_text(
+        json.dumps(
+            {
+                "images": [{"frame": frames[0], "abs_rel": 0.1}],
+                "moving": {
+                    "depth": {
+                        "per_frame": [
+                            {"frame": f, "hole_rate": h} for f, h in zip(frames, holes, strict=True)
+                        ]
+                    }
+                },
+            }
+        )
+    )
+    cfg = AppConfig(data=synth_root, models=tuple(models.items()), evals=(("ours", report),))
+    inputs = load_inputs(cfg, log=lambda m: None)
+    ours = next(m for m in inputs.models if m.name == "ours")
+    other = next(m for m in inputs.models if m.name == "sfmlearner")
+    ranked, note = rank_frames("highest hole rate", ours.scene(scene.name), None, "ours", "", top=3)
+    assert note == "" and [r.value for r in ranked] == pytest.approx([0.4, 0.4, 0.3][: len(ranked)])
+    assert [holes[r.frame] for r in ranked] == pytest.approx([r.value for r in ranked])
+    ranked, note = rank_frames("highest hole rate", other.scene(scene.name), None, "sfmlearner", "", top=3)
+    assert ranked == [] and "--moving" in note
+
+
+def test_motion_tile_colours_the_motion_classes(make_synth, tmp_path):
+    """Where the scene has epipolar/, the GT motion tile colours each mover by its class (across /
+    along / with-camera, from workbench.diagnostics) with a legend; else one colour per object."""
+    from types import SimpleNamespace
+
+    from workbench.app import images as im
+    from workbench.app.render import FrameRenderer
+    from workbench.data.folders import load_scene
+    from workbench.diagnostics import snippet_motion_classes
+
+    root = make_synth(tmp_path / "w", scenes=1, frames=6, motion_mix=(("crossing", 2), ("along", 1)))
+    scene = load_scene(root / next(p.name for p in sorted(root.iterdir()) if p.is_dir()))
+    tile = lambda img, text: im.label_tile(img, text, 64, 208)  # noqa: E731
+    t = 2
+    motion = scene.read_motion(t)
+    fake = SimpleNamespace(scene=scene, i=t, app=SimpleNamespace(offsets=(-1, 1)))
+    out = FrameRenderer._motion_tile(fake, motion, tile)
+    classes = snippet_motion_classes(scene, t, [t - 1, t + 1], motion)
+    assert out.shape == (84, 208, 3) and (classes == 1).any()  # the crossers are across
+    for name, rgb in im.MOTION_CLASS_COLORS.items():
+        code = 1 + list(im.MOTION_CLASS_COLORS).index(name)
+        shown = (out[20:] == rgb).all(-1)
+        assert shown[:-16].any() == (classes == code).any(), name  # above the legend
+        assert shown[-16:].any(), name  # the legend's box
+    fake = SimpleNamespace(scene=SimpleNamespace(has_epipolar=False), i=t, app=fake.app)  # no epipolar/
+    ids = motion
+    np.testing.assert_array_equal(
+        FrameRenderer._motion_tile(fake, ids, tile), tile(im.colorize_ids(ids), "GT motion mask")
+    )

@@ -3,8 +3,10 @@
 (its crop, caps and scaling) instead of recomputing it.
 
 Read: ``images`` (per image: ``frame`` = "scene frame_stem", abs_rel, sq_rel, rmse, a1, scale)
-and ``moving.epipolar_weight.per_frame`` (``frame``, ``auc``). Frames the report does not name
-keep the app's own values.
+``moving.epipolar_weight.per_frame`` (``frame``, ``auc``) and, from a ``--moving`` report with
+predictions, ``moving.depth.per_frame`` (``frame``, ``hole_rate``: the "highest hole rate"
+ranking). Frames the report does not name keep the app's own values (NaN for the hole rate,
+which the app does not compute).
 """
 
 from __future__ import annotations
@@ -51,6 +53,8 @@ def read_eval_metrics(path: Path, dataset: Dataset) -> dict[str, dict[str, np.nd
     moving = (report.get("moving") or {}).get("epipolar_weight") or {}
     for rec in moving.get("per_frame", []):
         put(rec.get("frame"), "auc", rec.get("auc"))
+    for rec in ((report.get("moving") or {}).get("depth") or {}).get("per_frame", []):
+        put(rec.get("frame"), "hole_rate", rec.get("hole_rate"))
     if not out:
         raise WorkbenchError(f"{path}: names no frame of {dataset.root} (an eval report of another dataset?)")
     return out
@@ -67,7 +71,8 @@ def apply_eval_metrics(preds: dict[str, ScenePredictions], metrics: dict[str, di
         got = np.zeros(len(p.has_depth), bool)
         for key, values in by_key.items():
             have = np.isfinite(values)
-            mine = np.array(p.metrics[key], np.float64)  # a copy: the cached arrays stay as they are
+            # a copy: the cached arrays stay as they are (the hole rate comes from reports only)
+            mine = np.array(p.metrics.get(key, np.full(len(values), np.nan)), np.float64)
             mine[have] = values[have]
             p.metrics[key] = mine
             got |= have

@@ -25,6 +25,7 @@ __all__ = [
     "rank_by_error",
     "rank_by_difference",
     "rank_by_auc",
+    "rank_by_hole_rate",
     "RANKINGS",
     "rank_frames",
 ]
@@ -135,7 +136,22 @@ def rank_by_auc(metrics: dict[str, np.ndarray], top: int = 20) -> list[RankedFra
     return _ranked(metrics["auc"], False, top, "frame {i}: moving-object AUC {v:.3f}")
 
 
-RANKINGS = ("largest error", "loses most to", "wins most over", "lowest moving-object AUC")
+def rank_by_hole_rate(metrics: dict[str, np.ndarray], top: int = 20) -> list[RankedFrame]:
+    """Frames with the most holes first: the fraction of moving pixels whose median-scaled depth is
+    over 1.5x the truth (``hole_rate``, from an eval report's ``moving.depth.per_frame``)."""
+    values = metrics.get("hole_rate")
+    if values is None:
+        return []
+    return _ranked(np.asarray(values, np.float64), True, top, "frame {i}: hole rate {v:.3f}")
+
+
+RANKINGS = (
+    "largest error",
+    "loses most to",
+    "wins most over",
+    "lowest moving-object AUC",
+    "highest hole rate",
+)
 
 
 def rank_frames(ranking: str, pa, pb, name_a: str, name_b: str, top: int) -> tuple[list[RankedFrame], str]:
@@ -151,6 +167,9 @@ def rank_frames(ranking: str, pa, pb, name_a: str, name_b: str, top: int) -> tup
             return [], "_choose two different models_"
         ranked = rank_by_difference(pa.metrics, pb.metrics, top=top, wins=ranking == "wins most over")
         note = f"abs rel of **{name_a}** minus **{name_b}**"
+    elif ranking == "highest hole rate":
+        ranked = rank_by_hole_rate(pa.metrics, top=top)
+        note = "" if ranked else "_no hole rate (needs `--eval` with an `sfmwb eval depth --moving` report)_"
     else:
         ranked = rank_by_auc(pa.metrics, top=top)
         note = "" if ranked else "_no moving-object AUC (needs ground-truth motion masks and a five-point E)_"

@@ -18,6 +18,9 @@ __all__ = [
     "colorize",
     "colorize_depth",
     "colorize_ids",
+    "MOTION_CLASS_COLORS",
+    "colorize_classes",
+    "draw_legend",
     "label_tile",
     "blank_tile",
     "montage",
@@ -98,6 +101,36 @@ def colorize_ids(ids: np.ndarray) -> np.ndarray:
     moving = ids > 0
     out[moving] = palette[(ids[moving] - 1) % len(palette)]
     return out
+
+
+# workbench.diagnostics.MOTION_CLASSES (codes 1, 2, 3): across the epipolar lines (an epipolar
+# test can see it), along them (it cannot), with the camera (image motion like a point at infinity)
+MOTION_CLASS_COLORS: dict[str, tuple[int, int, int]] = {
+    "across": (230, 60, 60),
+    "along": (250, 200, 40),
+    "with-camera": (70, 150, 255),
+}
+
+
+def colorize_classes(classes: np.ndarray) -> np.ndarray:
+    """Motion classes (H, W) (0 static, 1 across, 2 along, 3 with-camera) -> RGB, static dark."""
+    classes = np.asarray(classes)
+    out = np.full(classes.shape + (3,), 30, np.uint8)
+    for code, rgb in enumerate(MOTION_CLASS_COLORS.values(), start=1):
+        out[classes == code] = rgb
+    return out
+
+
+def draw_legend(img: np.ndarray, items: dict[str, tuple[int, int, int]]) -> None:
+    """Coloured boxes with their names along the bottom of `img` (H, W, 3) uint8, in place."""
+    H = img.shape[0]
+    x = 4
+    for name, rgb in items.items():
+        cv2.rectangle(img, (x, H - 13), (x + 9, H - 4), tuple(int(c) for c in rgb), -1)
+        cv2.putText(
+            img, name, (x + 12, H - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (235, 235, 235), 1, cv2.LINE_AA
+        )
+        x += 18 + 7 * len(name)
 
 
 def _fit(img: np.ndarray, height: int, width: int) -> np.ndarray:

@@ -90,7 +90,7 @@ class FrameRenderer:
                 tile(im.colorize_depth(gt, dr), f"GT depth ({dr.lo:.1f}-{dr.hi:.0f} m)")
                 if gt is not None
                 else tile(im.blank_tile(th, tw, "no ground-truth depth"), "GT depth"),
-                tile(im.colorize_ids(motion), "GT motion mask")
+                self._motion_tile(motion, tile)
                 if motion is not None
                 else tile(im.blank_tile(th, tw, "no motion mask"), "GT motion"),
             ]
@@ -233,6 +233,25 @@ class FrameRenderer:
         info["montage_shape"] = mont.shape
         info["montage"] = mont
         return info
+
+    def _motion_tile(self, motion: np.ndarray, tile) -> np.ndarray:
+        """The GT motion tile: the motion class of each mover (across / along / with-camera, by
+        ``workbench.diagnostics.snippet_motion_classes``, with a legend) where the scene has
+        ``epipolar/``, else one colour per object id."""
+        from workbench.diagnostics import snippet_motion_classes
+        from workbench.errors import WorkbenchError
+
+        try:
+            classes = snippet_motion_classes(
+                self.scene, self.i, [self.i + o for o in self.app.offsets], motion
+            )
+        except WorkbenchError:  # a damaged epipolar file: the ids still show
+            classes = None
+        if classes is None:
+            return tile(im.colorize_ids(motion), "GT motion mask")
+        out = tile(im.colorize_classes(classes), "GT motion classes")
+        im.draw_legend(out, im.MOTION_CLASS_COLORS)
+        return out
 
     def _epipolar(self, rgb, gt, T_gt, tile, th, tw):
         """Rows of the montage for the chosen pixel, the markdown readout, and 3D markers; the
