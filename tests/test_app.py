@@ -517,3 +517,18 @@ def test_motion_tile_colours_the_motion_classes(make_synth, tmp_path):
     np.testing.assert_array_equal(
         FrameRenderer._motion_tile(fake, ids, tile), tile(im.colorize_ids(ids), "GT motion mask")
     )
+
+
+def test_flow_residual_and_auto_mask_tiles(app):
+    """Beside the weight maps: the flow-epipolar residual and the auto-mask of each model's warp,
+    the maps of workbench.diagnostics (not constant on a frame with movers and an E)."""
+    app.scrub.gui_frame.value = 5
+    wait_rendered(app)
+    maps = app.last_frame_info["models"]["ours"]["maps"]
+    flow, margin = maps["flow_residual"], maps["auto_mask"]
+    assert flow.ndim == 2 and flow.shape == margin.shape
+    assert np.nanstd(flow) > 0.01 and np.nanmin(flow) >= 0
+    masked = margin[np.isfinite(margin)] >= 0
+    assert 0 < masked.mean() < 1
+    p = app.models[0].scene(app.state.view.scene)
+    np.testing.assert_array_equal(flow, p.maps.flow_residual[5])

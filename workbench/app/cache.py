@@ -24,7 +24,8 @@ from workbench.errors import WorkbenchError
 
 __all__ = ["CACHE_VERSION", "load_model_predictions"]
 
-CACHE_VERSION = 5  # 5: the maps of workbench.diagnostics; the moving score from sources with an E
+CACHE_VERSION = 6  # 5: the maps of workbench.diagnostics; the moving score from sources with an E
+# 6: the auto-mask margin and the flow-epipolar residual
 
 
 def _cache_key(source: ModelSource, dataset: Dataset, scene: SceneData, offsets: Sequence[int]) -> str:

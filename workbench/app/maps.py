@@ -15,7 +15,7 @@ import numpy as np
 from workbench.app.predictions import Progress, RawPredictions, SceneMaps
 from workbench.data.folders import SceneData
 
-__all__ = ["SceneMapsBuilder", "motion_at", "maps_of_predictions", "log_score"]
+__all__ = ["SceneMapsBuilder", "motion_at", "maps_of_predictions", "log_score", "flow_residual_of"]
 
 
 def motion_at(motion: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -53,6 +53,8 @@ class SceneMapsBuilder:
         self.auc = np.full(n, np.nan)
         self.auc_expl = np.full(n, np.nan) if has_explainability else None
         self.e_sources: set[str] = set()
+        self.auto_mask = np.full((n, H, W), nan, np.float32)
+        self.flow = np.full((n, H, W), nan, np.float32)
 
     def _show(self, x: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
         """(..., h, w) at the model's size -> (..., H, W) bilinear, NaN where `valid` (nearest) is False."""
@@ -71,10 +73,17 @@ class SceneMapsBuilder:
             out[k] = np.where(m, v, np.nan)
         return out.reshape(*lead, self.H, self.W)
 
-    def add(self, t: int, diag, E: np.ndarray, motion: np.ndarray | None) -> None:
+    def add(self, t: int, diag, E: np.ndarray, motion: np.ndarray | None, flow=None) -> None:
         """The Diagnostics of target t (a batch of one; maps at the model's size h x w), the E it
-        used (S, 3, 3), and the ground-truth motion ids (H, W) or None."""
+        used (S, 3, 3), the ground-truth motion ids (H, W) or None, and the snippet's flow
+        residual (:func:`flow_residual_of`) or None."""
         from workbench.evaluation.moving import frame_auc
+
+        evidence = diag.evidence(0)
+        if "auto_mask" in evidence:
+            self.auto_mask[t] = self._show(*evidence["auto_mask"])
+        if flow is not None:
+            self.flow[t] = self._show(*flow)
 
         m = diag.numpy(0)
         S, h, w = m["valid"].shape
@@ -118,7 +127,19 @@ class SceneMapsBuilder:
             auc_explainability=self.auc_expl,
             e_source=" + ".join(sorted(self.e_sources)) or "none",
             weighting=self.weighting,
+            auto_mask=self.auto_mask,
+            flow_residual=self.flow,
         )
+
+
+def flow_residual_of(scene: SceneData, t: int, srcs: Sequence[int], E, E_valid, images: dict):
+    """The flow-epipolar residual of target t (``workbench.diagnostics.snippet_flow_residual``,
+    the flow cache or DIS on the fly), averaged over the sources with an E -> (score (H, W), ok)."""
+    from workbench.diagnostics import snippet_flow_residual
+    from workbench.evaluation.moving import source_mean
+
+    res, ok, _ = snippet_flow_residual(scene, t, srcs, E, E_valid, images)
+    return source_mean(res, ok)
 
 
 def snippet_targets_of(n: int, offsets: Sequence[int]) -> list[int]:
@@ -158,7 +179,7 @@ def maps_of_predictions(
         mid = len(srcs) // 2
         snippet = [frames[i] for i in srcs[:mid]] + [frames[t]] + [frames[i] for i in srcs[mid:]]
         diag = diagnose_prediction(raw.depth[t], raw.T_src_tgt[t], snippet, scene.K, E, ok, e_src)
-        b.add(t, diag, E, read_motion(scene, t))
+        b.add(t, diag, E, read_motion(scene, t), flow_residual_of(scene, t, srcs, E, ok, frames))
         bar.update(1)
     bar.close()
     return b.build()

@@ -43,6 +43,9 @@ class SceneMaps:
     auc: (N,) moving-object AUC of ours_log_weight's score; auc_explainability: (N,) or None
     e_source: where E came from (workbench.diagnostics.E_SOURCES; several joined by ' + ')
     weighting: the variant's weighting ('epipolar', 'explainability', 'none')
+    auto_mask: (N, H, W) the auto-mask margin of the warp (``Diagnostics.evidence``; >= 0: masked
+        out) and flow_residual: (N, H, W) the flow-epipolar residual in Sampson px, mean over the
+        sources with an E (``workbench.diagnostics.snippet_flow_residual``); None in older caches
     """
 
     residual: np.ndarray
@@ -56,6 +59,8 @@ class SceneMaps:
     auc_explainability: np.ndarray | None
     e_source: str
     weighting: str
+    auto_mask: np.ndarray | None = None
+    flow_residual: np.ndarray | None = None
 
     ARRAYS = (
         "residual",
@@ -67,6 +72,8 @@ class SceneMaps:
         "E",
         "auc",
         "auc_explainability",
+        "auto_mask",
+        "flow_residual",
     )
 
 

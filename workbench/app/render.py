@@ -22,12 +22,13 @@ from workbench.app.state import ViewState
 from workbench.data.folders import SceneData
 from workbench.geometry_np import fundamental_from_essential, relative_pose, to_normalized, transform_points
 
-__all__ = ["FrameRenderer", "metrics_text", "ERROR_RANGE", "EXP_RANGE"]
+__all__ = ["FrameRenderer", "metrics_text", "ERROR_RANGE", "EXP_RANGE", "FLOW_RANGE"]
 
 TILE_MAX_WIDTH = 320  # the panel shows about 220 px a tile: larger tiles only cost JPEG time
 TILE_MIN_WIDTH = 300
 ERROR_RANGE = im.Range(0.0, 0.5, "magma")
 EXP_RANGE = im.Range(0.0, 1.0, "viridis")
+FLOW_RANGE = im.Range(0.0, 3.0, "inferno")  # Sampson px of the flow to the five-point lines
 
 
 def metrics_text(app: Any, view: ViewState) -> str:
@@ -145,6 +146,7 @@ class FrameRenderer:
                             f"{m.name}: applied mask (0-1)",
                         )
                     )
+                row.extend(self._evidence_tiles(m.name, mp, tile, th, tw, tiles_info))
             rows.append(row)
             # ---- cloud (median-scaled; placed with the GT pose, else the model's own trajectory)
             traj = sc.trajectories.get(m.name)
@@ -233,6 +235,30 @@ class FrameRenderer:
         info["montage_shape"] = mont.shape
         info["montage"] = mont
         return info
+
+    def _evidence_tiles(self, name: str, mp, tile, th: int, tw: int, info: dict) -> list[np.ndarray]:
+        """Tiles of the moving-object evidence beside the weight maps, where the maps hold them (a
+        blank tile on frames without a value, so the layout stays): the flow-epipolar residual (px)
+        and the auto-mask (white: masked out, the unwarped source does at least as well as the warp)."""
+        out = []
+        if mp.flow_residual is not None:
+            flow = np.asarray(mp.flow_residual[self.i], np.float32)
+            label = f"{name}: flow residual (0-{FLOW_RANGE.hi:g} px)"
+            if np.isfinite(flow).any():
+                out.append(tile(im.colorize(flow, FLOW_RANGE), label))
+                info["flow_residual"] = flow
+            else:
+                out.append(tile(im.blank_tile(th, tw, "no flow residual here"), label))
+        if mp.auto_mask is not None:
+            margin = np.asarray(mp.auto_mask[self.i], np.float32)
+            label = f"{name}: auto-mask (white: masked)"
+            if np.isfinite(margin).any():
+                mask = np.where(np.isfinite(margin), (margin >= 0) * 235 + 20, 40).astype(np.uint8)
+                out.append(tile(np.repeat(mask[..., None], 3, -1), label))
+                info["auto_mask"] = margin
+            else:
+                out.append(tile(im.blank_tile(th, tw, "no auto-mask here"), label))
+        return out
 
     def _motion_tile(self, motion: np.ndarray, tile) -> np.ndarray:
         """The GT motion tile: the motion class of each mover (across / along / with-camera, by
