@@ -309,11 +309,14 @@ def diagnose_snippet(
     E_valid: np.ndarray,
     e_source: str,
     ocfg=None,
+    flow_residual: np.ndarray | None = None,
 ):
     """A loaded checkpoint (workbench.inference.LoadedModel) on one snippet: each network runs
     once. images, K, E, E_valid as :func:`snippet_batch`; ocfg: the objective to score with
     (default: the checkpoint's own, :func:`objective_for`; a variant this version does not know
-    is scored as 'none', so its residual maps still exist).
+    is scored as 'none', so its residual maps still exist); flow_residual: (S, H0, W0) from
+    :func:`snippet_flow_residual` where the caller has it (an ours-flow objective needs it; without
+    it DIS runs on the fly).
     -> (ModelOutputs of the batch of one, Diagnostics)."""
     import torch
 
@@ -324,7 +327,9 @@ def diagnose_snippet(
         ocfg = objective_for(model.variant, model.config, model.has_explainability)
     batch = snippet_batch(images, K, E, E_valid, model.height, model.width)
     if ocfg is not None and ocfg.moving_evidence in ("flow", "flow+automask"):  # ours-flow
-        batch["flow_residual"] = _flow_residual_batch(images, K, E, E_valid, model.height, model.width)
+        batch["flow_residual"] = _flow_residual_batch(
+            images, K, E, E_valid, model.height, model.width, flow_residual
+        )
     batch = {k: v.to(model.device) for k, v in batch.items()}
     with torch.no_grad():
         outputs = forward(Networks(model), batch)
@@ -335,10 +340,18 @@ def diagnose_snippet(
 
 
 def _flow_residual_batch(
-    images: Sequence[np.ndarray], K: np.ndarray, E: np.ndarray, E_valid: np.ndarray, height: int, width: int
+    images: Sequence[np.ndarray],
+    K: np.ndarray,
+    E: np.ndarray,
+    E_valid: np.ndarray,
+    height: int,
+    width: int,
+    full: np.ndarray | None = None,
 ):
     """ours-flow's input for one snippet, as the training batch has it: (1, S, 1, h, w) Sampson px
-    of the DIS flow (on the fly) under E, resized to the model size with its pixels; 0 without E."""
+    of the flow under E at the model size (pixels scaled with the resize); 0 without E or flow.
+    full: (S, H0, W0) at the images' size where the caller has it (:func:`snippet_flow_residual`:
+    the flow cache, NaN where none); else DIS on the fly."""
     import cv2
     import torch
 
@@ -346,14 +359,17 @@ def _flow_residual_batch(
 
     mid = len(images) // 2
     W0 = images[0].shape[1]
+    srcs = [im for i, im in enumerate(images) if i != mid]
     maps = []
-    for k, src in enumerate(im for i, im in enumerate(images) if i != mid):
+    for k, src in enumerate(srcs):
         r = np.zeros((height, width), np.float32)
         if E_valid[k]:
-            full = dense_flow.flow_epipolar_residual(
-                dense_flow.dis_flow(images[mid], src), np.asarray(E[k]), K
-            )
-            r = cv2.resize(np.nan_to_num(full) * (width / W0), (width, height), interpolation=cv2.INTER_AREA)
+            f = full[k] if full is not None else None
+            if f is None:
+                f = dense_flow.flow_epipolar_residual(
+                    dense_flow.dis_flow(images[mid], src), np.asarray(E[k]), K
+                )
+            r = cv2.resize(np.nan_to_num(f) * (width / W0), (width, height), interpolation=cv2.INTER_AREA)
         maps.append(r)
     return torch.from_numpy(np.stack(maps).astype(np.float32))[None, :, None]
 

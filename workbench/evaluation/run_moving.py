@@ -117,9 +117,11 @@ def run_moving(
         by_frame = {i: scene.read_image(i) for i in frames}
         E, E_valid, e_src = snippet_essential(scene, t, srcs, by_frame)
         e_sources[e_src] = e_sources.get(e_src, 0) + 1
+        res, res_ok, f_src = snippet_flow_residual(scene, t, srcs, E, E_valid, by_frame)
         evidence: dict = {}
         if model is not None:
-            _, diag = diagnose_snippet(model, [by_frame[i] for i in frames], scene.K, E, E_valid, e_src)
+            snippet = [by_frame[i] for i in frames]
+            _, diag = diagnose_snippet(model, snippet, scene.K, E, E_valid, e_src, flow_residual=res)
             evidence = diag.evidence(0)
             h, w = diag.valid.shape[-2:]
         else:
@@ -128,7 +130,6 @@ def run_moving(
                 evidence = _prediction_evidence(
                     pose_dir, scene, t, frames, by_frame, pred, (E, E_valid, e_src)
                 )
-        res, res_ok, f_src = snippet_flow_residual(scene, t, srcs, E, E_valid, by_frame)
         flow_sources[f_src] = flow_sources.get(f_src, 0) + 1
         score, ok = source_mean(res, res_ok)
         evidence["flow_residual"] = (_at(score, (h, w)), _at(ok, (h, w)))
