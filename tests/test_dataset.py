@@ -226,10 +226,13 @@ def test_no_flip_keeps_the_crops_of_earlier_runs(tmp_path):
     root = make_dataset(tmp_path)
     a = SnippetDataset(root, "train", 32, 96, augment=True, flip=False, seed=5)
     b = SnippetDataset(root, "train", 32, 96, augment=True, flip=True, seed=5)
-    for key in [(0, 0), (1, 3), (4, 2)]:
-        if not bool(b[key]["flipped"]):
-            torch.testing.assert_close(a[key]["K"], b[key]["K"])
+    compared = 0
+    for key in [(i, e) for i in range(len(a)) for e in range(3)]:
         assert not bool(a[key]["flipped"])
+        if not bool(b[key]["flipped"]):
+            torch.testing.assert_close(a[key]["K"], b[key]["K"])  # the same crop as without flips
+            compared += 1
+    assert compared > 0
 
 
 def test_essential_from_poses_where_there_is_no_cache(synth_root):

@@ -209,8 +209,7 @@ def train_variants(
         while True:
             while waiting and sum(p.poll() is None for _, p, _, _ in jobs) < _concurrent(len(variants)):
                 start(waiting.pop(0))
-            for variant, _, log, log_path in jobs:
-                log.flush()
+            for variant, _, _, log_path in jobs:
                 lines = log_path.read_text(errors="replace").splitlines()
                 for line in lines[shown[variant] :]:
                     if "held-out depth abs rel" in line or line.startswith(("error", "warning")):
