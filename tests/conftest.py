@@ -8,6 +8,8 @@
 - ``shared_data``: /work/shared/data (the real samples), skipped where absent.
 - ``tiny_train_argv(data, out, *extra)``: `sfmwb train` arguments for a seconds-long run
   (32x96, batch 2, no DataLoader workers, no progress bar) followed by `extra`.
+- ``module_tmp.mktemp(name)``: a folder for a module-scoped fixture, removed when the module ends
+  (use it, not tmp_path_factory, for anything that writes checkpoints).
 - ``leftover_processes()``: the processes this test session started that are still running
   (children, and any process started with this session's environment marker); the session
   fails if any is left when it ends (e.g. a Rerun server a test did not stop).
@@ -16,6 +18,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import sys
 import time
@@ -82,6 +85,34 @@ def pytest_sessionfinish(session, exitstatus):
         f"\nerror: the test session left {len(left)} process(es) running (now killed):\n{lines}\n"
     )
     session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+class ModuleTmp:
+    """``mktemp`` for module-scoped fixtures whose folders go when the module ends.
+
+    A training writes a last.pt of ~400 MB and a best.pt of ~130 MB (full-size networks at any image
+    size); kept until the session ends, as tmp_path_factory's folders are, they filled a CI disk.
+    """
+
+    def __init__(self, factory: pytest.TempPathFactory):
+        self._factory = factory
+        self._made: list[Path] = []
+
+    def mktemp(self, name: str) -> Path:
+        path = self._factory.mktemp(name)
+        self._made.append(path)
+        return path
+
+    def remove_all(self) -> None:
+        for path in self._made:
+            shutil.rmtree(path, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def module_tmp(tmp_path_factory):
+    tmp = ModuleTmp(tmp_path_factory)
+    yield tmp
+    tmp.remove_all()
 
 
 SMALL = dict(scenes=2, frames=12, height=64, width=208, moving=2, seed=0, layout="folders")

@@ -34,8 +34,8 @@ def _free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def models(synth_root, tmp_path_factory):
-    base = tmp_path_factory.mktemp("app_models")
+def models(synth_root, module_tmp):
+    base = module_tmp.mktemp("app_models")
     a = write_predictions_from_gt(synth_root, base / "ours", depth_noise=0.05, seed=1)
     b = write_predictions_from_gt(synth_root, base / "sfmlearner", depth_noise=0.2, seed=2)
     return {"ours": a, "sfmlearner": b}

@@ -45,10 +45,10 @@ def _record(path: Path, scene_names: tuple[str, ...], steps: int = 4) -> Path:
 
 
 @pytest.fixture(scope="module")
-def recordings(synth_root, tmp_path_factory):
+def recordings(synth_root, module_tmp):
     from workbench.data.folders import list_scenes
 
-    base = tmp_path_factory.mktemp("app_rec")
+    base = module_tmp.mktemp("app_rec")
     names = tuple(s.name for s in list_scenes(synth_root, "train"))
     good = _record(base / "good.rrd", names)
     other = _record(base / "other.rrd", ("kitti_2011_09_26_drive_0001",))

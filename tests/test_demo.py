@@ -15,8 +15,8 @@ from workbench.recording.reader import open_recording
 
 
 @pytest.fixture(scope="module")
-def demo_out(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo")
+def demo_out(module_tmp):
+    out = module_tmp.mktemp("demo")
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.run(
         [

@@ -41,11 +41,11 @@ def _checkpoint(path, variant: str, seed: int = 0):
 
 
 @pytest.fixture(scope="module")
-def data(tmp_path_factory):
+def data(module_tmp):
     """One scene of 8 frames with moving objects and its five-point cache."""
     from workbench.data.synth import SynthConfig, generate
 
-    root = tmp_path_factory.mktemp("diag")
+    root = module_tmp.mktemp("diag")
     generate(root, SynthConfig(scenes=1, frames=8, height=H, width=W, moving=3, seed=3, layout="folders"))
     assert main(["essential", str(root), "--workers", "1", "--no-progress"]) == 0
     return root

@@ -18,10 +18,10 @@ CLASSES = ("across", "along", "with-camera", "all")
 
 
 @pytest.fixture(scope="module")
-def world(make_synth, tmp_path_factory) -> Path:
+def world(make_synth, module_tmp) -> Path:
     """2 scenes x 12 frames at 64x208 (1 held out), 2 crossing movers and 1 along, an ego turn."""
     return make_synth(
-        tmp_path_factory.mktemp("moving_world"),
+        module_tmp.mktemp("moving_world"),
         frames=12,
         motion_mix=(("crossing", 2), ("along", 1)),
         ego_turn_deg=8.0,

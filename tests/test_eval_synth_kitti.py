@@ -16,9 +16,9 @@ from workbench.data.kitti import read_eigen_files
 
 
 @pytest.fixture(scope="module")
-def synth_raw(make_synth, tmp_path_factory):
+def synth_raw(make_synth, module_tmp):
     return make_synth(
-        tmp_path_factory.mktemp("synth_kitti_raw"), layout="kitti-raw", scenes=3, frames=6, val_scenes=1
+        module_tmp.mktemp("synth_kitti_raw"), layout="kitti-raw", scenes=3, frames=6, val_scenes=1
     )
 
 

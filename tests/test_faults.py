@@ -115,10 +115,10 @@ def strict_json(line: str):
 
 
 @pytest.fixture(scope="module")
-def data(make_synth, tmp_path_factory) -> Path:
+def data(make_synth, module_tmp) -> Path:
     """Two scenes of 6 frames at 32x96 (one train, one val). Read-only: copy it to change it."""
     return make_synth(
-        tmp_path_factory.mktemp("faults") / "data", scenes=2, frames=6, height=32, width=96, moving=1
+        module_tmp.mktemp("faults") / "data", scenes=2, frames=6, height=32, width=96, moving=1
     )
 
 
@@ -130,27 +130,27 @@ def copy(data, tmp_path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def nan_ckpt(tmp_path_factory) -> Path:
-    return write_nan_checkpoint(tmp_path_factory.mktemp("nanckpt") / "nan.pt")
+def nan_ckpt(module_tmp) -> Path:
+    return write_nan_checkpoint(module_tmp.mktemp("nanckpt") / "nan.pt")
 
 
 @pytest.fixture(scope="module")
-def run3(data, tmp_path_factory, tiny_train_argv) -> Path:
+def run3(data, module_tmp, tiny_train_argv) -> Path:
     """A finished 3-step run (norm-only: no five-point cache). Read-only."""
-    out = tmp_path_factory.mktemp("run3") / "run"
+    out = module_tmp.mktemp("run3") / "run"
     argv = tiny_train_argv(data, out, "--variant", "norm-only", "--steps", "3", "--val-every", "2")
     assert main(argv) == 0
     return out
 
 
 @pytest.fixture(scope="module")
-def diverged(data, tmp_path_factory, tiny_train_argv):
+def diverged(data, module_tmp, tiny_train_argv):
     """The run of issue 14 (batch norm on): --lr 1e30 --max-nonfinite 2 --checkpoint-every 1.
     -> (code, err, out)."""
     import contextlib
     import io
 
-    out = tmp_path_factory.mktemp("diverged") / "run"
+    out = module_tmp.mktemp("diverged") / "run"
     argv = tiny_train_argv(
         data, out, "--variant", "norm-only", "--batch-norm", "on", "--lr", "1e30", "--max-nonfinite", "2",
         "--checkpoint-every", "1", "--steps", "8",
@@ -708,8 +708,8 @@ def _recording(path: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def rrd(tmp_path_factory) -> Path:
-    return _recording(tmp_path_factory.mktemp("rrd") / "rec.rrd")
+def rrd(module_tmp) -> Path:
+    return _recording(module_tmp.mktemp("rrd") / "rec.rrd")
 
 
 def _start_view(rrd: Path, *extra: str):

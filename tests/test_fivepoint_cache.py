@@ -47,8 +47,8 @@ def _scene(folder: Path, frames=(12, 13, 14, 17)) -> None:
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("kitti_small")
+def dataset(module_tmp) -> Path:
+    root = module_tmp.mktemp("kitti_small")
     _scene(root / "a")
     _scene(root / "b", frames=(14, 13, 12))
     (root / "train.txt").write_text("a\n")

@@ -58,9 +58,9 @@ def gt_pose(scene, i, j):
 
 
 @pytest.fixture(scope="module")
-def static_scene(make_synth, tmp_path_factory):
+def static_scene(make_synth, module_tmp):
     root = make_synth(
-        tmp_path_factory.mktemp("static"),
+        module_tmp.mktemp("static"),
         scenes=1,
         frames=5,
         height=H,
@@ -73,9 +73,9 @@ def static_scene(make_synth, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def moving_scene(make_synth, tmp_path_factory):
+def moving_scene(make_synth, module_tmp):
     root = make_synth(
-        tmp_path_factory.mktemp("moving"),
+        module_tmp.mktemp("moving"),
         scenes=1,
         frames=6,
         height=H,

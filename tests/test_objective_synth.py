@@ -20,10 +20,10 @@ SKY_DISP = 1e-4  # sky (depth 0 on disk) is at infinity: the warp moves it by th
 
 
 @pytest.fixture(scope="module")
-def batch(make_synth, tmp_path_factory):
+def batch(make_synth, module_tmp):
     """One 3-frame snippet (target 1, sources 0 and 2) of a static scene as a batch of one."""
     root = make_synth(
-        tmp_path_factory.mktemp("static_obj"),
+        module_tmp.mktemp("static_obj"),
         scenes=1,
         frames=3,
         height=H,

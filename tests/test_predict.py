@@ -22,14 +22,14 @@ H, W = 32, 96
 
 
 @pytest.fixture(scope="module")
-def data(make_synth, tmp_path_factory):
+def data(make_synth, module_tmp):
     return make_synth(
-        tmp_path_factory.mktemp("predict_data"), scenes=2, frames=5, height=H, width=W, val_scenes=1
+        module_tmp.mktemp("predict_data"), scenes=2, frames=5, height=H, width=W, val_scenes=1
     )
 
 
 @pytest.fixture(scope="module")
-def ckpt(tmp_path_factory):
+def ckpt(module_tmp):
     """A checkpoint of freshly initialised networks (BN in eval mode: running stats 0/1)."""
     arch = {
         "depth_net": "DispNet",
@@ -42,7 +42,7 @@ def ckpt(tmp_path_factory):
     torch.manual_seed(0)
     depth, pose = build_networks(arch)
     cfg = TrainConfig(variant="ours", height=H, width=W)
-    path = tmp_path_factory.mktemp("ckpt") / "c.pt"
+    path = module_tmp.mktemp("ckpt") / "c.pt"
     save_checkpoint(
         path,
         make_checkpoint(

@@ -14,9 +14,9 @@ from workbench.evaluation.predictions import format_snippet
 
 
 @pytest.fixture(scope="module")
-def synth_odom(make_synth, tmp_path_factory):
+def synth_odom(make_synth, module_tmp):
     return make_synth(
-        tmp_path_factory.mktemp("synth_odom"), layout="kitti-odometry", scenes=2, frames=6, val_scenes=1
+        module_tmp.mktemp("synth_odom"), layout="kitti-odometry", scenes=2, frames=6, val_scenes=1
     )
 
 

@@ -31,8 +31,8 @@ def _frame(i: int):
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
-    path = tmp_path_factory.mktemp("eval") / "eval.rrd"
+def recorded(module_tmp):
+    path = module_tmp.mktemp("eval") / "eval.rrd"
     K = np.array([[50.0, 0, W / 2 - 0.5], [0, 50.0, H / 2 - 0.5], [0, 0, 1]])
     rec = EvaluationRecorder.open(path, run_name="eval test")
     frames = {}

@@ -107,8 +107,8 @@ def make_step(step: int, explainability: bool = True, seed: int = 0, H: int = H,
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
-    path = tmp_path_factory.mktemp("rec") / "sub" / "run.rrd"
+def recorded(module_tmp):
+    path = module_tmp.mktemp("rec") / "sub" / "run.rrd"
     rec = TrainingRecorder.open(path, run_name="test-run", log_images_every=EVERY)
     rec.on_start(
         RunInfo(

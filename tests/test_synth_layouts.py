@@ -18,8 +18,8 @@ SMALL = dict(scenes=2, frames=6, height=64, width=208, moving=2, seed=5, val_sce
 
 
 @pytest.fixture(scope="module")
-def three_layouts(make_synth, tmp_path_factory):
-    base = tmp_path_factory.mktemp("layouts")
+def three_layouts(make_synth, module_tmp):
+    base = module_tmp.mktemp("layouts")
     return {
         layout: make_synth(base / layout, layout=layout, **SMALL)
         for layout in ("folders", "kitti-raw", "kitti-odometry")

@@ -38,11 +38,11 @@ def _tree_hash(root: Path, skip: str = "epipolar") -> str:
 
 
 @pytest.fixture(scope="module")
-def mix_root(tmp_path_factory):
+def mix_root(module_tmp):
     """One 16-frame 64x208 scene with two cars along the road and two crossing at intersections."""
     from workbench.data.synth import SynthConfig, generate
 
-    root = tmp_path_factory.mktemp("mix")
+    root = module_tmp.mktemp("mix")
     generate(
         root, SynthConfig(scenes=1, frames=16, height=64, width=208, seed=0, motion_mix=MIX, val_scenes=0)
     )

@@ -36,9 +36,9 @@ ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
 
 @pytest.fixture(scope="module")
-def data(make_synth, tmp_path_factory):
+def data(make_synth, module_tmp):
     return make_synth(
-        tmp_path_factory.mktemp("train_data"), scenes=3, frames=7, height=32, width=96, val_scenes=1
+        module_tmp.mktemp("train_data"), scenes=3, frames=7, height=32, width=96, val_scenes=1
     )
 
 
