@@ -24,8 +24,8 @@ from workbench.errors import WorkbenchError
 
 __all__ = ["CACHE_VERSION", "load_model_predictions"]
 
-CACHE_VERSION = 6  # 5: the maps of workbench.diagnostics; the moving score from sources with an E
-# 6: the auto-mask margin and the flow-epipolar residual
+CACHE_VERSION = 7  # 5: the maps of workbench.diagnostics; the moving score from sources with an E
+# 6: the auto-mask margin and the flow-epipolar residual; 7: the AUC per motion class
 
 
 def _cache_key(source: ModelSource, dataset: Dataset, scene: SceneData, offsets: Sequence[int]) -> str:
@@ -151,7 +151,8 @@ def load_model_predictions(
         if maps is None:
             maps = maps_of_predictions(raw, scene, offsets, scene.read_image, progress)
         has = np.isfinite(raw.depth.reshape(len(scene), -1)[:, 0])
-        metrics = frame_metrics(scene, raw.depth, has, None if maps is None else maps.auc, progress)
+        auc, by_class = (None, None) if maps is None else (maps.auc, maps.auc_by_class)
+        metrics = frame_metrics(scene, raw.depth, has, auc, progress, auc_by_class=by_class)
         pred = ScenePredictions(
             depth=raw.depth, has_depth=has, T_src_tgt=raw.T_src_tgt, maps=maps, metrics=metrics
         )

@@ -19,7 +19,13 @@ import numpy as np
 
 from workbench.app.dataset import Dataset
 from workbench.app.folder_source import file_print
-from workbench.app.maps import SceneMapsBuilder, flow_residual_of, read_motion, snippet_targets_of
+from workbench.app.maps import (
+    SceneMapsBuilder,
+    flow_residual_of,
+    motion_classes_of,
+    read_motion,
+    snippet_targets_of,
+)
 from workbench.app.predictions import Progress, RawPredictions
 from workbench.data.folders import SceneData
 from workbench.errors import WorkbenchError
@@ -106,7 +112,8 @@ def predict_scene_with_checkpoint(
         depth[t] = _resize(1.0 / disp, H, W)
         T_all[t] = pose_vec_to_mat(outputs.pose_vec[0].double()).cpu().numpy()  # float64 for chaining
         flow = flow_residual_of(scene, t, srcs, E, ok, {i: imgs[i] for i in (t, *srcs)})
-        maps.add(t, diag, E, read_motion(scene, t), flow)
+        motion = read_motion(scene, t)
+        maps.add(t, diag, E, motion, flow, motion_classes_of(scene, t, srcs, motion))
         bar.update(1)
     rest = [i for i in range(n) if i not in set(targets)]  # the ends: no snippet, depth only
     for i0 in range(0, len(rest), BATCH):

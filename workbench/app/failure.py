@@ -4,8 +4,10 @@ Depth metrics follow the Eigen protocol of method.md section 6 per frame (valid 
 (1e-3, cap), prediction median-scaled to the ground truth and clamped to [1e-3, cap]); the
 moving-object AUC (how well the weight ``ours`` would give each model's warp separates
 moving-object pixels from the rest) comes with the maps of ``workbench.diagnostics``, taken
-the way ``sfmwb eval depth --moving`` takes it; the point-cloud
-comparison is ``workbench.evaluation.pointcloud.compare_clouds``.
+the way ``sfmwb eval depth --moving`` takes it, and per motion class (across the epipolar
+lines, along them, with the camera: each class's movers against the static pixels) where a
+synthetic world has ``epipolar/`` ground truth; the point-cloud comparison is
+``workbench.evaluation.pointcloud.compare_clouds``.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from collections.abc import Callable
 import numpy as np
 
 from workbench.data.folders import SceneData
+from workbench.diagnostics import MOTION_CLASSES  # across, along, with-camera: auc_by_class's columns
 
 __all__ = [
     "DEPTH_CAP",
@@ -25,13 +28,15 @@ __all__ = [
     "rank_by_error",
     "rank_by_difference",
     "rank_by_auc",
+    "rank_by_class_auc",
     "rank_by_hole_rate",
     "RANKINGS",
     "rank_frames",
 ]
 
 DEPTH_CAP = 80.0
-METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "a1", "scale", "auc")
+CLASS_AUC_KEYS = tuple(f"auc_{c}" for c in MOTION_CLASSES)  # auc_across, auc_along, auc_with-camera
+METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "a1", "scale", "auc", *CLASS_AUC_KEYS)
 
 
 def depth_frame_metrics(pred: np.ndarray, gt: np.ndarray, cap: float = DEPTH_CAP) -> dict[str, float]:
@@ -66,17 +71,24 @@ def frame_metrics(
     has_depth: np.ndarray,
     auc: np.ndarray | None,
     progress: Callable | None = None,
+    auc_by_class: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Every frame's metrics of one model on one scene.
 
     depth: (N, H, W), has_depth: (N,) bool, auc: (N,) moving-object AUCs (workbench.app.maps,
-    taken from the diagnostics) or None
-    -> dict of (N,) float64 arrays (METRIC_NAMES), NaN where there is no ground truth or prediction.
+    taken from the diagnostics) or None, auc_by_class: (N, 3) the same per motion class
+    (``SceneMaps.auc_by_class``) or None
+    -> dict of (N,) float64 arrays (METRIC_NAMES: auc_across, auc_along, auc_with-camera from the
+    columns of auc_by_class), NaN where there is no ground truth or prediction.
     """
     n = len(scene)
     out = {k: np.full(n, np.nan) for k in METRIC_NAMES}
     if auc is not None:
         out["auc"] = np.asarray(auc, np.float64).copy()
+    if auc_by_class is not None:
+        by_class = np.asarray(auc_by_class, np.float64)
+        for j, key in enumerate(CLASS_AUC_KEYS):
+            out[key] = by_class[:, j].copy()
     if not scene.has_depth:
         return out
     bar = progress(f"per-frame metrics {scene.name}", n) if progress else None
@@ -136,6 +148,16 @@ def rank_by_auc(metrics: dict[str, np.ndarray], top: int = 20) -> list[RankedFra
     return _ranked(metrics["auc"], False, top, "frame {i}: moving-object AUC {v:.3f}")
 
 
+def rank_by_class_auc(metrics: dict[str, np.ndarray], motion_class: str, top: int = 20) -> list[RankedFrame]:
+    """Frames where the epipolar weight separates the movers of one motion class (across, along,
+    with-camera) from the static pixels worst (lowest AUC) first; none without that metric."""
+    values = metrics.get(f"auc_{motion_class}")
+    if values is None:
+        return []
+    fmt = "frame {i}: AUC " + motion_class + " {v:.3f}"
+    return _ranked(np.asarray(values, np.float64), False, top, fmt)
+
+
 def rank_by_hole_rate(metrics: dict[str, np.ndarray], top: int = 20) -> list[RankedFrame]:
     """Frames with the most holes first: the fraction of moving pixels whose median-scaled depth is
     over 1.5x the truth (``hole_rate``, from an eval report's ``moving.depth.per_frame``)."""
@@ -145,11 +167,17 @@ def rank_by_hole_rate(metrics: dict[str, np.ndarray], top: int = 20) -> list[Ran
     return _ranked(np.asarray(values, np.float64), True, top, "frame {i}: hole rate {v:.3f}")
 
 
+CLASS_RANKINGS = {  # ranking -> motion class (MOTION_CLASSES)
+    "lowest AUC: across the lines": "across",
+    "lowest AUC: along the lines": "along",
+    "lowest AUC: with the camera": "with-camera",
+}
 RANKINGS = (
     "largest error",
     "loses most to",
     "wins most over",
     "lowest moving-object AUC",
+    *CLASS_RANKINGS,
     "highest hole rate",
 )
 
@@ -167,6 +195,15 @@ def rank_frames(ranking: str, pa, pb, name_a: str, name_b: str, top: int) -> tup
             return [], "_choose two different models_"
         ranked = rank_by_difference(pa.metrics, pb.metrics, top=top, wins=ranking == "wins most over")
         note = f"abs rel of **{name_a}** minus **{name_b}**"
+    elif ranking in CLASS_RANKINGS:
+        cls = CLASS_RANKINGS[ranking]
+        ranked = rank_by_class_auc(pa.metrics, cls, top=top)
+        if ranked:
+            note = ""
+        elif pa.maps is not None and pa.maps.auc_by_class is not None:
+            note = f"_no frame of this sequence has {cls} movers (and static pixels) with a valid warp_"
+        else:
+            note = "_no motion classes (needs a synthetic world with epipolar/ ground truth)_"
     elif ranking == "highest hole rate":
         ranked = rank_by_hole_rate(pa.metrics, top=top)
         note = "" if ranked else "_no hole rate (needs `--eval` with an `sfmwb eval depth --moving` report)_"

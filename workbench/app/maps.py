@@ -3,7 +3,10 @@
 Every map comes from ``workbench.diagnostics`` (the objective's own maps of the model's warp):
 the app resizes them for display and keeps per-frame arrays; it computes none of them itself.
 The moving-object AUC of each frame is taken at the maps' own size, before resizing, the way
-``sfmwb eval depth --moving`` takes it.
+``sfmwb eval depth --moving`` takes it; where the scene has motion classes
+(``workbench.diagnostics.snippet_motion_classes``: a synthetic world with ``epipolar/``), so is
+the AUC per class (across, along, with-camera), each class's movers against the static pixels,
+as the eval's ``moving.by_class`` takes it.
 """
 
 from __future__ import annotations
@@ -15,7 +18,15 @@ import numpy as np
 from workbench.app.predictions import Progress, RawPredictions, SceneMaps
 from workbench.data.folders import SceneData
 
-__all__ = ["SceneMapsBuilder", "motion_at", "maps_of_predictions", "log_score", "flow_residual_of"]
+__all__ = [
+    "SceneMapsBuilder",
+    "motion_at",
+    "motion_classes_of",
+    "class_aucs",
+    "maps_of_predictions",
+    "log_score",
+    "flow_residual_of",
+]
 
 
 def motion_at(motion: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -26,6 +37,36 @@ def motion_at(motion: np.ndarray, h: int, w: int) -> np.ndarray:
     if m.shape == (h, w):
         return m
     return cv2.resize(m.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST).astype(np.int32)
+
+
+def motion_classes_of(scene: SceneData, t: int, srcs: Sequence[int], motion: np.ndarray | None):
+    """The motion class of each pixel of target t (H, W) int8 (``snippet_motion_classes`` with the
+    snippet's sources `srcs`), or None where there is no motion, no ``epipolar/`` or a damaged
+    epipolar file (the rest of the maps still come)."""
+    from workbench.diagnostics import snippet_motion_classes
+    from workbench.errors import WorkbenchError
+
+    if motion is None:
+        return None
+    try:
+        return snippet_motion_classes(scene, t, srcs, motion)
+    except WorkbenchError:
+        return None
+
+
+def class_aucs(score: np.ndarray, ok: np.ndarray, motion: np.ndarray, classes: np.ndarray) -> np.ndarray:
+    """score, ok, motion ids, classes: (h, w) -> (3,) AUC of each motion class (codes 1, 2, 3:
+    across, along, with-camera): that class's pixels against the static ones (id 0), the other
+    movers left out; NaN where the frame has no pixel of the class (or no static pixel)."""
+    from workbench.evaluation.moving import frame_auc
+
+    out = np.full(3, np.nan)
+    ok, static = np.asarray(ok, bool), np.asarray(motion) == 0
+    for code in (1, 2, 3):
+        in_cls = classes == code
+        if in_cls.any():
+            out[code - 1] = frame_auc(score, in_cls.astype(np.int32), ok & (static | in_cls))
+    return out
 
 
 def log_score(score: np.ndarray) -> np.ndarray:
@@ -52,6 +93,8 @@ class SceneMapsBuilder:
         self.E = np.full((n, S, 3, 3), np.nan)
         self.auc = np.full(n, np.nan)
         self.auc_expl = np.full(n, np.nan) if has_explainability else None
+        self.auc_by_class = np.full((n, 3), np.nan)
+        self.has_classes = False  # some frame had motion classes (else auc_by_class is None)
         self.e_sources: set[str] = set()
         self.auto_mask = np.full((n, H, W), nan, np.float32)
         self.flow = np.full((n, H, W), nan, np.float32)
@@ -73,10 +116,19 @@ class SceneMapsBuilder:
             out[k] = np.where(m, v, np.nan)
         return out.reshape(*lead, self.H, self.W)
 
-    def add(self, t: int, diag, E: np.ndarray, motion: np.ndarray | None, flow=None) -> None:
+    def add(
+        self,
+        t: int,
+        diag,
+        E: np.ndarray,
+        motion: np.ndarray | None,
+        flow=None,
+        classes: np.ndarray | None = None,
+    ) -> None:
         """The Diagnostics of target t (a batch of one; maps at the model's size h x w), the E it
-        used (S, 3, 3), the ground-truth motion ids (H, W) or None, and the snippet's flow
-        residual (:func:`flow_residual_of`) or None."""
+        used (S, 3, 3), the ground-truth motion ids (H, W) or None, the snippet's flow
+        residual (:func:`flow_residual_of`) or None, and the motion class of each pixel (H, W)
+        (:func:`motion_classes_of`) or None."""
         from workbench.evaluation.moving import frame_auc
 
         evidence = diag.evidence(0)
@@ -107,6 +159,9 @@ class SceneMapsBuilder:
         motion_hw = None if motion is None else motion_at(motion, h, w)
         if motion_hw is not None:
             self.auc[t] = frame_auc(score, motion_hw, ok)
+            if classes is not None:
+                self.has_classes = True
+                self.auc_by_class[t] = class_aucs(score, ok, motion_hw, motion_at(classes, h, w))
         if self.expl is not None and "explainability_inverted" in scores:
             inv, ok_e = scores["explainability_inverted"]
             self.expl[t] = self._show(1.0 - inv, ok_e)
@@ -129,6 +184,7 @@ class SceneMapsBuilder:
             weighting=self.weighting,
             auto_mask=self.auto_mask,
             flow_residual=self.flow,
+            auc_by_class=self.auc_by_class if self.has_classes else None,
         )
 
 
@@ -179,7 +235,9 @@ def maps_of_predictions(
         mid = len(srcs) // 2
         snippet = [frames[i] for i in srcs[:mid]] + [frames[t]] + [frames[i] for i in srcs[mid:]]
         diag = diagnose_prediction(raw.depth[t], raw.T_src_tgt[t], snippet, scene.K, E, ok, e_src)
-        b.add(t, diag, E, read_motion(scene, t), flow_residual_of(scene, t, srcs, E, ok, frames))
+        motion = read_motion(scene, t)
+        flow = flow_residual_of(scene, t, srcs, E, ok, frames)
+        b.add(t, diag, E, motion, flow, motion_classes_of(scene, t, srcs, motion))
         bar.update(1)
     bar.close()
     return b.build()

@@ -46,6 +46,11 @@ class SceneMaps:
     auto_mask: (N, H, W) the auto-mask margin of the warp (``Diagnostics.evidence``; >= 0: masked
         out) and flow_residual: (N, H, W) the flow-epipolar residual in Sampson px, mean over the
         sources with an E (``workbench.diagnostics.snippet_flow_residual``); None in older caches
+    auc_by_class: (N, 3) float64 the AUC of the same score per motion class (columns across,
+        along, with-camera: ``workbench.diagnostics.MOTION_CLASSES``, the classes of
+        ``snippet_motion_classes``): that class's moving pixels against the static ones (motion
+        id 0), other movers left out; NaN where the frame has no pixel of the class; None where
+        the scene has no ``epipolar/`` ground truth, or in older caches
     """
 
     residual: np.ndarray
@@ -61,6 +66,7 @@ class SceneMaps:
     weighting: str
     auto_mask: np.ndarray | None = None
     flow_residual: np.ndarray | None = None
+    auc_by_class: np.ndarray | None = None
 
     ARRAYS = (
         "residual",
@@ -74,6 +80,7 @@ class SceneMaps:
         "auc_explainability",
         "auto_mask",
         "flow_residual",
+        "auc_by_class",
     )
 
 
@@ -101,7 +108,9 @@ class ScenePredictions:
     maps: SceneMaps (residual, weights, warps, E and its source), or None
         where the model has no poses or there is no E
     metrics: per-frame arrays (N,), NaN where undefined: abs_rel, sq_rel, rmse, a1, scale
-        (median(gt) / median(pred)), auc (moving-object AUC of the weight ``ours`` would apply)
+        (median(gt) / median(pred)), auc (moving-object AUC of the weight ``ours`` would apply),
+        auc_across, auc_along, auc_with-camera (the same AUC per motion class, from
+        ``SceneMaps.auc_by_class``)
     """
 
     depth: np.ndarray
