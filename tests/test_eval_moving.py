@@ -85,7 +85,13 @@ class TestCheckpoint:
         for cls in CLASSES:
             for name in evidence:
                 s = mv["by_class"][cls][name]
-                assert set(s) >= {"auc_overall", "auc_frame_mean", "n_frames", "per_frame"}
+                assert set(s) >= {"auc_overall", "auc_frame_mean", "n_frames", "per_frame", "roc"}
+                fpr, tpr = np.array(s["roc"]["fpr"]), np.array(s["roc"]["tpr"])
+                if np.isfinite(s["auc_overall"] if s["auc_overall"] is not None else np.nan):
+                    # the pooled curve: (0, 0) to (1, 1), monotone, its area near the pooled AUC
+                    assert 2 < len(fpr) <= 101 and (fpr[0], tpr[0], fpr[-1], tpr[-1]) == (0, 0, 1, 1)
+                    assert (np.diff(fpr) >= 0).all() and (np.diff(tpr) >= 0).all()
+                    assert np.trapezoid(tpr, fpr) == pytest.approx(s["auc_overall"], abs=0.02)
             assert set(mv["by_class"][cls]["depth"]) >= {"abs_rel_moving", "hole_rate", "n_moving"}
         assert mv["by_class"]["all"]["flow_residual"] == mv["flow_residual"]
         for cls in ("across", "along"):  # the world has both
@@ -134,6 +140,35 @@ class TestPredictionFolder:
         across = mv["by_class"]["across"]["flow_residual"]["auc_overall"]
         along = mv["by_class"]["along"]["flow_residual"]["auc_overall"]
         assert across > 0.5 and across > along
+
+    def test_roc_figure_from_the_report(self, world, tmp_path):
+        """scripts/moving_roc.py draws the report's per-class curves; a report without them is
+        refused naming the file, and nothing is written."""
+        import subprocess
+        import sys
+
+        import cv2
+
+        script = Path(__file__).resolve().parents[1] / "scripts" / "moving_roc.py"
+        pred = _gt_predictions(world, tmp_path / "pred")
+        _eval(world, "--predictions", str(pred), json_out=tmp_path / "r.json")
+        png = tmp_path / "fig" / "roc.png"
+
+        def run(*args):
+            return subprocess.run(
+                [sys.executable, str(script), *args], capture_output=True, text=True, timeout=120
+            )
+
+        r = run(f"gt={tmp_path / 'r.json'}", "--out", str(png))
+        assert r.returncode == 0, r.stderr
+        img = cv2.imread(str(png))
+        assert img is not None and img.shape[1] > 2 * img.shape[0]  # four square panels side by side
+        bad = tmp_path / "plain.json"
+        bad.write_text(json.dumps({"abs_rel": 0.2}))
+        r = run(str(bad), "--out", str(tmp_path / "fig" / "none.png"))
+        err = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(err) == 1 and str(bad) in err[0] and "moving.by_class" in err[0]
+        assert sorted(p.name for p in png.parent.iterdir()) == ["roc.png"]
 
     def test_snippet_poses_give_the_warps_evidence(self, world, tmp_path):
         from support.fake import write_predictions_from_gt

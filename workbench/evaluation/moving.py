@@ -9,7 +9,9 @@ Labels: motion id > 0. Pixels where no source gives a valid warp are left out (f
 epipolar score: no source with a five-point E; a frame without one has no AUC).
 
 Reported per frame and overall: ``auc_overall`` pools every scored pixel of every frame into one
-ROC; ``auc_frame_mean`` averages the per-frame AUCs over frames that have both classes.
+ROC; ``auc_frame_mean`` averages the per-frame AUCs over frames that have both classes;
+``roc`` is that pooled ROC curve, ``{fpr: [...], tpr: [...]}`` thinned to at most ``ROC_POINTS``
+vertices (``workbench.evaluation.roc.roc_curve``; empty lists without both classes), for plots.
 """
 
 from __future__ import annotations
@@ -18,9 +20,11 @@ import dataclasses
 
 import numpy as np
 
-from workbench.evaluation.roc import roc_auc
+from workbench.evaluation.roc import roc_auc, roc_curve
 
-__all__ = ["source_mean", "frame_auc", "MovingAccumulator"]
+__all__ = ["ROC_POINTS", "source_mean", "frame_auc", "MovingAccumulator"]
+
+ROC_POINTS = 101
 
 
 def source_mean(maps: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -63,10 +67,15 @@ class MovingAccumulator:
         aucs = np.array([f["auc"] for f in self.frames], dtype=np.float64)
         ok = np.isfinite(aucs)
         overall = float("nan")
+        roc: dict[str, list[float]] = {"fpr": [], "tpr": []}
         if self._scores:
-            overall = roc_auc(np.concatenate(self._scores), np.concatenate(self._labels))
+            scores, labels = np.concatenate(self._scores), np.concatenate(self._labels)
+            overall = roc_auc(scores, labels)
+            fpr, tpr = roc_curve(scores, labels, ROC_POINTS)
+            roc = {"fpr": [round(float(v), 5) for v in fpr], "tpr": [round(float(v), 5) for v in tpr]}
         return {
             "auc_overall": overall,
+            "roc": roc,
             "auc_frame_mean": float(aucs[ok].mean()) if ok.any() else float("nan"),
             "n_frames": int(ok.sum()),
             "per_frame": self.frames,

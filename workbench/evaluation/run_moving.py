@@ -6,7 +6,7 @@ class, and the depth on them (abs rel on moving vs static pixels, hole rate). Ev
 module picks the frames and pools them.
 
 Report keys (under ``moving``; each ``<evidence>`` a summary ``{auc_overall, auc_frame_mean,
-n_frames, per_frame}``, ``auc_overall`` pooling every scored pixel, ``auc_frame_mean`` the mean of
+n_frames, per_frame, roc}``, ``auc_overall`` pooling every scored pixel, ``auc_frame_mean`` the mean of
 the per-frame AUCs). Evidence (``diagnostics.EVIDENCE``, higher = more likely moving):
 ``epipolar_weight`` (the weight ``ours`` would give the network's warp residual),
 ``explainability_inverted`` (checkpoints with a mask), ``auto_mask`` (monodepth2's margin of the

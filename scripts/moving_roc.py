@@ -1,0 +1,141 @@
+"""ROC curves of the moving-object evidence maps per motion class, from `sfmwb eval depth --moving`
+reports (their ``moving.by_class.<class>.<evidence>.roc``), as one PNG.
+
+    .venv/bin/python scripts/moving_roc.py ours=ours.json ours-flow=flow.json --out docs/moving_roc.png
+
+One panel per motion class (across the epipolar lines, along them, with the camera, all movers),
+each class's movers against the static pixels; one colour per evidence map (the network warp's
+epipolar weight, the flow-epipolar residual, the auto-mask margin, the inverted explainability
+mask), one line style per report; the legend gives each curve's pooled AUC (``auc_overall``). A
+report without ``moving.by_class`` (no ``epipolar/`` ground truth, or no ``--moving``) is refused
+with a message naming it, and nothing is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import shlex
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+CLASSES = ("across", "along", "with-camera", "all")
+TITLES = {
+    "across": "across the epipolar lines",
+    "along": "along the epipolar lines",
+    "with-camera": "moving with the camera",
+    "all": "all movers",
+}
+EVIDENCE = {  # evidence -> (colour, label)
+    "epipolar_weight": ("tab:blue", "network warp: epipolar weight"),
+    "flow_residual": ("tab:red", "DIS flow: Sampson px to the 5-pt line"),
+    "auto_mask": ("tab:green", "auto-mask margin"),
+    "explainability_inverted": ("tab:purple", "1 - explainability"),
+}
+STYLES = ("-", "--", ":", "-.")
+
+
+def _error(msg: str) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return 2
+
+
+def load_report(spec: str) -> tuple[str, dict]:
+    """'NAME=PATH' or 'PATH' -> (name, moving.by_class); ValueError naming the file otherwise."""
+    name, sep, path = spec.partition("=")
+    if not sep:
+        name, path = Path(spec).stem, spec
+    p = Path(path)
+    try:
+        report = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{p}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{p}: not a JSON report ({e})") from None
+    by_class = report.get("moving", {}).get("by_class") if isinstance(report, dict) else None
+    if not isinstance(by_class, dict):
+        raise ValueError(
+            f"{p}: no moving.by_class (make it with `sfmwb eval depth --moving --json` "
+            "on a world with epipolar/)"
+        )
+    if not any(
+        isinstance(s, dict) and s.get("roc", {}).get("fpr") for c in by_class.values() for s in c.values()
+    ):
+        raise ValueError(f"{p}: its moving report has no ROC curves (written before they were added?)")
+    return name, by_class
+
+
+def plot(reports: list[tuple[str, dict]]) -> bytes:
+    """The PNG of the panels (bytes)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(CLASSES), figsize=(5 * len(CLASSES), 5.2), sharey=True)
+    for ax, cls in zip(axes, CLASSES, strict=True):
+        ax.plot([0, 1], [0, 1], color="0.75", linewidth=0.8)
+        drawn = 0
+        for (name, by_class), style in zip(reports, STYLES, strict=False):
+            for evidence, (colour, label) in EVIDENCE.items():
+                s = by_class.get(cls, {}).get(evidence)
+                if not isinstance(s, dict) or not s.get("roc", {}).get("fpr"):
+                    continue
+                auc = s.get("auc_overall")
+                tag = f"{name}: {label}" if len(reports) > 1 else label
+                ax.plot(
+                    s["roc"]["fpr"],
+                    s["roc"]["tpr"],
+                    style,
+                    color=colour,
+                    linewidth=1.4,
+                    label=f"{tag} ({auc:.3f})" if auc is not None else tag,
+                )
+                drawn += 1
+        ax.set_title(TITLES[cls])
+        ax.set_xlabel("false-positive rate (static pixels)")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1)
+        ax.set_aspect("equal")
+        if drawn:
+            ax.legend(fontsize=7, loc="lower right")
+        else:
+            ax.text(0.5, 0.5, "no movers of this class", ha="center", va="center", color="0.4")
+    axes[0].set_ylabel("true-positive rate (movers of the class)")
+    fig.suptitle("moving-object evidence per motion class (pooled pixels of the held-out frames; AUC)")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("reports", nargs="+", help="NAME=REPORT.json (or REPORT.json: named by its stem)")
+    p.add_argument("--out", type=Path, default=ROOT / "docs" / "moving_roc.png")
+    args = p.parse_args(argv)
+    print("$ " + shlex.join(["scripts/moving_roc.py", *argv]), flush=True)
+    if len(args.reports) > len(STYLES):
+        return _error(f"at most {len(STYLES)} reports, got {len(args.reports)}")
+    try:
+        reports = [load_report(spec) for spec in args.reports]
+    except ValueError as e:
+        return _error(str(e))
+    from workbench.atomic import atomic_write_bytes
+    from workbench.errors import WorkbenchError
+
+    try:
+        atomic_write_bytes(args.out, plot(reports))
+    except WorkbenchError as e:
+        return _error(str(e))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
