@@ -1,4 +1,5 @@
-"""Training step time and peak memory of every variant, fp32 and bf16, measured in one process.
+"""Training step time and peak memory of every variant, fp32 and bf16 (and, with --layouts,
+contiguous and channels-last networks), measured in one process.
 
 One step = the trainer's own step (workbench.training.step.TrainStep: both networks forward
 under autocast for bf16, the objective in fp32, backward, Adam from the trainer's
@@ -58,18 +59,23 @@ def make_batch(B: int, S: int, H: int, W: int, dev):
     return {k: v.to(dev) for k, v in batch.items()}
 
 
-def ours_step(variant: str, precision: str, args, dev):
+def ours_step(variant: str, precision: str, layout: str, args, dev):
     """A zero-argument callable doing one trainer step of `variant` -> loss."""
     import torch
 
-    from models.arch import build_networks
     from workbench.training.config import TrainConfig
     from workbench.training.step import TrainStep
-    from workbench.training.trainer import Networks, make_optimizer
+    from workbench.training.trainer import make_networks, make_optimizer
 
-    cfg = TrainConfig(variant=variant, height=args.height, width=args.width, length=args.length)
+    cfg = TrainConfig(
+        variant=variant,
+        height=args.height,
+        width=args.width,
+        length=args.length,
+        channels_last=layout == "channels_last",
+    )
     torch.manual_seed(0)
-    nets = Networks(*build_networks(cfg.arch())).to(dev).train()
+    nets = make_networks(cfg.arch(), cfg, dev).train()
     opt = make_optimizer(nets.parameters(), cfg)
     batch = make_batch(args.batch_size, args.length - 1, args.height, args.width, dev)
 
@@ -135,9 +141,10 @@ def reference_step(directory: Path, args, dev):
     return step
 
 
-def peak_memory(variant: str, precision: str, args) -> float | None:
+def peak_memory(variant: str, precision: str, layout: str, args) -> float | None:
     """Max RSS (GiB) of a child process doing `--memory-steps` steps of one configuration."""
     cmd = [sys.executable, __file__, "--memory-child", "--variants", variant, "--precisions", precision]
+    cmd += ["--layouts", layout]
     cmd += ["--height", str(args.height), "--width", str(args.width), "--batch-size", str(args.batch_size)]
     cmd += ["--length", str(args.length), "--memory-steps", str(args.memory_steps), "--device", args.device]
     cmd += ["--threads", str(args.threads)]
@@ -145,7 +152,7 @@ def peak_memory(variant: str, precision: str, args) -> float | None:
         cmd += ["--reference", args.reference]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     if res.returncode != 0:
-        print(f"{variant} {precision}: memory run failed\n{res.stderr[-1500:]}", file=sys.stderr)
+        print(f"{variant} {precision} {layout}: memory run failed\n{res.stderr[-1500:]}", file=sys.stderr)
         return None
     return float(res.stdout.strip().splitlines()[-1])
 
@@ -154,6 +161,11 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--variants", default="all", help="comma-separated, or all (every preset)")
     p.add_argument("--precisions", default="fp32,bf16")
+    p.add_argument(
+        "--layouts",
+        default="contiguous",
+        help="comma-separated network memory layouts: contiguous, channels_last (TrainConfig.channels_last)",
+    )
     p.add_argument("--height", type=int, default=128)
     p.add_argument("--width", type=int, default=416)
     p.add_argument("--batch-size", type=int, default=4)
@@ -186,14 +198,18 @@ def main() -> int:
         variants = list(VARIANT_NAMES)
     else:
         variants = [v for v in args.variants.split(",") if v]
-    configs = [(v, pr) for v in variants for pr in args.precisions.split(",") if pr]
+    layouts = [x for x in args.layouts.split(",") if x]
+    if not layouts or set(layouts) - {"contiguous", "channels_last"}:
+        raise SystemExit(f"--layouts: contiguous and/or channels_last, got {args.layouts!r}")
+    precisions = [pr for pr in args.precisions.split(",") if pr]
+    configs = [(v, pr, lay) for v in variants for pr in precisions for lay in layouts]
     if args.reference:
-        configs.append((REFERENCE, "fp32"))
+        configs.append((REFERENCE, "fp32", "contiguous"))
 
-    def build(variant: str, precision: str):
+    def build(variant: str, precision: str, layout: str):
         if variant == REFERENCE:
             return reference_step(Path(args.reference), args, dev)
-        return ours_step(variant, precision, args, dev)
+        return ours_step(variant, precision, layout, args, dev)
 
     if args.memory_child:  # one configuration alone: its peak memory
         fn = build(*configs[0])
@@ -233,7 +249,7 @@ def main() -> int:
             times[cfg].append(time.perf_counter() - t0)
     load_after = os.getloadavg()[0]
 
-    base = (REFERENCE, "fp32") if args.reference else configs[0]
+    base = (REFERENCE, "fp32", "contiguous") if args.reference else configs[0]
     rows = []
     for cfg in configs:
         ratios = [a / b for a, b in zip(times[cfg], times[base], strict=True)]
@@ -242,10 +258,11 @@ def main() -> int:
             {
                 "variant": cfg[0],
                 "precision": cfg[1],
+                "layout": cfg[2],
                 "median_s": statistics.median(times[cfg]),
                 "min_s": min(times[cfg]),
                 "max_s": max(times[cfg]),
-                "ratio_to": f"{base[0]} {base[1]}",
+                "ratio_to": " ".join(base),
                 "median_ratio": statistics.median(ratios),
                 "peak_gib": mem,
                 "losses": losses[cfg],
@@ -254,8 +271,9 @@ def main() -> int:
         r = rows[-1]
         mem_txt = f"{mem:.2f} GiB max RSS alone" if mem is not None else "memory not measured"
         print(
-            f"{cfg[0]:22s} {cfg[1]:5s} median {r['median_s']:.3f} s/step (min {r['min_s']:.3f}, max "
-            f"{r['max_s']:.3f}); x{r['median_ratio']:.2f} of {r['ratio_to']}; {mem_txt}"
+            f"{cfg[0]:22s} {cfg[1]:5s} {cfg[2]:13s} median {r['median_s']:.3f} s/step "
+            f"(min {r['min_s']:.3f}, max {r['max_s']:.3f}); "
+            f"x{r['median_ratio']:.2f} of {r['ratio_to']}; {mem_txt}"
         )
     print(f"load average {load_after:.1f} after ({load_before:.1f} before)")
     if args.reference:
@@ -265,8 +283,8 @@ def main() -> int:
             target = 0.6 if r["precision"] == "fp32" else 0.35
             verdict = "meets" if r["median_ratio"] <= target else "misses"
             print(
-                f"target {r['variant']} {r['precision']} <= {target} x SfmLearner-Pytorch's step: {verdict} "
-                f"(x{r['median_ratio']:.2f}, median of {args.rounds} rounds)"
+                f"target {r['variant']} {r['precision']} {r['layout']} <= {target} x SfmLearner-Pytorch's "
+                f"step: {verdict} (x{r['median_ratio']:.2f}, median of {args.rounds} rounds)"
             )
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")

@@ -117,9 +117,7 @@ def strict_json(line: str):
 @pytest.fixture(scope="module")
 def data(make_synth, module_tmp) -> Path:
     """Two scenes of 6 frames at 32x96 (one train, one val). Read-only: copy it to change it."""
-    return make_synth(
-        module_tmp.mktemp("faults") / "data", scenes=2, frames=6, height=32, width=96, moving=1
-    )
+    return make_synth(module_tmp.mktemp("faults") / "data", scenes=2, frames=6, height=32, width=96, moving=1)
 
 
 @pytest.fixture

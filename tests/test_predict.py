@@ -23,9 +23,7 @@ H, W = 32, 96
 
 @pytest.fixture(scope="module")
 def data(make_synth, module_tmp):
-    return make_synth(
-        module_tmp.mktemp("predict_data"), scenes=2, frames=5, height=H, width=W, val_scenes=1
-    )
+    return make_synth(module_tmp.mktemp("predict_data"), scenes=2, frames=5, height=H, width=W, val_scenes=1)
 
 
 @pytest.fixture(scope="module")

@@ -19,9 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def data(make_synth, module_tmp):
-    root = make_synth(
-        module_tmp.mktemp("rec_train"), scenes=2, frames=7, height=64, width=208, val_scenes=1
-    )
+    root = make_synth(module_tmp.mktemp("rec_train"), scenes=2, frames=7, height=64, width=208, val_scenes=1)
     assert main(["essential", str(root), "--workers", "1", "--no-progress"]) == 0
     return root
 

@@ -37,9 +37,7 @@ ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
 @pytest.fixture(scope="module")
 def data(make_synth, module_tmp):
-    return make_synth(
-        module_tmp.mktemp("train_data"), scenes=3, frames=7, height=32, width=96, val_scenes=1
-    )
+    return make_synth(module_tmp.mktemp("train_data"), scenes=3, frames=7, height=32, width=96, val_scenes=1)
 
 
 def cfg_for(data, out, **kw):
@@ -129,6 +127,32 @@ def test_resume_is_exact(data, tmp_path):
         "seed": 0,
         "world_size": 1,
     }
+
+
+def test_channels_last_trains_like_contiguous_and_resumes_either_way(data, tmp_path):
+    """--channels-last changes the memory layout only: the same losses to float tolerance, a
+    checkpoint that loads into contiguous networks, and a resume that may switch the layout."""
+    from models.arch import build_networks
+    from workbench.training.trainer import make_networks
+
+    cfg = cfg_for(data, tmp_path / "cl", steps=4, checkpoint_every=2, val_every=4, channels_last=True)
+    nets = make_networks(cfg.arch(), cfg, torch.device("cpu"))
+    conv = next(m for m in nets.modules() if isinstance(m, torch.nn.Conv2d))
+    assert conv.weight.is_contiguous(memory_format=torch.channels_last) and not conv.weight.is_contiguous()
+
+    def losses(run):
+        rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+        return [r["loss"] for r in rows if r.get("event") == "step"]
+
+    train(cfg_for(data, tmp_path / "plain", steps=4, checkpoint_every=2, val_every=4))
+    train(cfg)
+    assert losses(tmp_path / "cl") == pytest.approx(losses(tmp_path / "plain"), rel=1e-3)
+    ck = load_checkpoint(tmp_path / "cl" / "last.pt")
+    depth, pose = build_networks(ck["arch"])
+    depth.load_state_dict(ck["depth_net"])
+    pose.load_state_dict(ck["pose_net"])
+    more = cfg_for(data, tmp_path / "cl", steps=6, checkpoint_every=2, val_every=4)  # contiguous now
+    assert train(more, resume=True).step == 6
 
 
 @pytest.mark.slow

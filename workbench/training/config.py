@@ -94,6 +94,12 @@ class TrainConfig:
         "on this AMX CPU (benchmarks/train_step.py) and its losses tracked fp32 within 0.3 percent over "
         "5 steps; fp32 stays the default until a long run shows the same",
     )
+    channels_last: bool = _f(
+        False,
+        "networks in channels-last memory order (oneDNN's preferred layout on CPU; the convolutions then "
+        "run channels-last on any input); "
+        "benchmarks/train_step.py --layouts contiguous,channels_last measures what it gives here",
+    )
     max_nonfinite: int = _f(10, "stop after this many non-finite losses in a row (each one skips its step)")
     workers: int = _f(2, "DataLoader worker processes")
     device: str = _f("auto", "auto (cuda if available), cpu or cuda")

@@ -31,7 +31,7 @@ from workbench.training.config import TrainConfig
 from workbench.training.observers import ModelOutputs, RunInfo, StepInfo
 from workbench.training.step import TrainStep, forward, score
 
-__all__ = ["Networks", "TrainResult", "train", "make_optimizer", "RESUME_MUST_MATCH"]
+__all__ = ["Networks", "TrainResult", "train", "make_networks", "make_optimizer", "RESUME_MUST_MATCH"]
 
 # Config fields a resumed run must share with its checkpoint (they define the data order and the nets).
 RESUME_MUST_MATCH = (
@@ -207,6 +207,17 @@ def train(
         D.teardown(ctx)
 
 
+def make_networks(arch: Any, cfg: TrainConfig, device: torch.device) -> Networks:
+    """A run's freshly initialised networks on `device`, in the memory layout `cfg` asks for
+    (channels-last before the optimiser is built, so that its state takes the same layout)."""
+    from models.arch import build_networks
+
+    nets = Networks(*build_networks(arch)).to(device)
+    if cfg.channels_last:
+        nets = nets.to(memory_format=torch.channels_last)
+    return nets
+
+
 class _Run:
     """One training run, in the jobs of its life: set up (data, networks, optimiser, state from a
     checkpoint, observers), step, validate, checkpoint. Only `train` makes one."""
@@ -299,12 +310,11 @@ class _Run:
             )
 
     def _setup_model(self, ckpt: dict | None) -> None:
-        from models.arch import build_networks
         from workbench.training.checkpoint import restore_rng
 
         cfg, ctx = self.cfg, self.ctx
         torch.manual_seed(cfg.seed)
-        self.nets = Networks(*build_networks(self.arch)).to(self.device)
+        self.nets = make_networks(self.arch, cfg, self.device)
         self.opt = make_optimizer(self.nets.parameters(), cfg)
         self.step, self.epoch, self.batch_in_epoch, self.best_val = 0, 0, 0, None
         self.last_saved = None
