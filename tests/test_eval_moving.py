@@ -230,3 +230,30 @@ def test_auto_mask_evidence_is_the_loss_modules_margin(world):
     want = auto_mask_margin(b["tgt_img"], b["src_imgs"], diag.warped, diag.valid)[0, 0].numpy()
     np.testing.assert_allclose(score[valid], want[valid], rtol=1e-6)
     assert valid.mean() > 0.5
+
+
+def test_maps_figure_of_a_frame(world, tmp_path):
+    """scripts/moving_maps.py: the busiest frame's maps for a checkpoint as a PNG (one row of the
+    frame, one a model); a frame without a full snippet exits 2 naming the scene, writing nothing."""
+    import subprocess
+    import sys
+
+    import cv2
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "moving_maps.py"
+    ckpt = random_checkpoint(tmp_path / "m.pt", variant="ours-flow")
+    scene = (world / "val.txt").read_text().split()[0]
+
+    def run(*args):
+        cmd = [sys.executable, str(script), str(world), "--scene", scene, "--checkpoint", f"m={ckpt}", *args]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+
+    png = tmp_path / "fig" / "maps.png"
+    r = run("--out", str(png))
+    assert r.returncode == 0, r.stderr
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape[1] > img.shape[0] > 200  # 4 columns, 2 rows
+    r = run("--frame", "0", "--out", str(tmp_path / "fig" / "bad.png"))  # frame 0 has no previous frame
+    err = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(err) == 1 and scene in err[0] and "no full" in err[0]
+    assert sorted(p.name for p in png.parent.iterdir()) == ["maps.png"]

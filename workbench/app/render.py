@@ -264,15 +264,10 @@ class FrameRenderer:
         """The GT motion tile: the motion class of each mover (across / along / with-camera, by
         ``workbench.diagnostics.snippet_motion_classes``, with a legend) where the scene has
         ``epipolar/``, else one colour per object id."""
-        from workbench.diagnostics import snippet_motion_classes
-        from workbench.errors import WorkbenchError
+        from workbench.app.maps import motion_classes_of
 
-        try:
-            classes = snippet_motion_classes(
-                self.scene, self.i, [self.i + o for o in self.app.offsets], motion
-            )
-        except WorkbenchError:  # a damaged epipolar file: the ids still show
-            classes = None
+        # None also for a damaged epipolar file: the ids still show
+        classes = motion_classes_of(self.scene, self.i, [self.i + o for o in self.app.offsets], motion)
         if classes is None:
             return tile(im.colorize_ids(motion), "GT motion mask")
         out = tile(im.colorize_classes(classes), "GT motion classes")
