@@ -14,6 +14,7 @@ the held-out scenes, 0 < gt < 80 m, no crop) beside the constant-depth reference
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 import time
@@ -45,16 +46,22 @@ def curve_from_metrics(path: Path) -> list[tuple[int, float, float]]:
     return [rows[k] for k in sorted(rows)]
 
 
-def plot_curve(curve, before: float, constant: float, path: Path, title: str) -> None:
+def plot_curve(
+    curve, before: float, constant: float, path: Path, title: str, label: str = "held-out abs rel", others=()
+) -> None:
+    """The curve (and `others`: (label, curve) of other runs on the same data, e.g. --overlay)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    steps = [0] + [c[0] for c in curve]
-    values = [before] + [c[1] for c in curve]
     fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot(steps, values, "o-", markersize=3, label="held-out abs rel")
+    for k, (name, points) in enumerate(((label, curve), *others)):
+        # step 0 is this call's untrained network: the other runs' curves start at their first validation
+        steps = [0] * (k == 0) + [c[0] for c in points]
+        values = [before] * (k == 0) + [c[1] for c in points]
+        final = f" ({points[-1][1]:.3f} at {points[-1][0]})" if points else ""
+        ax.plot(steps, values, "o-", markersize=2, label=name + final)
     ax.axhline(constant, color="grey", linestyle="--", label=f"constant depth ({constant:.3f})")
     ax.set_xlabel("step")
     ax.set_ylabel("median-scaled abs rel")
@@ -85,6 +92,13 @@ def main() -> int:
     p.add_argument("--precision", default="fp32")
     p.add_argument("--objective", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--plot", default=None, help="curve PNG (default WORK/learning.png)")
+    p.add_argument(
+        "--overlay",
+        action="append",
+        default=[],
+        metavar="WORK2",
+        help="also draw the curve of another call's run (WORK2/run, same data) on the plot",
+    )
     args = p.parse_args()
     print("command:", shlex.join([sys.executable, *sys.argv]), flush=True)
 
@@ -177,7 +191,17 @@ def main() -> int:
     )
     plot = Path(args.plot) if args.plot else work / "learning.png"
     title = f"{args.variant} {' '.join(args.objective)}, {args.height}x{args.width}, seed {args.seed}"
-    plot_curve(curve, before["abs_rel"], constant, plot, title)
+    others = []
+    for other in args.overlay:
+        metrics = Path(other) / "run" / "metrics.jsonl"
+        if not metrics.is_file():
+            print(f"error: --overlay {other}: no {metrics}", file=sys.stderr)
+            return 2
+        other_cfg = json.loads((Path(other) / "run" / "config.json").read_text())
+        others.append((other_cfg.get("variant", other), curve_from_metrics(metrics)))
+    if others:
+        title = f"{args.height}x{args.width}, seed {args.seed}, same data"
+    plot_curve(curve, before["abs_rel"], constant, plot, title, label=args.variant, others=others)
     print(f"curve: {plot}")
     return 0
 
