@@ -78,3 +78,15 @@ def test_prints_the_commands_to_open_results(demo_out):
     assert (
         "| abs rel |" in stdout and "| ours |" in stdout and "| sfmlearner-pytorch |" in stdout
     )  # the results table
+
+
+@pytest.mark.parametrize("spec", ["ours,bogus", "ours,ours", ","])
+def test_bad_variants_exit_2_writing_nothing(tmp_path, capsys, spec):
+    from workbench.cli import main
+
+    out = tmp_path / "run"
+    argv = ["demo", "--quick", "--variants", spec, "--out", str(out), "--recordings", str(tmp_path)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--variants" in err[0] and "ours-flow" in err[0]
+    assert not out.exists() and list(tmp_path.iterdir()) == []

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 
+from workbench.demo import VARIANTS as DEFAULT_VARIANTS  # imports no torch: --help stays fast
+
 NAME = "demo"
 HELP = (
-    "run the whole pipeline on the synthetic world: generate, five-point, train ours and sfmlearner, evaluate"
+    "run the whole pipeline on the synthetic world: generate, five-point, train ours and "
+    "sfmlearner-pytorch (--variants for others), evaluate"
 )
 
 
@@ -20,6 +23,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--steps", type=int, default=None, help="training steps per variant (default: the preset's)"
+    )
+    p.add_argument(
+        "--variants",
+        default=",".join(DEFAULT_VARIANTS),
+        help="comma-separated variants to train side by side and compare (default: %(default)s; e.g. "
+        "add ours-flow: one training per core, so a third variant on 2 cores adds about half the "
+        "training time)",
     )
 
 
@@ -35,5 +45,14 @@ def run(args: argparse.Namespace) -> int:
         if args.steps < 1:
             raise WorkbenchError(f"--steps must be at least 1, got {args.steps}")
         cfg = dataclasses.replace(cfg, steps=args.steps)
-    run_demo(cfg, Path(args.out), Path(args.recordings), tag="demo-quick" if args.quick else "demo")
+    from workbench.training.config import VARIANT_NAMES
+
+    variants = tuple(v for v in args.variants.split(",") if v)
+    unknown = [v for v in variants if v not in VARIANT_NAMES]
+    if not variants or unknown or len(set(variants)) != len(variants):
+        raise WorkbenchError(
+            f"--variants {args.variants!r}: give distinct names from {', '.join(VARIANT_NAMES)}"
+        )
+    tag = "demo-quick" if args.quick else "demo"
+    run_demo(cfg, Path(args.out), Path(args.recordings), tag=tag, variants=variants)
     return 0
