@@ -6,7 +6,8 @@ reports (their ``moving.by_class.<class>.<evidence>.roc``), as one PNG.
 One panel per motion class (across the epipolar lines, along them, with the camera, all movers),
 each class's movers against the static pixels; one colour per evidence map (the network warp's
 epipolar weight, the flow-epipolar residual, the auto-mask margin, the inverted explainability
-mask), one line style per report; the legend gives each curve's pooled AUC (``auc_overall``). A
+mask), one line style per report (the flow residual, which needs no network, drawn once); the
+legend gives each curve's pooled AUC (``auc_overall``). A
 report without ``moving.by_class`` (no ``epipolar/`` ground truth, or no ``--moving``) is refused
 with a message naming it, and nothing is written.
 """
@@ -37,6 +38,7 @@ EVIDENCE = {  # evidence -> (colour, label)
     "explainability_inverted": ("tab:purple", "1 - explainability"),
 }
 STYLES = ("-", "--", ":", "-.")
+NETWORK_FREE = ("flow_residual",)  # evidence that does not depend on the checkpoint
 
 
 def _error(msg: str) -> int:
@@ -80,13 +82,16 @@ def plot(reports: list[tuple[str, dict]]) -> bytes:
     for ax, cls in zip(axes, CLASSES, strict=True):
         ax.plot([0, 1], [0, 1], color="0.75", linewidth=0.8)
         drawn = 0
-        for (name, by_class), style in zip(reports, STYLES, strict=False):
+        for k, ((name, by_class), style) in enumerate(zip(reports, STYLES, strict=False)):
             for evidence, (colour, label) in EVIDENCE.items():
+                if evidence in NETWORK_FREE and k > 0:
+                    continue  # the same pixels and scores in every report: drawn once
                 s = by_class.get(cls, {}).get(evidence)
                 if not isinstance(s, dict) or not s.get("roc", {}).get("fpr"):
                     continue
                 auc = s.get("auc_overall")
-                tag = f"{name}: {label}" if len(reports) > 1 else label
+                shared = evidence in NETWORK_FREE and len(reports) > 1
+                tag = label if len(reports) == 1 or shared else f"{name}: {label}"
                 ax.plot(
                     s["roc"]["fpr"],
                     s["roc"]["tpr"],
@@ -107,7 +112,7 @@ def plot(reports: list[tuple[str, dict]]) -> bytes:
             ax.text(0.5, 0.5, "no movers of this class", ha="center", va="center", color="0.4")
     axes[0].set_ylabel("true-positive rate (movers of the class)")
     fig.suptitle("moving-object evidence per motion class (pooled pixels of the held-out frames; AUC)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
