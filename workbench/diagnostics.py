@@ -469,8 +469,9 @@ def diagnose_prediction(
 
     H, W = images[0].shape[:2]
     batch = snippet_batch(images, K, E, E_valid, H, W)
-    d = torch.from_numpy(np.asarray(depth, np.float32)).clamp(min=1e-6)[None, None]  # (1, 1, H, W)
-    T = torch.from_numpy(np.asarray(T_src_tgt, np.float32))[None]  # (1, S, 4, 4)
+    # torch.tensor copies: the depth may be a read-only memmap of the app's cache
+    d = torch.tensor(np.asarray(depth, np.float32)).clamp(min=1e-6)[None, None]  # (1, 1, H, W)
+    T = torch.tensor(np.asarray(T_src_tgt, np.float32))[None]  # (1, S, 4, 4)
     # no pose vector: the objective reads only the matrices
     outputs = ModelOutputs(disps=[1.0 / d], pose_vec=None, T_src_tgt=T, exp_masks=None)
     _, diag = diagnose(ObjectiveConfig(weighting="none", num_scales=1), outputs, batch, e_source)
