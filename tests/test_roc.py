@@ -52,3 +52,15 @@ def test_curve_one_class_is_empty_and_bad_points_refused():
     assert fpr.size == 0 and tpr.size == 0
     with pytest.raises(ValueError, match="points"):
         roc_curve(np.ones(3), np.array([0, 1, 0]), points=1)
+
+
+def test_auc_and_curve_from_one_sort_match_the_rank_statistic():
+    from workbench.evaluation.roc import roc_auc_and_curve
+
+    rng = np.random.default_rng(2)
+    labels = rng.random(30000) > 0.9
+    scores = np.round(rng.normal(size=30000) + 0.7 * labels, 1)  # many ties
+    auc, (fpr, tpr) = roc_auc_and_curve(scores, labels, points=51)
+    assert auc == pytest.approx(roc_auc(scores, labels), abs=1e-12)
+    np.testing.assert_array_equal(fpr, roc_curve(scores, labels, points=51)[0])
+    assert np.isnan(roc_auc_and_curve(np.ones(3), np.ones(3))[0])

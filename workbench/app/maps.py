@@ -58,14 +58,14 @@ def class_aucs(score: np.ndarray, ok: np.ndarray, motion: np.ndarray, classes: n
     """score, ok, motion ids, classes: (h, w) -> (3,) AUC of each motion class (codes 1, 2, 3:
     across, along, with-camera): that class's pixels against the static ones (id 0), the other
     movers left out; NaN where the frame has no pixel of the class (or no static pixel)."""
-    from workbench.evaluation.moving import frame_auc
+    from workbench.diagnostics import MOTION_CLASSES
+    from workbench.evaluation.moving import class_against_static, frame_auc
 
-    out = np.full(3, np.nan)
-    ok, static = np.asarray(ok, bool), np.asarray(motion) == 0
-    for code in (1, 2, 3):
-        in_cls = classes == code
-        if in_cls.any():
-            out[code - 1] = frame_auc(score, in_cls.astype(np.int32), ok & (static | in_cls))
+    out = np.full(len(MOTION_CLASSES), np.nan)
+    for code in range(1, len(MOTION_CLASSES) + 1):
+        labels, keep = class_against_static(motion, classes, code, ok)
+        if labels.any():
+            out[code - 1] = frame_auc(score, labels, keep)
     return out
 
 

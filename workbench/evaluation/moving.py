@@ -20,9 +20,9 @@ import dataclasses
 
 import numpy as np
 
-from workbench.evaluation.roc import roc_auc, roc_curve
+from workbench.evaluation.roc import roc_auc, roc_auc_and_curve
 
-__all__ = ["ROC_POINTS", "source_mean", "frame_auc", "MovingAccumulator"]
+__all__ = ["ROC_POINTS", "source_mean", "frame_auc", "class_against_static", "MovingAccumulator"]
 
 ROC_POINTS = 101
 
@@ -42,6 +42,16 @@ def frame_auc(score: np.ndarray, motion: np.ndarray, valid: np.ndarray | None = 
     """score (H, W), motion ids (H, W), valid (H, W) bool -> AUC (NaN when a class is empty)."""
     mask = np.isfinite(score) if valid is None else (np.asarray(valid, bool) & np.isfinite(score))
     return roc_auc(score[mask], np.asarray(motion)[mask] > 0)
+
+
+def class_against_static(
+    motion: np.ndarray, classes: np.ndarray, code: int, valid: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The labels and the pixels of one motion class's test: motion ids, classes (codes of
+    workbench.data.epipolar_truth), valid: (H, W) -> (labels (H, W) int32, 1 on the class;
+    keep (H, W) bool: valid pixels of the class or static, the other movers left out)."""
+    in_cls = np.asarray(classes) == code
+    return in_cls.astype(np.int32), np.asarray(valid, bool) & ((np.asarray(motion) == 0) | in_cls)
 
 
 @dataclasses.dataclass
@@ -70,8 +80,7 @@ class MovingAccumulator:
         roc: dict[str, list[float]] = {"fpr": [], "tpr": []}
         if self._scores:
             scores, labels = np.concatenate(self._scores), np.concatenate(self._labels)
-            overall = roc_auc(scores, labels)
-            fpr, tpr = roc_curve(scores, labels, ROC_POINTS)
+            overall, (fpr, tpr) = roc_auc_and_curve(scores, labels, ROC_POINTS)  # one sort of the pixels
             roc = {"fpr": [round(float(v), 5) for v in fpr], "tpr": [round(float(v), 5) for v in tpr]}
         return {
             "auc_overall": overall,

@@ -71,7 +71,7 @@ def run_moving(
         snippet_motion_classes,
     )
     from workbench.evaluation.holes import moving_depth_errors, pool_moving_depth
-    from workbench.evaluation.moving import MovingAccumulator, source_mean
+    from workbench.evaluation.moving import MovingAccumulator, class_against_static, source_mean
 
     L = model.num_views if model is not None else length
     offsets = source_offsets(L, stride)
@@ -88,9 +88,8 @@ def run_moving(
         if classes is None:
             return
         for code, cls in enumerate(MOTION_CLASSES, start=1):
-            in_cls = classes == code
-            keep = ok & ((motion == 0) | in_cls)  # the class against the static pixels
-            by.setdefault(cls, MovingAccumulator(name)).add(label, score, in_cls.astype(np.int32), keep)
+            labels, keep = class_against_static(motion, classes, code, ok)
+            by.setdefault(cls, MovingAccumulator(name)).add(label, score, labels, keep)
 
     for k, item in enumerate(items):
         scene = item.scene
