@@ -63,6 +63,14 @@ class DispNet(nn.Module):
     output_mean: with normalize_output, the mean each map is given instead of 1.
     """
 
+    # the layers at H/8 and finer (models.layout: channels-last candidates)
+    FINE_LAYERS = (
+        *(f"conv{i}" for i in (1, 2, 3)),
+        *(f"upconv{i}" for i in (3, 2, 1)),
+        *(f"iconv{i}" for i in (3, 2, 1)),
+        *(f"predict_disp{i}" for i in (3, 2, 1)),
+    )
+
     def __init__(self, batch_norm: bool = True, normalize_output: bool = False, output_mean: float = 1.0):
         super().__init__()
         self.batch_norm = batch_norm
@@ -101,6 +109,7 @@ class DispNet(nn.Module):
         c1 = self.conv1(img)  # H/2
         c2 = self.conv2(c1)  # H/4
         c3 = self.conv3(c2)  # H/8
+        c3 = c3.contiguous()  # the deep layers run contiguous (models.layout); a no-op unless c3 is not
         c4 = self.conv4(c3)
         c5 = self.conv5(c4)
         c6 = self.conv6(c5)

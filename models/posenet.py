@@ -65,6 +65,8 @@ class PoseNet(nn.Module):
     forward(tgt (B, 3, H, W), srcs (B, S, 3, H, W)) -> pose (B, S, 6), S = num_views - 1.
     """
 
+    FINE_LAYERS = ("conv1", "conv2", "conv3")  # H/8 and finer (models.layout)
+
     def __init__(self, num_views: int = 3, batch_norm: bool = True):
         super().__init__()
         if num_views < 2:
@@ -83,6 +85,8 @@ class PoseNet(nn.Module):
         x = torch.cat([tgt, srcs.flatten(1, 2)], 1)  # (B, 3N, H, W), target first
         feats = []
         for i in range(1, 8):
+            if i == 4:
+                x = x.contiguous()  # the deep layers run contiguous (models.layout)
             x = getattr(self, f"conv{i}")(x)
             feats.append(x)
         return feats
@@ -101,6 +105,12 @@ class PoseExpNet(PoseNet):
     forward(tgt (B, 3, H, W), srcs (B, S, 3, H, W)) -> (pose (B, S, 6),
     exp_masks: list of 4 (B, S, H/2^l, W/2^l) in (0, 1), l = 0..3).
     """
+
+    FINE_LAYERS = (
+        *PoseNet.FINE_LAYERS,
+        *(f"upconv{i}" for i in (3, 2, 1)),
+        *(f"predict_mask{i}" for i in (3, 2, 1)),
+    )
 
     def __init__(self, num_views: int = 3, batch_norm: bool = True):
         super().__init__(num_views, batch_norm)

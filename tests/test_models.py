@@ -158,3 +158,49 @@ def test_build_networks_from_arch():
     assert isinstance(pose, PoseExpNet) and pose.num_views == 5
     with pytest.raises(ValueError, match="pose net"):
         build_networks({**arch, "pose_net": "Bogus"})
+
+
+@pytest.mark.parametrize("pose_cls", [PoseNet, PoseExpNet])
+def test_fine_layers_channels_last_changes_the_layout_only(pose_cls):
+    """models.layout: the fine layers' weights and activations go channels-last, the deep layers
+    stay contiguous (their inputs too), and the outputs are those of the contiguous nets."""
+    from models.layout import fine_layers_channels_last
+
+    torch.manual_seed(0)
+    depth, pose = DispNet(batch_norm=False), pose_cls(num_views=3, batch_norm=False)
+    depth_cl, pose_cl = DispNet(batch_norm=False), pose_cls(num_views=3, batch_norm=False)
+    depth_cl.load_state_dict(depth.state_dict())
+    pose_cl.load_state_dict(pose.state_dict())
+    fine_layers_channels_last(depth_cl)
+    fine_layers_channels_last(pose_cl)
+    cl = torch.channels_last
+    assert depth_cl.predict_disp1[0].weight.is_contiguous(memory_format=cl)
+    assert not depth_cl.predict_disp1[0].weight.is_contiguous()
+    assert depth_cl.conv5[0].weight.is_contiguous() and pose_cl.conv4[0].weight.is_contiguous()
+    seen = {}
+
+    def record(name):
+        return lambda m, args, out: seen.__setitem__(name, (args[0], out))
+
+    for name in ("conv3", "conv4", "iconv4", "iconv1"):
+        getattr(depth_cl, name).register_forward_hook(record(name))
+    pose_cl.conv4.register_forward_hook(record("pose.conv4"))
+    tgt, srcs = torch.rand(2, 3, 64, 96), torch.rand(2, 2, 3, 64, 96)
+    with torch.no_grad():
+        ref_disps, ref_pose = depth(tgt), pose(tgt, srcs)
+        disps, out_pose = depth_cl(tgt), pose_cl(tgt, srcs)
+    assert seen["conv3"][1].is_contiguous(memory_format=cl) and not seen["conv3"][1].is_contiguous()
+    assert seen["iconv1"][1].is_contiguous(memory_format=cl) and not seen["iconv1"][1].is_contiguous()
+    for name in ("conv4", "iconv4", "pose.conv4"):
+        assert seen[name][0].is_contiguous() and seen[name][1].is_contiguous(), name
+    for a, b in zip(disps, ref_disps, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    ref_pose, out_pose = (ref_pose, out_pose) if pose_cls is PoseNet else (ref_pose[0], out_pose[0])
+    torch.testing.assert_close(out_pose, ref_pose, rtol=1e-4, atol=1e-6)
+
+
+def test_fine_layers_channels_last_refuses_a_net_without_fine_layers():
+    from models.layout import fine_layers_channels_last
+
+    with pytest.raises(TypeError, match="Conv2d names no FINE_LAYERS"):
+        fine_layers_channels_last(torch.nn.Conv2d(3, 3, 3))

@@ -130,7 +130,7 @@ def test_resume_is_exact(data, tmp_path):
 
 
 def test_channels_last_trains_like_contiguous_and_resumes_either_way(data, tmp_path):
-    """--channels-last changes the memory layout only: the same losses to float tolerance, a
+    """--channels-last (the fine layers) changes the memory layout only: the same losses to float tolerance, a
     checkpoint that loads into contiguous networks, and a resume that may switch the layout."""
     from models.arch import build_networks
     from workbench.training.trainer import make_networks
@@ -139,6 +139,7 @@ def test_channels_last_trains_like_contiguous_and_resumes_either_way(data, tmp_p
     nets = make_networks(cfg.arch(), cfg, torch.device("cpu"))
     conv = next(m for m in nets.modules() if isinstance(m, torch.nn.Conv2d))
     assert conv.weight.is_contiguous(memory_format=torch.channels_last) and not conv.weight.is_contiguous()
+    assert nets.depth_net.conv5[0].weight.is_contiguous()  # the deep layers stay contiguous (models.layout)
 
     def losses(run):
         rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]

@@ -96,8 +96,8 @@ class TrainConfig:
     )
     channels_last: bool = _f(
         False,
-        "networks in channels-last memory order (oneDNN's preferred layout on CPU; the convolutions then "
-        "run channels-last on any input); "
+        "the networks' layers at 1/8 of the input resolution and finer in channels-last memory order, "
+        "the deep ones contiguous (models.layout: each where oneDNN runs it faster on CPU); "
         "benchmarks/train_step.py --layouts contiguous,channels_last measures what it gives here",
     )
     max_nonfinite: int = _f(10, "stop after this many non-finite losses in a row (each one skips its step)")

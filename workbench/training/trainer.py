@@ -211,10 +211,12 @@ def make_networks(arch: Any, cfg: TrainConfig, device: torch.device) -> Networks
     """A run's freshly initialised networks on `device`, in the memory layout `cfg` asks for
     (channels-last before the optimiser is built, so that its state takes the same layout)."""
     from models.arch import build_networks
+    from models.layout import fine_layers_channels_last
 
     nets = Networks(*build_networks(arch)).to(device)
     if cfg.channels_last:
-        nets = nets.to(memory_format=torch.channels_last)
+        fine_layers_channels_last(nets.depth_net)
+        fine_layers_channels_last(nets.pose_net)
     return nets
 
 
