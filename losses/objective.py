@@ -290,17 +290,20 @@ def _residual(
     return epipolar_residual(p_s, p_t, E, kind)
 
 
-_STAT_SAMPLE = 65536  # quantiles from at most this many pixels (a fixed stride), cheap per step
+_STAT_SAMPLE = 16384  # quantiles from about this many pixels (a fixed stride), cheap per step
 
 
 def _scale0_stats(
     residual: torch.Tensor, weight: torch.Tensor, mask: torch.Tensor
 ) -> dict[str, torch.Tensor]:
     """p50/p99 of the applied weight and of the residual (and its max) over `mask`; all (N, 1, h, w).
-    With no pixel in the mask (no usable E): weight 1, residual 0."""
-    r = residual[mask].float()
-    w = weight[mask].float()
-    if r.numel() == 0:
+    With no pixel in the mask (no usable E): weight 1, residual 0.
+
+    The quantiles come from every k-th pixel (k from the image size, so the same pixels every
+    step) that is in the mask: striding before masking keeps the boolean indexing and the sort
+    small (they were ~5% of a 64x208 step); the max is over every masked pixel."""
+    r_all, m_all = residual.float().flatten(), mask.flatten()
+    if not bool(m_all.any()):
         z, o = residual.new_zeros(()), residual.new_ones(())
         return {
             "epipolar_weight_p50": o,
@@ -309,15 +312,19 @@ def _scale0_stats(
             "epipolar_residual_p99": z,
             "epipolar_residual_max": z,
         }
-    step = max(1, r.numel() // _STAT_SAMPLE)
+    step = max(1, r_all.numel() // _STAT_SAMPLE)
+    m = m_all[::step]
+    if not bool(m.any()):  # a mask too sparse for the stride: every masked pixel
+        step, m = 1, m_all
+    r, w = r_all[::step][m], weight.float().flatten()[::step][m]
     q = torch.tensor([0.5, 0.99], dtype=r.dtype, device=r.device)
-    rq, wq = torch.quantile(r[::step], q), torch.quantile(w[::step], q)
+    rq, wq = torch.quantile(r, q), torch.quantile(w, q)
     return {
         "epipolar_weight_p50": wq[0],
         "epipolar_weight_p99": wq[1],
         "epipolar_residual_p50": rq[0],
         "epipolar_residual_p99": rq[1],
-        "epipolar_residual_max": r.max(),
+        "epipolar_residual_max": torch.where(m_all, r_all, r_all.new_tensor(-float("inf"))).max(),
     }
 
 
