@@ -15,12 +15,26 @@ from there, nothing of it is copied here) its own step joins the rotation as
 and smoothness losses with its README weights (1, 0.2, 0.1), its Adam as its train.py builds it,
 in fp32, and every variant's ratio to it is printed against the targets (0.6 fp32, 0.35 bf16).
 
+oneDNN keeps the kernels it builds for each convolution shape and layout in a cache of 1024 by
+default (ONEDNN_PRIMITIVE_CACHE_CAPACITY). Rotating several configurations through one process
+needs more than that (each holds some 150-300), and a thrashing cache rebuilds kernels inside
+the timed steps: before this was raised (session 6), the reference's step measured 1.1 s here
+against 0.8 s with it, and bf16 `ours` 0.55 s against 0.40 s. A training run holds one
+configuration and stays well inside the default. `--primitive-cache` sets the capacity (default
+8192; 0 leaves oneDNN's default).
+
+`--networks-only` adds, for each variant, precision and layout, the networks' share of the step:
+the trainer's forward (workbench.training.step.forward) and a backward from the mean of its
+outputs, no objective and no optimiser. With `--reference` this says what the networks alone
+cost against the reference's whole step (both use SfmLearner-Pytorch's DispNetS layout).
+
 Peak memory: on CPU the max RSS is one number per process, so each configuration also runs
 alone for `--memory-steps` steps in a child process (skip with --memory-steps 0).
 
     python benchmarks/train_step.py                              # 128x416, every variant, fp32 + bf16
     python benchmarks/train_step.py --height 64 --width 208 --rounds 5 --variants ours,sfmlearner-pytorch
     python benchmarks/train_step.py --reference /path/to/SfmLearner-Pytorch --variants ours
+    python benchmarks/train_step.py --reference /path/to/SfmLearner-Pytorch --variants ours --networks-only
 """
 
 from __future__ import annotations
@@ -38,6 +52,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = "sfmlearner-pytorch-ref"
+NETWORKS = "networks:"  # prefix of a networks-only configuration
 
 
 def make_batch(B: int, S: int, H: int, W: int, dev):
@@ -59,8 +74,9 @@ def make_batch(B: int, S: int, H: int, W: int, dev):
     return {k: v.to(dev) for k, v in batch.items()}
 
 
-def ours_step(variant: str, precision: str, layout: str, args, dev):
-    """A zero-argument callable doing one trainer step of `variant` -> loss."""
+def ours_step(variant: str, precision: str, layout: str, args, dev, networks_only: bool = False):
+    """A zero-argument callable doing one trainer step of `variant` -> loss (networks_only: the
+    networks' forward and backward alone)."""
     import torch
 
     from workbench.training.config import TrainConfig
@@ -82,6 +98,19 @@ def ours_step(variant: str, precision: str, layout: str, args, dev):
     def autocast():
         return torch.autocast(dev.type, dtype=torch.bfloat16, enabled=precision == "bf16")
 
+    if networks_only:  # the trainer's forward and a backward from its outputs' mean
+        from workbench.training.step import forward
+
+        def nets_step() -> float:
+            out = forward(nets, batch, autocast)
+            loss = sum(d.mean() for d in out.disps) + out.pose_vec.mean()
+            if out.exp_masks is not None:
+                loss = loss + sum(m.mean() for m in out.exp_masks)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            return float(loss.detach())
+
+        return nets_step
     step = TrainStep(nets, nets, opt, cfg.objective_config, autocast)  # the trainer's own step
     return lambda: step(batch).loss
 
@@ -147,7 +176,7 @@ def peak_memory(variant: str, precision: str, layout: str, args) -> float | None
     cmd += ["--layouts", layout]
     cmd += ["--height", str(args.height), "--width", str(args.width), "--batch-size", str(args.batch_size)]
     cmd += ["--length", str(args.length), "--memory-steps", str(args.memory_steps), "--device", args.device]
-    cmd += ["--threads", str(args.threads)]
+    cmd += ["--threads", str(args.threads), "--primitive-cache", str(args.primitive_cache)]
     if args.reference:
         cmd += ["--reference", args.reference]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
@@ -178,6 +207,17 @@ def main() -> int:
     p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
     p.add_argument("--device", default="auto")
     p.add_argument("--reference", default=None, help="a SfmLearner-Pytorch checkout to time beside ours")
+    p.add_argument(
+        "--networks-only",
+        action="store_true",
+        help="also time each configuration's networks alone (forward + backward, no objective, no Adam)",
+    )
+    p.add_argument(
+        "--primitive-cache",
+        type=int,
+        default=8192,
+        help="oneDNN primitive cache capacity for this process (0: oneDNN's default of 1024)",
+    )
     p.add_argument("--json", default=None, help="also write the results to this JSON file")
     p.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
@@ -185,6 +225,8 @@ def main() -> int:
     sys.path.insert(0, str(ROOT))
     import resource
 
+    if args.primitive_cache > 0:  # read by oneDNN when it builds its first kernel
+        os.environ["ONEDNN_PRIMITIVE_CACHE_CAPACITY"] = str(args.primitive_cache)
     import torch
 
     if args.threads:
@@ -203,12 +245,16 @@ def main() -> int:
         raise SystemExit(f"--layouts: contiguous and/or channels_last, got {args.layouts!r}")
     precisions = [pr for pr in args.precisions.split(",") if pr]
     configs = [(v, pr, lay) for v in variants for pr in precisions for lay in layouts]
+    if args.networks_only:
+        configs += [(NETWORKS + v, pr, lay) for v, pr, lay in configs]
     if args.reference:
         configs.append((REFERENCE, "fp32", "contiguous"))
 
     def build(variant: str, precision: str, layout: str):
         if variant == REFERENCE:
             return reference_step(Path(args.reference), args, dev)
+        if variant.startswith(NETWORKS):
+            return ours_step(variant[len(NETWORKS) :], precision, layout, args, dev, networks_only=True)
         return ours_step(variant, precision, layout, args, dev)
 
     if args.memory_child:  # one configuration alone: its peak memory
@@ -223,7 +269,8 @@ def main() -> int:
     print(
         f"{args.height}x{args.width}, batch {args.batch_size}, {args.length} frames; {args.warmup} warm-up "
         f"steps, then {args.rounds} rotating rounds of one step each; {torch.get_num_threads()} torch "
-        f"threads on {dev}; load average {load_before:.1f} on {os.cpu_count()} CPUs before"
+        f"threads on {dev}; load average {load_before:.1f} on {os.cpu_count()} CPUs before; oneDNN "
+        f"primitive cache {os.environ.get('ONEDNN_PRIMITIVE_CACHE_CAPACITY', 'default (1024)')}"
     )
     # before this process grows: a child's max RSS counts the pages of the parent it forked from
     memory = {cfg: peak_memory(*cfg, args) if args.memory_steps > 0 else None for cfg in configs}
@@ -278,7 +325,7 @@ def main() -> int:
     print(f"load average {load_after:.1f} after ({load_before:.1f} before)")
     if args.reference:
         for r in rows:
-            if r["variant"] == REFERENCE:
+            if r["variant"] == REFERENCE or r["variant"].startswith(NETWORKS):
                 continue
             target = 0.6 if r["precision"] == "fp32" else 0.35
             verdict = "meets" if r["median_ratio"] <= target else "misses"
