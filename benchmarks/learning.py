@@ -23,27 +23,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+# the curve reader is shared with scripts/ablation.py; imported here under its old name
+from workbench.evaluation.curves import curve_from_metrics  # noqa: E402
+
 
 def heldout(nets, val_ds, device) -> dict[str, float]:
     """The trainer's own held-out score (workbench.training.heldout) of `nets`."""
     from workbench.training.heldout import heldout_depth_score
 
     return heldout_depth_score(nets.depth_net, val_ds.scenes, val_ds.height, val_ds.width, device)
-
-
-def curve_from_metrics(path: Path) -> list[tuple[int, float, float]]:
-    """(step, abs rel, val loss) of every validation in RUN/metrics.jsonl (last one per step)."""
-    import json
-
-    rows = {}
-    for line in path.read_text().splitlines():
-        try:
-            r = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if r.get("event") == "validation_detail" and "depth_abs_rel" in r:
-            rows[r["step"]] = (r["step"], r["depth_abs_rel"], r["loss"])
-    return [rows[k] for k in sorted(rows)]
 
 
 def plot_curve(
