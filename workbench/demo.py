@@ -22,7 +22,21 @@ from pathlib import Path
 from workbench.atomic import atomic_write_json
 from workbench.errors import WorkbenchError
 
-__all__ = ["DemoConfig", "PRESETS", "run_demo"]
+__all__ = [
+    "DemoConfig",
+    "PRESETS",
+    "TrainRun",
+    "checkpoint_step",
+    "evaluate_run",
+    "report_paths",
+    "results_entry",
+    "results_table",
+    "run_demo",
+    "run_sfmwb",
+    "train_runs",
+    "train_variants",
+    "world_stages",
+]
 
 # The baseline is SfmLearner-Pytorch's recipe: SfMLearner-TF's (`sfmlearner`, what the paper
 # compared against) collapses to a constant depth on this world (docs/results.md section 1).
@@ -60,6 +74,16 @@ class DemoConfig:
     val_every: int | None = None
     """Validation (held-out abs rel in the log) every N steps; None: a third of the steps."""
     seed: int = 0
+    """Seed of the synthetic world, and of training unless `train_seed` is given."""
+    train_seed: int | None = None
+    """Seed of training (initial weights, data order, augmentation); None: `seed`."""
+    checkpoint_every: int | None = None
+    """last.pt every N steps (and at the end); None: half the steps. A run stopped between two
+    checkpoints resumes from the earlier one, so parts of a long run want a small N."""
+
+    @property
+    def training_seed(self) -> int:
+        return self.seed if self.train_seed is None else self.train_seed
 
 
 # The world and schedule of the learning study (docs/results.md section 1: both variants reach
@@ -78,7 +102,8 @@ PRESETS = {
 }
 
 
-def _run(argv: list[str]) -> None:
+def run_sfmwb(argv: list[str]) -> None:
+    """`sfmwb ARGV` in this process, echoed; WorkbenchError when it fails."""
     from workbench.cli import main
 
     print(f"\n$ sfmwb {' '.join(argv)}", flush=True)
@@ -144,8 +169,12 @@ def _threads_each(n_variants: int) -> int:
     return max(1, (os.cpu_count() or 1) // _concurrent(n_variants))
 
 
-def _train_argv(cfg: DemoConfig, data: Path, run_dir: Path, rrd: Path, variant: str) -> list[str]:
-    return [
+def _train_argv(
+    cfg: DemoConfig, data: Path, run_dir: Path, rrd: Path | None, variant: str, seed: int | None = None
+) -> list[str]:
+    """`sfmwb train` arguments of one run; `seed` None: `cfg.training_seed`; `rrd` None: no
+    recording."""
+    argv = [
         "train",
         str(data),
         "--out",
@@ -161,73 +190,287 @@ def _train_argv(cfg: DemoConfig, data: Path, run_dir: Path, rrd: Path, variant: 
         "--width",
         str(cfg.width),
         "--seed",
-        str(cfg.seed),
+        str(cfg.training_seed if seed is None else seed),
         "--val-every",
         str(cfg.val_every or max(cfg.steps // 3, 1)),
         "--checkpoint-every",
-        str(max(cfg.steps // 2, 1)),
-        "--record",
-        str(rrd),
-        "--log-images-every",
-        str(cfg.log_images_every),
+        str(cfg.checkpoint_every or max(cfg.steps // 2, 1)),
+    ]
+    if rrd is not None:
+        argv += ["--record", str(rrd), "--log-images-every", str(cfg.log_images_every)]
+    return argv + [
         "--workers",
         "0",  # the cores go to the trainings; decoding a small snippet costs ~1% of a step
         "--no-progress",
     ]
 
 
-def train_variants(
-    cfg: DemoConfig, data: Path, runs: Path, recordings: Path, tag: str, variants: tuple[str, ...]
-) -> None:
-    """Train the variants side by side, up to one `sfmwb train` process per core, each with
+@dataclasses.dataclass(frozen=True)
+class TrainRun:
+    """One `sfmwb train` process of :func:`train_runs`."""
+
+    name: str
+    """Its label in the messages and the key of its step in train_runs' answer ("ours", "seed-1/ours")."""
+    variant: str
+    run_dir: Path
+    seed: int
+    """Training seed: initial weights, data order and augmentation."""
+    record: Path | None = None
+    """Rerun recording of the training; a resumed run's holds only the part after the resume."""
+
+
+def checkpoint_step(run_dir: Path) -> int:
+    """The step of RUN/last.pt, 0 where there is none: how far a run has trained, and where
+    `sfmwb train --resume` continues. RUN/metrics.jsonl can be ahead of it (the steps after the
+    last checkpoint of a killed run are logged, then dropped by the resume), so the checkpoint
+    is the record."""
+    from workbench.training.checkpoint import load_checkpoint
+
+    last = Path(run_dir) / "last.pt"
+    return int(load_checkpoint(last)["step"]) if last.is_file() else 0
+
+
+def train_runs(
+    cfg: DemoConfig,
+    data: Path,
+    jobs: list[TrainRun],
+    *,
+    resume: bool = False,
+    deadline: float | None = None,
+    prefix: str = "[demo]",
+) -> dict[str, int]:
+    """Train `jobs` side by side, up to one `sfmwb train` process per core, each with
     cores / n torch threads (two one-thread trainings make about twice the progress of one
     two-thread training on 2 cores), each logging to RUN/train.log; the held-out scores are
     echoed as they come. Raises WorkbenchError naming the log of any training that failed (the
-    others are stopped)."""
+    others are stopped).
+
+    A run folder from an earlier call is deleted (start afresh), unless `resume`: then a run
+    whose last.pt has reached `cfg.steps` is not started again, and one with a last.pt continues
+    it (`sfmwb train --resume`, exact; its train.log is appended to). `deadline` (a
+    `time.monotonic()` value): after it the running trainings are terminated (a checkpoint is
+    written atomically, so a killed run resumes from its last one) and the waiting ones are not
+    started. Returns each job's step (by name): `cfg.steps` for a finished run, else the step of
+    its last.pt (0: none)."""
     import subprocess
 
-    env = {**os.environ, "OMP_NUM_THREADS": str(_threads_each(len(variants)))}
-    jobs = []
-    waiting = list(variants)
+    # the thread count depends on the jobs, not on how many are left, so every part of a run
+    # trains with the same number of threads
+    concurrent = _concurrent(len(jobs))
+    env = {**os.environ, "OMP_NUM_THREADS": str(_threads_each(len(jobs)))}
+    steps = {job.name: checkpoint_step(job.run_dir) if resume else 0 for job in jobs}
+    waiting = [job for job in jobs if steps[job.name] < cfg.steps]
+    started = []  # (job, proc, log, log_path)
+    stopped: list[str] = []
+    shown: dict[str, int] = {}
 
-    def start(variant: str) -> None:
-        run_dir = runs / variant
-        if run_dir.exists():
+    def start(job: TrainRun) -> None:
+        run_dir = job.run_dir
+        again = resume and (run_dir / "last.pt").is_file()
+        if run_dir.exists() and not again:
             shutil.rmtree(run_dir)  # the demo's own output from an earlier run: start afresh
-        run_dir.mkdir(parents=True)
-        argv = _train_argv(cfg, data, run_dir, recordings / f"{tag}-{variant}-train.rrd", variant)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        argv = _train_argv(cfg, data, run_dir, job.record, job.variant, job.seed)
+        if again:
+            argv.append("--resume")
         print(f"$ sfmwb {' '.join(argv)}", flush=True)
         log_path = run_dir / "train.log"
-        log = open(log_path, "w")  # noqa: SIM115 (closed below, after the process ends)
+        shown[job.name] = len(log_path.read_text(errors="replace").splitlines()) if again else 0
+        log = open(log_path, "a" if again else "w")  # noqa: SIM115 (closed below, after the process ends)
         proc = subprocess.Popen(
             [sys.executable, "-m", "workbench", *argv], stdout=log, stderr=subprocess.STDOUT, env=env
         )
-        jobs.append((variant, proc, log, log_path))
+        started.append((job, proc, log, log_path))
 
-    shown = {variant: 0 for variant in variants}
     try:
         while True:
-            while waiting and sum(p.poll() is None for _, p, _, _ in jobs) < _concurrent(len(variants)):
+            if deadline is not None and time.monotonic() >= deadline:
+                for job, proc, _, _ in started:
+                    if proc.poll() is None:
+                        proc.terminate()
+                        proc.wait()
+                        stopped.append(job.name)
+                if stopped or waiting:
+                    print(
+                        f"{prefix} time budget reached: stopped {', '.join(stopped) or 'none'}; "
+                        f"not started {', '.join(job.name for job in waiting) or 'none'}",
+                        flush=True,
+                    )
+                waiting.clear()
+            while waiting and sum(p.poll() is None for _, p, _, _ in started) < concurrent:
                 start(waiting.pop(0))
-            for variant, _, _, log_path in jobs:
+            for job, _, _, log_path in started:
                 lines = log_path.read_text(errors="replace").splitlines()
-                for line in lines[shown[variant] :]:
+                for line in lines[shown[job.name] :]:
                     if "held-out depth abs rel" in line or line.startswith(("error", "warning")):
-                        print(f"[demo]   {variant}: {line}", flush=True)
-                shown[variant] = len(lines)
-            failed = [(v, lp, p.returncode) for v, p, _, lp in jobs if p.poll() not in (None, 0)]
+                        print(f"{prefix}   {job.name}: {line}", flush=True)
+                shown[job.name] = len(lines)
+            failed = [
+                (job.name, lp, p.returncode)
+                for job, p, _, lp in started
+                if p.poll() not in (None, 0) and job.name not in stopped
+            ]
             if failed:
-                v, lp, rc = failed[0]
-                raise WorkbenchError(f"{lp}: training {v} failed (exit {rc}); its log says why")
-            if not waiting and all(p.poll() == 0 for _, p, _, _ in jobs):
-                return
+                name, lp, rc = failed[0]
+                raise WorkbenchError(f"{lp}: training {name} failed (exit {rc}); its log says why")
+            if not waiting and all(p.poll() is not None for _, p, _, _ in started):
+                break
             time.sleep(1.0)
     finally:
-        for _, proc, log, _ in jobs:
+        for _, proc, log, _ in started:
             if proc.poll() is None:
                 proc.terminate()
                 proc.wait()
             log.close()
+    for job, _, _, _ in started:
+        steps[job.name] = checkpoint_step(job.run_dir) if job.name in stopped else cfg.steps
+    return steps
+
+
+def train_variants(
+    cfg: DemoConfig,
+    data: Path,
+    runs: Path,
+    recordings: Path,
+    tag: str,
+    variants: tuple[str, ...],
+    *,
+    resume: bool = False,
+    deadline: float | None = None,
+) -> dict[str, int]:
+    """Train each variant into RUNS/VARIANT with `cfg.training_seed`, recorded to
+    RECORDINGS/TAG-VARIANT-train.rrd (:func:`train_runs`: `resume`, `deadline` and the answer,
+    each variant's step)."""
+    jobs = [
+        TrainRun(v, v, runs / v, cfg.training_seed, recordings / f"{tag}-{v}-train.rrd") for v in variants
+    ]
+    return train_runs(cfg, data, jobs, resume=resume, deadline=deadline)
+
+
+def world_stages(cfg: DemoConfig, data: Path, variants: tuple[str, ...]) -> list[tuple[str, str, list[str]]]:
+    """(name, what it does, `sfmwb` arguments) of the steps that make the data the variants train
+    on: the synthetic world (seed `cfg.seed`, replacing DATA), its five-point cache, and the DIS
+    flow cache where a variant needs it."""
+    from workbench.training.config import variant_spec
+
+    synth = [
+        "synth",
+        str(data),
+        "--scenes",
+        str(cfg.scenes),
+        "--val-scenes",
+        str(cfg.val_scenes),
+        "--frames",
+        str(cfg.frames),
+        "--height",
+        str(cfg.height),
+        "--width",
+        str(cfg.width),
+        "--moving",
+        str(cfg.moving),
+        "--seed",
+        str(cfg.seed),
+        "--overwrite",
+    ]
+    stages = [
+        ("synth", f"synthetic world with moving objects -> {data}", synth),
+        (
+            "essential",
+            "five-point step (SIFT + RANSAC) for every snippet pair",
+            ["essential", str(data), "--workers", "2"],
+        ),
+    ]
+    if any(variant_spec(v).needs_flow for v in variants):
+        stages.append(
+            (
+                "flow",
+                "DIS optical flow for every snippet pair (ours-flow's evidence)",
+                ["flow", str(data), "--no-progress"],
+            )
+        )
+    return stages
+
+
+def _timed(timings: dict[str, float] | None, name: str, argv: list[str]) -> None:
+    t0 = time.perf_counter()
+    run_sfmwb(argv)
+    if timings is not None:
+        timings[name] = round(time.perf_counter() - t0, 1)
+
+
+def report_paths(reports: Path, name: str) -> tuple[Path, Path]:
+    """The depth and pose reports of :func:`evaluate_run`: REPORTS/NAME-depth.json, NAME-pose.json."""
+    return reports / f"{name}-depth.json", reports / f"{name}-pose.json"
+
+
+def results_entry(ckpt: Path, depth_json: Path, pose_json: Path) -> dict:
+    """A run's entry in results["variants"] (what :func:`results_table` shows) from its reports."""
+    depth_report = _read_json(depth_json)
+    pose_report = _read_json(pose_json)
+    return {
+        "checkpoint": str(ckpt),
+        "depth": {k: depth_report.get(k) for k in DEPTH_KEYS + ("n_images",)},
+        "pose": {k: pose_report.get(k) for k in POSE_KEYS + ("n_snippets",)},
+        "moving_auc": _moving_auc(depth_report, "epipolar_weight"),
+        "moving_auc_explainability": _moving_auc(depth_report, "explainability_inverted"),
+    }
+
+
+def evaluate_run(
+    data: Path,
+    ckpt: Path,
+    reports: Path,
+    name: str,
+    eval_rrd: Path | None = None,
+    timings: dict[str, float] | None = None,
+) -> dict:
+    """Score `ckpt` on the held-out (val) scenes of `data`: `sfmwb eval depth --moving
+    --pointclouds` (recorded to `eval_rrd` unless None) and `sfmwb eval pose --five-point`, CPU,
+    reports at :func:`report_paths`. Returns :func:`results_entry`; `timings` gets
+    eval_depth_NAME and eval_pose_NAME (seconds)."""
+    depth_json, pose_json = report_paths(reports, name)
+    record = [] if eval_rrd is None else ["--record", str(eval_rrd)]
+    _timed(
+        timings,
+        f"eval_depth_{name}",
+        [
+            "eval",
+            "depth",
+            "--data",
+            str(data),
+            "--split",
+            "val",
+            "--checkpoint",
+            str(ckpt),
+            "--moving",
+            "--pointclouds",
+            "--json",
+            str(depth_json),
+            *record,
+            "--device",
+            "cpu",
+        ],
+    )
+    _timed(
+        timings,
+        f"eval_pose_{name}",
+        [
+            "eval",
+            "pose",
+            "--data",
+            str(data),
+            "--split",
+            "val",
+            "--checkpoint",
+            str(ckpt),
+            "--five-point",
+            "--json",
+            str(pose_json),
+            "--device",
+            "cpu",
+        ],
+    )
+    return results_entry(ckpt, depth_json, pose_json)
 
 
 def run_demo(
@@ -245,41 +488,10 @@ def run_demo(
     reports.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
 
-    def stage(name: str, argv: list[str]) -> None:
-        t0 = time.perf_counter()
-        _run(argv)
-        timings[name] = round(time.perf_counter() - t0, 1)
-
-    print(f"[demo] 1/4 synthetic world with moving objects -> {data}", flush=True)
-    stage(
-        "synth",
-        [
-            "synth",
-            str(data),
-            "--scenes",
-            str(cfg.scenes),
-            "--val-scenes",
-            str(cfg.val_scenes),
-            "--frames",
-            str(cfg.frames),
-            "--height",
-            str(cfg.height),
-            "--width",
-            str(cfg.width),
-            "--moving",
-            str(cfg.moving),
-            "--seed",
-            str(cfg.seed),
-            "--overwrite",
-        ],
-    )
-    print("[demo] 2/4 five-point step (SIFT + RANSAC) for every snippet pair", flush=True)
-    stage("essential", ["essential", str(data), "--workers", "2"])
-    from workbench.training.config import variant_spec
-
-    if any(variant_spec(v).needs_flow for v in variants):
-        print("[demo] 2b/4 DIS optical flow for every snippet pair (ours-flow's evidence)", flush=True)
-        stage("flow", ["flow", str(data), "--no-progress"])
+    labels = {"synth": "1/4", "essential": "2/4", "flow": "2b/4"}
+    for name, what, argv in world_stages(cfg, data, variants):
+        print(f"[demo] {labels[name]} {what}", flush=True)
+        _timed(timings, name, argv)
 
     results: dict = {
         "config": dataclasses.asdict(cfg),
@@ -301,56 +513,7 @@ def run_demo(
         ckpt = run_dir / "last.pt"
         print(f"[demo] 4/4 evaluating {variant} on the held-out scenes", flush=True)
         eval_rrd = recordings / f"{tag}-{variant}-eval.rrd"
-        depth_json = reports / f"{variant}-depth.json"
-        pose_json = reports / f"{variant}-pose.json"
-        stage(
-            f"eval_depth_{variant}",
-            [
-                "eval",
-                "depth",
-                "--data",
-                str(data),
-                "--split",
-                "val",
-                "--checkpoint",
-                str(ckpt),
-                "--moving",
-                "--pointclouds",
-                "--json",
-                str(depth_json),
-                "--record",
-                str(eval_rrd),
-                "--device",
-                "cpu",
-            ],
-        )
-        stage(
-            f"eval_pose_{variant}",
-            [
-                "eval",
-                "pose",
-                "--data",
-                str(data),
-                "--split",
-                "val",
-                "--checkpoint",
-                str(ckpt),
-                "--five-point",
-                "--json",
-                str(pose_json),
-                "--device",
-                "cpu",
-            ],
-        )
-        depth_report = _read_json(depth_json)
-        pose_report = _read_json(pose_json)
-        results["variants"][variant] = {
-            "checkpoint": str(ckpt),
-            "depth": {k: depth_report.get(k) for k in DEPTH_KEYS + ("n_images",)},
-            "pose": {k: pose_report.get(k) for k in POSE_KEYS + ("n_snippets",)},
-            "moving_auc": _moving_auc(depth_report, "epipolar_weight"),
-            "moving_auc_explainability": _moving_auc(depth_report, "explainability_inverted"),
-        }
+        results["variants"][variant] = evaluate_run(data, ckpt, reports, variant, eval_rrd, timings)
         results["recordings"][variant] = {"train": str(train_rrd), "eval": str(eval_rrd)}
 
     from workbench.data.folders import list_scenes
