@@ -93,6 +93,8 @@ def ours_step(variant: str, precision: str, layout: str, args, dev, networks_onl
     torch.manual_seed(0)
     nets = make_networks(cfg.arch(), cfg, dev).train()
     opt = make_optimizer(nets.parameters(), cfg)
+    # "compiled": the contiguous networks under torch.compile (inductor), objective and Adam eager
+    model = torch.compile(nets) if layout == "compiled" else nets
     batch = make_batch(args.batch_size, args.length - 1, args.height, args.width, dev)
 
     def autocast():
@@ -102,7 +104,7 @@ def ours_step(variant: str, precision: str, layout: str, args, dev, networks_onl
         from workbench.training.step import forward
 
         def nets_step() -> float:
-            out = forward(nets, batch, autocast)
+            out = forward(model, batch, autocast)
             loss = sum(d.mean() for d in out.disps) + out.pose_vec.mean()
             if out.exp_masks is not None:
                 loss = loss + sum(m.mean() for m in out.exp_masks)
@@ -111,7 +113,7 @@ def ours_step(variant: str, precision: str, layout: str, args, dev, networks_onl
             return float(loss.detach())
 
         return nets_step
-    step = TrainStep(nets, nets, opt, cfg.objective_config, autocast)  # the trainer's own step
+    step = TrainStep(model, nets, opt, cfg.objective_config, autocast)  # the trainer's own step
     return lambda: step(batch).loss
 
 
@@ -193,7 +195,8 @@ def main() -> int:
     p.add_argument(
         "--layouts",
         default="contiguous",
-        help="comma-separated network memory layouts: contiguous, channels_last (TrainConfig.channels_last)",
+        help="comma-separated: contiguous, channels_last (TrainConfig.channels_last), compiled (the "
+        "contiguous networks under torch.compile; its first step, the compilation, is printed)",
     )
     p.add_argument("--height", type=int, default=128)
     p.add_argument("--width", type=int, default=416)
@@ -241,8 +244,8 @@ def main() -> int:
     else:
         variants = [v for v in args.variants.split(",") if v]
     layouts = [x for x in args.layouts.split(",") if x]
-    if not layouts or set(layouts) - {"contiguous", "channels_last"}:
-        raise SystemExit(f"--layouts: contiguous and/or channels_last, got {args.layouts!r}")
+    if not layouts or set(layouts) - {"contiguous", "channels_last", "compiled"}:
+        raise SystemExit(f"--layouts: contiguous, channels_last and/or compiled, got {args.layouts!r}")
     precisions = [pr for pr in args.precisions.split(",") if pr]
     configs = [(v, pr, lay) for v in variants for pr in precisions for lay in layouts]
     if args.networks_only:
@@ -274,11 +277,14 @@ def main() -> int:
     )
     # before this process grows: a child's max RSS counts the pages of the parent it forked from
     memory = {cfg: peak_memory(*cfg, args) if args.memory_steps > 0 else None for cfg in configs}
-    steps = {}
+    steps, first_step_s = {}, {}
     for cfg in configs:
         steps[cfg] = build(*cfg)
-        for _ in range(args.warmup):
+        for k in range(args.warmup):
+            t0 = time.perf_counter()
             steps[cfg]()
+            if k == 0:
+                first_step_s[cfg] = time.perf_counter() - t0  # torch.compile's start-up is here
 
     def sync():
         if dev.type == "cuda":
@@ -312,11 +318,14 @@ def main() -> int:
                 "ratio_to": " ".join(base),
                 "median_ratio": statistics.median(ratios),
                 "peak_gib": mem,
+                "first_step_s": first_step_s.get(cfg),
                 "losses": losses[cfg],
             }
         )
         r = rows[-1]
         mem_txt = f"{mem:.2f} GiB max RSS alone" if mem is not None else "memory not measured"
+        if cfg[2] == "compiled" and cfg in first_step_s:
+            mem_txt += f"; first step (compilation) {first_step_s[cfg]:.1f} s"
         print(
             f"{cfg[0]:22s} {cfg[1]:5s} {cfg[2]:13s} median {r['median_s']:.3f} s/step "
             f"(min {r['min_s']:.3f}, max {r['max_s']:.3f}); "
