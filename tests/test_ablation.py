@@ -202,3 +202,30 @@ def test_report_only_reprints_the_table_without_training(finished):
     assert len(table) == 2 + len(VARIANTS) * (1 + len(SEEDS)) and results_table(proc.stdout) == table
     assert {k: v for k, v in tree(out).items() if "/runs/" in k} == runs_before
     assert (out / "curves.png").stat().st_mtime_ns > curves_before
+
+
+@pytest.mark.slow
+def test_a_run_trained_in_parts_equals_one_trained_at_once(stopped, finished, tmp_path):
+    """The weights of a run stopped by the budget and resumed equal, bit for bit, those of the
+    same `sfmwb train` command run straight through with the same torch threads."""
+    import torch
+
+    from workbench.demo import _threads_each
+    from workbench.training.checkpoint import load_checkpoint
+
+    out, first, before = stopped
+    name = next(n for n, s in before.items() if 0 < s < STEPS)
+    run_dir = run_dirs(out)[name]
+    line = next(x for x in first.stdout.splitlines() if x.startswith("$ sfmwb train") and str(run_dir) in x)
+    argv = shlex.split(line)[2:]
+    argv[argv.index("--out") + 1] = str(tmp_path / "straight")
+    env = dict(os.environ, OMP_NUM_THREADS=str(_threads_each(len(run_dirs(out)))))
+    proc = subprocess.run(
+        [sys.executable, "-m", "workbench", *argv], capture_output=True, text=True, timeout=600, env=env
+    )
+    _check(proc)
+    parts, straight = load_checkpoint(run_dir / "last.pt"), load_checkpoint(tmp_path / "straight" / "last.pt")
+    assert parts["step"] == straight["step"] == STEPS
+    for net in ("depth_net", "pose_net"):
+        for key, value in straight[net].items():
+            assert torch.equal(parts[net][key], value), (name, net, key)
