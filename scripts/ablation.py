@@ -14,21 +14,24 @@ one seed every variant sees the same snippets in the same order, augmented alike
 with the same networks start from the same weights); two seeds differ in order, augmentation and
 initial weights, never in the data.
 
-Parts. A call trains for at most --budget-min minutes (counted from its start): at the deadline
-the running trainings are stopped and the waiting ones not started. The next call with the same
-OUT continues each run from its RUN/last.pt (`sfmwb train --resume`: exact, the checkpoint holds
-Adam's state, the data position and every RNG), losing the steps since its last checkpoint
-(--checkpoint-every). Every run trains with the same number of torch threads in every part. The
-first call stores its settings in OUT/ablation.json; a later call with other settings is refused
-(exit 2). Once every run has reached --steps, each is evaluated once (the demo's `eval depth
---moving --pointclouds` and `eval pose --five-point`, reports in OUT/seed-S/reports), and the
-script writes OUT/results.json, prints the table (per variant the mean over the seeds and each
-seed's value, beside the constant-depth reference) and draws OUT/curves.png (held-out abs rel
-against step, from each RUN/metrics.jsonl). Each call prints every run's step and, while any
+Parts. A call works for at most --budget-min minutes (counted from its start): at the deadline
+the running trainings are stopped and neither a waiting training nor an evaluation is started
+(one under way finishes; making the world, the first call's job, is not cut). The next call with
+the same OUT continues each run from its RUN/last.pt (`sfmwb train --resume`: exact, the
+checkpoint holds Adam's state, the data position and every RNG; tests/test_ablation.py checks a
+run trained in parts against one trained at once, bit for bit), losing the steps since its last
+checkpoint (--checkpoint-every). Every run trains with the same number of torch threads in every
+part. The first call stores its settings in OUT/ablation.json; a later call with other settings
+is refused (exit 2). Once every run has reached --steps, each is evaluated once (the demo's `eval
+depth --moving --pointclouds` and `eval pose --five-point`, reports in OUT/seed-S/reports), and
+the script writes OUT/results.json, prints the table (per variant the mean over the seeds and
+each seed's value, beside the constant-depth reference) and draws OUT/curves.png (held-out abs
+rel against step, from each RUN/metrics.jsonl). Each call prints every run's step and, while any
 is short of --steps, the command that continues.
 
 Layout: OUT/ablation.json (settings), OUT/data, OUT/seed-S/runs/VARIANT, OUT/seed-S/reports,
-OUT/results.json, OUT/curves.png. A run's last.pt is ~400 MB and its best.pt ~130 MB.
+OUT/results.json, OUT/curves.png. A run's last.pt is ~400 MB and its best.pt ~130 MB: the
+default 8 variants x 2 seeds keep ~8.5 GB.
 """
 
 from __future__ import annotations
