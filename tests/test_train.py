@@ -145,14 +145,14 @@ def test_channels_last_trains_like_contiguous_and_resumes_either_way(data, tmp_p
         rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
         return [r["loss"] for r in rows if r.get("event") == "step"]
 
-    train(cfg_for(data, tmp_path / "plain", steps=4, checkpoint_every=2, val_every=4))
+    train(cfg_for(data, tmp_path / "plain", steps=4, checkpoint_every=2, val_every=4, channels_last=False))
     train(cfg)
     assert losses(tmp_path / "cl") == pytest.approx(losses(tmp_path / "plain"), rel=1e-3)
     ck = load_checkpoint(tmp_path / "cl" / "last.pt")
     depth, pose = build_networks(ck["arch"])
     depth.load_state_dict(ck["depth_net"])
     pose.load_state_dict(ck["pose_net"])
-    more = cfg_for(data, tmp_path / "cl", steps=6, checkpoint_every=2, val_every=4)  # contiguous now
+    more = cfg_for(data, tmp_path / "cl", steps=6, checkpoint_every=2, val_every=4, channels_last=False)
     assert train(more, resume=True).step == 6
 
 
@@ -262,6 +262,35 @@ def test_epipolar_variant_needs_the_cache(make_synth, tmp_path, capsys, tiny_tra
 def test_bf16_and_workers(data, tmp_path):
     r = train(cfg_for(data, tmp_path / "r", steps=2, precision="bf16", workers=1, val_every=2))
     assert r.step == 2 and torch.isfinite(torch.tensor(r.last_loss))
+
+
+@pytest.mark.parametrize(
+    ("amx", "avx512_bf16", "asked", "expected"),
+    [
+        (True, False, "auto", "bf16"),
+        (False, True, "auto", "bf16"),
+        (False, False, "auto", "fp32"),  # emulated bf16 would be slower than fp32
+        (True, True, "fp32", "fp32"),  # fp32 is one flag away
+        (False, False, "bf16", "bf16"),  # asked for: used, native or not
+    ],
+)
+def test_precision_auto_is_bf16_where_the_cpu_has_it(
+    monkeypatch, tmp_path, amx, avx512_bf16, asked, expected
+):
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
+    cfg = TrainConfig(data=str(tmp_path), out=str(tmp_path / "r"), precision=asked)
+    assert cfg.resolved_precision(torch.device("cpu")) == expected
+
+
+def test_the_start_event_names_the_precision_used(data, tmp_path, monkeypatch):
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False)
+    train(cfg_for(data, tmp_path / "r", steps=1, val_every=1, precision="auto"))
+    rows = [json.loads(x) for x in (tmp_path / "r" / "metrics.jsonl").read_text().splitlines()]
+    start = next(r for r in rows if r.get("event") == "start")
+    assert start["precision"] == "fp32"
+    assert json.loads((tmp_path / "r" / "config.json").read_text())["precision"] == "auto"
 
 
 def test_training_without_record_never_imports_rerun(data, tmp_path):

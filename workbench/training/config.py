@@ -25,6 +25,7 @@ __all__ = [
     "VariantSpec",
     "variant_spec",
     "Precision",
+    "bf16_is_native",
     "BatchNormChoice",
     "VARIANT_NAMES",
     "parse_override",
@@ -32,8 +33,23 @@ __all__ = [
 
 VARIANT_NAMES = tuple(variant_names())  # losses.variants has no torch: the CLI parses without it
 
-Precision = Literal["fp32", "bf16"]
+Precision = Literal["auto", "fp32", "bf16"]
 BatchNormChoice = Literal["auto", "on", "off"]
+
+
+def bf16_is_native(device: Any) -> bool:
+    """Whether `device` (a torch.device) computes bf16 in hardware: AMX or AVX512-BF16 on a CPU,
+    bf16 support on a CUDA GPU. Elsewhere bf16 autocast is emulated and slower than fp32."""
+    import torch
+
+    if device.type == "cuda":
+        return bool(torch.cuda.is_bf16_supported())
+    if device.type == "cpu":
+        cpu = getattr(torch, "cpu", None)
+        checks = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+        return any(bool(getattr(cpu, name, lambda: False)()) for name in checks)
+    return False
+
 
 # Variants whose networks have batch norm by default: only the paper's exact form. Batch norm at
 # batch 4 is what held `ours` back (docs/results.md section 1: held-out abs rel 0.316 with it,
@@ -90,15 +106,18 @@ class TrainConfig:
     seed: int = _f(0, "seed of weights, data order and augmentation")
     precision: Precision = _f(
         "fp32",
-        "fp32, or bf16 autocast for the networks (the objective stays fp32). bf16 halved the step time "
-        "on this AMX CPU (benchmarks/train_step.py) and its losses tracked fp32 within 0.3 percent over "
-        "5 steps; fp32 stays the default until a long run shows the same",
+        "fp32; bf16 autocast for the networks (the objective stays fp32); or auto: bf16 where the device "
+        "runs it natively (a CPU with AMX or AVX512-BF16, a CUDA GPU with bf16), else fp32. bf16 runs "
+        "the step about 1.7x faster on an AMX CPU (benchmarks/train_step.py), but a 6000-step bf16 run "
+        "ended 6 percent behind fp32 in held-out abs rel (docs/results.md section 1d), so fp32 stays "
+        "the default",
     )
     channels_last: bool = _f(
-        False,
+        True,
         "the networks' layers at 1/8 of the input resolution and finer in channels-last memory order, "
-        "the deep ones contiguous (models.layout: each where oneDNN runs it faster on CPU); "
-        "benchmarks/train_step.py --layouts contiguous,channels_last measures what it gives here",
+        "the deep ones contiguous (models.layout: each where oneDNN runs it faster on CPU; measured "
+        "with benchmarks/train_step.py --layouts contiguous,channels_last, docs/results.md section 4a); "
+        "--no-channels-last for contiguous networks throughout",
     )
     max_nonfinite: int = _f(10, "stop after this many non-finite losses in a row (each one skips its step)")
     workers: int = _f(2, "DataLoader worker processes")
@@ -155,6 +174,12 @@ class TrainConfig:
         if "objective" in values:  # JSON turns the tuple into a list
             values["objective"] = tuple(values["objective"])
         return cls(**values)
+
+    def resolved_precision(self, device: Any) -> Literal["fp32", "bf16"]:
+        """The precision a run on `device` (a torch.device) uses: --precision, with auto resolved."""
+        if self.precision != "auto":
+            return self.precision
+        return "bf16" if bf16_is_native(device) else "fp32"
 
     def objective_overrides(self) -> dict[str, Any]:
         """The --objective items as typed values ('0.05' -> 0.05, 'true' -> True, else the string)."""

@@ -19,7 +19,7 @@ __all__ = ["RunInfo", "StepInfo", "ModelOutputs", "TrainObserver", "BaseObserver
 @dataclasses.dataclass(frozen=True)
 class RunInfo:
     """What an observer learns at the start: the config (plain dict), where the run lives,
-    the first step (> 0 after --resume), the scene names of the training set."""
+    the first step (> 0 after --resume), the scene names of the training set, the precision."""
 
     config: dict[str, Any]
     out: str
@@ -28,6 +28,8 @@ class RunInfo:
     variant: str
     scene_names: tuple[str, ...] = ()
     world_size: int = 1
+    precision: str = "fp32"
+    """The precision the networks run in (--precision auto resolved for the device)."""
 
 
 @dataclasses.dataclass(frozen=True)

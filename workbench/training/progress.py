@@ -110,7 +110,14 @@ class MetricsLog(BaseObserver):
         if run_info.start_step > 0:
             rewind_metrics(self.path, run_info.start_step)
         self.f = open(self.path, "a", buffering=1)
-        self._write({"event": "start", "step": run_info.start_step, "variant": run_info.variant})
+        self._write(
+            {
+                "event": "start",
+                "step": run_info.start_step,
+                "variant": run_info.variant,
+                "precision": run_info.precision,
+            }
+        )
 
     def _write(self, rec: dict) -> None:
         if self.f is not None:

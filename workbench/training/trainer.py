@@ -232,9 +232,10 @@ class _Run:
         self.device = ctx.device
         self._setup_data()
         self._setup_model(ckpt)
+        self.precision = cfg.resolved_precision(self.device)
         self.autocast = (
             (lambda: torch.autocast(self.device.type, dtype=torch.bfloat16))
-            if cfg.precision == "bf16"
+            if self.precision == "bf16"
             else nullcontext
         )
         self.active: list[Any] = []
@@ -534,6 +535,7 @@ class _Run:
                 variant=cfg.variant,
                 scene_names=tuple(s.name for s in self.train_ds.scenes),
                 world_size=ctx.world_size,
+                precision=self.precision,
             ),
         )
         if self.val_ds is None:
