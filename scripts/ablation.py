@@ -80,6 +80,7 @@ SETTINGS = (
     "batch_size",
     "val_every",
     "checkpoint_every",
+    "precision",
 )
 
 
@@ -131,7 +132,19 @@ def settings_from_args(args: argparse.Namespace) -> dict:
     settings = {name: getattr(args, name) for name in SETTINGS}
     settings["variants"] = [v for v in ALL_VARIANTS if v in args.variants]
     settings["seeds"] = _parse_seeds(args.seeds)
+    if settings["precision"] == "auto":  # resolved once, so that every part trains alike
+        settings["precision"] = _native_precision()
     return settings
+
+
+def _native_precision() -> str:
+    """What `sfmwb train --precision auto` picks on this machine's training device."""
+    import torch
+
+    from workbench.training.config import bf16_is_native
+
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return "bf16" if bf16_is_native(device) else "fp32"
 
 
 def demo_config(settings: dict) -> DemoConfig:
@@ -147,6 +160,7 @@ def demo_config(settings: dict) -> DemoConfig:
         batch_size=settings["batch_size"],
         val_every=settings["val_every"],
         checkpoint_every=settings["checkpoint_every"],
+        precision=settings["precision"],
         seed=settings["data_seed"],
     )
 
@@ -420,6 +434,13 @@ def main(argv: list[str]) -> int:
     )
     ap.add_argument(
         "--checkpoint-every", type=int, default=100, help="last.pt every N steps: what a stopped run can lose"
+    )
+    ap.add_argument(
+        "--precision",
+        choices=("auto", "fp32", "bf16"),
+        default="fp32",
+        help="of every run (default fp32, the trainer's); auto is resolved at the first call (bf16 where "
+        "the device has it) and stored",
     )
     ap.add_argument(
         "--budget-min",

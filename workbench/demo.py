@@ -80,6 +80,8 @@ class DemoConfig:
     checkpoint_every: int | None = None
     """last.pt every N steps (and at the end); None: half the steps. A run stopped between two
     checkpoints resumes from the earlier one, so parts of a long run want a small N."""
+    precision: str | None = None
+    """`sfmwb train --precision` (fp32, bf16, auto); None: the trainer's default."""
 
     @property
     def training_seed(self) -> int:
@@ -196,6 +198,8 @@ def _train_argv(
         "--checkpoint-every",
         str(cfg.checkpoint_every or max(cfg.steps // 2, 1)),
     ]
+    if cfg.precision is not None:
+        argv += ["--precision", cfg.precision]
     if rrd is not None:
         argv += ["--record", str(rrd), "--log-images-every", str(cfg.log_images_every)]
     return argv + [
