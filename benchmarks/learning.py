@@ -178,7 +178,8 @@ def main() -> int:
         f"{after['a1']:.3f}; constant depth {constant:.4f}"
     )
     plot = Path(args.plot) if args.plot else work / "learning.png"
-    title = f"{args.variant} {' '.join(args.objective)}, {args.height}x{args.width}, seed {args.seed}"
+    name = " ".join([args.variant, *args.objective, *([args.precision] if args.precision != "fp32" else [])])
+    title = f"{name}, {args.height}x{args.width}, seed {args.seed}"
     others = []
     for other in args.overlay:
         metrics = Path(other) / "run" / "metrics.jsonl"
@@ -189,7 +190,7 @@ def main() -> int:
         others.append((other_cfg.get("variant", other), curve_from_metrics(metrics)))
     if others:
         title = f"{args.height}x{args.width}, seed {args.seed}, same data"
-    plot_curve(curve, before["abs_rel"], constant, plot, title, label=args.variant, others=others)
+    plot_curve(curve, before["abs_rel"], constant, plot, title, label=name, others=others)
     print(f"curve: {plot}")
     return 0
 
