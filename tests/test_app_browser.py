@@ -58,7 +58,7 @@ def _wait(cond, timeout=15.0):
 def _png(page) -> np.ndarray:
     import cv2
 
-    buf = page.screenshot()
+    buf = page.screenshot(timeout=90_000)  # software WebGL on 2 busy cores can be slow
     return cv2.imdecode(np.frombuffer(buf, np.uint8), cv2.IMREAD_COLOR)
 
 

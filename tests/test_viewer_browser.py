@@ -96,14 +96,17 @@ def test_web_viewer_shows_the_recording(tmp_path):
             page = browser.new_page(viewport={"width": 1600, "height": 900})
             page.goto(url)
             frac, shot = 0.0, b""
-            deadline = time.monotonic() + 60
+            # software WebGL on 2 busy cores can take most of a minute for one frame: a screenshot
+            # waits for it (playwright's default of 30 s timed the test out in a full run)
+            shot_timeout_ms = 90_000
+            deadline = time.monotonic() + 150
             while time.monotonic() < deadline:
                 time.sleep(3)
-                shot = page.screenshot()
+                shot = page.screenshot(timeout=shot_timeout_ms)
                 frac = saturated_fraction(shot)
                 if frac > 0.08:
                     time.sleep(2)  # let the remaining views finish loading
-                    shot = page.screenshot()
+                    shot = page.screenshot(timeout=shot_timeout_ms)
                     frac = saturated_fraction(shot)
                     break
             body = page.inner_text("body").lower()
