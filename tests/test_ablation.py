@@ -1,5 +1,5 @@
 """scripts/ablation.py in parts, run as a user runs it (subprocesses) on the demo's quick world
-(3 scenes of 10 frames at 64x208, batch 2) with 2 variants x 2 seeds and a few steps.
+(3 scenes of 10 frames at 64x208, batch 2) with 2 variants x 2 seeds and 96 steps.
 
 The module's runs share one OUT: a call whose budget is too short stops (`stopped`), the command
 it prints continues it, again under a budget (`resumed`), and, in the slow tests, once more
@@ -22,15 +22,19 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "ablation.py"
 VARIANTS = ("ours", "sfmlearner-pytorch")
 SEEDS = (0, 1)
-STEPS = 16
-# the quick demo's world; a validation (a point of the curve) every 8 steps, last.pt every 2
+# Far more steps than a budget's worth: a run writes its 400 MB last.pt every 2 steps, so even an
+# idle machine cannot finish one in the budget (16 steps did: CI's first seed finished, its second
+# had not started, and no run was left between checkpoints), while the first checkpoint comes
+# within seconds of a training's start.
+STEPS = 96
+# the quick demo's world; a validation (a point of the curve) every 32 steps, last.pt every 2
 TOY = [
     *("--variants", *VARIANTS, "--seeds", ",".join(map(str, SEEDS)), "--steps", str(STEPS)),
     *("--scenes", "3", "--val-scenes", "1", "--frames", "10", "--moving", "2", "--batch-size", "2"),
-    *("--val-every", "8", "--checkpoint-every", "2"),
+    *("--val-every", "32", "--checkpoint-every", "2"),
 ]
-# long enough for the world and a checkpoint or two of the first runs, far from 4 x 16 steps
-BUDGET_MIN = "0.6"
+# long enough for the world and a checkpoint or two of the first runs, far from 4 x 96 steps
+BUDGET_MIN = "0.8"
 
 
 def ablation(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
