@@ -74,18 +74,12 @@ class DemoConfig:
     val_every: int | None = None
     """Validation (held-out abs rel in the log) every N steps; None: a third of the steps."""
     seed: int = 0
-    """Seed of the synthetic world, and of training unless `train_seed` is given."""
-    train_seed: int | None = None
-    """Seed of training (initial weights, data order, augmentation); None: `seed`."""
+    """Seed of the synthetic world, and of the demo's trainings (the ablation gives each run its own)."""
     checkpoint_every: int | None = None
     """last.pt every N steps (and at the end); None: half the steps. A run stopped between two
     checkpoints resumes from the earlier one, so parts of a long run want a small N."""
     precision: str | None = None
     """`sfmwb train --precision` (fp32, bf16, auto); None: the trainer's default."""
-
-    @property
-    def training_seed(self) -> int:
-        return self.seed if self.train_seed is None else self.train_seed
 
 
 # The world and schedule of the learning study (docs/results.md section 1: both variants reach
@@ -172,10 +166,9 @@ def _threads_each(n_variants: int) -> int:
 
 
 def _train_argv(
-    cfg: DemoConfig, data: Path, run_dir: Path, rrd: Path | None, variant: str, seed: int | None = None
+    cfg: DemoConfig, data: Path, run_dir: Path, rrd: Path | None, variant: str, seed: int
 ) -> list[str]:
-    """`sfmwb train` arguments of one run; `seed` None: `cfg.training_seed`; `rrd` None: no
-    recording."""
+    """`sfmwb train` arguments of one run (training seed `seed`); `rrd` None: no recording."""
     argv = [
         "train",
         str(data),
@@ -192,7 +185,7 @@ def _train_argv(
         "--width",
         str(cfg.width),
         "--seed",
-        str(cfg.training_seed if seed is None else seed),
+        str(seed),
         "--val-every",
         str(cfg.val_every or max(cfg.steps // 3, 1)),
         "--checkpoint-every",
@@ -342,12 +335,10 @@ def train_variants(
     resume: bool = False,
     deadline: float | None = None,
 ) -> dict[str, int]:
-    """Train each variant into RUNS/VARIANT with `cfg.training_seed`, recorded to
+    """Train each variant into RUNS/VARIANT with seed `cfg.seed`, recorded to
     RECORDINGS/TAG-VARIANT-train.rrd (:func:`train_runs`: `resume`, `deadline` and the answer,
     each variant's step)."""
-    jobs = [
-        TrainRun(v, v, runs / v, cfg.training_seed, recordings / f"{tag}-{v}-train.rrd") for v in variants
-    ]
+    jobs = [TrainRun(v, v, runs / v, cfg.seed, recordings / f"{tag}-{v}-train.rrd") for v in variants]
     return train_runs(cfg, data, jobs, resume=resume, deadline=deadline)
 
 
