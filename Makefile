@@ -2,9 +2,9 @@
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup setup-test demo demo-quick test test-all bench
+.PHONY: setup setup-test demo demo-quick test test-all bench lock
 
-$(VENV)/.installed: pyproject.toml scripts/setup.sh
+$(VENV)/.installed: pyproject.toml scripts/setup.sh constraints.txt
 	bash scripts/setup.sh
 
 setup: $(VENV)/.installed
@@ -26,3 +26,7 @@ test-all: setup-test
 
 bench: setup
 	$(BIN)/python benchmarks/run_all.py
+
+# Re-resolve every dependency afresh and write constraints.txt (then run make test before committing).
+lock:
+	bash scripts/lock.sh

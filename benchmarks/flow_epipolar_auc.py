@@ -41,6 +41,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--finest-scale", type=int, default=0)
     args = p.parse_args(argv)
     print("$ " + shlex.join([sys.executable, "benchmarks/flow_epipolar_auc.py", *argv]), flush=True)
+    from workbench.machine import machine_line
+
+    print(machine_line(), flush=True)  # the AUC does not depend on it, but DIS's output may
 
     import numpy as np
 

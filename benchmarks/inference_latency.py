@@ -94,6 +94,8 @@ def main() -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     print("command:", shlex.join([sys.executable, *sys.argv]))
+    from workbench.machine import machine_line
+    print(machine_line(), flush=True)  # speed is machine-specific
     print(
         f"{args.height}x{args.width}, batch 1, pose snippet of {args.length}; {args.warmup} warm-up + "
         f"{args.runs} timed calls; {torch.get_num_threads()} torch threads; load average "

@@ -49,6 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = p.parse_args(argv)
     print("command: " + shlex.join([Path(sys.executable).name, *sys.argv]))
+    from workbench.machine import machine_line
+    print(machine_line(), flush=True)  # speed is machine-specific
 
     import torch
 

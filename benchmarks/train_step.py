@@ -88,10 +88,23 @@ def ours_step(variant: str, precision: str, layout: str, args, dev, networks_onl
         height=args.height,
         width=args.width,
         length=args.length,
+        batch_size=args.batch_size,
         channels_last=layout == "channels_last",
     )
+    channels_last = cfg.channels_last
+    if layout == "auto":  # what the trainer runs by default: the layout measured (or cached) here
+        from workbench.training.layout_choice import choose_channels_last
+
+        choice = choose_channels_last(
+            cfg.replace(channels_last=None),
+            dev,
+            precision,
+            lambda cl: make_networks(cfg.arch(), cfg, dev, channels_last=cl),
+        )
+        channels_last = choice.channels_last
+        print(f"{variant} {precision} auto: channels_last={channels_last} ({choice.how})")
     torch.manual_seed(0)
-    nets = make_networks(cfg.arch(), cfg, dev).train()
+    nets = make_networks(cfg.arch(), cfg, dev, channels_last=channels_last).train()
     opt = make_optimizer(nets.parameters(), cfg)
     # "compiled": the contiguous networks under torch.compile (inductor), objective and Adam eager
     model = torch.compile(nets) if layout == "compiled" else nets
@@ -194,8 +207,9 @@ def main() -> int:
     p.add_argument("--precisions", default="fp32,bf16")
     p.add_argument(
         "--layouts",
-        default="contiguous",
-        help="comma-separated: contiguous, channels_last (TrainConfig.channels_last), compiled (the "
+        default="auto",
+        help="comma-separated: auto (the trainer's default: the layout measured for this device, "
+        "workbench.training.layout_choice), contiguous, channels_last, compiled (the "
         "contiguous networks under torch.compile; its first step, the compilation, is printed)",
     )
     p.add_argument("--height", type=int, default=128)
@@ -244,8 +258,8 @@ def main() -> int:
     else:
         variants = [v for v in args.variants.split(",") if v]
     layouts = [x for x in args.layouts.split(",") if x]
-    if not layouts or set(layouts) - {"contiguous", "channels_last", "compiled"}:
-        raise SystemExit(f"--layouts: contiguous, channels_last and/or compiled, got {args.layouts!r}")
+    if not layouts or set(layouts) - {"auto", "contiguous", "channels_last", "compiled"}:
+        raise SystemExit(f"--layouts: auto, contiguous, channels_last and/or compiled, got {args.layouts!r}")
     precisions = [pr for pr in args.precisions.split(",") if pr]
     configs = [(v, pr, lay) for v in variants for pr in precisions for lay in layouts]
     if args.networks_only:
@@ -268,6 +282,9 @@ def main() -> int:
         return 0
 
     print("command:", shlex.join([sys.executable, *sys.argv]))
+    from workbench.machine import machine_line
+
+    print(machine_line(), flush=True)  # speed is machine-specific
     load_before = os.getloadavg()[0]
     print(
         f"{args.height}x{args.width}, batch {args.batch_size}, {args.length} frames; {args.warmup} warm-up "
@@ -343,7 +360,9 @@ def main() -> int:
                 f"step: {verdict} (x{r['median_ratio']:.2f}, median of {args.rounds} rounds)"
             )
     if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+        from workbench.machine import describe_machine
+
+        Path(args.json).write_text(json.dumps({"machine": describe_machine(), "rows": rows}, indent=2) + "\n")
     return 0
 
 

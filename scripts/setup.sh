@@ -1,11 +1,14 @@
 #!/usr/bin/env bash
-# One-time set-up of a fresh machine: system libraries, a virtual environment, torch pinned, the package.
+# One-time set-up of a fresh machine: system libraries, a virtual environment, torch pinned, the package,
+# every Python package at the version in constraints.txt (the lock the suite passed with;
+# scripts/lock.sh refreshes it).
 # Usage: scripts/setup.sh [--with-browser]   (the browser is Debian's chromium, for the UI tests)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV="${VENV:-.venv}"
 PYTHON="${PYTHON:-python3}"
 TORCH_PIN="torch==2.13.0"   # the CPU build; an unpinned torch pulls a multi-GB CUDA build
+LOCK=constraints.txt
 
 want_browser=0
 [ "${1:-}" = "--with-browser" ] && want_browser=1
@@ -38,10 +41,10 @@ PIP="$VENV/bin/python -m pip"
 $PIP install -q --upgrade pip
 if ! "$VENV/bin/python" -c "import torch" 2>/dev/null; then
   echo "setup: installing $TORCH_PIN"
-  $PIP install -q "$TORCH_PIN"
+  $PIP install -q -c "$LOCK" "$TORCH_PIN"
 fi
-echo "setup: installing sfm-workbench and its dependencies"
-$PIP install -q -e ".[test]"
+echo "setup: installing sfm-workbench and its dependencies (versions from $LOCK)"
+$PIP install -q -c "$LOCK" -e ".[test]"
 "$VENV/bin/rerun" analytics disable >/dev/null 2>&1 || true
 touch "$VENV/.installed"
 echo "setup: done ($VENV)"

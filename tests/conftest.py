@@ -32,6 +32,14 @@ _MARK = f"SFMWB_TEST_SESSION={os.getpid()}-{time.time_ns()}"
 os.environ["SFMWB_TEST_SESSION"] = _MARK.split("=", 1)[1]
 
 
+# The per-machine caches (workbench.training.layout_choice) go to a folder of this session, so the
+# suite neither reads nor writes a user's ~/.cache/sfmwb.
+if "SFMWB_CACHE_DIR" not in os.environ:
+    import tempfile
+
+    os.environ["SFMWB_CACHE_DIR"] = tempfile.mkdtemp(prefix="sfmwb-test-cache-")
+
+
 # multiprocessing's helpers, which exit when this process does (they read a pipe from it)
 _EXIT_WITH_US = ("multiprocessing.resource_tracker", "multiprocessing.forkserver")
 

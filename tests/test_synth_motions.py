@@ -1,6 +1,6 @@
 """Motions that cross the epipolar lines (``--motion-mix``, ``--ego-turn``) and the epipolar
 ground truth written beside ``motion/`` (workbench.data.epipolar_truth), with the default world
-kept byte for byte."""
+kept as it was (within tolerances that hold on every CPU: tests/support/world_reference.py)."""
 
 from __future__ import annotations
 
@@ -22,14 +22,15 @@ from workbench.data.epipolar_truth import (
 from workbench.errors import WorkbenchError
 from workbench.geometry_np import pixel_grid
 
-# sha256 over (relative path, bytes) of every file of SynthConfig(scenes=2, frames=5, height=32,
-# width=96, seed=0), computed with the code of commit 5190035 (before the motion mix existed).
+# The arrays of every file of SynthConfig(scenes=2, frames=5, height=32, width=96, seed=0) as the
+# code of commit 5190035 (before the motion mix existed) wrote them: scripts/default_world_reference.py.
 # The files added since (epipolar/) are left out: everything that existed is unchanged.
-DEFAULT_WORLD_SHA256 = "96689f2970314f5c79c8dcffbe1db0a170501d6564ff93a06347f61dafa001fc"
+DEFAULT_WORLD_REFERENCE = Path(__file__).parent / "data" / "default_world_5190035.npz"
 MIX = (("along", 2), ("crossing", 2))
 
 
 def _tree_hash(root: Path, skip: str = "epipolar") -> str:
+    """sha256 over (relative path, bytes) of every file: equal for two generations on one machine."""
     h = hashlib.sha256()
     for p in sorted(root.rglob("*")):
         if p.is_file() and skip not in p.relative_to(root).parts:
@@ -51,10 +52,28 @@ def mix_root(module_tmp):
 
 class TestDefaultWorld:
     def test_files_unchanged_since_5190035(self, tmp_path):
+        from tests.support.world_reference import arrays_of_world, compare_worlds, load_reference
         from workbench.data.synth import SynthConfig, generate
 
         generate(tmp_path / "w", SynthConfig(scenes=2, frames=5, height=32, width=96, seed=0))
-        assert _tree_hash(tmp_path / "w") == DEFAULT_WORLD_SHA256
+        assert compare_worlds(arrays_of_world(tmp_path / "w"), load_reference(DEFAULT_WORLD_REFERENCE)) == []
+
+    def test_the_comparison_sees_a_changed_world(self, tmp_path):
+        """The tolerances are tight enough to catch a real change: another seed, one image
+        brightened by 2 grey levels, one depth map scaled by 1%, one flow shifted by 0.1 px."""
+        from tests.support.world_reference import arrays_of_world, compare_worlds, load_reference
+        from workbench.data.synth import SynthConfig, generate
+
+        ref = load_reference(DEFAULT_WORLD_REFERENCE)
+        generate(tmp_path / "w1", SynthConfig(scenes=2, frames=5, height=32, width=96, seed=1))
+        assert compare_worlds(arrays_of_world(tmp_path / "w1"), ref)
+        for name, change in (
+            ("synth_000/000002.png", lambda a: np.clip(a.astype(int) + 2, 0, 255).astype(np.uint8)),
+            ("synth_001/depth/000003.npy", lambda a: a * np.float16(1.01)),
+            ("synth_000/flow/000001_next.npy", lambda a: a + np.float16(0.1)),
+        ):
+            changed = dict(ref, **{name: change(ref[name])})
+            assert [line.split(":")[0] for line in compare_worlds(changed, ref)] == [name]
 
     def test_default_world_has_epipolar_truth(self, synth_root):
         from workbench.data.folders import list_scenes

@@ -49,7 +49,7 @@ def _fields(cls):
 
 def _add_option(p, f, hint, default, help_text: str) -> None:
     flag = "--" + f.name.replace("_", "-")
-    if hint is bool:
+    if hint is bool or hint == (bool | None):  # None: unset (the config decides)
         p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_text)
     elif typing.get_origin(hint) is typing.Literal:
         p.add_argument(flag, choices=typing.get_args(hint), default=default, help=help_text)

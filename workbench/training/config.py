@@ -112,12 +112,12 @@ class TrainConfig:
         "ended 6 percent behind fp32 in held-out abs rel (docs/results.md section 1d), so fp32 stays "
         "the default",
     )
-    channels_last: bool = _f(
-        True,
+    channels_last: bool | None = _f(
+        None,
         "the networks' layers at 1/8 of the input resolution and finer in channels-last memory order, "
-        "the deep ones contiguous (models.layout: each where oneDNN runs it faster on CPU; measured "
-        "with benchmarks/train_step.py --layouts contiguous,channels_last, docs/results.md section 4a); "
-        "--no-channels-last for contiguous networks throughout",
+        "the deep ones contiguous (models.layout); unset: whichever of the two layouts runs the "
+        "networks faster on this device, measured at the first run of a configuration and cached "
+        "(workbench.training.layout_choice); --no-channels-last for contiguous networks throughout",
     )
     max_nonfinite: int = _f(10, "stop after this many non-finite losses in a row (each one skips its step)")
     workers: int = _f(2, "DataLoader worker processes")

@@ -30,6 +30,8 @@ class RunInfo:
     world_size: int = 1
     precision: str = "fp32"
     """The precision the networks run in (--precision auto resolved for the device)."""
+    channels_last: bool = False
+    """Whether the fine layers run channels-last (set, or measured on the device: layout_choice)."""
 
 
 @dataclasses.dataclass(frozen=True)

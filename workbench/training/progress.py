@@ -116,6 +116,7 @@ class MetricsLog(BaseObserver):
                 "step": run_info.start_step,
                 "variant": run_info.variant,
                 "precision": run_info.precision,
+                "channels_last": run_info.channels_last,
             }
         )
 

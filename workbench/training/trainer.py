@@ -207,14 +207,19 @@ def train(
         D.teardown(ctx)
 
 
-def make_networks(arch: Any, cfg: TrainConfig, device: torch.device) -> Networks:
-    """A run's freshly initialised networks on `device`, in the memory layout `cfg` asks for
-    (channels-last before the optimiser is built, so that its state takes the same layout)."""
+def make_networks(
+    arch: Any, cfg: TrainConfig, device: torch.device, channels_last: bool | None = None
+) -> Networks:
+    """A run's freshly initialised networks on `device`, the fine layers channels-last where
+    `channels_last` (default: cfg.channels_last, False where that is unset) says so (before the
+    optimiser is built, so that its state takes the same layout)."""
     from models.arch import build_networks
     from models.layout import fine_layers_channels_last
 
     nets = Networks(*build_networks(arch)).to(device)
-    if cfg.channels_last:
+    if channels_last is None:
+        channels_last = bool(cfg.channels_last)
+    if channels_last:
         fine_layers_channels_last(nets.depth_net)
         fine_layers_channels_last(nets.pose_net)
     return nets
@@ -317,7 +322,15 @@ class _Run:
 
         cfg, ctx = self.cfg, self.ctx
         torch.manual_seed(cfg.seed)
-        self.nets = make_networks(self.arch, cfg, self.device)
+        from workbench.training.layout_choice import choose_channels_last
+
+        self.layout = choose_channels_last(
+            cfg,
+            self.device,
+            cfg.resolved_precision(self.device),
+            lambda cl: make_networks(self.arch, cfg, self.device, channels_last=cl),
+        )
+        self.nets = make_networks(self.arch, cfg, self.device, channels_last=self.layout.channels_last)
         self.opt = make_optimizer(self.nets.parameters(), cfg)
         self.step, self.epoch, self.batch_in_epoch, self.best_val = 0, 0, 0, None
         self.last_saved = None
@@ -536,10 +549,13 @@ class _Run:
                 scene_names=tuple(s.name for s in self.train_ds.scenes),
                 world_size=ctx.world_size,
                 precision=self.precision,
+                channels_last=self.layout.channels_last,
             ),
         )
         if self.val_ds is None:
             self.say(f"note: {cfg.data}/val.txt missing: no validation, no best.pt")
+        layout = "fine layers channels-last" if self.layout.channels_last else "contiguous"
+        self.say(f"layout: {layout} ({self.layout.how})")
         self.nets.train()
         train_step = TrainStep(
             self.model,
