@@ -61,6 +61,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--test-files", default=None, help="--split test list (default: shipped test_files_eigen.txt)"
     )
+    p.add_argument(
+        "--gt-depth",
+        choices=("velodyne-x", "camera-z"),
+        default="velodyne-x",
+        help="depth/ of the frames with a velodyne scan, projected at the output size: the point's "
+        "forward distance x as the Eigen protocol (default, as sfmwb eval depth --gt-depth), or the "
+        "camera z",
+    )
 
     p = sub.add_parser("kitti-odometry", help="KITTI odometry sequences, with their ground-truth poses")
     p.add_argument("src", metavar="ROOT", help="odometry root (sequences/, poses/) or one sequence folder")
@@ -120,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
                 test_scenes=Path(args.test_scenes) if args.test_scenes else None,
                 static_frames=Path(args.static_frames) if args.static_frames else None,
                 progress=lambda name: print(f"  {name}", flush=True),
+                depth_kind=args.gt_depth.replace("-", "_"),
             )
     elif args.dataset == "kitti-odometry":
         report = P.prepare_kitti_odometry(

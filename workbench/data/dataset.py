@@ -112,7 +112,9 @@ class SnippetDataset(torch.utils.data.Dataset):
     essential_from_poses: without the cache, E_ts from the ground-truth poses where the scenes
         have them, for the diagnostics of a recording (a variant whose loss uses E has the cache).
         ``E_source`` (an index into workbench.diagnostics.E_SOURCES) says where E came from.
-    ground_truth: add gt_depth / gt_motion / gt_T_src_tgt where every scene has them.
+    ground_truth: add gt_depth / gt_motion / gt_T_src_tgt where every scene has them (depth: a
+        scene has it when any frame has a depth file; a target frame without one gets an all-zero
+        gt_depth, 0 being "no reading" as on disk).
     """
 
     def __init__(
@@ -258,7 +260,10 @@ class SnippetDataset(torch.utils.data.Dataset):
             out["E_valid"] = torch.zeros(S, dtype=torch.bool)
             out["E_source"] = torch.tensor(E_SOURCES.index("none"))
         if self.has_depth:
-            d = _apply(scene.read_depth(t), p, self.height, self.width, nearest=True)
+            # a target without a depth file (sensors that read a subset of frames) gets zeros,
+            # the "no reading" value, so every batch has the same keys
+            raw = scene.read_depth(t) if scene.has_depth_at(t) else np.zeros((h0, w0), np.float32)
+            d = _apply(raw, p, self.height, self.width, nearest=True)
             out["gt_depth"] = torch.from_numpy(np.ascontiguousarray(d, dtype=np.float32))[None]
         if self.has_motion:
             m = _apply(scene.read_motion(t).astype(np.int32), p, self.height, self.width, nearest=True)

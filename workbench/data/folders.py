@@ -7,6 +7,8 @@ Layout of a dataset root::
     root/<scene>/cam.txt             3x3 K, whitespace separated
     root/<scene>/poses.txt           optional, N lines of 12 numbers: 3x4 row-major camera-to-world
     root/<scene>/depth/000000.npy    optional ground truth: float32 (H, W) metres, 0 = no surface
+                                     or no reading; may exist for a subset of the frames only
+                                     (SceneData.depth_frames; a real sensor's own rate)
     root/<scene>/motion/000000.png   optional ground truth: uint16 (H, W) moving-object id, 0 = static
     root/<scene>/flow/000000_next.npy  optional ground truth: float32 (H, W, 2) [du, dv] to frame i+1
     root/<scene>/flow/000000_prev.npy  and to frame i-1 (absent at the sequence ends)
@@ -96,9 +98,24 @@ class SceneData:
             raise ValueError(f"direction must be 'next' or 'prev', got {direction!r}")
         return self.path / "epipolar" / f"{self.frame_stem(i)}_{direction}.npz"
 
+    def has_depth_at(self, i: int) -> bool:
+        """Whether frame i has a ground-truth depth file (real sensors give depth for a subset
+        of frames: KITTI's velodyne at its own rate, 7-Scenes every fourth frame)."""
+        return self.depth_path(i).is_file()
+
+    @property
+    def depth_frames(self) -> tuple[int, ...]:
+        """Indices of the frames with a depth file, ascending (one directory listing)."""
+        folder = self.path / "depth"
+        if not folder.is_dir():
+            return ()
+        present = {p.stem for p in folder.iterdir() if p.suffix == ".npy"}
+        return tuple(i for i, p in enumerate(self.image_paths) if p.stem in present)
+
     @property
     def has_depth(self) -> bool:
-        return bool(self.image_paths) and self.depth_path(0).is_file()
+        """True when ANY frame has depth (see :attr:`depth_frames` for which)."""
+        return bool(self.depth_frames)
 
     @property
     def has_motion(self) -> bool:

@@ -10,6 +10,15 @@ that already exists is kept (a rerun resumes) unless ``overwrite`` is set.
   consecutive remaining frames, so no snippet spans a removed frame; runs shorter than
   ``min_run`` are dropped. Cameras 02 and 03 become separate sequences; K from ``P_rect_0k``.
   Scenes are named ``<drive>_<cam>`` (``_<k>`` appended when a drive has several runs).
+  Where a frame has a velodyne scan (``velodyne_points/data/%010d.bin``) its sparse depth goes
+  to ``depth/%06d.npy`` (float32 metres, 0 = no reading), projected straight at the PREPARED
+  size with ``P_rect_0k`` scaled like K (never a resized full-size map: nearest resizing of a
+  sparse map drops or moves points). The depth of a point is as the Eigen protocol defines it,
+  its velodyne forward distance x (``depth_kind="velodyne_x"``, the default of ``sfmwb eval
+  depth --gt-depth``), or the camera z (``"camera_z"``); pixel = round(u) (pixel centres at
+  integers, the prepared images' convention; the devkit's extra -1 would shift the points by
+  1/scale full-size pixels). A drive with scans for some frames only (e.g. every third) gives
+  depth for those frames only (workbench.data.folders.SceneData.depth_frames).
 - KITTI raw, the Eigen *test* images (``split="test"``): one scene per (drive, camera) holding
   just the listed frames, named by their KITTI frame number (``0000000069.png``), so that
   predictions on them (``frames.txt``) map back to the velodyne ground truth.
@@ -146,7 +155,8 @@ def _write_scene(
     names: Sequence[str] | None = None,
 ) -> bool:
     """Write one scene atomically. `load(frame)` -> (rgb, pose or None, depth or None) at the
-    original size; K_src is K at that size. With `names`, frames are written under those stems
+    original size (a depth may come already at the output size, e.g. a projected velodyne
+    scan: it is written as it is); K_src is K at that size. With `names`, frames are written under those stems
     (and without poses/depth). Returns False when the scene existed and was kept."""
     from workbench.atomic import atomic_directory
 
@@ -212,6 +222,19 @@ def _existing_scenes(out: Path) -> list[str]:
 # --------------------------------------------------------------------------------------------
 
 
+def scaled_projection(P: np.ndarray, src_size: tuple[int, int], dst_size: tuple[int, int]) -> np.ndarray:
+    """A rectified projection P (3, 4) of images of src_size (H, W) -> the P (3, 4) of the same
+    images resized to dst_size: the pixel map of :func:`scaled_K` applied on the left, so the
+    baseline column scales with the focal length."""
+    K = np.asarray(P, dtype=np.float64)[:, :3]
+    A = scaled_K(K, src_size, dst_size) @ np.linalg.inv(K)  # (3, 3) pixel map src -> dst
+    return A @ np.asarray(P, dtype=np.float64)
+
+
+def _velodyne_path(drive_path: Path, fid: int) -> Path:
+    return drive_path / "velodyne_points" / "data" / f"{fid:010d}.bin"
+
+
 def prepare_kitti_raw(
     raw: Path,
     out: Path,
@@ -220,16 +243,24 @@ def prepare_kitti_raw(
     test_scenes: Path | None = None,
     static_frames: Path | None = None,
     progress: Callable | None = None,
+    depth_kind: str = "velodyne_x",
 ) -> PrepareReport:
-    """The Eigen training split of a KITTI raw tree into sequence folders (see the module doc)."""
+    """The Eigen training split of a KITTI raw tree into sequence folders (see the module doc),
+    with the velodyne depth of the frames that have a scan (depth_kind: "velodyne_x", the
+    published protocol and default, or "camera_z"; workbench.data.kitti.velodyne_depth_map)."""
     raw, out = Path(raw), Path(out)
+    if depth_kind not in kitti.DEPTH_KINDS:
+        raise WorkbenchError(
+            f"prepare kitti-raw: depth kind must be one of {kitti.DEPTH_KINDS}, got {depth_kind!r}"
+        )
     excluded = kitti.read_test_scenes(test_scenes or splits_dir() / "test_scenes_eigen.txt")
     static = kitti.read_static_frames(static_frames or splits_dir() / "static_frames.txt")
     report = PrepareReport(out=out)
     drives = kitti.list_raw_drives(raw)
     kept = [d for d in drives if d.short_name not in excluded]
     report.notes.append(f"{len(drives) - len(kept)} of {len(drives)} drives excluded (Eigen test scenes)")
-    calib_cache: dict[tuple[str, int], np.ndarray] = {}
+    calib_cache: dict[tuple[str, int], kitti.CamToCam] = {}
+    velo_cache: dict[str, np.ndarray] = {}
     for drive in kept:
         for cam in cams:
             if not (drive.path / f"image_{cam:02d}" / "data").is_dir():
@@ -237,16 +268,39 @@ def prepare_kitti_raw(
                 continue
             key = (drive.date, cam)
             if key not in calib_cache:
-                calib_cache[key] = kitti.read_cam_to_cam(raw / drive.date / "calib_cam_to_cam.txt", cam).K
+                calib_cache[key] = kitti.read_cam_to_cam(raw / drive.date / "calib_cam_to_cam.txt", cam)
+            cal = calib_cache[key]
             ids = [i for i in kitti.raw_frame_ids(drive.path, cam) if (drive.name, i) not in static]
             runs = [r for r in consecutive_runs(ids) if len(r) >= cfg.min_run]
             for k, run in enumerate(runs):
                 name = f"{drive.name}_{cam:02d}" + (f"_{k}" if len(runs) > 1 else "")
+                with_scan = [f for f in run if _velodyne_path(drive.path, f).is_file()]
+                if with_scan and drive.date not in velo_cache:
+                    velo_cache[drive.date] = kitti.read_velo_to_cam(
+                        raw / drive.date / "calib_velo_to_cam.txt"
+                    )
 
-                def load(fid, drive=drive, cam=cam):
-                    return read_image(kitti.resolve_raw_image(drive.path, cam, fid)), None, None
+                def load(fid, drive=drive, cam=cam, cal=cal):
+                    rgb = read_image(kitti.resolve_raw_image(drive.path, cam, fid))
+                    scan = _velodyne_path(drive.path, fid)
+                    if not scan.is_file():
+                        return rgb, None, None
+                    P = scaled_projection(cal.P_rect, rgb.shape[:2], (cfg.height, cfg.width))
+                    depth = kitti.velodyne_depth_map(
+                        kitti.read_velodyne(scan),
+                        velo_cache[drive.date],
+                        cal.R_rect_00,
+                        P,
+                        (cfg.height, cfg.width),
+                        pixel_offset=0,
+                        depth_kind=depth_kind,
+                    )
+                    return rgb, None, depth  # already at the output size: written as it is
 
-                _write_scene(out, name, calib_cache[key], run, load, cfg, report)
+                if _write_scene(out, name, cal.K, run, load, cfg, report) and with_scan:
+                    report.notes.append(
+                        f"{name}: velodyne depth ({depth_kind}) for {len(with_scan)} of {len(run)} frames"
+                    )
                 if progress:
                     progress(name)
     _write_splits(out, [s for s in _existing_scenes(out)], cfg)

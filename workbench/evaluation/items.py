@@ -102,7 +102,9 @@ def _scene_names(root: Path, split: str | None) -> list[str]:
 
 def folder_items(root: Path, split: str | None = None, need: str = "depth") -> list[DepthItem]:
     """Frames with ground-truth depth (need='depth') of the scenes of a sequence-folder dataset
-    (split: 'test', 'val', 'train', 'all', or None = test.txt, else val.txt, else all)."""
+    (split: 'test', 'val', 'train', 'all', or None = test.txt, else val.txt, else all).
+    Frames without a depth file (a sensor that reads every k-th frame) are left out, so they
+    are neither scored nor counted in n_images."""
     from workbench.data.folders import load_scene
 
     root = Path(root)
@@ -111,9 +113,9 @@ def folder_items(root: Path, split: str | None = None, need: str = "depth") -> l
     items = []
     for name in _scene_names(root, split):
         scene = load_scene(root / name)
-        for i in range(len(scene)):
-            if need == "depth" and not scene.depth_path(i).is_file():
-                continue
+        # real sensors give depth for a subset of frames (KITTI velodyne, 7-Scenes): score those
+        frames = scene.depth_frames if need == "depth" else range(len(scene))
+        for i in frames:
             motion = (lambda s=scene, i=i: s.read_motion(i)) if scene.motion_path(i).is_file() else None
             items.append(
                 DepthItem(

@@ -1,7 +1,8 @@
 """Held-out depth score during training: median-scaled depth metrics on ground-truth depth.
 
-The number the learning studies compare (docs/results.md): every frame (or ``max_frames``
-evenly spaced ones) of the held-out scenes, the network's scale-0 depth resized to the ground
+The number the learning studies compare (docs/results.md): every frame with a depth file (or
+``max_frames`` evenly spaced ones; frames without one, e.g. between velodyne scans, are skipped
+and not counted in ``images``) of the held-out scenes, the network's scale-0 depth resized to the ground
 truth, median-scaled, ``0 < gt < 80`` m, no crop (a synthetic world has no car bonnet or sky
 band to crop). The trainer's validation reports it when the val scenes carry ``depth/``;
 benchmarks/learning.py and scripts/objective_study.py read it from there.
@@ -24,7 +25,9 @@ def scenes_with_depth(scenes: Sequence[Any]) -> list[Any]:
 
 
 def _frames(scenes: Sequence[Any], max_frames: int) -> list[tuple[Any, int]]:
-    items = [(sc, i) for sc in scenes for i in range(len(sc))]
+    """(scene, frame) of every frame with a depth file (real sensors read a subset of frames),
+    or `max_frames` evenly spaced ones of them."""
+    items = [(sc, i) for sc in scenes for i in sc.depth_frames]
     if max_frames and len(items) > max_frames:
         keep = np.linspace(0, len(items) - 1, max_frames).round().astype(int)
         items = [items[k] for k in keep]
@@ -79,5 +82,5 @@ def constant_depth_score(scenes: Sequence[Any]) -> float:
     from workbench.evaluation.depth import DepthEvalConfig, evaluate_image, mean_metrics
 
     cfg = DepthEvalConfig(crop="none", max_depth=80.0)
-    res = [evaluate_image(sc.read_depth(i), np.ones((8, 8)), cfg) for sc in scenes for i in range(len(sc))]
+    res = [evaluate_image(sc.read_depth(i), np.ones((8, 8)), cfg) for sc in scenes for i in sc.depth_frames]
     return mean_metrics([r for r in res if r is not None])["abs_rel"]
