@@ -47,7 +47,9 @@ def _nothing_written(out: Path) -> bool:
 
 
 def _prepare_raw(raw: Path, out: Path, *extra: str) -> int:
-    return main(["prepare", "kitti-raw", str(raw), "--out", str(out), "--cams", "2", *extra])
+    """prepare kitti-raw of camera 02, every frame kept (--min-parallax 0) unless `extra` says."""
+    motion = [] if "--min-parallax" in extra else ["--min-parallax", "0"]
+    return main(["prepare", "kitti-raw", str(raw), "--out", str(out), "--cams", "2", *motion, *extra])
 
 
 class TestKittiRawVelodyne:

@@ -1,13 +1,14 @@
-"""`sfmwb prepare {kitti-raw, kitti-odometry, tum, video} SRC --out DATA`: datasets into sequence
-folders at one size (default 128x416; TUM 192x256, its 4:3 aspect), K scaled to match.
-See workbench.data.prepare for what each one keeps and leaves out."""
+"""`sfmwb prepare {kitti-raw, kitti-odometry, tum, 7scenes, video} SRC --out DATA`: datasets into
+sequence folders at one size (default 128x416; TUM and 7-Scenes 192x256, their 4:3 aspect), K
+scaled to match. See workbench.data.prepare for what each one keeps and leaves out, and
+workbench.data.static_frames for --min-parallax."""
 
 from __future__ import annotations
 
 import argparse
 
 NAME = "prepare"
-HELP = "Prepare KITTI raw / odometry, TUM RGB-D or your own frames as sequence folders."
+HELP = "Prepare KITTI raw / odometry, TUM RGB-D, 7-Scenes or your own frames as sequence folders."
 
 
 def _common(p: argparse.ArgumentParser, height: int, width: int) -> None:
@@ -20,6 +21,22 @@ def _common(p: argparse.ArgumentParser, height: int, width: int) -> None:
     )
     p.add_argument(
         "--force", action="store_true", help="rewrite scenes that already exist (default: keep them)"
+    )
+
+
+def _motion(p: argparse.ArgumentParser) -> None:
+    from workbench.data.static_frames import DEFAULT_MIN_PARALLAX, WORK_WIDTH
+
+    p.add_argument(
+        "--min-parallax",
+        type=float,
+        default=DEFAULT_MIN_PARALLAX,
+        metavar="PX",
+        help="drop static and slow frames, measured from the images: keep a frame once the flow "
+        f"left after removing the camera's rotation, since the last kept frame, reaches PX pixels at "
+        f"{WORK_WIDTH} px wide (default {DEFAULT_MIN_PARALLAX:g}: a car under ~10 km/h or a standing "
+        "camera is thinned, normal driving kept; a slow stretch keeps frames that far apart instead "
+        "of being cut; 0 = keep every frame, e.g. for a pose evaluation on the prepared folders)",
     )
 
 
@@ -61,6 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--test-files", default=None, help="--split test list (default: shipped test_files_eigen.txt)"
     )
+    _motion(p)
     p.add_argument(
         "--gt-depth",
         choices=("velodyne-x", "camera-z"),
@@ -76,6 +94,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--sequences", default=None, help="comma-separated sequence names (default all)")
     p.add_argument("--val", default=None, help="comma-separated sequences listed in val.txt")
     p.add_argument("--cam", type=int, default=2, help="camera (default 2, the left colour camera)")
+    _motion(p)
 
     p = sub.add_parser("tum", help="TUM RGB-D: frames with ground truth, depth/ and poses.txt kept")
     p.add_argument("src", metavar="SEQ", help="TUM sequence folder (rgb.txt, depth.txt, groundtruth.txt)")
@@ -86,12 +105,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--name", default=None, help="scene name (default the folder name)")
     _intrinsics(p, required=False)
 
+    p = sub.add_parser(
+        "7scenes",
+        help="Microsoft 7-Scenes: one sequence (seq-NN), poses.txt and depth/ kept",
+        description="A 7-Scenes sequence folder (frame-NNNNNN.color.jpg, .pose.txt camera to world, "
+        ".depth.png uint16 mm) into one sequence folder. The Kinect's depth and colour are NOT "
+        "registered: depth/ is the depth camera's view, a few pixels off the colour at depth edges. "
+        "Default size 192x256: the frames' 4:3 aspect at 0.4 scale (K scales alike on both axes), "
+        "both sides multiples of 64 so the networks' coarsest features are whole (3x4), and twice "
+        "the pixels of parallax that 96x128 would give a baseline.",
+    )
+    p.add_argument(
+        "src", metavar="SEQ", help="sequence folder, e.g. kitchen/seq-01 (camera-intrinsics.txt one level up)"
+    )
+    _common(p, 192, 256)
+    p.add_argument(
+        "--stride",
+        type=int,
+        default=8,
+        help="keep every N-th frame (default 8: at 30 Hz a handheld frame moves ~7 mm and ~0.4 deg, "
+        "so 8 gives ~5.6 cm and ~2.7 deg a step, about 7 px of parallax at 256 wide at the kitchen's "
+        "~1.8 m, while neighbours still overlap; a multiple of 4, so every kept frame has the depth "
+        "PNG the samples keep every fourth frame)",
+    )
+    p.add_argument("--name", default=None, help="scene name (default <scene>_<seq>, e.g. kitchen_seq-01)")
+    _intrinsics(p, required=False)
+    _motion(p)
+
     p = sub.add_parser("video", help="your own frames (a folder of images or a video file)")
     p.add_argument("src", metavar="FRAMES", help="folder of frames (sorted by name) or a video file")
     _common(p, 128, 416)
     p.add_argument("--stride", type=int, default=1, help="keep every N-th frame (default 1)")
     p.add_argument("--name", default=None, help="scene name (default the folder/file name)")
     _intrinsics(p, required=True)
+    _motion(p)
 
 
 def _csv(text):
@@ -102,12 +149,18 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from workbench.data import prepare as P
+    from workbench.data.folders import check_image_file
     from workbench.errors import WorkbenchError
 
     cfg = P.PrepareConfig(
         height=args.height, width=args.width, image_ext=args.ext, min_run=args.min_run, overwrite=args.force
     )
     src, out = Path(args.src), Path(args.out)
+    motion = None
+    if getattr(args, "min_parallax", None) is not None:
+        from workbench.data.static_frames import MotionConfig
+
+        motion = MotionConfig(min_parallax=args.min_parallax)
     if args.dataset == "kitti-raw":
         if args.split == "test":
             report = P.prepare_kitti_raw_test(
@@ -129,10 +182,17 @@ def run(args: argparse.Namespace) -> int:
                 static_frames=Path(args.static_frames) if args.static_frames else None,
                 progress=lambda name: print(f"  {name}", flush=True),
                 depth_kind=args.gt_depth.replace("-", "_"),
+                motion=motion,
             )
     elif args.dataset == "kitti-odometry":
         report = P.prepare_kitti_odometry(
-            src, out, cfg, sequences=_csv(args.sequences), cam=args.cam, val_sequences=_csv(args.val)
+            src,
+            out,
+            cfg,
+            sequences=_csv(args.sequences),
+            cam=args.cam,
+            val_sequences=_csv(args.val),
+            motion=motion,
         )
     elif args.dataset == "tum":
         K = None
@@ -146,6 +206,17 @@ def run(args: argparse.Namespace) -> int:
                 size, args.fx, args.fy, args.cx, args.cy, Path(args.intrinsics) if args.intrinsics else None
             )
         report = P.prepare_tum(src, out, cfg, stride=args.stride, K=K, name=args.name)
+    elif args.dataset == "7scenes":
+        K = None
+        if args.fx is not None or args.intrinsics:
+            from workbench.data import sevenscenes
+
+            seq = sevenscenes.load_sevenscenes(src)
+            size = check_image_file(seq.color_paths[0])
+            K = P.intrinsics_from_values(
+                size, args.fx, args.fy, args.cx, args.cy, Path(args.intrinsics) if args.intrinsics else None
+            )
+        report = P.prepare_sevenscenes(src, out, cfg, stride=args.stride, K=K, name=args.name, motion=motion)
     else:
         report = P.prepare_video(
             src,
@@ -158,6 +229,7 @@ def run(args: argparse.Namespace) -> int:
             intrinsics_file=Path(args.intrinsics) if args.intrinsics else None,
             stride=args.stride,
             name=args.name,
+            motion=motion,
         )
     for note in report.notes:
         print(f"note: {note}")

@@ -26,7 +26,19 @@ that already exists is kept (a rerun resumes) unless ``overwrite`` is set.
   of camera ``cam`` (camera 0's poses moved by the rectified baseline of P_cam).
 - TUM: frames with an associated ground-truth pose (and depth, when depth.txt exists), every
   ``stride``-th; ``depth/`` (nearest-neighbour resized, metres) and ``poses.txt`` kept.
+- 7-Scenes: one sequence folder (workbench.data.sevenscenes), every ``stride``-th frame;
+  ``poses.txt`` and ``depth/`` (metres, nearest-neighbour resized; only for the kept frames that
+  have a depth PNG: the samples have one every fourth frame) kept; K from
+  ``camera-intrinsics.txt``. Its depth is not registered to the colour images.
 - Own frames: a folder of images (sorted by name) or a video file, K given at the original size.
+
+Static and slow frames (KITTI raw's training split, KITTI odometry, 7-Scenes, own frames): with
+a ``motion`` config (:class:`workbench.data.static_frames.MotionConfig`, ``--min-parallax``)
+each run of frames is thinned by the camera's motion measured from the images (after the stride
+and, for KITTI raw, after static_frames.txt): a frame is kept once the rotation-compensated flow
+since the last kept frame reaches the threshold, so a slow stretch keeps frames a real baseline
+apart and a standing one shrinks to one frame, without splitting the run. Each scene's note says
+how many frames were dropped; a run left shorter than ``min_run`` is not written.
 """
 
 from __future__ import annotations
@@ -38,10 +50,18 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.data import kitti, tum
-from workbench.data.folders import IMAGE_SUFFIXES, SceneWriter, read_image, read_matrix, write_split
+from workbench.data import kitti, sevenscenes, tum
+from workbench.data.folders import (
+    IMAGE_SUFFIXES,
+    SceneWriter,
+    check_intrinsics,
+    read_image,
+    read_matrix,
+    write_split,
+)
 from workbench.data.kitti import splits_dir
 from workbench.data.resize import resize_depth_nearest, resize_rgb, scaled_K
+from workbench.data.static_frames import MotionConfig, thin_by_parallax
 from workbench.errors import WorkbenchError
 
 __all__ = [
@@ -52,7 +72,9 @@ __all__ = [
     "prepare_kitti_raw_test",
     "prepare_kitti_odometry",
     "prepare_tum",
+    "prepare_sevenscenes",
     "prepare_video",
+    "scaled_projection",
     "intrinsics_from_values",
 ]
 
@@ -217,6 +239,39 @@ def _existing_scenes(out: Path) -> list[str]:
     return sorted(p.name for p in out.iterdir() if (p / "cam.txt").is_file()) if out.is_dir() else []
 
 
+def _kept_existing(out: Path, name: str, cfg: PrepareConfig, report: PrepareReport) -> bool:
+    """True (and recorded) when scene `name` exists and is kept: nothing to measure or write."""
+    if (out / name).exists() and not cfg.overwrite:
+        report.skipped_existing.append(name)
+        return True
+    return False
+
+
+def _thin(
+    frames: Sequence,
+    load_rgb: Callable,
+    K: np.ndarray,
+    motion: MotionConfig | None,
+    name: str,
+    cfg: PrepareConfig,
+    report: PrepareReport,
+) -> list:
+    """The frames of one run left after dropping static / slow ones (workbench.data.static_frames),
+    with the scene's note; [] (and a note) when fewer than cfg.min_run remain."""
+    frames = list(frames)
+    if motion is None:
+        return frames
+    thinning = thin_by_parallax(frames, load_rgb, K, motion)
+    report.notes.append(thinning.note(name))
+    kept = [frames[k] for k in thinning.kept]
+    if len(kept) < cfg.min_run:
+        report.notes.append(
+            f"{name}: {len(kept)} frames left, fewer than --min-run {cfg.min_run}: not written"
+        )
+        return []
+    return kept
+
+
 # --------------------------------------------------------------------------------------------
 # KITTI raw
 # --------------------------------------------------------------------------------------------
@@ -244,6 +299,7 @@ def prepare_kitti_raw(
     static_frames: Path | None = None,
     progress: Callable | None = None,
     depth_kind: str = "velodyne_x",
+    motion: MotionConfig | None = None,
 ) -> PrepareReport:
     """The Eigen training split of a KITTI raw tree into sequence folders (see the module doc),
     with the velodyne depth of the frames that have a scan (depth_kind: "velodyne_x", the
@@ -261,6 +317,8 @@ def prepare_kitti_raw(
     report.notes.append(f"{len(drives) - len(kept)} of {len(drives)} drives excluded (Eigen test scenes)")
     calib_cache: dict[tuple[str, int], kitti.CamToCam] = {}
     velo_cache: dict[str, np.ndarray] = {}
+    # the cameras share the rig's motion: measure a run once (first camera), thin every camera alike
+    thinned: dict[tuple[str, tuple[int, ...]], tuple[str, list[int]]] = {}
     for drive in kept:
         for cam in cams:
             if not (drive.path / f"image_{cam:02d}" / "data").is_dir():
@@ -274,6 +332,20 @@ def prepare_kitti_raw(
             runs = [r for r in consecutive_runs(ids) if len(r) >= cfg.min_run]
             for k, run in enumerate(runs):
                 name = f"{drive.name}_{cam:02d}" + (f"_{k}" if len(runs) > 1 else "")
+                if _kept_existing(out, name, cfg, report):
+                    continue
+                key_run = (drive.name, tuple(run))
+                if key_run not in thinned:
+
+                    def rgb_of(fid, drive=drive, cam=cam):
+                        return read_image(kitti.resolve_raw_image(drive.path, cam, fid))
+
+                    thinned[key_run] = (name, _thin(run, rgb_of, cal.K, motion, name, cfg, report))
+                elif motion is not None:
+                    report.notes.append(f"{name}: the frames kept in {thinned[key_run][0]} (same rig motion)")
+                run = thinned[key_run][1]
+                if not run:
+                    continue
                 with_scan = [f for f in run if _velodyne_path(drive.path, f).is_file()]
                 if with_scan and drive.date not in velo_cache:
                     velo_cache[drive.date] = kitti.read_velo_to_cam(
@@ -354,9 +426,12 @@ def prepare_kitti_odometry(
     sequences: Sequence[str] | None = None,
     cam: int = 2,
     val_sequences: Sequence[str] | None = None,
+    motion: MotionConfig | None = None,
 ) -> PrepareReport:
     """KITTI odometry sequences (official layout, or one trimmed sequence folder) into scenes
-    named by sequence (``NN``, ``NN_<k>`` for each run of consecutive frames of a trimmed copy)."""
+    named by sequence (``NN``, ``NN_<k>`` for each run of consecutive frames of a trimmed copy);
+    `motion`: thin static / slow frames (module docstring; off for a pose evaluation on the
+    prepared folders that must keep the protocol's consecutive snippets)."""
     root, out = Path(root), Path(out)
     if (root / "sequences").is_dir():
         names = (
@@ -384,6 +459,11 @@ def prepare_kitti_odometry(
         runs = [r for r in consecutive_runs(seq.frames) if len(r) >= cfg.min_run]
         for k, run in enumerate(runs):
             name = seq.name + (f"_{k}" if len(runs) > 1 else "")
+            if _kept_existing(out, name, cfg, report):
+                continue
+            run = _thin(run, lambda fid, b=by_frame: read_image(b[fid]), seq.K, motion, name, cfg, report)
+            if not run:
+                continue
 
             def load(fid, by_frame=by_frame, poses=poses):
                 return read_image(by_frame[fid]), (None if poses is None else poses[fid]), None
@@ -451,6 +531,90 @@ def prepare_tum(
 
 
 # --------------------------------------------------------------------------------------------
+# Microsoft 7-Scenes
+# --------------------------------------------------------------------------------------------
+
+
+def _check_sevenscenes_frames(seq: sevenscenes.SevenScenesSequence, idx: Sequence[int]) -> tuple[int, int]:
+    """Every file of the frames `idx` whole and consistent before anything is written: poses
+    4x4 rigid, colour images whole and of one size, depth PNGs of that size. -> (H, W)."""
+    from workbench.data.folders import check_image_file
+
+    size = check_image_file(seq.color_paths[idx[0]])
+    for i in idx:
+        sevenscenes.read_pose(seq.pose_paths[i])
+        got = check_image_file(seq.color_paths[i])
+        if got != size:
+            raise WorkbenchError(
+                f"{seq.color_paths[i]}: colour frame is {got[1]}x{got[0]}, "
+                f"the sequence's are {size[1]}x{size[0]}"
+            )
+        if seq.depth_paths[i] is not None:
+            got = check_image_file(seq.depth_paths[i])
+            if got != size:
+                raise WorkbenchError(
+                    f"{seq.depth_paths[i]}: depth is {got[1]}x{got[0]}, "
+                    f"the colour frames are {size[1]}x{size[0]}"
+                )
+    return size
+
+
+def prepare_sevenscenes(
+    seq_dir: Path,
+    out: Path,
+    cfg: PrepareConfig = PrepareConfig(height=192, width=256),
+    stride: int = 8,
+    K: np.ndarray | None = None,
+    name: str | None = None,
+    motion: MotionConfig | None = None,
+) -> PrepareReport:
+    """A 7-Scenes sequence folder into a sequence folder with poses.txt and depth/ (the kept
+    frames that have a depth PNG). K: at the original size; None reads camera-intrinsics.txt
+    (in the sequence folder or one level up). The scene is named ``<scene>_<seq>`` (e.g.
+    ``kitchen_seq-01``) unless `name` is given. Every kept frame's files are checked before
+    anything is written (WorkbenchError naming the first damaged one)."""
+    seq_dir, out = Path(seq_dir), Path(out)
+    if stride < 1:
+        raise WorkbenchError(f"prepare 7scenes --stride: must be at least 1, got {stride}")
+    seq = sevenscenes.load_sevenscenes(seq_dir)
+    if K is None:
+        path = sevenscenes.find_intrinsics(seq_dir)
+        K = check_intrinsics(read_matrix(path, (3, 3)), path)
+    # every `stride`-th frame of the original numbering; a gap in the numbering ends a run
+    at = {f: i for i, f in enumerate(seq.frames)}
+    f0 = seq.frames[0]
+    runs = consecutive_runs([f for f in seq.frames if (f - f0) % stride == 0], step=stride)
+    runs = [r for r in runs if len(r) >= cfg.min_run]
+    if not runs:
+        raise WorkbenchError(f"{seq_dir}: fewer than {cfg.min_run} frames at stride {stride}")
+    size = _check_sevenscenes_frames(seq, [at[f] for r in runs for f in r])
+    report = PrepareReport(out=out)
+    base = name or f"{seq_dir.resolve().parent.name}_{seq_dir.name}"
+    for k, run in enumerate(runs):
+        scene = base + (f"_{k}" if len(runs) > 1 else "")
+        if _kept_existing(out, scene, cfg, report):
+            continue
+        run = _thin(run, lambda f: read_image(seq.color_paths[at[f]]), K, motion, scene, cfg, report)
+        if not run:
+            continue
+
+        def load(f):
+            i = at[f]
+            d = seq.depth_paths[i]
+            depth = None if d is None else sevenscenes.read_depth_png(d, size)
+            return read_image(seq.color_paths[i]), sevenscenes.read_pose(seq.pose_paths[i]), depth
+
+        if _write_scene(out, scene, K, run, load, cfg, report):
+            n_depth = sum(seq.depth_paths[at[f]] is not None for f in run)
+            report.notes.append(
+                f"{scene}: depth for {n_depth} of {len(run)} frames (the frames with a depth PNG; "
+                "not registered to the colour images)"
+            )
+    _write_splits(out, _existing_scenes(out), cfg)
+    return report
+
+
+# --------------------------------------------------------------------------------------------
 # Own frames or video
 # --------------------------------------------------------------------------------------------
 
@@ -486,9 +650,11 @@ def prepare_video(
     intrinsics_file: Path | None = None,
     stride: int = 1,
     name: str | None = None,
+    motion: MotionConfig | None = None,
 ) -> PrepareReport:
     """A folder of frames (sorted by name) or a video file into one scene. The intrinsics are
-    those of the original frames; they are scaled to the output size."""
+    those of the original frames; they are scaled to the output size. `motion`: thin static /
+    slow frames after the stride (module docstring)."""
     source, out = Path(source), Path(out)
     if stride < 1:
         raise WorkbenchError(f"prepare video --stride: must be at least 1, got {stride}")
@@ -521,7 +687,11 @@ def prepare_video(
     K = intrinsics_from_values(first.shape[:2], fx, fy, cx, cy, intrinsics_file)
     report = PrepareReport(out=out)
     scene = name or source.stem
-    _write_scene(out, scene, K, frames, load, cfg, report)
+    if not _kept_existing(out, scene, cfg, report):
+        frames = _thin(frames, lambda f: load(f)[0], K, motion, scene, cfg, report)
+        if not frames:
+            raise WorkbenchError(f"{source}: {report.notes[-1]}")
+        _write_scene(out, scene, K, frames, load, cfg, report)
     scenes = _existing_scenes(out)
     write_split(out, "train", scenes)
     write_split(out, "val", scenes)
