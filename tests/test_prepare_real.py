@@ -151,3 +151,209 @@ class TestDepthSubset:
         assert set(by_target) == {1, 2, 3, 4, 5}
         assert by_target[3].shape == (1, 64, 208) and (by_target[3] > 0).sum() > 1000
         assert all(float(by_target[t].abs().sum()) == 0.0 for t in (1, 2, 4, 5))
+
+
+# --------------------------------------------------------------------------------------------
+# 7-Scenes
+# --------------------------------------------------------------------------------------------
+
+
+def _kitchen_copy(dst: Path, frames: range) -> Path:
+    """scene/seq-01 in `dst` with `frames` of the shared kitchen (colour, pose, depth where the
+    sample has it: every fourth frame) and camera-intrinsics.txt one level up. -> the seq folder."""
+    src = _need("sevenscenes_kitchen")
+    seq = dst / "kitchen" / "seq-01"
+    seq.mkdir(parents=True)
+    shutil.copy(src / "camera-intrinsics.txt", dst / "kitchen" / "camera-intrinsics.txt")
+    for i in frames:
+        for kind in ("color.jpg", "pose.txt", "depth.png"):
+            p = src / "seq-01" / f"frame-{i:06d}.{kind}"
+            if p.is_file():
+                shutil.copy(p, seq / p.name)
+    return seq
+
+
+def _prepare_7scenes(seq: Path, out: Path, *extra: str) -> int:
+    motion = [] if "--min-parallax" in extra else ["--min-parallax", "0"]
+    return main(
+        [
+            "prepare",
+            "7scenes",
+            str(seq),
+            "--out",
+            str(out),
+            "--height",
+            "96",
+            "--width",
+            "128",
+            *motion,
+            *extra,
+        ]
+    )
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith("error: ")
+    return err[0]
+
+
+class TestSevenScenes:
+    def test_poses_depth_and_K(self, tmp_path, capsys):
+        import cv2
+
+        seq = _kitchen_copy(tmp_path / "src", range(13))
+        out = tmp_path / "data"
+        assert _prepare_7scenes(seq, out, "--stride", "2") == 0
+        printed = capsys.readouterr().out
+        assert "kitchen_seq-01: depth for 4 of 7 frames" in printed and "not registered" in printed
+        scene = load_scene(out / "kitchen_seq-01")
+        assert len(scene) == 7 and scene.read_image(0).shape == (96, 128, 3)
+        # depth PNGs at frames 0, 4, 8, 12 of the original numbering = prepared 0, 2, 4, 6
+        assert scene.depth_frames == (0, 2, 4, 6)
+        assert scene.K[0, 0] == pytest.approx(585 * 0.2) and scene.K[1, 1] == pytest.approx(585 * 0.2)
+        # half-pixel aligned resize: c' = (c + 0.5) s - 0.5
+        assert scene.K[0, 2] == pytest.approx((320 + 0.5) * 0.2 - 0.5)
+        from workbench.data.sevenscenes import read_pose
+
+        for k, f in enumerate(range(0, 13, 2)):
+            np.testing.assert_allclose(scene.poses[k], read_pose(seq / f"frame-{f:06d}.pose.txt"), atol=1e-8)
+        raw = cv2.imread(str(seq / "frame-000004.depth.png"), cv2.IMREAD_UNCHANGED)
+        small = cv2.resize(raw, (128, 96), interpolation=cv2.INTER_NEAREST).astype(np.float32) / 1000
+        small[small > 65.0] = 0
+        np.testing.assert_allclose(scene.read_depth(2), small, atol=1e-6)
+        assert train_val(out) == (["kitchen_seq-01"], ["kitchen_seq-01"])
+
+    def test_no_reading_values(self, tmp_path):
+        import cv2
+
+        seq = _kitchen_copy(tmp_path / "src", range(9))
+        png = seq / "frame-000000.depth.png"
+        d = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
+        d[:40, :40] = 65535  # the dataset's second no-reading mark
+        cv2.imwrite(str(png), d)
+        assert _prepare_7scenes(seq, tmp_path / "data", "--stride", "4") == 0
+        depth = load_scene(tmp_path / "data" / "kitchen_seq-01").read_depth(0)
+        assert depth[:8, :8].max() == 0 and depth.max() < 10  # metres: no 65.535 m reading
+
+    def test_default_stride_and_motion_note(self, tmp_path, capsys):
+        seq = _kitchen_copy(tmp_path / "src", range(32, 57, 8))  # frames stride 8 keeps, moving
+        out = tmp_path / "data"
+        assert (
+            main(["prepare", "7scenes", str(seq), "--out", str(out), "--height", "96", "--width", "128"]) == 0
+        )
+        printed = capsys.readouterr().out
+        assert "of 4 frames dropped as static or slow" in printed
+        scene = load_scene(out / "kitchen_seq-01")
+        assert scene.depth_frames == tuple(range(len(scene)))  # stride 8: every kept frame has depth
+
+    def test_intrinsics_given_or_missing(self, tmp_path, capsys):
+        seq = _kitchen_copy(tmp_path / "src", range(9))
+        (seq.parent / "camera-intrinsics.txt").unlink()
+        out = tmp_path / "data"
+        assert _prepare_7scenes(seq, out, "--stride", "4") == 2
+        assert "camera-intrinsics.txt: missing" in _one_error_line(capsys)
+        assert _nothing_written(out)
+        assert _prepare_7scenes(seq, out, "--stride", "4", "--fx", "585") == 0
+        assert load_scene(out / "kitchen_seq-01").K[0, 0] == pytest.approx(117.0)
+
+    @pytest.mark.parametrize(
+        "damage, named",
+        [
+            ("pose_3x4", "frame-000004.pose.txt"),
+            ("pose_words", "frame-000004.pose.txt"),
+            ("depth_size", "frame-000008.depth.png"),
+            ("colour_missing", "frame-000004.color.jpg"),
+            ("colour_truncated", "frame-000008.color.jpg"),
+        ],
+    )
+    def test_damaged_input_one_line_nothing_written(self, tmp_path, capsys, damage, named):
+        import cv2
+
+        seq = _kitchen_copy(tmp_path / "src", range(13))
+        if damage == "pose_3x4":
+            (seq / named).write_text("1 0 0 0\n0 1 0 0\n0 0 1 0\n")
+        elif damage == "pose_words":
+            (seq / named).write_text("identity\n")
+        elif damage == "depth_size":
+            cv2.imwrite(str(seq / named), np.full((240, 320), 1000, np.uint16))
+        elif damage == "colour_missing":
+            (seq / named).unlink()
+        else:
+            (seq / named).write_bytes((seq / named).read_bytes()[:2000])
+        out = tmp_path / "data"
+        assert _prepare_7scenes(seq, out, "--stride", "4") == 2
+        line = _one_error_line(capsys)
+        assert str(seq / named) in line
+        assert _nothing_written(out)
+
+
+def train_val(out: Path) -> tuple[list[str], list[str]]:
+    from workbench.data.folders import read_split
+
+    return read_split(out, "train"), read_split(out, "val")
+
+
+# --------------------------------------------------------------------------------------------
+# Static / slow frames from the images
+# --------------------------------------------------------------------------------------------
+
+
+def _odometry_copy(dst: Path, frames: list[int]) -> Path:
+    """A trimmed kitti_odom_07 (image_0 frames `frames`, calib, times, poses)."""
+    src = _need("kitti_odom_07")
+    (dst / "image_0").mkdir(parents=True)
+    (dst / "poses").mkdir()
+    for f in ("calib.txt", "times.txt"):
+        shutil.copy(src / f, dst / f)
+    shutil.copy(src / "poses" / "07.txt", dst / "poses" / "07.txt")
+    for i in frames:
+        shutil.copy(src / "image_0" / f"{i:06d}.png", dst / "image_0" / f"{i:06d}.png")
+    return dst
+
+
+def test_odometry_slow_start_thinned_driving_kept(tmp_path, capsys):
+    """kitti_odom_07 starts at 0.09-0.2 m a frame in a turn, and drives 0.45 m a frame by frame
+    40: the slow frames are thinned (every other one kept), the driving ones all kept, and the
+    kept poses are those frames' ground truth."""
+    root = _odometry_copy(tmp_path / "07", [*range(0, 7), *range(40, 45)])
+    out = tmp_path / "data"
+    assert (
+        main(
+            [
+                "prepare",
+                "kitti-odometry",
+                str(root),
+                "--cam",
+                "0",
+                "--out",
+                str(out),
+                "--height",
+                "64",
+                "--width",
+                "208",
+            ]
+        )
+        == 0
+    )
+    printed = capsys.readouterr().out
+    slow, fast = load_scene(out / "07_0"), load_scene(out / "07_1")
+    assert len(fast) == 5 and "07_1: 0 of 5 frames dropped" in printed
+    assert 3 <= len(slow) <= 4 and "07_0: " in printed and "of 7 frames dropped as static or slow" in printed
+    from workbench.data.folders import read_poses_file
+
+    gt = read_poses_file(root / "poses" / "07.txt")
+    kept = [int(np.argmin([np.abs(gt[f] - T).max() for f in range(7)])) for T in slow.poses]
+    assert kept[0] == 0 and all(b - a >= 2 for a, b in zip(kept, kept[1:], strict=False))
+
+
+def test_kitti_raw_standing_car_dropped(tmp_path, capsys):
+    """The last frames of kitti_raw_0926: the car stands in the queue (< 0.1 px a frame): one
+    frame is left of the stretch, too few for a scene, and the report says so."""
+    raw = _kitti_raw_copy(tmp_path / "raw", range(70, 76))
+    out = tmp_path / "data"
+    assert _prepare_raw(raw, out, "--min-parallax", "2") == 2
+    line = _one_error_line(capsys)
+    assert "nothing was prepared" in line and "1 frames left, fewer than --min-run 3" in line
+    assert not (out / f"{DRIVE}_02").exists()

@@ -218,11 +218,17 @@ def _write_scene(
 
 
 def _write_splits(
-    out: Path, scenes: Sequence[str], cfg: PrepareConfig, val: Sequence[str] | None = None
+    out: Path,
+    scenes: Sequence[str],
+    cfg: PrepareConfig,
+    val: Sequence[str] | None = None,
+    report: PrepareReport | None = None,
 ) -> None:
     scenes = sorted(set(scenes))
     if not scenes:
-        raise WorkbenchError(f"{out}: nothing was prepared (no usable scenes)")
+        # the report's last note says why the last candidate scene was not written
+        why = f"; {report.notes[-1]}" if report is not None and report.notes else ""
+        raise WorkbenchError(f"{out}: nothing was prepared (no usable scenes){why}")
     if val is None:
         n_val = int(round(cfg.val_fraction * len(scenes)))
         if len(scenes) >= 2:
@@ -375,7 +381,7 @@ def prepare_kitti_raw(
                     )
                 if progress:
                     progress(name)
-    _write_splits(out, [s for s in _existing_scenes(out)], cfg)
+    _write_splits(out, _existing_scenes(out), cfg, report=report)
     return report
 
 
@@ -473,7 +479,7 @@ def prepare_kitti_odometry(
                 val_scenes.append(name)
         if not runs:
             report.notes.append(f"sequence {seq.name}: no run of {cfg.min_run} consecutive frames")
-    _write_splits(out, _existing_scenes(out), cfg, val=val_scenes or None)
+    _write_splits(out, _existing_scenes(out), cfg, val=val_scenes or None, report=report)
     return report
 
 
@@ -610,7 +616,7 @@ def prepare_sevenscenes(
                 f"{scene}: depth for {n_depth} of {len(run)} frames (the frames with a depth PNG; "
                 "not registered to the colour images)"
             )
-    _write_splits(out, _existing_scenes(out), cfg)
+    _write_splits(out, _existing_scenes(out), cfg, report=report)
     return report
 
 
