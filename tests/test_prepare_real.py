@@ -72,10 +72,12 @@ class TestKittiRawVelodyne:
         H, W = full.shape
         fy = np.rint((ys + 0.5) * H / 128 - 0.5).astype(int)
         fx = np.rint((xs + 0.5) * W / 416 - 0.5).astype(int)
-        hits = 0
-        for y, x, yy, xx in zip(ys, xs, fy, fx, strict=True):
-            block = full[max(0, yy - 2) : yy + 3, max(0, xx - 2) : xx + 3]
-            hits += bool(np.any(np.abs(block[block > 0] - d[y, x]) < 1e-3))
+        hit = np.zeros(len(ys), bool)
+        for dy in range(-2, 3):
+            for dx in range(-2, 3):
+                g = full[np.clip(fy + dy, 0, H - 1), np.clip(fx + dx, 0, W - 1)]
+                hit |= (g > 0) & (np.abs(g - d[ys, xs]) < 1e-3)
+        hits = hit.sum()
         assert hits / len(ys) > 0.99
 
     def test_camera_z(self, tmp_path):
@@ -346,6 +348,23 @@ def test_odometry_slow_start_thinned_driving_kept(tmp_path, capsys):
     gt = read_poses_file(root / "poses" / "07.txt")
     kept = [int(np.argmin([np.abs(gt[f] - T).max() for f in range(7)])) for T in slow.poses]
     assert kept[0] == 0 and all(b - a >= 2 for a, b in zip(kept, kept[1:], strict=False))
+
+
+def test_kitti_raw_cameras_thinned_alike(tmp_path, capsys):
+    """Both cameras of a drive share the rig's motion: the run is measured once (camera 02) and
+    camera 03 keeps the same frames (here image_03 is a copy of image_02)."""
+    raw = _kitti_raw_copy(tmp_path / "raw", range(9))
+    drive = raw / DATE / DRIVE
+    shutil.copytree(drive / "image_02", drive / "image_03")
+    out = tmp_path / "data"
+    assert (
+        main(["prepare", "kitti-raw", str(raw), "--out", str(out), "--height", "64", "--width", "208"]) == 0
+    )
+    printed = capsys.readouterr().out
+    a, b = load_scene(out / f"{DRIVE}_02"), load_scene(out / f"{DRIVE}_03")
+    assert 3 <= len(a) < 9 and len(b) == len(a)  # ~1 px a frame in the queue: thinned
+    assert f"{DRIVE}_03: the frames kept in {DRIVE}_02" in printed
+    assert a.depth_frames == b.depth_frames
 
 
 def test_kitti_raw_standing_car_dropped(tmp_path, capsys):
