@@ -24,7 +24,7 @@ def _common(p: argparse.ArgumentParser, height: int, width: int) -> None:
     )
 
 
-def _motion(p: argparse.ArgumentParser) -> None:
+def _motion(p: argparse.ArgumentParser, where: str = "") -> None:
     from workbench.data.static_frames import DEFAULT_MIN_PARALLAX, WORK_WIDTH
 
     p.add_argument(
@@ -36,7 +36,7 @@ def _motion(p: argparse.ArgumentParser) -> None:
         f"left after removing the camera's rotation, since the last kept frame, reaches PX pixels at "
         f"{WORK_WIDTH} px wide (default {DEFAULT_MIN_PARALLAX:g}: a car under ~10 km/h or a standing "
         "camera is thinned, normal driving kept; a slow stretch keeps frames that far apart instead "
-        "of being cut; 0 = keep every frame, e.g. for a pose evaluation on the prepared folders)",
+        "of being cut; 0 = keep every frame, e.g. for a pose evaluation on the prepared folders)" + where,
     )
 
 
@@ -78,7 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--test-files", default=None, help="--split test list (default: shipped test_files_eigen.txt)"
     )
-    _motion(p)
+    _motion(p, "; --split train only, after static_frames.txt, both cameras alike")
     p.add_argument(
         "--gt-depth",
         choices=("velodyne-x", "camera-z"),
