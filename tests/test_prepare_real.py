@@ -212,6 +212,8 @@ class TestSevenScenes:
         assert "kitchen_seq-01: depth for 4 of 7 frames" in printed and "not registered" in printed
         scene = load_scene(out / "kitchen_seq-01")
         assert len(scene) == 7 and scene.read_image(0).shape == (96, 128, 3)
+        sources = (scene.path / "source_frames.txt").read_text().split()
+        assert sources == [f"frame-{f:06d}" for f in range(0, 13, 2)]
         # depth PNGs at frames 0, 4, 8, 12 of the original numbering = prepared 0, 2, 4, 6
         assert scene.depth_frames == (0, 2, 4, 6)
         assert scene.K[0, 0] == pytest.approx(585 * 0.2) and scene.K[1, 1] == pytest.approx(585 * 0.2)
@@ -346,8 +348,10 @@ def test_odometry_slow_start_thinned_driving_kept(tmp_path, capsys):
     from workbench.data.folders import read_poses_file
 
     gt = read_poses_file(root / "poses" / "07.txt")
-    kept = [int(np.argmin([np.abs(gt[f] - T).max() for f in range(7)])) for T in slow.poses]
+    kept = [int(n) for n in (slow.path / "source_frames.txt").read_text().split()]
     assert kept[0] == 0 and all(b - a >= 2 for a, b in zip(kept, kept[1:], strict=False))
+    np.testing.assert_allclose(slow.poses, gt[kept], atol=1e-8)  # the kept frames' own poses
+    assert (fast.path / "source_frames.txt").read_text().split() == [f"{f:06d}" for f in range(40, 45)]
 
 
 def test_kitti_raw_cameras_thinned_alike(tmp_path, capsys):

@@ -6,6 +6,8 @@ Layout of a dataset root::
     root/<scene>/000000.png ...      RGB frames (.png or .jpg), sorted by name
     root/<scene>/cam.txt             3x3 K, whitespace separated
     root/<scene>/poses.txt           optional, N lines of 12 numbers: 3x4 row-major camera-to-world
+    root/<scene>/source_frames.txt   optional (sfmwb prepare), N lines: the original frame each
+                                     frame was made from (KITTI frame number, file name, ...)
     root/<scene>/depth/000000.npy    optional ground truth: float32 (H, W) metres, 0 = no surface
                                      or no reading; may exist for a subset of the frames only
                                      (SceneData.depth_frames; a real sensor's own rate)

@@ -175,11 +175,14 @@ def _write_scene(
     cfg: PrepareConfig,
     report: PrepareReport,
     names: Sequence[str] | None = None,
+    sources: Sequence[str] | None = None,
 ) -> bool:
     """Write one scene atomically. `load(frame)` -> (rgb, pose or None, depth or None) at the
     original size (a depth may come already at the output size, e.g. a projected velodyne
     scan: it is written as it is); K_src is K at that size. With `names`, frames are written under those stems
-    (and without poses/depth). Returns False when the scene existed and was kept."""
+    (and without poses/depth). With `sources`, source_frames.txt names each written frame's
+    original frame (one a line: which frames a stride or the static-frame thinning kept).
+    Returns False when the scene existed and was kept."""
     from workbench.atomic import atomic_directory
 
     final = out / name
@@ -211,6 +214,8 @@ def _write_scene(
             writer.add_frame(small, pose=pose, depth=d)
         if writer is None:
             raise WorkbenchError(f"{final}: no frames to write")
+        if sources is not None and names is None:
+            (tmp / "source_frames.txt").write_text("".join(f"{n}\n" for n in sources))
         writer.close()
     report.scenes.append(name)
     report.frames += len(frames)
@@ -375,7 +380,8 @@ def prepare_kitti_raw(
                     )
                     return rgb, None, depth  # already at the output size: written as it is
 
-                if _write_scene(out, name, cal.K, run, load, cfg, report) and with_scan:
+                src_names = [f"{f:010d}" for f in run]
+                if _write_scene(out, name, cal.K, run, load, cfg, report, sources=src_names) and with_scan:
                     report.notes.append(
                         f"{name}: velodyne depth ({depth_kind}) for {len(with_scan)} of {len(run)} frames"
                     )
@@ -474,7 +480,7 @@ def prepare_kitti_odometry(
             def load(fid, by_frame=by_frame, poses=poses):
                 return read_image(by_frame[fid]), (None if poses is None else poses[fid]), None
 
-            _write_scene(out, name, seq.K, run, load, cfg, report)
+            _write_scene(out, name, seq.K, run, load, cfg, report, sources=[f"{f:06d}" for f in run])
             if val_sequences and seq.name in val_sequences:
                 val_scenes.append(name)
         if not runs:
@@ -531,7 +537,7 @@ def prepare_tum(
             d = tum.read_depth_png(seq.depth_paths[i]) if seq.depth_paths[i] is not None else None
             return read_image(seq.rgb_paths[i]), seq.poses[i], d
 
-        _write_scene(out, scene, K, run, load, cfg, report)
+        _write_scene(out, scene, K, run, load, cfg, report, sources=[seq.rgb_paths[i].stem for i in run])
     _write_splits(out, _existing_scenes(out), cfg)
     return report
 
@@ -610,7 +616,7 @@ def prepare_sevenscenes(
             depth = None if d is None else sevenscenes.read_depth_png(d, size)
             return read_image(seq.color_paths[i]), sevenscenes.read_pose(seq.pose_paths[i]), depth
 
-        if _write_scene(out, scene, K, run, load, cfg, report):
+        if _write_scene(out, scene, K, run, load, cfg, report, sources=[f"frame-{f:06d}" for f in run]):
             n_depth = sum(seq.depth_paths[at[f]] is not None for f in run)
             report.notes.append(
                 f"{scene}: depth for {n_depth} of {len(run)} frames (the frames with a depth PNG; "
@@ -697,7 +703,8 @@ def prepare_video(
         frames = _thin(frames, lambda f: load(f)[0], K, motion, scene, cfg, report)
         if not frames:
             raise WorkbenchError(f"{source}: {report.notes[-1]}")
-        _write_scene(out, scene, K, frames, load, cfg, report)
+        names = [f.name if isinstance(f, Path) else str(f * stride) for f in frames]
+        _write_scene(out, scene, K, frames, load, cfg, report, sources=names)
     scenes = _existing_scenes(out)
     write_split(out, "train", scenes)
     write_split(out, "val", scenes)
