@@ -39,6 +39,12 @@ class Dataset:
         return [s.name for s in self.scenes]
 
     @property
+    def has_motion(self) -> bool:
+        """Whether any scene has ground-truth motion masks (``motion/``); without them there is
+        no moving-object AUC, per-class AUC or hole rate to show or rank by."""
+        return any(s.has_motion for s in self.scenes)
+
+    @property
     def fingerprint(self) -> str:
         return hashlib.sha256(json.dumps(self.fingerprints, sort_keys=True).encode()).hexdigest()[:16]
 

@@ -31,6 +31,8 @@ __all__ = [
     "rank_by_class_auc",
     "rank_by_hole_rate",
     "RANKINGS",
+    "MOTION_RANKINGS",
+    "NO_MOTION_MASKS",
     "rank_frames",
 ]
 
@@ -180,14 +182,24 @@ RANKINGS = (
     *CLASS_RANKINGS,
     "highest hole rate",
 )
+MOTION_RANKINGS = ("lowest moving-object AUC", *CLASS_RANKINGS, "highest hole rate")
+"""The rankings that need ground-truth motion masks (an AUC of moving pixels, or holes in them)."""
+NO_MOTION_MASKS = "no motion masks in this dataset"
+"""What the app says wherever a value needs motion masks the dataset lacks (a real drive)."""
 
 
-def rank_frames(ranking: str, pa, pb, name_a: str, name_b: str, top: int) -> tuple[list[RankedFrame], str]:
+def rank_frames(
+    ranking: str, pa, pb, name_a: str, name_b: str, top: int, has_motion: bool = True
+) -> tuple[list[RankedFrame], str]:
     """The failure panel's list: `ranking` (one of RANKINGS) of model a's ScenePredictions `pa`
     (against model b's `pb`, None where there is none or it is a itself) -> (ranked frames, a
-    markdown note saying what is ranked or why nothing is)."""
+    markdown note saying what is ranked or why nothing is). has_motion: whether the dataset has
+    motion masks; without them the MOTION_RANKINGS rank nothing and say so (whatever values a
+    report or cache holds: an AUC without moving pixels means nothing)."""
     if pa is None:
         return [], "_no predictions of this model for this sequence_"
+    if ranking in MOTION_RANKINGS and not has_motion:
+        return [], f"_{NO_MOTION_MASKS}: nothing to rank by {ranking.split(':')[0]}_"
     if ranking == "largest error":
         ranked, note = rank_by_error(pa.metrics, top=top), ""
     elif ranking in ("loses most to", "wins most over"):

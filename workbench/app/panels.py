@@ -171,17 +171,27 @@ def _fmt(x: float, spec: str = ".3f") -> str:
     return "–" if x is None or not np.isfinite(x) else format(x, spec)
 
 
-def metrics_markdown(frame: int, rows: Sequence[tuple[str, dict[str, float]]]) -> str:
-    """A markdown table of one frame's metrics, one row per model."""
+def metrics_markdown(
+    frame: int, rows: Sequence[tuple[str, dict[str, float]]], auc_note: str | None = None
+) -> str:
+    """A markdown table of one frame's metrics, one row per model. auc_note: why there is no
+    moving-object AUC (e.g. "no motion masks in this dataset"): then the table has no AUC
+    column and the note stands under it instead of a '–' that reads like a missing value."""
+    with_auc = auc_note is None
+    auc_head = " moving AUC |" if with_auc else ""
+    head = f"| model | abs rel | RMSE | δ<1.25 |{auc_head} chamfer | ICP RMSE |"
     lines = [
         f"**Frame {frame}**: depth median-scaled to ground truth; clouds compared in metres.",
         "",
-        "| model | abs rel | RMSE | δ<1.25 | moving AUC | chamfer | ICP RMSE |",
-        "|---|---|---|---|---|---|---|",
+        head,
+        "|" + "---|" * (head.count("|") - 1),
     ]
     for name, m in rows:
+        auc = f" {_fmt(m.get('auc'))} |" if with_auc else ""
         lines.append(
-            f"| {name} | {_fmt(m.get('abs_rel'))} | {_fmt(m.get('rmse'), '.2f')} | {_fmt(m.get('a1'))} | "
-            f"{_fmt(m.get('auc'))} | {_fmt(m.get('chamfer'), '.3f')} | {_fmt(m.get('icp_rmse'), '.3f')} |"
+            f"| {name} | {_fmt(m.get('abs_rel'))} | {_fmt(m.get('rmse'), '.2f')} | {_fmt(m.get('a1'))} |"
+            f"{auc} {_fmt(m.get('chamfer'), '.3f')} | {_fmt(m.get('icp_rmse'), '.3f')} |"
         )
+    if not with_auc:
+        lines += ["", f"moving-object AUC: _{auc_note}_"]
     return "\n".join(lines)

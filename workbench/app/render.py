@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 
 from workbench.app import images as im
+from workbench.app.failure import DEPTH_CAP, NO_MOTION_MASKS
+from workbench.app.gt_depth import NO_SCAN, frame_depth, spread_readings
 from workbench.app.panels import metrics_markdown, weight_histogram_figure
 from workbench.app.scene import GT_NAME, MAX_POINTS, CloudSpec, cloud_points, error_colors
 from workbench.app.scene_cache import log10_weight
@@ -42,7 +44,14 @@ def metrics_text(app: Any, view: ViewState) -> str:
         row.update(app.cloud_metrics.of(view.scene, view.frame, m.name))
         rows.append((m.name, row))
         sources.append(f"{m.name}: {p.e_source}")
-    text = metrics_markdown(view.frame, rows)
+    has_motion = app.dataset.has_motion
+    text = metrics_markdown(view.frame, rows, auc_note=None if has_motion else NO_MOTION_MASKS)
+    scene = app.dataset.scene(view.scene)
+    if scene.has_depth and not scene.has_depth_at(view.frame):
+        text += (
+            f"\n\nground truth: _{NO_SCAN}_ (the sensor reads every few frames); depth shown at "
+            "the median scale of the frames with one"
+        )
     wr = app.weight_range
     text += (
         "\n\nTiles: *residual it would see* = the weight exp(r) `ours` would give that model's warp, "
@@ -53,8 +62,10 @@ def metrics_text(app: Any, view: ViewState) -> str:
     reports = [f"{m.name}: `{m.metrics_from.name}`" for m in app.models if m.metrics_from is not None]
     if reports:
         text += "\n\ndepth metrics and AUC from `sfmwb eval` reports (" + "; ".join(reports) + ")"
-    if sources:
+    if sources and has_motion:
         text += "\n\nmoving AUC: of the residual each model would see. E from " + "; ".join(sources)
+    elif sources:
+        text += "\n\nE from " + "; ".join(sources)
     return text
 
 
@@ -71,9 +82,11 @@ class FrameRenderer:
         app, scene, i, view, sc = self.app, self.scene, self.i, self.view, self.sc
         rgb = app.frames.read(scene, i)
         H, W = rgb.shape[:2]
-        gt = scene.read_depth(i) if scene.depth_path(i).is_file() else None
+        truth = frame_depth(scene, i)
+        gt = truth.depth
         motion = scene.read_motion(i) if scene.motion_path(i).is_file() else None
         T_gt = scene.poses[i] if scene.poses is not None else None
+        T_wc = self._camera_pose(T_gt)  # every cloud of this frame: one camera, one pose
         f = (
             TILE_MAX_WIDTH / W
             if W > TILE_MAX_WIDTH
@@ -88,18 +101,26 @@ class FrameRenderer:
         rows = [
             [
                 tile(rgb, f"target  {scene.name} #{i}"),
-                tile(im.colorize_depth(gt, dr), f"GT depth ({dr.lo:.1f}-{dr.hi:.0f} m)")
-                if gt is not None
-                else tile(im.blank_tile(th, tw, "no ground-truth depth"), "GT depth"),
+                tile(*truth.tile_image(dr, th, tw)),
                 self._motion_tile(motion, tile)
                 if motion is not None
-                else tile(im.blank_tile(th, tw, "no motion mask"), "GT motion"),
+                else tile(im.blank_tile(th, tw, self._no_motion_note()), "GT motion"),
             ]
         ]
+        region = truth.prediction_region((H, W))
+        # a scan keeps every reading up to the depth protocol's cap (its far points are real)
+        cap = max(dr.hi * 1.5, DEPTH_CAP) if truth.sparse else dr.hi * 1.5
         clouds: dict[str, CloudSpec | None] = {}
         residuals: dict[str, np.ndarray] = {}
         pick = None
-        info = {"models": {}, "frame": i, "scene": view.scene}
+        info = {
+            "models": {},
+            "frame": i,
+            "scene": view.scene,
+            "ground_truth": {"note": truth.note, "sparse": truth.sparse, "points": truth.n_points},
+            "motion_note": "" if motion is not None else self._no_motion_note(),
+            "T_world_cam": T_wc,
+        }
         for m in app.models:
             p = m.scene(view.scene)
             if p is None or not p.has_depth[i]:
@@ -107,17 +128,19 @@ class FrameRenderer:
                 clouds[m.name] = None
                 continue
             d = np.asarray(p.depth[i], np.float32)
-            s = float(p.metrics["scale"][i]) if np.isfinite(p.metrics["scale"][i]) else 1.0
+            s, own = sc.depth_scale(m.name, p.metrics["scale"], i)
             ds = d * s
-            row = [tile(im.colorize_depth(ds, dr), f"{m.name} depth (x{s:.2f})")]
+            how = f"x{s:.2f}" if own else f"x{s:.2f}, scene median"
+            row = [tile(im.colorize_depth(ds, dr), f"{m.name} depth ({how})")]
+            err_label = f"{m.name} abs rel error (0-{ERROR_RANGE.hi:g})"
             if gt is not None:
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    err = np.where(gt > 1e-3, np.abs(ds - gt) / gt, np.nan)
-                row.append(
-                    tile(im.colorize(err, ERROR_RANGE), f"{m.name} abs rel error (0-{ERROR_RANGE.hi:g})")
-                )
+                err = abs_rel_map(ds, gt)
+                shown_err = abs_rel_map(ds, spread_readings(gt)) if truth.sparse else err
+                row.append(tile(im.colorize(shown_err, ERROR_RANGE), err_label))
             else:
                 err = None
+                if truth.note == NO_SCAN:  # the layout stays from frame to frame
+                    row.append(tile(im.blank_tile(th, tw, NO_SCAN), err_label))
             mp = p.maps
             tiles_info = {}
             if mp is not None:
@@ -148,14 +171,11 @@ class FrameRenderer:
                     )
                 row.extend(self._evidence_tiles(m.name, mp, tile, th, tw, tiles_info))
             rows.append(row)
-            # ---- cloud (median-scaled; placed with the GT pose, else the model's own trajectory)
-            traj = sc.trajectories.get(m.name)
-            T_wc = T_gt if T_gt is not None else (traj[i] if traj is not None else np.eye(4))
-            if not np.isfinite(T_wc).all():
-                T_wc = np.eye(4)
-            # where the ground truth says "no surface" (sky) a predicted depth has no meaning: left out
-            shown = np.where(gt > 0, ds, np.nan) if gt is not None else ds
-            pts, pix = cloud_points(shown, scene.K, T_wc, max_depth=dr.hi * 1.5, stride=_stride(H, W))
+            # ---- cloud (median-scaled; placed with the frame's camera pose): where dense ground
+            # truth says "no surface" (sky) a predicted depth has no meaning, and above a scan's
+            # rows nothing compares it: left out (FrameDepth.prediction_region)
+            shown = np.where(region, ds, np.nan)
+            pts, pix = cloud_points(shown, scene.K, T_wc, max_depth=cap, stride=_stride(H, W))
             if view.color_mode == "error" and err is not None:
                 cols = error_colors(_at(err, pix, W), ERROR_RANGE)
             else:
@@ -164,7 +184,7 @@ class FrameRenderer:
             if pick is None:
                 pick = (pts, pix)
             if gt is not None:
-                app.cloud_metrics.queue(view.scene, i, m.name, shown, gt, scene.K, dr.hi * 1.5)
+                app.cloud_metrics.queue(view.scene, i, m.name, shown, gt, scene.K, cap)
             info["models"][m.name] = {
                 "points": len(pts),
                 "scale": s,
@@ -172,8 +192,9 @@ class FrameRenderer:
                 "maps": tiles_info,
             }
         if gt is not None:
-            T_wc = T_gt if T_gt is not None else np.eye(4)
-            pts, pix = cloud_points(gt, scene.K, T_wc, max_depth=dr.hi * 1.5, stride=_stride(H, W))
+            # a scan's every reading (a regular pixel grid would drop most of them)
+            stride = _stride_of_readings(truth.n_points) if truth.sparse else _stride(H, W)
+            pts, pix = cloud_points(gt, scene.K, T_wc, max_depth=cap, stride=stride)
             clouds[GT_NAME] = CloudSpec(pts, _at(rgb, pix, W))
             pick = (pts, pix)
         else:
@@ -260,6 +281,21 @@ class FrameRenderer:
                 out.append(tile(im.blank_tile(th, tw, "no auto-mask here"), label))
         return out
 
+    def _camera_pose(self, T_gt: np.ndarray | None) -> np.ndarray:
+        """T_world_cam (4, 4) of the shown frame: the ground truth's, else the first model's
+        trajectory (a real drive without poses), else the identity."""
+        candidates = [T_gt] + [self.sc.trajectories.get(m.name) for m in self.app.models]
+        for k, T in enumerate(candidates):
+            T = T if k == 0 or T is None else T[self.i]
+            if T is not None and np.isfinite(T).all():
+                return T
+        return np.eye(4)
+
+    def _no_motion_note(self) -> str:
+        if not self.app.dataset.has_motion:
+            return NO_MOTION_MASKS
+        return "no motion mask for this frame"
+
     def _motion_tile(self, motion: np.ndarray, tile) -> np.ndarray:
         """The GT motion tile: the motion class of each mover (across / along / with-camera, by
         ``workbench.diagnostics.snippet_motion_classes``, with a legend) where the scene has
@@ -322,9 +358,10 @@ class FrameRenderer:
                 im.draw_marker(src, (us, vs), app.scene_view.color_of(m.name), 4)
                 lines.append(f"| {m.name} | {o:+d} | ({us:.1f}, {vs:.1f}) | {res:.2e} | {photo:.3f} |")
                 if j == 0:
-                    s = float(p.metrics["scale"][i]) if np.isfinite(p.metrics["scale"][i]) else 1.0
-                    T_wc = T_gt if T_gt is not None else np.eye(4)
-                    markers[m.name] = transform_points(T_wc, s * float(p.depth[i][v, u]) * ray)
+                    s, _ = self.sc.depth_scale(m.name, p.metrics["scale"], i)
+                    markers[m.name] = transform_points(
+                        self._camera_pose(T_gt), s * float(p.depth[i][v, u]) * ray
+                    )
             tiles.append(tile(src, f"source {o:+d}: epipolar line, warps (GT white)"))
         return [tiles], "\n".join(lines), markers
 
@@ -333,6 +370,21 @@ def _at(img: np.ndarray, pix: np.ndarray, W: int) -> np.ndarray:
     """img (H, W, ...) at pixels pix (M, 2) [u, v] -> (M, ...), by flat index (one gather)."""
     flat = img.reshape((-1,) + img.shape[2:])
     return flat[pix[:, 1] * W + pix[:, 0]]
+
+
+def abs_rel_map(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """|pred - gt| / gt (H, W), NaN where gt has no reading (<= 1e-3 m)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(gt > 1e-3, np.abs(pred - gt) / gt, np.nan)
+
+
+def _stride_of_readings(n: int) -> int:
+    """The pixel stride that keeps a sparse depth of n readings under MAX_POINTS (1 almost
+    always: a Velodyne scan has some 20k readings in view)."""
+    s = 1
+    while n // (s * s) > MAX_POINTS:
+        s += 1
+    return s
 
 
 def _stride(H: int, W: int) -> int:

@@ -20,11 +20,22 @@ __all__ = ["SceneCache", "SceneCaches", "weight_range", "log10_weight"]
 @dataclasses.dataclass
 class SceneCache:
     """depth_range: the colour range of depth; trajectories: name -> (N, 4, 4) T_world_cam
-    (models median-aligned to the ground truth); scale: frustum and point size (metres)."""
+    (models median-aligned to the ground truth); scale: frustum and point size (metres);
+    depth_scales: name -> the median over the frames with ground truth of each frame's median
+    scale (the scale of a frame without ground truth: a sensor reads every k-th frame only)."""
 
     depth_range: im.Range
     trajectories: dict[str, np.ndarray]
     scale: float
+    depth_scales: dict[str, float] = dataclasses.field(default_factory=dict)
+
+    def depth_scale(self, name: str, scales: np.ndarray, i: int) -> tuple[float, bool]:
+        """Model `name`'s depth scale at frame i from its per-frame scales (N,) -> (scale, whether
+        it is the frame's own); the scene's median scale where the frame has none, else 1."""
+        own = float(scales[i])
+        if np.isfinite(own):
+            return own, True
+        return self.depth_scales.get(name, 1.0), False
 
 
 def _build(dataset: Dataset, models: Sequence[LoadedModel], offsets: Sequence[int], name: str) -> SceneCache:
@@ -32,8 +43,10 @@ def _build(dataset: Dataset, models: Sequence[LoadedModel], offsets: Sequence[in
     n = len(scene)
     sample = np.unique(np.linspace(0, n - 1, min(n, 12)).astype(int))
     depths = []
-    if scene.has_depth:
-        depths = [scene.read_depth(i) for i in sample if scene.depth_path(i).is_file()]
+    with_depth = scene.depth_frames
+    if with_depth:
+        pick = np.unique(np.linspace(0, len(with_depth) - 1, min(len(with_depth), 12)).astype(int))
+        depths = [scene.read_depth(with_depth[k]) for k in pick]
     else:
         for m in models:
             p = m.scene(name)
@@ -63,7 +76,18 @@ def _build(dataset: Dataset, models: Sequence[LoadedModel], offsets: Sequence[in
         trajs[m.name] = T
     if gt is not None:
         trajs[GT_NAME] = gt
-    return SceneCache(rng, trajs, max(scale, 0.05))
+    return SceneCache(rng, trajs, max(scale, 0.05), _median_scales(models, name))
+
+
+def _median_scales(models: Sequence[LoadedModel], name: str) -> dict[str, float]:
+    """name -> the median of a model's per-frame median scales on scene `name` (where any)."""
+    out = {}
+    for m in models:
+        p = m.scene(name)
+        scales = None if p is None else np.asarray(p.metrics.get("scale", []), np.float64)
+        if scales is not None and np.isfinite(scales).any():
+            out[m.name] = float(np.nanmedian(scales))
+    return out
 
 
 class SceneCaches:

@@ -267,7 +267,13 @@ class WorkbenchApp:
         pa = a.scene(scene) if a else None
         pb = b.scene(scene) if b is not None and b is not a else None
         ranked, note = rank_frames(
-            ranking, pa, pb, a.name if a else "", b.name if b else "", top=len(f.gui_cases)
+            ranking,
+            pa,
+            pb,
+            a.name if a else "",
+            b.name if b else "",
+            top=len(f.gui_cases),
+            has_motion=self.dataset.has_motion,
         )
         self.ranked = ranked
         with self.server.atomic():

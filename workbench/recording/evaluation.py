@@ -57,6 +57,19 @@ def abs_rel_error_map(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     return out
 
 
+def sample_readings(depth: np.ndarray, max_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels (v (N,), u (N,)) of depth (H, W) with a reading (finite, > 0), at most
+    `max_points` of them, evenly spaced over the readings in raster order. Sampling the readings,
+    not a pixel grid: a grid keeps one LiDAR scan line in `stride` (KITTI's Velodyne projects to
+    one-pixel lines) and would draw a few hundred of its 16k points."""
+    d = np.asarray(depth)
+    vs, us = np.nonzero(np.isfinite(d) & (d > 0))
+    if len(vs) > max_points:
+        keep = np.linspace(0, len(vs) - 1, max(max_points, 1)).astype(np.int64)
+        vs, us = vs[keep], us[keep]
+    return vs, us
+
+
 def _depth2d(x) -> np.ndarray:
     a = to_numpy(x).astype(np.float32)
     while a.ndim > 2 and a.shape[0] == 1:
@@ -188,14 +201,10 @@ class EvaluationRecorder:
 
     def _points(self, entity: str, depth: np.ndarray, K: np.ndarray, T: np.ndarray, rgb) -> None:
         rr = self._rr
-        H, W = depth.shape
-        stride = max(1, int(math.ceil(math.sqrt(H * W / max(self.max_points, 1)))))
-        vs, us = np.mgrid[0:H:stride, 0:W:stride]
-        d = depth[vs, us]
-        ok = np.isfinite(d) & (d > 0)
-        cam = backproject_pixels(us[ok], vs[ok], d[ok], K)  # (N, 3)
+        vs, us = sample_readings(depth, self.max_points)
+        cam = backproject_pixels(us, vs, depth[vs, us], K)  # (N, 3)
         world = transform_points(T, cam).astype(np.float32)  # (N, 3)
-        colors = rgb[vs[ok], us[ok]] if rgb is not None else np.array([[80, 220, 80]], np.uint8)
+        colors = rgb[vs, us] if rgb is not None else np.array([[80, 220, 80]], np.uint8)
         self.rec.log(entity, rr.Points3D(world, colors=colors, radii=rr.Radius.ui_points(1.5)))
 
     def log_trajectories(self, pred_xyz, gt_xyz=None) -> None:
