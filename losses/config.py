@@ -8,6 +8,7 @@ of a run (preset + overrides) as ``TrainConfig.objective_config``.
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from typing import Any, Literal
 
@@ -104,6 +105,16 @@ class ObjectiveConfig:
                 raise ValueError(
                     f"ObjectiveConfig.{f.name} must be one of {allowed}, got {getattr(self, f.name)!r}"
                 )
+        for f in dataclasses.fields(self):  # a KEY=VALUE of the wrong type names both
+            value, hint = getattr(self, f.name), hints[f.name]
+            if hint in (int, float) and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise ValueError(f"{f.name}={value!r}: must be {'an integer' if hint is int else 'a number'}")
+            if hint is int and not isinstance(value, int):
+                raise ValueError(f"{f.name}={value!r}: must be an integer")
+            if hint is float and not math.isfinite(value):
+                raise ValueError(f"{f.name}={value!r}: must be a finite number")
+            if hint is bool and not isinstance(value, bool):
+                raise ValueError(f"{f.name}={value!r}: must be true or false")
         for field in ("smooth_weight", "exp_weight"):
             if not getattr(self, field) >= 0:
                 raise ValueError(f"ObjectiveConfig.{field} must be >= 0, got {getattr(self, field)}")

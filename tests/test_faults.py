@@ -648,18 +648,23 @@ def test_stale_checkpoint_temporaries_are_removed_on_resume(capsys, data, tmp_pa
     assert (
         main(tiny_train_argv(data, out, "--variant", "norm-only", "--steps", "1", "--val-every", "100")) == 0
     )
-    stale = [out / f".last.pt.{dead_pid()}.k9x2q7wz.tmp", out / ".last.pt.ab12cd34.tmp"]  # ours, and pid-less
+    stale = [out / f".last.pt.{dead_pid()}.k9x2q7wz.tmp", out / f".best.pt.{dead_pid()}.ab12cd34.tmp"]
     for p in stale:
         p.write_bytes(b"\0" * (1 << 20))
     live = out / f".best.pt.{os.getpid()}.inflight.tmp"  # a writer that is still running: kept
     live.write_bytes(b"\0")
+    # not names this tool makes (pid-less, or a user's file): never touched
+    users = [out / ".last.pt.ab12cd34.tmp", out / f".notes.{dead_pid()}.k9x2q7wz.tmp"]
+    for p in users:
+        p.write_bytes(b"mine")
     capsys.readouterr()
     code, _, err = cli(
         capsys, *tiny_train_argv(data, out, "--variant", "norm-only", "--steps", "2", "--resume")
     )
     assert code == 0, err
     assert not any(p.exists() for p in stale) and live.exists()
-    assert sum("removed .last.pt" in ln for ln in err.splitlines()) == 2
+    assert all(p.read_bytes() == b"mine" for p in users)
+    assert sum("removed ." in ln for ln in err.splitlines()) == 2
 
 
 def test_killed_synth_leaves_nothing_the_next_run_trips_on(tmp_path):

@@ -38,10 +38,12 @@ __all__ = [
     "write_error",
     "check_file_target",
     "remove_stale_temporaries",
+    "is_own_temporary",
 ]
 
-# .NAME.PID.RANDOM.tmp / .partial (ours), and the pid-less names of earlier versions.
-_TEMP_RE = re.compile(r"^\.(?P<name>.+?)\.(?:(?P<pid>\d+)\.)?[^.]+\.(?P<kind>tmp|partial)$")
+# .NAME.PID.RANDOM.tmp / .partial: only the names this module makes (mkstemp's 8 random
+# characters), so that a cleanup never takes a user's own `notes.1.x.tmp` for debris.
+_TEMP_RE = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[a-z0-9_]{8}\.(?P<kind>tmp|partial)$")
 
 
 def _umask() -> int:
@@ -153,6 +155,13 @@ def load_torch_file(path: str | os.PathLike, what: str = "torch file") -> Any:
     except MemoryError:
         raise WorkbenchError(f"{path}: not a readable {what} (too large to load)") from None
     except Exception as e:  # pickle, zip, KeyError (a text file), ValueError, OSError, ...
+        if "Weights only load failed" in str(e):  # pickled objects beyond tensors and containers
+            raise WorkbenchError(
+                f"{path}: refused: it holds pickled Python objects, and loading those could run code "
+                f"from the file; if you trust its origin, convert it once to plain tensors (load it "
+                f"yourself with weights_only=False and torch.save its state dicts), or import a "
+                f"SfmLearner-Pytorch checkpoint with `sfmwb import-checkpoint`"
+            ) from None
         detail = str(e).splitlines()[0][:200] if str(e) else ""
         raise WorkbenchError(f"{path}: not a readable {what} ({type(e).__name__}: {detail})") from None
 
@@ -230,6 +239,11 @@ def atomic_directory(final: str | os.PathLike, overwrite: bool = False) -> Itera
     _fsync_dir(final.parent)
 
 
+def is_own_temporary(name: str) -> bool:
+    """Whether a file name is one this module makes for an atomic write (``.NAME.PID.XXXXXXXX.tmp``)."""
+    return _TEMP_RE.match(name) is not None
+
+
 def _pid_alive(pid: int) -> bool:
     if pid == os.getpid():
         return True
@@ -242,21 +256,20 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def remove_stale_temporaries(folder: str | os.PathLike, names: Any = None) -> list[Path]:
-    """Remove the temporary files and folders (``.NAME.*.tmp`` / ``.NAME.*.partial``) that a
+def remove_stale_temporaries(folder: str | os.PathLike, names: Any) -> list[Path]:
+    """Remove the temporary files and folders (``.NAME.PID.XXXXXXXX.tmp`` / ``.partial``) that a
     killed atomic write left in `folder` (not below it). Those of a writer that is still
-    running (its pid is alive) are kept. `names`: only temporaries of these target names
-    (None: all). Returns what was removed."""
+    running (its pid is alive) are kept. `names`: the target names whose temporaries the caller
+    itself makes (a run's last.pt, ...): nothing else is touched. Returns what was removed."""
     folder = Path(folder)
     removed: list[Path] = []
     if not folder.is_dir():
         return removed
     for p in folder.iterdir():
         m = _TEMP_RE.match(p.name)
-        if m is None or (names is not None and m.group("name") not in names):
+        if m is None or m.group("name") not in names:
             continue
-        pid = m.group("pid")
-        if pid is not None and _pid_alive(int(pid)):
+        if _pid_alive(int(m.group("pid"))):
             continue
         with contextlib.suppress(OSError):
             if p.is_dir() and not p.is_symlink():

@@ -251,6 +251,11 @@ def train_runs(
     its last.pt (0: none)."""
     import subprocess
 
+    from workbench.children import die_with_parent
+
+    for job in jobs:  # before anything starts: a folder holding the user's files is refused
+        if not (resume and (job.run_dir / "last.pt").is_file()):
+            _check_demo_run(job.run_dir)
     # the thread count depends on the jobs, not on how many are left, so every part of a run
     # trains with the same number of threads
     concurrent = _concurrent(len(jobs))
@@ -265,7 +270,7 @@ def train_runs(
         run_dir = job.run_dir
         again = resume and (run_dir / "last.pt").is_file()
         if run_dir.exists() and not again:
-            shutil.rmtree(run_dir)  # the demo's own output from an earlier run: start afresh
+            _remove_demo_run(run_dir)  # the demo's own output from an earlier run: start afresh
         run_dir.mkdir(parents=True, exist_ok=True)
         argv = _train_argv(cfg, data, run_dir, job.record, job.variant, job.seed)
         if again:
@@ -275,7 +280,11 @@ def train_runs(
         shown[job.name] = len(log_path.read_text(errors="replace").splitlines()) if again else 0
         log = open(log_path, "a" if again else "w")  # noqa: SIM115 (closed below, after the process ends)
         proc = subprocess.Popen(
-            [sys.executable, "-m", "workbench", *argv], stdout=log, stderr=subprocess.STDOUT, env=env
+            [sys.executable, "-m", "workbench", *argv],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            env=env,
+            preexec_fn=die_with_parent,  # a killed demo leaves no training running
         )
         started.append((job, proc, log, log_path))
 
@@ -322,6 +331,31 @@ def train_runs(
     for job, _, _, _ in started:
         steps[job.name] = checkpoint_step(job.run_dir) if job.name in stopped else cfg.steps
     return steps
+
+
+def _foreign_files(run_dir: Path) -> list[str]:
+    """What in `run_dir` neither `sfmwb train` nor the demo wrote (names, sorted)."""
+    from workbench.atomic import is_own_temporary
+    from workbench.training.trainer import RUN_FILES
+
+    ours = {*RUN_FILES, "train.log"}
+    return sorted(p.name for p in run_dir.iterdir() if p.name not in ours and not is_own_temporary(p.name))
+
+
+def _check_demo_run(run_dir: Path) -> None:
+    if run_dir.exists() and not run_dir.is_dir():
+        raise WorkbenchError(f"{run_dir}: exists and is not a folder; move it or choose another --out")
+    if run_dir.is_dir() and (foreign := _foreign_files(run_dir)):
+        raise WorkbenchError(
+            f"{run_dir}: holds files the demo did not write ({', '.join(foreign[:5])}); move them, or "
+            "choose another --out; nothing was changed"
+        )
+
+
+def _remove_demo_run(run_dir: Path) -> None:
+    """Delete an earlier demo run: only the files the demo and the trainer write (checked)."""
+    _check_demo_run(run_dir)
+    shutil.rmtree(run_dir)
 
 
 def train_variants(

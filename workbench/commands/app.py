@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from workbench.net_options import check_bindable_host, port_number
+
 NAME = "app"
 HELP = "open the viser workbench app: scrub a dataset, compare models, find failure cases, open recordings"
 
@@ -34,13 +36,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "app's own; repeat for several",
     )
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=8080, help="port (the next free one is used if taken)")
+    p.add_argument("--port", type=port_number, default=8080, help="port (the next free one is used if taken)")
     p.add_argument("--snippet-length", type=int, default=3, help="frames per snippet (default 3)")
     p.add_argument("--stride", type=int, default=1, help="frame stride within a snippet (default 1)")
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
+
+    check_bindable_host(args.host)  # before loading anything: a bad address is one line at once
 
     import cv2
 

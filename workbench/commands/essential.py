@@ -127,6 +127,18 @@ def _status_name(code: int) -> str:
 
 
 def run(args) -> int:
+    from pathlib import Path
+
+    from workbench.locks import output_lock
+
+    if not Path(args.data).is_dir():
+        return _run(args)  # its own one-line error names the folder
+    # one writer of the dataset's essential caches at a time (a second would interleave them)
+    with output_lock(args.data, "sfmwb essential", lock_name=".sfmwb-essential.lock"):
+        return _run(args)
+
+
+def _run(args) -> int:
     import multiprocessing as mp
     import sys
     from collections import Counter
@@ -225,7 +237,11 @@ def run(args) -> int:
                 accept(si, k, pairs, _work(todo[si], pairs, config))
         else:
             ctx = mp.get_context("spawn")  # no fork of a process that may hold OpenCV or torch threads
-            with ProcessPoolExecutor(max_workers=min(args.workers, len(units)), mp_context=ctx) as pool:
+            from workbench.children import die_with_parent
+
+            with ProcessPoolExecutor(
+                max_workers=min(args.workers, len(units)), mp_context=ctx, initializer=die_with_parent
+            ) as pool:  # a killed essential leaves no worker running
                 futures = {
                     pool.submit(_work, todo[si], pairs, config): (si, k, pairs) for si, k, pairs in units
                 }

@@ -41,6 +41,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
+    from pathlib import Path
+
+    from workbench.locks import output_lock
+
+    if not Path(args.data).is_dir():
+        return _run(args)  # its own one-line error names the folder
+    # one writer of the dataset's flow caches at a time (a second would interleave them)
+    with output_lock(args.data, "sfmwb flow", lock_name=".sfmwb-flow.lock"):
+        return _run(args)
+
+
+def _run(args) -> int:
     import sys
 
     from tqdm import tqdm

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 
+from workbench.net_options import check_bindable_host, port_number
+
 NAME = "view"
 HELP = "Open a recording (.rrd) in Rerun's web viewer on 127.0.0.1 (or --native)."
 
@@ -18,9 +20,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", metavar="FILE.rrd", help="the recording to show")
     p.add_argument("--native", action="store_true", help="open the native viewer (needs a display)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=0, help="HTTP port of the web viewer (default: a free one)")
     p.add_argument(
-        "--grpc-port", type=int, default=0, help="gRPC port of the data server (default: a free one)"
+        "--port", type=port_number, default=0, help="HTTP port of the web viewer (default: a free one)"
+    )
+    p.add_argument(
+        "--grpc-port", type=port_number, default=0, help="gRPC port of the data server (default: a free one)"
     )
     p.add_argument(
         "--renderer",
@@ -43,6 +47,9 @@ def _stop_on_sigterm() -> None:
 
 def run(args: argparse.Namespace) -> int:
     import time
+
+    if not getattr(args, "native", False):
+        check_bindable_host(args.host)
 
     from workbench.recording.viewer import (
         native_viewer_command,

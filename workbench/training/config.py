@@ -12,6 +12,7 @@ data) and ``arch()`` (``models.arch.ArchConfig``). A run is defined by ``variant
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal, NamedTuple
@@ -146,6 +147,16 @@ class TrainConfig:
                 )
         if self.workers < 0 or self.val_batches < 0 or self.val_depth_frames < 0:
             raise WorkbenchError("--workers, --val-batches and --val-depth-frames must be >= 0")
+        for name in ("lr", "beta1", "beta2", "scale_max"):  # nan and inf pass every comparison below
+            if not math.isfinite(getattr(self, name)):
+                raise WorkbenchError(
+                    f"--{name.replace('_', '-')} must be a finite number, got {getattr(self, name)}"
+                )
+        if not self.lr > 0:
+            raise WorkbenchError(f"--lr must be > 0, got {self.lr}")
+        for name in ("beta1", "beta2"):
+            if not 0 <= getattr(self, name) < 1:
+                raise WorkbenchError(f"--{name} must be in [0, 1), got {getattr(self, name)}")
         if not self.scale_max >= 1.0:
             raise WorkbenchError(f"--scale-max must be >= 1, got {self.scale_max}")
         if self.precision not in typing.get_args(Precision):

@@ -14,8 +14,10 @@ DistributedDataParallel; rank 0 alone validates, writes checkpoints and runs obs
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -34,6 +36,9 @@ from workbench.training.step import TrainStep, forward, score
 __all__ = ["Networks", "TrainResult", "train", "make_networks", "make_optimizer", "RESUME_MUST_MATCH"]
 
 # Config fields a resumed run must share with its checkpoint (they define the data order and the nets).
+# what a run writes into its folder: a fresh run refuses a folder that already holds any of them
+RUN_FILES = ("last.pt", "best.pt", "config.json", "metrics.jsonl")
+
 RESUME_MUST_MATCH = (
     "variant",
     "height",
@@ -166,8 +171,8 @@ def train(
 ) -> TrainResult:
     """Train (or continue, with `resume`) the run `cfg.out`. Raises WorkbenchError on bad input,
     on a checkpoint that does not fit, and after `cfg.max_nonfinite` non-finite losses in a row."""
+    from workbench.locks import output_lock
     from workbench.training import distributed as D
-    from workbench.training.checkpoint import load_checkpoint
 
     if objective_fn is None:
         from losses.objective import compute_objective as objective_fn
@@ -182,29 +187,54 @@ def train(
         )
     arch = cfg.arch().to_dict()
     out = Path(cfg.out)
-    last_path = out / "last.pt"
+    if out.exists() and not out.is_dir():
+        raise WorkbenchError(f"{out}: exists and is not a folder (--out names the run folder)")
+    # absolute, so that a --resume from another working directory compares the same dataset
+    cfg = cfg.replace(data=str(Path(cfg.data).resolve()))
+    rank0 = int(os.environ.get("RANK", "0")) == 0  # only rank 0 writes the run folder
+    created = not out.exists()
+    with output_lock(out, "sfmwb train") if rank0 else contextlib.nullcontext():
+        try:
+            ckpt = _refusals(cfg, out, arch, resume)  # everything that can refuse, before any write
+        except WorkbenchError:
+            if created and rank0:  # leave no folder behind that the user did not have
+                with contextlib.suppress(OSError):
+                    out.rmdir()
+            raise
+        ctx = D.setup(cfg.device)
+        try:
+            run = _Run(cfg, ctx, ckpt, arch, observers, objective_fn)
+            try:
+                return run.loop()
+            finally:
+                run.notify("on_end")
+        finally:
+            D.teardown(ctx)
 
-    # --- everything that can refuse comes before anything is written -------------------------
-    ckpt = None
+
+def _refusals(cfg: TrainConfig, out: Path, arch: dict, resume: bool) -> dict | None:
+    """The checkpoint to resume from (None for a fresh run), after every check that can refuse
+    the run: nothing is written before they pass."""
+    from workbench.training.checkpoint import load_checkpoint
+
+    last_path = out / "last.pt"
     if resume:
         if not last_path.is_file():
             raise WorkbenchError(f"{last_path}: nothing to resume (no checkpoint in {out})")
         ckpt = load_checkpoint(last_path)
         _check_resume(last_path, ckpt, cfg, arch)
-    elif last_path.exists():
+        return ckpt
+    if last_path.exists():
         raise WorkbenchError(
             f"{last_path}: exists; pass --resume to continue that run, or choose another --out"
         )
-
-    ctx = D.setup(cfg.device)
-    try:
-        run = _Run(cfg, ctx, ckpt, arch, observers, objective_fn)
-        try:
-            return run.loop()
-        finally:
-            run.notify("on_end")
-    finally:
-        D.teardown(ctx)
+    found = [name for name in RUN_FILES if (out / name).exists()]
+    if found:  # another run's outputs: a fresh run would overwrite them
+        raise WorkbenchError(
+            f"{out}: holds {', '.join(found)} of another run but no last.pt to resume; choose another "
+            "--out (or remove them to start afresh); nothing was written"
+        )
+    return None
 
 
 def make_networks(
@@ -369,7 +399,7 @@ class _Run:
         cfg, out = self.cfg, self.out
         out.mkdir(parents=True, exist_ok=True)
         # what a kill during a checkpoint write left (.last.pt.PID.XXXX.tmp, hundreds of MB each)
-        for p in remove_stale_temporaries(out):
+        for p in remove_stale_temporaries(out, RUN_FILES):
             print(f"note: removed {p.name}, left by an interrupted write", file=sys.stderr)
         if first_start:  # a resumed run's config.json changes only together with last.pt
             atomic_write_json(out / "config.json", cfg.to_dict())

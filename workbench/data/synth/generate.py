@@ -144,7 +144,7 @@ def generate(
     if out.exists() and not out.is_dir():
         raise WorkbenchError(f"{out}: exists and is not a folder")
     if out.is_dir():
-        remove_stale_temporaries(out)  # the build folder of a killed run
+        remove_stale_temporaries(out, ('synth',))  # the build folder of a killed run
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise WorkbenchError(
             f"{out}: folder exists and is not empty (pass --overwrite to replace its scenes)"

@@ -1,0 +1,393 @@
+"""Fault cases of issue 23 (reliability, round two), each as a user would meet it: nothing the
+user owns is destroyed, one writer per output, no silently wrong input, a line instead of a
+traceback or a hang, no orphans, and a refusal of an unsafe checkpoint that says why.
+
+Every case asserts the exit code, the one-line message (naming the file or the option) and what
+is, or is not, left on disk. Real files, real processes and signals, sockets on 127.0.0.1 only.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from workbench.cli import main
+
+SFMWB = [sys.executable, "-m", "workbench"]
+
+
+def _cli(capsys, *argv):
+    code = main([str(a) for a in argv])
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def _one_error(err: str) -> str:
+    assert "Traceback" not in err, err
+    lines = [ln.strip() for ln in re.split(r"[\r\n]", err) if "error:" in ln]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+def fails(capsys, *argv, needles=()) -> str:
+    code, out, err = _cli(capsys, *argv)
+    assert code == 2, (code, out, err)
+    line = _one_error(err)
+    for n in needles:
+        assert str(n) in line, line
+    return line
+
+
+def _snapshot(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def data(make_synth, module_tmp) -> Path:
+    """Two scenes of 6 frames at 32x96 (one train, one val). Read-only."""
+    return make_synth(module_tmp.mktemp("own") / "data", scenes=2, frames=6, height=32, width=96, moving=1)
+
+
+def _train(data, out, tiny_train_argv, *extra):
+    return tiny_train_argv(data, out, "--variant", "norm-only", "--val-every", "100", *extra)
+
+
+# --------------------------------------------------------------------------------------------
+# nothing the user owns is destroyed
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("theirs", [("best.pt", "config.json"), ("metrics.jsonl",), ("config.json",)])
+def test_train_refuses_a_folder_with_another_runs_outputs(capsys, data, tmp_path, tiny_train_argv, theirs):
+    out = tmp_path / "run"
+    out.mkdir()
+    for name in theirs:
+        (out / name).write_bytes(b"another run's " + name.encode())
+    before = _snapshot(out)
+    fails(
+        capsys,
+        *_train(data, out, tiny_train_argv, "--steps", "1"),
+        needles=[out, theirs[0], "nothing was written"],
+    )
+    assert _snapshot(out) == before
+
+
+def test_train_leaves_no_folder_behind_when_it_refuses(capsys, data, tmp_path, tiny_train_argv):
+    out = tmp_path / "new-run"
+    fails(
+        capsys,
+        *_train(data, out, tiny_train_argv, "--resume"),
+        needles=[out / "last.pt", "nothing to resume"],
+    )
+    assert not out.exists()
+
+
+def test_train_out_pointing_at_a_file(capsys, data, tmp_path, tiny_train_argv):
+    out = tmp_path / "a-file"
+    out.write_bytes(b"mine")
+    fails(capsys, *_train(data, out, tiny_train_argv, "--steps", "1"), needles=[out, "not a folder"])
+    assert out.read_bytes() == b"mine"
+
+
+def test_train_on_a_read_only_folder_is_one_line(capsys, data, tmp_path, tiny_train_argv):
+    if os.geteuid() == 0:
+        pytest.skip("root writes into read-only folders")
+    out = tmp_path / "ro"
+    out.mkdir()
+    out.chmod(0o555)
+    try:
+        fails(capsys, *_train(data, out / "run", tiny_train_argv, "--steps", "1"), needles=[out])
+    finally:
+        out.chmod(0o755)
+
+
+def test_stale_cleanup_never_touches_a_users_tmp_files(capsys, data, tmp_path):
+    """A refused synth (non-empty folder) used to delete `.x.y.tmp` files of the user first."""
+    out = tmp_path / "world"
+    out.mkdir()
+    mine = [out / ".notes.1.draft.tmp", out / ".a.b.tmp", out / f".synth.{os.getpid() + 10**6}.k9x2q7wz.keep"]
+    for p in mine:
+        p.write_bytes(b"mine")
+    (out / "README").write_text("mine")
+    fails(capsys, "synth", out, "--scenes", "1", "--frames", "3", "--height", "32", "--width", "96",
+          needles=[out, "not empty"])  # fmt: skip
+    assert all(p.read_bytes() == b"mine" for p in mine)
+
+
+def test_demo_refuses_a_run_folder_holding_the_users_files(capsys, tmp_path):
+    out = tmp_path / "demo"
+    run_dir = out / "runs" / "ours"
+    run_dir.mkdir(parents=True)
+    (run_dir / "my-notes.txt").write_text("mine")
+    (run_dir / "last.pt").write_bytes(b"x")  # not a resume: the demo would start afresh
+    from workbench.demo import PRESETS, TrainRun, train_runs
+    from workbench.errors import WorkbenchError
+
+    cfg = PRESETS["quick"]
+    with pytest.raises(WorkbenchError, match=r"my-notes\.txt.*nothing was changed") as e:
+        train_runs(cfg, tmp_path / "data", [TrainRun(name="ours", variant="ours", run_dir=run_dir, seed=0)])
+    assert str(run_dir) in str(e.value)
+    assert (run_dir / "my-notes.txt").read_text() == "mine" and (run_dir / "last.pt").read_bytes() == b"x"
+
+
+# --------------------------------------------------------------------------------------------
+# one writer per output
+# --------------------------------------------------------------------------------------------
+
+
+def _hold_lock(folder: Path, lock_name: str | None):
+    """A separate process holding `folder`'s lock until killed; -> Popen."""
+    code = (
+        "import sys, time; from workbench.locks import output_lock\n"
+        f"with output_lock({str(folder)!r}, 'sfmwb test', lock_name={lock_name!r}):\n"
+        "    print('held', flush=True); time.sleep(60)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_second_train_into_the_same_run_is_refused(capsys, data, tmp_path, tiny_train_argv):
+    out = tmp_path / "run"
+    holder = _hold_lock(out, None)
+    try:
+        fails(
+            capsys,
+            *_train(data, out, tiny_train_argv, "--steps", "1"),
+            needles=[out, "another sfmwb train is writing here"],
+        )
+        assert list(out.iterdir()) == []  # nothing of a run written, and no lock file either
+    finally:
+        holder.kill()
+        holder.wait()
+    # the kernel released the killed holder's lock: the next writer gets it
+    from workbench.locks import output_lock
+
+    with output_lock(out, "sfmwb train"):
+        pass
+
+
+@pytest.mark.parametrize("command", ["essential", "flow"])
+def test_a_second_cache_writer_on_one_dataset_is_refused(capsys, data, tmp_path, command):
+    import shutil
+
+    copy = tmp_path / "data"
+    shutil.copytree(data, copy)
+    before = _snapshot(copy)
+    holder = _hold_lock(copy, f".sfmwb-{command}.lock")
+    try:
+        fails(capsys, command, copy, "--no-progress", needles=[copy, "another", "is writing here"])
+        after = _snapshot(copy)
+        after.pop(f".sfmwb-{command}.lock", None)
+        before.pop(f".sfmwb-{command}.lock", None)
+        assert after == before  # no cache written
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_the_five_point_and_flow_caches_may_be_written_side_by_side(data, tmp_path):
+    """Different caches, different locks: holding the flow lock does not stop essential."""
+    import shutil
+
+    copy = tmp_path / "data"
+    shutil.copytree(data, copy)
+    holder = _hold_lock(copy, ".sfmwb-flow.lock")
+    try:
+        assert main(["essential", str(copy), "--no-progress", "--workers", "1"]) == 0
+        assert list(copy.rglob("essential_*.npz"))
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+# --------------------------------------------------------------------------------------------
+# silently wrong
+# --------------------------------------------------------------------------------------------
+
+
+def test_resume_from_another_working_directory_finds_the_same_data(
+    data, tmp_path, tiny_train_argv, monkeypatch
+):
+    """config.json used to store DATA as typed (relative), so a resume from elsewhere compared it
+    against another folder."""
+    import json
+    import shutil
+
+    base = tmp_path / "work"
+    (base / "sub").mkdir(parents=True)
+    shutil.copytree(data, base / "data")
+    monkeypatch.chdir(base)
+    assert main(_train("data", "run", tiny_train_argv, "--steps", "1")) == 0
+    stored = json.loads((base / "run" / "config.json").read_text())["data"]
+    assert Path(stored).is_absolute() and Path(stored) == (base / "data").resolve()
+    monkeypatch.chdir(base / "sub")
+    assert main(_train("../data", "../run", tiny_train_argv, "--steps", "2", "--resume")) == 0
+
+
+def test_resume_from_elsewhere_with_a_same_named_other_dataset_is_refused(
+    capsys, data, tmp_path, tiny_train_argv, monkeypatch
+):
+    import shutil
+
+    for d in ("a", "b"):
+        (tmp_path / d).mkdir()
+        shutil.copytree(data, tmp_path / d / "data")
+    monkeypatch.chdir(tmp_path / "a")
+    assert main(_train("data", tmp_path / "run", tiny_train_argv, "--steps", "1")) == 0
+    capsys.readouterr()
+    monkeypatch.chdir(tmp_path / "b")  # `data` here is another dataset of the same name
+    fails(capsys, *_train("data", tmp_path / "run", tiny_train_argv, "--steps", "2", "--resume"),
+          needles=["trained on", str(tmp_path / "a" / "data")])  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# a line instead of a traceback: every numeric option checked at parse time, naming it
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "option, needle",
+    [
+        (["--lr", "-1"], "--lr must be > 0"),
+        (["--lr", "0"], "--lr must be > 0"),
+        (["--lr", "nan"], "--lr must be a finite number"),
+        (["--lr", "inf"], "--lr must be a finite number"),
+        (["--beta1", "1.5"], "--beta1 must be in [0, 1)"),
+        (["--beta2", "-0.1"], "--beta2 must be in [0, 1)"),
+        (["--scale-max", "nan"], "--scale-max must be a finite number"),
+        (["--objective", "smooth_weight=abc"], "smooth_weight='abc': must be a number"),
+        (["--objective", "num_scales=2.5"], "num_scales=2.5: must be an integer"),
+        (["--objective", "max_residual=inf"], "max_residual=inf: must be a finite number"),
+        (["--objective", "normalize_disp=maybe"], "normalize_disp='maybe': must be true or false"),
+        (["--max-residual", "nan"], "max_residual=nan: must be a finite number"),
+    ],
+)
+def test_bad_numbers_are_named_before_anything_runs(capsys, data, tmp_path, tiny_train_argv, option, needle):
+    out = tmp_path / "run"
+    fails(capsys, *_train(data, out, tiny_train_argv, "--steps", "1", *option), needles=[needle])
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("command", ["view", "app"])
+@pytest.mark.parametrize(
+    "option, needle",
+    [
+        (["--port", "70000"], "must be 0..65535"),
+        (["--port", "-5"], "must be 0..65535"),
+        (["--port", "eighty"], "not a port number"),
+        (["--host", "not a host"], "--host not a host: cannot resolve it"),
+        # TEST-NET-3: an address of no interface here; binding it sends nothing
+        (["--host", "203.0.113.7"], "--host 203.0.113.7: cannot bind to it on this machine"),
+    ],
+)
+def test_serving_options_fail_at_once_with_one_line(capsys, data, tmp_path, command, option, needle):
+    rrd = tmp_path / "x.rrd"
+    rrd.write_bytes(b"")
+    argv = ["view", str(rrd)] if command == "view" else ["app", "--data", str(data)]
+    t0 = time.monotonic()
+    try:
+        code = main([*argv, *option])
+    except SystemExit as e:  # argparse's own refusal of a bad value
+        code = e.code
+    assert time.monotonic() - t0 < 10  # no server was started and waited on
+    assert code == 2
+    assert needle in _one_error(capsys.readouterr().err)
+
+
+# --------------------------------------------------------------------------------------------
+# orphans: children die with their parent, even on kill -9
+# --------------------------------------------------------------------------------------------
+
+
+def _children_of(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+                if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(int(d.name))
+            except (OSError, IndexError, ValueError):
+                continue
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_a_child_started_with_die_with_parent_ends_when_the_parent_is_killed(tmp_path):
+    """The mechanism the demo (its trainings) and essential (its pool) use: kill -9 the parent,
+    the child goes too."""
+    code = (
+        "import subprocess, sys, time\n"
+        "from workbench.children import die_with_parent\n"
+        "sleeper = [sys.executable, '-c', 'import time; time.sleep(120)']\n"
+        "c = subprocess.Popen(sleeper, preexec_fn=die_with_parent)\n"
+        "print(c.pid, flush=True); time.sleep(120)\n"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    assert _alive(child)
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 10
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _alive(child)
+
+
+def test_killing_essential_leaves_no_pool_worker(make_synth, tmp_path):
+    data = make_synth(tmp_path / "data", scenes=2, frames=40, height=64, width=208, moving=1)
+    proc = subprocess.Popen([*SFMWB, "essential", str(data), "--workers", "2", "--no-progress"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 60
+    workers: list[int] = []
+    while time.monotonic() < deadline and proc.poll() is None:
+        workers = [
+            c
+            for c in _children_of(proc.pid)
+            if "resource_tracker" not in Path(f"/proc/{c}/cmdline").read_bytes().decode(errors="replace")
+        ]
+        if len(workers) >= 2:
+            break
+        time.sleep(0.05)
+    if proc.poll() is not None:
+        pytest.skip("essential finished before its pool could be seen")
+    assert workers, "no pool worker seen"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 10
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(w) for w in workers)
+
+
+# --------------------------------------------------------------------------------------------
+# an unsafe checkpoint: refused, and the message says why and what to do
+# --------------------------------------------------------------------------------------------
+
+
+class _Pickled:  # any object beyond tensors and containers: weights_only refuses it
+    pass
+
+
+def test_a_checkpoint_with_pickled_objects_is_refused_saying_why(capsys, data, tmp_path):
+    path = tmp_path / "unsafe.pt"
+    torch.save({"state": _Pickled()}, path)
+    line = fails(capsys, "predict", path, data, "--out", tmp_path / "pred", needles=[path, "refused"])
+    assert "could run code" in line and "weights_only=False" in line and "trust" in line
+    assert not (tmp_path / "pred").exists()
