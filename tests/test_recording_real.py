@@ -57,3 +57,26 @@ def test_recorded_lidar_cloud_is_the_back_projected_scan(scan, tmp_path):
     want, _ = backproject_depth(gt, K)
     assert got.shape == want.shape
     np.testing.assert_allclose(got, want, atol=1e-3)
+
+
+def test_training_recording_shows_no_depth_map_for_a_frame_without_a_scan(tmp_path):
+    """A snippet whose target has no scan carries an all-zero gt_depth (no reading): the training
+    recording clears the GT depth view at that step instead of logging a black map as data."""
+    import test_recording_training as T
+
+    from workbench.recording.training import TrainingRecorder
+
+    path = tmp_path / "train.rrd"
+    rec = TrainingRecorder.open(path, run_name="no scan", log_images_every=1)
+    rec.on_start({"variant": "ours"})
+    for step in (1, 2):
+        info, batch, out, obj = T.make_step(step)
+        if step == 2:
+            batch["gt_depth"] = batch["gt_depth"] * 0
+        rec.on_step(info, batch, out, obj)
+    rec.on_end()
+    r = open_recording(path)
+    assert (r.at(paths.TARGET_GT_DEPTH, 1) > 0).any()
+    with pytest.raises(KeyError):
+        r.at(paths.TARGET_GT_DEPTH, 2)
+    assert r.at(paths.TARGET_DEPTH, 2).shape == r.at(paths.TARGET_DEPTH, 1).shape  # the rest is there

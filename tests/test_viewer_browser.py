@@ -66,7 +66,9 @@ def test_web_viewer_shows_the_recording(tmp_path):
     _require_browser()
     from playwright.sync_api import sync_playwright
 
-    rrd = make_recording(tmp_path / "train.rrd")
+    # SFMWB_VIEW_RRD=FILE.rrd: that recording instead (docs/recording_kitti0926.png is the
+    # drive's training recording, saved with SFMWB_SCREENSHOT=PATH)
+    rrd = Path(os.environ.get("SFMWB_VIEW_RRD") or make_recording(tmp_path / "train.rrd"))
     proc = subprocess.Popen(
         [str(SFMWB), "view", str(rrd), "--renderer", "webgl"],
         stdout=subprocess.PIPE,

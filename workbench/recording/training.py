@@ -401,11 +401,14 @@ class TrainingRecorder:
         rec.log(paths.INV_DEPTH, _jpeg(rr, inv, qm))
         if batch.get("gt_depth") is not None:
             gtd = to_numpy(batch["gt_depth"][b, 0]).astype(np.float32)
-            png, meter = encode_depth_png(gtd)
-            rec.log(
-                paths.TARGET_GT_DEPTH,
-                rr.EncodedDepthImage(blob=png, media_type="image/png", meter=meter, colormap="turbo"),
-            )
+            if (gtd > 0).any():
+                png, meter = encode_depth_png(gtd)
+                rec.log(
+                    paths.TARGET_GT_DEPTH,
+                    rr.EncodedDepthImage(blob=png, media_type="image/png", meter=meter, colormap="turbo"),
+                )
+            else:  # a frame without a reading (no scan): shown empty, not as an all-zero depth map
+                rec.log(paths.TARGET_GT_DEPTH, rr.Clear(recursive=False))
         if batch.get("gt_motion") is not None:
             mot = to_numpy(batch["gt_motion"][b, 0])
             rec.log(paths.TARGET_GT_MOTION, rr.SegmentationImage(np.ascontiguousarray(mot.astype(np.uint16))))
