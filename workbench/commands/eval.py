@@ -2,7 +2,7 @@
 
     sfmwb eval depth --kitti-raw RAW --predictions depth.npy [--split test_files_eigen.txt]
     sfmwb eval depth --data DATA --checkpoint CKPT [--moving] [--pointclouds] [--ply DIR]
-    sfmwb eval pose  --kitti-odometry ROOT [--sequence 09] (--checkpoint CKPT | --predictions DIR)
+    sfmwb eval pose  --kitti-odometry ROOT [--sequence 09] [--cam 0] (--checkpoint CKPT | --predictions DIR)
                      [--five-point]    (--five-point alone: the five-point column only)
     sfmwb eval pose  --data DATA --checkpoint CKPT [--five-point]
 
@@ -121,6 +121,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--sequence", default=None, help="--kitti-odometry: sequence name, e.g. 09")
     p.add_argument(
+        "--cam",
+        type=int,
+        default=None,
+        help="--kitti-odometry: camera, e.g. 0 for the left grayscale one (default: 2 where image_2/ "
+        "exists, else the only image_N/ folder)",
+    )
+    p.add_argument(
         "--frames", default=None, metavar="FIRST-LAST", help="--kitti-odometry: only these frames, e.g. 12-14"
     )
     p.add_argument("--split", default=None, help="--data: test, val, train or all")
@@ -137,7 +144,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="five-point ATDE (the scene's cache, or computed on the fly); alone: five-point only",
     )
     p.add_argument(
-        "--length", type=int, default=None, help="snippet length (default: the model's, the files', or 3)"
+        "--length",
+        type=int,
+        default=None,
+        help="snippet length (default: the model's, the files', or 3); with --checkpoint a longer one "
+        "(5 for a 3-frame net) chains the net's windows",
     )
     p.add_argument("--stride", type=int, default=1, help="frame stride inside a snippet (default 1)")
     _common(p)
@@ -306,18 +317,19 @@ def _run_pose(args) -> int:
     from workbench.errors import WorkbenchError
     from workbench.evaluation import report as R
     from workbench.evaluation.items import folder_pose_sequences, odometry_pose_sequence, parse_frame_range
+    from workbench.evaluation.pose import baseline_table
     from workbench.evaluation.run_pose import run_pose
 
     _check_json(args)
     if args.checkpoint and args.predictions:
         raise WorkbenchError("eval pose: give --checkpoint or --predictions, not both")
     if args.kitti_odometry:
-        seqs = [
-            odometry_pose_sequence(Path(args.kitti_odometry), args.sequence, parse_frame_range(args.frames))
-        ]
+        root = Path(args.kitti_odometry)
+        cam = args.cam if args.cam is not None else _odometry_cam(root, args.sequence)
+        seqs = [odometry_pose_sequence(root, args.sequence, parse_frame_range(args.frames), cam=cam)]
     else:
-        if args.frames:
-            raise WorkbenchError("--frames works with --kitti-odometry only")
+        if args.frames or args.cam is not None:
+            raise WorkbenchError("--frames and --cam work with --kitti-odometry only")
         seqs = folder_pose_sequences(Path(args.data), args.split)
     model = _load_model(args)
     recorder = _open_recorder(args, "eval pose")
@@ -335,7 +347,7 @@ def _run_pose(args) -> int:
         )
         if rep.get("n_missing_files"):
             _warn_missing(rep)
-        table = R.pose_table(rep, rep["length"])
+        table = R.pose_table(rep, rep["length"]) + "\n\nATDE by baseline (rad)\n" + baseline_table(rep)
         if recorder is not None:
             _record_trajectory(recorder, traj, args.stride)
             recorder.log_summary(table)
@@ -347,6 +359,27 @@ def _run_pose(args) -> int:
         R.write_report(args.json, rep)
         print(f"wrote {args.json}")
     return 0
+
+
+def _odometry_cam(root, sequence) -> int:
+    """The camera of an odometry sequence when --cam is not given: 2 (the left colour camera, the
+    benchmark's) where its folder exists, else the one image_N/ folder there (e.g. a grayscale-only
+    copy); several without image_2 ask for --cam."""
+    import re
+
+    from workbench.errors import WorkbenchError
+
+    seq_dir = root / "sequences" / sequence if (root / "sequences").is_dir() and sequence else root
+    if (seq_dir / "image_2").is_dir() or not seq_dir.is_dir():
+        return 2  # the loader says what is missing
+    cams = sorted(int(m.group(1)) for p in seq_dir.iterdir() if (m := re.fullmatch(r"image_(\d)", p.name)))
+    if len(cams) == 1:
+        return cams[0]
+    if cams:
+        raise WorkbenchError(
+            f"{seq_dir}: no image_2/; name the camera, one of --cam {', '.join(map(str, cams))}"
+        )
+    return 2
 
 
 def _warn_missing(rep) -> None:

@@ -11,6 +11,18 @@ frame; the predicted positions are shifted so that the first ones coincide, one 
 ATDE. For each (target, source) pair, the angle in radians between the predicted and the true
 translation direction of ``T_src_tgt``, with no scale; the same for the five-point algorithm.
 
+Baseline. Beside each pair's ATDE, how far the camera truly moved between the two frames: the
+length in metres of the true ``T_src_tgt`` translation (``baseline_m``) and the angle of its
+rotation (``rotation_rad``). A direction from a short baseline rests on little parallax, so the
+five-point ATDE of a slow start is large while that of driving at speed is small: the binned
+summaries (:func:`binned_atde`, edges :data:`BASELINE_EDGES_M` and :data:`ROTATION_EDGES_RAD`)
+say where each method's error comes from.
+
+Reference predictors (:func:`reference_snippet`): what a snippet ATE or ATDE is worth against
+poses that look at no image: ``zero_motion`` (every pose the identity; no direction, so no ATDE)
+and ``constant_forward`` (no rotation, one unit along +z, the camera's optical axis, per frame:
+a car driving straight ahead).
+
 Predicted snippets come as SfMLearner's ``T_first_i`` (camera i to the snippet's first camera);
 their files are read and written by :mod:`workbench.evaluation.predictions`.
 """
@@ -18,7 +30,7 @@ their files are read and written by :mod:`workbench.evaluation.predictions`.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -28,11 +40,27 @@ __all__ = [
     "snippet_positions",
     "snippet_ate",
     "translation_angle",
+    "rotation_angle",
+    "pair_motion",
+    "BASELINE_EDGES_M",
+    "ROTATION_EDGES_RAD",
+    "binned_atde",
+    "reference_snippet",
+    "REFERENCE_PREDICTORS",
     "SnippetResult",
     "evaluate_snippet",
     "summarize",
+    "summarize_pairs",
+    "pair_rows",
+    "baseline_table",
     "chain_snippets",
 ]
+
+# Bin edges of the baseline summaries: a 1-2-5 series covering a handheld camera at a frame
+# stride (centimetres) to a car at speed over two frames (metres); the last bin is open.
+BASELINE_EDGES_M = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, float("inf"))
+ROTATION_EDGES_RAD = tuple(np.radians([0.0, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0])) + (float("inf"),)
+REFERENCE_PREDICTORS = ("zero_motion", "constant_forward")
 
 
 def snippet_positions(T_world_cam: np.ndarray) -> np.ndarray:
@@ -41,7 +69,9 @@ def snippet_positions(T_world_cam: np.ndarray) -> np.ndarray:
     T_world_cam: (n, 4, 4) camera-to-world (or camera-to-anything) -> (n, 3); row 0 is zero.
     """
     T_first = invert_pose(T_world_cam[0])[None] @ T_world_cam
-    return T_first[:, :3, 3]
+    xyz = T_first[:, :3, 3].copy()
+    xyz[0] = 0.0  # exactly: T^-1 T leaves ~1e-15 there, which a zero prediction would fit a scale to
+    return xyz
 
 
 def snippet_ate(gt_xyz: np.ndarray, pred_xyz: np.ndarray) -> tuple[float, float, float]:
@@ -56,7 +86,9 @@ def snippet_ate(gt_xyz: np.ndarray, pred_xyz: np.ndarray) -> tuple[float, float,
         raise ValueError(f"gt and pred must both be (n, 3), got {gt.shape} and {pred.shape}")
     pred = pred + (gt[0] - pred[0])[None]
     denom = float(np.sum(pred**2))
-    scale = float(np.sum(gt * pred) / denom) if denom > 0 else 0.0
+    # a prediction of no motion (rounding-level positions) has no scale to fit: 0, not 1e12
+    tiny = 1e-20 * max(float(np.sum(gt**2)), 1e-300)
+    scale = float(np.sum(gt * pred) / denom) if denom > tiny else 0.0
     sq = float(np.sum((scale * pred - gt) ** 2))
     n = gt.shape[0]
     return float(np.sqrt(sq) / n), float(np.sqrt(sq / n)), scale
@@ -75,12 +107,47 @@ def translation_angle(t_pred: np.ndarray, t_gt: np.ndarray) -> np.ndarray:
     return np.where((na > 0) & (nb > 0), ang, np.nan)
 
 
+def rotation_angle(R: np.ndarray) -> np.ndarray:
+    """Angle (radians, in [0, pi]) of rotation matrices. R: (..., 3, 3) -> (...)."""
+    R = np.asarray(R, dtype=np.float64)
+    # atan2(sin, cos) rather than arccos(cos): arccos loses the small angles of neighbouring frames
+    # (cos within 1e-7 of 1 leaves ~5e-4 rad of noise)
+    cos = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
+    axis = np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
+    )
+    return np.arctan2(np.linalg.norm(axis, axis=-1) / 2.0, cos)
+
+
+def pair_motion(T_world_gt: np.ndarray, target_index: int) -> tuple[np.ndarray, np.ndarray]:
+    """The true motion of each (target, source) pair of a snippet.
+
+    T_world_gt: (n, 4, 4) camera-to-world poses -> (baseline_m (n-1,), rotation_rad (n-1,)): the
+    length of the translation of T_src_tgt (the distance between the two camera centres) and the
+    angle of its rotation, sources in temporal order without the target.
+    """
+    T_src_tgt = src_tgt_from_snippet(invert_pose(T_world_gt[0])[None] @ T_world_gt, target_index)
+    return np.linalg.norm(T_src_tgt[:, :3, 3], axis=-1), rotation_angle(T_src_tgt[:, :3, :3])
+
+
+def reference_snippet(name: str, n: int) -> np.ndarray:
+    """(n, 4, 4) T_first_i of a reference predictor that looks at no image (REFERENCE_PREDICTORS):
+    'zero_motion' (identities) or 'constant_forward' (camera i at (0, 0, i), no rotation)."""
+    if name not in REFERENCE_PREDICTORS:
+        raise ValueError(f"unknown reference predictor {name!r}; one of {', '.join(REFERENCE_PREDICTORS)}")
+    T = np.tile(np.eye(4), (n, 1, 1))
+    if name == "constant_forward":
+        T[:, 2, 3] = np.arange(n, dtype=np.float64)
+    return T
+
+
 @dataclasses.dataclass(frozen=True)
 class SnippetResult:
     """One snippet: its scene and frames (first..last), the target's position in it, and the numbers.
 
     atde: per source (n-1,) radians for the network (NaN where not predicted);
-    atde_five_point: per source, NaN where the five-point algorithm gave nothing usable.
+    atde_five_point: per source, NaN where the five-point algorithm gave nothing usable;
+    baseline_m, rotation_rad: per source, the true motion of the pair (:func:`pair_motion`).
     """
 
     scene: str
@@ -91,6 +158,14 @@ class SnippetResult:
     scale: float
     atde: tuple[float, ...]
     atde_five_point: tuple[float, ...]
+    baseline_m: tuple[float, ...] = ()
+    rotation_rad: tuple[float, ...] = ()
+
+    @property
+    def pairs(self) -> list[tuple[int, int]]:
+        """(target frame, source frame) per source, in the order of atde."""
+        tgt = self.frames[self.target_index]
+        return [(tgt, f) for k, f in enumerate(self.frames) if k != self.target_index]
 
     def to_json(self) -> dict:
         def clean(v):
@@ -105,6 +180,8 @@ class SnippetResult:
             "scale": clean(self.scale),
             "atde": [clean(v) for v in self.atde],
             "atde_five_point": [clean(v) for v in self.atde_five_point],
+            "baseline_m": [clean(v) for v in self.baseline_m],
+            "rotation_rad": [clean(v) for v in self.rotation_rad],
         }
 
 
@@ -137,6 +214,7 @@ def evaluate_snippet(
         ate = rmse = scale = float("nan")
         atde = nan
     fp = nan if five_point_t is None else translation_angle(five_point_t, gt_src_tgt[:, :3, 3])
+    baseline, rotation = pair_motion(T_world_gt, target_index)
     return SnippetResult(
         scene=scene,
         frames=tuple(int(f) for f in frames),
@@ -146,6 +224,8 @@ def evaluate_snippet(
         scale=scale,
         atde=tuple(float(v) for v in atde),
         atde_five_point=tuple(float(v) for v in fp),
+        baseline_m=tuple(float(v) for v in baseline),
+        rotation_rad=tuple(float(v) for v in rotation),
     )
 
 
@@ -186,6 +266,152 @@ def summarize(results: Sequence[SnippetResult]) -> dict:
         "atde_five_point_common_mean": _nanmean([b for _, b in both]),
         "n_pairs_common": len(both),
     }
+
+
+def _nanmedian(values) -> float | None:
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else None
+
+
+def pair_rows(
+    results: Sequence[SnippetResult], references: Mapping[str, Sequence[SnippetResult]] | None = None
+) -> list[dict]:
+    """One row per (target, source) pair of the snippets: ``scene``, ``target``, ``source`` (frame
+    numbers), ``offset`` (source - target, frames), ``baseline_m``, ``rotation_rad``, ``atde``,
+    ``atde_five_point`` (None where absent) and ``atde_<name>`` per reference predictor.
+    references: {name: results of that predictor on the same snippets, in the same order}."""
+    references = references or {}
+    for name, refs in references.items():
+        if len(refs) != len(results):
+            raise ValueError(f"reference {name!r}: {len(refs)} snippets, expected {len(results)}")
+
+    def clean(v):
+        return float(v) if np.isfinite(v) else None
+
+    rows = []
+    for i, r in enumerate(results):
+        for k, (tgt, src) in enumerate(r.pairs):
+            row = {
+                "scene": r.scene,
+                "target": tgt,
+                "source": src,
+                "offset": src - tgt,
+                "baseline_m": clean(r.baseline_m[k]) if r.baseline_m else None,
+                "rotation_rad": clean(r.rotation_rad[k]) if r.rotation_rad else None,
+                "atde": clean(r.atde[k]),
+                "atde_five_point": clean(r.atde_five_point[k]),
+            }
+            for name, refs in references.items():
+                row[f"atde_{name}"] = clean(refs[i].atde[k])
+            rows.append(row)
+    return rows
+
+
+def binned_atde(motion: np.ndarray, columns: Mapping[str, np.ndarray], edges: Sequence[float]) -> list[dict]:
+    """ATDE per bin of the true motion of the pairs.
+
+    motion: (P,) baseline (m) or rotation (rad) per pair; columns: {name: (P,) ATDE per pair, NaN
+    where absent}, e.g. ``atde``, ``atde_five_point``; edges: (B+1,) increasing, bin b holds
+    edges[b] <= motion < edges[b+1] -> one dict per non-empty bin: ``lo``, ``hi`` (None: open),
+    ``n_pairs``, ``motion_median``, and per column (the other motion quantity may be one)
+    ``n_<name>``, ``<name>_median``, ``<name>_mean`` over its finite values; where both ``atde``
+    and ``atde_five_point`` are columns also ``n_common``, ``atde_common_mean`` and
+    ``atde_five_point_common_mean`` (the pairs both have).
+    """
+    motion = np.asarray(motion, dtype=np.float64)
+    cols = {k: np.asarray(v, dtype=np.float64) for k, v in columns.items()}
+    for k, v in cols.items():
+        if v.shape != motion.shape:
+            raise ValueError(f"column {k!r} has shape {v.shape}, motion {motion.shape}")
+    edges = np.asarray(edges, dtype=np.float64)
+    if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) <= 0):
+        raise ValueError(f"edges must be increasing, got {edges.tolist()}")
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        inside = np.isfinite(motion) & (motion >= lo) & (motion < hi)
+        if not inside.any():
+            continue
+        b = {
+            "lo": float(lo),
+            "hi": float(hi) if np.isfinite(hi) else None,
+            "n_pairs": int(inside.sum()),
+            "motion_median": float(np.median(motion[inside])),
+        }
+        for name, v in cols.items():
+            vi = v[inside]
+            b[f"n_{name}"] = int(np.isfinite(vi).sum())
+            b[f"{name}_median"] = _nanmedian(vi)
+            b[f"{name}_mean"] = _nanmean(vi)
+        if "atde" in cols and "atde_five_point" in cols:
+            both = inside & np.isfinite(cols["atde"]) & np.isfinite(cols["atde_five_point"])
+            b["n_common"] = int(both.sum())
+            b["atde_common_mean"] = _nanmean(cols["atde"][both])
+            b["atde_five_point_common_mean"] = _nanmean(cols["atde_five_point"][both])
+        out.append(b)
+    return out
+
+
+def summarize_pairs(
+    results: Sequence[SnippetResult], references: Mapping[str, Sequence[SnippetResult]] | None = None
+) -> dict:
+    """The per-pair view of a run: ``pairs`` (:func:`pair_rows`), ``by_baseline`` and
+    ``by_rotation`` (``{"quantity", "unit", "edges", "bins"}``, bins of :func:`binned_atde`; the
+    open last edge is None in JSON), and ``reference_predictors``: per name its ``ate_mean``,
+    ``ate_std``, ``ate_rmse_mean``, ``atde_mean``, ``atde_median`` over the same snippets."""
+    references = references or {}
+    rows = pair_rows(results, references)
+
+    def col(key):
+        return np.array([np.nan if r[key] is None else r[key] for r in rows], dtype=np.float64)
+
+    columns = {k: col(k) for k in ("atde", "atde_five_point", *(f"atde_{n}" for n in references))}
+    out: dict = {"pairs": rows}
+    for key, quantity, other, unit, edges in (
+        ("by_baseline", "baseline_m", "rotation_rad", "m", BASELINE_EDGES_M),
+        ("by_rotation", "rotation_rad", "baseline_m", "rad", ROTATION_EDGES_RAD),
+    ):
+        out[key] = {
+            "quantity": quantity,
+            "unit": unit,
+            "edges": [float(e) if np.isfinite(e) else None for e in edges],
+            # the other motion rides along (its median per bin): a slow pair also turns little
+            "bins": binned_atde(col(quantity), {**columns, other: col(other)}, edges),
+        }
+    out["reference_predictors"] = {}
+    for name, refs in references.items():
+        s = summarize(refs)
+        out["reference_predictors"][name] = {
+            "ate_mean": s["ate_mean"],
+            "ate_std": s["ate_std"],
+            "ate_rmse_mean": s["ate_rmse_mean"],
+            "atde_mean": s["atde_mean"],
+            "atde_median": _nanmedian([a for r in refs for a in r.atde]),
+        }
+    return out
+
+
+def baseline_table(report: Mapping) -> str:
+    """The ``by_baseline`` bins of a report as a markdown table: per bin the pairs, the median
+    rotation, and the ATDE median / mean (pairs) of the five-point algorithm, the network and
+    the reference predictors that the report has."""
+    # the tables' one formatter (report.py); imported here so report.py stays the tables' home
+    from workbench.evaluation.report import _f, _table
+
+    bins = report.get("by_baseline", {}).get("bins", [])
+    names = [("atde_five_point", "five-point"), ("atde", "network")]
+    names += [(f"atde_{n}", n.replace("_", " ")) for n in report.get("reference_predictors", {})]
+    names = [(k, t) for k, t in names if any(b.get(f"n_{k}") for b in bins)]
+    header = ["baseline (m)", "pairs", "median rot (deg)"] + [f"ATDE {t} med / mean (n)" for _, t in names]
+    rows = []
+    for b in bins:
+        span = f"{b['lo']:g}-{b['hi']:g}" if b["hi"] is not None else f">= {b['lo']:g}"
+        rot = b.get("rotation_rad_median")
+        cells = [span, str(b["n_pairs"]), _f(None if rot is None else float(np.degrees(rot)), 2)]
+        for k, _ in names:
+            cells.append(f"{_f(b.get(f'{k}_median'))} / {_f(b.get(f'{k}_mean'))} ({b.get(f'n_{k}', 0)})")
+        rows.append(cells)
+    return _table(header, rows)
 
 
 def chain_snippets(

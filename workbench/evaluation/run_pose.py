@@ -1,6 +1,35 @@
 """`sfmwb eval pose`: snippet ATE / ATDE (:mod:`workbench.evaluation.pose`) over every snippet of
 the sequences, the poses from a checkpoint, a folder of SfMLearner snippet files, or the
-five-point algorithm alone, into the report (DEVELOPERS.md, "Evaluation reports")."""
+five-point algorithm alone, into the report (DEVELOPERS.md, "Reports").
+
+The report's keys. Summary (``pose.summarize``; the app and the demo read these, keep them):
+``ate_mean``, ``ate_std``, ``ate_rmse_mean``, ``ate_rmse_std``, ``atde_mean``, ``atde_std``,
+``atde_five_point_mean``, ``atde_five_point_std``, ``n_snippets``, ``n_pairs``,
+``n_pairs_five_point``, ``atde_common_mean``, ``atde_five_point_common_mean``,
+``n_pairs_common``; the run: ``length``, ``stride``, ``target_index``, ``source``,
+``n_missing_files``, ``missing_files``, ``five_point_status`` (pairs per five-point status),
+``formulas``; ``snippets`` (one dict per snippet: ``scene``, ``frames``, ``target_index``,
+``ate``, ``ate_rmse``, ``scale``, ``atde``, ``atde_five_point``, and, added with the baseline
+breakdown, ``baseline_m`` and ``rotation_rad`` per source).
+
+The baseline breakdown (``pose.summarize_pairs``; every key new, none of the above changed):
+
+- ``pairs``: one row per (target, source) pair: ``scene``, ``target``, ``source``, ``offset``
+  (source - target in frames), ``baseline_m`` (length of the true T_src_tgt translation, metres),
+  ``rotation_rad`` (angle of its rotation), ``atde``, ``atde_five_point``,
+  ``atde_zero_motion`` (always None: no direction) and ``atde_constant_forward``; None where a
+  method has nothing for the pair.
+- ``by_baseline``, ``by_rotation``: ``{"quantity", "unit", "edges", "bins"}`` with the bins of
+  ``pose.binned_atde`` over ``pose.BASELINE_EDGES_M`` / ``pose.ROTATION_EDGES_RAD`` (non-empty
+  bins only; ``hi`` None is the open last bin): ``lo``, ``hi``, ``n_pairs``, ``motion_median``,
+  ``n_atde``, ``atde_median``, ``atde_mean`` and the same for ``atde_five_point``,
+  ``atde_zero_motion``, ``atde_constant_forward`` and the other motion quantity
+  (``rotation_rad_*`` in by_baseline, ``baseline_m_*`` in by_rotation), then ``n_common``,
+  ``atde_common_mean``, ``atde_five_point_common_mean``.
+- ``reference_predictors``: ``zero_motion`` and ``constant_forward`` (``pose.reference_snippet``:
+  poses that look at no image, scored on the same snippets): ``ate_mean``, ``ate_std``,
+  ``ate_rmse_mean``, ``atde_mean``, ``atde_median``.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +41,7 @@ import numpy as np
 from workbench.errors import WorkbenchError
 from workbench.evaluation.items import PoseSequence
 
-__all__ = ["run_pose"]
+__all__ = ["run_pose", "predict_snippet"]
 
 
 def _snippets(seq: PoseSequence, L: int, stride: int) -> list[list[int]]:
@@ -28,6 +57,28 @@ def _snippets(seq: PoseSequence, L: int, stride: int) -> list[list[int]]:
         if all(w in pos for w in want):
             out.append([pos[w] for w in want])
     return out
+
+
+def predict_snippet(model, imgs: Sequence[np.ndarray]) -> np.ndarray:
+    """The network's T_first_i (L, 4, 4) of a snippet of L images (H, W, 3) uint8 in temporal order.
+
+    L equal to the pose net's W views: one call, target in the middle. Longer (L = 1 + k (W - 1)):
+    k windows of W frames that share their end frames, each predicted alone and chained, so a
+    3-frame net scores 5-frame snippets (as monodepth2 composes pairs); the chain's drift is
+    part of what the 5-frame ATE then measures.
+    """
+    from workbench.geometry_np import snippet_from_src_tgt
+
+    W = model.num_views
+    if len(imgs) == W:
+        return snippet_from_src_tgt(model.predict_poses(imgs), W // 2)
+    if len(imgs) < W or (len(imgs) - 1) % (W - 1):
+        raise ValueError(f"{len(imgs)} images: not a chain of {W}-frame windows")
+    out = [np.eye(4)]
+    for start in range(0, len(imgs) - 1, W - 1):
+        T_win = snippet_from_src_tgt(model.predict_poses(imgs[start : start + W]), W // 2)
+        out += [out[-1] @ T_win[i] for i in range(1, W)]  # out[-1]: T_first_start
+    return np.stack(out)
 
 
 def run_pose(
@@ -50,20 +101,27 @@ def run_pose(
     there is one), 'on' (cache, else compute on the fly), 'off'.
     """
     from workbench.evaluation.essentials import SceneEssentialCaches
-    from workbench.evaluation.pose import evaluate_snippet, summarize
+    from workbench.evaluation.pose import (
+        REFERENCE_PREDICTORS,
+        evaluate_snippet,
+        reference_snippet,
+        summarize,
+        summarize_pairs,
+    )
     from workbench.evaluation.predictions import (
         find_snippet_file,
         read_snippet_file,
         snippet_length,
         snippet_pose_dir,
     )
-    from workbench.geometry_np import snippet_from_src_tgt
 
     if model is not None:
-        L = model.num_views
-        if length is not None and length != L:
+        W = model.num_views
+        L = length or W
+        if L < W or (L - 1) % (W - 1):
             raise WorkbenchError(
-                f"{model.path}: the pose net takes {L}-frame snippets, not --length {length}"
+                f"{model.path}: the pose net takes {W}-frame snippets; --length must be "
+                f"{W} or a chain of them ({', '.join(str(1 + k * (W - 1)) for k in (2, 3))}, ...)"
             )
     elif pred_dir is not None:
         pred_dir = snippet_pose_dir(pred_dir)
@@ -75,6 +133,7 @@ def run_pose(
         five_point = "on"
     target_index = L // 2
     results = []
+    references: dict[str, list] = {name: [] for name in REFERENCE_PREDICTORS}
     n_missing = 0
     missing: list[str] = []
     fp_status: dict[str, int] = {}
@@ -92,7 +151,7 @@ def run_pose(
         imgs = None
         if model is not None:
             imgs = [seq.read_image(p) for p in pos]
-            pred = snippet_from_src_tgt(model.predict_poses(imgs), target_index)
+            pred = predict_snippet(model, imgs)
         elif pred_dir is not None:
             f, expected = find_snippet_file(pred_dir, seq.name, frames[0])
             if f is None:
@@ -105,6 +164,8 @@ def run_pose(
             fp_t = _five_point_t(seq, pos, target_index, five_point, caches, fp_status, imgs)
         res = evaluate_snippet(seq.name, frames, T_gt, pred, target_index, fp_t)
         results.append(res)
+        for name, refs in references.items():
+            refs.append(evaluate_snippet(seq.name, frames, T_gt, reference_snippet(name, L), target_index))
         if trajectory_out is not None and pred is not None:
             trajectory_out.append((seq.name, frames, T_gt, pred, res.scale))
         if progress:
@@ -120,6 +181,7 @@ def run_pose(
             "length": L,
             "stride": stride,
             "target_index": target_index,
+            "composed_from": model.num_views if model is not None and L != model.num_views else None,
             "source": (
                 f"checkpoint {model.path}"
                 if model is not None
@@ -134,12 +196,17 @@ def run_pose(
                 "ate": "SfMLearner: sqrt(sum_i ||s pred_i - gt_i||^2) / n, first poses aligned, "
                 "least-squares s",
                 "ate_rmse": "true RMSE: sqrt(sum_i ||s pred_i - gt_i||^2 / n)",
+                "composed": "a snippet longer than the pose net's (composed_from frames) chains its "
+                "windows sharing end frames: T_first_k = T_first_start @ T_start_k",
                 "atde": "angle (rad) between predicted and true translation directions of T_src_tgt, "
                 "per pair",
+                "baseline_m": "length (m) of the true T_src_tgt translation of the pair",
+                "rotation_rad": "angle (rad) of the true T_src_tgt rotation of the pair",
             },
             "snippets": [r.to_json() for r in results],
         }
     )
+    report.update(summarize_pairs(results, references))
     return report
 
 

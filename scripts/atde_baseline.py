@@ -1,0 +1,164 @@
+"""ATDE against the true baseline of each pair, from `sfmwb eval pose --json` reports (their
+``pairs`` and ``by_baseline`` keys), as one PNG.
+
+    .venv/bin/python scripts/atde_baseline.py k07=k07.json kitchen=kitchen.json --out docs/atde_baseline.png
+
+x: the distance the camera truly moved between target and source (metres, log scale); y: the
+angle between the estimated and the true translation direction (radians, log scale). Per report
+one colour: its pairs as dots (five-point: circles, network: crosses) and the median of each
+baseline bin as a line (five-point solid, network dashed, the constant-forward reference that
+looks at no image dotted, paler). The horizontal line is the paper's five-point ATDE, 0.0204 rad, a mean
+over KITTI odometry sequence 09 (method.md section 5): another sequence, a reference and not the
+same pairs. A report without ``pairs`` / ``by_baseline`` (written before the baseline breakdown,
+or not a pose report) is refused with one line naming it, and nothing is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import math
+import shlex
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+PAPER_FIVE_POINT_ATDE = 0.0204  # rad, KITTI odometry 09 (method.md section 5, the paper's Table 1)
+COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
+FLOOR = 1e-4  # an ATDE of 0 has no place on a log axis: drawn at the floor
+METHODS = (  # pair key, label, dot marker, median line style
+    ("atde_five_point", "five-point", "o", "-"),
+    ("atde", "network", "x", "--"),
+    ("atde_constant_forward", "constant forward (no image)", None, ":"),
+)
+
+
+def _error(msg: str) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return 2
+
+
+def load_report(spec: str) -> tuple[str, dict]:
+    """'NAME=PATH' or 'PATH' -> (name, report); ValueError with one line naming the file otherwise."""
+    name, sep, path = spec.partition("=")
+    if not sep:
+        name, path = Path(spec).stem, spec
+    p = Path(path)
+    try:
+        report = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{p}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{p}: not a JSON report ({type(e).__name__})") from None
+    if not isinstance(report, dict):
+        raise ValueError(f"{p}: not a pose report (a JSON object with pairs and by_baseline)")
+    pairs = report.get("pairs")
+    bins = report.get("by_baseline", {}).get("bins") if isinstance(report.get("by_baseline"), dict) else None
+    if not isinstance(pairs, list) or not isinstance(bins, list):
+        raise ValueError(
+            f"{p}: no pairs / by_baseline (make it with `sfmwb eval pose --json`; "
+            "reports written before the baseline breakdown lack them)"
+        )
+    if not pairs or not all(isinstance(r, dict) and "baseline_m" in r for r in pairs):
+        raise ValueError(f"{p}: its pairs have no baseline_m")
+    if not any(r.get(k) is not None for r in pairs for k, *_ in METHODS[:2]):
+        raise ValueError(f"{p}: no pair has an ATDE (neither five-point nor network)")
+    return name, report
+
+
+def plot(reports: list[tuple[str, dict]]) -> bytes:
+    """The PNG (bytes) of ATDE against baseline for the reports."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import matplotlib.ticker  # noqa: F401 (matplotlib.ticker below)
+
+    fig, ax = plt.subplots(figsize=(8.5, 5.5))
+    for (name, rep), colour in zip(reports, COLOURS, strict=False):
+        pairs = [r for r in rep["pairs"] if r.get("baseline_m") is not None and r["baseline_m"] > 0]
+        bins = rep["by_baseline"]["bins"]
+        for key, label, marker, style in METHODS:
+            pts = [(r["baseline_m"], max(r[key], FLOOR)) for r in pairs if r.get(key) is not None]
+            if not pts:
+                continue
+            if marker is not None:
+                ax.scatter(
+                    *zip(*pts, strict=True), s=9, marker=marker, color=colour, alpha=0.35, linewidths=0.8
+                )
+            med = [
+                (b["motion_median"], b.get(f"{key}_median"))
+                for b in bins
+                if b.get(f"{key}_median") is not None
+            ]
+            if med:
+                n = sum(b.get(f"n_{key}", 0) for b in bins)
+                ax.plot(
+                    [m for m, _ in med],
+                    [max(v, FLOOR) for _, v in med],
+                    style,
+                    color=colour,
+                    alpha=1.0 if marker is not None else 0.6,
+                    marker="s" if marker is not None else None,
+                    markersize=4,
+                    linewidth=1.6,
+                    label=f"{name}: {label}, bin median ({n} pairs)",
+                )
+    ax.axhline(PAPER_FIVE_POINT_ATDE, color="black", linewidth=1.0, linestyle="-.")
+    ax.text(
+        0.01,
+        PAPER_FIVE_POINT_ATDE * 1.08,
+        "paper: five-point ATDE 0.0204 rad, mean over KITTI 09 (another sequence)",
+        transform=ax.get_yaxis_transform(),
+        ha="left",
+        va="bottom",
+        fontsize=8,
+    )
+    ax.set_xscale("log")
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    # label the 2s and 5s between the decades too: a plot of one sequence spans about one decade
+    ax.xaxis.set_minor_formatter(
+        matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}" if f"{v:.0e}"[0] in "25" else "")
+    )
+    ax.set_yscale("log")
+    ax.set_ylim(FLOOR * 0.8, math.pi)
+    ax.set_xlabel("true baseline between target and source (m, log)")
+    ax.set_ylabel("ATDE: translation direction error (rad, log)")
+    ax.set_title("ATDE against baseline (dots: pairs; lines: median per baseline bin)")
+    ax.grid(True, which="both", color="0.9", linewidth=0.6)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("reports", nargs="+", help="NAME=REPORT.json (or REPORT.json: named by its stem)")
+    p.add_argument("--out", type=Path, default=ROOT / "docs" / "atde_baseline.png")
+    args = p.parse_args(argv)
+    print("$ " + shlex.join(["scripts/atde_baseline.py", *argv]), flush=True)
+    if len(args.reports) > len(COLOURS):
+        return _error(f"at most {len(COLOURS)} reports, got {len(args.reports)}")
+    try:
+        reports = [load_report(spec) for spec in args.reports]
+    except ValueError as e:
+        return _error(str(e))
+    from workbench.atomic import atomic_write_bytes
+    from workbench.errors import WorkbenchError
+
+    try:
+        atomic_write_bytes(args.out, plot(reports))
+    except WorkbenchError as e:
+        return _error(str(e))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
