@@ -169,7 +169,8 @@ class TestFolderCheckpoint:
         args = ["eval", "pose", "--data", str(folders), "--split", "all", "--checkpoint", str(ckpt)]
         fp = ["--five-point"] if length == 3 else []  # on the fly, the slow part: at 3 frames only
         assert main([*args, *fp, "--length", str(length), "--json", str(out), "--no-progress"]) == 0
-        assert "ATDE by baseline" in capsys.readouterr().out
+        printed = capsys.readouterr().out
+        assert "ATDE by baseline" in printed and "constant forward (no image)" in printed
         rep = json.loads(out.read_text())
         assert all(k in rep for k in OLD_KEYS)
         assert rep["n_snippets"] == len(FRAMES) - length + 1

@@ -317,7 +317,7 @@ def _run_pose(args) -> int:
     from workbench.errors import WorkbenchError
     from workbench.evaluation import report as R
     from workbench.evaluation.items import folder_pose_sequences, odometry_pose_sequence, parse_frame_range
-    from workbench.evaluation.pose import baseline_table
+    from workbench.evaluation.pose import baseline_table, reference_table
     from workbench.evaluation.run_pose import run_pose
 
     _check_json(args)
@@ -347,7 +347,13 @@ def _run_pose(args) -> int:
         )
         if rep.get("n_missing_files"):
             _warn_missing(rep)
-        table = R.pose_table(rep, rep["length"]) + "\n\nATDE by baseline (rad)\n" + baseline_table(rep)
+        table = "\n\n".join(
+            [
+                R.pose_table(rep, rep["length"]),
+                "ATDE by baseline (rad)\n" + baseline_table(rep),
+                "Against poses that look at no image, same snippets\n" + reference_table(rep),
+            ]
+        )
         if recorder is not None:
             _record_trajectory(recorder, traj, args.stride)
             recorder.log_summary(table)

@@ -53,6 +53,7 @@ __all__ = [
     "summarize_pairs",
     "pair_rows",
     "baseline_table",
+    "reference_table",
     "chain_snippets",
 ]
 
@@ -412,6 +413,33 @@ def baseline_table(report: Mapping) -> str:
             cells.append(f"{_f(b.get(f'{k}_median'))} / {_f(b.get(f'{k}_mean'))} ({b.get(f'n_{k}', 0)})")
         rows.append(cells)
     return _table(header, rows)
+
+
+def reference_table(report: Mapping) -> str:
+    """The report's ``reference_predictors`` beside its own ATE / ATDE, as a markdown table: what
+    poses that look at no image score on the same snippets."""
+    from workbench.evaluation.report import _f, _table
+
+    rows = []
+    if report.get("ate_mean") is not None or report.get("atde_mean") is not None:
+        rows.append(("evaluated", report))
+    rows += [
+        (name.replace("_", " ") + " (no image)", v)
+        for name, v in report.get("reference_predictors", {}).items()
+    ]
+    header = ["poses", "ATE sqrt(sum e^2)/n", "ATE true RMSE", "ATDE mean (rad)"]
+    return _table(
+        header,
+        [
+            [
+                name,
+                f"{_f(v.get('ate_mean'))} +- {_f(v.get('ate_std'))}",
+                _f(v.get("ate_rmse_mean")),
+                _f(v.get("atde_mean")),
+            ]
+            for name, v in rows
+        ],
+    )
 
 
 def chain_snippets(
