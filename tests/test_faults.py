@@ -648,13 +648,13 @@ def test_stale_checkpoint_temporaries_are_removed_on_resume(capsys, data, tmp_pa
     assert (
         main(tiny_train_argv(data, out, "--variant", "norm-only", "--steps", "1", "--val-every", "100")) == 0
     )
-    stale = [out / f".last.pt.{dead_pid()}.k9x2q7wz.tmp", out / f".best.pt.{dead_pid()}.ab12cd34.tmp"]
+    stale = [out / f".last.pt.{dead_pid()}.k9x2q7wz.tmp", out / ".best.pt.ab12cd34.tmp"]  # ours, pid-less
     for p in stale:
         p.write_bytes(b"\0" * (1 << 20))
     live = out / f".best.pt.{os.getpid()}.inflight.tmp"  # a writer that is still running: kept
     live.write_bytes(b"\0")
-    # not names this tool makes (pid-less, or a user's file): never touched
-    users = [out / ".last.pt.ab12cd34.tmp", out / f".notes.{dead_pid()}.k9x2q7wz.tmp"]
+    # not names this tool writes (a user's files): never touched
+    users = [out / f".notes.{dead_pid()}.k9x2q7wz.tmp", out / ".a.b.tmp", out / ".last.pt.draft.tmp"]
     for p in users:
         p.write_bytes(b"mine")
     capsys.readouterr()

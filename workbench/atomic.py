@@ -41,9 +41,12 @@ __all__ = [
     "is_own_temporary",
 ]
 
-# .NAME.PID.RANDOM.tmp / .partial: only the names this module makes (mkstemp's 8 random
-# characters), so that a cleanup never takes a user's own `notes.1.x.tmp` for debris.
-_TEMP_RE = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[a-z0-9_]{8}\.(?P<kind>tmp|partial)$")
+# .NAME.PID.RANDOM.tmp / .partial (RANDOM: mkstemp's 8 characters, or "old" for a folder being
+# replaced), and the pid-less names of earlier versions. A cleanup takes only those whose NAME is
+# one its caller writes, so that a user's own `.notes.1.x.tmp` is never taken for debris.
+_TEMP_RE = re.compile(
+    r"^\.(?P<name>.+?)\.(?:(?P<pid>\d+)\.)?(?:[a-z0-9_]{8}|old)\.(?P<kind>tmp|partial)$"
+)
 
 
 def _umask() -> int:
@@ -259,17 +262,20 @@ def _pid_alive(pid: int) -> bool:
 def remove_stale_temporaries(folder: str | os.PathLike, names: Any) -> list[Path]:
     """Remove the temporary files and folders (``.NAME.PID.XXXXXXXX.tmp`` / ``.partial``) that a
     killed atomic write left in `folder` (not below it). Those of a writer that is still
-    running (its pid is alive) are kept. `names`: the target names whose temporaries the caller
-    itself makes (a run's last.pt, ...): nothing else is touched. Returns what was removed."""
+    running (its pid is alive) are kept. `names`: the target names the caller itself writes (a
+    collection, e.g. a run's last.pt, or a predicate on the name): nothing else is touched.
+    Returns what was removed."""
+    ours = names if callable(names) else (lambda name, names=frozenset(names): name in names)
     folder = Path(folder)
     removed: list[Path] = []
     if not folder.is_dir():
         return removed
     for p in folder.iterdir():
         m = _TEMP_RE.match(p.name)
-        if m is None or m.group("name") not in names:
+        if m is None or not ours(m.group("name")):
             continue
-        if _pid_alive(int(m.group("pid"))):
+        pid = m.group("pid")
+        if pid is not None and _pid_alive(int(pid)):
             continue
         with contextlib.suppress(OSError):
             if p.is_dir() and not p.is_symlink():

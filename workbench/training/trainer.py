@@ -196,20 +196,20 @@ def train(
     with output_lock(out, "sfmwb train") if rank0 else contextlib.nullcontext():
         try:
             ckpt = _refusals(cfg, out, arch, resume)  # everything that can refuse, before any write
-        except WorkbenchError:
-            if created and rank0:  # leave no folder behind that the user did not have
-                with contextlib.suppress(OSError):
-                    out.rmdir()
-            raise
-        ctx = D.setup(cfg.device)
-        try:
-            run = _Run(cfg, ctx, ckpt, arch, observers, objective_fn)
+            ctx = D.setup(cfg.device)
             try:
-                return run.loop()
+                run = _Run(cfg, ctx, ckpt, arch, observers, objective_fn)
+                try:
+                    return run.loop()
+                finally:
+                    run.notify("on_end")
             finally:
-                run.notify("on_end")
-        finally:
-            D.teardown(ctx)
+                D.teardown(ctx)
+        except BaseException:
+            if created and rank0:  # a run that wrote nothing leaves no folder the user did not have
+                with contextlib.suppress(OSError):
+                    out.rmdir()  # only if empty
+            raise
 
 
 def _refusals(cfg: TrainConfig, out: Path, arch: dict, resume: bool) -> dict | None:

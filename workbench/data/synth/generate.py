@@ -116,6 +116,13 @@ def render_scene(cfg: SynthConfig, index: int, atlas=None) -> SceneRender:
 SPLIT_FILES = ("train.txt", "val.txt", "test_files.txt")
 
 
+def _own_name(name: str) -> bool:
+    """The names synth writes into a dataset root (its build folder, its scenes)."""
+    import re
+
+    return name == "synth" or re.fullmatch(r"synth_\d{3,}", name) is not None
+
+
 def generate(
     out: str | Path,
     cfg: SynthConfig,
@@ -144,7 +151,7 @@ def generate(
     if out.exists() and not out.is_dir():
         raise WorkbenchError(f"{out}: exists and is not a folder")
     if out.is_dir():
-        remove_stale_temporaries(out, ('synth',))  # the build folder of a killed run
+        remove_stale_temporaries(out, _own_name)  # the build folder of a killed run
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise WorkbenchError(
             f"{out}: folder exists and is not empty (pass --overwrite to replace its scenes)"
