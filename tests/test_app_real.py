@@ -188,3 +188,21 @@ def test_epipolar_mask_figure_writes_a_png(drive, tmp_path):
     )
     img = cv2.imread(str(out))
     assert img is not None and img.shape[1] > 2 * img.shape[0] and img.std() > 10
+
+
+def test_cloud_colours_tell_the_two_clouds_apart(app):
+    """'Colour clouds by: cloud' draws the model's cloud in its colour and the LiDAR's white (a
+    near-constant predicted depth otherwise hides the scan behind an image-coloured sheet); the
+    montage wraps at three tiles a line so the panel keeps its labels readable."""
+    from workbench.app.images import GT_COLOR
+
+    app.view.gui_color.value = "cloud"
+    try:
+        info = _show(app, SCAN)
+        gt, ours = app.scene_view.clouds[GT_NAME], app.scene_view.clouds["ours"]
+        assert (np.asarray(gt.colors) == GT_COLOR).all()
+        assert (np.asarray(ours.colors) == app.scene_view.color_of("ours")).all()
+    finally:
+        app.view.gui_color.value = "image"
+    tile_w = info["montage"].shape[1]
+    assert tile_w <= 3 * 320 + 2 * 3 and info["montage"].shape[0] > 3 * 100

@@ -64,6 +64,20 @@ def _inputs(shared_data, tmp_path) -> tuple[AppConfig, int]:
     return AppConfig(data=data, models=(("ours", ckpt),)), 3
 
 
+def _look_from_above(app, T_world_cam: np.ndarray) -> None:
+    """Every client's camera above and to the right of the frame's camera, looking ahead: the
+    predicted and the LiDAR cloud side by side instead of one hiding the other."""
+    R, c = T_world_cam[:3, :3], T_world_cam[:3, 3]
+    fwd, up, right = R @ np.array([0, 0, 1.0]), R @ np.array([0, -1.0, 0]), R @ np.array([1.0, 0, 0])
+    d = app.scene_caches[app.state.view.scene].scale / 0.06  # the median depth
+    eye, target = c - 0.2 * d * fwd + 0.9 * d * up + 0.6 * d * right, c + 0.8 * d * fwd
+    for client in app.server.get_clients().values():
+        with client.atomic():
+            client.camera.up_direction = tuple(up)
+            client.camera.position = tuple(eye)
+            client.camera.look_at = tuple(target)
+
+
 def test_app_on_the_drive_in_browser(browser, shared_data, tmp_path):
     cfg, frame = _inputs(shared_data, tmp_path)
     inputs = load_inputs(cfg, log=lambda m: None)
@@ -87,7 +101,8 @@ def test_app_on_the_drive_in_browser(browser, shared_data, tmp_path):
             wait_idle(app)
             if app.cloud_metrics.of(info["scene"], frame, "ours"):
                 break
-        app._place_camera()  # behind the target camera, both clouds ahead
+        app.view.gui_color.value = "cloud"  # the model's cloud in its colour, the LiDAR's white
+        _look_from_above(app, info["T_world_cam"])
         close = page.locator(".mantine-Notification-closeButton")  # the software-WebGL notice
         if close.count():
             close.first.click()
@@ -101,11 +116,8 @@ def test_app_on_the_drive_in_browser(browser, shared_data, tmp_path):
         assert "traceback" not in body and "render failed" not in body
         assert "chamfer" in body and "no motion masks in this dataset" in body
         out = os.environ.get("SFMWB_APP_REAL_SCREENSHOT")
-        if out:  # docs/app_kitti0926.png: a JPEG-sized PNG (the page's colours, fewer bytes)
-            small = cv2.resize(
-                img, (img.shape[1] * 3 // 4, img.shape[0] * 3 // 4), interpolation=cv2.INTER_AREA
-            )
-            cv2.imwrite(out, small, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        if out:  # docs/app_kitti0926.png
+            Path(out).write_bytes(shot)
     finally:
         page.close()
         app.stop()

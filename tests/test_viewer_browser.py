@@ -98,6 +98,8 @@ def test_web_viewer_shows_the_recording(tmp_path):
             page = browser.new_page(viewport={"width": 1600, "height": 900})
             page.goto(url)
             frac, shot = 0.0, b""
+            # a real drive's recording has more white space (sparse LiDAR, empty moving-map views)
+            want = 0.02 if os.environ.get("SFMWB_VIEW_RRD") else 0.08
             # software WebGL on 2 busy cores can take most of a minute for one frame: a screenshot
             # waits for it (playwright's default of 30 s timed the test out in a full run)
             shot_timeout_ms = 90_000
@@ -106,7 +108,7 @@ def test_web_viewer_shows_the_recording(tmp_path):
                 time.sleep(3)
                 shot = page.screenshot(timeout=shot_timeout_ms)
                 frac = saturated_fraction(shot)
-                if frac > 0.08:
+                if frac > want:
                     time.sleep(2)  # let the remaining views finish loading
                     shot = page.screenshot(timeout=shot_timeout_ms)
                     frac = saturated_fraction(shot)
@@ -118,7 +120,7 @@ def test_web_viewer_shows_the_recording(tmp_path):
             (tmp_path / "viewer.png").write_bytes(shot)
             browser.close()
         assert "panic" not in body and "crash" not in body, body[:500]
-        assert frac > 0.08, (
+        assert frac > want, (
             f"the page does not show the recording (saturated share {frac:.3f}); see {tmp_path}/viewer.png"
         )
 

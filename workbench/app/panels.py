@@ -89,7 +89,9 @@ def build_scrub_panel(server, scenes: Sequence[str], n_frames: int) -> ScrubPane
 def build_view_panel(server, cloud_names: Sequence[str]) -> ViewPanel:
     with server.gui.add_folder("3D view"):
         vis = {name: server.gui.add_checkbox(f"Cloud: {name}", initial_value=True) for name in cloud_names}
-        gui_color = server.gui.add_dropdown("Colour clouds by", ("image", "error"), initial_value="image")
+        gui_color = server.gui.add_dropdown(
+            "Colour clouds by", ("image", "error", "cloud"), initial_value="image"
+        )  # cloud: each its model's colour, the ground truth white (tells overlapping clouds apart)
         gui_point_size = server.gui.add_slider("Point size", min=0.01, max=0.3, step=0.01, initial_value=0.08)
         gui_traj = server.gui.add_checkbox("Trajectories", initial_value=True)
         gui_camera = server.gui.add_button("View from behind the target camera", icon="camera")

@@ -28,6 +28,7 @@ __all__ = ["FrameRenderer", "metrics_text", "ERROR_RANGE", "EXP_RANGE", "FLOW_RA
 
 TILE_MAX_WIDTH = 320  # the panel shows about 220 px a tile: larger tiles only cost JPEG time
 TILE_MIN_WIDTH = 300
+TILES_PER_ROW = 3  # the image panel is 680 px wide: three tiles of ~220 px keep labels readable
 ERROR_RANGE = im.Range(0.0, 0.5, "magma")
 EXP_RANGE = im.Range(0.0, 1.0, "viridis")
 FLOW_RANGE = im.Range(0.0, 3.0, "inferno")  # Sampson px of the flow to the five-point lines
@@ -178,6 +179,8 @@ class FrameRenderer:
             pts, pix = cloud_points(shown, scene.K, T_wc, max_depth=cap, stride=_stride(H, W))
             if view.color_mode == "error" and err is not None:
                 cols = error_colors(_at(err, pix, W), ERROR_RANGE)
+            elif view.color_mode == "cloud":
+                cols = _one_colour(app.scene_view.color_of(m.name), len(pts))
             else:
                 cols = _at(rgb, pix, W)
             clouds[m.name] = CloudSpec(pts, cols)
@@ -195,7 +198,8 @@ class FrameRenderer:
             # a scan's every reading (a regular pixel grid would drop most of them)
             stride = _stride_of_readings(truth.n_points) if truth.sparse else _stride(H, W)
             pts, pix = cloud_points(gt, scene.K, T_wc, max_depth=cap, stride=stride)
-            clouds[GT_NAME] = CloudSpec(pts, _at(rgb, pix, W))
+            cols = _one_colour(im.GT_COLOR, len(pts)) if view.color_mode == "cloud" else _at(rgb, pix, W)
+            clouds[GT_NAME] = CloudSpec(pts, cols)
             pick = (pts, pix)
         else:
             clouds[GT_NAME] = None
@@ -208,7 +212,7 @@ class FrameRenderer:
         if view.pixel is not None:
             epi_rows, epi_text, markers = self._epipolar(rgb, gt, T_gt, tile, th, tw)
             rows.extend(epi_rows)
-        mont = im.montage(rows)
+        mont = im.montage(wrap_rows(rows, TILES_PER_ROW))
 
         # ---- one atomic update of GUI and scene
         with app.server.atomic():
@@ -370,6 +374,17 @@ def _at(img: np.ndarray, pix: np.ndarray, W: int) -> np.ndarray:
     """img (H, W, ...) at pixels pix (M, 2) [u, v] -> (M, ...), by flat index (one gather)."""
     flat = img.reshape((-1,) + img.shape[2:])
     return flat[pix[:, 1] * W + pix[:, 0]]
+
+
+def _one_colour(rgb: tuple[int, int, int], n: int) -> np.ndarray:
+    """(n, 3) uint8 of one colour."""
+    return np.tile(np.asarray(rgb, np.uint8), (n, 1))
+
+
+def wrap_rows(rows: list[list[np.ndarray]], per_row: int) -> list[list[np.ndarray]]:
+    """Rows of tiles with at most `per_row` tiles each: a longer row (a model's depth, error,
+    weight and evidence tiles) continues on the next line."""
+    return [r[k : k + per_row] for r in rows for k in range(0, max(len(r), 1), per_row)]
 
 
 def abs_rel_map(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:

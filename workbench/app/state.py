@@ -13,7 +13,7 @@ from typing import Literal
 
 __all__ = ["ViewState", "AppState"]
 
-ColorMode = Literal["image", "error"]
+ColorMode = Literal["image", "error", "cloud"]  # cloud: one colour per cloud (model, GT)
 
 
 @dataclasses.dataclass(frozen=True)

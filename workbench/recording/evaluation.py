@@ -58,14 +58,15 @@ def abs_rel_error_map(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
 
 
 def sample_readings(depth: np.ndarray, max_points: int) -> tuple[np.ndarray, np.ndarray]:
-    """The pixels (v (N,), u (N,)) of depth (H, W) with a reading (finite, > 0), at most
-    `max_points` of them, evenly spaced over the readings in raster order. Sampling the readings,
-    not a pixel grid: a grid keeps one LiDAR scan line in `stride` (KITTI's Velodyne projects to
-    one-pixel lines) and would draw a few hundred of its 16k points."""
+    """The pixels (v (N,), u (N,)) of depth (H, W) with a reading (finite, > 0): all of them, or
+    `max_points` drawn uniformly (fixed seed: the same frame gives the same points), in raster
+    order. Readings, not a pixel grid: a grid keeps one LiDAR scan line in `stride` (KITTI's
+    Velodyne projects to one-pixel lines) and would draw a few hundred of its 16k points; and
+    drawn, not every k-th in raster order, which stripes a dense map."""
     d = np.asarray(depth)
     vs, us = np.nonzero(np.isfinite(d) & (d > 0))
     if len(vs) > max_points:
-        keep = np.linspace(0, len(vs) - 1, max(max_points, 1)).astype(np.int64)
+        keep = np.sort(np.random.default_rng(0).choice(len(vs), max(max_points, 1), replace=False))
         vs, us = vs[keep], us[keep]
     return vs, us
 
