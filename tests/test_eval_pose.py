@@ -132,3 +132,23 @@ def test_chain_snippets_rebuilds_trajectory():
         s[:, :3, 3] *= 0.25
     xyz = P.chain_snippets(scaled, [4.0] * 4, T[0])
     np.testing.assert_allclose(xyz, T[:5, :3, 3], atol=1e-9)
+
+
+class TestPairMotion:
+    def test_rotation_angle_small_and_off_orthonormal(self):
+        for deg in (0.01, 0.4, 3.0, 90.0, 179.0):
+            R = gn.euler_to_rotation(np.array([0.0, np.radians(deg), 0.0]))
+            assert P.rotation_angle(R) == pytest.approx(np.radians(deg), rel=1e-9, abs=1e-12)
+            # a recorded pose 3e-4 off orthonormal (7-Scenes) still gives the angle
+            assert P.rotation_angle(R * (1 + 3e-4)) == pytest.approx(np.radians(deg), rel=1e-6, abs=1e-12)
+
+    def test_pair_motion_and_zero_prediction(self):
+        T = _trajectory(5, seed=2)
+        base, rot = P.pair_motion(T[1:4], 1)
+        for k, s in enumerate((1, 3)):
+            assert base[k] == pytest.approx(np.linalg.norm(T[s][:3, 3] - T[2][:3, 3]))
+            assert rot[k] == pytest.approx(P.rotation_angle(T[s][:3, :3].T @ T[2][:3, :3]))
+        # no motion predicted: scale 0 and ATE sqrt(sum ||gt||^2) / n, not a fitted 1e12
+        gt = P.snippet_positions(T[1:4])
+        ate, _, scale = P.snippet_ate(gt, P.reference_snippet("zero_motion", 3)[:, :3, 3])
+        assert scale == 0 and ate == pytest.approx(np.sqrt((gt**2).sum()) / 3)

@@ -109,8 +109,13 @@ def translation_angle(t_pred: np.ndarray, t_gt: np.ndarray) -> np.ndarray:
 
 
 def rotation_angle(R: np.ndarray) -> np.ndarray:
-    """Angle (radians, in [0, pi]) of rotation matrices. R: (..., 3, 3) -> (...)."""
+    """Angle (radians, in [0, pi]) of rotation matrices, each first replaced by its nearest
+    rotation. R: (..., 3, 3) -> (...)."""
     R = np.asarray(R, dtype=np.float64)
+    # the nearest rotation first: recorded poses drift off orthonormal (7-Scenes' by ~3e-4, which
+    # moves a trace-based angle by about a degree)
+    U, _, Vt = np.linalg.svd(R)
+    R = U @ Vt
     # atan2(sin, cos) rather than arccos(cos): arccos loses the small angles of neighbouring frames
     # (cos within 1e-7 of 1 leaves ~5e-4 rad of noise)
     cos = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
