@@ -28,6 +28,7 @@ from workbench.app.failure import MOTION_RANKINGS, NO_MOTION_MASKS, rank_frames
 from workbench.app.gt_depth import NO_SCAN, frame_depth, is_sparse, spread_readings
 from workbench.app.scene import GT_NAME
 from workbench.app.server import AppConfig, WorkbenchApp, load_inputs
+from workbench.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 FRAMES = 5  # frames 0-4: scans at 0 and 3; snippet targets 1, 2, 3
@@ -206,3 +207,22 @@ def test_cloud_colours_tell_the_two_clouds_apart(app):
         app.view.gui_color.value = "image"
     tile_w = info["montage"].shape[1]
     assert tile_w <= 3 * 320 + 2 * 3 and info["montage"].shape[0] > 3 * 100
+
+
+def test_a_kitti_raw_eval_report_gives_the_app_its_metrics(drive, tmp_path):
+    """`sfmwb eval depth --kitti-raw` names frames by their KITTI path; the prepared scene's
+    source_frames.txt maps them to the app's frames, so `--eval` shows the protocol's numbers
+    (full-resolution Velodyne, Eigen crop) on the frames with a scan."""
+    data, ckpt = drive
+    raw = data.parent / "raw"
+    split = tmp_path / "scans.txt"
+    image = "2011_09_26/2011_09_26_drive_0000_sync/image_02/data/{:010d}.png\n"
+    split.write_text(image.format(0) + image.format(SCAN))
+    report = tmp_path / "kitti.json"
+    argv = ["eval", "depth", "--kitti-raw", str(raw), "--split", str(split), "--checkpoint", str(ckpt)]
+    assert main([*argv, "--json", str(report), "--device", "cpu", "--no-progress"]) == 0
+    inputs = load_inputs(AppConfig(data=data, models=(("ours", ckpt),), evals=(("ours", report),)), log=print)
+    assert not inputs.problems and inputs.models[0].metrics_from == report
+    images = json.loads(report.read_text())["images"]
+    p = inputs.models[0].scene(inputs.dataset.scenes[0].name)
+    np.testing.assert_allclose(p.metrics["abs_rel"][[0, SCAN]], [r["abs_rel"] for r in images])

@@ -2,7 +2,9 @@
 (``sfmwb app --eval NAME=REPORT.json``): the app shows and ranks what the evaluation measured
 (its crop, caps and scaling) instead of recomputing it.
 
-Read: ``images`` (per image: ``frame`` = "scene frame_stem", abs_rel, sq_rel, rmse, a1, scale)
+Read: ``images`` (per image: ``frame`` = "scene frame_stem", or the KITTI path of a
+``--kitti-raw`` report for scenes `sfmwb prepare kitti-raw` wrote: :func:`kitti_raw_labels`;
+abs_rel, sq_rel, rmse, a1, scale)
 ``moving.epipolar_weight.per_frame`` (``frame``, ``auc``) and, from a ``--moving`` report with
 predictions, ``moving.depth.per_frame`` (``frame``, ``hole_rate``: the "highest hole rate"
 ranking). Frames the report does not name keep the app's own values (NaN for the hole rate,
@@ -20,7 +22,7 @@ from workbench.app.dataset import Dataset
 from workbench.app.predictions import ScenePredictions
 from workbench.errors import WorkbenchError
 
-__all__ = ["DEPTH_KEYS", "read_eval_metrics", "apply_eval_metrics"]
+__all__ = ["DEPTH_KEYS", "read_eval_metrics", "kitti_raw_labels", "apply_eval_metrics"]
 
 DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "a1", "scale")
 
@@ -37,6 +39,7 @@ def read_eval_metrics(path: Path, dataset: Dataset) -> dict[str, dict[str, np.nd
     if not isinstance(report, dict) or "images" not in report:
         raise WorkbenchError(f"{path}: not an `sfmwb eval depth --json` report (no 'images')")
     index = {f"{s.name} {s.frame_stem(i)}": (s.name, i) for s in dataset.scenes for i in range(len(s))}
+    index.update(kitti_raw_labels(dataset))
     out: dict[str, dict[str, np.ndarray]] = {}
 
     def put(frame, key: str, value) -> None:
@@ -57,6 +60,26 @@ def read_eval_metrics(path: Path, dataset: Dataset) -> dict[str, dict[str, np.nd
         put(rec.get("frame"), "hole_rate", rec.get("hole_rate"))
     if not out:
         raise WorkbenchError(f"{path}: names no frame of {dataset.root} (an eval report of another dataset?)")
+    return out
+
+
+def kitti_raw_labels(dataset: Dataset) -> dict[str, tuple[str, int]]:
+    """The frame labels of an ``sfmwb eval depth --kitti-raw`` report
+    (``<date>/<drive>/image_<cam>/data/<frame>``) -> (scene, frame index), for the scenes `sfmwb
+    prepare kitti-raw` wrote (named ``<drive>_<cam>``, with source_frames.txt naming each
+    frame's KITTI frame number); {} for every other scene."""
+    import re
+
+    out = {}
+    for s in dataset.scenes:
+        m = re.fullmatch(r"((\d{4}_\d{2}_\d{2})_drive_\d{4}_sync)_(\d{2})", s.name)
+        listing = s.path / "source_frames.txt"
+        if m is None or not listing.is_file():
+            continue
+        drive, date, cam = m.groups()
+        frames = listing.read_text().split()
+        for i, frame in enumerate(frames[: len(s)]):
+            out[f"{date}/{drive}/image_{cam}/data/{frame}"] = (s.name, i)
     return out
 
 
