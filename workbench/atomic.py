@@ -158,7 +158,7 @@ def load_torch_file(path: str | os.PathLike, what: str = "torch file") -> Any:
     except MemoryError:
         raise WorkbenchError(f"{path}: not a readable {what} (too large to load)") from None
     except Exception as e:  # pickle, zip, KeyError (a text file), ValueError, OSError, ...
-        if "Weights only load failed" in str(e):  # pickled objects beyond tensors and containers
+        if "Unsupported global" in str(e):  # pickled objects beyond tensors and containers
             raise WorkbenchError(
                 f"{path}: refused: it holds pickled Python objects, and loading those could run code "
                 f"from the file; if you trust its origin, convert it once to plain tensors (load it "
