@@ -7,10 +7,12 @@ x: the distance the camera truly moved between target and source (metres, log sc
 angle between the estimated and the true translation direction (radians, log scale). Per report
 one colour: its pairs as dots (five-point: circles, network: crosses) and the median of each
 baseline bin as a line (five-point solid, network dashed, the constant-forward reference that
-looks at no image dotted, paler). The horizontal line is the paper's five-point ATDE, 0.0204 rad, a mean
-over KITTI odometry sequence 09 (method.md section 5): another sequence, a reference and not the
-same pairs. A report without ``pairs`` / ``by_baseline`` (written before the baseline breakdown,
-or not a pose report) is refused with one line naming it, and nothing is written.
+looks at no image dotted, paler); a series equal to an earlier report's to 1e-3 rad (the same
+network evaluated at two image sizes, the references on the same frames) is drawn once. The
+horizontal line is the paper's five-point ATDE, 0.0204 rad, a mean over KITTI odometry sequence 09
+(method.md section 5): another sequence, a reference and not the same pairs. A report without
+``pairs`` / ``by_baseline`` (written before the baseline breakdown, or not a pose report) is
+refused with one line naming it, and nothing is written.
 """
 
 from __future__ import annotations
@@ -69,6 +71,18 @@ def load_report(spec: str) -> tuple[str, dict]:
     return name, report
 
 
+def _same_series(key: str, pts: list, seen: tuple) -> bool:
+    """Whether (baseline, ATDE) points equal an earlier series of the same method: the same
+    baselines, ATDE within 1e-3 rad (the same network on resized copies of the same frames
+    differs by ~1e-4)."""
+    seen_key, seen_pts = seen
+    if seen_key != key or len(seen_pts) != len(pts):
+        return False
+    return all(
+        abs(b0 - b1) < 1e-6 and abs(a0 - a1) < 1e-3 for (b0, a0), (b1, a1) in zip(pts, seen_pts, strict=True)
+    )
+
+
 def plot(reports: list[tuple[str, dict]]) -> bytes:
     """The PNG (bytes) of ATDE against baseline for the reports."""
     import matplotlib
@@ -77,14 +91,16 @@ def plot(reports: list[tuple[str, dict]]) -> bytes:
     import matplotlib.pyplot as plt
     import matplotlib.ticker  # noqa: F401 (matplotlib.ticker below)
 
-    fig, ax = plt.subplots(figsize=(8.5, 5.5))
+    fig, ax = plt.subplots(figsize=(9, 7))
+    drawn: list = []
     for (name, rep), colour in zip(reports, COLOURS, strict=False):
         pairs = [r for r in rep["pairs"] if r.get("baseline_m") is not None and r["baseline_m"] > 0]
         bins = rep["by_baseline"]["bins"]
         for key, label, marker, style in METHODS:
             pts = [(r["baseline_m"], max(r[key], FLOOR)) for r in pairs if r.get(key) is not None]
-            if not pts:
-                continue
+            if not pts or any(_same_series(key, pts, seen) for seen in drawn):
+                continue  # nothing, or an earlier report's series (same net or references)
+            drawn.append((key, pts))
             if marker is not None:
                 ax.scatter(
                     *zip(*pts, strict=True), s=9, marker=marker, color=colour, alpha=0.35, linewidths=0.8
@@ -129,7 +145,7 @@ def plot(reports: list[tuple[str, dict]]) -> bytes:
     ax.set_ylabel("ATDE: translation direction error (rad, log)")
     ax.set_title("ATDE against baseline (dots: pairs; lines: median per baseline bin)")
     ax.grid(True, which="both", color="0.9", linewidth=0.6)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
