@@ -18,6 +18,7 @@ CPU = torch.device("cpu")
 @pytest.fixture
 def cache_dir(tmp_path, monkeypatch):
     monkeypatch.setenv("SFMWB_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr("os.getloadavg", lambda: (0.0, 0.0, 0.0))  # an idle machine (see below)
     return tmp_path / "cache"
 
 
@@ -83,3 +84,16 @@ def test_the_cli_leaves_it_unset_by_default_and_the_config_round_trips():
         cfg = config_from_args(args)
         assert cfg.channels_last is expected
         assert TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+
+
+def test_a_measurement_on_a_loaded_machine_is_used_but_not_cached(cache_dir, monkeypatch):
+    import os
+
+    monkeypatch.setattr("os.getloadavg", lambda: (3.0 * (os.cpu_count() or 1), 0.0, 0.0))
+    built = []
+    choice = _choose(_cfg(), built)
+    assert sorted(built) == [False, True] and "not cached: load average" in choice.how
+    assert not layout_cache_path().exists()
+    built.clear()
+    _choose(_cfg(), built)
+    assert sorted(built) == [False, True]  # measured again

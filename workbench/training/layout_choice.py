@@ -7,7 +7,10 @@ run of a configuration on a machine times both layouts' networks (forward and ba
 run's size, batch, snippet length and precision, alternating, medians) and keeps the faster; the
 answer is cached per machine in ``$SFMWB_CACHE_DIR/layout.json`` (default ``~/.cache/sfmwb``),
 keyed by CPU model, torch version, device, threads and the configuration, so later runs start at
-once and a resumed run keeps the layout it had.
+once and a resumed run keeps the layout it had. A measurement taken while other jobs load the
+cores (load average above the core count) is used but not cached. On an AMD EPYC (Zen, AVX2)
+the two layouts ran within 1-3% of each other (docs/results.md section 4b), so which one wins
+there is close to noise; on the AMX machine channels-last was 14% faster at 128x416.
 """
 
 from __future__ import annotations
@@ -129,6 +132,10 @@ def choose_channels_last(
         f"measured {seconds[True]:.3f} s channels-last against {seconds[False]:.3f} s contiguous "
         f"(networks' forward + backward, median of {ROUNDS})"
     )
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+    if device.type == "cpu" and load > (os.cpu_count() or 1):
+        # other jobs share the cores: the timing says little, so the next run measures again
+        return LayoutChoice(faster, f"{how}; not cached: load average {load:.1f} on {os.cpu_count()} cores")
     data = _read_cache(path)
     seconds_by_name = {"channels_last": seconds[True], "contiguous": seconds[False]}
     data[key] = {"channels_last": faster, "how": how, "seconds": seconds_by_name}
