@@ -391,3 +391,73 @@ def test_a_checkpoint_with_pickled_objects_is_refused_saying_why(capsys, data, t
     line = fails(capsys, "predict", path, data, "--out", tmp_path / "pred", needles=[path, "refused"])
     assert "could run code" in line and "weights_only=False" in line and "trust" in line
     assert not (tmp_path / "pred").exists()
+
+
+# --------------------------------------------------------------------------------------------
+# a recording is replaced only by a complete one
+# --------------------------------------------------------------------------------------------
+
+
+def _eval_argv(tmp_path, rrd):
+    from tests.test_eval_record import _setup
+
+    raw, split, pred = _setup(tmp_path)
+    return ["eval", "depth", "--kitti-raw", raw, "--split", split, "--predictions", pred,
+            "--record", rrd, "--no-progress"]  # fmt: skip
+
+
+def _hidden(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
+
+
+def test_a_failed_evaluation_leaves_the_earlier_recording_whole(capsys, tmp_path, monkeypatch):
+    from workbench.errors import WorkbenchError
+    from workbench.recording import paths
+    from workbench.recording.evaluation import EvaluationRecorder
+    from workbench.recording.reader import open_recording
+
+    rrd = tmp_path / "eval.rrd"
+    argv = _eval_argv(tmp_path, rrd)
+    assert main([str(a) for a in argv]) == 0
+    complete = rrd.read_bytes()
+    assert open_recording(rrd).steps(paths.FRAME, paths.EVAL_RGB).tolist() == [0, 1]
+    capsys.readouterr()
+
+    calls = []
+
+    def fail_on_second(self, frame, *a, **k):
+        calls.append(frame)
+        if len(calls) == 2:
+            raise WorkbenchError(f"{rrd}: cannot write: no space left on device")
+        return original(self, frame, *a, **k)
+
+    original = EvaluationRecorder.log_frame
+    monkeypatch.setattr(EvaluationRecorder, "log_frame", fail_on_second)
+    fails(capsys, *argv, needles=[rrd, "no space left"])
+    assert rrd.read_bytes() == complete  # not a half-written stream over the complete recording
+    assert _hidden(tmp_path) == []  # and no temporary left
+
+
+def test_a_killed_evaluation_leaves_the_earlier_recording_and_its_debris_goes_next_time(tmp_path):
+    from workbench.recording.evaluation import EvaluationRecorder
+
+    rrd = tmp_path / "eval.rrd"
+    rrd.write_bytes(b"a complete recording")
+    code = (
+        "import sys, time; import numpy as np\n"
+        "from workbench.recording.evaluation import EvaluationRecorder\n"
+        f"r = EvaluationRecorder.open({str(rrd)!r})\n"
+        "K = np.array([[50., 0, 48], [0, 50., 16], [0, 0, 1]])\n"
+        "r.log_frame(0, np.zeros((32, 96, 3), np.uint8), K, np.ones((32, 96), np.float32))\n"
+        "print('logging', flush=True); time.sleep(60)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "logging"
+        assert len(_hidden(tmp_path)) == 1  # the recording being written, beside the old one
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert rrd.read_bytes() == b"a complete recording"
+    EvaluationRecorder.open(rrd).close(complete=False)  # the next evaluation removes the debris
+    assert _hidden(tmp_path) == [] and rrd.read_bytes() == b"a complete recording"

@@ -280,7 +280,11 @@ def _run_depth(args) -> int:
         table = R.depth_table({f"cap {k} m": v for k, v in rep["caps"].items() if v})
         if recorder is not None:
             recorder.log_summary(table)
-    finally:
+    except BaseException:
+        if recorder is not None:
+            recorder.close(complete=False)  # the recording already at --record stays as it was
+        raise
+    else:
         if recorder is not None:
             recorder.close()
     print(table)
@@ -357,7 +361,11 @@ def _run_pose(args) -> int:
         if recorder is not None:
             _record_trajectory(recorder, traj, args.stride)
             recorder.log_summary(table)
-    finally:
+    except BaseException:
+        if recorder is not None:
+            recorder.close(complete=False)  # the recording already at --record stays as it was
+        raise
+    else:
         if recorder is not None:
             recorder.close()
     print(table)

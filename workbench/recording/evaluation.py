@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import os
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -85,7 +86,14 @@ class EvaluationRecorder:
 
     max_points: at most this many points per point cloud (regular subsampling);
     owns_stream: flush and disconnect in :meth:`close` (set by :meth:`open`).
+
+    A file recording is written beside its path (``.NAME.PID.XXXXXXXX.tmp``) and renamed into
+    place by ``close(complete=True)`` only: a failed or killed evaluation leaves the recording
+    that was there before untouched (a killed one's temporary is removed by the next open).
     """
+
+    _final: Path | None = None
+    _partial: Path | None = None
 
     def __init__(
         self, rec: rr.RecordingStream, *, max_points: int = 8000, jpeg_quality: int = 85, owns_stream=False
@@ -105,10 +113,33 @@ class EvaluationRecorder:
         """Open a recording at `target` (``.rrd`` path, or ``grpc://HOST:PORT`` for a live viewer)
         with the evaluation blueprint stored in it. Raises WorkbenchError naming the path when it
         cannot be written: call it before the evaluation starts."""
-        from workbench.recording.stream import open_stream
+        import tempfile
 
-        rec = open_stream(target, run_name, paths.evaluation_blueprint())
-        return cls(rec, owns_stream=True, **kwargs)
+        from workbench.atomic import _umask, remove_stale_temporaries, write_error
+        from workbench.recording.stream import check_writable, is_live_target, open_stream
+
+        if is_live_target(target):
+            return cls(
+                open_stream(target, run_name, paths.evaluation_blueprint()), owns_stream=True, **kwargs
+            )
+        final = check_writable(target)
+        remove_stale_temporaries(final.parent, {final.name})  # what a killed evaluation left
+        try:
+            fd, partial = tempfile.mkstemp(
+                prefix=f".{final.name}.{os.getpid()}.", suffix=".tmp", dir=final.parent
+            )
+            os.close(fd)
+            os.chmod(partial, 0o666 & ~_umask())  # an ordinary file's mode, not mkstemp's 0600
+        except OSError as e:
+            raise write_error(final, e) from None
+        try:
+            rec = open_stream(partial, run_name, paths.evaluation_blueprint(), checked=True)
+        except BaseException:
+            Path(partial).unlink(missing_ok=True)
+            raise
+        recorder = cls(rec, owns_stream=True, **kwargs)
+        recorder._final, recorder._partial = final, Path(partial)
+        return recorder
 
     def log_frame(
         self,
@@ -230,7 +261,15 @@ class EvaluationRecorder:
             paths.EVAL_SUMMARY, self._rr.TextDocument(table, media_type="text/markdown"), static=True
         )
 
-    def close(self) -> None:
+    def close(self, complete: bool = True) -> None:
+        """Flush and end the stream; a file recording is renamed into place if `complete`, else
+        removed (the evaluation failed: the file at the path stays as it was)."""
         self.rec.flush()
         if self._owns_stream:
-            self.rec.disconnect()
+            self.rec.disconnect()  # closes the file sink: the footer is written
+        if self._partial is not None:
+            partial, self._partial = self._partial, None
+            if complete:
+                os.replace(partial, self._final)
+            else:
+                partial.unlink(missing_ok=True)

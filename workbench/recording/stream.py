@@ -81,14 +81,16 @@ def open_stream(
     run_name: str,
     blueprint: rrb.Blueprint,
     recording_id: str | None = None,
+    checked: bool = False,
 ) -> rr.RecordingStream:
     """A new RecordingStream (never the global one) writing to `target`, blueprint stored.
 
     target: ``.rrd`` path or live viewer address (module docstring); run_name: the recording's
-    name shown in the viewer.
+    name shown in the viewer; checked: `target` is a temporary the caller made beside a path that
+    check_writable already accepted (its name need not end in .rrd).
     """
     live = is_live_target(target)
-    if not live:
+    if not live and not checked:
         target = check_writable(target)
     import rerun as rr
 
