@@ -461,3 +461,20 @@ def test_a_killed_evaluation_leaves_the_earlier_recording_and_its_debris_goes_ne
     assert rrd.read_bytes() == b"a complete recording"
     EvaluationRecorder.open(rrd).close(complete=False)  # the next evaluation removes the debris
     assert _hidden(tmp_path) == [] and rrd.read_bytes() == b"a complete recording"
+
+
+def test_a_training_that_saved_no_checkpoint_does_not_report_success(
+    capsys, data, tmp_path, tiny_train_argv, monkeypatch
+):
+    """Every save refused (here: as non-finite weights are): exit 2 naming the missing last.pt,
+    not 'checkpoints in RUN' with none there."""
+    from workbench.training import trainer
+
+    monkeypatch.setattr(trainer._Run, "save_finite", lambda self, path, ck: False)
+    out = tmp_path / "run"
+    fails(
+        capsys,
+        *_train(data, out, tiny_train_argv, "--steps", "1"),
+        needles=[out / "last.pt", "no checkpoint was written"],
+    )
+    assert not (out / "last.pt").exists()

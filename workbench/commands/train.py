@@ -78,9 +78,17 @@ def run(args: argparse.Namespace) -> int:
     result = train(config_from_args(args), resume=args.resume)
     if result.rank != 0:
         return 0
+    from workbench.errors import WorkbenchError
+
     best = "none" if result.best_val_loss is None else f"{result.best_val_loss:.5f}"
+    written = [name for name in ("last.pt", "best.pt") if (result.out / name).is_file()]
+    if "last.pt" not in written:  # every save was refused (non-finite weights) or failed
+        raise WorkbenchError(
+            f"{result.out / 'last.pt'}: no checkpoint was written (the log above says why); "
+            f"trained to step {result.step}"
+        )
     print(
         f"trained to step {result.step}; last loss {result.last_loss:.5f}; best validation loss {best}; "
-        f"checkpoints in {result.out}"
+        f"checkpoints in {result.out}: {', '.join(written)}"
     )
     return 0
