@@ -478,3 +478,111 @@ def test_a_training_that_saved_no_checkpoint_does_not_report_success(
         needles=[out / "last.pt", "no checkpoint was written"],
     )
     assert not (out / "last.pt").exists()
+
+
+# --------------------------------------------------------------------------------------------
+# non-finite input is refused where it is read, naming the file
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def cached(data, tmp_path):
+    """A copy of the data with its five-point and flow caches."""
+    import shutil
+
+    copy = tmp_path / "data"
+    shutil.copytree(data, copy)
+    assert main(["essential", str(copy), "--no-progress", "--workers", "1"]) == 0
+    assert main(["flow", str(copy), "--no-progress"]) == 0
+    return copy
+
+
+def _poison_npz(path: Path, key: str, index) -> None:
+    import numpy as np
+
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays[key] = arrays[key].astype(arrays[key].dtype, copy=True)
+    arrays[key][index] = np.nan
+    np.savez(path, **arrays)
+
+
+def test_a_five_point_cache_holding_nan_is_refused_and_recomputed(capsys, cached, tmp_path, tiny_train_argv):
+    import numpy as np
+
+    cache = next(cached.rglob("essential_L3_s1.npz"))
+    with np.load(cache, allow_pickle=False) as z:  # pair 0 marked usable, its E NaN
+        arrays = {k: z[k] for k in z.files}
+    arrays["status"][0] = 0
+    arrays["E"][0, 0, 0] = np.nan
+    np.savez(cache, **arrays)
+    capsys.readouterr()
+    out = tmp_path / "run"
+    fails(capsys, *tiny_train_argv(cached, out, "--variant", "ours", "--steps", "1"),
+          needles=[cache, "non-finite E"])  # fmt: skip
+    assert not out.exists()
+    assert main(["essential", str(cached), "--no-progress", "--workers", "1"]) == 0  # not 'cache valid'
+    assert "1 scene(s) computed, 1 skipped" in capsys.readouterr().out  # the damaged one only
+    from workbench.data.folders import load_scene
+    from workbench.fivepoint import check_cache
+
+    assert check_cache(load_scene(cache.parent), 3, 1) is None
+
+
+def test_a_flow_cache_holding_nan_is_refused(capsys, cached, tmp_path, tiny_train_argv):
+    cache = next(cached.rglob("flow_dis_L3_s1.npz"))
+    _poison_npz(cache, "flow", (0, 0, 0, 0))
+    capsys.readouterr()
+    out = tmp_path / "run"
+    fails(capsys, *tiny_train_argv(cached, out, "--variant", "ours-flow", "--steps", "1"),
+          needles=[cache, "non-finite flow"])  # fmt: skip
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("damage", ["nan", "negative", "integer"])
+def test_ground_truth_depth_that_is_not_finite_metres_is_refused(capsys, data, tmp_path, damage):
+    import shutil
+
+    import numpy as np
+
+    copy = tmp_path / "data"
+    shutil.copytree(data, copy)
+    path = sorted(copy.rglob("depth/*.npy"))[-1]
+    depth = np.load(path)
+    if damage == "nan":
+        depth[0, 0] = np.nan
+    elif damage == "negative":
+        depth[0, 0] = -1.0
+    else:
+        depth = depth.astype(np.int32)
+    np.save(path, depth)
+    pred = tmp_path / "pred.npy"
+    from workbench.data.folders import list_scenes
+
+    scenes = list_scenes(copy, "val")
+    n = sum(len(s) for s in scenes)
+    np.save(pred, np.ones((n, 32, 96), np.float32))
+    needle = "float metres" if damage == "integer" else "non-finite or negative"
+    fails(capsys, "eval", "depth", "--data", copy, "--split", "val", "--predictions", pred,
+          "--no-progress", needles=[path, needle])  # fmt: skip
+
+
+def test_moving_evaluation_without_motion_masks_says_so(capsys, data, tmp_path):
+    import shutil
+
+    import numpy as np
+
+    copy = tmp_path / "data"
+    shutil.copytree(data, copy)
+    for d in copy.rglob("motion"):
+        shutil.rmtree(d)
+    from workbench.data.folders import list_scenes
+
+    n = sum(len(s) for s in list_scenes(copy, "val"))
+    pred = tmp_path / "pred.npy"
+    np.save(pred, np.ones((n, 32, 96), np.float32))
+    rrd, out = tmp_path / "eval.rrd", tmp_path / "r.json"
+    argv = ["eval", "depth", "--data", copy, "--split", "val", "--predictions", pred, "--moving",
+            "--record", rrd, "--json", out, "--no-progress"]  # fmt: skip
+    fails(capsys, *argv, needles=["--moving needs motion masks"])
+    assert not rrd.exists() and not out.exists() and _hidden(tmp_path) == []

@@ -246,6 +246,13 @@ def load_flow_cache(
         2,
     ):
         raise WorkbenchError(f"{path}: inconsistent array shapes; rerun `{rerun}`")
+    finite = np.isfinite(arrays["flow"]).reshape(P, -1).all(axis=1)
+    if not finite.all():  # DIS writes finite flow everywhere: NaN means a damaged cache
+        k = int(np.flatnonzero(~finite)[0])
+        raise WorkbenchError(
+            f"{path}: {int((~finite).sum())} pair(s) hold non-finite flow (first: target "
+            f"{int(arrays['targets'][k])}, source {int(arrays['sources'][k])}); rerun `{rerun}`"
+        )
     return FlowCache(path=path, meta=meta, **arrays)
 
 

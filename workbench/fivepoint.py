@@ -637,4 +637,13 @@ def load_essential_cache(
     expected = snippet_pairs(len(scene), length, stride)
     if P != len(expected) or arrays["E"].shape != (P, 3, 3) or arrays["status"].shape != (P,):
         raise WorkbenchError(f"{path}: inconsistent array shapes; rerun `sfmwb essential DATA --force`")
+    ok = arrays["status"] == STATUS_OK
+    bad = ok & ~np.isfinite(arrays["E"].reshape(P, 9)).all(axis=1)
+    if bad.any():  # a usable pair's E must be finite: NaN would reach the loss as a weight
+        k = int(np.flatnonzero(bad)[0])
+        raise WorkbenchError(
+            f"{path}: {int(bad.sum())} pair(s) marked usable hold a non-finite E (first: target "
+            f"{int(arrays['targets'][k])}, source {int(arrays['sources'][k])}); rerun `sfmwb essential "
+            f"{scene.path.parent} --force`"
+        )
     return EssentialCache(path=path, length=length, stride=stride, num_frames=len(scene), meta=meta, **arrays)

@@ -139,6 +139,13 @@ class SceneData:
             raise WorkbenchError(f"{path}: cannot read depth ({e})") from None
         if depth.ndim != 2:
             raise WorkbenchError(f"{path}: depth must be (H, W), got shape {depth.shape}")
+        if depth.dtype.kind != "f":
+            raise WorkbenchError(f"{path}: depth must be float metres, got {depth.dtype}")
+        bad = ~np.isfinite(depth) | (depth < 0)
+        if bad.any():  # a NaN would silently drop pixels (or a frame) from every metric
+            raise WorkbenchError(
+                f"{path}: depth holds {int(bad.sum())} non-finite or negative value(s) (0 means no reading)"
+            )
         return depth.astype(np.float32, copy=False)
 
     def read_motion(self, i: int) -> np.ndarray:

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.errors import WorkbenchError
 from workbench.evaluation.depth import DepthEvalConfig
 from workbench.evaluation.holes import NO_CROP
 from workbench.evaluation.items import DepthItem
@@ -91,6 +92,13 @@ def run_moving(
             labels, keep = class_against_static(motion, classes, code, ok)
             by.setdefault(cls, MovingAccumulator(name)).add(label, score, labels, keep)
 
+    if items and not any(item.scene is not None and item.load_motion is not None for item in items):
+        # asked for and nothing to score: a silent empty report would read as 'no movers found'
+        first = next((item.scene.path for item in items if item.scene is not None), "the dataset")
+        raise WorkbenchError(
+            f"{first}: --moving needs motion masks (motion/%06d.png), and no frame of the split has "
+            "them (real video has none); drop --moving"
+        )
     for k, item in enumerate(items):
         scene = item.scene
         if scene is None or item.load_motion is None:
