@@ -586,3 +586,26 @@ def test_moving_evaluation_without_motion_masks_says_so(capsys, data, tmp_path):
             "--record", rrd, "--json", out, "--no-progress"]  # fmt: skip
     fails(capsys, *argv, needles=["--moving needs motion masks"])
     assert not rrd.exists() and not out.exists() and _hidden(tmp_path) == []
+
+
+@pytest.mark.parametrize(
+    "folder, name, argv",
+    [
+        ("tum_fr3_office", "rgb.txt", ["prepare", "tum"]),
+        ("kitti_raw_0926", "2011_09_26/calib_cam_to_cam.txt", ["prepare", "kitti-raw"]),
+        ("kitti_odom_07", "times.txt", ["prepare", "kitti-odometry"]),
+    ],
+)
+def test_a_list_file_that_is_not_utf8_is_one_line(capsys, shared_data, tmp_path, folder, name, argv):
+    import shutil
+
+    src = tmp_path / folder
+    shutil.copytree(shared_data / folder, src, ignore=shutil.ignore_patterns("*.bin", "0000000[1-7]*.png"))
+    for p in src.rglob("*"):
+        p.chmod(0o755 if p.is_dir() else 0o644)
+    with open(src / name, "ab") as f:
+        f.write(b"\xff\xfe not text\n")
+    out = tmp_path / "out"
+    extra = ["--cam", "0"] if folder == "kitti_odom_07" else []
+    fails(capsys, *argv, src, "--out", out, *extra, needles=[src / name, "not UTF-8"])
+    assert not out.exists() or not any(out.rglob("*.png"))  # nothing half-written

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.data.folders import read_text_file
 from workbench.errors import WorkbenchError
 
 DEPTH_KINDS = ("velodyne_x", "camera_z")
@@ -88,7 +89,7 @@ def read_calib_file(path: str | Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise WorkbenchError(f"{path}: calibration file missing")
     out: dict[str, np.ndarray] = {}
-    for line in path.read_text().splitlines():
+    for line in read_text_file(path, "KITTI calibration file").splitlines():
         if ":" not in line:
             continue
         key, value = line.split(":", 1)
@@ -261,7 +262,7 @@ def read_times(path: str | Path) -> np.ndarray:
     if not path.is_file():
         raise WorkbenchError(f"{path}: missing")
     try:
-        return np.array(path.read_text().split(), dtype=np.float64)
+        return np.array(read_text_file(path, "times file").split(), dtype=np.float64)
     except ValueError:
         raise WorkbenchError(f"{path}: not a list of numbers") from None
 
@@ -361,7 +362,7 @@ def read_eigen_files(path: str | Path) -> list[EigenEntry]:
     if not path.is_file():
         raise WorkbenchError(f"{path}: split file missing")
     out = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text_file(path, "list file").splitlines(), 1):
         if line.strip():
             out.append(parse_eigen_file_line(line, f"{path}:{lineno}"))
     if not out:
@@ -374,7 +375,11 @@ def read_test_scenes(path: str | Path) -> set[str]:
     path = Path(path)
     if not path.is_file():
         raise WorkbenchError(f"{path}: missing")
-    return {ln.strip().removesuffix("_sync") for ln in path.read_text().splitlines() if ln.strip()}
+    return {
+        ln.strip().removesuffix("_sync")
+        for ln in read_text_file(path, "list file").splitlines()
+        if ln.strip()
+    }
 
 
 def read_static_frames(path: str | Path) -> set[tuple[str, int]]:
@@ -383,7 +388,7 @@ def read_static_frames(path: str | Path) -> set[tuple[str, int]]:
     if not path.is_file():
         raise WorkbenchError(f"{path}: missing")
     out = set()
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text_file(path, "list file").splitlines(), 1):
         parts = line.split()
         if not parts:
             continue

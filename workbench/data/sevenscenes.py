@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.data.folders import read_text_file
 from workbench.errors import WorkbenchError
 
 __all__ = [
@@ -72,7 +73,7 @@ def read_pose(path: str | Path) -> np.ndarray:
     that is a rotation, and the last row 0 0 0 1."""
     path = Path(path)
     try:
-        lines = [ln.split() for ln in path.read_text().splitlines() if ln.strip()]
+        lines = [ln.split() for ln in read_text_file(path, "7-Scenes text file").splitlines() if ln.strip()]
     except FileNotFoundError:
         raise WorkbenchError(f"{path}: pose file missing") from None
     except (OSError, UnicodeDecodeError) as e:

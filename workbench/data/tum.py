@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.data.folders import read_text_file
 from workbench.errors import WorkbenchError
 from workbench.geometry_np import quaternion_to_rotation
 
@@ -57,7 +58,7 @@ def read_file_list(path: str | Path) -> list[tuple[float, list[str]]]:
     if not path.is_file():
         raise WorkbenchError(f"{path}: missing")
     out: list[tuple[float, list[str]]] = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text_file(path, "TUM list file").splitlines(), 1):
         line = line.replace(",", " ").strip()
         if not line or line.startswith("#"):
             continue
