@@ -609,3 +609,25 @@ def test_a_list_file_that_is_not_utf8_is_one_line(capsys, shared_data, tmp_path,
     extra = ["--cam", "0"] if folder == "kitti_odom_07" else []
     fails(capsys, *argv, src, "--out", out, *extra, needles=[src / name, "not UTF-8"])
     assert not out.exists() or not any(out.rglob("*.png"))  # nothing half-written
+
+
+def test_prepare_refuses_to_keep_a_scene_of_another_size_and_reaps_its_own_debris(
+    capsys, shared_data, tmp_path
+):
+    """A kept scene (no --force) is checked against --height/--width/--fx: the dataset would
+    otherwise mix resolutions; the .partial copy a killed prepare left is removed."""
+    src = shared_data / "tum_fr3_office"
+    out = tmp_path / "tum"
+    assert main(["prepare", "tum", str(src), "--out", str(out), "--height", "48", "--width", "64"]) == 0
+    (scene,) = [p for p in out.iterdir() if p.is_dir()]
+    debris = out / f".{scene.name}.{2**22 + 12345}.k9x2q7wz.partial"  # a dead writer's
+    debris.mkdir()
+    before = _snapshot(out)
+    capsys.readouterr()
+    fails(capsys, "prepare", "tum", src, "--out", out, "--height", "96", "--width", "128",
+          needles=[scene, "64x48", "128x96", "--force"])  # fmt: skip
+    assert not debris.exists()
+    fails(capsys, "prepare", "tum", src, "--out", out, "--height", "48", "--width", "64", "--fx", "600",
+          needles=[scene / "cam.txt", "other intrinsics"])  # fmt: skip
+    assert _snapshot(out) == before  # the scene and the split files untouched
+    assert main(["prepare", "tum", str(src), "--out", str(out), "--height", "48", "--width", "64"]) == 0

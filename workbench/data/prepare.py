@@ -166,6 +166,33 @@ def intrinsics_from_values(
 # --------------------------------------------------------------------------------------------
 
 
+def _check_kept_scene(
+    final: Path, K_src: np.ndarray, first_frame, load: Callable, cfg: PrepareConfig
+) -> None:
+    """A scene kept from an earlier prepare (no --force) must be what this one would write: the
+    same size and K. Otherwise the dataset would mix resolutions or intrinsics without a word."""
+    from workbench.data.folders import IMAGE_SUFFIXES, load_scene
+
+    images = sorted(p for p in final.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not images or not (final / "cam.txt").is_file():
+        return  # not a scene this module wrote whole: the split files decide what is used
+    scene = load_scene(final)
+    h, w = scene.read_image(0).shape[:2]
+    if (h, w) != (cfg.height, cfg.width):
+        raise WorkbenchError(
+            f"{final}: kept from an earlier prepare at {w}x{h}, but --width/--height ask for "
+            f"{cfg.width}x{cfg.height}; pass --force to rewrite it, or use another --out"
+        )
+    rgb = load(first_frame)[0]
+    K = scaled_K(K_src, rgb.shape[:2], (cfg.height, cfg.width))
+    if not np.allclose(scene.K, K, rtol=1e-6, atol=1e-6):
+        raise WorkbenchError(
+            f"{final / 'cam.txt'}: kept from an earlier prepare with other intrinsics (fx "
+            f"{scene.K[0, 0]:.3f} against {K[0, 0]:.3f} now); pass --force to rewrite it, or use "
+            "another --out"
+        )
+
+
 def _write_scene(
     out: Path,
     name: str,
@@ -183,10 +210,12 @@ def _write_scene(
     (and without poses/depth). With `sources`, source_frames.txt names each written frame's
     original frame (one a line: which frames a stride or the static-frame thinning kept).
     Returns False when the scene existed and was kept."""
-    from workbench.atomic import atomic_directory
+    from workbench.atomic import atomic_directory, remove_stale_temporaries
 
     final = out / name
+    remove_stale_temporaries(out, {name})  # the half-written copy of a killed prepare
     if final.exists() and not cfg.overwrite:
+        _check_kept_scene(final, K_src, frames[0], load, cfg)
         report.skipped_existing.append(name)
         return False
     H, W = cfg.height, cfg.width
