@@ -12,7 +12,6 @@ from __future__ import annotations
 import errno
 import json
 import os
-import re
 import shutil
 import signal
 import socket
@@ -25,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from support.cli_faults import cli, error_line, fails
 
 from workbench.cli import main
 from workbench.errors import WorkbenchError
@@ -35,30 +35,6 @@ SFMWB = [sys.executable, "-m", "workbench"]
 # --------------------------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------------------------
-
-
-def cli(capsys, *argv) -> tuple[int, str, str]:
-    code = main([str(a) for a in argv])
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
-
-
-def error_line(err: str) -> str:
-    """The one `error:` line of stderr (progress bars aside); no traceback, no second error."""
-    assert "Traceback" not in err, err
-    lines = [ln.strip() for ln in re.split(r"[\r\n]", err) if ln.strip().startswith("error:")]
-    assert len(lines) == 1, err
-    return lines[0]
-
-
-def fails(capsys, *argv, needles=()) -> str:
-    """Run `sfmwb argv`: exit status 2 and one error line holding every needle."""
-    code, out, err = cli(capsys, *argv)
-    assert code == 2, (code, out, err)
-    line = error_line(err)
-    for n in needles:
-        assert str(n) in line, line
-    return line
 
 
 def hidden(folder: Path) -> list[str]:

@@ -9,7 +9,6 @@ is, or is not, left on disk. Real files, real processes and signals, sockets on 
 from __future__ import annotations
 
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -18,32 +17,11 @@ from pathlib import Path
 
 import pytest
 import torch
+from support.cli_faults import error_line, fails
 
 from workbench.cli import main
 
 SFMWB = [sys.executable, "-m", "workbench"]
-
-
-def _cli(capsys, *argv):
-    code = main([str(a) for a in argv])
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
-
-
-def _one_error(err: str) -> str:
-    assert "Traceback" not in err, err
-    lines = [ln.strip() for ln in re.split(r"[\r\n]", err) if "error:" in ln]
-    assert len(lines) == 1, err
-    return lines[0]
-
-
-def fails(capsys, *argv, needles=()) -> str:
-    code, out, err = _cli(capsys, *argv)
-    assert code == 2, (code, out, err)
-    line = _one_error(err)
-    for n in needles:
-        assert str(n) in line, line
-    return line
 
 
 def _snapshot(root: Path) -> dict[str, bytes]:
@@ -300,7 +278,7 @@ def test_serving_options_fail_at_once_with_one_line(capsys, data, tmp_path, comm
         code = e.code
     assert time.monotonic() - t0 < 10  # no server was started and waited on
     assert code == 2
-    assert needle in _one_error(capsys.readouterr().err)
+    assert needle in error_line(capsys.readouterr().err)
 
 
 # --------------------------------------------------------------------------------------------
