@@ -53,8 +53,11 @@ def check_state_dict(path: str | Path, model: torch.nn.Module, sd: dict[str, tor
         raise WorkbenchError(f"{path}: unexpected keys for {type(model).__name__}: {extra[:5]}")
 
 
-def import_sfmlearner(dispnet_path: str | Path, posenet_path: str | Path) -> dict[str, Any]:
-    """Build an sfmwb checkpoint dict from SfmLearner-Pytorch's two files."""
+def import_sfmlearner(
+    dispnet_path: str | Path, posenet_path: str | Path, height: int = 128, width: int = 416
+) -> dict[str, Any]:
+    """Build an sfmwb checkpoint dict from SfmLearner-Pytorch's two files. height, width: the
+    image size it was trained at (its default 128x416), which evaluation feeds it."""
     from workbench.training.checkpoint import make_checkpoint
     from workbench.training.config import TrainConfig
 
@@ -77,8 +80,7 @@ def import_sfmlearner(dispnet_path: str | Path, posenet_path: str | Path) -> dic
     pose.load_state_dict(pose_sd)
 
     variant = "sfmlearner" if with_mask else "sfmlearner-noexp"
-    # SfmLearner-Pytorch trains at 128x416 with 1 frame stride by default.
-    cfg = TrainConfig(variant=variant, length=num_views, batch_norm="off")
+    cfg = TrainConfig(variant=variant, length=num_views, batch_norm="off", height=height, width=width)
     arch = {
         "depth_net": "DispNet",
         "depth_batch_norm": False,

@@ -13,6 +13,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--posenet", required=True, help="exp_pose_model_best.pth.tar (with or without the mask)")
     p.add_argument("--out", required=True, help="the checkpoint to write (e.g. sfmlearner.pt)")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    p.add_argument(
+        "--height", type=int, default=128, help="image height it was trained at (default 128, its train.py's)"
+    )
+    p.add_argument("--width", type=int, default=416, help="image width it was trained at (default 416)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -27,7 +31,10 @@ def run(args: argparse.Namespace) -> int:
     check_file_target(out)
     if out.exists() and not args.force:
         raise WorkbenchError(f"{out}: exists (pass --force to overwrite)")
-    ckpt = import_sfmlearner(args.dispnet, args.posenet)
+    from workbench.data.sizes import check_image_size
+
+    check_image_size(args.height, args.width, "import-checkpoint --height/--width")
+    ckpt = import_sfmlearner(args.dispnet, args.posenet, height=args.height, width=args.width)
     save_checkpoint(out, ckpt)
     print(
         f"wrote {out}: variant {ckpt['variant']}, pose net {ckpt['arch']['pose_net']} "

@@ -129,6 +129,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "PNG the samples keep every fourth frame)",
     )
     p.add_argument("--name", default=None, help="scene name (default <scene>_<seq>, e.g. kitchen_seq-01)")
+    p.add_argument(
+        "--first", type=int, default=None, help="first frame number to use (default the sequence's first)"
+    )
+    p.add_argument(
+        "--last", type=int, default=None, help="last frame number to use, kept (default the sequence's last)"
+    )
+    p.add_argument(
+        "--phases",
+        action="store_true",
+        help="one scene per phase of the stride (NAME_p0 from --first, NAME_p1 from --first + 1, ...): "
+        "every frame used once, each scene still stepping --stride frames",
+    )
     _intrinsics(p, required=False)
     _motion(p)
 
@@ -216,7 +228,18 @@ def run(args: argparse.Namespace) -> int:
             K = P.intrinsics_from_values(
                 size, args.fx, args.fy, args.cx, args.cy, Path(args.intrinsics) if args.intrinsics else None
             )
-        report = P.prepare_sevenscenes(src, out, cfg, stride=args.stride, K=K, name=args.name, motion=motion)
+        report = P.prepare_sevenscenes(
+            src,
+            out,
+            cfg,
+            stride=args.stride,
+            K=K,
+            name=args.name,
+            motion=motion,
+            first=args.first,
+            last=args.last,
+            phases=args.phases,
+        )
     else:
         report = P.prepare_video(
             src,

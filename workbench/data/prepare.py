@@ -608,31 +608,52 @@ def prepare_sevenscenes(
     K: np.ndarray | None = None,
     name: str | None = None,
     motion: MotionConfig | None = None,
+    first: int | None = None,
+    last: int | None = None,
+    phases: bool = False,
 ) -> PrepareReport:
     """A 7-Scenes sequence folder into a sequence folder with poses.txt and depth/ (the kept
     frames that have a depth PNG). K: at the original size; None reads camera-intrinsics.txt
     (in the sequence folder or one level up). The scene is named ``<scene>_<seq>`` (e.g.
     ``kitchen_seq-01``) unless `name` is given. Every kept frame's files are checked before
-    anything is written (WorkbenchError naming the first damaged one)."""
+    anything is written (WorkbenchError naming the first damaged one).
+
+    first, last: the frame numbers (original numbering, both kept) of the part to prepare (None:
+    the sequence's first / last). phases: one scene per phase of the stride (``NAME_p0`` from
+    frame `first`, ``NAME_p1`` from `first` + 1, ...), so that every frame of the part is in
+    exactly one scene and each scene still steps `stride` frames (at stride 5 a 600-frame part
+    gives 5 scenes of 120 frames; without it 480 of the 600 frames are left out)."""
     seq_dir, out = Path(seq_dir), Path(out)
     if stride < 1:
         raise WorkbenchError(f"prepare 7scenes --stride: must be at least 1, got {stride}")
     seq = sevenscenes.load_sevenscenes(seq_dir)
+    lo = seq.frames[0] if first is None else first
+    hi = seq.frames[-1] if last is None else last
+    if lo > hi:
+        raise WorkbenchError(f"prepare 7scenes --first {lo} --last {hi}: the first frame is after the last")
+    frames = [f for f in seq.frames if lo <= f <= hi]
+    if not frames:
+        raise WorkbenchError(
+            f"{seq_dir}: no frame numbered {lo}..{hi} (the sequence has {seq.frames[0]}..{seq.frames[-1]})"
+        )
     if K is None:
         path = sevenscenes.find_intrinsics(seq_dir)
         K = check_intrinsics(read_matrix(path, (3, 3)), path)
-    # every `stride`-th frame of the original numbering; a gap in the numbering ends a run
     at = {f: i for i, f in enumerate(seq.frames)}
-    f0 = seq.frames[0]
-    runs = consecutive_runs([f for f in seq.frames if (f - f0) % stride == 0], step=stride)
-    runs = [r for r in runs if len(r) >= cfg.min_run]
-    if not runs:
-        raise WorkbenchError(f"{seq_dir}: fewer than {cfg.min_run} frames at stride {stride}")
-    size = _check_sevenscenes_frames(seq, [at[f] for r in runs for f in r])
-    report = PrepareReport(out=out)
     base = name or f"{seq_dir.resolve().parent.name}_{seq_dir.name}"
-    for k, run in enumerate(runs):
-        scene = base + (f"_{k}" if len(runs) > 1 else "")
+    # every `stride`-th frame of the original numbering (from `lo`, or from each phase's start);
+    # a gap in the numbering ends a run
+    named_runs = []
+    for phase in range(stride if phases else 1):
+        runs = consecutive_runs([f for f in frames if (f - lo) % stride == phase], step=stride)
+        runs = [r for r in runs if len(r) >= cfg.min_run]
+        stem = f"{base}_p{phase}" if phases else base
+        named_runs += [(stem + (f"_{k}" if len(runs) > 1 else ""), r) for k, r in enumerate(runs)]
+    if not named_runs:
+        raise WorkbenchError(f"{seq_dir}: fewer than {cfg.min_run} frames at stride {stride} in {lo}..{hi}")
+    size = _check_sevenscenes_frames(seq, [at[f] for _, r in named_runs for f in r])
+    report = PrepareReport(out=out)
+    for scene, run in named_runs:
         if _kept_existing(out, scene, cfg, report):
             continue
         run = _thin(run, lambda f: read_image(seq.color_paths[at[f]]), K, motion, scene, cfg, report)
