@@ -223,7 +223,10 @@ def _expand(arg: str, data: Path, shared: Path) -> str:
 
 
 def data_recipe(study: Study) -> dict:
-    return {"stages": [list(s) for s in study.stages], "train": study.train_scenes, "val": study.val_scenes}
+    """As JSON holds it (lists), so that a stored recipe compares equal."""
+    return json.loads(
+        json.dumps({"stages": study.stages, "train": study.train_scenes, "val": study.val_scenes})
+    )
 
 
 def make_data(study: Study, work: Path, shared: Path) -> Path:
@@ -367,6 +370,16 @@ def record(study: Study, name: str, wall_s: float, curve: list, final: dict, ext
         **final,
         **extra,
     }
+
+
+_PRINT_LOCK = threading.Lock()
+
+
+def say(text: str) -> None:
+    """One whole line at a time from the runner's threads."""
+    with _PRINT_LOCK:
+        sys.stdout.write(text + "\n")
+        sys.stdout.flush()
 
 
 class Stopped(Exception):
@@ -590,7 +603,7 @@ def run_study(args: argparse.Namespace) -> int:
     checkout = Path(args.reference_checkout) if args.reference_checkout else None
     if any(n.startswith(REFERENCE + "-s") for n in todo):
         if checkout is None:
-            print("[study] no --reference-checkout: the reference runs are left out", flush=True)
+            say("[study] no --reference-checkout: the reference runs are left out")
             todo = [n for n in todo if not n.startswith(REFERENCE + "-s")]
         elif not (checkout / "train.py").is_file():
             raise WorkbenchError(
@@ -618,7 +631,7 @@ def run_study(args: argparse.Namespace) -> int:
                 if not queue or failures or (deadline is not None and time.monotonic() >= deadline):
                     return
                 name = queue.pop(0)
-            print(f"[study] start {name}", flush=True)
+            say(f"[study] start {name}")
             try:
                 if name.startswith(REFERENCE + "-s"):
                     rec = train_reference(study, name, data, work, deadline, checkout, args.reference_python)
@@ -627,7 +640,7 @@ def run_study(args: argparse.Namespace) -> int:
             except Stopped:
                 with lock:
                     stopped.append(name)
-                print(f"[study] {name}: stopped at the deadline", flush=True)
+                say(f"[study] {name}: stopped at the deadline")
                 continue
             except WorkbenchError as e:
                 with lock:
@@ -638,10 +651,9 @@ def run_study(args: argparse.Namespace) -> int:
                 "zero_motion_ate": rec["pose_reference_predictors"].get("zero_motion"),
             }
             atomic_write_json(study.runs_dir / f"{name}.json", rec)
-            print(
+            say(
                 f"[study] done {name}: abs rel {rec['depth']['abs_rel']:.4f}, ATE {rec['pose']['ate_mean']}, "
-                f"{rec['wall_s'] / 60:.1f} min",
-                flush=True,
+                f"{rec['wall_s'] / 60:.1f} min"
             )
 
     threads = [threading.Thread(target=worker) for _ in range(max(1, min(args.jobs, len(todo))))]
@@ -653,7 +665,7 @@ def run_study(args: argparse.Namespace) -> int:
         raise WorkbenchError("; ".join(failures))
     left = [n for n in study.run_names() if n not in finished_runs(study)]
     if left:
-        print(f"[study] {len(left)} runs left ({' '.join(left)}); run the same command again", flush=True)
+        say(f"[study] {len(left)} runs left ({' '.join(left)}); run the same command again")
     return 0
 
 

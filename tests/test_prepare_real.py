@@ -229,6 +229,37 @@ class TestSevenScenes:
         np.testing.assert_allclose(scene.read_depth(2), small, atol=1e-6)
         assert train_val(out) == (["kitchen_seq-01"], ["kitchen_seq-01"])
 
+    def test_part_and_phases(self, tmp_path, capsys):
+        """--first/--last take a part of the sequence, --phases one scene per phase of the stride:
+        every frame of the part in exactly one scene, each scene stepping --stride frames."""
+        seq = _kitchen_copy(tmp_path / "src", range(30))
+        out = tmp_path / "data"
+        assert (
+            _prepare_7scenes(
+                seq, out, "--stride", "3", "--first", "5", "--last", "22", "--phases", "--name", "k"
+            )
+            == 0
+        )
+        names = sorted(p.name for p in out.iterdir() if p.is_dir())
+        assert names == ["k_p0", "k_p1", "k_p2"]
+        used = []
+        for phase, name in enumerate(names):
+            sources = (out / name / "source_frames.txt").read_text().split()
+            frames = [int(s.removeprefix("frame-")) for s in sources]
+            assert frames == list(range(5 + phase, 23, 3))
+            used += frames
+            scene = load_scene(out / name)
+            # depth PNGs every fourth original frame: the prepared frames that fall on one
+            assert scene.depth_frames == tuple(k for k, f in enumerate(frames) if f % 4 == 0)
+        assert sorted(used) == list(range(5, 23))
+        # a range with no frame, or backwards, is one line naming the sequence / the options
+        capsys.readouterr()
+        assert _prepare_7scenes(seq, tmp_path / "d2", "--first", "100", "--last", "200") == 2
+        assert "no frame numbered 100..200" in _one_error_line(capsys)
+        assert _prepare_7scenes(seq, tmp_path / "d3", "--first", "9", "--last", "3") == 2
+        assert "--first 9 --last 3" in _one_error_line(capsys)
+        assert not (tmp_path / "d2").exists() and not (tmp_path / "d3").exists()
+
     def test_no_reading_values(self, tmp_path):
         import cv2
 

@@ -1,0 +1,168 @@
+"""scripts/study.py at a toy size, run as a user runs it (subprocesses): a study made from its
+stages, runs recorded as JSON, a second call that has nothing left to do, the report rebuilt from
+the committed JSON alone, and SfmLearner-Pytorch's train.py stood in for by a script that writes
+what it writes (a checkpoint pair per epoch) so the runner's copying, import and scoring run."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "scripts" / "study.py"
+
+SCHEDULE = {"steps": 2, "batch_size": 2, "height": 32, "width": 64, "val_every": 1, "checkpoint_every": 1}
+
+# What SfmLearner-Pytorch's train.py leaves in its working folder, one pair per epoch, with the
+# weights of the networks it trains (the same keys as its DispNetS / PoseExpNet).
+FAKE_TRAIN_PY = f"""
+import argparse, sys, time
+from pathlib import Path
+sys.path.insert(0, {str(ROOT)!r})
+import torch
+from models.dispnet import DispNet
+from models.posenet import PoseExpNet
+ap = argparse.ArgumentParser()
+ap.add_argument("data"); ap.add_argument("-b", type=int); ap.add_argument("--epoch-size", type=int)
+ap.add_argument("--epochs", type=int); ap.add_argument("--seed", type=int)
+ap.add_argument("-m"); ap.add_argument("-s"); ap.add_argument("--sequence-length")
+args = ap.parse_args()
+assert (Path(args.data) / "train.txt").is_file(), "not the exported data"
+torch.manual_seed(args.seed)
+out = Path("checkpoints") / "run"
+out.mkdir(parents=True)
+disp, pose = DispNet(batch_norm=False), PoseExpNet(num_views=3, batch_norm=False)
+for epoch in range(args.epochs):
+    with torch.no_grad():
+        for p in disp.parameters():
+            p.mul_(0.99)
+    torch.save({{"epoch": epoch + 1, "state_dict": disp.state_dict()}}, out / "dispnet_checkpoint.pth.tar")
+    torch.save({{"epoch": epoch + 1, "state_dict": pose.state_dict()}}, out / "exp_pose_checkpoint.pth.tar")
+    print("epoch", epoch + 1, flush=True)
+    time.sleep(2.5)  # the runner polls every second
+"""
+
+
+def _study(folder: Path, **over) -> Path:
+    spec = {
+        "format": "sfmwb-study",
+        "version": 1,
+        "name": "toy",
+        "description": "a toy study",
+        "data": {
+            "stages": [
+                ["synth", "{data}", "--scenes", "3", "--val-scenes", "1", "--frames", "6", "--height", "32",
+                 "--width", "64", "--moving", "1", "--seed", "0"],
+            ],
+        },
+        "schedule": SCHEDULE,
+        "variants": ["sfmlearner-pytorch"],
+        "seeds": [0],
+        **over,
+    }  # fmt: skip
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "study.json").write_text(json.dumps(spec))
+    return folder
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, cwd=ROOT, timeout=600
+    )
+
+
+def _error(proc: subprocess.CompletedProcess) -> str:
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
+    return lines[0]
+
+
+def test_runs_recorded_continued_and_reported_from_json_alone(tmp_path):
+    study = _study(tmp_path / "study")
+    work = tmp_path / "work"
+    proc = _run("run", str(study), "--work", str(work))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rec_path = study / "runs" / "sfmlearner-pytorch-s0.json"
+    rec = json.loads(rec_path.read_text())
+    assert rec["format"] == "sfmwb-study-run" and rec["variant"] == "sfmlearner-pytorch" and rec["seed"] == 0
+    assert [s for s, _ in rec["curve"]] == [1, 2]
+    # the final evaluation scores the same checkpoint with the same protocol as the last curve point
+    assert rec["depth"]["abs_rel"] == pytest.approx(rec["curve"][-1][1], rel=1e-6)
+    assert rec["depth"]["n_images"] > 0 and rec["pose"]["n_snippets"] > 0
+    assert 0 < rec["baselines"]["constant_abs_rel"] < 1 and rec["machine"]
+    # only small JSON in the study folder: checkpoints and logs stay in WORK
+    assert sorted(p.name for p in study.rglob("*") if p.is_file()) == [
+        "sfmlearner-pytorch-s0.json",
+        "study.json",
+    ]
+    assert (work / "runs" / "sfmlearner-pytorch-s0" / "last.pt").is_file()
+
+    # a second call has nothing to do and changes nothing
+    before = rec_path.stat().st_mtime_ns
+    proc = _run("run", str(study), "--work", str(work))
+    assert proc.returncode == 0 and "1 runs finished, 0 to run" in proc.stdout
+    assert rec_path.stat().st_mtime_ns == before
+
+    # another machine: the committed folder alone rebuilds the table and the plot
+    copy = tmp_path / "elsewhere"
+    shutil.copytree(study, copy)
+    shutil.rmtree(work)
+    proc = _run("report", str(copy))
+    assert proc.returncode == 0, proc.stderr
+    report = (copy / "report.md").read_text()
+    assert "| `sfmlearner-pytorch` | 0 |" in report and f"{rec['depth']['abs_rel']:.3f}" in report
+    assert "constant depth" in report and (copy / "curves.png").stat().st_size > 1000
+
+    # a study whose data was made from other stages is refused, naming the mark file
+    changed = json.loads((study / "study.json").read_text())
+    changed["data"]["stages"][0][3] = "4"
+    changed["variants"] = ["sfmlearner"]
+    (study / "study.json").write_text(json.dumps(changed))
+    shutil.rmtree(study / "runs")
+    (work / "data").mkdir(parents=True)
+    (work / "data" / ".study-data.json").write_text(json.dumps({"stages": []}))
+    assert ".study-data.json: " in _error(_run("run", str(study), "--work", str(work)))
+
+
+def test_reference_run_through_a_stand_in_train_py(tmp_path):
+    checkout = tmp_path / "SfmLearner-Pytorch"
+    checkout.mkdir()
+    (checkout / "train.py").write_text(FAKE_TRAIN_PY)
+    study = _study(
+        tmp_path / "study",
+        variants=[],
+        seeds=[],
+        reference={"seeds": [3], "args": ["-m", "0.2", "-s", "0.1", "--sequence-length", "3"]},
+    )
+    work = tmp_path / "work"
+    proc = _run("run", str(study), "--work", str(work), "--reference-checkout", str(checkout))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rec = json.loads((study / "runs" / "reference-s3.json").read_text())
+    # one curve point per epoch (epoch size = val_every), the last epoch evaluated like our runs
+    assert [s for s, _ in rec["curve"]] == [1, 2]
+    assert rec["depth"]["abs_rel"] == pytest.approx(rec["curve"][-1][1], rel=1e-6)
+    assert rec["reference_argv"][0] == "train.py" and "--seed" in rec["reference_argv"]
+    assert not (work / "runs" / "reference-s3" / "epochs").exists()  # the copies are removed
+
+
+def test_faults_name_the_file(tmp_path):
+    bad = _study(tmp_path / "bad", variants=["nonsense"])
+    line = _error(_run("run", str(bad), "--work", str(tmp_path / "w")))
+    assert "study.json: unknown variant 'nonsense'" in line
+    assert not (tmp_path / "w").exists()
+    (bad / "study.json").write_text("{not json")
+    assert "study.json: not readable as JSON" in _error(_run("report", str(bad)))
+    assert "study.json: missing" in _error(_run("status", str(tmp_path / "nothing")))
+    ok = _study(tmp_path / "ok", variants=[], seeds=[], reference={"seeds": [0], "args": []})
+    line = _error(_run("run", str(ok), "--work", str(tmp_path / "w"), "--reference-checkout", str(tmp_path)))
+    assert "train.py: missing" in line
+    assert "no finished runs yet" in _error(_run("report", str(ok)))
+    (ok / "runs").mkdir()
+    (ok / "runs" / "reference-s0.json").write_text('{"format": "something else"}')
+    assert "reference-s0.json: not a study run record" in _error(_run("report", str(ok)))
