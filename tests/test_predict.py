@@ -4,6 +4,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from support.cli_faults import error_line
 
 from models.arch import build_networks
 from workbench.cli import main
@@ -165,3 +166,60 @@ def test_predict_bad_inputs(ckpt, tmp_path, capsys):
     bad.write_bytes(b"not a checkpoint")
     assert main(["predict", str(bad), str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "bad.pt: not a readable checkpoint" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------------
+# --out is written whole and owned (issue 23)
+# --------------------------------------------------------------------------------------------
+
+
+def _files(root):
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_predict_out_is_marked_and_replaced_only_when_complete(data, ckpt, tmp_path, capsys, monkeypatch):
+    import json
+
+    import workbench.commands.predict as predict_cmd
+
+    out = tmp_path / "pred"
+    assert main(["predict", str(ckpt), str(data), "--out", str(out), "--poses"]) == 0
+    marker = json.loads((out / ".sfmwb-predictions.json").read_text())
+    assert marker["images"] == 10 and marker["snippet_pose_files"] > 0
+    assert marker["checkpoint"] == str(ckpt.resolve())
+    before = _files(out)
+    capsys.readouterr()
+
+    # a run that fails in the pose phase (after its depth) leaves the old predictions whole:
+    # never new depth beside the old model's poses
+    def failing(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(predict_cmd, "write_snippet_poses", failing)
+    assert main(["predict", str(ckpt), str(data), "--out", str(out), "--poses", "--png"]) == 2
+    line = error_line(capsys.readouterr().err)
+    assert line.startswith(f"error: {out}: ") and "no space left" in line.lower(), line
+    assert _files(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pred"]  # no half-written folder beside it
+    monkeypatch.undo()
+
+    # a complete second run replaces it (its own output)
+    assert main(["predict", str(ckpt), str(data), "--out", str(out), "--png"]) == 0
+    assert (out / "png").is_dir() and not (out / "poses").exists()
+
+
+def test_predict_refuses_an_out_folder_holding_the_users_files(data, ckpt, tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("my notes")
+    (out / "depth.npy").write_bytes(b"my own array")
+    assert main(["predict", str(ckpt), str(data), "--out", str(out)]) == 2
+    line = error_line(capsys.readouterr().err)
+    assert line.startswith(f"error: {out}: holds files sfmwb predict did not write")
+    assert "depth.npy, notes.txt" in line
+    assert _files(out) == {"notes.txt": b"my notes", "depth.npy": b"my own array"}
+    # an empty folder is fine
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["predict", str(ckpt), str(data), "--out", str(empty)]) == 0
+    assert (empty / "depth.npy").is_file()

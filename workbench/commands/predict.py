@@ -12,6 +12,12 @@ model's size (SfMLearner's format), ``OUT/frames.txt`` (``scene frame_stem`` per
 with ``--png`` ``OUT/png/<scene>/<stem>.png`` colour-mapped disparity, and with ``--poses``
 (sequence folders) ``OUT/poses/<scene>/%06d.txt``: SfMLearner's snippet files, named after the
 snippet's first frame, lines ``t tx ty tz qx qy qz qw`` of each frame relative to the first.
+
+OUT is written whole: into a folder beside it, renamed into place when every file is there, with
+``OUT/.sfmwb-predictions.json`` naming what wrote it (checkpoint, data, counts). An OUT that holds
+that marker is replaced only once the new predictions are complete, so a killed or failed run
+leaves the old ones as they were, never depth of one model beside poses of another; an OUT that
+holds anything else is refused.
 """
 
 from __future__ import annotations
@@ -125,27 +131,46 @@ def write_snippet_poses(model, scene, out_dir, stride: int) -> int:
     return n
 
 
+MARKER = ".sfmwb-predictions.json"
+
+
+def check_out_folder(out) -> None:
+    """Refuse an --out that holds files `sfmwb predict` did not write (WorkbenchError naming them)."""
+    from workbench.errors import WorkbenchError
+
+    if out.exists() and not out.is_dir():
+        raise WorkbenchError(f"{out}: is a file; --out names the folder for depth.npy and frames.txt")
+    if not out.is_dir() or (out / MARKER).is_file():
+        return
+    entries = sorted(p.name for p in out.iterdir())
+    if entries:
+        shown = ", ".join(entries[:5]) + (f" and {len(entries) - 5} more" if len(entries) > 5 else "")
+        raise WorkbenchError(
+            f"{out}: holds files sfmwb predict did not write ({shown}); choose another --out, or "
+            "empty it; nothing was written"
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     import numpy as np
 
-    from workbench.atomic import atomic_write_bytes, atomic_write_text
+    from workbench.atomic import atomic_directory, atomic_write_bytes, atomic_write_json, atomic_write_text
     from workbench.data.folders import read_image
     from workbench.errors import WorkbenchError
     from workbench.inference import center_crop_to_aspect, load_model
 
     if args.batch_size < 1 or args.stride < 1:
         raise WorkbenchError("--batch-size and --stride must be at least 1")
-    if Path(args.out).exists() and not Path(args.out).is_dir():
-        raise WorkbenchError(f"{args.out}: is a file; --out names the folder for depth.npy and frames.txt")
+    out = Path(args.out)
+    check_out_folder(out)
     model = load_model(args.checkpoint, device=args.device)
     kind, items, scenes = _sources(args.data, args.split, args.root)
     if args.poses and kind != "folders":
         raise WorkbenchError(
             f"{args.data}: --poses needs a sequence-folder dataset (frames in order, one folder a scene)"
         )
-    out = Path(args.out)
     H, W = model.height, model.width
     depth = np.zeros((len(items), H, W), np.float32)
     from tqdm import tqdm
@@ -156,19 +181,30 @@ def run(args: argparse.Namespace) -> int:
         if kind == "images":
             imgs = [center_crop_to_aspect(im, H, W) for im in imgs]
         depth[i : i + len(imgs)] = model.predict_depth(imgs, batch_size=bs)
-    atomic_write_bytes(out / "depth.npy", _npy_bytes(depth))
-    atomic_write_text(out / "frames.txt", "".join(f"{s} {f}\n" for s, f, _ in items))
-    if args.png:
-        from workbench.recording.colormaps import colorize, encode_png
-
-        for (scene, stem, _), d in zip(items, depth, strict=False):
-            atomic_write_bytes(
-                out / "png" / scene / f"{stem}.png", encode_png(colorize(1.0 / d, cmap="magma"))
-            )
     n_poses = 0
-    if args.poses:
-        for sc in scenes:
-            n_poses += write_snippet_poses(model, sc, out / "poses" / sc.name, args.stride)
+    with atomic_directory(out, overwrite=True) as tmp:
+        atomic_write_bytes(tmp / "depth.npy", _npy_bytes(depth))
+        atomic_write_text(tmp / "frames.txt", "".join(f"{s} {f}\n" for s, f, _ in items))
+        if args.png:
+            from workbench.recording.colormaps import colorize, encode_png
+
+            for (scene, stem, _), d in zip(items, depth, strict=False):
+                atomic_write_bytes(
+                    tmp / "png" / scene / f"{stem}.png", encode_png(colorize(1.0 / d, cmap="magma"))
+                )
+        if args.poses:
+            for sc in scenes:
+                n_poses += write_snippet_poses(model, sc, tmp / "poses" / sc.name, args.stride)
+        marker = {
+            "format": "sfmwb-predictions",
+            "checkpoint": str(Path(args.checkpoint).resolve()),
+            "data": str(Path(args.data).resolve()),
+            "split": args.split,
+            "images": len(items),
+            "snippet_pose_files": n_poses if args.poses else None,
+            "stride": args.stride,
+        }
+        atomic_write_json(tmp / MARKER, marker)
     print(
         f"wrote {out / 'depth.npy'} ({len(items)} x {H} x {W} depth)"
         + (f", {n_poses} snippet pose files" if args.poses else "")
