@@ -84,6 +84,8 @@ class TestAtde:
         summary = P.summarize([res])
         assert summary["atde_five_point_mean"] == pytest.approx(0.01) and summary["atde_mean"] is None
         assert summary["n_pairs_common"] == 0 and summary["atde_common_mean"] is None
+        # the snippet is counted, but not as one the ATE means average
+        assert (summary["n_snippets"], summary["n_snippets_ate"]) == (1, 0) and summary["ate_mean"] is None
 
     def test_atde_compared_on_the_same_pairs(self):
         T = _trajectory(3, seed=3)

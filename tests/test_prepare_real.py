@@ -260,6 +260,27 @@ class TestSevenScenes:
         assert "--first 9 --last 3" in _one_error_line(capsys)
         assert not (tmp_path / "d2").exists() and not (tmp_path / "d3").exists()
 
+    def test_the_users_own_split_is_kept_when_scenes_are_added(self, tmp_path, capsys):
+        """prepare rewrites the split lists it wrote itself, but never the user's own: new scenes
+        go to train.txt, the user's val.txt stays, and the run says so."""
+        seq = _kitchen_copy(tmp_path / "src", range(24))
+        out = tmp_path / "data"
+        part = ("--stride", "2", "--phases")
+        assert _prepare_7scenes(seq, out, *part, "--first", "0", "--last", "7", "--name", "a") == 0
+        assert _prepare_7scenes(seq, out, *part, "--first", "8", "--last", "15", "--name", "b") == 0
+        ours = train_val(out)  # prepare's own lists: recomputed as scenes come
+        assert sorted(ours[0] + ours[1]) == ["a_p0", "a_p1", "b_p0", "b_p1"] and len(ours[1]) == 1
+        (out / "train.txt").write_text("a_p1\nb_p0\n")  # the user's choice: b_p1 left out
+        (out / "val.txt").write_text("a_p0\n")
+        capsys.readouterr()
+        assert _prepare_7scenes(seq, out, *part, "--first", "16", "--last", "23", "--name", "c") == 0
+        printed = capsys.readouterr().out
+        assert (
+            "kept your train.txt / val.txt (1 val scenes); new scenes added to train.txt: c_p0, c_p1"
+            in printed
+        )
+        assert train_val(out) == (["a_p1", "b_p0", "c_p0", "c_p1"], ["a_p0"])
+
     def test_no_reading_values(self, tmp_path):
         import cv2
 

@@ -57,6 +57,7 @@ from workbench.data.folders import (
     check_intrinsics,
     read_image,
     read_matrix,
+    read_split,
     write_split,
 )
 from workbench.data.kitti import splits_dir
@@ -263,6 +264,29 @@ def _write_splits(
         # the report's last note says why the last candidate scene was not written
         why = f"; {report.notes[-1]}" if report is not None and report.notes else ""
         raise WorkbenchError(f"{out}: nothing was prepared (no usable scenes){why}")
+    users = _users_splits(out) if val is None else None
+    if users is not None:
+        # the user's own lists (not the last ones prepare wrote) are kept; new scenes go to train
+        train_u, val_u = users
+        listed = set(train_u) | set(val_u)
+        # the scenes this call wrote; one the user left out of both lists stays out
+        written_now = set(report.scenes) if report is not None else set(scenes)
+        new = [s for s in scenes if s not in listed and s in written_now]
+        gone = sorted(listed - set(scenes))
+        train = [s for s in train_u if s in scenes] + new
+        val = [s for s in val_u if s in scenes]
+        if report is not None:
+            report.notes.append(
+                f"{out}: kept your train.txt / val.txt ({len(val)} val scenes)"
+                + (f"; new scenes added to train.txt: {', '.join(new)}" if new else "")
+                + (f"; scenes no longer there dropped from them: {', '.join(gone)}" if gone else "")
+            )
+        if not val:
+            raise WorkbenchError(
+                f"{out / 'val.txt'}: your val split names no scene that exists; fix or remove it"
+            )
+        _write_split_lists(out, train or val, val)
+        return
     if val is None:
         n_val = int(round(cfg.val_fraction * len(scenes)))
         if len(scenes) >= 2:
@@ -271,8 +295,44 @@ def _write_splits(
         step = len(scenes) / n_val if n_val else 0
         val = [scenes[int(i * step)] for i in range(n_val)]
     train = [s for s in scenes if s not in set(val)] or list(scenes)
-    write_split(out, "train", train)
-    write_split(out, "val", list(val) or train[:1])
+    _write_split_lists(out, train, list(val) or train[:1])
+
+
+SPLITS_RECORD = ".sfmwb-splits.json"
+
+
+def _write_split_lists(out: Path, train: Sequence[str], val: Sequence[str]) -> None:
+    """train.txt and val.txt, and a record of what prepare wrote, so that a later call can tell
+    the user's own lists (kept) from its own (recomputed)."""
+    from workbench.atomic import atomic_write_json
+
+    write_split(out, "train", list(train))
+    write_split(out, "val", list(val))
+    atomic_write_json(out / SPLITS_RECORD, {"train": list(train), "val": list(val)})
+
+
+def _users_splits(out: Path) -> tuple[list[str], list[str]] | None:
+    """(train, val) when train.txt / val.txt exist and are not what prepare last wrote (the user
+    edited them, or made them); None when prepare may rewrite them."""
+    import json
+
+    if not (out / "train.txt").is_file() and not (out / "val.txt").is_file():
+        return None
+    lists = {}
+    for split in ("train", "val"):
+        try:
+            lists[split] = read_split(out, split)
+        except WorkbenchError:
+            lists[split] = []
+    try:
+        written = json.loads((out / SPLITS_RECORD).read_text())
+    except (OSError, ValueError):
+        written = None
+    if written == lists or not lists["val"]:
+        return None
+    # edited, or made by the user; also a dataset prepared before the record existed, whose
+    # lists cannot be told from the user's: kept (nothing the user chose is lost)
+    return lists["train"], lists["val"]
 
 
 def _existing_scenes(out: Path) -> list[str]:

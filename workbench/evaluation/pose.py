@@ -266,6 +266,13 @@ def summarize(results: Sequence[SnippetResult]) -> dict:
         "atde_five_point_mean": _nanmean(atde_fp),
         "atde_five_point_std": _nanstd(atde_fp),
         "n_snippets": len(results),
+        # what the ATE means average (a five-point-only snippet, or a non-finite ATE, is not in them)
+        "n_snippets_ate": int(np.isfinite(np.array([r.ate for r in results], dtype=float)).sum())
+        if results
+        else 0,
+        "n_snippets_unscored": int((~np.isfinite(np.array([r.ate for r in results], dtype=float))).sum())
+        if results
+        else 0,
         "n_pairs": int(np.isfinite(np.array(atde, dtype=float)).sum()) if atde else 0,
         "n_pairs_five_point": int(np.isfinite(np.array(atde_fp, dtype=float)).sum()) if atde_fp else 0,
         "atde_common_mean": _nanmean([a for a, _ in both]),
