@@ -458,6 +458,33 @@ def test_a_training_that_saved_no_checkpoint_does_not_report_success(
     assert not (out / "last.pt").exists()
 
 
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]  # nothing listens there once it is closed
+
+
+@pytest.mark.parametrize("form", ["grpc://127.0.0.1:{port}", "rerun+http://127.0.0.1:{port}/proxy"])
+def test_recording_to_an_unreachable_viewer_fails_at_once(capsys, data, tmp_path, tiny_train_argv, form):
+    """Rerun would retry in the background and hold the exit; the address is tried first."""
+    target = form.format(port=_closed_port())
+    out = tmp_path / "run"
+    t0 = time.monotonic()
+    fails(
+        capsys,
+        *_train(data, out, tiny_train_argv, "--record", target),
+        needles=[target, "no Rerun viewer answers"],
+    )
+    assert time.monotonic() - t0 < 20
+    assert not (out / "last.pt").exists()
+    rrd_free = _eval_argv(tmp_path / "eval", target)
+    t0 = time.monotonic()
+    fails(capsys, *rrd_free, needles=[target, "no Rerun viewer answers"])
+    assert time.monotonic() - t0 < 20
+
+
 # --------------------------------------------------------------------------------------------
 # non-finite input is refused where it is read, naming the file
 # --------------------------------------------------------------------------------------------

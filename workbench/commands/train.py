@@ -75,7 +75,12 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 def run(args: argparse.Namespace) -> int:
     from workbench.training.trainer import train
 
-    result = train(config_from_args(args), resume=args.resume)
+    cfg = config_from_args(args)
+    if cfg.record:  # before the data and networks are set up: a bad target fails in seconds
+        from workbench.recording.stream import check_reachable, check_writable, is_live_target
+
+        check_reachable(cfg.record) if is_live_target(cfg.record) else check_writable(cfg.record)
+    result = train(cfg, resume=args.resume)
     if result.rank != 0:
         return 0
     from workbench.errors import WorkbenchError

@@ -24,6 +24,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "is_live_target",
     "grpc_url",
+    "check_reachable",
     "check_writable",
     "open_stream",
     "FILE_FLUSH_SECONDS",
@@ -51,6 +52,36 @@ def grpc_url(target: str) -> str:
             raise WorkbenchError(f"{target}: expected grpc://HOST:PORT")
         return f"rerun+http://{rest}/proxy"
     return target
+
+
+CONNECT_TIMEOUT_S = 3.0
+
+
+def check_reachable(target: str) -> None:
+    """Fail within seconds, with one line, when nothing listens at a live viewer's address.
+
+    Rerun's gRPC sink keeps retrying an unreachable address in the background and then waits for
+    it again at exit, so without this a mistyped port costs a stalled run and a delayed exit full
+    of Rust log lines."""
+    import socket
+    from urllib.parse import urlsplit
+
+    url = urlsplit(grpc_url(target).replace("rerun+", "", 1).replace("rerun://", "http://", 1))
+    try:
+        host, port = url.hostname, url.port
+    except ValueError:
+        host, port = None, None
+    if not host or port is None:
+        raise WorkbenchError(f"{target}: expected grpc://HOST:PORT or rerun+http://HOST:PORT/proxy")
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S):
+            pass
+    except OSError as e:
+        why = e.strerror or type(e).__name__
+        raise WorkbenchError(
+            f"{target}: no Rerun viewer answers at {host}:{port} ({why}); start one (`sfmwb view` or "
+            "`rerun`) or record to a .rrd file"
+        ) from None
 
 
 def check_writable(path: str | os.PathLike) -> Path:
@@ -90,7 +121,9 @@ def open_stream(
     check_writable already accepted (its name need not end in .rrd).
     """
     live = is_live_target(target)
-    if not live and not checked:
+    if live:
+        check_reachable(str(target))
+    elif not checked:
         target = check_writable(target)
     import rerun as rr
 
