@@ -292,6 +292,37 @@ def test_app_refuses_all_nan_predictions(data, tmp_path):
         PredictionsSource("p", pred)
 
 
+@pytest.mark.parametrize("damage", ["zero_row", "negative", "complex", "one_channel_ok"])
+def test_app_and_eval_take_the_same_predictions_files(data, tmp_path, capsys, damage):
+    """One rule for a predictions file: what eval depth refuses, the app refuses, naming the
+    file (before, the app showed a disparity file saved as depth, zeros and all)."""
+    from workbench.app.folder_source import PredictionsSource
+
+    pred = _predictions_folder(tmp_path / "pred", data, nan_rows=0)
+    depth = np.load(pred / "depth.npy")
+    if damage == "zero_row":
+        depth[3] = 0.0
+    elif damage == "negative":
+        depth[5, 0, 0] = -1.0
+    elif damage == "complex":
+        depth = depth.astype(np.complex64)
+    else:  # (N, 1, H, W): accepted by both
+        depth = depth[:, None]
+    np.save(pred / "depth.npy", depth)
+    code, _, err = cli(
+        capsys, "eval", "depth", "--data", data, "--split", "val", "--predictions", pred / "depth.npy"
+    )
+    if damage == "one_channel_ok":
+        assert code == 0, err
+        assert PredictionsSource("p", pred).warnings == []
+        return
+    line = error_line(err)
+    assert code == 2 and line.startswith(f"error: {pred / 'depth.npy'}: "), line
+    with pytest.raises(WorkbenchError) as app_err:
+        PredictionsSource("p", pred)
+    assert str(app_err.value) == line.removeprefix("error: ")
+
+
 # --------------------------------------------------------------------------------------------
 # one-line errors instead of tracebacks
 # --------------------------------------------------------------------------------------------

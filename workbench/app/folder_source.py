@@ -30,15 +30,6 @@ def file_print(path: Path, head_bytes: int = 1 << 20) -> str:
     return h.hexdigest()[:16]
 
 
-def _nonfinite_rows(depth: np.ndarray, chunk: int = 64) -> int:
-    """How many rows of an (N, H, W) array (memory-mapped: read in chunks) hold NaN or inf."""
-    n = 0
-    for i in range(0, depth.shape[0], chunk):
-        block = np.asarray(depth[i : i + chunk])
-        n += int((~np.isfinite(block)).reshape(len(block), -1).any(1).sum())
-    return n
-
-
 class PredictionsSource:
     """SfMLearner-format predictions in a folder (``sfmwb predict`` writes this format)."""
 
@@ -55,16 +46,13 @@ class PredictionsSource:
             raise WorkbenchError(
                 f"{self.path / 'frames.txt'}: missing (one 'scene frame_stem' line per row of depth.npy)"
             )
-        try:
-            self._depth = np.load(self.path / "depth.npy", mmap_mode="r")
-        except (OSError, ValueError) as e:
-            raise WorkbenchError(f"{self.path / 'depth.npy'}: cannot read ({e})") from None
-        if self._depth.ndim != 3:
-            raise WorkbenchError(
-                f"{self.path / 'depth.npy'}: expected (N, H, W), got shape {self._depth.shape}"
-            )
+        from workbench.evaluation.predictions import open_prediction_array
+
+        # eval depth's rule (shape, type, no zero or negative depth), except that rows holding
+        # NaN are counted and shown as no depth instead of refusing the whole file
+        self._depth, nonfinite = open_prediction_array(self.path / "depth.npy", nonfinite_rows="count")
         self.warnings: list[str] = []
-        bad = _nonfinite_rows(self._depth)
+        bad = int(nonfinite.sum())
         if bad:
             where = f"{self.path / 'depth.npy'}"
             if bad == self._depth.shape[0]:
@@ -74,7 +62,10 @@ class PredictionsSource:
                 "no depth and are left out of the metrics)"
             )
         self._rows: list[tuple[str, str]] = []
-        for lineno, line in enumerate((self.path / "frames.txt").read_text().splitlines(), 1):
+        from workbench.data.folders import read_text_file
+
+        frames_txt = read_text_file(self.path / "frames.txt", "frames list")
+        for lineno, line in enumerate(frames_txt.splitlines(), 1):
             parts = line.split()
             if not parts:
                 continue

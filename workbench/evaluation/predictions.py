@@ -25,6 +25,7 @@ from workbench.evaluation.items import DepthItem
 from workbench.geometry_np import quaternion_to_rotation, rotation_to_quaternion
 
 __all__ = [
+    "open_prediction_array",
     "load_prediction_array",
     "Predictions",
     "array_predictions",
@@ -44,9 +45,12 @@ _KITTI_SCENE_RE = re.compile(r"^(\d{4}_\d{2}_\d{2}_drive_\d{4}_sync)_(\d{2})(?:_
 # --------------------------------------------------------------------------------------------
 
 
-def load_prediction_array(path: Path) -> np.ndarray:
-    """An SfMLearner-format predictions file: (N, h, w) (or (N, 1, h, w)) float depth, checked
-    for NaN and non-positive values. The error names the file and the first bad row."""
+def open_prediction_array(path: Path, nonfinite_rows: str = "refuse") -> tuple[np.ndarray, np.ndarray]:
+    """An SfMLearner-format predictions file, memory-mapped: (N, h, w) (or (N, 1, h, w)) real
+    depth, read in chunks to check every row -> (the (N, h, w) array, (N,) bool rows holding NaN
+    or inf). One rule for every reader (eval, the app): WorkbenchError naming the file and the
+    first bad row for a wrong shape or type, a row with zero or negative depth, and (unless
+    `nonfinite_rows` is "count", the app's choice: such frames show no depth) a non-finite row."""
     path = Path(path)
     if not path.is_file():
         raise WorkbenchError(f"{path}: predictions file missing")
@@ -58,20 +62,32 @@ def load_prediction_array(path: Path) -> np.ndarray:
         arr = arr[:, 0]
     if arr.ndim != 3:
         raise WorkbenchError(f"{path}: expected depth predictions of shape (N, H, W), got {arr.shape}")
-    arr = np.asarray(arr, dtype=np.float32)
-    bad_nan = ~np.isfinite(arr).reshape(len(arr), -1).all(1)
-    if bad_nan.any():
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise WorkbenchError(f"{path}: expected real-valued depth, got dtype {arr.dtype}")
+    nonfinite = np.zeros(len(arr), bool)
+    nonpositive = np.zeros(len(arr), bool)
+    for i in range(0, len(arr), 64):
+        block = np.asarray(arr[i : i + 64], dtype=np.float32).reshape(min(64, len(arr) - i), -1)
+        nonfinite[i : i + len(block)] = ~np.isfinite(block).all(1)
+        nonpositive[i : i + len(block)] = (block <= 0).any(1)
+    if nonpositive.any():
         raise WorkbenchError(
-            f"{path}: row {int(np.flatnonzero(bad_nan)[0])} holds NaN or infinite values "
-            f"({int(bad_nan.sum())} rows affected)"
+            f"{path}: row {int(np.flatnonzero(nonpositive)[0])} holds zero or negative depths "
+            f"({int(nonpositive.sum())} rows; SfMLearner's format holds depth, not disparity)"
         )
-    bad_neg = (arr <= 0).reshape(len(arr), -1).any(1)
-    if bad_neg.any():
+    if nonfinite.any() and nonfinite_rows != "count":
         raise WorkbenchError(
-            f"{path}: row {int(np.flatnonzero(bad_neg)[0])} holds zero or negative depths "
-            f"({int(bad_neg.sum())} rows; SfMLearner's format holds depth, not disparity)"
+            f"{path}: row {int(np.flatnonzero(nonfinite)[0])} holds NaN or infinite values "
+            f"({int(nonfinite.sum())} rows affected)"
         )
-    return arr
+    return arr, nonfinite
+
+
+def load_prediction_array(path: Path) -> np.ndarray:
+    """An SfMLearner-format predictions file as (N, h, w) float32 depth, every row checked
+    (:func:`open_prediction_array`; a non-finite row is refused)."""
+    arr, _ = open_prediction_array(path)
+    return np.asarray(arr, dtype=np.float32)
 
 
 def _frames_txt_keys(path: Path, kitti_raw: bool) -> list[tuple]:
