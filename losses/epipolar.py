@@ -85,12 +85,19 @@ def sampson_residual(p_src: torch.Tensor, p_tgt: torch.Tensor, E: torch.Tensor) 
     N, _, H, W = p_src.shape
     check_shape("p_tgt", p_tgt, (N, 3, H, W))
     check_shape("E", E, (N, 3, 3))
-    xs, xt = _flatten(p_src), _flatten(p_tgt)
-    Ext = E @ xt  # (N, 3, HW)
-    Etxs = E.transpose(1, 2) @ xs  # (N, 3, HW)
-    num = (xs * Ext).sum(1).abs()
-    den = Ext[:, 0] ** 2 + Ext[:, 1] ** 2 + Etxs[:, 0] ** 2 + Etxs[:, 1] ** 2
-    return (num / (den + _SAMPSON_EPS).sqrt()).reshape(N, 1, H, W)
+    return _sampson(E, _flatten(p_src), _flatten(p_tgt)).reshape(N, 1, H, W)
+
+
+def _sampson(M: torch.Tensor, xs: torch.Tensor, xt: torch.Tensor) -> torch.Tensor:
+    """Sampson distance of correspondences under the bilinear form ``xs^T M xt = 0`` (M an
+    essential matrix on normalised coordinates, or a fundamental matrix on pixels).
+
+    M: (N, 3, 3), xs, xt: (N, 3, P) homogeneous -> (N, P), in the units of xs and xt."""
+    Mxt = M @ xt  # (N, 3, P): the epipolar line of each target point in the source
+    Mtxs = M.transpose(1, 2) @ xs  # (N, 3, P)
+    num = (xs * Mxt).sum(1).abs()
+    den = Mxt[:, 0] ** 2 + Mxt[:, 1] ** 2 + Mtxs[:, 0] ** 2 + Mtxs[:, 1] ** 2
+    return num / (den + _SAMPSON_EPS).sqrt()
 
 
 _PIXEL_BOUND = 1e5  # |pixel coordinate| clamp: squares stay finite in float32
@@ -112,11 +119,7 @@ def sampson_residual_pixels(
     F = Kinv.transpose(1, 2) @ E @ Kinv
     xs = ph_src.clamp(-_PIXEL_BOUND, _PIXEL_BOUND).reshape(N, 3, -1)
     xt = ph_tgt.clamp(-_PIXEL_BOUND, _PIXEL_BOUND).reshape(N, 3, -1)
-    Fxt = F @ xt  # (N, 3, HW)
-    Ftxs = F.transpose(1, 2) @ xs
-    num = (xs * Fxt).sum(1).abs()
-    den = Fxt[:, 0] ** 2 + Fxt[:, 1] ** 2 + Ftxs[:, 0] ** 2 + Ftxs[:, 1] ** 2
-    return (num / (den + _SAMPSON_EPS).sqrt()).reshape(N, 1, H, W)
+    return _sampson(F, xs, xt).reshape(N, 1, H, W)
 
 
 def epipolar_residual(

@@ -158,6 +158,17 @@ def project(points: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------------------------
 
 
+def least_squares_scale(pred: np.ndarray, gt: np.ndarray, min_denominator: float = 0.0) -> float | None:
+    """The s minimising ``|s pred - gt|^2``: ``sum(gt * pred) / sum(pred * pred)``, the scale of a
+    monocular prediction against ground truth. pred, gt: same shape (e.g. (n, 3) translations)
+    -> float, or None where ``sum(pred * pred)`` is not above `min_denominator` (or not finite):
+    no motion to fit a scale to; each caller says what that means for it."""
+    den = float(np.sum(pred * pred))
+    if not np.isfinite(den) or den <= min_denominator:
+        return None
+    return float(np.sum(gt * pred)) / den
+
+
 def skew(t: np.ndarray) -> np.ndarray:
     """Cross-product matrices, ``skew(t) @ x = t x x``. t: (..., 3) -> (..., 3, 3)."""
     t = np.asarray(t, dtype=np.float64)

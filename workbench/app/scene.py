@@ -17,7 +17,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from workbench.app.images import GT_COLOR, MODEL_COLORS, Range, colorize
-from workbench.geometry_np import invert_pose, relative_pose, rotation_to_quaternion, to_normalized
+from workbench.geometry_np import (
+    invert_pose,
+    least_squares_scale,
+    relative_pose,
+    rotation_to_quaternion,
+    to_normalized,
+)
 
 __all__ = [
     "GT_NAME",
@@ -117,8 +123,8 @@ def align_scale(pred: np.ndarray, gt: np.ndarray | None, offsets: Sequence[int])
     b = relative_pose(gt[step:], gt[:-step])
     tp, tg = a[:, :3, 3], b[:, :3, 3]
     ok = np.isfinite(tp).all(1) & np.isfinite(tg).all(1)
-    den = float((tp[ok] * tp[ok]).sum())
-    return float((tg[ok] * tp[ok]).sum() / den) if den > 0 else 1.0
+    s = least_squares_scale(tp[ok], tg[ok])
+    return 1.0 if s is None else s
 
 
 def scale_trajectory(

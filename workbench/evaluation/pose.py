@@ -34,7 +34,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from workbench.geometry_np import invert_pose, src_tgt_from_snippet
+from workbench.geometry_np import invert_pose, least_squares_scale, src_tgt_from_snippet
 
 __all__ = [
     "snippet_positions",
@@ -86,10 +86,10 @@ def snippet_ate(gt_xyz: np.ndarray, pred_xyz: np.ndarray) -> tuple[float, float,
     if gt.shape != pred.shape or gt.ndim != 2 or gt.shape[1] != 3:
         raise ValueError(f"gt and pred must both be (n, 3), got {gt.shape} and {pred.shape}")
     pred = pred + (gt[0] - pred[0])[None]
-    denom = float(np.sum(pred**2))
     # a prediction of no motion (rounding-level positions) has no scale to fit: 0, not 1e12
     tiny = 1e-20 * max(float(np.sum(gt**2)), 1e-300)
-    scale = float(np.sum(gt * pred) / denom) if denom > tiny else 0.0
+    scale = least_squares_scale(pred, gt, min_denominator=tiny)
+    scale = 0.0 if scale is None else scale
     sq = float(np.sum((scale * pred - gt) ** 2))
     n = gt.shape[0]
     return float(np.sqrt(sq) / n), float(np.sqrt(sq / n)), scale

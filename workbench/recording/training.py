@@ -156,11 +156,10 @@ def target_index_in_snippet(num_sources: int) -> int:
 
 def _fit_scale(pred_t: np.ndarray, gt_t: np.ndarray) -> float:
     """Least-squares s with s * pred_t ~ gt_t. pred_t, gt_t: (S, 3) -> float (1 if degenerate)."""
-    den = float((pred_t * pred_t).sum())
-    if den < 1e-12 or not np.isfinite(den):
-        return 1.0
-    s = float((pred_t * gt_t).sum()) / den
-    return s if np.isfinite(s) and s > 1e-9 else 1.0
+    from workbench.geometry_np import least_squares_scale
+
+    s = least_squares_scale(pred_t, gt_t, min_denominator=np.nextafter(1e-12, 0.0))  # den >= 1e-12
+    return s if s is not None and np.isfinite(s) and s > 1e-9 else 1.0
 
 
 _PALETTE = np.array(
