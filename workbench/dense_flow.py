@@ -13,7 +13,9 @@ Cache, per scene, beside the five-point cache and under the same rules:
 ``flow (P, H, W, 2) float32`` [du, dv] target -> source, and ``meta``, a JSON string with the
 fingerprint (format, version, frame names and each frame's size and CRC-32, image size, snippet
 options, DIS settings). A cache that does not match the scene on disk or the settings asked for
-is refused with the command that rebuilds it (``sfmwb flow DATA --force``).
+is refused with the command that rebuilds it (``sfmwb flow DATA --force``). The format and its
+reader live in ``workbench.data.caches`` (beside the data, which reads it); this module computes
+and writes.
 
 Like workbench.fivepoint this module imports only numpy and OpenCV.
 """
@@ -29,11 +31,20 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from workbench.atomic import atomic_save_npz, load_npz_arrays
+from workbench.atomic import atomic_save_npz
+from workbench.data.caches import (
+    FLOW_CACHE_FORMAT,
+    FLOW_CACHE_VERSION,
+    FlowCache,
+    check_flow_cache,
+    flow_cache_fingerprint,
+    flow_cache_path,
+    image_size,
+    load_flow_cache,
+)
 from workbench.data.folders import SceneData, read_image
-from workbench.data.snippets import check_snippet_options, snippet_pairs
 from workbench.errors import WorkbenchError
-from workbench.fivepoint import frames_fingerprint, image_size, refuse_mismatch, sampson_errors
+from workbench.fivepoint import sampson_errors
 from workbench.geometry_np import fundamental_from_essential, pixel_grid
 
 __all__ = [
@@ -52,8 +63,8 @@ __all__ = [
     "check_flow_cache",
 ]
 
-CACHE_FORMAT = "sfmwb-flow"
-CACHE_VERSION = 1
+CACHE_FORMAT = FLOW_CACHE_FORMAT
+CACHE_VERSION = FLOW_CACHE_VERSION
 PRESETS = {
     "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
     "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
@@ -132,21 +143,10 @@ def flow_epipolar_residual(flow: np.ndarray, E: np.ndarray, K: np.ndarray) -> np
 # --------------------------------------------------------------------------------------------
 
 
-def flow_cache_path(scene: SceneData | Path, length: int, stride: int) -> Path:
-    folder = scene.path if isinstance(scene, SceneData) else Path(scene)
-    return folder / f"flow_dis_L{length}_s{stride}.npz"
-
-
 def flow_fingerprint(scene: SceneData, length: int, stride: int, config: FlowConfig = FlowConfig()) -> dict:
-    """What a flow cache must match: frame names and content, image size, snippet options, DIS settings."""
-    return {
-        "format": CACHE_FORMAT,
-        "version": CACHE_VERSION,
-        **frames_fingerprint(scene),
-        "length": length,
-        "stride": stride,
-        "config": config.as_dict(),
-    }
+    """What a flow cache must match: frame names and content, image size, snippet options, DIS
+    settings (the format: workbench.data.caches.flow_cache_fingerprint)."""
+    return flow_cache_fingerprint(scene, length, stride, config.as_dict())
 
 
 def compute_flows(
@@ -187,81 +187,3 @@ def write_flow_cache(
         flow=np.asarray(flows, np.float32),
         meta=np.array(json.dumps(flow_fingerprint(scene, length, stride, config))),
     )
-
-
-@dataclasses.dataclass(frozen=True)
-class FlowCache:
-    """The DIS flows of one scene. targets, sources: (P,) int64; flow: (P, H, W, 2) float32."""
-
-    path: Path
-    targets: np.ndarray
-    sources: np.ndarray
-    flow: np.ndarray
-    meta: dict
-
-    def for_pair(self, target: int, source: int) -> np.ndarray:
-        """(H, W, 2) flow from frame `target` to frame `source`."""
-        hit = np.flatnonzero((self.targets == int(target)) & (self.sources == int(source)))
-        if not len(hit):
-            raise WorkbenchError(
-                f"{self.path}: no pair (target {target}, source {source}) (the snippets of "
-                f"length {self.meta.get('length')} and stride {self.meta.get('stride')} have none)"
-            )
-        return self.flow[hit[0]]
-
-
-def _rerun(scene: SceneData, length: int, stride: int) -> str:
-    return f"sfmwb flow {scene.path.parent} --length {length} --stride {stride} --force"
-
-
-def load_flow_cache(
-    scene: SceneData, length: int, stride: int, config: FlowConfig | None = None
-) -> FlowCache:
-    """Read and check a scene's flow cache. WorkbenchError (naming the file) when it is missing,
-    unreadable, stale, or of other settings (`config`, when given)."""
-    check_snippet_options(length, stride)
-    path = flow_cache_path(scene, length, stride)
-    rerun = _rerun(scene, length, stride)
-    if not path.is_file():
-        raise WorkbenchError(
-            f"{path}: flow cache missing; run `sfmwb flow {scene.path.parent} --length {length} "
-            f"--stride {stride}` first"
-        )
-    arrays = load_npz_arrays(path, ("targets", "sources", "flow", "meta"), "flow cache", f"; rerun `{rerun}`")
-    try:
-        meta = json.loads(str(arrays.pop("meta")))
-    except ValueError as e:
-        raise WorkbenchError(f"{path}: unreadable flow cache ({type(e).__name__}); rerun `{rerun}`") from None
-    want = flow_fingerprint(scene, length, stride, config or FlowConfig())
-    fields = ["format", "version", "frames", "image_size", "length", "stride"] + (
-        ["config"] if config else []
-    )
-    refuse_mismatch(path, meta, want, fields, scene, rerun)
-    P = len(arrays["targets"])
-    size = want["image_size"] or [0, 0]
-    if P != len(snippet_pairs(len(scene), length, stride)) or arrays["flow"].shape != (
-        P,
-        size[0],
-        size[1],
-        2,
-    ):
-        raise WorkbenchError(f"{path}: inconsistent array shapes; rerun `{rerun}`")
-    finite = np.isfinite(arrays["flow"]).reshape(P, -1).all(axis=1)
-    if not finite.all():  # DIS writes finite flow everywhere: NaN means a damaged cache
-        k = int(np.flatnonzero(~finite)[0])
-        raise WorkbenchError(
-            f"{path}: {int((~finite).sum())} pair(s) hold non-finite flow (first: target "
-            f"{int(arrays['targets'][k])}, source {int(arrays['sources'][k])}); rerun `{rerun}`"
-        )
-    return FlowCache(path=path, meta=meta, **arrays)
-
-
-def check_flow_cache(
-    scene: SceneData, length: int, stride: int, config: FlowConfig | None = None
-) -> str | None:
-    """None when the scene's flow cache is usable (for `config`, if given), else why not."""
-    try:
-        load_flow_cache(scene, length, stride, config)
-    except WorkbenchError as e:
-        return str(e)
-    return None

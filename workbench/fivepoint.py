@@ -33,7 +33,9 @@ arrays ``targets (P,)``, ``sources (P,)``, ``E (P,3,3)``, ``R (P,3,3)``, ``t (P,
 dataset it was computed from (frame names, image size, K, snippet options, five-point settings,
 and each frame's content: its size in bytes and CRC-32). A cache whose fingerprint does not
 match the scene on disk is refused, so a cache of another version of a dataset with the same
-frame names (another synth seed, re-prepared frames) is never used.
+frame names (another synth seed, re-prepared frames) is never used. The format, its reader and
+the status codes live in ``workbench.data.caches`` (beside the data, which reads it); this module
+computes and writes.
 
 This module imports only numpy and OpenCV (no torch), so the worker processes of
 ``sfmwb essential`` start fast.
@@ -50,8 +52,25 @@ import cv2
 import numpy as np
 
 from workbench.atomic import atomic_save_npz
+from workbench.data.caches import (
+    ESSENTIAL_CACHE_FORMAT,
+    ESSENTIAL_CACHE_VERSION,
+    STATUS_DEGENERATE,
+    STATUS_NAMES,
+    STATUS_OK,
+    STATUS_TOO_FEW_MATCHES,
+    STATUS_UNREADABLE,
+    EssentialCache,
+    check_essential_cache,
+    essential_cache_fingerprint,
+    essential_cache_path,
+    frame_content,
+    frames_fingerprint,
+    image_size,
+    load_essential_cache,
+    refuse_mismatch,
+)
 from workbench.data.folders import SceneData, read_image
-from workbench.data.snippets import check_snippet_options, snippet_pairs, snippet_targets
 from workbench.errors import WorkbenchError
 from workbench.geometry_np import rotvec_to_rotation, skew, to_normalized
 
@@ -84,14 +103,10 @@ __all__ = [
     "refuse_mismatch",
 ]
 
-STATUS_OK = 0
-STATUS_TOO_FEW_MATCHES = 1
-STATUS_DEGENERATE = 2
-STATUS_UNREADABLE = 3
-STATUS_NAMES = {0: "ok", 1: "too few matches", 2: "degenerate", 3: "unreadable"}
-
-CACHE_FORMAT = "sfmwb-essential"
-CACHE_VERSION = 2  # 2: the fingerprint covers the frames' content
+CACHE_FORMAT = ESSENTIAL_CACHE_FORMAT
+CACHE_VERSION = ESSENTIAL_CACHE_VERSION
+check_cache = check_essential_cache
+cache_path = essential_cache_path
 
 
 @dataclasses.dataclass(frozen=True)
@@ -399,61 +414,12 @@ def estimate_essential(
 # --------------------------------------------------------------------------------------------
 
 
-def cache_path(scene: SceneData | Path, length: int, stride: int) -> Path:
-    folder = scene.path if isinstance(scene, SceneData) else Path(scene)
-    return folder / f"essential_L{length}_s{stride}.npz"
-
-
-def image_size(scene: SceneData) -> list[int] | None:
-    """(H, W) of the first frame that can be read, or None."""
-    for p in scene.image_paths[:3]:
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        if img is not None:
-            return [int(img.shape[0]), int(img.shape[1])]
-    return None
-
-
-def frame_content(path: Path) -> list[int]:
-    """[size in bytes, CRC-32] of a frame file ([-1, 0] when unreadable): cheap (a few ms a
-    megabyte) and changes with any edit of the file."""
-    import zlib
-
-    try:
-        with open(path, "rb") as f:
-            crc, size = 0, 0
-            while chunk := f.read(1 << 20):
-                crc = zlib.crc32(chunk, crc)
-                size += len(chunk)
-    except OSError:
-        return [-1, 0]
-    return [size, crc]
-
-
-def frames_fingerprint(scene: SceneData) -> dict:
-    """The part of every per-scene cache's fingerprint that says which frames it was computed
-    from: scene name, frame names, each frame's content (frame_content) and the image size."""
-    return {
-        "scene": scene.name,
-        "frames": [p.name for p in scene.image_paths],
-        "content": [frame_content(p) for p in scene.image_paths],
-        "image_size": image_size(scene),
-    }
-
-
 def scene_fingerprint(
     scene: SceneData, length: int, stride: int, config: FivePointConfig = FivePointConfig()
 ) -> dict:
     """What a cache must match to be used: frame names and content, image size, K, snippet
-    options, settings."""
-    return {
-        "format": CACHE_FORMAT,
-        "version": CACHE_VERSION,
-        **frames_fingerprint(scene),
-        "K": np.round(np.asarray(scene.K, dtype=np.float64), 6).tolist(),
-        "length": length,
-        "stride": stride,
-        "config": config.as_dict(),
-    }
+    options, settings (the format: workbench.data.caches.essential_cache_fingerprint)."""
+    return essential_cache_fingerprint(scene, length, stride, config.as_dict())
 
 
 def compute_pairs(
@@ -508,142 +474,3 @@ def write_essential_cache(
         status=np.array([e.status for e in estimates], dtype=np.int8).reshape(P),
         meta=np.array(json.dumps(meta)),
     )
-
-
-@dataclasses.dataclass(frozen=True)
-class EssentialCache:
-    """The five-point results of one scene, as read from its cache file.
-
-    targets, sources: (P,) int64; E, R: (P, 3, 3) float64; t: (P, 3); inliers: (P,); status: (P,) int8
-    """
-
-    path: Path
-    length: int
-    stride: int
-    num_frames: int
-    targets: np.ndarray
-    sources: np.ndarray
-    E: np.ndarray
-    R: np.ndarray
-    t: np.ndarray
-    inliers: np.ndarray
-    status: np.ndarray
-    meta: dict
-    _index: dict = dataclasses.field(repr=False, compare=False, default_factory=dict)
-
-    def __post_init__(self):
-        self._index.update(
-            {(int(a), int(b)): k for k, (a, b) in enumerate(zip(self.targets, self.sources, strict=True))}
-        )
-
-    def __len__(self) -> int:
-        return len(self.targets)
-
-    def pair_index(self, target: int, source: int) -> int:
-        k = self._index.get((int(target), int(source)))
-        if k is None:
-            valid = snippet_targets(self.num_frames, self.length, self.stride)
-            span = f"targets {valid[0]}..{valid[-1]}" if valid else "no complete snippet"
-            raise WorkbenchError(
-                f"{self.path}: no pair (target {target}, source {source}); snippets of length {self.length} "
-                f"and stride {self.stride} in this {self.num_frames}-frame scene have {span} "
-                "(a snippet at the edge of the sequence has no sources there)"
-            )
-        return k
-
-    def for_snippet(self, target: int, sources: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-        """-> (E (S, 3, 3) float32, zeros where not usable; E_valid (S,) bool, status == ok)."""
-        idx = [self.pair_index(target, s) for s in sources]
-        valid = self.status[idx] == STATUS_OK
-        E = self.E[idx].astype(np.float32)
-        E[~valid] = 0.0
-        return E, valid
-
-
-def check_cache(
-    scene: SceneData, length: int, stride: int, config: FivePointConfig | None = None
-) -> str | None:
-    """None when the scene's cache exists and matches the scene (and `config`, if given);
-    otherwise the reason it cannot be used."""
-    try:
-        load_essential_cache(scene, length, stride, config)
-    except WorkbenchError as e:
-        return str(e)
-    return None
-
-
-def refuse_mismatch(
-    path: Path, meta: dict, want: dict, fields: Sequence[str], scene: SceneData, rerun: str
-) -> None:
-    """The fingerprint rule of every per-scene cache: WorkbenchError naming `path` when one of
-    `fields` of the stored `meta` differs from `want` (another dataset version or other
-    settings), or, those matching, when the frames' content differs (stale: the frames were
-    edited since), naming the first changed frame. `rerun`: the command that rebuilds it."""
-    differ = [f for f in fields if meta.get(f) != want[f]]
-    if not differ and meta.get("content") != want["content"]:
-        have = meta.get("content") or []
-        changed = [
-            scene.image_paths[i].name
-            for i, c in enumerate(want["content"])
-            if i >= len(have) or list(have[i]) != c
-        ]
-        more = f" and {len(changed) - 1} more" if len(changed) > 1 else ""
-        raise WorkbenchError(
-            f"{path}: stale: computed from other frames ({changed[0] if changed else '?'}{more} "
-            f"changed since); rerun `{rerun}`"
-        )
-    if differ:
-        raise WorkbenchError(
-            f"{path}: written for another version of the dataset or other settings "
-            f"({', '.join(differ)} differ from the scene on disk); rerun `{rerun}`"
-        )
-
-
-def load_essential_cache(
-    scene: SceneData, length: int, stride: int, config: FivePointConfig | None = None
-) -> EssentialCache:
-    """Read and check a scene's cache. Raises WorkbenchError (naming the file) when it is missing,
-    unreadable, or was computed from another version of the dataset (or other settings)."""
-    check_snippet_options(length, stride)
-    path = cache_path(scene, length, stride)
-    if not path.is_file():
-        raise WorkbenchError(
-            f"{path}: five-point cache missing; run `sfmwb essential {scene.path.parent} "
-            f"--length {length} --stride {stride}` first"
-        )
-    keys = ("targets", "sources", "E", "R", "t", "inliers", "status", "meta")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in keys if k not in z.files]
-            if missing:
-                raise WorkbenchError(
-                    f"{path}: not a five-point cache (arrays {missing} missing); "
-                    "rerun `sfmwb essential DATA --force`"
-                )
-            arrays = {k: z[k] for k in keys}
-        meta = json.loads(str(arrays.pop("meta")))
-    except WorkbenchError:
-        raise
-    except Exception as e:  # zipfile/pickle/json errors of a damaged file
-        raise WorkbenchError(
-            f"{path}: unreadable five-point cache ({e}); rerun `sfmwb essential DATA --force`"
-        ) from None
-    want = scene_fingerprint(scene, length, stride, config or FivePointConfig())
-    fields = ["format", "version", "frames", "image_size", "K", "length", "stride"] + (
-        ["config"] if config else []
-    )
-    refuse_mismatch(path, meta, want, fields, scene, f"sfmwb essential {scene.path.parent} --force")
-    P = len(arrays["targets"])
-    expected = snippet_pairs(len(scene), length, stride)
-    if P != len(expected) or arrays["E"].shape != (P, 3, 3) or arrays["status"].shape != (P,):
-        raise WorkbenchError(f"{path}: inconsistent array shapes; rerun `sfmwb essential DATA --force`")
-    ok = arrays["status"] == STATUS_OK
-    bad = ok & ~np.isfinite(arrays["E"].reshape(P, 9)).all(axis=1)
-    if bad.any():  # a usable pair's E must be finite: NaN would reach the loss as a weight
-        k = int(np.flatnonzero(bad)[0])
-        raise WorkbenchError(
-            f"{path}: {int(bad.sum())} pair(s) marked usable hold a non-finite E (first: target "
-            f"{int(arrays['targets'][k])}, source {int(arrays['sources'][k])}); rerun `sfmwb essential "
-            f"{scene.path.parent} --force`"
-        )
-    return EssentialCache(path=path, length=length, stride=stride, num_frames=len(scene), meta=meta, **arrays)

@@ -33,9 +33,9 @@ import numpy as np
 import torch
 import torch.utils.data
 
+from workbench.data.caches import E_SOURCES
 from workbench.data.folders import SceneData, check_scene_images, list_scenes, read_image
 from workbench.data.snippets import check_snippet_options, snippet_targets, source_offsets
-from workbench.diagnostics import E_SOURCES
 from workbench.errors import WorkbenchError
 from workbench.geometry import mirror_essential_x, mirror_pose_x, relative_pose
 
@@ -159,7 +159,7 @@ class SnippetDataset(torch.utils.data.Dataset):
             )
         self.caches = None
         if essential:
-            from workbench.fivepoint import load_essential_cache
+            from workbench.data.caches import load_essential_cache
 
             self.caches = [load_essential_cache(sc, length, stride) for sc in self.scenes]
         self.has_depth = ground_truth and all(sc.has_depth for sc in self.scenes)
@@ -170,7 +170,7 @@ class SnippetDataset(torch.utils.data.Dataset):
         if flow:
             if self.caches is None:
                 raise ValueError("flow=True needs essential=True: the flow residual is measured against E")
-            from workbench.dense_flow import load_flow_cache
+            from workbench.data.caches import load_flow_cache
 
             self.flow_caches = [load_flow_cache(sc, length, stride) for sc in self.scenes]
 
