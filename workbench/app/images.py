@@ -1,6 +1,6 @@
 """Pure image helpers of the app: colour maps with fixed ranges, labelled tiles, the montage.
 
-Every map the app shows goes through :func:`colorize` with a range chosen once per scene (depth)
+Every map the app shows goes through :func:`colorize_range` with a range chosen once per scene (depth)
 or once for the whole app (errors, weights), so the same colour means the same value in every
 model's column.
 """
@@ -15,7 +15,7 @@ import numpy as np
 __all__ = [
     "MODEL_COLORS",
     "Range",
-    "colorize",
+    "colorize_range",
     "colorize_depth",
     "colorize_ids",
     "MOTION_CLASS_COLORS",
@@ -67,7 +67,7 @@ class Range:
     cmap: str = "turbo"
 
 
-def colorize(values: np.ndarray, rng: Range) -> np.ndarray:
+def colorize_range(values: np.ndarray, rng: Range) -> np.ndarray:
     """values: (H, W) float (NaN = no value) -> (H, W, 3) uint8 RGB, clipped to the range."""
     v = np.asarray(values, dtype=np.float32)
     span = max(rng.hi - rng.lo, 1e-12)
@@ -90,7 +90,7 @@ def colorize_depth(depth: np.ndarray, rng: Range) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = np.float32(1.0) / d
     inv[~(d > 0)] = np.nan
-    return colorize(inv, Range(1.0 / rng.hi, 1.0 / rng.lo, rng.cmap))
+    return colorize_range(inv, Range(1.0 / rng.hi, 1.0 / rng.lo, rng.cmap))
 
 
 def colorize_ids(ids: np.ndarray) -> np.ndarray:

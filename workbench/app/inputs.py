@@ -16,7 +16,7 @@ from workbench.app.sources import make_source
 from workbench.data.snippets import source_offsets
 from workbench.errors import WorkbenchError
 
-__all__ = ["AppConfig", "LoadedModel", "AppInputs", "load_inputs"]
+__all__ = ["AppConfig", "AppModel", "AppInputs", "load_inputs"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,7 +35,10 @@ class AppConfig:
 
 
 @dataclasses.dataclass
-class LoadedModel:
+class AppModel:
+    """One model as the app shows it: its name, the kind of source and its predictions (not
+    workbench.inference.LoadedModel, the networks a checkpoint holds)."""
+
     name: str
     kind: str
     path: Path
@@ -51,7 +54,7 @@ class AppInputs:
     """Everything loaded before the server starts; `problems` lists the inputs left out."""
 
     dataset: Dataset
-    models: list[LoadedModel]
+    models: list[AppModel]
     offsets: list[int]
     recordings: list = dataclasses.field(default_factory=list)
     problems: list[str] = dataclasses.field(default_factory=list)
@@ -76,7 +79,7 @@ def load_inputs(
                 log(f"warning: {w}")
             kwargs = {} if progress is None else {"progress": progress}
             preds = load_model_predictions(source, dataset, offsets, log=log, **kwargs)
-            inputs.models.append(LoadedModel(name, source.kind, Path(path), preds))
+            inputs.models.append(AppModel(name, source.kind, Path(path), preds))
         except WorkbenchError as e:
             msg = f"model {name!r} left out: {e}"
             inputs.problems.append(msg)
@@ -97,9 +100,9 @@ def load_inputs(
             log(f"warning: {msg}")
     for path in config.recordings:
         try:
-            from workbench.app.recordings import open_recording
+            from workbench.app.recordings import load_recording
 
-            inputs.recordings.append(open_recording(Path(path), dataset))
+            inputs.recordings.append(load_recording(Path(path), dataset))
         except WorkbenchError as e:
             msg = f"recording {path} left out: {e}"
             inputs.problems.append(msg)

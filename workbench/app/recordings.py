@@ -17,7 +17,7 @@ from workbench.app import images as im
 from workbench.app.dataset import Dataset
 from workbench.errors import WorkbenchError
 
-__all__ = ["RecordingData", "open_recording", "check_recording_dataset", "RecordingView"]
+__all__ = ["RecordingData", "load_recording", "check_recording_dataset", "RecordingView"]
 
 _IMAGE_ARCHS = ("EncodedImage", "Image", "DepthImage", "EncodedDepthImage", "SegmentationImage")
 MAX_IMAGES = 15
@@ -92,7 +92,7 @@ def check_recording_dataset(
     return "the recording does not say which scenes it holds; not checked against the dataset"
 
 
-def open_recording(path: Path, dataset: Dataset) -> RecordingData:
+def load_recording(path: Path, dataset: Dataset) -> RecordingData:
     from workbench.recording import paths
     from workbench.recording.reader import open_recording as _open
 

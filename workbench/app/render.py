@@ -137,7 +137,7 @@ class FrameRenderer:
             if gt is not None:
                 err = abs_rel_map(ds, gt)
                 shown_err = abs_rel_map(ds, spread_readings(gt)) if truth.sparse else err
-                row.append(tile(im.colorize(shown_err, ERROR_RANGE), err_label))
+                row.append(tile(im.colorize_range(shown_err, ERROR_RANGE), err_label))
             else:
                 err = None
                 if truth.note == NO_SCAN:  # the layout stays from frame to frame
@@ -151,14 +151,16 @@ class FrameRenderer:
                 # the same column for every model: what it would see, then what it applies
                 seen = np.asarray(mp.ours_log_weight[i], np.float32)
                 if np.isfinite(seen).any():
-                    row.append(tile(im.colorize(log10_weight(seen), wr), f"{m.name}: residual it would see"))
+                    row.append(
+                        tile(im.colorize_range(log10_weight(seen), wr), f"{m.name}: residual it would see")
+                    )
                     tiles_info["would_see"] = seen
                 else:  # the five-point step found no usable E for this frame (or it is no target)
                     row.append(tile(im.blank_tile(th, tw, "no five-point E here"), f"{m.name}: residual"))
                 if mp.applied_log_weight is not None:
                     row.append(
                         tile(
-                            im.colorize(log10_weight(mp.applied_log_weight[i]), wr),
+                            im.colorize_range(log10_weight(mp.applied_log_weight[i]), wr),
                             f"{m.name}: applied weight",
                         )
                     )
@@ -166,7 +168,7 @@ class FrameRenderer:
                 if mp.explainability is not None:
                     row.append(
                         tile(
-                            im.colorize(np.asarray(mp.explainability[i], np.float32), EXP_RANGE),
+                            im.colorize_range(np.asarray(mp.explainability[i], np.float32), EXP_RANGE),
                             f"{m.name}: applied mask (0-1)",
                         )
                     )
@@ -270,7 +272,7 @@ class FrameRenderer:
             flow = np.asarray(mp.flow_residual[self.i], np.float32)
             label = f"{name}: flow residual (0-{FLOW_RANGE.hi:g} px)"
             if np.isfinite(flow).any():
-                out.append(tile(im.colorize(flow, FLOW_RANGE), label))
+                out.append(tile(im.colorize_range(flow, FLOW_RANGE), label))
                 info["flow_residual"] = flow
             else:
                 out.append(tile(im.blank_tile(th, tw, "no flow residual here"), label))

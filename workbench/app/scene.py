@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from workbench.app.images import GT_COLOR, MODEL_COLORS, Range, colorize
+from workbench.app.images import GT_COLOR, MODEL_COLORS, Range, colorize_range
 from workbench.geometry_np import (
     invert_pose,
     least_squares_scale,
@@ -295,4 +295,4 @@ class SceneView:
 
 def error_colors(err: np.ndarray, rng: Range) -> np.ndarray:
     """Per-point abs-rel error (M,) -> (M, 3) uint8 colours (the montage's error map colours)."""
-    return colorize(err.reshape(1, -1), rng).reshape(-1, 3)
+    return colorize_range(err.reshape(1, -1), rng).reshape(-1, 3)

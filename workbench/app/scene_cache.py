@@ -11,7 +11,7 @@ import numpy as np
 
 from workbench.app import images as im
 from workbench.app.dataset import Dataset
-from workbench.app.inputs import LoadedModel
+from workbench.app.inputs import AppModel
 from workbench.app.scene import GT_NAME, align_scale, chain_trajectory, scale_trajectory
 
 __all__ = ["SceneCache", "SceneCaches", "weight_range", "log10_weight"]
@@ -38,7 +38,7 @@ class SceneCache:
         return self.depth_scales.get(name, 1.0), False
 
 
-def _build(dataset: Dataset, models: Sequence[LoadedModel], offsets: Sequence[int], name: str) -> SceneCache:
+def _build(dataset: Dataset, models: Sequence[AppModel], offsets: Sequence[int], name: str) -> SceneCache:
     scene = dataset.scene(name)
     n = len(scene)
     sample = np.unique(np.linspace(0, n - 1, min(n, 12)).astype(int))
@@ -79,7 +79,7 @@ def _build(dataset: Dataset, models: Sequence[LoadedModel], offsets: Sequence[in
     return SceneCache(rng, trajs, max(scale, 0.05), _median_scales(models, name))
 
 
-def _median_scales(models: Sequence[LoadedModel], name: str) -> dict[str, float]:
+def _median_scales(models: Sequence[AppModel], name: str) -> dict[str, float]:
     """name -> the median of a model's per-frame median scales on scene `name` (where any)."""
     out = {}
     for m in models:
@@ -93,7 +93,7 @@ def _median_scales(models: Sequence[LoadedModel], name: str) -> dict[str, float]
 class SceneCaches:
     """Scene name -> SceneCache, built on first use (thread-safe)."""
 
-    def __init__(self, dataset: Dataset, models: Sequence[LoadedModel], offsets: Sequence[int]):
+    def __init__(self, dataset: Dataset, models: Sequence[AppModel], offsets: Sequence[int]):
         self.dataset, self.models, self.offsets = dataset, list(models), list(offsets)
         self._cache: dict[str, SceneCache] = {}
         self._lock = threading.Lock()
@@ -112,7 +112,7 @@ def log10_weight(log_w: np.ndarray) -> np.ndarray:
         return np.log10(np.maximum(np.asarray(log_w, np.float32), 1e-7))
 
 
-def weight_range(models: Sequence[LoadedModel]) -> im.Range:
+def weight_range(models: Sequence[AppModel]) -> im.Range:
     """One colour range for every model's epipolar weights (applied, and what ``ours`` would
     apply), on log10 of log w, from the 5th to the 99.5th percentile of a sample of frames."""
     vals = []

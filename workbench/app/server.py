@@ -24,7 +24,7 @@ import numpy as np
 from workbench.app.cloud_metrics import CloudMetrics
 from workbench.app.failure import rank_frames
 from workbench.app.frames import FrameCache
-from workbench.app.inputs import AppConfig, AppInputs, LoadedModel, load_inputs
+from workbench.app.inputs import AppConfig, AppInputs, AppModel, load_inputs
 from workbench.app.panels import (
     build_epipolar_panel,
     build_failure_panel,
@@ -37,7 +37,7 @@ from workbench.app.scene import GT_NAME, SceneView, pick_pixel
 from workbench.app.scene_cache import SceneCaches, weight_range
 from workbench.app.state import AppState, ViewState
 
-__all__ = ["AppConfig", "LoadedModel", "AppInputs", "load_inputs", "WorkbenchApp", "serve"]
+__all__ = ["AppConfig", "AppModel", "AppInputs", "load_inputs", "WorkbenchApp", "serve"]
 
 
 class WorkbenchApp:
@@ -256,7 +256,7 @@ class WorkbenchApp:
         with self._render_lock:
             self.images.gui_metrics.content = metrics_text(self, self.state.view)
 
-    def _model(self, name: str) -> LoadedModel | None:
+    def _model(self, name: str) -> AppModel | None:
         return next((m for m in self.models if m.name == name), None)
 
     def _update_failures(self) -> None:
