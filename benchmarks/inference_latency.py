@@ -42,7 +42,7 @@ def timed_calls(depth_net, pose_net, autocast, x, srcs, frame, snippet) -> list:
     """(name, call) pairs to time: each network alone on ready tensors, and from uint8 frames."""
     import torch
 
-    from workbench.inference import images_to_tensor
+    from models.inputs import images_to_tensor
 
     def depth_only():
         with torch.inference_mode(), autocast:
@@ -95,6 +95,7 @@ def main() -> int:
         torch.set_num_threads(args.threads)
     print("command:", shlex.join([sys.executable, *sys.argv]))
     from workbench.machine import machine_line
+
     print(machine_line(), flush=True)  # speed is machine-specific
     print(
         f"{args.height}x{args.width}, batch 1, pose snippet of {args.length}; {args.warmup} warm-up + "

@@ -9,8 +9,8 @@ absent ``sfmlearner-noexp``. Every key and shape is checked against our networks
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
-from typing import Any
 
 import torch
 
@@ -19,7 +19,7 @@ from models.posenet import PoseExpNet, PoseNet, num_views_from_state_dict
 from workbench.atomic import load_torch_file
 from workbench.errors import WorkbenchError
 
-__all__ = ["read_sfmlearner_state_dict", "check_state_dict", "import_sfmlearner"]
+__all__ = ["read_sfmlearner_state_dict", "check_state_dict", "SfmLearnerNetworks", "read_sfmlearner_networks"]
 
 
 def read_sfmlearner_state_dict(path: str | Path) -> tuple[dict[str, torch.Tensor], int | None]:
@@ -53,14 +53,22 @@ def check_state_dict(path: str | Path, model: torch.nn.Module, sd: dict[str, tor
         raise WorkbenchError(f"{path}: unexpected keys for {type(model).__name__}: {extra[:5]}")
 
 
-def import_sfmlearner(
-    dispnet_path: str | Path, posenet_path: str | Path, height: int = 128, width: int = 416
-) -> dict[str, Any]:
-    """Build an sfmwb checkpoint dict from SfmLearner-Pytorch's two files. height, width: the
-    image size it was trained at (its default 128x416), which evaluation feeds it."""
-    from workbench.training.checkpoint import make_checkpoint
-    from workbench.training.config import TrainConfig
+@dataclasses.dataclass(frozen=True)
+class SfmLearnerNetworks:
+    """The two networks of SfmLearner-Pytorch's files, loaded into this project's modules."""
 
+    depth_net: DispNet
+    pose_net: torch.nn.Module
+    with_mask: bool
+    num_views: int
+    dispnet_epoch: int | None
+    posenet_epoch: int | None
+
+
+def read_sfmlearner_networks(dispnet_path: str | Path, posenet_path: str | Path) -> SfmLearnerNetworks:
+    """Load SfmLearner-Pytorch's two files into DispNet and PoseExpNet / PoseNet (no batch norm),
+    every key and shape checked (WorkbenchError naming the file). The checkpoint format around
+    them is the training layer's: workbench.training.imported."""
     disp_sd, disp_epoch = read_sfmlearner_state_dict(dispnet_path)
     pose_sd, pose_epoch = read_sfmlearner_state_dict(posenet_path)
 
@@ -78,28 +86,4 @@ def import_sfmlearner(
     check_state_dict(posenet_path, pose, pose_sd)
     depth.load_state_dict(disp_sd)
     pose.load_state_dict(pose_sd)
-
-    variant = "sfmlearner" if with_mask else "sfmlearner-noexp"
-    cfg = TrainConfig(variant=variant, length=num_views, batch_norm="off", height=height, width=width)
-    arch = {
-        "depth_net": "DispNet",
-        "depth_batch_norm": False,
-        "normalize_output": False,
-        "pose_net": type(pose).__name__,
-        "pose_batch_norm": False,
-        "num_views": num_views,
-    }
-    return make_checkpoint(
-        step=0,
-        variant=variant,
-        config=cfg.to_dict(),
-        arch=arch,
-        depth_net=depth.state_dict(),
-        pose_net=pose.state_dict(),
-        imported_from={
-            "dispnet": str(Path(dispnet_path).resolve()),
-            "posenet": str(Path(posenet_path).resolve()),
-            "dispnet_epoch": disp_epoch,
-            "posenet_epoch": pose_epoch,
-        },
-    )
+    return SfmLearnerNetworks(depth, pose, with_mask, num_views, disp_epoch, pose_epoch)

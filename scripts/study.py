@@ -32,7 +32,7 @@ run cannot resume and starts again; on another machine every unfinished run star
 The reference runs SfmLearner-Pytorch's train.py from its own checkout (never copied here) on
 the data exported to its format (scripts/export_sfmlearner_pytorch.py), with the schedule's
 epoch size = val_every, so its per-epoch checkpoint gives a point of the curve; each epoch's
-checkpoint is copied as it appears, imported (models/sfmlearner_import.py) and scored by the same
+checkpoint is copied as it appears, imported (workbench/training/imported.py) and scored by the same
 held-out scorer as our runs (workbench.training.heldout) after the training ends.
 """
 
@@ -462,9 +462,9 @@ def score_reference_epoch(disp: Path, pose: Path, data: Path, study: Study) -> d
     import torch
 
     from models.arch import build_networks
-    from models.sfmlearner_import import import_sfmlearner
     from workbench.data.folders import list_scenes
     from workbench.training.heldout import heldout_depth_score, scenes_with_depth
+    from workbench.training.imported import import_sfmlearner
 
     ckpt = import_sfmlearner(disp, pose)
     depth_net, _ = build_networks(ckpt["arch"])
@@ -537,7 +537,7 @@ def train_reference(
         for epoch in sorted(copied):
             score = score_reference_epoch(*copied[epoch], data, study)
             curve.append((epoch * study.schedule.val_every, score["abs_rel"]))
-        from models.sfmlearner_import import import_sfmlearner
+        from workbench.training.imported import import_sfmlearner
 
         ckpt_path = run_dir / "last.pt"
         size = {"height": study.schedule.height, "width": study.schedule.width}

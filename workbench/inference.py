@@ -15,10 +15,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 
+from models.inputs import images_to_tensor
 from workbench.errors import WorkbenchError
 
 # rotation_to_quaternion is re-exported: predict writes SfMLearner's quaternions
@@ -32,20 +32,6 @@ __all__ = [
     "rotation_to_quaternion",
     "snippet_poses_from_first",
 ]
-
-
-def images_to_tensor(images: Sequence[np.ndarray], height: int, width: int) -> torch.Tensor:
-    """List of (H, W, 3) uint8 RGB -> (N, 3, height, width) float32 in [-1, 1] (area resize)."""
-    out = []
-    for i, img in enumerate(images):
-        img = np.asarray(img)
-        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
-            raise WorkbenchError(f"image {i}: expected (H, W, 3) uint8 RGB, got {img.shape} {img.dtype}")
-        if img.shape[:2] != (height, width):
-            interp = cv2.INTER_AREA if img.shape[0] >= height else cv2.INTER_LINEAR
-            img = cv2.resize(img, (width, height), interpolation=interp)
-        out.append(torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1))
-    return torch.stack(out).float() / 127.5 - 1.0
 
 
 def center_crop_to_aspect(img: np.ndarray, height: int, width: int) -> np.ndarray:

@@ -22,10 +22,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from models.sfmlearner_import import import_sfmlearner
     from workbench.atomic import check_file_target
     from workbench.errors import WorkbenchError
     from workbench.training.checkpoint import save_checkpoint
+    from workbench.training.imported import import_sfmlearner
 
     out = Path(args.out)
     check_file_target(out)

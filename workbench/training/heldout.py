@@ -50,8 +50,8 @@ def heldout_depth_score(
     "disp_max"} (disparity range of the raw scale-0 output over the frames); {} when no frame
     has a valid ground-truth pixel.
     """
+    from models.inputs import images_to_tensor
     from workbench.evaluation.depth import DepthEvalConfig, evaluate_image, mean_metrics
-    from workbench.inference import images_to_tensor
 
     cfg = DepthEvalConfig(crop="none", max_depth=80.0)
     items = _frames(scenes, max_frames)
