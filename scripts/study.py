@@ -13,10 +13,18 @@ A study is a folder STUDY holding study.json (what is compared, written by hand 
               "train": [scene, ...], "val": [scene, ...]},       # optional: the split lists to write
      "schedule": {"steps", "batch_size", "height", "width", "val_every", "checkpoint_every", "precision"},
      "train_args": [extra `sfmwb train` arguments of every run],
-     "variants": [...], "seeds": [...],
+     "variants": [...],                      # runs named after their preset, or, for other runs:
+     "runs": [{"name": ..., "variant": ..., "train_args": [...]}, ...],   # e.g. a fine-tune
+     "seeds": [...],
+     "evaluate": {"depth": [argv], "pose": [argv]},   # optional; {checkpoint}, {json}, {data}, ...
      "reference": {"seeds": [...], "args": [SfmLearner-Pytorch train.py arguments]}}   # optional
 
-and, once runs have finished, STUDY/runs/NAME.json (NAME = VARIANT-sSEED, or reference-sSEED for
+Placeholders in the stages, train_args and evaluate: {data} (the work data folder), {shared}
+(../shared, or --shared), {work} (--work), {study} (the study folder), and in evaluate also
+{checkpoint} and {json}. The default evaluation is `sfmwb eval depth` and `sfmwb eval pose` on
+the data's val split.
+
+And, once runs have finished, STUDY/runs/NAME.json (NAME = VARIANT-sSEED, or reference-sSEED for
 SfmLearner-Pytorch's own train.py): the settings and machine it ran with, the held-out curve, the
 final scores of `sfmwb eval depth` and `sfmwb eval pose` on the val split, the epipolar weight's
 statistics during the last 100 steps, wall time. Nothing else (no checkpoints) goes to STUDY.
@@ -102,9 +110,13 @@ class Study:
     schedule: Schedule
     train_args: tuple[str, ...]
     variants: tuple[str, ...]
+    """The run groups in order: a preset's name, or a "runs" entry's name."""
+    run_specs: dict[str, tuple[str, tuple[str, ...]]]
+    """group name -> (preset, its own extra train arguments)."""
     seeds: tuple[int, ...]
     reference_seeds: tuple[int, ...]
     reference_args: tuple[str, ...]
+    evaluate: dict[str, tuple[str, ...]] | None = None
 
     @property
     def runs_dir(self) -> Path:
@@ -151,18 +163,29 @@ def load_study(folder: str | Path) -> Study:
         stages = tuple(tuple(str(a) for a in st) for st in data["stages"])
         schedule = Schedule(**{k: sched[k] for k in SCHEDULE_KEYS if k in sched})
         variants = tuple(spec.get("variants", ()))
+        run_specs = {v: (v, ()) for v in variants}
+        for r in spec.get("runs", ()):
+            name = str(r["name"])
+            if name in run_specs:
+                raise bad(f"run {name!r} is named twice")
+            run_specs[name] = (str(r["variant"]), tuple(str(a) for a in r.get("train_args", ())))
+        evaluate = spec.get("evaluate")
+        if evaluate is not None:
+            evaluate = {k: tuple(str(a) for a in evaluate[k]) for k in ("depth", "pose")}
         seeds = tuple(int(s) for s in spec.get("seeds", ()))
         ref = spec.get("reference") or {}
         ref_seeds = tuple(int(s) for s in ref.get("seeds", ()))
         ref_args = tuple(str(a) for a in ref.get("args", ()))
     except (KeyError, TypeError, ValueError) as e:
         raise bad(f"incomplete or mistyped ({type(e).__name__}: {e})") from None
-    for v in variants:
+    for name, (v, _) in run_specs.items():
         if v not in VARIANT_NAMES:
             raise bad(f"unknown variant {v!r} (one of {', '.join(VARIANT_NAMES)})")
+        if not name or "/" in name or name == REFERENCE:
+            raise bad(f"run name {name!r}: not a usable name")
     if len(set(variants)) != len(variants) or len(set(seeds)) != len(seeds):
         raise bad("a variant or a seed is named twice")
-    if not variants and not ref_seeds:
+    if not run_specs and not ref_seeds:
         raise bad("nothing to run: no variants and no reference seeds")
     for k in SCHEDULE_KEYS[:-1]:
         v = getattr(schedule, k)
@@ -183,10 +206,12 @@ def load_study(folder: str | Path) -> Study:
         val_scenes=splits["val"],
         schedule=schedule,
         train_args=tuple(str(a) for a in spec.get("train_args", ())),
-        variants=variants,
+        variants=tuple(run_specs),
+        run_specs=run_specs,
         seeds=seeds,
         reference_seeds=ref_seeds,
         reference_args=ref_args,
+        evaluate=evaluate,
     )
 
 
@@ -218,8 +243,12 @@ def finished_runs(study: Study) -> dict[str, dict]:
 # --------------------------------------------------------------------------------------------
 
 
-def _expand(arg: str, data: Path, shared: Path) -> str:
-    return arg.replace("{data}", str(data)).replace("{shared}", str(shared))
+def _expand(arg: str, data: Path, **places: Path | str) -> str:
+    """`arg` with {data} and each of `places` ({shared}, {work}, {study}, ...) filled in."""
+    out = arg.replace("{data}", str(data))
+    for key, value in places.items():
+        out = out.replace("{" + key + "}", str(value))
+    return out
 
 
 def data_recipe(study: Study) -> dict:
@@ -229,7 +258,7 @@ def data_recipe(study: Study) -> dict:
     )
 
 
-def make_data(study: Study, work: Path, shared: Path) -> Path:
+def make_data(study: Study, work: Path, places: dict) -> Path:
     """WORK/data, made from the study's stages unless it was already (WORK/data/.study-data.json
     holds the recipe it was made from). Made in WORK/data.partial and renamed when whole, so a
     killed call leaves no WORK/data that looks made."""
@@ -256,7 +285,7 @@ def make_data(study: Study, work: Path, shared: Path) -> Path:
         shutil.rmtree(partial)  # a killed call's half-made data
     partial.mkdir(parents=True)
     for stage in study.stages:
-        argv = [_expand(a, partial, shared) for a in stage]
+        argv = [_expand(a, partial, **places) for a in stage]
         print(f"[study] $ sfmwb {shlex.join(argv)}", flush=True)
         proc = subprocess.run([sys.executable, "-m", "workbench", *argv], cwd=ROOT)
         if proc.returncode:
@@ -319,13 +348,23 @@ def _sfmwb(argv: list[str], log) -> None:
         raise WorkbenchError(f"{log.name}: `sfmwb {argv[0]} {argv[1]}` failed (exit {proc.returncode})")
 
 
-def evaluate(data: Path, ckpt: Path, reports: Path, log) -> dict:
-    """`sfmwb eval depth` and `sfmwb eval pose` of `ckpt` on the val split -> their headline numbers."""
+DEFAULT_EVALUATE = {
+    "depth": ("eval", "depth", "--data", "{data}", "--split", "val", "--checkpoint", "{checkpoint}",
+              "--device", "cpu", "--json", "{json}"),
+    "pose": ("eval", "pose", "--data", "{data}", "--split", "val", "--checkpoint", "{checkpoint}",
+             "--device", "cpu", "--json", "{json}"),
+}  # fmt: skip
+
+
+def evaluate(study: Study, data: Path, ckpt: Path, reports: Path, log, places: dict) -> dict:
+    """The study's evaluation of `ckpt` (default: `sfmwb eval depth` and `sfmwb eval pose` on the
+    val split) -> their headline numbers."""
     reports.mkdir(parents=True, exist_ok=True)
     depth_json, pose_json = reports / "depth.json", reports / "pose.json"
-    common = ["--data", str(data), "--split", "val", "--checkpoint", str(ckpt), "--device", "cpu"]
-    _sfmwb(["eval", "depth", *common, "--json", str(depth_json)], log)
-    _sfmwb(["eval", "pose", *common, "--json", str(pose_json)], log)
+    commands = study.evaluate or DEFAULT_EVALUATE
+    for kind, out in (("depth", depth_json), ("pose", pose_json)):
+        argv = [_expand(a, data, checkpoint=ckpt, json=out, **places) for a in commands[kind]]
+        _sfmwb(argv, log)
     depth, pose = json.loads(depth_json.read_text()), json.loads(pose_json.read_text())
     refs = pose.get("reference_predictors") or {}
     return {
@@ -354,11 +393,13 @@ def weight_stats(metrics: Path, steps: int) -> dict:
 
 
 def record(study: Study, name: str, wall_s: float, curve: list, final: dict, extra: dict) -> dict:
-    variant, seed = split_name(name)
+    group, seed = split_name(name)
+    variant = REFERENCE if group == REFERENCE else study.run_specs[group][0]
     return {
         "format": RUN_FORMAT,
         "version": 1,
         "name": name,
+        "group": group,
         "variant": variant,
         "seed": seed,
         "schedule": dataclasses.asdict(study.schedule),
@@ -404,12 +445,13 @@ def _wait(proc: subprocess.Popen, deadline: float | None, poll=None) -> None:
         poll()
 
 
-def train_ours(study: Study, name: str, data: Path, work: Path, deadline: float | None) -> dict:
+def train_ours(study: Study, name: str, data: Path, work: Path, deadline: float | None, places: dict) -> dict:
     """Train (or resume) one `sfmwb train` run in WORK/runs/NAME, evaluate it -> its record."""
     from workbench.children import die_with_parent
     from workbench.evaluation.curves import curve_from_metrics
 
-    variant, seed = split_name(name)
+    group, seed = split_name(name)
+    variant, own_args = study.run_specs[group]
     s = study.schedule
     run_dir = work / "runs" / name
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -419,7 +461,8 @@ def train_ours(study: Study, name: str, data: Path, work: Path, deadline: float 
         "--steps", str(s.steps), "--batch-size", str(s.batch_size), "--height", str(s.height),
         "--width", str(s.width), "--val-every", str(s.val_every), "--checkpoint-every",
         str(s.checkpoint_every), "--precision", s.precision, "--val-depth-frames", "1000",
-        "--no-channels-last", "--workers", "0", "--no-progress", *study.train_args,
+        "--no-channels-last", "--workers", "0", "--no-progress",
+        *(_expand(a, data, **places) for a in (*study.train_args, *own_args)),
     ]  # fmt: skip
     if resume:
         argv.append("--resume")
@@ -442,7 +485,7 @@ def train_ours(study: Study, name: str, data: Path, work: Path, deadline: float 
             atomic_write_json(timing, {"wall_s": before + time.monotonic() - t0})
         if proc.returncode:
             raise WorkbenchError(f"{run_dir / 'train.log'}: training {name} failed (exit {proc.returncode})")
-        final = evaluate(data, run_dir / "last.pt", run_dir / "reports", log)
+        final = evaluate(study, data, run_dir / "last.pt", run_dir / "reports", log, places)
     curve = [(step, v) for step, v, _ in curve_from_metrics(run_dir / "metrics.jsonl")]
     extra = {"weight_stats_last100": weight_stats(run_dir / "metrics.jsonl", s.steps), "train_argv": argv[3:]}
     return record(study, name, before + time.monotonic() - t0, curve, final, extra)
@@ -476,7 +519,14 @@ def score_reference_epoch(disp: Path, pose: Path, data: Path, study: Study) -> d
 
 
 def train_reference(
-    study: Study, name: str, data: Path, work: Path, deadline: float | None, checkout: Path, python: str
+    study: Study,
+    name: str,
+    data: Path,
+    work: Path,
+    deadline: float | None,
+    checkout: Path,
+    python: str,
+    places: dict,
 ) -> dict:
     """SfmLearner-Pytorch's train.py from its checkout in WORK/runs/NAME (its checkpoints/ there),
     each epoch's checkpoint copied as it appears, then scored and the last one evaluated."""
@@ -542,7 +592,7 @@ def train_reference(
         ckpt_path = run_dir / "last.pt"
         size = {"height": study.schedule.height, "width": study.schedule.width}
         save_checkpoint(ckpt_path, import_sfmlearner(*copied[epochs], **size))
-        final = evaluate(data, ckpt_path, run_dir / "reports", log)
+        final = evaluate(study, data, ckpt_path, run_dir / "reports", log, places)
     shutil.rmtree(epochs_dir)
     extra = {"reference_argv": [Path(argv[1]).name, *argv[3:]], "weight_stats_last100": {}}
     return record(study, name, wall, curve, final, extra)
@@ -617,7 +667,8 @@ def run_study(args: argparse.Namespace) -> int:
         return 0
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
-    data = Path(args.data) if args.data else make_data(study, work, Path(args.shared))
+    places = {"shared": Path(args.shared).resolve(), "work": work.resolve(), "study": study.folder.resolve()}
+    data = Path(args.data) if args.data else make_data(study, work, places)
     base = baselines(data, study, work)
     study.runs_dir.mkdir(parents=True, exist_ok=True)
     lock = threading.Lock()
@@ -634,9 +685,11 @@ def run_study(args: argparse.Namespace) -> int:
             say(f"[study] start {name}")
             try:
                 if name.startswith(REFERENCE + "-s"):
-                    rec = train_reference(study, name, data, work, deadline, checkout, args.reference_python)
+                    rec = train_reference(
+                        study, name, data, work, deadline, checkout, args.reference_python, places
+                    )
                 else:
-                    rec = train_ours(study, name, data, work, deadline)
+                    rec = train_ours(study, name, data, work, deadline, places)
             except Stopped:
                 with lock:
                     stopped.append(name)
@@ -699,6 +752,8 @@ def report_table(study: Study, runs: dict[str, dict]) -> str:
         w99 = _stats([w.get("epipolar_weight_p99") for w in ws])
         wtxt = "-" if w50 is None else f"{w50[0]:.5f} / {w99[0]:.5f}"
         label = "SfmLearner-Pytorch train.py" if g == REFERENCE else f"`{g}`"
+        if g != REFERENCE and study.run_specs[g][0] != g:
+            label += f" (`{study.run_specs[g][0]}`, {' '.join(study.run_specs[g][1])})"
         lines.append(
             f"| {label} | {', '.join(str(r['seed']) for r in recs)} "
             f"| {_fmt(_stats([r['depth']['abs_rel'] for r in recs]))} "

@@ -166,3 +166,34 @@ def test_faults_name_the_file(tmp_path):
     (ok / "runs").mkdir()
     (ok / "runs" / "reference-s0.json").write_text('{"format": "something else"}')
     assert "reference-s0.json: not a study run record" in _error(_run("report", str(ok)))
+
+
+def test_named_runs_and_evaluation_commands_are_read_from_the_study(tmp_path):
+    """A run other than a plain preset (e.g. a fine-tune) is a "runs" entry with its own train
+    arguments; "evaluate" replaces the default evaluation; placeholders name the folders."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import study as S
+
+    folder = _study(
+        tmp_path / "s",
+        runs=[{"name": "ours-ft", "variant": "ours", "train_args": ["--init", "{work}/demo/ours/last.pt"]}],
+        evaluate={
+            "depth": ["eval", "depth", "--kitti-raw", "{shared}/kitti", "--checkpoint", "{checkpoint}",
+                      "--json", "{json}"],
+            "pose": ["eval", "pose", "--data", "{data}", "--checkpoint", "{checkpoint}", "--json", "{json}"],
+        },
+    )  # fmt: skip
+    st = S.load_study(folder)
+    assert st.run_names() == ["sfmlearner-pytorch-s0", "ours-ft-s0"]
+    assert st.run_specs["ours-ft"] == ("ours", ("--init", "{work}/demo/ours/last.pt"))
+    places = {"shared": Path("/sh"), "work": Path("/w"), "study": folder}
+    assert S._expand("{work}/demo/ours/last.pt", Path("/d"), **places) == "/w/demo/ours/last.pt"
+    assert [S._expand(a, Path("/d"), checkpoint="C", json="J", **places) for a in st.evaluate["depth"]] == [
+        "eval", "depth", "--kitti-raw", "/sh/kitti", "--checkpoint", "C", "--json", "J",
+    ]  # fmt: skip
+    bad = _study(tmp_path / "b", runs=[{"name": "x", "variant": "nonsense"}])
+    with pytest.raises(S.WorkbenchError, match="unknown variant 'nonsense'"):
+        S.load_study(bad)
+    twice = _study(tmp_path / "t", runs=[{"name": "sfmlearner-pytorch", "variant": "ours"}])
+    with pytest.raises(S.WorkbenchError, match="named twice"):
+        S.load_study(twice)
