@@ -51,7 +51,7 @@ def main(argv: list[str]) -> int:
     from workbench.data.epipolar_truth import CLASS_NAMES, CLASS_NONE
     from workbench.data.folders import list_scenes
     from workbench.dense_flow import FlowConfig, flow_epipolar_residual, load_flow_cache
-    from workbench.evaluation.roc import roc_auc
+    from workbench.diagnostics.moving import roc_auc
     from workbench.fivepoint import load_essential_cache
     from workbench.geometry_np import essential_from_pose, relative_pose
 

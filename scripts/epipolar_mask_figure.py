@@ -38,12 +38,12 @@ def _error(msg: str) -> int:
     return 2
 
 
-def snippet_of(scene, t: int, length: int) -> tuple[list[int], dict]:
-    """Sources of target t (temporal order) and the images of the snippet {frame: (H, W, 3)}."""
+def snippet_evidence(scene, t: int, length: int, model=None):
+    """``diagnostics.diagnose_scene_snippet`` of target t (E, flow and, with `model`, its maps)."""
     from workbench.data.snippets import source_offsets
+    from workbench.diagnostics import diagnose_scene_snippet
 
-    srcs = [t + o for o in source_offsets(length, 1)]
-    return srcs, {i: scene.read_image(i) for i in sorted({t, *srcs})}
+    return diagnose_scene_snippet(scene, t, source_offsets(length, 1), model=model)
 
 
 def flow_evidence(scene, t: int, length: int):
@@ -51,14 +51,9 @@ def flow_evidence(scene, t: int, length: int):
     (H, W) float64 Sampson px, NaN where none; E (S, 3, 3); E_valid (S,); e_source)."""
     import numpy as np
 
-    from workbench.diagnostics import snippet_essential, snippet_flow_residual
-    from workbench.evaluation.moving import source_mean
-
-    srcs, images = snippet_of(scene, t, length)
-    E, E_valid, e_source = snippet_essential(scene, t, srcs, images)
-    res, ok, _ = snippet_flow_residual(scene, t, srcs, E, E_valid, images)
-    flow, flow_ok = source_mean(res, ok)
-    return np.where(flow_ok, flow, np.nan), E, E_valid, e_source
+    ev = snippet_evidence(scene, t, length)
+    flow, flow_ok = ev.flow_score()
+    return np.where(flow_ok, flow, np.nan), ev.E, ev.E_valid, ev.e_source
 
 
 def pick_frames(scene, length: int, count: int) -> list[int]:
@@ -92,13 +87,12 @@ def frame_maps(model, scene, t: int) -> dict:
     NaN none); photometric; depth (network scale); e_source."""
     import numpy as np
 
-    from workbench.diagnostics import diagnose_snippet
-    from workbench.evaluation.moving import source_mean
+    from workbench.diagnostics.moving import source_mean
 
-    srcs, images = snippet_of(scene, t, model.num_views)
-    flow, E, E_valid, e_source = flow_evidence(scene, t, model.num_views)
-    snippet = [images[i] for i in sorted(images)]
-    outputs, diag = diagnose_snippet(model, snippet, scene.K, E, E_valid, e_source)
+    ev = snippet_evidence(scene, t, model.num_views, model)
+    srcs, images, outputs, diag = ev.sources, ev.images, ev.outputs, ev.diagnostics
+    flow, flow_ok = ev.flow_score()
+    flow = np.where(flow_ok, flow, np.nan)
     m = diag.numpy(0)
     with_E = m["valid"] & m["E_valid"][:, None, None]
     applied, ok = source_mean(m["applied_weight"], with_E)
@@ -117,7 +111,7 @@ def frame_maps(model, scene, t: int) -> dict:
         "auto_mask": auto,
         "photometric": np.where(ok_p, photo, np.nan),
         "depth": 1.0 / outputs.disps[0][0, 0].cpu().numpy(),
-        "e_source": e_source,
+        "e_source": ev.e_source,
         "weighting": diag.weighting,
     }
 

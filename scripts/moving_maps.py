@@ -10,8 +10,8 @@ flow under the five-point E, mean over the sources with an E). One row per check
 depth, the residual of its own warp as the weight ``ours`` would give it (log r), the weight its
 own objective applies (the mean over sources of ``applied_weight``: exp(r) x flow factor for
 ``ours-flow``, exp(r) for ``ours``, ones for the unweighted), and the auto-mask of its warp
-(white: masked out). Every map comes from ``workbench.diagnostics``, as in ``sfmwb eval --moving``,
-the recordings and the app; nothing is computed here but the layout.
+(white: masked out). Every map comes from ``workbench.diagnostics.diagnose_scene_snippet``, as in
+``sfmwb eval --moving``, the recordings and the app; nothing is computed here but the layout.
 """
 
 from __future__ import annotations
@@ -39,14 +39,9 @@ def frame_maps(data: Path, scene_name: str, frame: int, checkpoints: list[tuple[
 
     from workbench.data.folders import load_scene
     from workbench.data.snippets import source_offsets
-    from workbench.diagnostics import (
-        diagnose_snippet,
-        snippet_essential,
-        snippet_flow_residual,
-        snippet_motion_classes,
-    )
+    from workbench.diagnostics import diagnose_scene_snippet
+    from workbench.diagnostics.moving import source_mean
     from workbench.errors import WorkbenchError
-    from workbench.evaluation.moving import source_mean
     from workbench.inference import load_model
 
     scene = load_scene(data / scene_name)
@@ -54,36 +49,32 @@ def frame_maps(data: Path, scene_name: str, frame: int, checkpoints: list[tuple[
     L = models[0][1].num_views if models else 3
     if frame is None:
         frame = busiest_frame(scene, L)
-    srcs = [frame + o for o in source_offsets(L, 1)]
+    offsets = source_offsets(L, 1)
+    srcs = [frame + o for o in offsets]
     if frame < 0 or min(srcs) < 0 or max(srcs) >= len(scene):
         raise WorkbenchError(
             f"{scene.path}: frame {frame} has no full {L}-frame snippet (the scene has {len(scene)} frames)"
         )
-    frames = sorted([frame, *srcs])
-    images = {i: scene.read_image(i) for i in frames}
-    E, E_valid, _ = snippet_essential(scene, frame, srcs, images)
-    res, res_ok, _ = snippet_flow_residual(scene, frame, srcs, E, E_valid, images)
-    flow, flow_ok = source_mean(res, res_ok)
-    out: dict = {"target": images[frame], "flow_residual": np.where(flow_ok, flow, np.nan), "models": []}
+    ev = diagnose_scene_snippet(scene, frame, offsets)  # E, flow and classes, shared by every model
+    flow, flow_ok = ev.flow_score()
+    out: dict = {"target": ev.images[frame], "flow_residual": np.where(flow_ok, flow, np.nan), "models": []}
     out["frame"] = frame
     out["gt_depth"] = scene.read_depth(frame) if scene.has_depth else None
-    motion = scene.read_motion(frame) if scene.has_motion else None
-    out["classes"] = None if motion is None else snippet_motion_classes(scene, frame, srcs, motion)
-    out["motion"] = motion
+    out["classes"] = ev.classes
+    out["motion"] = ev.motion
     for name, model in models:
-        outputs, diag = diagnose_snippet(
-            model, [images[i] for i in frames], scene.K, E, E_valid, "", None, res
-        )
-        ev = diag.evidence(0)
+        mev = ev.with_model(model)  # its own objective, given the same E and flow (ours-flow)
+        diag = mev.diagnostics
+        evidence = diag.evidence(0)
         m = diag.numpy(0)
-        score, ok = ev["epipolar_weight"]
+        score, ok = evidence["epipolar_weight"]
         applied, ok_a = source_mean(m["applied_weight"], m["valid"])
-        margin = ev.get("auto_mask")
+        margin = evidence.get("auto_mask")
         out["models"].append(
             (
                 name,
                 {
-                    "depth": 1.0 / outputs.disps[0][0, 0].numpy(),
+                    "depth": 1.0 / mev.outputs.disps[0][0, 0].numpy(),
                     "ours_log_weight": np.where(ok, np.log(np.maximum(score, 1.0)), np.nan),
                     "applied_weight": np.where(ok_a, applied, np.nan),
                     "auto_mask": None if margin is None else np.where(margin[1], margin[0] >= 0, np.nan),

@@ -19,7 +19,7 @@ from workbench.app.folder_source import PredictionsSource
 from workbench.app.maps import class_aucs, motion_at
 from workbench.data.epipolar_truth import CLASS_ACROSS, CLASS_ALONG, CLASS_WITH_CAMERA
 from workbench.diagnostics import snippet_motion_classes
-from workbench.evaluation.roc import roc_auc
+from workbench.diagnostics.moving import roc_auc
 
 CLASS_RANKS = ("lowest AUC: across the lines", "lowest AUC: along the lines", "lowest AUC: with the camera")
 

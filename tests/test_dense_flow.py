@@ -91,7 +91,7 @@ class TestFlowEpipolarResidual:
         """DIS flow + five-point E + Sampson: AUC > 0.8 for across-the-line movers against
         static pixels (0.87 measured on this scene; sky left out, as it has no depth)."""
         from workbench.data.epipolar_truth import CLASS_ACROSS
-        from workbench.evaluation.roc import roc_auc
+        from workbench.diagnostics.moving import roc_auc
         from workbench.fivepoint import estimate_essential
 
         scene = list_scenes(crossing_root)[0]

@@ -58,7 +58,7 @@ def test_eval_recorder_and_app_give_the_same_maps_and_aucs(data, tmp_path, varia
     from workbench.app.dataset import open_dataset
     from workbench.data.dataset import SnippetDataset
     from workbench.diagnostics import Networks, objective_for, snippet_score_maps
-    from workbench.evaluation.moving import source_mean
+    from workbench.diagnostics.moving import source_mean
     from workbench.inference import load_model
     from workbench.recording import paths
     from workbench.recording.reader import open_recording

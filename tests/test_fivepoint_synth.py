@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from workbench.data.folders import load_scene
-from workbench.evaluation.roc import roc_auc
+from workbench.diagnostics.moving import roc_auc
 from workbench.fivepoint import STATUS_DEGENERATE, STATUS_OK, compute_pairs, estimate_essential
 
 pytest.importorskip("workbench.data.synth")

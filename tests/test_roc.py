@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from workbench.evaluation.roc import roc_auc, roc_curve
+from workbench.diagnostics.moving import roc_auc, roc_curve
 
 
 def test_perfect_and_inverted():
@@ -55,7 +55,7 @@ def test_curve_one_class_is_empty_and_bad_points_refused():
 
 
 def test_auc_and_curve_from_one_sort_match_the_rank_statistic():
-    from workbench.evaluation.roc import roc_auc_and_curve
+    from workbench.diagnostics.moving import roc_auc_and_curve
 
     rng = np.random.default_rng(2)
     labels = rng.random(30000) > 0.9

@@ -1,9 +1,10 @@
 """A checkpoint as a model of the app (this project's, or an imported SfmLearner-Pytorch one):
 depth for every frame, poses for every snippet and the diagnostics maps of each snippet target.
 
-Each target goes once through ``workbench.diagnostics.diagnose_snippet`` (the trainer's
-forward and objective: each network runs once per target, and the maps are what the loss of
-the checkpoint's variant saw, plus the residual under the five-point E for every variant).
+Each target goes once through ``workbench.diagnostics.diagnose_scene_snippet`` (the call eval
+makes: the trainer's forward and objective, each network once per target, given the same E and
+flow residual as the evidence, so the maps are what the loss of the checkpoint's variant saw,
+plus the residual under the five-point E for every variant).
 Frames that are no snippet target (the ends of a sequence) get their depth from the depth net
 alone. Images go in at the model's input size; outputs are resized (bilinear) to the dataset's
 image size for display.
@@ -19,13 +20,7 @@ import numpy as np
 
 from workbench.app.dataset import Dataset
 from workbench.app.folder_source import file_print
-from workbench.app.maps import (
-    SceneMapsBuilder,
-    flow_residual_of,
-    motion_classes_of,
-    read_motion,
-    snippet_targets_of,
-)
+from workbench.app.maps import SceneMapsBuilder, read_motion, snippet_targets_of
 from workbench.app.predictions import Progress, RawPredictions
 from workbench.data.folders import SceneData
 from workbench.errors import WorkbenchError
@@ -80,7 +75,7 @@ def _resize(x: np.ndarray, H: int, W: int) -> np.ndarray:
 def predict_scene_with_checkpoint(
     path: Path, scene: SceneData, offsets: Sequence[int], progress: Progress
 ) -> RawPredictions:
-    from workbench.diagnostics import diagnose_snippet, objective_for, snippet_essential
+    from workbench.diagnostics import diagnose_scene_snippet, objective_for
     from workbench.geometry import pose_vec_to_mat
 
     model = _model(str(path), Path(path).stat().st_mtime_ns)
@@ -102,18 +97,20 @@ def predict_scene_with_checkpoint(
     targets = snippet_targets_of(n, offsets)
     bar = progress(f"depth, poses and maps {scene.name}", n)
     for t in targets:
-        srcs = [t + o for o in offsets]
-        E, ok, e_src = snippet_essential(scene, t, srcs, {i: imgs[i] for i in (t, *srcs)})
-        mid = S // 2
-        snippet = [imgs[i] for i in srcs[:mid]] + [imgs[t]] + [imgs[i] for i in srcs[mid:]]
-        outputs, diag = diagnose_snippet(model, snippet, scene.K, E, ok, e_src, ocfg)
-        disp = outputs.disps[0][0, 0].cpu().numpy()
+        ev = diagnose_scene_snippet(
+            scene,
+            t,
+            offsets,
+            model=model,
+            read_image=imgs.__getitem__,
+            motion=read_motion(scene, t),
+            skip_damaged_epipolar=True,
+        )
+        disp = ev.outputs.disps[0][0, 0].cpu().numpy()
         model._check_finite(disp, "depth")
         depth[t] = _resize(1.0 / disp, H, W)
-        T_all[t] = pose_vec_to_mat(outputs.pose_vec[0].double()).cpu().numpy()  # float64 for chaining
-        flow = flow_residual_of(scene, t, srcs, E, ok, {i: imgs[i] for i in (t, *srcs)})
-        motion = read_motion(scene, t)
-        maps.add(t, diag, E, motion, flow, motion_classes_of(scene, t, srcs, motion))
+        T_all[t] = pose_vec_to_mat(ev.outputs.pose_vec[0].double()).cpu().numpy()  # float64 for chaining
+        maps.add(ev)
         bar.update(1)
     rest = [i for i in range(n) if i not in set(targets)]  # the ends: no snippet, depth only
     for i0 in range(0, len(rest), BATCH):

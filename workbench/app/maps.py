@@ -1,12 +1,13 @@
 """The diagnostics maps of one model on one scene, frame by frame, at the size the app shows.
 
-Every map comes from ``workbench.diagnostics`` (the objective's own maps of the model's warp):
-the app resizes them for display and keeps per-frame arrays; it computes none of them itself.
-The moving-object AUC of each frame is taken at the maps' own size, before resizing, the way
-``sfmwb eval depth --moving`` takes it; where the scene has motion classes
-(``workbench.diagnostics.snippet_motion_classes``: a synthetic world with ``epipolar/``), so is
-the AUC per class (across, along, with-camera), each class's movers against the static pixels,
-as the eval's ``moving.by_class`` takes it.
+Every map, E, flow, motion class and AUC comes from ``workbench.diagnostics`` (one
+``diagnose_scene_snippet`` call per snippet target, the call ``sfmwb eval depth --moving``
+makes, so an ``ours-flow`` model is scored with the flow eval scores it with): the app resizes the
+maps for display and keeps per-frame arrays; it computes none of them itself. The moving-object
+AUC of each frame is taken at the maps' own size, before resizing, the way eval takes it; where
+the scene has motion classes (a synthetic world with ``epipolar/``), so is the AUC per class
+(across, along, with-camera), each class's movers against the static pixels, as the eval's
+``moving.by_class`` takes it.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 
 from workbench.app.predictions import Progress, RawPredictions, SceneMaps
 from workbench.data.folders import SceneData
+from workbench.diagnostics.moving import class_aucs
 
 __all__ = [
     "SceneMapsBuilder",
@@ -25,7 +27,6 @@ __all__ = [
     "class_aucs",
     "maps_of_predictions",
     "log_score",
-    "flow_residual_of",
 ]
 
 
@@ -52,21 +53,6 @@ def motion_classes_of(scene: SceneData, t: int, srcs: Sequence[int], motion: np.
         return snippet_motion_classes(scene, t, srcs, motion)
     except WorkbenchError:
         return None
-
-
-def class_aucs(score: np.ndarray, ok: np.ndarray, motion: np.ndarray, classes: np.ndarray) -> np.ndarray:
-    """score, ok, motion ids, classes: (h, w) -> (3,) AUC of each motion class (codes 1, 2, 3:
-    across, along, with-camera): that class's pixels against the static ones (id 0), the other
-    movers left out; NaN where the frame has no pixel of the class (or no static pixel)."""
-    from workbench.diagnostics import MOTION_CLASSES
-    from workbench.evaluation.moving import class_against_static, frame_auc
-
-    out = np.full(len(MOTION_CLASSES), np.nan)
-    for code in range(1, len(MOTION_CLASSES) + 1):
-        labels, keep = class_against_static(motion, classes, code, ok)
-        if labels.any():
-            out[code - 1] = frame_auc(score, labels, keep)
-    return out
 
 
 def log_score(score: np.ndarray) -> np.ndarray:
@@ -116,26 +102,16 @@ class SceneMapsBuilder:
             out[k] = np.where(m, v, np.nan)
         return out.reshape(*lead, self.H, self.W)
 
-    def add(
-        self,
-        t: int,
-        diag,
-        E: np.ndarray,
-        motion: np.ndarray | None,
-        flow=None,
-        classes: np.ndarray | None = None,
-    ) -> None:
-        """The Diagnostics of target t (a batch of one; maps at the model's size h x w), the E it
-        used (S, 3, 3), the ground-truth motion ids (H, W) or None, the snippet's flow
-        residual (:func:`flow_residual_of`) or None, and the motion class of each pixel (H, W)
-        (:func:`motion_classes_of`) or None."""
-        from workbench.evaluation.moving import frame_auc
+    def add(self, ev) -> None:
+        """The evidence of one snippet target (a ``workbench.diagnostics.SnippetEvidence`` with
+        diagnostics: maps at the model's size h x w, a batch of one)."""
+        from workbench.diagnostics.moving import source_mean
 
+        t, diag = ev.target, ev.diagnostics
         evidence = diag.evidence(0)
         if "auto_mask" in evidence:
             self.auto_mask[t] = self._show(*evidence["auto_mask"])
-        if flow is not None:
-            self.flow[t] = self._show(*flow)
+        self.flow[t] = self._show(*ev.flow_score())
 
         m = diag.numpy(0)
         S, h, w = m["valid"].shape
@@ -147,26 +123,23 @@ class SceneMapsBuilder:
         # half-pixel aligned resize: u' = (u + 0.5) W / w - 0.5
         self.src_pixels[t, :, 0] = (pix[:, 0] + 0.5) * (self.W / w) - 0.5
         self.src_pixels[t, :, 1] = (pix[:, 1] + 0.5) * (self.H / h) - 0.5
-        self.E[t] = np.where(has_E, E, np.nan)
+        self.E[t] = np.where(has_E, ev.E, np.nan)
         scores = diag.moving_scores(0)
         score, ok = scores["epipolar_weight"]
         self.ours[t] = self._show(log_score(score), ok)
         if self.applied is not None:
-            from workbench.evaluation.moving import source_mean
-
             applied, ok_a = source_mean(m["applied_weight"], valid)
             self.applied[t] = self._show(log_score(applied), ok_a)
-        motion_hw = None if motion is None else motion_at(motion, h, w)
-        if motion_hw is not None:
-            self.auc[t] = frame_auc(score, motion_hw, ok)
-            if classes is not None:
+        if ev.motion is not None:
+            self.auc[t], by_class = ev.aucs("epipolar_weight")
+            if by_class is not None:
                 self.has_classes = True
-                self.auc_by_class[t] = class_aucs(score, ok, motion_hw, motion_at(classes, h, w))
+                self.auc_by_class[t] = by_class
         if self.expl is not None and "explainability_inverted" in scores:
             inv, ok_e = scores["explainability_inverted"]
             self.expl[t] = self._show(1.0 - inv, ok_e)
-            if motion_hw is not None:
-                self.auc_expl[t] = frame_auc(inv, motion_hw, ok_e)
+            if ev.motion is not None:
+                self.auc_expl[t] = ev.aucs("explainability_inverted")[0]
         self.e_sources.add(diag.e_source)
 
     def build(self) -> SceneMaps:
@@ -188,16 +161,6 @@ class SceneMapsBuilder:
         )
 
 
-def flow_residual_of(scene: SceneData, t: int, srcs: Sequence[int], E, E_valid, images: dict):
-    """The flow-epipolar residual of target t (``workbench.diagnostics.snippet_flow_residual``,
-    the flow cache or DIS on the fly), averaged over the sources with an E -> (score (H, W), ok)."""
-    from workbench.diagnostics import snippet_flow_residual
-    from workbench.evaluation.moving import source_mean
-
-    res, ok, _ = snippet_flow_residual(scene, t, srcs, E, E_valid, images)
-    return source_mean(res, ok)
-
-
 def snippet_targets_of(n: int, offsets: Sequence[int]) -> list[int]:
     """The frames of a scene of n frames that have every source of `offsets`."""
     return [t for t in range(n) if 0 <= t + min(offsets) and t + max(offsets) < n]
@@ -216,7 +179,7 @@ def maps_of_predictions(
 ) -> SceneMaps | None:
     """The maps of predictions without networks (depth and poses), through
     ``workbench.diagnostics.diagnose_prediction``; None where no frame has both."""
-    from workbench.diagnostics import diagnose_prediction, snippet_essential
+    from workbench.diagnostics import Prediction, diagnose_scene_snippet
 
     n, H, W = raw.depth.shape
     todo = [
@@ -229,15 +192,16 @@ def maps_of_predictions(
     b = SceneMapsBuilder(n, len(offsets), H, W, "none", False)
     bar = progress(f"epipolar maps {scene.name}", len(todo))
     for t in todo:
-        srcs = [t + o for o in offsets]
-        frames = {i: read_image(i) for i in sorted({t, *srcs})}
-        E, ok, e_src = snippet_essential(scene, t, srcs, frames)
-        mid = len(srcs) // 2
-        snippet = [frames[i] for i in srcs[:mid]] + [frames[t]] + [frames[i] for i in srcs[mid:]]
-        diag = diagnose_prediction(raw.depth[t], raw.T_src_tgt[t], snippet, scene.K, E, ok, e_src)
-        motion = read_motion(scene, t)
-        flow = flow_residual_of(scene, t, srcs, E, ok, frames)
-        b.add(t, diag, E, motion, flow, motion_classes_of(scene, t, srcs, motion))
+        ev = diagnose_scene_snippet(
+            scene,
+            t,
+            offsets,
+            prediction=Prediction(raw.depth[t], raw.T_src_tgt[t]),
+            read_image=read_image,
+            motion=read_motion(scene, t),
+            skip_damaged_epipolar=True,
+        )
+        b.add(ev)
         bar.update(1)
     bar.close()
     return b.build()

@@ -1,9 +1,9 @@
 """`sfmwb eval depth --moving`: moving objects on the frames of a depth evaluation that have a
 motion mask: how well each evidence map finds them (ROC AUC against the static pixels), per motion
-class, and the depth on them (abs rel on moving vs static pixels, hole rate). Every map comes from
-:mod:`workbench.diagnostics` (the maps the recorder and the app show); the AUC is
-:mod:`workbench.evaluation.moving`'s, the depth errors :mod:`workbench.evaluation.holes`'s. This
-module picks the frames and pools them.
+class, and the depth on them (abs rel on moving vs static pixels, hole rate). Every map, E, flow
+and motion class comes from ``workbench.diagnostics.diagnose_scene_snippet`` (what the recorder
+and the app show); the AUC is :mod:`workbench.diagnostics.moving`'s, the depth errors
+:mod:`workbench.evaluation.holes`'s. This module picks the frames and pools them.
 
 Report keys (under ``moving``; each ``<evidence>`` a summary ``{auc_overall, auc_frame_mean,
 n_frames, per_frame, roc}``, ``auc_overall`` pooling every scored pixel, ``auc_frame_mean`` the mean of
@@ -64,15 +64,9 @@ def run_moving(
     auto_mask_margin: (h, w)}} (those computed; :func:`_recorded_maps`) at the
     model's size (for the recording)."""
     from workbench.data.snippets import source_offsets
-    from workbench.diagnostics import (
-        MOTION_CLASSES,
-        diagnose_snippet,
-        snippet_essential,
-        snippet_flow_residual,
-        snippet_motion_classes,
-    )
+    from workbench.diagnostics import MOTION_CLASSES, diagnose_scene_snippet, snippet_motion_classes
+    from workbench.diagnostics.moving import MovingAccumulator, at_size, class_against_static
     from workbench.evaluation.holes import moving_depth_errors, pool_moving_depth
-    from workbench.evaluation.moving import MovingAccumulator, class_against_static, source_mean
 
     L = model.num_views if model is not None else length
     offsets = source_offsets(L, stride)
@@ -106,42 +100,34 @@ def run_moving(
         t = item.index
         srcs = [t + o for o in offsets]
         motion0 = item.load_motion().astype(np.int32)
-        classes0 = snippet_motion_classes(scene, t, srcs, motion0)
+        pred = None if preds is None else np.asarray(preds.get(k), np.float32)
+        ev = None
+        if min(srcs) >= 0 and max(srcs) < len(scene):  # a full snippet: its evidence, from one call
+            prediction = None
+            if model is None and pose_dir is not None and pred is not None:
+                prediction = _prediction_of(pose_dir, scene, t, srcs, pred)
+            ev = diagnose_scene_snippet(scene, t, offsets, model=model, prediction=prediction, motion=motion0)
+            classes0 = ev.classes
+        else:
+            classes0 = snippet_motion_classes(scene, t, srcs, motion0)
         any_classes |= classes0 is not None
         if preds is not None:
             gt = item.load_gt()
-            pred = np.asarray(preds.get(k), np.float32)
-            mot_gt, cls_gt = _at(motion0, gt.shape), None if classes0 is None else _at(classes0, gt.shape)
+            mot_gt = at_size(motion0, gt.shape)
+            cls_gt = None if classes0 is None else at_size(classes0, gt.shape)
             r = moving_depth_errors(gt, pred, mot_gt > 0, depth_cfg)
             depth_all.append(r)
             depth_rows.append({"frame": item.label, **r.as_dict()})
             for code, cls in enumerate(MOTION_CLASSES, start=1):
                 if cls_gt is not None:
                     depth_cls[cls].append(moving_depth_errors(gt, pred, cls_gt == code, depth_cfg))
-        if min(srcs) < 0 or max(srcs) >= len(scene):
+        if ev is None:
             continue
-        frames = sorted([t, *srcs])
-        by_frame = {i: scene.read_image(i) for i in frames}
-        E, E_valid, e_src = snippet_essential(scene, t, srcs, by_frame)
-        e_sources[e_src] = e_sources.get(e_src, 0) + 1
-        res, res_ok, f_src = snippet_flow_residual(scene, t, srcs, E, E_valid, by_frame)
-        evidence: dict = {}
-        if model is not None:
-            snippet = [by_frame[i] for i in frames]
-            _, diag = diagnose_snippet(model, snippet, scene.K, E, E_valid, e_src, flow_residual=res)
-            evidence = diag.evidence(0)
-            h, w = diag.valid.shape[-2:]
-        else:
-            h, w = motion0.shape
-            if pose_dir is not None and preds is not None:
-                evidence = _prediction_evidence(
-                    pose_dir, scene, t, frames, by_frame, pred, (E, E_valid, e_src)
-                )
-        flow_sources[f_src] = flow_sources.get(f_src, 0) + 1
-        score, ok = source_mean(res, res_ok)
-        evidence["flow_residual"] = (_at(score, (h, w)), _at(ok, (h, w)))
-        motion = _at(motion0, (h, w))
-        classes = None if classes0 is None else _at(classes0, (h, w))
+        e_sources[ev.e_source] = e_sources.get(ev.e_source, 0) + 1
+        flow_sources[ev.flow_source] = flow_sources.get(ev.flow_source, 0) + 1
+        evidence = ev.evidence()
+        motion = ev.motion_at_maps()
+        classes = ev.classes_at_maps()
         for name, (s, v) in evidence.items():
             add(name, item.label, s, v, motion, classes)
         if maps_out is not None:
@@ -191,34 +177,17 @@ def _recorded_maps(evidence: dict, motion: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
-def _prediction_evidence(
-    pose_dir: Path, scene, t: int, frames: list[int], by_frame: dict, pred, E_info
-) -> dict:
-    """The warp's evidence maps of a prediction folder's depth and snippet poses on one snippet
-    (``diagnostics.diagnose_prediction``, at the images' size); {} where it has no pose file."""
-    from workbench.diagnostics import diagnose_prediction
-    from workbench.evaluation.depth import resize_depth
+def _prediction_of(pose_dir: Path, scene, t: int, srcs: list[int], pred: np.ndarray):
+    """A prediction folder's depth of target t with its snippet poses, as ``diagnostics.Prediction``,
+    or None where it has no pose file (then the flow evidence only)."""
+    from workbench.diagnostics import Prediction
     from workbench.evaluation.predictions import find_snippet_file, read_snippet_file
     from workbench.geometry_np import src_tgt_from_snippet
 
+    frames = sorted([t, *srcs])
     f, _ = find_snippet_file(pose_dir, scene.name, frames[0])
     if f is None:
-        return {}
+        return None
     _, poses = read_snippet_file(f, len(frames))
     T_src_tgt = src_tgt_from_snippet(poses, frames.index(t))
-    images = [by_frame[i] for i in frames]
-    depth = resize_depth(np.asarray(pred, np.float32), images[0].shape[:2])
-    return diagnose_prediction(depth, T_src_tgt, images, scene.K, *E_info).evidence(0)
-
-
-def _at(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """A per-pixel map (labels, masks or scores) at another size, nearest neighbour (same array
-    when the size is already right)."""
-    import cv2
-
-    a = np.asarray(a)
-    if a.shape == tuple(shape):
-        return a
-    dtype = a.dtype
-    r = cv2.resize(a.astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
-    return r.astype(dtype) if dtype != np.float64 else r.astype(np.float64)
+    return Prediction(depth=np.asarray(pred, np.float32), T_src_tgt=T_src_tgt)

@@ -1,9 +1,11 @@
 """The maps the workbench shows for a model on a snippet, for every variant, from one place.
 
-    E, E_valid, e_source = snippet_essential(scene, target, sources, images)   # five-point E
     outputs, diag = diagnose_snippet(model, images, K, E, E_valid, e_source)   # one forward
     scores = diag.moving_scores(0)                                             # per-pixel scores
     aucs = frame_aucs(diag, motion)                                            # moving-object AUC
+
+(E, the flow and the motion classes of a snippet come from ``workbench.diagnostics.sources``;
+``workbench.diagnostics.evidence.diagnose_scene_snippet`` gives all of it for a scene's frame.)
 
 Everything is built on :func:`workbench.training.step.forward` and :func:`~workbench.training.
 step.score`: the maps are the objective's own scale-0 maps (``ObjectiveOutput.maps``), so what
@@ -12,15 +14,13 @@ On top of them this module adds what the loss of a variant does not need but the
 shows for every variant:
 
 - the epipolar residual under the five-point E even where the variant does not weight by it
-  (E is loaded for diagnostics: the scene's five-point cache, else estimated on the fly, else
-  from the ground-truth poses; ``e_source`` says which);
+  (``e_source`` says where E came from);
 - the weight ``ours`` would apply to that residual (``ours_weight``), beside the weight the
   variant applies (``applied_weight``: all ones for variants that do not weight);
-- the per-pixel moving-object scores and their AUCs (``workbench.evaluation.moving``);
-- monodepth2's auto-mask margin of the network's warp (``losses.automask``), and, from outside the
-  network, the flow-epipolar residual (``workbench.dense_flow``: the scene's DIS flow cache, else
-  DIS on the fly; ``flow_source`` says which) and the per-pixel motion class of the ground truth
-  (``workbench.data.epipolar_truth``): :func:`snippet_flow_residual`, :func:`snippet_motion_classes`.
+- the per-pixel moving-object scores (their AUCs: ``workbench.diagnostics.moving``);
+- monodepth2's auto-mask margin of the network's warp (``losses.automask``); and, for
+  ``ours-flow``, the flow-epipolar residual its objective reads (the caller's, from the flow
+  cache, else DIS on the fly).
 
 Shapes: B batch, S sources, maps at the model's input size (H, W).
 """
@@ -33,11 +33,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from workbench.diagnostics.moving import source_mean
+from workbench.diagnostics.sources import E_SOURCES
+
 if TYPE_CHECKING:  # pragma: no cover
     import torch
 
 __all__ = [
-    "E_SOURCES",
+    "MOVING_SCORES",
+    "EVIDENCE",
     "Diagnostics",
     "objective_for",
     "ours_weight",
@@ -49,18 +53,7 @@ __all__ = [
     "diagnose_snippet",
     "diagnose_prediction",
     "snippet_score_maps",
-    "snippet_essential",
-    "frame_aucs",
-    "MOVING_SCORES",
-    "EVIDENCE",
-    "FLOW_SOURCES",
-    "MOTION_CLASSES",
-    "snippet_flow_residual",
-    "snippet_motion_classes",
 ]
-
-E_SOURCES = ("five-point cache", "five-point on the fly", "ground-truth poses", "none")
-"""Where the E of the diagnostics came from (the app and the recording say it)."""
 
 MOVING_SCORES = ("epipolar_weight", "explainability_inverted")
 """The moving-object scores: the weight ``ours`` would apply (higher = off the epipolar lines),
@@ -70,13 +63,7 @@ EVIDENCE = (*MOVING_SCORES, "auto_mask", "flow_residual")
 """Every moving-object evidence map (higher = more likely moving): the two MOVING_SCORES, the
 auto-mask margin of the network's warp (:meth:`Diagnostics.evidence`; >= 0 is monodepth2's
 "static relative to the camera"), and the flow-epipolar residual in Sampson px
-(:func:`snippet_flow_residual`, averaged over the sources with a five-point E)."""
-
-FLOW_SOURCES = ("flow cache", "DIS on the fly", "none")
-"""Where the flow of the flow-epipolar residual came from."""
-
-MOTION_CLASSES = ("across", "along", "with-camera")
-"""The motion classes of workbench.data.epipolar_truth (codes 1, 2, 3), in that order."""
+(``sources.snippet_flow_residual``, averaged over the sources with a five-point E)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,8 +102,6 @@ class Diagnostics:
         """Per-pixel moving-object scores of item b: {name: (score (H, W) float64, NaN where no
         source is valid; any-valid (H, W) bool)}, names from MOVING_SCORES. The epipolar score
         averages the sources with a five-point E only (a frame without one has no score)."""
-        from workbench.evaluation.moving import source_mean
-
         valid = self.valid[b, :, 0].cpu().numpy()
         # a source without a five-point E has weight 1 everywhere: no evidence, left out
         with_E = valid & self.E_valid[b].cpu().numpy()[:, None, None]
@@ -374,80 +359,6 @@ def _flow_residual_batch(
     return torch.from_numpy(np.stack(maps).astype(np.float32))[None, :, None]
 
 
-def snippet_essential(
-    scene, target: int, sources: Sequence[int], images: dict[int, np.ndarray] | None = None
-):
-    """E for the diagnostics of one snippet: the scene's five-point cache if it has a usable one,
-    else the five-point algorithm on the fly (needs `images`: frame index -> (H, W, 3) uint8), else
-    the ground-truth poses. -> (E (S,3,3) float32, E_valid (S,) bool, e_source in E_SOURCES)."""
-    from workbench.errors import WorkbenchError
-
-    S = len(sources)
-    offsets = [s - target for s in sources]
-    length, stride = S + 1, max(abs(o) for o in offsets) // max(S // 2, 1)
-    cache = _cache(scene, length, stride)
-    if cache is not None:
-        try:
-            E, ok = cache.for_snippet(target, sources)
-            return np.asarray(E, np.float32), np.asarray(ok, bool), "five-point cache"
-        except WorkbenchError:
-            pass
-    if images is not None:
-        from workbench.evaluation.essentials import estimate_or_none
-
-        Es, ok = [], []
-        for s in sources:
-            est = estimate_or_none(images[target], images[s], scene.K)
-            Es.append(np.zeros((3, 3), np.float32) if est is None or not est.ok else est.E.astype(np.float32))
-            ok.append(est is not None and est.ok)
-        if any(ok) or scene.poses is None:
-            return np.stack(Es), np.array(ok, bool), "five-point on the fly"
-    if scene.poses is not None:
-        import torch
-
-        from workbench.geometry import essential_from_pose, relative_pose
-
-        P = torch.as_tensor(scene.poses)
-        E = essential_from_pose(relative_pose(P[target].expand(S, 4, 4), P[list(sources)])).numpy()
-        ok = np.abs(E).sum((1, 2)) > 0  # no translation: no epipolar constraint
-        return E.astype(np.float32), ok, "ground-truth poses"
-    return np.zeros((S, 3, 3), np.float32), np.zeros(S, bool), "none"
-
-
-_CACHES: dict = {}
-
-
-def _cache(scene, length: int, stride: int):
-    """The scene's five-point cache, or None where it has none that matches its frames
-    (kept per file and modification time: loading checks every frame's content)."""
-    from workbench import fivepoint
-    from workbench.errors import WorkbenchError
-
-    path = fivepoint.cache_path(scene, length, stride)
-    if not path.is_file():
-        return None
-    key = (str(path), path.stat().st_mtime_ns)
-    if key not in _CACHES:
-        try:
-            _CACHES[key] = fivepoint.load_essential_cache(scene, length, stride)
-        except WorkbenchError:
-            _CACHES[key] = None
-    return _CACHES[key]
-
-
-def frame_aucs(diag: Diagnostics, motion: np.ndarray) -> dict[str, np.ndarray]:
-    """Moving-object AUC of each score of each item: motion (B, H, W) ids (0 = static) at the
-    maps' size -> {score name: (B,) float64, NaN where a frame lacks a class}."""
-    from workbench.evaluation.moving import frame_auc
-
-    motion = np.asarray(motion)
-    out: dict[str, list[float]] = {}
-    for b in range(motion.shape[0]):
-        for name, (score, ok) in diag.moving_scores(b).items():
-            out.setdefault(name, []).append(frame_auc(score, motion[b], ok))
-    return {k: np.array(v, np.float64) for k, v in out.items()}
-
-
 def diagnose_prediction(
     depth: np.ndarray,
     T_src_tgt: np.ndarray,
@@ -504,98 +415,4 @@ def snippet_score_maps(
     }
     if "explainability" in maps:
         out["explainability"] = maps["explainability"]
-    return out
-
-
-def snippet_flow_residual(
-    scene,
-    target: int,
-    sources: Sequence[int],
-    E: np.ndarray,
-    E_valid: np.ndarray,
-    images: dict[int, np.ndarray] | None = None,
-) -> tuple[np.ndarray, np.ndarray, str]:
-    """The flow-epipolar residual of one snippet at the scene's image size: Sampson px of each
-    pixel's DIS flow correspondence under the snippet's five-point E
-    (``workbench.dense_flow.flow_epipolar_residual``). Flow from the scene's flow cache
-    (``sfmwb flow DATA``), else DIS on the fly (needs `images`: frame index -> (H, W, 3) uint8;
-    a few ms a pair at 64x208), else none.
-
-    E: (S, 3, 3), E_valid: (S,) as :func:`snippet_essential` ->
-    (residual (S, H, W) float32, NaN where no flow or no E; valid (S, H, W) bool; flow_source in
-    FLOW_SOURCES)."""
-    from workbench import dense_flow
-    from workbench.errors import WorkbenchError
-
-    S = len(sources)
-    offsets = [s - target for s in sources]
-    length, stride = S + 1, max(abs(o) for o in offsets) // max(S // 2, 1)
-    cache = _flow_cache(scene, length, stride)
-    flows, source = [], "flow cache"
-    for s in sources:
-        f = None
-        if cache is not None:
-            try:
-                f = cache.for_pair(target, s)
-            except WorkbenchError:  # a pair the cache lacks: the on-the-fly flow below
-                f = None
-        if f is None:
-            if images is None:
-                H, W = scene.read_image(target).shape[:2]
-                return np.full((S, H, W), np.nan, np.float32), np.zeros((S, H, W), bool), "none"
-            f = dense_flow.dis_flow(images[target], images[s])
-            source = "DIS on the fly"
-        flows.append(f)
-    res = np.full((S, *flows[0].shape[:2]), np.nan, np.float32)
-    for i, (f, e, ok) in enumerate(zip(flows, E, E_valid, strict=True)):
-        if ok:
-            res[i] = dense_flow.flow_epipolar_residual(f, np.asarray(e, np.float64), scene.K)
-    return res, np.isfinite(res), source
-
-
-_FLOW_CACHES: dict = {}
-
-
-def _flow_cache(scene, length: int, stride: int):
-    """The scene's DIS flow cache, or None where it has none that matches its frames
-    (kept per file and modification time, like :func:`_cache`)."""
-    from workbench import dense_flow
-    from workbench.errors import WorkbenchError
-
-    path = dense_flow.flow_cache_path(scene, length, stride)
-    if not path.is_file():
-        return None
-    key = (str(path), path.stat().st_mtime_ns)
-    if key not in _FLOW_CACHES:
-        _FLOW_CACHES.clear()  # one scene's flows at a time: they are the largest arrays here
-        try:
-            _FLOW_CACHES[key] = dense_flow.load_flow_cache(scene, length, stride)
-        except WorkbenchError:
-            _FLOW_CACHES[key] = None
-    return _FLOW_CACHES[key]
-
-
-def snippet_motion_classes(
-    scene, target: int, sources: Sequence[int], motion: np.ndarray
-) -> np.ndarray | None:
-    """Per-pixel motion class of a snippet's target (codes of workbench.data.epipolar_truth: 0
-    static or unknown, 1 across, 2 along, 3 with-camera), or None where the scene has no
-    ``epipolar/``. An object's class over the snippet: across where it is across against any
-    source i +- 1 that has a file, else along where it is along against any, else with-camera
-    (an epipolar test over the snippet sees what it sees against one source).
-
-    motion: (H, W) ids of the target -> (H, W) int8. A damaged file raises WorkbenchError naming it."""
-    from workbench.data.epipolar_truth import CLASS_ACROSS, CLASS_ALONG, CLASS_WITH_CAMERA
-
-    if not scene.has_epipolar:
-        return None
-    near = [d for d, o in (("next", 1), ("prev", -1)) if 0 <= target + o < len(scene)]
-    dirs = [d for d in near if target + (1 if d == "next" else -1) in sources] or near
-    if not dirs:
-        return np.zeros(np.shape(motion), np.int8)
-    maps = [scene.read_epipolar(target, d).class_map(motion) for d in dirs]
-    stack = np.stack(maps)
-    out = np.zeros(stack.shape[1:], np.int8)
-    for code in (CLASS_WITH_CAMERA, CLASS_ALONG, CLASS_ACROSS):  # later codes win
-        out[(stack == code).any(0)] = code
     return out
