@@ -1,8 +1,9 @@
 """The objective's typed configuration, without torch (``sfmwb train`` builds its options from it).
 
 ``ObjectiveConfig`` says what ``losses.objective.compute_objective`` computes; the presets by name
-are ``losses.variants.VARIANTS``; ``workbench.training.config.TrainConfig`` holds the resolved one
-of a run (preset + overrides) as ``TrainConfig.objective_config``.
+are ``losses.variants.VARIANTS``. A run's is ``workbench.training.config.TrainConfig.objective_config``:
+complete, nested in the run's config (its variant's preset with the run's overrides, made once when
+the TrainConfig is), dumped with it to config.json and loaded back by ``TrainConfig.from_dict``.
 """
 
 from __future__ import annotations

@@ -250,16 +250,17 @@ def gradient_ratio(run: Run, data: Path, batches: int = 4) -> dict[str, float]:
     from models.arch import build_networks
     from workbench.data.dataset import SnippetDataset
     from workbench.geometry import pose_vec_to_mat
-    from workbench.training.config import TrainConfig
+    from workbench.training.config import TrainConfig, parse_override
     from workbench.training.trainer import Networks
 
     extra = dict(zip(run.extra[::2], run.extra[1::2], strict=True))
-    cfg = TrainConfig(
-        variant=run.variant,
+    # the run's --variant, --objective items and options, as `sfmwb train` reads them
+    cfg = TrainConfig.preset(
+        run.variant,
         height=64,
         width=208,
         seed=run.seed,
-        objective=run.objective,
+        objective=dict(parse_override(item) for item in run.objective),
         batch_norm=extra.get("--batch-norm", "auto"),
     )
     ocfg = cfg.objective_config

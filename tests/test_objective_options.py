@@ -5,6 +5,7 @@ reports, and the trainer's --objective overrides and held-out depth score."""
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -155,27 +156,41 @@ def test_weight_statistics_of_every_variant():
             assert out.terms["epipolar_weight_p50"] == 1 and out.terms["epipolar_weight_p99"] == 1
 
 
-def test_objective_overrides_parse_and_refuse():
+def test_objective_overrides_are_typed_by_their_field_and_refused_with_the_item():
     assert parse_override("smooth_weight=0.05") == ("smooth_weight", 0.05)
     assert parse_override("normalize-disp=false") == ("normalize_disp", False)
     assert parse_override("residual=sampson_px") == ("residual", "sampson_px")
+    assert parse_override("smooth_decay=2") == ("smooth_decay", 2.0)  # a float field reads a float
+    assert isinstance(parse_override("smooth_decay=2")[1], float)
+    assert parse_override("num_scales=3") == ("num_scales", 3)
     cfg = TrainConfig(objective=("smooth_weight=0.05", "residual=sampson_px"))
-    assert cfg.objective_overrides() == {"smooth_weight": 0.05, "residual": "sampson_px"}
+    typed = TrainConfig(objective={"smooth_weight": 0.05, "residual": "sampson_px"})
+    assert cfg == typed  # KEY=VALUE items and typed values give the same config
     assert TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
     with pytest.raises(WorkbenchError, match="KEY=VALUE"):
         TrainConfig(objective=("smooth_weight",))
-    from workbench.training.config import variant_spec
-
     with pytest.raises(WorkbenchError, match="unknown objective option"):
-        variant_spec("ours", {"smooth_wieght": 0.1})
+        TrainConfig(objective={"smooth_wieght": 0.1})
     with pytest.raises(WorkbenchError, match="residual"):
         TrainConfig(objective=("residual=geometric",))  # refused when the config is made
-    spec = variant_spec("sfmlearner-pytorch", {"weighting": "epipolar"})
+    for item, needle in (
+        ("smooth_weight=abc", "smooth_weight='abc': must be a number"),
+        ("num_scales=2.5", "num_scales=2.5: must be an integer"),
+        ("normalize_disp=maybe", "normalize_disp='maybe': must be true or false"),
+        ("max_residual=inf", "max_residual=inf: must be a finite number"),
+    ):
+        with pytest.raises(WorkbenchError, match=re.escape(needle)):
+            TrainConfig(objective=(item,))
+    spec = TrainConfig.preset("sfmlearner-pytorch", objective={"weighting": "epipolar"}).variant_spec
     assert (spec.explainability, spec.normalize_output, spec.needs_essential) == (False, False, True)
-    # the nested, resolved objective: the preset with the overrides, saved for readers
+    # the nested, complete objective: the preset with the overrides, dumped with the config
     assert cfg.objective_config.smooth_weight == 0.05 and cfg.objective_config.residual == "sampson_px"
     assert cfg.to_dict()["objective_config"]["residual"] == "sampson_px"
-    assert cfg.replace(variant="sfmlearner").objective_config.weighting == "explainability"
+    assert "objective" not in cfg.to_dict()  # no KEY=VALUE strings are stored
+    # replace keeps the objective (a typed field like any other); new overrides apply on top of it
+    assert cfg.replace(steps=5).objective_config == cfg.objective_config
+    again = cfg.replace(objective={"max_residual": 3.0}).objective_config
+    assert (again.smooth_weight, again.max_residual) == (0.05, 3.0)
 
 
 def test_train_cli_objective_override_reaches_the_run(make_synth, tmp_path, tiny_train_argv):
@@ -187,14 +202,14 @@ def test_train_cli_objective_override_reaches_the_run(make_synth, tmp_path, tiny
     argv += ["--objective", "smooth_weight=0.3", "--objective", "smooth_decay=2", "--residual", "sampson_px"]
     assert main([*argv, "--no-normalize-disp"]) == 0
     saved = json.loads((out / "config.json").read_text())
-    want = ["smooth_weight=0.3", "smooth_decay=2", "normalize_disp=false", "residual=sampson_px"]
-    assert saved["objective"] == want  # named options follow, as KEY=VALUE, in field order
     resolved = saved["objective_config"]  # the nested, typed objective of the run
-    assert (resolved["smooth_weight"], resolved["residual"], resolved["smoothness"]) == (
+    assert (resolved["smooth_weight"], resolved["smooth_decay"], resolved["normalize_disp"]) == (
         0.3,
-        "sampson_px",
-        "second_order",
+        2.0,
+        False,
     )
+    assert (resolved["residual"], resolved["smoothness"]) == ("sampson_px", "second_order")
+    assert TrainConfig.from_dict(saved).to_dict() == saved  # config.json is a plain dump of the config
     lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     detail = [r for r in lines if r.get("event") == "validation_detail"]
     assert detail and 0 < detail[-1]["depth_abs_rel"] < 10 and detail[-1]["depth_images"] == 6
@@ -242,7 +257,6 @@ def test_heldout_depth_score_of_a_constant_and_of_the_truth(make_synth, tmp_path
 
 def test_normalised_disparity_mean_reaches_the_network_and_the_checkpoint_record():
     from models.arch import ArchConfig, build_networks
-    from workbench.training.config import variant_spec
 
     cfg = TrainConfig(variant="ours", objective=("normalized_disp_mean=5",))
     arch = cfg.arch().to_dict()
@@ -257,4 +271,4 @@ def test_normalised_disparity_mean_reaches_the_network_and_the_checkpoint_record
     for d in disps:
         assert torch.allclose(d.mean(dim=(1, 2, 3)), torch.full((2,), 5.0), rtol=1e-5)
     with pytest.raises(WorkbenchError, match="normalized_disp_mean"):
-        variant_spec("ours", {"normalized_disp_mean": 0})
+        TrainConfig(variant="ours", objective={"normalized_disp_mean": 0})

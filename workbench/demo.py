@@ -380,7 +380,7 @@ def world_stages(cfg: DemoConfig, data: Path, variants: tuple[str, ...]) -> list
     """(name, what it does, `sfmwb` arguments) of the steps that make the data the variants train
     on: the synthetic world (seed `cfg.seed`, replacing DATA), its five-point cache, and the DIS
     flow cache where a variant needs it."""
-    from workbench.training.config import variant_spec
+    from workbench.training.config import PRESETS
 
     synth = [
         "synth",
@@ -409,7 +409,7 @@ def world_stages(cfg: DemoConfig, data: Path, variants: tuple[str, ...]) -> list
             ["essential", str(data), "--workers", "2"],
         ),
     ]
-    if any(variant_spec(v).needs_flow for v in variants):
+    if any(PRESETS[v].variant_spec.needs_flow for v in variants):
         stages.append(
             (
                 "flow",

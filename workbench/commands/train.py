@@ -11,7 +11,7 @@ import typing
 
 # neither imports torch: parsing (and --help) answers at once
 from losses.config import ObjectiveConfig
-from workbench.training.config import VARIANT_NAMES, TrainConfig
+from workbench.training.config import VARIANT_NAMES, TrainConfig, parse_override
 
 NAME = "train"
 HELP = "train the depth and pose networks on a sequence-folder dataset (resumable, DDP under torchrun)"
@@ -28,7 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a field of the variant's objective (losses.objective.ObjectiveConfig), e.g. "
+        help="override a field of the variant's objective (losses.config.ObjectiveConfig), e.g. "
         "--objective residual=sampson_px --objective smooth_weight=0.05 (repeatable)",
     )
     for f, hint in _fields(TrainConfig):
@@ -60,16 +60,16 @@ def _add_option(p, f, hint, default, help_text: str) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    """The typed config of the parsed options: the --variant preset with the given settings, and
+    its objective with the overrides, typed here once (--objective KEY=VALUE items by their
+    field's type, then the named options such as --residual, which win)."""
     values = {f.name: getattr(args, f.name) for f, _ in _fields(TrainConfig) if hasattr(args, f.name)}
     values["data"], values["out"] = str(args.data), str(args.out)
-    # --residual sampson_px is --objective residual=sampson_px: one record of the run's overrides
-    named = [
-        f"{f.name}={str(v).lower() if isinstance(v, bool) else v}"
-        for f, _ in _fields(ObjectiveConfig)
-        if (v := getattr(args, f.name, None)) is not None
-    ]
-    values["objective"] = (*args.objective, *named)
-    return TrainConfig(**values)
+    overrides = dict(parse_override(item) for item in getattr(args, "objective", ()))
+    for f, _ in _fields(ObjectiveConfig):
+        if (v := getattr(args, f.name, None)) is not None:
+            overrides[f.name] = v
+    return TrainConfig.preset(values.pop("variant", TrainConfig.variant), objective=overrides, **values)
 
 
 def run(args: argparse.Namespace) -> int:

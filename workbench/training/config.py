@@ -1,12 +1,23 @@
 """The typed training configuration (saved as config.json beside every checkpoint).
 
-One frozen dataclass; every field carries its help text in ``metadata["help"]``, from which
-``sfmwb train``'s options are generated (``batch_size`` -> ``--batch-size``), so the CLI, the
-saved config and the code never drift apart. Nested in it, typed: ``objective_config`` (the
-variant's ``losses.config.ObjectiveConfig`` with the run's overrides, whose fields are options
-too: ``--residual sampson_px``), ``variant_spec`` (what the variant needs of the networks and the
-data) and ``arch()`` (``models.arch.ArchConfig``). A run is defined by ``variant`` and the
-``objective`` overrides; ``objective_config`` is derived from them, saved for readers.
+One frozen dataclass tree, as nerfstudio's method configs: ``TrainConfig`` holds the run's
+settings and, nested and complete, its objective (``objective_config``, a
+``losses.config.ObjectiveConfig``). Every field carries its help text in ``metadata["help"]``,
+from which ``sfmwb train``'s options are generated (``batch_size`` -> ``--batch-size``; the
+objective's fields too: ``--residual sampson_px``), so the CLI, the saved config and the code
+never drift apart.
+
+- A preset (``PRESETS``) is a whole typed config: ``TrainConfig.preset("ours-paper")`` is the
+  variant's objective and the training settings in which it differs (``ours-paper``: batch
+  norm). ``variant`` names the preset a config was made from; ``--batch-norm auto`` means
+  the preset's choice.
+- Overrides are typed once, where they enter: ``TrainConfig(variant=..., objective={...})``
+  (or ``preset(name, objective=...)``) replaces fields of the preset's objective; the
+  ``--objective KEY=VALUE`` items are read by the field's type (:func:`parse_override`). The
+  objective of a run is built in one place (``TrainConfig.__post_init__``).
+- config.json and a checkpoint's ``config`` are ``to_dict()``, a plain dump; ``from_dict``
+  loads it back to an equal config, and also loads the dumps of older versions (the objective
+  as ``KEY=VALUE`` overrides beside or without ``objective_config``; no ``flip``).
 """
 
 from __future__ import annotations
@@ -14,17 +25,18 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import InitVar, dataclass, field
 from typing import Any, Literal, NamedTuple
 
 from losses.config import ObjectiveConfig
-from losses.variants import variant_config, variant_names
+from losses.variants import VARIANTS
 from workbench.errors import WorkbenchError
 
 __all__ = [
     "TrainConfig",
+    "PRESETS",
     "VariantSpec",
-    "variant_spec",
     "Precision",
     "bf16_is_native",
     "BatchNormChoice",
@@ -32,7 +44,7 @@ __all__ = [
     "parse_override",
 ]
 
-VARIANT_NAMES = tuple(variant_names())  # losses.variants has no torch: the CLI parses without it
+VARIANT_NAMES = tuple(VARIANTS)  # losses.variants has no torch: the CLI parses without it
 
 Precision = Literal["auto", "fp32", "bf16"]
 BatchNormChoice = Literal["auto", "on", "off"]
@@ -52,29 +64,32 @@ def bf16_is_native(device: Any) -> bool:
     return False
 
 
-# Variants whose networks have batch norm by default: only the paper's exact form. Batch norm at
-# batch 4 is what held `ours` back (docs/results.md section 1: held-out abs rel 0.316 with it,
-# about 0.21 without, at 1000 steps); every other preset uses SfMLearner's nets without it.
-_BATCH_NORM_VARIANTS = ("ours-paper",)
-
-
 def _f(default: Any, help: str, **kw: Any) -> Any:
     return field(default=default, metadata={"help": help, **kw})
 
 
+Overrides = Mapping[str, Any] | Sequence[str]
+"""Fields of an ObjectiveConfig to replace: {name: typed value}, or ``KEY=VALUE`` items as
+``--objective`` takes them (each read by its field's type, :func:`parse_override`)."""
+
+# A config stored before an option existed was trained as the code then did (the key is missing).
+_BEFORE_OPTION = {"flip": False}
+
+
 @dataclass(frozen=True)
 class TrainConfig:
-    """Everything that defines a training run."""
+    """Everything that defines a training run, its objective included (a typed tree)."""
 
     data: str = _f("", "sequence-folder dataset root (train.txt, val.txt, scene folders)", cli=False)
     out: str = _f("", "run folder: checkpoints last.pt / best.pt and config.json", cli=False)
-    variant: str = _f("ours", "objective preset (losses.variants): " + ", ".join(VARIANT_NAMES))
-    objective: tuple[str, ...] = _f(
-        (),
-        "override one field of the variant's ObjectiveConfig, KEY=VALUE (repeatable), e.g. "
-        "residual=sampson_px or smooth_weight=0.05",
-        cli=False,
+    variant: str = _f(
+        "ours",
+        "the preset (workbench.training.config.PRESETS): the variant's objective (losses.variants) and "
+        "the settings in which it differs; one of " + ", ".join(VARIANT_NAMES),
     )
+    objective: InitVar[Overrides] = ()
+    """Construction only: fields of the preset's objective to replace (typed, or KEY=VALUE items);
+    the result is ``objective_config``. Not stored: ``replace`` keeps ``objective_config``."""
     steps: int = _f(100_000, "number of optimiser steps")
     batch_size: int = _f(4, "snippets per step (per process under torchrun)")
     lr: float = _f(2e-4, "Adam learning rate")
@@ -93,8 +108,9 @@ class TrainConfig:
     )
     batch_norm: BatchNormChoice = _f(
         "auto",
-        "batch norm in both nets: auto = on for ours-paper (the paper's networks), off for every other "
-        "variant (SfMLearner's networks; batch norm at batch 4 slows learning, docs/results.md)",
+        "batch norm in both nets: auto = the variant's preset, on for ours-paper (the paper's networks) "
+        "and off for every other variant (SfMLearner's networks, which learn faster at batch 4: "
+        "docs/results.md section 1a)",
     )
     checkpoint_every: int = _f(1000, "write last.pt every N steps (and at the end)")
     val_every: int = _f(1000, "validation loss every N steps (and at the end); best.pt follows it")
@@ -108,10 +124,9 @@ class TrainConfig:
     precision: Precision = _f(
         "fp32",
         "fp32; bf16 autocast for the networks (the objective stays fp32); or auto: bf16 where the device "
-        "runs it natively (a CPU with AMX or AVX512-BF16, a CUDA GPU with bf16), else fp32. bf16 runs "
-        "the step about 1.7x faster on an AMX CPU (benchmarks/train_step.py), but a 6000-step bf16 run "
-        "ended 6 percent behind fp32 in held-out abs rel (docs/results.md section 1d), so fp32 stays "
-        "the default",
+        "runs it natively (a CPU with AMX or AVX512-BF16, a CUDA GPU with bf16), else fp32. fp32 stays "
+        "the default: bf16 steps are faster on such a CPU but learned less well (measurements: "
+        "docs/results.md sections 1d and 4)",
     )
     channels_last: bool | None = _f(
         None,
@@ -126,10 +141,13 @@ class TrainConfig:
     record: str | None = _f(None, "write a Rerun recording of training to this .rrd file")
     log_images_every: int = _f(100, "with --record: log images, depth and warps every N steps")
     progress: bool = _f(True, "show a progress bar")
-    objective_config: ObjectiveConfig = field(init=False, repr=False, metadata={"cli": False})
-    """The variant's objective with the ``objective`` overrides applied (derived, not an input)."""
+    objective_config: ObjectiveConfig | None = _f(
+        None,
+        "the run's complete objective; unset: the variant's preset (with `objective` applied)",
+        cli=False,
+    )
 
-    def __post_init__(self) -> None:
+    def __post_init__(self, objective: Overrides) -> None:
         from workbench.data.sizes import check_image_size
 
         check_image_size(self.height, self.width, "sfmwb train --height/--width")
@@ -165,26 +183,51 @@ class TrainConfig:
             )
         if self.batch_norm not in typing.get_args(BatchNormChoice):
             raise WorkbenchError(f"--batch-norm must be one of {typing.get_args(BatchNormChoice)}")
-        for item in self.objective:
-            if not isinstance(item, str) or "=" not in item:
-                raise WorkbenchError(f"--objective takes KEY=VALUE, got {item!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise WorkbenchError(f"--device must be auto, cpu or cuda, got {self.device!r}")
-        # frozen: the derived field is set once here (dataclasses.replace re-derives it)
-        object.__setattr__(
-            self, "objective_config", variant_spec(self.variant, self.objective_overrides()).objective
-        )
+        if self.variant not in VARIANTS:
+            raise WorkbenchError(f"unknown variant {self.variant!r}; choose one of {', '.join(VARIANTS)}")
+        # THE place a run's objective is made: the preset's (or the given one) with the overrides.
+        # Frozen: set once here; `replace` passes it on (and applies a new `objective` to it).
+        base = self.objective_config if self.objective_config is not None else VARIANTS[self.variant]
+        if not isinstance(base, ObjectiveConfig):
+            raise WorkbenchError(f"objective_config must be an ObjectiveConfig, got {type(base).__name__}")
+        object.__setattr__(self, "objective_config", _with_overrides(base, objective))
+
+    @classmethod
+    def preset(cls, name: str, **changes: Any) -> TrainConfig:
+        """The complete config of variant `name` (``PRESETS[name]``) with `changes`: fields of
+        TrainConfig, and ``objective=`` overrides of its objective."""
+        if name not in PRESETS:
+            raise WorkbenchError(f"unknown variant {name!r}; choose one of {', '.join(PRESETS)}")
+        return PRESETS[name].replace(**changes)
 
     def to_dict(self) -> dict[str, Any]:
+        """The plain dump (config.json, a checkpoint's ``config``): every field, the objective nested."""
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
-        names = {f.name for f in dataclasses.fields(cls) if f.init}  # objective_config is re-derived
-        values = {k: v for k, v in d.items() if k in names}
-        if "objective" in values:  # JSON turns the tuple into a list
-            values["objective"] = tuple(values["objective"])
-        return cls(**values)
+    def from_dict(cls, d: Mapping[str, Any]) -> TrainConfig:
+        """A stored config (config.json, a checkpoint's ``config``) as the typed config: ``to_dict()``
+        of this version loads back equal; older dumps load too: the objective as ``objective``
+        KEY=VALUE items (or a dict of overrides) on the variant's preset where ``objective_config``
+        is absent, and the options a dump predates as the code then ran (``flip``: off). Missing
+        keys take their defaults. Raises WorkbenchError naming what does not fit (an unknown
+        variant, an objective field of another version)."""
+        if not isinstance(d, Mapping):
+            raise WorkbenchError(f"a stored training config is a dict, got {type(d).__name__}")
+        names = {f.name for f in dataclasses.fields(cls)} - {"objective_config"}
+        values = {**_BEFORE_OPTION, **{k: v for k, v in d.items() if k in names}}
+        saved, legacy = d.get("objective_config"), d.get("objective")
+        if isinstance(saved, Mapping):  # complete: every field of the run's objective
+            overrides: Overrides = dict(saved)
+        elif isinstance(legacy, Mapping):
+            overrides = dict(legacy)
+        elif isinstance(legacy, (list, tuple)):
+            overrides = tuple(str(item) for item in legacy)
+        else:
+            overrides = ()
+        return cls(**values, objective=overrides)
 
     def resolved_precision(self, device: Any) -> Literal["fp32", "bf16"]:
         """The precision a run on `device` (a torch.device) uses: --precision, with auto resolved."""
@@ -192,22 +235,19 @@ class TrainConfig:
             return self.precision
         return "bf16" if bf16_is_native(device) else "fp32"
 
-    def objective_overrides(self) -> dict[str, Any]:
-        """The --objective items as typed values ('0.05' -> 0.05, 'true' -> True, else the string)."""
-        return dict(parse_override(item) for item in self.objective)
-
     def replace(self, **changes: Any) -> TrainConfig:
         return dataclasses.replace(self, **changes)
 
     @property
     def use_batch_norm(self) -> bool:
         if self.batch_norm == "auto":
-            return self.variant in _BATCH_NORM_VARIANTS
+            return PRESETS[self.variant].batch_norm == "on"
         return self.batch_norm == "on"
 
     @property
     def variant_spec(self) -> VariantSpec:
-        return variant_spec(self.variant, self.objective_overrides())
+        """What this run's objective needs of the networks and the data."""
+        return VariantSpec.of(self.objective_config)
 
     def arch(self) -> Any:
         """The networks of this run: models.arch.ArchConfig (imports torch)."""
@@ -225,7 +265,7 @@ class TrainConfig:
 
 
 class VariantSpec(NamedTuple):
-    """What a variant (with overrides) is: its objective, and what it needs of nets and data."""
+    """What an objective needs of the networks and the data (``TrainConfig.variant_spec``)."""
 
     objective: ObjectiveConfig
     explainability: bool
@@ -237,33 +277,92 @@ class VariantSpec(NamedTuple):
     needs_flow: bool
     """The loss uses the DIS flow's epipolar residual (the training data must have its flow cache)."""
 
+    @classmethod
+    def of(cls, ocfg: ObjectiveConfig) -> VariantSpec:
+        needs_flow = ocfg.moving_evidence in ("flow", "flow+automask")
+        return cls(
+            ocfg,
+            ocfg.weighting == "explainability",
+            bool(ocfg.normalize_disp),
+            ocfg.weighting == "epipolar" or needs_flow,  # the flow residual is measured against E's lines
+            needs_flow,
+        )
 
-def variant_spec(variant: str, overrides: dict[str, Any] | None = None) -> VariantSpec:
-    """The VariantSpec of a preset with `overrides` (TrainConfig.objective_overrides()) applied."""
+
+def _with_overrides(base: ObjectiveConfig, overrides: Overrides) -> ObjectiveConfig:
+    """`base` with the fields of `overrides` replaced; WorkbenchError naming a wrong name or value."""
+    if isinstance(overrides, str):  # a single item is not a sequence of items
+        overrides = (overrides,)
+    items = dict(overrides) if isinstance(overrides, Mapping) else dict(map(parse_override, overrides))
+    if not items:
+        return base
+    known = {f.name for f in dataclasses.fields(ObjectiveConfig)}
+    unknown = sorted(set(items) - known)
+    if unknown:
+        raise WorkbenchError(f"unknown objective option(s) {unknown}; known: {sorted(known)}")
     try:
-        ocfg = variant_config(variant, **(overrides or {}))
+        return dataclasses.replace(base, **items)
     except (TypeError, ValueError) as e:
         raise WorkbenchError(f"--objective: {e}") from None
-    needs_flow = ocfg.moving_evidence in ("flow", "flow+automask")
-    return VariantSpec(
-        ocfg,
-        ocfg.weighting == "explainability",
-        bool(ocfg.normalize_disp),
-        ocfg.weighting == "epipolar" or needs_flow,  # the flow residual is measured against E's lines
-        needs_flow,
-    )
+
+
+_HINTS = typing.get_type_hints(ObjectiveConfig)
 
 
 def parse_override(item: str) -> tuple[str, Any]:
-    """'KEY=VALUE' -> (key, value), the value as int, float or bool where it reads as one."""
+    """'KEY=VALUE' -> (field, value) with the value read as the ObjectiveConfig field's type:
+    a number for a float field, an integer for an int field, true/false for a bool, else the
+    string (a Literal's choice is checked by ObjectiveConfig). ``-`` in KEY reads as ``_``.
+    Raises WorkbenchError naming the item where it is not KEY=VALUE or VALUE is not of the type."""
+    if not isinstance(item, str) or "=" not in item:
+        raise WorkbenchError(f"--objective takes KEY=VALUE, got {item!r}")
     key, _, raw = item.partition("=")
-    key = key.strip().replace("-", "_")
-    low = raw.strip().lower()
-    if low in ("true", "false"):
-        return key, low == "true"
+    key, raw = key.strip().replace("-", "_"), raw.strip()
+    hint = _HINTS.get(key)
+    if hint is bool:
+        if raw.lower() not in ("true", "false"):
+            raise WorkbenchError(f"--objective: {key}={_as_read(raw)!r}: must be true or false")
+        return key, raw.lower() == "true"
+    if hint is float:
+        try:
+            return key, float(raw)
+        except ValueError:
+            raise WorkbenchError(f"--objective: {key}={raw!r}: must be a number") from None
+    if hint is int:
+        try:
+            return key, int(raw)
+        except ValueError:
+            raise WorkbenchError(f"--objective: {key}={_as_read(raw)!r}: must be an integer") from None
+    return key, raw
+
+
+def _as_read(raw: str) -> Any:
+    """How an item's value reads, for a message: 2.5 rather than '2.5', 'abc' as a string."""
     for kind in (int, float):
         try:
-            return key, kind(raw)
+            return kind(raw)
         except ValueError:
             pass
-    return key, raw.strip()
+    return raw
+
+
+def _preset(variant: str, **fields: Any) -> TrainConfig:
+    return TrainConfig(variant=variant, objective_config=VARIANTS[variant], **{"batch_norm": "off", **fields})
+
+
+PRESETS: dict[str, TrainConfig] = {
+    "ours": _preset("ours"),
+    # The paper as written: batch norm on every non-output layer of both nets. At batch 4 it is what
+    # held the paper's form back (docs/results.md section 1a), so `ours` is the same objective without.
+    "ours-paper": _preset("ours-paper", batch_norm="on"),
+    "epi-only": _preset("epi-only"),
+    "norm-only": _preset("norm-only"),
+    "sfmlearner-noexp": _preset("sfmlearner-noexp"),
+    "sfmlearner": _preset("sfmlearner"),
+    "sfmlearner-pytorch": _preset("sfmlearner-pytorch"),
+    "ours-flow": _preset("ours-flow"),
+}
+"""Variant name -> its complete typed config: the objective (``losses.variants.VARIANTS``) and
+the TrainConfig fields in which the variant differs from the defaults (``batch_norm``, the value
+``--batch-norm auto`` takes)."""
+assert tuple(PRESETS) == VARIANT_NAMES, "every objective preset is a variant, in the same order"

@@ -50,10 +50,8 @@ RESUME_MUST_MATCH = (
     "augment",
     "scale_max",
     "flip",
-    "objective",
+    "objective_config",
 )
-# What a checkpoint written before an option existed was trained with (its config lacks the key).
-_BEFORE_OPTION = {"flip": False, "objective": ()}
 
 
 class Networks(nn.Module):
@@ -133,10 +131,14 @@ def _check_resume(path: Path, ckpt: dict, cfg: TrainConfig, arch: dict) -> None:
             f"{path}: architecture differs from this run (checkpoint, now): {diff}; nothing was written"
         )
     old = ckpt["config"]
+    try:  # a config of an older version too (TrainConfig.from_dict knows their forms)
+        stored = TrainConfig.from_dict(old)
+    except WorkbenchError as e:
+        raise WorkbenchError(f"{path}: its stored config does not load ({e}); nothing was written") from None
     diff = [
-        f"{k} {old.get(k, _BEFORE_OPTION.get(k))!r} -> {getattr(cfg, k)!r}"
+        _difference(k, getattr(stored, k), getattr(cfg, k))
         for k in RESUME_MUST_MATCH
-        if old.get(k, _BEFORE_OPTION.get(k)) != getattr(cfg, k)
+        if getattr(stored, k) != getattr(cfg, k)
     ]
     if diff:
         raise WorkbenchError(
@@ -157,6 +159,14 @@ def _check_resume(path: Path, ckpt: dict, cfg: TrainConfig, arch: dict) -> None:
         raise WorkbenchError(
             f"{path}: holds no optimiser state or data order (an imported checkpoint?); cannot resume"
         )
+
+
+def _difference(name: str, old: Any, new: Any) -> str:
+    """'height 32 -> 40'; for the objective, each field that differs: 'objective smooth_weight 0.3 -> 0.1'."""
+    if dataclasses.is_dataclass(old) and dataclasses.is_dataclass(new):
+        a, b = dataclasses.asdict(old), dataclasses.asdict(new)
+        return "; ".join(f"objective {k} {a[k]!r} -> {b[k]!r}" for k in a if a[k] != b.get(k))
+    return f"{name} {old!r} -> {new!r}"
 
 
 def _objective_terms_photometric(obj: Any) -> float:
