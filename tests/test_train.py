@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -234,6 +235,34 @@ def test_resume_refuses_another_variant_or_architecture(data, tmp_path):
     with pytest.raises(WorkbenchError, match="exists; pass --resume"):
         train(cfg_for(data, out, steps=2))
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_a_run_stored_in_the_previous_config_format_resumes_and_loads(data, tmp_path):
+    """Users' runs hold the config as the version before the typed tree wrote it: the objective as
+    KEY=VALUE items (values guessed: smooth_decay 2 an int) beside the resolved objective_config.
+    Such a run loads, resumes exactly with the same objective, and is refused with another one."""
+    from workbench.inference import load_model
+
+    objective = {"smooth_weight": 0.3, "smooth_decay": 2.0}
+    sched = dict(checkpoint_every=2, val_every=4, channels_last=False)  # one layout: bit-equal weights
+    out = tmp_path / "r"
+    train(cfg_for(data, out, steps=2, objective=objective, **sched))
+    ckpt = load_checkpoint(out / "last.pt")
+    old = dict(ckpt["config"])
+    old["objective"] = ("smooth_weight=0.3", "smooth_decay=2")
+    old["objective_config"] = {**old["objective_config"], "smooth_decay": 2}
+    save_checkpoint(out / "last.pt", {**ckpt, "config": old})
+    (out / "config.json").write_text(json.dumps(old))
+    stored = TrainConfig.from_dict(load_model(out / "last.pt", device="cpu").config)
+    assert stored.objective_config.smooth_weight == 0.3 and stored.objective_config.smooth_decay == 2.0
+    other = cfg_for(data, out, steps=4, objective={**objective, "smooth_weight": 0.1}, **sched)
+    with pytest.raises(
+        WorkbenchError, match=re.escape("settings (objective smooth_weight 0.3 -> 0.1); nothing")
+    ):
+        train(other, resume=True)
+    assert train(other.replace(objective=objective), resume=True).step == 4
+    train(cfg_for(data, tmp_path / "straight", steps=4, objective=objective, **sched))
+    assert_same_weights(tmp_path / "straight" / "last.pt", out / "last.pt")
 
 
 @pytest.mark.slow
