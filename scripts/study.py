@@ -550,13 +550,26 @@ def train_reference(
     argv = reference_command(study, checkout, python, export, seed)
     copied: dict[int, tuple[Path, Path]] = {}
 
-    def copy_new_epoch() -> None:
+    seen: dict[Path, tuple] = {}
+
+    def copy_new_epoch(ended: bool = False) -> None:
         for disp in run_dir.glob("checkpoints/**/dispnet_checkpoint.pth.tar"):
             pose = disp.with_name("exp_pose_checkpoint.pth.tar")
+            # the files are ~140 MB: read them only once they changed and then stood still for
+            # 2 s (train.py writes the pair at the end of an epoch), not on every poll
+            try:
+                stamp = tuple((p.stat().st_mtime_ns, p.stat().st_size) for p in (disp, pose))
+            except OSError:
+                continue
+            settling = not ended and time.time() - max(t for t, _ in stamp) / 1e9 < 2.0
+            if seen.get(disp) == stamp or settling:
+                continue
+            seen[disp] = stamp
             try:
                 d = torch.load(disp, map_location="cpu", weights_only=True)
                 p = torch.load(pose, map_location="cpu", weights_only=True)
-            except Exception:  # noqa: BLE001 (being written: the next poll reads it)
+            except Exception:  # noqa: BLE001 (being written: the next poll reads it again)
+                seen.pop(disp, None)
                 continue
             if d.get("epoch") != p.get("epoch") or d.get("epoch") in copied:
                 continue
@@ -576,6 +589,7 @@ def train_reference(
             argv, cwd=run_dir, stdout=log, stderr=subprocess.STDOUT, env=env, preexec_fn=die_with_parent
         )
         _wait(proc, deadline, copy_new_epoch)
+        copy_new_epoch(ended=True)  # the last epoch's pair, written just before the exit
         epochs = study.schedule.steps // study.schedule.val_every
         if proc.returncode or epochs not in copied:
             raise WorkbenchError(

@@ -44,7 +44,7 @@ for epoch in range(args.epochs):
     torch.save({{"epoch": epoch + 1, "state_dict": disp.state_dict()}}, out / "dispnet_checkpoint.pth.tar")
     torch.save({{"epoch": epoch + 1, "state_dict": pose.state_dict()}}, out / "exp_pose_checkpoint.pth.tar")
     print("epoch", epoch + 1, flush=True)
-    time.sleep(2.5)  # the runner polls every second
+    time.sleep(4.0)  # the runner reads a pair once it has stood for 2 s (polling every second)
 """
 
 
