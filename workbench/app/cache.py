@@ -24,8 +24,9 @@ from workbench.errors import WorkbenchError
 
 __all__ = ["CACHE_VERSION", "load_model_predictions"]
 
-CACHE_VERSION = 7  # 5: the maps of workbench.diagnostics; the moving score from sources with an E
-# 6: the auto-mask margin and the flow-epipolar residual; 7: the AUC per motion class
+CACHE_VERSION = 8  # 5: the maps of workbench.diagnostics; the moving score from sources with an E
+# 6: the auto-mask margin and the flow-epipolar residual; 7: the AUC per motion class; 8: ours-flow's
+# objective sees the scene's flow cache (as eval does), not DIS run again with default settings
 
 
 def _cache_key(source: ModelSource, dataset: Dataset, scene: SceneData, offsets: Sequence[int]) -> str:

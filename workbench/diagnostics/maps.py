@@ -142,32 +142,17 @@ def objective_for(variant: str, config: dict | None = None, has_mask: bool = Tru
     resolved ``objective_config`` where it has one, else its ``objective`` KEY=VALUE overrides
     (older checkpoints: a dict of overrides). A mask variant whose pose net has no mask is
     scored without one (an imported SfmLearner-Pytorch pose net)."""
-    from losses.objective import ObjectiveConfig
-    from losses.variants import variant_config
     from workbench.errors import WorkbenchError
+    from workbench.training.config import TrainConfig
 
-    config = config if isinstance(config, dict) else {}
-    cfg = None
-    saved = config.get("objective_config")
-    if isinstance(saved, dict):
-        fields = {f.name for f in dataclasses.fields(ObjectiveConfig)}
-        try:
-            cfg = ObjectiveConfig(**{k: v for k, v in saved.items() if k in fields})
-        except (TypeError, ValueError):
-            cfg = None  # written by another version: fall back to the variant's preset
-    if cfg is None:
-        overrides = config.get("objective") or {}
-        if isinstance(overrides, (list, tuple)):
-            from workbench.training.config import parse_override
-
-            overrides = dict(parse_override(str(item)) for item in overrides)
-        try:
-            cfg = variant_config(variant, **overrides)
+    stored = config if isinstance(config, dict) else {}
+    try:  # the one loader of a stored config (every stored form; typed)
+        cfg = TrainConfig.from_dict({**stored, "variant": variant}).objective_config
+    except (WorkbenchError, TypeError, ValueError):
+        try:  # written by another version: the variant's preset
+            cfg = TrainConfig.from_dict({"variant": variant}).objective_config
         except (WorkbenchError, TypeError, ValueError):
-            try:
-                cfg = variant_config(variant)
-            except WorkbenchError:
-                return None
+            return None
     if cfg.weighting == "explainability" and not has_mask:
         cfg = dataclasses.replace(cfg, weighting="none")
     return cfg
