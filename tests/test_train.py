@@ -42,7 +42,11 @@ def data(make_synth, module_tmp):
 
 
 def cfg_for(data, out, **kw):
-    return TrainConfig(data=str(data), out=str(out), **{"variant": "norm-only", **TINY, **kw})
+    # the layout fixed: measured, it may differ between two runs on a loaded machine, and two
+    # runs compared bit for bit must train in the same one
+    return TrainConfig(
+        data=str(data), out=str(out), **{"variant": "norm-only", "channels_last": False, **TINY, **kw}
+    )
 
 
 class Kill(BaseObserver):
@@ -128,6 +132,28 @@ def test_resume_is_exact(data, tmp_path):
         "seed": 0,
         "world_size": 1,
     }
+
+
+def test_a_resumed_run_keeps_the_layout_it_was_trained_in(data, tmp_path, monkeypatch):
+    """With the layout unset the trainer measures it; a resume must not measure again (on a
+    loaded machine the other layout may win, and its float sums differ): it takes last.pt's."""
+    from workbench.training import layout_choice
+
+    choices = iter([True, False])  # a first measurement says channels-last, a second contiguous
+    monkeypatch.setattr(
+        layout_choice,
+        "choose_channels_last",
+        lambda *a, **k: layout_choice.LayoutChoice(next(choices), "measured (test)"),
+    )
+    out = tmp_path / "run"
+    cfg = cfg_for(data, out, steps=4, checkpoint_every=2, val_every=4, channels_last=None)
+    assert cfg.channels_last is None
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, observers=[Kill(3)])
+    assert load_checkpoint(out / "last.pt")["channels_last"] is True
+    train(cfg, resume=True)
+    assert load_checkpoint(out / "last.pt")["channels_last"] is True
+    assert next(choices) is False  # never asked a second time
 
 
 def test_channels_last_trains_like_contiguous_and_resumes_either_way(data, tmp_path):

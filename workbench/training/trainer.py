@@ -364,12 +364,20 @@ class _Run:
         torch.manual_seed(cfg.seed)
         from workbench.training.layout_choice import choose_channels_last
 
-        self.layout = choose_channels_last(
-            cfg,
-            self.device,
-            cfg.resolved_precision(self.device),
-            lambda cl: make_networks(self.arch, cfg, self.device, channels_last=cl),
-        )
+        stored = ckpt.get("channels_last") if ckpt is not None else None
+        if cfg.channels_last is None and isinstance(stored, bool):
+            # a resumed run keeps the layout it was trained in (a new measurement on a loaded
+            # machine may choose the other, whose float sums differ: resume would not be exact)
+            from workbench.training.layout_choice import LayoutChoice
+
+            self.layout = LayoutChoice(stored, "the layout of the run resumed")
+        else:
+            self.layout = choose_channels_last(
+                cfg,
+                self.device,
+                cfg.resolved_precision(self.device),
+                lambda cl: make_networks(self.arch, cfg, self.device, channels_last=cl),
+            )
         self.nets = make_networks(self.arch, cfg, self.device, channels_last=self.layout.channels_last)
         self.opt = make_optimizer(self.nets.parameters(), cfg)
         self.step, self.epoch, self.batch_in_epoch, self.best_val = 0, 0, 0, None
@@ -473,6 +481,7 @@ class _Run:
                 "world_size": self.ctx.world_size,
             },
             best_val_loss=self.best_val,
+            channels_last=bool(self.layout.channels_last),
         )
 
     def save_finite(self, path: Path, ck: dict) -> bool:
