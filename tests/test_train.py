@@ -428,3 +428,41 @@ def test_rng_states_survive_a_weights_only_round_trip(tmp_path):
     again = (torch.rand(3), np.random.rand(3), np.random.normal(), random.random(), random.gauss(0, 1))
     assert torch.equal(first[0], again[0]) and np.array_equal(first[1], again[1])
     assert first[2:] == again[2:]
+
+
+def test_init_starts_from_another_runs_networks(data, tmp_path):
+    """--init: a fine-tune starts from the checkpoint's weights (new optimiser, step 0); networks
+    of another shape are refused naming the file."""
+    from workbench.errors import WorkbenchError
+
+    first = tmp_path / "first"
+    train(cfg_for(data, first, steps=2, checkpoint_every=2, val_every=2))
+    tuned = tmp_path / "tuned"
+    result = train(
+        cfg_for(data, tuned, steps=1, checkpoint_every=1, val_every=1, lr=1e-12, init=str(first / "last.pt"))
+    )
+    assert result.step == 1
+    a, b = load_checkpoint(first / "last.pt"), load_checkpoint(tuned / "last.pt")
+    diff = max(
+        (a["depth_net"][k].float() - b["depth_net"][k].float()).abs().max().item() for k in a["depth_net"]
+    )
+    assert diff < 1e-6  # one step at lr 1e-12 from the same weights (seed 1 would start elsewhere)
+    fresh = tmp_path / "fresh"
+    train(cfg_for(data, fresh, steps=1, checkpoint_every=1, val_every=1, lr=1e-12, seed=1))  # another init
+    c = load_checkpoint(fresh / "last.pt")
+    assert (
+        max(
+            (a["depth_net"][k].float() - c["depth_net"][k].float()).abs().max().item() for k in a["depth_net"]
+        )
+        > 1e-3
+    )
+    assert b["config"]["init"] == str(first / "last.pt") and b["step"] == 1
+
+    # a PoseExpNet checkpoint (the mask decoder) into norm-only's PoseNet: refused, naming the file
+    masked = tmp_path / "masked"
+    train(cfg_for(data, masked, steps=1, checkpoint_every=1, val_every=1, variant="sfmlearner"))
+    with pytest.raises(
+        WorkbenchError, match=f"{masked / 'last.pt'}: its networks .* do not fit variant norm-only"
+    ):
+        train(cfg_for(data, tmp_path / "bad", steps=1, init=str(masked / "last.pt")))
+    assert not (tmp_path / "bad" / "last.pt").exists()

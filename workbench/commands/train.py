@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import typing
+from pathlib import Path
 
 # neither imports torch: parsing (and --help) answers at once
 from losses.config import ObjectiveConfig
@@ -65,6 +66,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     field's type, then the named options such as --residual, which win)."""
     values = {f.name: getattr(args, f.name) for f, _ in _fields(TrainConfig) if hasattr(args, f.name)}
     values["data"], values["out"] = str(args.data), str(args.out)
+    if values.get("init"):  # stored absolute: a resume from another folder finds the same file
+        values["init"] = str(Path(values["init"]).resolve())
     overrides = dict(parse_override(item) for item in getattr(args, "objective", ()))
     for f, _ in _fields(ObjectiveConfig):
         if (v := getattr(args, f.name, None)) is not None:

@@ -138,6 +138,11 @@ class TrainConfig:
     max_nonfinite: int = _f(10, "stop after this many non-finite losses in a row (each one skips its step)")
     workers: int = _f(2, "DataLoader worker processes")
     device: str = _f("auto", "auto (cuda if available), cpu or cuda")
+    init: str | None = _f(
+        None,
+        "start from the networks of this checkpoint (a fine-tune: its depth and pose weights, a new "
+        "optimiser, step 0, this run's data and schedule); its networks must be the variant's",
+    )
     record: str | None = _f(None, "write a Rerun recording of training to this .rrd file")
     log_images_every: int = _f(100, "with --record: log images, depth and warps every N steps")
     progress: bool = _f(True, "show a progress bar")

@@ -379,6 +379,8 @@ class _Run:
                 lambda cl: make_networks(self.arch, cfg, self.device, channels_last=cl),
             )
         self.nets = make_networks(self.arch, cfg, self.device, channels_last=self.layout.channels_last)
+        if cfg.init and ckpt is None:
+            self._load_initial_weights(Path(cfg.init))
         self.opt = make_optimizer(self.nets.parameters(), cfg)
         self.step, self.epoch, self.batch_in_epoch, self.best_val = 0, 0, 0, None
         self.last_saved = None
@@ -460,6 +462,23 @@ class _Run:
                 self.active.remove(obs)
 
     # --- checkpoints -----------------------------------------------------------------------------
+    def _load_initial_weights(self, path: Path) -> None:
+        """--init: the depth and pose weights of another run's checkpoint (after the networks
+        were built from the seed, so the data order and augmentation stay this run's)."""
+        from workbench.training.checkpoint import load_checkpoint
+
+        ck = load_checkpoint(path)
+        try:
+            self.nets.depth_net.load_state_dict(ck["depth_net"])
+            self.nets.pose_net.load_state_dict(ck["pose_net"])
+        except (KeyError, RuntimeError) as e:
+            first = str(e).strip().splitlines()[0][:160]
+            raise WorkbenchError(
+                f"{path}: its networks ({ck.get('variant')}, arch {ck.get('arch')}) do not fit variant "
+                f"{self.cfg.variant}'s ({first})"
+            ) from None
+        self.init_note = f"init: networks from {path} (step {ck.get('step')}, variant {ck.get('variant')})"
+
     def checkpoint_dict(self, with_optimizer: bool = True) -> dict:
         """last.pt holds Adam's state (to resume); best.pt does not (a third of the size)."""
         from workbench.training.checkpoint import capture_rng, make_checkpoint
@@ -605,6 +624,8 @@ class _Run:
             self.say(f"note: {cfg.data}/val.txt missing: no validation, no best.pt")
         layout = "fine layers channels-last" if self.layout.channels_last else "contiguous"
         self.say(f"layout: {layout} ({self.layout.how})")
+        if getattr(self, "init_note", None):
+            self.say(self.init_note)
         self.nets.train()
         train_step = TrainStep(
             self.model,
