@@ -113,6 +113,7 @@ class TestRoundTrip:
             max_nonfinite=2,
             workers=0,
             device="cpu",
+            init="/ckpt/last.pt",
             record="/r.rrd",
             log_images_every=7,
             progress=False,
