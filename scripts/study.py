@@ -171,7 +171,13 @@ def load_study(folder: str | Path) -> Study:
             run_specs[name] = (str(r["variant"]), tuple(str(a) for a in r.get("train_args", ())))
         evaluate = spec.get("evaluate")
         if evaluate is not None:
-            evaluate = {k: tuple(str(a) for a in evaluate[k]) for k in ("depth", "pose")}
+            # "pose": null for data without poses (a KITTI raw drive without OXTS)
+            evaluate = {
+                k: None if evaluate.get(k) is None else tuple(str(a) for a in evaluate[k])
+                for k in ("depth", "pose")
+            }
+            if evaluate["depth"] is None:
+                raise bad("evaluate.depth: a depth evaluation command is needed")
         seeds = tuple(int(s) for s in spec.get("seeds", ()))
         ref = spec.get("reference") or {}
         ref_seeds = tuple(int(s) for s in ref.get("seeds", ()))
@@ -363,9 +369,12 @@ def evaluate(study: Study, data: Path, ckpt: Path, reports: Path, log, places: d
     depth_json, pose_json = reports / "depth.json", reports / "pose.json"
     commands = study.evaluate or DEFAULT_EVALUATE
     for kind, out in (("depth", depth_json), ("pose", pose_json)):
+        if commands[kind] is None:
+            continue
         argv = [_expand(a, data, checkpoint=ckpt, json=out, **places) for a in commands[kind]]
         _sfmwb(argv, log)
-    depth, pose = json.loads(depth_json.read_text()), json.loads(pose_json.read_text())
+    depth = json.loads(depth_json.read_text())
+    pose = json.loads(pose_json.read_text()) if commands["pose"] is not None else {}
     refs = pose.get("reference_predictors") or {}
     return {
         "depth": {k: depth.get(k) for k in DEPTH_KEYS},
