@@ -248,3 +248,18 @@ def test_essential_from_poses_where_there_is_no_cache(synth_root):
     np.testing.assert_allclose(item["E_ts"], essential_from_pose(item["gt_T_src_tgt"]), atol=1e-5)
     plain = SnippetDataset(synth_root, "train", 32, 96)[2]
     assert E_SOURCES[int(plain["E_source"])] == "none" and not bool(plain["E_valid"].any())
+
+
+def test_resize_nearest_keeps_labels_and_dtype():
+    """The one nearest-neighbour resize: labels stay labels (no mixing), dtype kept, no copy
+    when the size is right."""
+    from workbench.data.resize import resize_nearest
+
+    ids = np.zeros((4, 6), np.uint16)
+    ids[:, 3:] = 40000  # above int16, below 2^24
+    out = resize_nearest(ids, 8, 12)
+    assert out.dtype == np.uint16 and set(np.unique(out)) == {0, 40000}
+    assert (out[:, :6] == 0).all() and (out[:, 6:] == 40000).all()
+    mask = np.eye(4, dtype=bool)
+    assert resize_nearest(mask, 2, 2).dtype == bool and resize_nearest(mask, 4, 4) is mask
+    assert resize_nearest(np.full((3, 3), 2.5), 6, 6).dtype == np.float64

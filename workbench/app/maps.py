@@ -18,6 +18,7 @@ import numpy as np
 
 from workbench.app.predictions import Progress, RawPredictions, SceneMaps
 from workbench.data.folders import SceneData
+from workbench.data.resize import resize_nearest
 from workbench.diagnostics.moving import class_aucs
 
 __all__ = [
@@ -32,12 +33,7 @@ __all__ = [
 
 def motion_at(motion: np.ndarray, h: int, w: int) -> np.ndarray:
     """Motion ids (H, W) at the maps' size (h, w), nearest neighbour (as eval resizes them)."""
-    import cv2
-
-    m = np.asarray(motion).astype(np.int32)
-    if m.shape == (h, w):
-        return m
-    return cv2.resize(m.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST).astype(np.int32)
+    return resize_nearest(np.asarray(motion).astype(np.int32), h, w)
 
 
 def motion_classes_of(scene: SceneData, t: int, srcs: Sequence[int], motion: np.ndarray | None):
@@ -98,7 +94,7 @@ class SceneMapsBuilder:
         out = np.empty((len(flat), self.H, self.W), np.float32)
         for k in range(len(flat)):
             v = cv2.resize(flat[k], (self.W, self.H), interpolation=cv2.INTER_LINEAR)
-            m = cv2.resize(okf[k], (self.W, self.H), interpolation=cv2.INTER_NEAREST).astype(bool)
+            m = resize_nearest(okf[k], self.H, self.W).astype(bool)
             out[k] = np.where(m, v, np.nan)
         return out.reshape(*lead, self.H, self.W)
 

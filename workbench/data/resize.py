@@ -23,13 +23,21 @@ def resize_rgb(rgb: np.ndarray, height: int, width: int) -> np.ndarray:
     return cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
 
 
-def resize_depth_nearest(depth: np.ndarray, height: int, width: int) -> np.ndarray:
-    """(H0, W0) metres -> (height, width) float32 by nearest neighbour (no mixing of depths across edges)."""
+def resize_nearest(a: np.ndarray, height: int, width: int) -> np.ndarray:
+    """A per-pixel map (labels, masks, depths or scores) (H0, W0) -> (height, width), nearest
+    neighbour, in its own dtype (through float32, which holds every label below 2^24 exactly);
+    the same array when the size is already right. The one nearest-neighbour resize."""
     import cv2
 
-    if depth.shape == (height, width):
-        return depth.astype(np.float32)
-    return cv2.resize(depth.astype(np.float32), (width, height), interpolation=cv2.INTER_NEAREST)
+    a = np.asarray(a)
+    if a.shape[:2] == (height, width):
+        return a
+    return cv2.resize(a.astype(np.float32), (width, height), interpolation=cv2.INTER_NEAREST).astype(a.dtype)
+
+
+def resize_depth_nearest(depth: np.ndarray, height: int, width: int) -> np.ndarray:
+    """(H0, W0) metres -> (height, width) float32 by nearest neighbour (no mixing of depths across edges)."""
+    return resize_nearest(np.asarray(depth, dtype=np.float32), height, width)
 
 
 def scaled_K(K: np.ndarray, src_size: tuple[int, int], dst_size: tuple[int, int]) -> np.ndarray:

@@ -176,14 +176,12 @@ def frame_aucs(diag, motion: np.ndarray) -> dict[str, np.ndarray]:
 def at_size(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """A per-pixel map (labels, masks or scores) at another size, nearest neighbour (same array
     when the size is already right; a float64 map goes through float32)."""
-    import cv2
+    from workbench.data.resize import resize_nearest
 
     a = np.asarray(a)
     if a.shape == tuple(shape):
         return a
-    dtype = a.dtype
-    r = cv2.resize(a.astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
-    return r.astype(dtype) if dtype != np.float64 else r.astype(np.float64)
+    return resize_nearest(a, shape[0], shape[1])
 
 
 @dataclasses.dataclass
