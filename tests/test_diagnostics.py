@@ -57,7 +57,7 @@ def test_eval_recorder_and_app_give_the_same_maps_and_aucs(data, tmp_path, varia
     from workbench.app.checkpoint import CheckpointSource
     from workbench.app.dataset import open_dataset
     from workbench.data.dataset import SnippetDataset
-    from workbench.diagnostics import Networks, objective_for, snippet_score_maps
+    from workbench.diagnostics import ModelNetworks, objective_for, snippet_score_maps
     from workbench.diagnostics.moving import source_mean
     from workbench.inference import load_model
     from workbench.recording import paths
@@ -90,7 +90,7 @@ def test_eval_recorder_and_app_give_the_same_maps_and_aucs(data, tmp_path, varia
     batch = torch.utils.data.default_collate([ds[k]])
     ocfg = objective_for(variant)
     with torch.no_grad():
-        outputs = forward(Networks(model), batch)
+        outputs = forward(ModelNetworks(model), batch)
         objective = score(ocfg, outputs, batch)
     rrd = tmp_path / "train.rrd"
     rec = TrainingRecorder.open(rrd, log_images_every=1)

@@ -16,7 +16,7 @@ from workbench.fivepoint import (
     STATUS_TOO_FEW_MATCHES,
     FivePointConfig,
     estimate_essential,
-    normalize_essential_np,
+    project_to_essential,
 )
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -60,7 +60,7 @@ def test_kitti_pose_matches_ground_truth(tgt, src):
     np.testing.assert_allclose(np.linalg.svd(est.E)[1], [1.0, 1.0, 0.0], atol=1e-9)
     t = est.t
     E_pose = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ est.R
-    E_pose = normalize_essential_np(E_pose)
+    E_pose = project_to_essential(E_pose)
     assert min(np.abs(est.E - E_pose).max(), np.abs(est.E + E_pose).max()) < 1e-6
 
 

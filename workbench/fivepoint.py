@@ -88,7 +88,7 @@ __all__ = [
     "detect_features",
     "estimate_from_features",
     "estimate_essential",
-    "normalize_essential_np",
+    "project_to_essential",
     "sampson_errors",
     "refine_pose",
     "cache_path",
@@ -201,7 +201,7 @@ def _failed(
     )
 
 
-def normalize_essential_np(E: np.ndarray) -> np.ndarray:
+def project_to_essential(E: np.ndarray) -> np.ndarray:
     """Scale E (3, 3) to singular values (1, 1, 0): project onto the essential manifold by SVD.
     A (near) zero matrix stays zero."""
     E = np.asarray(E, dtype=np.float64)
@@ -386,7 +386,7 @@ def estimate_from_features(
     t = t / max(float(np.linalg.norm(t)), 1e-12)
     return EssentialEstimate(
         STATUS_OK,
-        normalize_essential_np(E),
+        project_to_essential(E),
         R.astype(np.float64),
         t.astype(np.float64),
         good,

@@ -49,7 +49,7 @@ __all__ = [
     "batch_e_source",
     "diagnose",
     "snippet_batch",
-    "Networks",
+    "ModelNetworks",
     "diagnose_snippet",
     "diagnose_prediction",
     "snippet_score_maps",
@@ -259,8 +259,9 @@ def snippet_batch(
     }
 
 
-class Networks:
-    """A LoadedModel's two networks in the shape training.step.forward calls."""
+class ModelNetworks:
+    """A LoadedModel's two networks in the shape training.step.forward calls (the trainer has its
+    own nn.Module, training.trainer.Networks)."""
 
     def __init__(self, model):
         self.model = model
@@ -302,7 +303,7 @@ def diagnose_snippet(
         )
     batch = {k: v.to(model.device) for k, v in batch.items()}
     with torch.no_grad():
-        outputs = forward(Networks(model), batch)
+        outputs = forward(ModelNetworks(model), batch)
     if ocfg is None:
         ocfg = ObjectiveConfig(weighting="none", num_scales=len(outputs.disps))
     _, diag = diagnose(ocfg, outputs, batch, e_source)
