@@ -12,8 +12,9 @@ Table 3 of the paper), the paper's exact form, and SfmLearner-Pytorch's shipped 
 | ``sfmlearner-pytorch`` | explainability | 2nd order, DEPTH, 0.1/2.3^l | no       | reg. 0.2 | no  |
 | ``ours-flow``          | epipolar x moving evidence | edge-aware 1st, 0.2/2^l | yes | no   | no  |
 
-*batch norm is the trainer's ``--batch-norm auto`` (workbench.training.config), not part of the
-objective: ``ours-paper`` is the paper as written (batch norm on every non-output layer of both
+These are the objectives; a whole preset (objective plus the training settings in which a
+variant differs) is ``workbench.training.config.PRESETS``. *batch norm lives there, not in the
+objective: ``ours-paper``'s preset turns it on. ``ours-paper`` is the paper as written (batch norm on every non-output layer of both
 nets); ``ours`` is the same objective on SfMLearner's networks without batch norm, the smallest
 change that makes it learn at least as fast as ``sfmlearner-pytorch`` at batch 4 (docs/results.md
 section 1: held-out abs rel about 0.21 against 0.316 for ``ours-paper`` after 1000 steps).

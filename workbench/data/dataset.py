@@ -111,7 +111,7 @@ class SnippetDataset(torch.utils.data.Dataset):
     flow: join the DIS flow cache (`sfmwb flow`) as ``flow_residual`` (S, 1, H, W) (ours-flow).
     essential_from_poses: without the cache, E_ts from the ground-truth poses where the scenes
         have them, for the diagnostics of a recording (a variant whose loss uses E has the cache).
-        ``E_source`` (an index into workbench.diagnostics.E_SOURCES) says where E came from.
+        ``E_source`` (an index into workbench.data.caches.E_SOURCES) says where E came from.
     ground_truth: add gt_depth / gt_motion / gt_T_src_tgt where every scene has them (depth: a
         scene has it when any frame has a depth file; a target frame without one gets an all-zero
         gt_depth, 0 being "no reading" as on disk).

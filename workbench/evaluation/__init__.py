@@ -1,9 +1,9 @@
 """Evaluation under the reference protocols (method.md section 6).
 
 Metrics: ``depth`` (Eigen metrics, crop, caps, median scaling), ``pose`` (snippet ATE in
-SfMLearner's formula and as a true RMSE, ATDE), ``moving`` (moving-object ROC AUC of a score
-map), ``holes`` (depth on moving pixels, hole rate), ``pointcloud`` (open3d chamfer and ICP, PLY export),
-``roc`` (numpy ROC AUC), ``report`` (tables, atomic JSON).
+SfMLearner's formula and as a true RMSE, ATDE), ``holes`` (depth on moving pixels, hole rate),
+``pointcloud`` (open3d chamfer and ICP, PLY export), ``report`` (tables, atomic JSON). The
+moving-object ROC and AUC are the evidence package's (``workbench.diagnostics.moving``).
 
 The runs behind ``sfmwb eval``: ``items`` (what is evaluated: depth images, pose sequences),
 ``predictions`` (prediction files: SfMLearner's depth ``.npy`` with ``frames.txt``, snippet pose
