@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import io
 import json
 import math
 import shlex
@@ -46,7 +45,7 @@ import sys
 import time
 from pathlib import Path
 
-from workbench.atomic import atomic_write_bytes, atomic_write_json
+from workbench.atomic import atomic_write_bytes, atomic_write_json, figure_png
 from workbench.demo import (
     PRESETS,
     DemoConfig,
@@ -301,10 +300,7 @@ def write_curves(out: Path, results: dict) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return atomic_write_bytes(out / "curves.png", buf.getvalue())
+    return atomic_write_bytes(out / "curves.png", figure_png(fig, dpi=110))
 
 
 def report_only(out: Path) -> int:

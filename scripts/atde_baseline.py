@@ -18,7 +18,6 @@ refused with one line naming it, and nothing is written.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import math
 import shlex
@@ -147,10 +146,9 @@ def plot(reports: list[tuple[str, dict]]) -> bytes:
     ax.grid(True, which="both", color="0.9", linewidth=0.6)
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    return buf.getvalue()
+    from workbench.atomic import figure_png
+
+    return figure_png(fig, dpi=100)
 
 
 def main(argv: list[str]) -> int:

@@ -21,7 +21,6 @@ over 1 px on the most pixels (the clearest movers), at least 4 frames apart.
 from __future__ import annotations
 
 import argparse
-import io
 import shlex
 import sys
 from pathlib import Path
@@ -161,10 +160,9 @@ def plot(rows: list[dict], title: str) -> bytes:
             if img.ndim == 2 and r == len(rows) - 1 and key != "auto_mask":
                 fig.colorbar(shown, ax=ax, orientation="horizontal", fraction=0.08, pad=0.03)
     fig.suptitle(title, fontsize=9)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=85)
-    plt.close(fig)
-    return buf.getvalue()
+    from workbench.atomic import figure_png
+
+    return figure_png(fig, dpi=85)
 
 
 def main(argv: list[str]) -> int:

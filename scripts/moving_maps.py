@@ -17,7 +17,6 @@ own objective applies (the mean over sources of ``applied_weight``: exp(r) x flo
 from __future__ import annotations
 
 import argparse
-import io
 import shlex
 import sys
 from pathlib import Path
@@ -178,10 +177,9 @@ def plot(maps: dict, title: str) -> bytes:
         )
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    return buf.getvalue()
+    from workbench.atomic import figure_png
+
+    return figure_png(fig, dpi=100)
 
 
 def main(argv: list[str]) -> int:

@@ -15,7 +15,6 @@ with a message naming it, and nothing is written.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import shlex
 import sys
@@ -113,10 +112,9 @@ def plot(reports: list[tuple[str, dict]]) -> bytes:
     axes[0].set_ylabel("true-positive rate (movers of the class)")
     fig.suptitle("moving-object evidence per motion class (pooled pixels of the held-out frames; AUC)")
     fig.tight_layout(rect=(0, 0, 1, 0.95))
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    from workbench.atomic import figure_png
+
+    return figure_png(fig, dpi=110)
 
 
 def main(argv: list[str]) -> int:

@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import io
 import json
 import math
 import os
@@ -64,7 +63,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run as a file from anywhere: import this checkout's workbench
     sys.path.insert(0, str(ROOT))
 
-from workbench.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text  # noqa: E402
+from workbench.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text, figure_png  # noqa: E402
 from workbench.errors import WorkbenchError  # noqa: E402
 
 SPEC_FILE = "study.json"
@@ -835,10 +834,7 @@ def write_curves(study: Study, runs: dict[str, dict]) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return atomic_write_bytes(study.folder / "curves.png", buf.getvalue())
+    return atomic_write_bytes(study.folder / "curves.png", figure_png(fig, dpi=110))
 
 
 def report(args: argparse.Namespace) -> int:

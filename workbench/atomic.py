@@ -44,9 +44,7 @@ __all__ = [
 # .NAME.PID.RANDOM.tmp / .partial (RANDOM: mkstemp's 8 characters, or "old" for a folder being
 # replaced), and the pid-less names of earlier versions. A cleanup takes only those whose NAME is
 # one its caller writes, so that a user's own `.notes.1.x.tmp` is never taken for debris.
-_TEMP_RE = re.compile(
-    r"^\.(?P<name>.+?)\.(?:(?P<pid>\d+)\.)?(?:[a-z0-9_]{8}|old)\.(?P<kind>tmp|partial)$"
-)
+_TEMP_RE = re.compile(r"^\.(?P<name>.+?)\.(?:(?P<pid>\d+)\.)?(?:[a-z0-9_]{8}|old)\.(?P<kind>tmp|partial)$")
 
 
 def _umask() -> int:
@@ -125,6 +123,19 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def figure_png(fig: Any, dpi: int = 110) -> bytes:
+    """A matplotlib figure as PNG bytes, the figure closed (the scripts' plots are written with
+    atomic_write_bytes, so a killed script never leaves half a PNG)."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    return buf.getvalue()
 
 
 def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int | None = 2) -> Path:

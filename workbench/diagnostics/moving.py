@@ -40,18 +40,24 @@ __all__ = [
 ROC_POINTS = 101
 
 
+def _flat_scores_labels(scores, labels) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """scores, labels: any shape, same size -> (scores (N,) float64, labels (N,) bool, positives,
+    negatives)."""
+    s = np.asarray(scores, dtype=np.float64).ravel()
+    y = np.asarray(labels).ravel().astype(bool)
+    if s.shape != y.shape:
+        raise ValueError(f"scores and labels differ in size: {s.size} vs {y.size}")
+    n_pos = int(y.sum())
+    return s, y, n_pos, y.size - n_pos
+
+
 def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float:
     """Area under the ROC curve of `scores` for binary `labels` (higher score = more positive).
 
     scores, labels: any shape, same size. Ties get half credit (the Mann-Whitney U statistic,
     computed from average ranks). Returns NaN when one class is empty.
     """
-    s = np.asarray(scores, dtype=np.float64).ravel()
-    y = np.asarray(labels).ravel().astype(bool)
-    if s.shape != y.shape:
-        raise ValueError(f"scores and labels differ in size: {s.size} vs {y.size}")
-    n_pos = int(y.sum())
-    n_neg = y.size - n_pos
+    s, y, n_pos, n_neg = _flat_scores_labels(scores, labels)
     if n_pos == 0 or n_neg == 0:
         return float("nan")
     order = np.argsort(s, kind="mergesort")
@@ -68,12 +74,7 @@ def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float:
 def _vertices(scores: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """The full ROC curve (fpr, tpr), one vertex per distinct score from (0, 0) to (1, 1), or None
     where one class is empty."""
-    s = np.asarray(scores, dtype=np.float64).ravel()
-    y = np.asarray(labels).ravel().astype(bool)
-    if s.shape != y.shape:
-        raise ValueError(f"scores and labels differ in size: {s.size} vs {y.size}")
-    n_pos = int(y.sum())
-    n_neg = y.size - n_pos
+    s, y, n_pos, n_neg = _flat_scores_labels(scores, labels)
     if n_pos == 0 or n_neg == 0:
         return None
     order = np.argsort(-s, kind="mergesort")
