@@ -50,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     print("command: " + shlex.join([Path(sys.executable).name, *sys.argv]))
     from workbench.machine import machine_line
+
     print(machine_line(), flush=True)  # speed is machine-specific
 
     import torch
@@ -116,10 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     recmod.TrainingRecorder.on_step = timed_on_step
     recorded = Steps()
     try:
-        train(
-            TrainConfig(out=str(tmp / "rec"), record=str(rrd), log_images_every=args.every, **common),
-            observers=[recorded],
-        )
+        rec_cfg = TrainConfig(out=str(tmp / "rec"), record=str(rrd), log_images_every=args.every, **common)
+        # the recorder as `sfmwb train --record` attaches it
+        train(rec_cfg, observers=[recorded, recmod.RecordingObserver.for_config(rec_cfg)])
     finally:
         recmod.TrainingRecorder.on_step = original
 

@@ -391,7 +391,8 @@ def test_a_kill_during_a_checkpoint_write_leaves_a_loadable_file(tmp_path):
 
 
 def test_record_writes_a_recording_of_the_same_losses(data, tmp_path):
-    """--record attaches the Rerun TrainingRecorder; its loss curve is the trainer's own loss."""
+    """--record attaches the Rerun TrainingRecorder (an observer commands/train.py passes in: the
+    trainer imports no Rerun); its loss curve is the trainer's own loss."""
     from workbench.recording import paths
     from workbench.recording.reader import open_recording
 
@@ -402,10 +403,10 @@ def test_record_writes_a_recording_of_the_same_losses(data, tmp_path):
         def on_step(self, info, batch, model_out, objective):
             obs.append((info.step, info.loss))
 
-    train(
-        cfg_for(data, tmp_path / "r", steps=2, val_every=2, record=str(rrd), log_images_every=1),
-        observers=[Losses()],
-    )
+    from workbench.recording.training import RecordingObserver
+
+    cfg = cfg_for(data, tmp_path / "r", steps=2, val_every=2, record=str(rrd), log_images_every=1)
+    train(cfg, observers=[Losses(), RecordingObserver.for_config(cfg)])  # as `sfmwb train` does
     rec = open_recording(rrd)
     steps, values = rec.scalars(paths.LOSS_TOTAL)
     assert list(steps) == [1, 2]

@@ -65,6 +65,7 @@ __all__ = [
     "DEFAULT_LOG_IMAGES_EVERY",
     "TrainingRecorderConfig",
     "TrainingRecorder",
+    "RecordingObserver",
     "grid_pixels",
     "epipolar_line_segments",
     "target_index_in_snippet",
@@ -594,3 +595,41 @@ def _refuse_in_worker() -> None:
         raise RuntimeError(
             "TrainingRecorder must not be used inside a DataLoader worker; log from the main process"
         )
+
+
+class RecordingObserver:
+    """The TrainObserver `sfmwb train --record` hands the trainer: it opens the recording when
+    training starts (after the trainer has checked and locked the run folder, so a refused run
+    touches no recording) and passes every event on. The trainer itself never imports Rerun."""
+
+    def __init__(self, target: str, **open_kwargs: Any):
+        self.target, self.open_kwargs = target, open_kwargs
+        self.recorder: TrainingRecorder | None = None
+
+    @classmethod
+    def for_config(cls, cfg: Any) -> RecordingObserver:
+        """The recording a TrainConfig asks for (cfg.record, its image cadence and sources)."""
+        from pathlib import Path
+
+        return cls(
+            cfg.record,
+            run_name=Path(cfg.out).name or "train",
+            log_images_every=cfg.log_images_every,
+            num_sources=cfg.length - 1,
+        )
+
+    def on_start(self, run_info: Any = None) -> None:
+        self.recorder = TrainingRecorder.open(self.target, **self.open_kwargs)
+        self.recorder.on_start(run_info)
+
+    def on_step(self, info: Any, batch: Mapping[str, Any], model_out: Any, objective: Any) -> None:
+        if self.recorder is not None:
+            self.recorder.on_step(info, batch, model_out, objective)
+
+    def on_validation(self, step: int, val_loss: float) -> None:
+        if self.recorder is not None:
+            self.recorder.on_validation(step, val_loss)
+
+    def on_end(self) -> None:
+        if self.recorder is not None:
+            self.recorder.on_end()

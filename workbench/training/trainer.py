@@ -428,18 +428,7 @@ class _Run:
         if cfg.progress:
             self.bar = ProgressBar()
             self.active.append(self.bar)
-        if cfg.record:
-            from workbench.recording.training import TrainingRecorder
-
-            self.active.append(
-                TrainingRecorder.open(
-                    cfg.record,
-                    run_name=out.name or "train",
-                    log_images_every=cfg.log_images_every,
-                    num_sources=cfg.length - 1,
-                )
-            )
-        self.active.extend(observers)
+        self.active.extend(observers)  # the recorder of --record among them (commands/train.py)
 
     # --- messages and observers ------------------------------------------------------------------
     def say(self, msg: str) -> None:
@@ -455,6 +444,8 @@ class _Run:
             try:
                 getattr(obs, method)(*args)
             except Exception as e:  # a failing observer is dropped; training goes on
+                if method == "on_start" and isinstance(e, WorkbenchError):
+                    raise  # one that cannot start (a recording that cannot be written) refuses the run
                 self.say(
                     f"warning: observer {type(obs).__name__}.{method} failed "
                     f"({type(e).__name__}: {e}); dropped"
