@@ -14,10 +14,10 @@ Table 3 of the paper), the paper's exact form, and SfmLearner-Pytorch's shipped 
 
 These are the objectives; a whole preset (objective plus the training settings in which a
 variant differs) is ``workbench.training.config.PRESETS``. *batch norm lives there, not in the
-objective: ``ours-paper``'s preset turns it on. ``ours-paper`` is the paper as written (batch norm on every non-output layer of both
-nets); ``ours`` is the same objective on SfMLearner's networks without batch norm, the smallest
-change that makes it learn at least as fast as ``sfmlearner-pytorch`` at batch 4 (docs/results.md
-section 1: held-out abs rel about 0.21 against 0.316 for ``ours-paper`` after 1000 steps).
+objective: ``ours-paper``'s preset turns it on. ``ours-paper`` is the paper as written (batch
+norm on every non-output layer of both nets); ``ours`` is the same objective on SfMLearner's
+networks without batch norm, the smallest change that makes it learn at least as fast as
+``sfmlearner-pytorch`` at batch 4 (docs/results.md section 1a).
 
 ``sfmlearner`` is SfMLearner-TF's recipe, the baseline the paper compared against.
 ``sfmlearner-pytorch`` is SfmLearner-Pytorch's README recipe (``train.py -m 0.2 -s 0.1``; not in

@@ -632,7 +632,7 @@ def baselines(data: Path, study: Study, work: Path) -> dict:
 
     from models.arch import build_networks
     from workbench.data.folders import list_scenes
-    from workbench.evaluation.depth import DepthEvalConfig, evaluate_image, mean_metrics
+    from workbench.depth_metrics import DepthEvalConfig, evaluate_image, mean_metrics
     from workbench.training.config import TrainConfig
     from workbench.training.heldout import heldout_depth_score, scenes_with_depth
 

@@ -1,4 +1,4 @@
-"""Depth metrics of the Eigen protocol against hand-computed values (workbench.evaluation.depth)."""
+"""Depth metrics of the Eigen protocol against hand-computed values (workbench.depth_metrics)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from workbench import depth_metrics as D
 from workbench.errors import WorkbenchError
-from workbench.evaluation import depth as D
 
 
 class TestComputeErrors:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from workbench.evaluation.depth import DepthEvalConfig
+from workbench.depth_metrics import DepthEvalConfig
 from workbench.evaluation.holes import moving_depth_errors, pool_moving_depth
 
 

@@ -231,7 +231,7 @@ class _ConstantDepth(torch.nn.Module):
 
 def test_heldout_depth_score_of_a_constant_and_of_the_truth(make_synth, tmp_path):
     from workbench.data.folders import list_scenes
-    from workbench.evaluation.depth import DepthEvalConfig, evaluate_image, mean_metrics
+    from workbench.depth_metrics import DepthEvalConfig, evaluate_image, mean_metrics
     from workbench.training.heldout import heldout_depth_score
 
     data = make_synth(tmp_path / "data", scenes=2, frames=5, height=32, width=96, val_scenes=1)

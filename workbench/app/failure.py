@@ -43,9 +43,9 @@ METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "a1", "scale", "auc", *CLASS_AUC_KE
 
 def depth_frame_metrics(pred: np.ndarray, gt: np.ndarray, cap: float = DEPTH_CAP) -> dict[str, float]:
     """pred, gt: (H, W) depth (gt 0 = none) -> abs_rel, sq_rel, rmse, a1 and the median scale
-    median(gt)/median(pred), by ``workbench.evaluation.depth.evaluate_image`` (no crop: the app
+    median(gt)/median(pred), by ``workbench.depth_metrics.evaluate_image`` (no crop: the app
     shows any dataset); NaN where no pixel is valid."""
-    from workbench.evaluation.depth import DepthEvalConfig, evaluate_image
+    from workbench.depth_metrics import DepthEvalConfig, evaluate_image
 
     pred = np.asarray(pred, np.float32)
     ok = np.isfinite(pred) & (pred > 0)

@@ -199,9 +199,9 @@ def _run_depth(args) -> int:
     from pathlib import Path
 
     from workbench.data.kitti import splits_dir
+    from workbench.depth_metrics import DepthEvalConfig
     from workbench.errors import WorkbenchError
     from workbench.evaluation import report as R
-    from workbench.evaluation.depth import DepthEvalConfig
     from workbench.evaluation.items import folder_items, kitti_raw_items
     from workbench.evaluation.predictions import array_predictions, model_predictions
     from workbench.evaluation.run_depth import run_depth

@@ -36,7 +36,7 @@ __all__ = ["Prediction", "SnippetEvidence", "diagnose_scene_snippet"]
 @dataclasses.dataclass(frozen=True)
 class Prediction:
     """Predictions without networks on one snippet (an SfMLearner-format folder): depth (h, w) > 0
-    of the target, resized to the images' size (bilinear, ``evaluation.depth.resize_depth``);
+    of the target, resized to the images' size (bilinear, ``depth_metrics.resize_depth``);
     T_src_tgt (S, 4, 4), or None where there are no snippet poses (then only the flow evidence,
     which needs no network)."""
 
@@ -85,8 +85,8 @@ class SnippetEvidence:
         """This evidence with the maps of the warp of `prediction` (none without its poses)."""
         if prediction.T_src_tgt is None:
             return dataclasses.replace(self, outputs=None, diagnostics=None)
+        from workbench.depth_metrics import resize_depth
         from workbench.diagnostics.maps import diagnose_prediction
-        from workbench.evaluation.depth import resize_depth
 
         depth = resize_depth(np.asarray(prediction.depth, np.float32), self.images[self.target].shape[:2])
         diag = diagnose_prediction(

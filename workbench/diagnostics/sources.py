@@ -57,7 +57,7 @@ def snippet_essential(
         except WorkbenchError:
             pass
     if images is not None:
-        from workbench.evaluation.essentials import estimate_or_none
+        from workbench.essentials import estimate_or_none
 
         Es, ok = [], []
         for s in sources:

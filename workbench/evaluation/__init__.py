@@ -1,13 +1,15 @@
 """Evaluation under the reference protocols (method.md section 6).
 
-Metrics: ``depth`` (Eigen metrics, crop, caps, median scaling), ``pose`` (snippet ATE in
+Metrics: ``pose`` (snippet ATE in
 SfMLearner's formula and as a true RMSE, ATDE), ``holes`` (depth on moving pixels, hole rate),
 ``pointcloud`` (open3d chamfer and ICP, PLY export), ``report`` (tables, atomic JSON). The
-moving-object ROC and AUC are the evidence package's (``workbench.diagnostics.moving``).
+moving-object ROC and AUC are the evidence package's (``workbench.diagnostics.moving``); the
+Eigen depth metrics (``workbench.depth_metrics``) and a run's five-point E (``workbench.essentials``)
+are leaf modules below training, which the held-out score and the evidence use too.
 
 The runs behind ``sfmwb eval``: ``items`` (what is evaluated: depth images, pose sequences),
 ``predictions`` (prediction files: SfMLearner's depth ``.npy`` with ``frames.txt``, snippet pose
-files), ``essentials`` (the five-point E / t of a run: cache, else on the fly), ``run_depth``,
+files), ``run_depth``,
 ``run_pose``, ``run_moving`` (each one run, returning its report; ``run_moving``'s evidence maps,
 per motion class, come from ``workbench.diagnostics``).
 """

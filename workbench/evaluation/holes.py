@@ -2,7 +2,7 @@
 
 Objects that move with the camera have no parallax, so a self-supervised depth net explains them
 best as infinitely far: "holes" (monodepth2, section 3.3). Per image, under the depth protocol of
-workbench.evaluation.depth (resize to the ground truth, valid pixels, one median scale
+workbench.depth_metrics (resize to the ground truth, valid pixels, one median scale
 ``median(gt) / median(pred)`` over all valid pixels, static and moving alike):
 
 - ``abs_rel_moving`` / ``abs_rel_static``: mean ``|pred - gt| / gt`` over the valid moving /
@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from workbench.evaluation.depth import DepthEvalConfig, resize_depth, valid_mask
+from workbench.depth_metrics import DepthEvalConfig, resize_depth, valid_mask
 
 __all__ = ["HOLE_RATIO", "NO_CROP", "MovingDepthResult", "moving_depth_errors", "pool_moving_depth"]
 

@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from workbench.evaluation.depth import METRIC_KEYS, METRIC_TITLES
+from workbench.depth_metrics import METRIC_KEYS, METRIC_TITLES
 
 __all__ = ["clean_json", "write_report", "depth_table", "pose_table", "moving_table", "pointcloud_table"]
 

@@ -1,5 +1,5 @@
 """`sfmwb eval depth`: every image of a depth evaluation scored under each depth cap (the Eigen
-protocol of :mod:`workbench.evaluation.depth`), with point clouds, PLY files and the recording
+protocol of :mod:`workbench.depth_metrics`), with point clouds, PLY files and the recording
 where asked, into the report (DEVELOPERS.md, "Evaluation reports")."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from workbench import depth_metrics as D
 from workbench.errors import WorkbenchError
-from workbench.evaluation import depth as D
 from workbench.evaluation.items import DepthItem
 from workbench.evaluation.predictions import Predictions
 

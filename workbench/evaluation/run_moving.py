@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.depth_metrics import DepthEvalConfig
 from workbench.errors import WorkbenchError
-from workbench.evaluation.depth import DepthEvalConfig
 from workbench.evaluation.holes import NO_CROP
 from workbench.evaluation.items import DepthItem
 

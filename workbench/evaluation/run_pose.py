@@ -100,7 +100,7 @@ def run_pose(
     ``DIR/%06d.txt``), or neither (five-point only). five_point: 'auto' (use a scene's cache where
     there is one), 'on' (cache, else compute on the fly), 'off'.
     """
-    from workbench.evaluation.essentials import SceneEssentialCaches
+    from workbench.essentials import SceneEssentialCaches
     from workbench.evaluation.pose import (
         REFERENCE_PREDICTORS,
         evaluate_snippet,
@@ -214,7 +214,7 @@ def _five_point_t(seq, pos, target_index, mode, caches, status, imgs):
     """(S, 3) five-point T_src_tgt translations of a snippet (NaN rows where unusable), or None
     (mode 'auto' and no cache). status counts the pairs by five-point status."""
     from workbench import fivepoint
-    from workbench.evaluation.essentials import estimate_or_none
+    from workbench.essentials import estimate_or_none
 
     tgt = pos[target_index]
     srcs = [p for k, p in enumerate(pos) if k != target_index]

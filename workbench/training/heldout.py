@@ -51,7 +51,7 @@ def heldout_depth_score(
     has a valid ground-truth pixel.
     """
     from models.inputs import images_to_tensor
-    from workbench.evaluation.depth import DepthEvalConfig, evaluate_image, mean_metrics
+    from workbench.depth_metrics import DepthEvalConfig, evaluate_image, mean_metrics
 
     cfg = DepthEvalConfig(crop="none", max_depth=80.0)
     items = _frames(scenes, max_frames)
@@ -79,7 +79,7 @@ def constant_depth_score(scenes: Sequence[Any]) -> float:
     """Abs rel of a constant depth on every frame of `scenes`, scored as heldout_depth_score
     scores a network (median scaling makes the constant's value irrelevant): the reference a
     learning curve is read against."""
-    from workbench.evaluation.depth import DepthEvalConfig, evaluate_image, mean_metrics
+    from workbench.depth_metrics import DepthEvalConfig, evaluate_image, mean_metrics
 
     cfg = DepthEvalConfig(crop="none", max_depth=80.0)
     res = [evaluate_image(sc.read_depth(i), np.ones((8, 8)), cfg) for sc in scenes for i in sc.depth_frames]
