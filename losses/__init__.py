@@ -1,6 +1,7 @@
 """The SfMLearner++ objective and the SfMLearner baseline's terms, as pure functions.
 
-Public face: ``ObjectiveConfig``, ``ObjectiveOutput``, ``compute_objective``, ``Objective`` and the
+Public face: ``ObjectiveConfig``, ``ObjectiveOutput``, ``compute_objective(outputs, batch, cfg)``
+(``objective_of_tensors`` for the tensors themselves), ``Objective`` and the
 presets ``VARIANTS`` / ``variant_config``; the terms live in ``losses.photometric``,
 ``losses.epipolar``, ``losses.smoothness`` and ``losses.explainability``. The names are resolved
 on first use, so that ``losses.config`` and ``losses.variants`` (no torch) load without torch:
@@ -13,6 +14,7 @@ _HOME = {
     "Objective": "losses.objective",
     "ObjectiveOutput": "losses.objective",
     "compute_objective": "losses.objective",
+    "objective_of_tensors": "losses.objective",
     "ObjectiveConfig": "losses.config",
     "VARIANTS": "losses.variants",
     "variant_config": "losses.variants",

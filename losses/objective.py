@@ -30,7 +30,8 @@ valid pixels, so the weighting moves emphasis between pixels without rescaling t
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Mapping
+from typing import Any, NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -105,6 +106,29 @@ def _area(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
 
 
 def compute_objective(
+    outputs: Any, batch: Mapping[str, torch.Tensor], cfg: ObjectiveConfig
+) -> ObjectiveOutput:
+    """The objective of one batch and the networks' outputs on it (the trainer's, validation's
+    and the diagnostics' one call, as monodepth2's ``compute_losses(inputs, outputs)``).
+
+    outputs: anything with ``disps``, ``T_src_tgt`` and ``exp_masks`` (training.step.ModelOutputs);
+    batch: the SnippetDataset batch (``tgt_img``, ``src_imgs``, ``K``, ``E_ts``, ``E_valid``, and
+    ``flow_residual`` where the variant uses it). Shapes: :func:`objective_of_tensors`."""
+    return objective_of_tensors(
+        cfg,
+        batch["tgt_img"],
+        batch["src_imgs"],
+        outputs.disps,
+        outputs.T_src_tgt,
+        batch["K"],
+        batch["E_ts"],
+        batch["E_valid"],
+        outputs.exp_masks,
+        flow_residual=batch.get("flow_residual"),
+    )
+
+
+def objective_of_tensors(
     cfg: ObjectiveConfig,
     tgt_img: torch.Tensor,
     src_imgs: torch.Tensor,
@@ -330,10 +354,10 @@ def _scale0_stats(
 
 class Objective:
     """Thin callable wrapper: ``Objective(cfg)(tgt_img, src_imgs, disps, T_src_tgt, K, E_ts, E_valid,
-    exp_masks)`` is :func:`compute_objective` with the config bound."""
+    exp_masks)`` is :func:`objective_of_tensors` with the config bound."""
 
     def __init__(self, cfg: ObjectiveConfig):
         self.cfg = cfg
 
     def __call__(self, *args, **kwargs) -> ObjectiveOutput:
-        return compute_objective(self.cfg, *args, **kwargs)
+        return objective_of_tensors(self.cfg, *args, **kwargs)

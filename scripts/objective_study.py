@@ -246,7 +246,7 @@ def gradient_ratio(run: Run, data: Path, batches: int = 4) -> dict[str, float]:
     import torch
 
     sys.path.insert(0, str(ROOT))
-    from losses.objective import compute_objective
+    from losses.objective import objective_of_tensors
     from models.arch import build_networks
     from workbench.data.dataset import SnippetDataset
     from workbench.geometry import pose_vec_to_mat
@@ -274,7 +274,7 @@ def gradient_ratio(run: Run, data: Path, batches: int = 4) -> dict[str, float]:
         nets.zero_grad(set_to_none=True)
         disps, pose_vec, masks = nets(batch["tgt_img"], batch["src_imgs"])
         args = (batch["tgt_img"], batch["src_imgs"], disps, pose_vec_to_mat(pose_vec), batch["K"])
-        compute_objective(c, *args, batch["E_ts"], batch["E_valid"], masks).total.backward()
+        objective_of_tensors(c, *args, batch["E_ts"], batch["E_valid"], masks).total.backward()
         return torch.cat([p.grad.flatten() for p in nets.depth_net.parameters() if p.grad is not None])
 
     ratios, photo_norms, smooth_norms = [], [], []

@@ -8,7 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from losses import VARIANTS, ObjectiveConfig, compute_objective, variant_config
+from losses import VARIANTS, ObjectiveConfig, objective_of_tensors, variant_config
 from losses.objective import MAP_KEYS, TERM_KEYS, Objective
 from workbench.errors import WorkbenchError
 from workbench.geometry import essential_from_pose, inverse_warp, pose_vec_to_mat
@@ -59,7 +59,7 @@ def random_inputs(seed=0, extreme=False):
 def test_keys_and_shapes(name):
     cfg = variant_config(name)
     tgt, src, disps, vec, E, E_valid, masks = random_inputs()
-    out = compute_objective(
+    out = objective_of_tensors(
         cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks, **flow_kw(cfg, src)
     )
     expected_terms = {f"photometric/{lvl}" for lvl in range(4)} | {f"smoothness/{lvl}" for lvl in range(4)}
@@ -104,7 +104,7 @@ def test_total_is_the_documented_sum():
     tgt, src, disps, vec, E, E_valid, masks = random_inputs()
     for name in VARIANTS:
         cfg = variant_config(name)
-        out = compute_objective(
+        out = objective_of_tensors(
             cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks, **flow_kw(cfg, src)
         )
         want = sum(
@@ -125,7 +125,7 @@ def test_gradients_finite_for_random_and_extreme_inputs(name, seed):
     disps = [d.requires_grad_() for d in disps]
     vec.requires_grad_()
     masks = [m.requires_grad_() for m in masks]
-    out = compute_objective(
+    out = objective_of_tensors(
         cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks, **flow_kw(cfg, src)
     )
     assert torch.isfinite(out.total)
@@ -139,11 +139,11 @@ def test_gradients_finite_for_random_and_extreme_inputs(name, seed):
 def test_clip_fraction_counts_where_the_bound_bites():
     tgt, src, disps, vec, E, E_valid, masks = random_inputs()
     E_valid = torch.ones(B, S, dtype=torch.bool)
-    out = compute_objective(
+    out = objective_of_tensors(
         variant_config("ours", max_residual=1e-4), tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid
     )
     assert 0.5 < out.terms["epipolar_clip_fraction"].item() <= 1.0
-    out = compute_objective(
+    out = objective_of_tensors(
         variant_config("ours"), tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid
     )
     assert out.terms["epipolar_clip_fraction"].item() == 0.0  # inside the image the bound never bites
@@ -154,8 +154,8 @@ def test_no_usable_e_means_plain_photometric():
     tgt, src, disps, vec, E, _, _ = random_inputs()
     none = torch.zeros(B, S, dtype=torch.bool)
     T = pose_vec_to_mat(vec)
-    a = compute_objective(variant_config("ours"), tgt, src, disps, T, make_K(), E, none)
-    b = compute_objective(variant_config("norm-only"), tgt, src, disps, T, make_K(), E, none)
+    a = objective_of_tensors(variant_config("ours"), tgt, src, disps, T, make_K(), E, none)
+    b = objective_of_tensors(variant_config("norm-only"), tgt, src, disps, T, make_K(), E, none)
     torch.testing.assert_close(a.total, b.total)
 
 
@@ -163,7 +163,7 @@ def test_predicted_pose_equal_to_five_point_pose_gives_weight_one():
     tgt, src, disps, vec, _, _, _ = random_inputs()
     T = pose_vec_to_mat(vec.double()).float()
     E = essential_from_pose(T.double()).float()
-    out = compute_objective(
+    out = objective_of_tensors(
         variant_config("ours"), tgt, src, disps, T, make_K(), E, torch.ones(B, S, dtype=torch.bool)
     )
     assert out.maps["epipolar_residual"].max().item() < 1e-4
@@ -174,8 +174,8 @@ def test_mask_of_ones_reduces_sfmlearner_to_noexp():
     tgt, src, disps, vec, E, E_valid, _ = random_inputs()
     T = pose_vec_to_mat(vec)
     ones = [torch.ones(B, S, H >> lvl, W >> lvl) for lvl in range(4)]
-    a = compute_objective(variant_config("sfmlearner"), tgt, src, disps, T, make_K(), E, E_valid, ones)
-    b = compute_objective(variant_config("sfmlearner-noexp"), tgt, src, disps, T, make_K(), E, E_valid)
+    a = objective_of_tensors(variant_config("sfmlearner"), tgt, src, disps, T, make_K(), E, E_valid, ones)
+    b = objective_of_tensors(variant_config("sfmlearner-noexp"), tgt, src, disps, T, make_K(), E, E_valid)
     torch.testing.assert_close(a.total, b.total)
 
 
@@ -215,13 +215,13 @@ def test_bad_inputs():
     tgt, src, disps, vec, E, E_valid, masks = random_inputs()
     T, K = pose_vec_to_mat(vec), make_K()
     with pytest.raises(ValueError, match="exp_masks"):
-        compute_objective(variant_config("sfmlearner"), tgt, src, disps, T, K, E, E_valid)
+        objective_of_tensors(variant_config("sfmlearner"), tgt, src, disps, T, K, E, E_valid)
     with pytest.raises(ValueError, match="disps"):
-        compute_objective(variant_config("ours"), tgt, src, disps[:3], T, K, E, E_valid)
+        objective_of_tensors(variant_config("ours"), tgt, src, disps[:3], T, K, E, E_valid)
     with pytest.raises(ValueError, match="E_ts"):
-        compute_objective(variant_config("ours"), tgt, src, disps, T, K, E[:, :1], E_valid)
+        objective_of_tensors(variant_config("ours"), tgt, src, disps, T, K, E[:, :1], E_valid)
     with pytest.raises(ValueError, match="disps\\[1\\]"):
-        compute_objective(variant_config("ours"), tgt, src, [disps[0]] * 4, T, K, E, E_valid)
+        objective_of_tensors(variant_config("ours"), tgt, src, [disps[0]] * 4, T, K, E, E_valid)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -269,7 +269,7 @@ def gt_objective(name, depth, tgt, src, T, K, E, gt_depth=None):
         T = T.clone()
         T[..., :3, 3] = T[..., :3, 3] * m.reshape(-1, 1, 1)
     masks = [torch.full((1, S, H >> lvl, W >> lvl), 0.9) for lvl in range(4)]
-    return compute_objective(
+    return objective_of_tensors(
         cfg,
         tgt,
         src,
@@ -305,7 +305,7 @@ def test_objective_wrapper():
     tgt, src, disps, vec, E, E_valid, masks = random_inputs()
     cfg = variant_config("ours")
     a = Objective(cfg)(tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid)
-    b = compute_objective(cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid)
+    b = objective_of_tensors(cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid)
     torch.testing.assert_close(a.total, b.total)
 
 
@@ -325,6 +325,6 @@ def test_gradcheck_float64():
 
         def f(d0, v, cfg=cfg):
             disps = [d0, F.interpolate(d0, scale_factor=0.5, mode="area")]
-            return compute_objective(cfg, tgt, src, disps, pose_vec_to_mat(v), K, E, E_valid).total
+            return objective_of_tensors(cfg, tgt, src, disps, pose_vec_to_mat(v), K, E, E_valid).total
 
         assert torch.autograd.gradcheck(f, (disp0, vec), eps=1e-6, atol=1e-4)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from losses import compute_objective, variant_config
+from losses import objective_of_tensors, variant_config
 from losses.epipolar import sampson_residual, sampson_residual_pixels
 from losses.smoothness import edge_aware_smoothness, second_order_smoothness
 from workbench.errors import WorkbenchError
@@ -41,7 +41,7 @@ def _inputs(seed=0, shift=0.3):
 
 
 def _run(cfg, inputs):
-    return compute_objective(cfg, *inputs)
+    return objective_of_tensors(cfg, *inputs)
 
 
 def test_photometric_sum_over_sources_mean_and_all_pixel_normalisation():

@@ -9,7 +9,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from losses import VARIANTS, compute_objective, variant_config
+from losses import VARIANTS, objective_of_tensors, variant_config
 from workbench.data.folders import load_scene
 from workbench.fivepoint import estimate_essential
 
@@ -73,7 +73,7 @@ def objective(name, b, depth):
     extra = (
         {"flow_residual": torch.zeros_like(b["src_imgs"][:, :, :1])} if "flow" in cfg.moving_evidence else {}
     )
-    return compute_objective(
+    return objective_of_tensors(
         cfg, b["tgt_img"], b["src_imgs"], disps, T, b["K"], b["E_ts"], b["E_valid"], masks, **extra
     )
 

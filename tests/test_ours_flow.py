@@ -6,7 +6,7 @@ import json
 import pytest
 import torch
 
-from losses import compute_objective, variant_config
+from losses import objective_of_tensors, variant_config
 from workbench.geometry import pose_vec_to_mat
 
 
@@ -26,13 +26,13 @@ def test_flow_residual_turns_the_photometric_weight_down():
     tgt, srcs, disps, T, K, E, E_valid = _batch()
     cfg = variant_config("ours-flow", moving_evidence="flow")
     with pytest.raises(ValueError, match="flow_residual"):
-        compute_objective(cfg, tgt, srcs, disps, T, K, E, E_valid)
+        objective_of_tensors(cfg, tgt, srcs, disps, T, K, E, E_valid)
     still = torch.zeros(2, 2, 1, 32, 96)
     moving = still.clone()
     moving[..., :, :48] = 10.0  # half of every image 10 px off its epipolar lines: weight e^-10
-    a = compute_objective(cfg, tgt, srcs, disps, T, K, E, E_valid, flow_residual=still)
-    b = compute_objective(cfg, tgt, srcs, disps, T, K, E, E_valid, flow_residual=moving)
-    plain = compute_objective(variant_config("ours"), tgt, srcs, disps, T, K, E, E_valid)
+    a = objective_of_tensors(cfg, tgt, srcs, disps, T, K, E, E_valid, flow_residual=still)
+    b = objective_of_tensors(cfg, tgt, srcs, disps, T, K, E, E_valid, flow_residual=moving)
+    plain = objective_of_tensors(variant_config("ours"), tgt, srcs, disps, T, K, E, E_valid)
     assert a.terms["photometric/0"] == pytest.approx(float(plain.terms["photometric/0"]), rel=1e-6)
     assert float(b.terms["photometric/0"]) < 0.7 * float(a.terms["photometric/0"])
     factor = b.maps["moving_factor"]
@@ -45,11 +45,11 @@ def test_auto_mask_leaves_out_pixels_the_unwarped_source_explains():
     cfg = variant_config("ours", moving_evidence="automask")
     # sources equal to the target: not warping explains every pixel (a camera standing still)
     same = tgt[:, None].expand_as(srcs).clone()
-    out = compute_objective(cfg, tgt, same, disps, T, K, E, E_valid)
+    out = objective_of_tensors(cfg, tgt, same, disps, T, K, E, E_valid)
     assert float(out.terms["photometric/0"]) == 0.0
     assert float(out.maps["moving_factor"].max()) == 0.0
     # independent noise: the warp and the identity are equally wrong, so only some pixels go
-    out = compute_objective(cfg, tgt, srcs, disps, T, K, E, E_valid)
+    out = objective_of_tensors(cfg, tgt, srcs, disps, T, K, E, E_valid)
     kept = float(out.maps["moving_factor"].mean())
     assert 0.05 < kept < 0.95
 

@@ -46,23 +46,11 @@ def score(
     ocfg: Any, outputs: ModelOutputs, batch: dict[str, torch.Tensor], objective_fn: Callable | None = None
 ):
     """The objective of `ocfg` (losses.objective.ObjectiveConfig) on a batch and its outputs
-    -> ObjectiveOutput. `objective_fn` defaults to losses.objective.compute_objective."""
+    -> ObjectiveOutput. `objective_fn(outputs, batch, ocfg)` defaults to
+    losses.objective.compute_objective."""
     if objective_fn is None:
         from losses.objective import compute_objective as objective_fn
-    return objective_fn(
-        ocfg,
-        batch["tgt_img"],
-        batch["src_imgs"],
-        outputs.disps,
-        outputs.T_src_tgt,
-        batch["K"],
-        batch["E_ts"],
-        batch["E_valid"],
-        outputs.exp_masks,
-        # only where the batch has it (ours-flow), so that a plugged-in objective_fn of the
-        # nine arguments keeps working
-        **({"flow_residual": batch["flow_residual"]} if "flow_residual" in batch else {}),
-    )
+    return objective_fn(outputs, batch, ocfg)
 
 
 class NonFiniteObjective:
