@@ -759,20 +759,23 @@ def _fmt(stats, digits: int = 3) -> str:
 def report_table(study: Study, runs: dict[str, dict]) -> str:
     """Markdown: per variant (and the reference) the mean over its finished seeds and the range."""
     lines = [
-        "| run | seeds | abs rel | d<1.25 | snippet ATE (m) | w p50 / p99 (last 100 steps) | steps "
+        "| run | seeds | abs rel | d<1.25 | snippet ATE (m) | applied w p50 / p99 | r p50 / p99 | steps "
         "| wall (min) |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     groups = ([REFERENCE] if study.reference_seeds else []) + list(study.variants)
     for g in groups:
         recs = [r for n, r in sorted(runs.items()) if split_name(n)[0] == g]
         if not recs:
-            lines.append(f"| {g} | none yet | | | | | | |")
+            lines.append(f"| {g} | none yet | | | | | | | |")
             continue
         ws = [r.get("weight_stats_last100") or {} for r in recs]
         w50 = _stats([w.get("epipolar_weight_p50") for w in ws])
         w99 = _stats([w.get("epipolar_weight_p99") for w in ws])
         wtxt = "-" if w50 is None else f"{w50[0]:.5f} / {w99[0]:.5f}"
+        r50 = _stats([w.get("epipolar_residual_p50") for w in ws])
+        r99 = _stats([w.get("epipolar_residual_p99") for w in ws])
+        rtxt = "-" if r50 is None else f"{r50[0]:.2e} / {r99[0]:.2e}"
         label = "SfmLearner-Pytorch train.py" if g == REFERENCE else f"`{g}`"
         if g != REFERENCE and study.run_specs[g][0] != g:
             label += f" (`{study.run_specs[g][0]}`, {' '.join(study.run_specs[g][1])})"
@@ -780,7 +783,7 @@ def report_table(study: Study, runs: dict[str, dict]) -> str:
             f"| {label} | {', '.join(str(r['seed']) for r in recs)} "
             f"| {_fmt(_stats([r['depth']['abs_rel'] for r in recs]))} "
             f"| {_fmt(_stats([r['depth']['a1'] for r in recs]))} "
-            f"| {_fmt(_stats([r['pose']['ate_mean'] for r in recs]), 4)} | {wtxt} "
+            f"| {_fmt(_stats([r['pose']['ate_mean'] for r in recs]), 4)} | {wtxt} | {rtxt} "
             f"| {recs[0]['schedule']['steps']} | {_fmt(_stats([r['wall_s'] / 60 for r in recs]), 0)} |"
         )
     base = next(iter(runs.values()), None)
@@ -789,11 +792,11 @@ def report_table(study: Study, runs: dict[str, dict]) -> str:
         zm = "-" if b.get("zero_motion_ate") is None else f"{b['zero_motion_ate']:.4f}"
         lines.append(
             f"| constant depth / zero motion | - | {b['constant_abs_rel']:.3f} | {b['constant_a1']:.3f} "
-            f"| {zm} | - | 0 | - |"
+            f"| {zm} | - | - | 0 | - |"
         )
         lines.append(
             f"| untrained network (`ours`, seed 0) | - | {b['untrained_abs_rel']:.3f} "
-            f"| {b['untrained_a1']:.3f} | - | - | 0 | - |"
+            f"| {b['untrained_a1']:.3f} | - | - | - | 0 | - |"
         )
     return "\n".join(lines)
 
