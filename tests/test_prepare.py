@@ -82,7 +82,8 @@ class TestKittiRaw:
         # a rerun keeps the existing scenes and writes nothing new
         report = P.prepare_kitti_raw(raw, out, P.PrepareConfig(height=32, width=96), static_frames=static)
         assert report.scenes == [] and len(report.skipped_existing) == 4
-        assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary folders left
+        # no temporary folders left (the one hidden file is prepare's record of the split lists it wrote)
+        assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".sfmwb-splits.json"]
 
     def test_shipped_static_frames_removed(self, tmp_path):
         # 2011_09_26_drive_0009 frames 386, 387 are static in the shipped list; 0009 is a test
