@@ -18,7 +18,7 @@ in fp32, and every variant's ratio to it is printed against the targets (0.6 fp3
 oneDNN keeps the kernels it builds for each convolution shape and layout in a cache of 1024 by
 default (ONEDNN_PRIMITIVE_CACHE_CAPACITY). Rotating several configurations through one process
 needs more than that (each holds some 150-300), and a thrashing cache rebuilds kernels inside
-the timed steps: before this was raised (session 6), the reference's step measured 1.1 s here
+the timed steps: before this was raised (commit dcf21f8, 2026-12-15), the reference's step measured 1.1 s here
 against 0.8 s with it, and bf16 `ours` 0.55 s against 0.40 s. A training run holds one
 configuration and stays well inside the default. `--primitive-cache` sets the capacity (default
 8192; 0 leaves oneDNN's default).
