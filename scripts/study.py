@@ -661,17 +661,24 @@ def baselines(data: Path, study: Study, work: Path) -> dict:
 # --------------------------------------------------------------------------------------------
 
 
+def runs_to_do(study: Study, done, only: list[str] | None) -> list[str]:
+    """The runs not yet recorded: all in the study's order, or those of --only in the order given
+    (the user says which matter first)."""
+    todo = [n for n in study.run_names() if n not in done]
+    if only is None:
+        return todo
+    unknown = [n for n in only if n not in study.run_names()]
+    if unknown:
+        raise WorkbenchError(f"--only {' '.join(unknown)}: not runs of {study.folder / SPEC_FILE}")
+    return [n for n in dict.fromkeys(only) if n in todo]
+
+
 def run_study(args: argparse.Namespace) -> int:
     t_start = time.monotonic()
     study = load_study(args.study)
     deadline = None if args.budget_min is None else t_start + 60.0 * args.budget_min
     done = finished_runs(study)
-    todo = [n for n in study.run_names() if n not in done]
-    if args.only:
-        unknown = [n for n in args.only if n not in study.run_names()]
-        if unknown:
-            raise WorkbenchError(f"--only {' '.join(unknown)}: not runs of {study.folder / SPEC_FILE}")
-        todo = [n for n in todo if n in args.only]
+    todo = runs_to_do(study, done, args.only)
     checkout = Path(args.reference_checkout) if args.reference_checkout else None
     if any(n.startswith(REFERENCE + "-s") for n in todo):
         if checkout is None:
@@ -891,7 +898,9 @@ def main(argv: list[str]) -> int:
     p.add_argument(
         "--jobs", type=int, default=os.cpu_count() or 1, help="runs at a time (default: one per core)"
     )
-    p.add_argument("--only", nargs="+", default=None, help="run only these (e.g. ours-s0 reference-s0)")
+    p.add_argument(
+        "--only", nargs="+", default=None, help="run only these, in this order (e.g. ours-s0 reference-s0)"
+    )
     p.add_argument("--reference-checkout", default=None, help="SfmLearner-Pytorch's checkout (its train.py)")
     p.add_argument("--reference-python", default=sys.executable, help="the Python that runs the reference")
     p = sub.add_parser("report", help="report.md and curves.png from the run records alone")

@@ -197,3 +197,16 @@ def test_named_runs_and_evaluation_commands_are_read_from_the_study(tmp_path):
     twice = _study(tmp_path / "t", runs=[{"name": "sfmlearner-pytorch", "variant": "ours"}])
     with pytest.raises(S.WorkbenchError, match="named twice"):
         S.load_study(twice)
+
+
+def test_only_runs_in_the_order_given_and_skips_recorded_ones(tmp_path):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import study as S
+
+    st = S.load_study(_study(tmp_path / "s", variants=["sfmlearner-pytorch", "ours", "sfmlearner"]))
+    assert S.runs_to_do(st, {}, None) == ["sfmlearner-pytorch-s0", "ours-s0", "sfmlearner-s0"]
+    # the user's order, a name given twice run once, a recorded run left out
+    only = ["sfmlearner-s0", "ours-s0", "sfmlearner-s0", "sfmlearner-pytorch-s0"]
+    assert S.runs_to_do(st, {"ours-s0": {}}, only) == ["sfmlearner-s0", "sfmlearner-pytorch-s0"]
+    with pytest.raises(S.WorkbenchError, match=r"--only ours-s9: not runs of .*study.json"):
+        S.runs_to_do(st, {}, ["ours-s9"])
