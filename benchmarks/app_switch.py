@@ -62,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     print("command: " + " ".join([Path(sys.executable).name, *sys.argv]), flush=True)
     from workbench.machine import machine_line
+
     print(machine_line(), flush=True)  # speed is machine-specific
 
     import cv2

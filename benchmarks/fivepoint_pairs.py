@@ -79,6 +79,7 @@ def main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     print("command: " + " ".join(shlex.quote(a) for a in [sys.executable, *sys.argv]), flush=True)
     from workbench.machine import machine_line
+
     print(machine_line(), flush=True)  # speed is machine-specific
 
     sys.path.insert(0, str(ROOT))

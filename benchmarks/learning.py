@@ -90,6 +90,7 @@ def main() -> int:
     args = p.parse_args()
     print("command:", shlex.join([sys.executable, *sys.argv]), flush=True)
     from workbench.machine import machine_line
+
     print(machine_line(), flush=True)  # speed is machine-specific
 
     import torch

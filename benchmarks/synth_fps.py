@@ -57,6 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         cpu_render.append((time.process_time() - c) / args.frames)
     print(f"command: {' '.join([sys.executable] + sys.argv)}")
     from workbench.machine import machine_line
+
     print(machine_line(), flush=True)  # speed is machine-specific
     print(
         f"size {args.width}x{args.height}, {args.frames} frames, {args.moving} moving, "
