@@ -453,6 +453,21 @@ def _wait(proc: subprocess.Popen, deadline: float | None, poll=None) -> None:
         poll()
 
 
+def wall_clock(timing: Path, before: float, t0: float, every_s: float = 30.0):
+    """-> poll() for _wait: writes {"wall_s": before + time since t0} to `timing` at most every
+    `every_s`, so that a runner killed mid-run (Ctrl-C, SIGTERM, a lost machine) leaves the wall
+    time of the part it ran, to within `every_s`, for the resumed run's record."""
+    last = [float("-inf")]
+
+    def poll() -> None:
+        now = time.monotonic()
+        if now - last[0] >= every_s:
+            atomic_write_json(timing, {"wall_s": before + now - t0})
+            last[0] = now
+
+    return poll
+
+
 def train_ours(study: Study, name: str, data: Path, work: Path, deadline: float | None, places: dict) -> dict:
     """Train (or resume) one `sfmwb train` run in WORK/runs/NAME, evaluate it -> its record."""
     from workbench.children import die_with_parent
@@ -488,7 +503,7 @@ def train_ours(study: Study, name: str, data: Path, work: Path, deadline: float 
             preexec_fn=die_with_parent,
         )
         try:
-            _wait(proc, deadline)
+            _wait(proc, deadline, wall_clock(timing, before, t0))
         finally:
             atomic_write_json(timing, {"wall_s": before + time.monotonic() - t0})
         if proc.returncode:

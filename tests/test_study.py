@@ -210,3 +210,43 @@ def test_only_runs_in_the_order_given_and_skips_recorded_ones(tmp_path):
     assert S.runs_to_do(st, {"ours-s0": {}}, only) == ["sfmlearner-s0", "sfmlearner-pytorch-s0"]
     with pytest.raises(S.WorkbenchError, match=r"--only ours-s9: not runs of .*study.json"):
         S.runs_to_do(st, {}, ["ours-s9"])
+
+
+def test_wall_time_is_on_disk_while_the_run_trains(tmp_path, monkeypatch):
+    """A runner killed mid-run (SIGKILL, a lost machine: no `finally` runs) leaves the wall time of
+    the part it ran in study-wall.json, so the resumed run's record counts both parts."""
+    import threading
+    import time
+
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import study as S
+
+    # the clock writes while the child still runs, at its cadence
+    timing = tmp_path / "study-wall.json"
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    clock = S.wall_clock(timing, 100.0, time.monotonic(), every_s=0.2)
+    waiter = threading.Thread(target=S._wait, args=(proc, None, clock))
+    waiter.start()
+    try:
+        time.sleep(1.5)
+        during = json.loads(timing.read_text())["wall_s"]
+        assert proc.poll() is None and 100.9 <= during <= 101.6, during
+    finally:
+        proc.kill()
+        waiter.join(timeout=10)
+
+    # and a run's training is waited for with it: the file is there before train_ours' own write
+    study = S.load_study(_study(tmp_path / "study"))
+    work = tmp_path / "work"
+    places = {"shared": tmp_path, "work": work, "study": study.folder}
+    data = S.make_data(study, work, places)
+    seen = []
+    real_wait = S._wait
+
+    def spy(proc, deadline, poll=None):
+        real_wait(proc, deadline, poll)
+        seen.append(json.loads((work / "runs" / "sfmlearner-pytorch-s0" / "study-wall.json").read_text()))
+
+    monkeypatch.setattr(S, "_wait", spy)
+    rec = S.train_ours(study, "sfmlearner-pytorch-s0", data, work, None, places)
+    assert len(seen) == 1 and 0 <= seen[0]["wall_s"] <= rec["wall_s"]
