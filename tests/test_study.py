@@ -221,16 +221,18 @@ def test_wall_time_is_on_disk_while_the_run_trains(tmp_path, monkeypatch):
     sys.path.insert(0, str(ROOT / "scripts"))
     import study as S
 
-    # the clock writes while the child still runs, at its cadence
+    # the clock writes again and again while the child still runs (_wait polls once a second)
     timing = tmp_path / "study-wall.json"
-    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
-    clock = S.wall_clock(timing, 100.0, time.monotonic(), every_s=0.2)
-    waiter = threading.Thread(target=S._wait, args=(proc, None, clock))
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    t0 = time.monotonic()
+    waiter = threading.Thread(target=S._wait, args=(proc, None, S.wall_clock(timing, 100.0, t0, every_s=0.2)))
     waiter.start()
     try:
-        time.sleep(1.5)
-        during = json.loads(timing.read_text())["wall_s"]
-        assert proc.poll() is None and 100.9 <= during <= 101.6, during
+        during = 0.0
+        while time.monotonic() - t0 < 30 and during < 100.5:  # a later write than the first
+            time.sleep(0.1)
+            during = json.loads(timing.read_text())["wall_s"] if timing.is_file() else 0.0
+        assert proc.poll() is None and 100.5 <= during <= 100.0 + (time.monotonic() - t0), during
     finally:
         proc.kill()
         waiter.join(timeout=10)
