@@ -1,7 +1,7 @@
 """Shared fixtures: small synthetic datasets (workbench.data.synth) and the real data samples.
 
 - ``synth_root``: a sequence-folder dataset, 3 scenes x 12 frames at 64x208, 2 moving objects per
-  scene, 1 val scene, seed 0 (built once per session, a second or two). Treat it as read-only.
+  scene, 1 val scene, seed 0 (built once per pytest run, a second or two). Treat it as read-only.
 - ``make_synth(path=None, **fields)``: build another dataset; `fields` are SynthConfig fields
   over small defaults (2 scenes x 12 frames, 64x208, 2 moving, seed 0, folders). `path` None
   makes a fresh temporary folder. Returns the dataset root.
@@ -10,8 +10,8 @@
   (32x96, batch 2, no DataLoader workers, no progress bar) followed by `extra`.
 - ``module_tmp.mktemp(name)``: a folder for a module-scoped fixture, removed when the module ends
   (use it, not tmp_path_factory, for anything that writes checkpoints).
-- ``leftover_processes()``: the processes this test session started that are still running
-  (children, and any process started with this session's environment marker); the session
+- ``leftover_processes()``: the processes this pytest run started that are still running
+  (children, and any process started with this run's environment marker); the run
   fails if any is left when it ends (e.g. a Rerun server a test did not stop).
 """
 
@@ -32,7 +32,7 @@ _MARK = f"SFMWB_TEST_SESSION={os.getpid()}-{time.time_ns()}"
 os.environ["SFMWB_TEST_SESSION"] = _MARK.split("=", 1)[1]
 
 
-# The per-machine caches (workbench.training.layout_choice) go to a folder of this session, so the
+# The per-machine caches (workbench.training.layout_choice) go to a folder of this pytest run, so the
 # suite neither reads nor writes a user's ~/.cache/sfmwb.
 if "SFMWB_CACHE_DIR" not in os.environ:
     import tempfile
@@ -45,7 +45,7 @@ _EXIT_WITH_US = ("multiprocessing.resource_tracker", "multiprocessing.forkserver
 
 
 def _leftover_processes() -> list[tuple[int, str]]:
-    """(pid, command line) of live processes of this session other than this one."""
+    """(pid, command line) of live processes of this pytest run other than this one."""
     proc = Path("/proc")
     if not proc.is_dir():
         return []
@@ -75,7 +75,7 @@ def leftover_processes():
 
 
 def pytest_sessionfinish(session, exitstatus):
-    """Fail the session if a process it started is still running (after a 5 s grace), and end it."""
+    """Fail the pytest run if a process it started is still running (after a 5 s grace), and end it."""
     deadline = time.monotonic() + 5
     left = _leftover_processes()
     while left and time.monotonic() < deadline:
@@ -89,9 +89,7 @@ def pytest_sessionfinish(session, exitstatus):
         except OSError:
             pass
     lines = "\n".join(f"  {pid}: {cmd[:200]}" for pid, cmd in left)
-    sys.stderr.write(
-        f"\nerror: the test session left {len(left)} process(es) running (now killed):\n{lines}\n"
-    )
+    sys.stderr.write(f"\nerror: the pytest run left {len(left)} process(es) running (now killed):\n{lines}\n")
     session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
@@ -99,7 +97,7 @@ class ModuleTmp:
     """``mktemp`` for module-scoped fixtures whose folders go when the module ends.
 
     A training writes a last.pt of ~400 MB and a best.pt of ~130 MB (full-size networks at any image
-    size); kept until the session ends, as tmp_path_factory's folders are, they filled a CI disk.
+    size); kept until the pytest run ends, as tmp_path_factory's folders are, they filled a CI disk.
     """
 
     def __init__(self, factory: pytest.TempPathFactory):

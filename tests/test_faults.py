@@ -842,7 +842,7 @@ def test_recording_problem_reads_the_message_headers(tmp_path, rrd):
 
 
 def test_leftover_process_check_sees_a_stray_process(leftover_processes):
-    """The session-finish check of conftest.py finds a process this session started."""
+    """The end-of-run check of conftest.py (pytest_sessionfinish) finds a process this run started."""
     stray = subprocess.Popen(["sleep", "60"], start_new_session=True)
     try:
         assert stray.pid in [pid for pid, _ in leftover_processes()]
