@@ -635,19 +635,27 @@ def train_reference(
     return record(study, name, wall, curve, final, extra)
 
 
-def baselines(data: Path, study: Study, work: Path) -> dict:
+BASELINES_VERSION = 2  # 2: constant and untrained scored by the study's own depth evaluation
+
+
+def baselines(data: Path, study: Study, work: Path, places: dict) -> dict:
     """The rows a learned score is read against, on the val split: a constant depth, and the
-    untrained `ours` networks (torch seed 0), scored as the trainer scores a run. Cached in
-    WORK/baselines.json."""
+    untrained `ours` networks (torch seed 0). ``constant_*`` and ``untrained_*`` are scored as the
+    table's runs are (the study's depth evaluation where it has one, e.g. the Eigen protocol on
+    KITTI scans); ``curve_constant_abs_rel`` as the held-out curve is (the trainer's score at the
+    study's size). Cached in WORK/baselines.json."""
     cache = work / "baselines.json"
     if cache.is_file():
-        return json.loads(cache.read_text())
+        cached = json.loads(cache.read_text())
+        if cached.get("version") == BASELINES_VERSION:
+            return cached
     import numpy as np
     import torch
 
     from models.arch import build_networks
     from workbench.data.folders import list_scenes
     from workbench.depth_metrics import DepthEvalConfig, evaluate_image, mean_metrics
+    from workbench.training.checkpoint import make_checkpoint, save_checkpoint
     from workbench.training.config import TrainConfig
     from workbench.training.heldout import heldout_depth_score, scenes_with_depth
 
@@ -656,18 +664,74 @@ def baselines(data: Path, study: Study, work: Path) -> dict:
     res = [evaluate_image(sc.read_depth(i), np.ones((8, 8)), cfg) for sc in scenes for i in sc.depth_frames]
     constant = mean_metrics([r for r in res if r is not None])
     torch.manual_seed(0)
-    depth_net, _ = build_networks(TrainConfig(variant="ours").arch())
+    train_cfg = TrainConfig(variant="ours", height=study.schedule.height, width=study.schedule.width)
+    arch = train_cfg.arch()
+    depth_net, pose_net = build_networks(arch)
     untrained = heldout_depth_score(
         depth_net, scenes, study.schedule.height, study.schedule.width, torch.device("cpu")
     )
     out = {
+        "version": BASELINES_VERSION,
         "constant_abs_rel": constant["abs_rel"],
         "constant_a1": constant["a1"],
         "untrained_abs_rel": untrained["abs_rel"],
         "untrained_a1": untrained["a1"],
+        "curve_constant_abs_rel": constant["abs_rel"],
         "depth_frames": len(res),
+        "scored_by": "the trainer's held-out score (= the default evaluation)",
     }
+    if study.evaluate is not None:
+        # The runs are scored by the study's own command: score the rows by it too, the constant
+        # as a predictions file of ones (median scaling makes any constant the same).
+        folder = work / "baselines"
+        folder.mkdir(parents=True, exist_ok=True)
+        ckpt = make_checkpoint(
+            step=0,
+            variant="ours",
+            config=train_cfg.to_dict(),
+            arch=arch.to_dict(),
+            depth_net=depth_net.state_dict(),
+            pose_net=pose_net.state_dict(),
+        )
+        untrained_pt = save_checkpoint(folder / "untrained.pt", ckpt)
+        with open(folder / "eval.log", "w") as log:
+            argv = [_expand(a, data, checkpoint=untrained_pt, json=folder / "untrained.json", **places)
+                    for a in study.evaluate["depth"]]  # fmt: skip
+            _sfmwb(argv, log)
+            rep = json.loads((folder / "untrained.json").read_text())
+            ones = folder / "constant.npy"
+            n_rows = int(rep["n_images"]) + int(rep.get("n_skipped") or 0)
+            np.save(ones, np.ones((n_rows, 8, 8), np.float32))
+            argv = [_expand(a, data, checkpoint=untrained_pt, json=folder / "constant.json", **places)
+                    for a in _with_predictions(study.evaluate["depth"], ones)]  # fmt: skip
+            _sfmwb(argv, log)
+            const = json.loads((folder / "constant.json").read_text())
+        out.update(
+            constant_abs_rel=const["abs_rel"],
+            constant_a1=const["a1"],
+            untrained_abs_rel=rep["abs_rel"],
+            untrained_a1=rep["a1"],
+            depth_frames=int(rep["n_images"]),
+            scored_by="the study's evaluate.depth command",
+        )
     atomic_write_json(cache, out)
+    return out
+
+
+def _with_predictions(argv: tuple[str, ...], predictions: Path) -> list[str]:
+    """`sfmwb eval depth` argv with its ``--checkpoint X`` (and ``--device X``) replaced by
+    ``--predictions FILE``."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+            continue
+        if a in ("--checkpoint", "--device"):
+            skip = True
+            if a == "--checkpoint":
+                out += ["--predictions", str(predictions)]
+            continue
+        out.append(a)
     return out
 
 
@@ -713,7 +777,7 @@ def run_study(args: argparse.Namespace) -> int:
     work.mkdir(parents=True, exist_ok=True)
     places = {"shared": Path(args.shared).resolve(), "work": work.resolve(), "study": study.folder.resolve()}
     data = Path(args.data) if args.data else make_data(study, work, places)
-    base = baselines(data, study, work)
+    base = baselines(data, study, work, places)
     study.runs_dir.mkdir(parents=True, exist_ok=True)
     lock = threading.Lock()
     queue = list(todo)
@@ -846,13 +910,9 @@ def write_curves(study: Study, runs: dict[str, dict]) -> Path:
         label = ("SfmLearner-Pytorch" if g == REFERENCE else g) + (f" ({mean[-1]:.3f})" if mean else "")
         ax.plot(common, mean, "o-", color=colour, markersize=2, label=label)
     base = next(iter(runs.values()), {}).get("baselines")
-    if base:
-        ax.axhline(
-            base["constant_abs_rel"],
-            color="grey",
-            linestyle="--",
-            label=f"constant depth ({base['constant_abs_rel']:.3f})",
-        )
+    if base:  # on the curve's own scale (the trainer's score), which a study's evaluation may not share
+        level = base.get("curve_constant_abs_rel", base["constant_abs_rel"])
+        ax.axhline(level, color="grey", linestyle="--", label=f"constant depth ({level:.3f})")
     ax.set_xlabel("step")
     ax.set_ylabel("held-out median-scaled abs rel")
     ax.set_title(f"{study.name}: mean over seeds (line), each seed (faint)", fontsize=9)

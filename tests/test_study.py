@@ -252,3 +252,47 @@ def test_wall_time_is_on_disk_while_the_run_trains(tmp_path, monkeypatch):
     monkeypatch.setattr(S, "_wait", spy)
     rec = S.train_ours(study, "sfmlearner-pytorch-s0", data, work, None, places)
     assert len(seen) == 1 and 0 <= seen[0]["wall_s"] <= rec["wall_s"]
+
+
+def test_baseline_rows_are_scored_by_the_studys_own_evaluation(tmp_path):
+    """With its own depth evaluation (here the Eigen crop on the synthetic frames) a study's
+    constant-depth and untrained rows are scored by that command, as its runs are; the curve's
+    constant stays the trainer's score (no crop)."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import numpy as np
+    import study as S
+
+    from workbench.data.folders import list_scenes
+    from workbench.depth_metrics import DepthEvalConfig, evaluate_image, mean_metrics
+    from workbench.training.heldout import scenes_with_depth
+
+    data = tmp_path / "data"
+    synth = [sys.executable, "-m", "workbench", "synth", str(data), "--scenes", "2", "--val-scenes", "1",
+             "--frames", "6", "--height", "32", "--width", "64", "--seed", "0"]  # fmt: skip
+    assert subprocess.run(synth, capture_output=True, cwd=ROOT, timeout=300).returncode == 0
+    eigen = ["eval", "depth", "--data", "{data}", "--split", "val", "--crop", "eigen", "--checkpoint",
+             "{checkpoint}", "--device", "cpu", "--json", "{json}", "--no-progress"]  # fmt: skip
+    places = {"shared": tmp_path, "work": tmp_path / "w1", "study": tmp_path}
+    own = S.baselines(
+        data, S.load_study(_study(tmp_path / "s1", evaluate={"depth": eigen})), tmp_path / "w1", places
+    )
+    default = S.baselines(data, S.load_study(_study(tmp_path / "s2")), tmp_path / "w2", places)
+
+    scenes = scenes_with_depth(list_scenes(data, "val"))
+
+    def constant(crop):
+        cfg = DepthEvalConfig(crop=crop, max_depth=80.0)
+        res = [
+            evaluate_image(sc.read_depth(i), np.ones((8, 8)), cfg) for sc in scenes for i in sc.depth_frames
+        ]
+        return mean_metrics([r for r in res if r is not None])["abs_rel"]
+
+    assert constant("eigen") != pytest.approx(constant("none"), rel=1e-3)  # the crop matters here
+    assert own["constant_abs_rel"] == pytest.approx(constant("eigen"), rel=1e-5)
+    assert default["constant_abs_rel"] == pytest.approx(constant("none"), rel=1e-5)
+    assert own["curve_constant_abs_rel"] == default["curve_constant_abs_rel"] == default["constant_abs_rel"]
+    assert 0 < own["untrained_abs_rel"] < 1 and own["untrained_abs_rel"] != own["constant_abs_rel"]
+    assert (tmp_path / "w1" / "baselines" / "untrained.json").is_file()
+    # cached: a second call reads WORK/baselines.json
+    again = S.baselines(data, S.load_study(_study(tmp_path / "s1")), tmp_path / "w1", places)
+    assert again == own
