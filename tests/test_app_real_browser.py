@@ -8,6 +8,9 @@ docs/app_kitti0926.png is made with the trained model on the whole drive:
     SFMWB_APP_REAL_DATA=DATA SFMWB_APP_REAL_MODEL=RUN/best.pt [SFMWB_APP_REAL_EVAL=REPORT.json] \
     SFMWB_APP_REAL_FRAME=12 SFMWB_APP_REAL_SCREENSHOT=docs/app_kitti0926.png \
     .venv/bin/python -m pytest -q -p no:cacheprovider tests/test_app_real_browser.py
+
+Several models: SFMWB_APP_REAL_MODEL=ours=A/best.pt,sfmlearner-pytorch=B/best.pt (and
+SFMWB_APP_REAL_EVAL the same way); the first is the one the test waits for.
 """
 
 from __future__ import annotations
@@ -56,12 +59,22 @@ def _inputs(shared_data, tmp_path) -> tuple[AppConfig, int]:
     drive with an untrained checkpoint -> (config, the frame to show: one with a scan)."""
     data, model = os.environ.get("SFMWB_APP_REAL_DATA"), os.environ.get("SFMWB_APP_REAL_MODEL")
     if data and model:
-        report = os.environ.get("SFMWB_APP_REAL_EVAL")
-        evals = (("ours", Path(report)),) if report else ()
+        models = _named_paths(model)
+        evals = _named_paths(os.environ.get("SFMWB_APP_REAL_EVAL", ""))
         frame = int(os.environ.get("SFMWB_APP_REAL_FRAME", "12"))
-        return AppConfig(data=Path(data), models=(("ours", Path(model)),), evals=evals), frame
+        return AppConfig(data=Path(data), models=models, evals=evals), frame
     data, ckpt = prepared_drive(shared_data, tmp_path, frames=5)
     return AppConfig(data=data, models=(("ours", ckpt),)), 3
+
+
+def _named_paths(value: str) -> tuple[tuple[str, Path], ...]:
+    """ "PATH" (the model `ours`) or "NAME=PATH,NAME=PATH" -> ((name, path), ...); the first is
+    the one the test looks for in the scene."""
+    out = []
+    for item in filter(None, (v.strip() for v in value.split(","))):
+        name, _, path = item.rpartition("=")
+        out.append((name or "ours", Path(path)))
+    return tuple(out)
 
 
 def _look_from_above(app, T_world_cam: np.ndarray) -> None:
@@ -86,20 +99,23 @@ def test_app_on_the_drive_in_browser(browser, shared_data, tmp_path):
     page = browser.new_page(viewport={"width": 1600, "height": 900})
     try:
         page.goto(app.url)
-        want = ["/clouds/ours", "/clouds/ground_truth", "/frustums/ours"]
+        first = cfg.models[0][0]
+        want = [f"/clouds/{first}", "/clouds/ground_truth", f"/frustums/{first}"]
         page.wait_for_function(
             "(want) => window.__viserMutable && window.__viserMutable.nodeRefFromName && "
             "want.every(k => k in window.__viserMutable.nodeRefFromName)",
             arg=want,
             timeout=60_000,
         )
+        if len(cfg.models) > 1:  # the failure cases ranked against the second model
+            app.failure.gui_other.value = cfg.models[1][0]
         app.scrub.gui_frame.value = frame
         wait_rendered(app)
         info = app.last_frame_info
         assert info["frame"] == frame and info["ground_truth"]["sparse"], info["ground_truth"]
         for _ in range(40):  # the cloud metrics of the shown frame
             wait_idle(app)
-            if app.cloud_metrics.of(info["scene"], frame, "ours"):
+            if app.cloud_metrics.of(info["scene"], frame, first):
                 break
         app.view.gui_color.value = "cloud"  # the model's cloud in its colour, the LiDAR's white
         _look_from_above(app, info["T_world_cam"])
