@@ -842,18 +842,29 @@ def _fmt(stats, digits: int = 3) -> str:
     return f"{mean:.{digits}f}" if lo == hi else f"{mean:.{digits}f} ({lo:.{digits}f}-{hi:.{digits}f})"
 
 
+LAST_VALIDATIONS = (
+    5  # the held-out curve jumps from one validation to the next: also give a mean of the last few
+)
+
+
+def last_validations_mean(record: dict, count: int = LAST_VALIDATIONS) -> float | None:
+    """Mean held-out abs rel of a run record's last `count` curve points (None if it has fewer)."""
+    pts = sorted((int(s), v) for s, v in record.get("curve") or [])
+    return sum(v for _, v in pts[-count:]) / count if len(pts) >= count else None
+
+
 def report_table(study: Study, runs: dict[str, dict]) -> str:
     """Markdown: per variant (and the reference) the mean over its finished seeds and the range."""
     lines = [
-        "| run | seeds | abs rel | d<1.25 | snippet ATE (m) | applied w p50 / p99 | r p50 / p99 | steps "
-        "| wall (min) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        f"| run | seeds | abs rel | d<1.25 | snippet ATE (m) | last {LAST_VALIDATIONS} val "
+        "| applied w p50 / p99 | r p50 / p99 | steps | wall (min) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     groups = ([REFERENCE] if study.reference_seeds else []) + list(study.variants)
     for g in groups:
         recs = [r for n, r in sorted(runs.items()) if split_name(n)[0] == g]
         if not recs:
-            lines.append(f"| {g} | none yet | | | | | | | |")
+            lines.append(f"| {g} | none yet | | | | | | | | |")
             continue
         ws = [r.get("weight_stats_last100") or {} for r in recs]
         w50 = _stats([w.get("epipolar_weight_p50") for w in ws])
@@ -869,7 +880,8 @@ def report_table(study: Study, runs: dict[str, dict]) -> str:
             f"| {label} | {', '.join(str(r['seed']) for r in recs)} "
             f"| {_fmt(_stats([r['depth']['abs_rel'] for r in recs]))} "
             f"| {_fmt(_stats([r['depth']['a1'] for r in recs]))} "
-            f"| {_fmt(_stats([r['pose']['ate_mean'] for r in recs]), 4)} | {wtxt} | {rtxt} "
+            f"| {_fmt(_stats([r['pose']['ate_mean'] for r in recs]), 4)} "
+            f"| {_fmt(_stats([last_validations_mean(r) for r in recs]))} | {wtxt} | {rtxt} "
             f"| {recs[0]['schedule']['steps']} | {_fmt(_stats([r['wall_s'] / 60 for r in recs]), 0)} |"
         )
     base = next(iter(runs.values()), None)
@@ -878,11 +890,11 @@ def report_table(study: Study, runs: dict[str, dict]) -> str:
         zm = "-" if b.get("zero_motion_ate") is None else f"{b['zero_motion_ate']:.4f}"
         lines.append(
             f"| constant depth / zero motion | - | {b['constant_abs_rel']:.3f} | {b['constant_a1']:.3f} "
-            f"| {zm} | - | - | 0 | - |"
+            f"| {zm} | - | - | - | 0 | - |"
         )
         lines.append(
             f"| untrained network (`ours`, seed 0) | - | {b['untrained_abs_rel']:.3f} "
-            f"| {b['untrained_a1']:.3f} | - | - | - | 0 | - |"
+            f"| {b['untrained_a1']:.3f} | - | - | - | - | 0 | - |"
         )
     return "\n".join(lines)
 

@@ -212,6 +212,17 @@ def test_only_runs_in_the_order_given_and_skips_recorded_ones(tmp_path):
         S.runs_to_do(st, {}, ["ours-s9"])
 
 
+def test_last_validations_mean_is_over_the_curves_last_points_in_step_order():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import study as S
+
+    # stored out of order: the mean is over the five highest steps, not the last five entries
+    curve = [[600, 0.9], [100, 0.5], [200, 0.4], [300, 0.3], [400, 0.2], [500, 0.1]]
+    assert S.last_validations_mean({"curve": curve}) == pytest.approx((0.4 + 0.3 + 0.2 + 0.1 + 0.9) / 5)
+    assert S.last_validations_mean({"curve": curve[:4]}) is None  # fewer points than asked for
+    assert S.last_validations_mean({"curve": curve}, count=2) == pytest.approx(0.5)
+
+
 def test_wall_time_is_on_disk_while_the_run_trains(tmp_path, monkeypatch):
     """A runner killed mid-run (SIGKILL, a lost machine: no `finally` runs) leaves the wall time of
     the part it ran in study-wall.json, so the resumed run's record counts both parts."""
