@@ -925,9 +925,19 @@ def write_curves(study: Study, runs: dict[str, dict]) -> Path:
     if base:  # on the curve's own scale (the trainer's score), which a study's evaluation may not share
         level = base.get("curve_constant_abs_rel", base["constant_abs_rel"])
         ax.axhline(level, color="grey", linestyle="--", label=f"constant depth ({level:.3f})")
+    title = f"{study.name}: mean over seeds (line), each seed (faint)"
+    points = [(int(s), v) for r in runs.values() for s, v in r["curve"]]
+    if base and points:  # an early point far off (batch norm's running statistics) would flatten every curve
+        steps = max(s for s, _ in points)
+        later = max([v for s, v in points if s > steps / 4], default=0.0)
+        top = 1.05 * max(1.5 * base.get("curve_constant_abs_rel", base["constant_abs_rel"]), later)
+        highest = max(v for _, v in points)
+        if highest > top:
+            ax.set_ylim(max(0.0, min(v for _, v in points) - 0.02), top)
+            title += f"; clipped at {top:.2f} (highest point {highest:.2f})"
     ax.set_xlabel("step")
     ax.set_ylabel("held-out median-scaled abs rel")
-    ax.set_title(f"{study.name}: mean over seeds (line), each seed (faint)", fontsize=9)
+    ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
