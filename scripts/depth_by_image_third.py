@@ -3,9 +3,9 @@ ratio to the scan, in the left, centre and right third of every frame that has a
 
     python scripts/depth_by_image_third.py DATA/SCENE RUN_A/last.pt [RUN_B/last.pt ...] [--json OUT]
 
-DATA/SCENE is a prepared scene folder (frames NNNNNN.png, depth/NNNNNN.npy in metres, 0 = no
-reading, at the model's size). Each frame is median-scaled over all its readings up to 80 m (as
-the Eigen protocol scales a frame), then split by column: a ratio above 1 in a third means the
+DATA/SCENE is a prepared scene folder with depth files (depth/NNNNNN.npy in metres, 0 = no
+reading). Each frame is median-scaled over all its readings under 80 m and clamped to the cap, as
+`sfmwb eval depth` scores a frame (no crop), then split by column: a ratio above 1 in a third means the
 model puts that part of the scene too far relative to the rest. Written for the KITTI drive,
 where a tanker lorry moving beside the ego car fills the right third (docs/results.md, section 3).
 """
@@ -17,38 +17,40 @@ import json
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from workbench.atomic import atomic_write_text  # noqa: E402
+from workbench.data.folders import load_scene  # noqa: E402
+from workbench.depth_metrics import DepthEvalConfig, compute_errors, resize_depth, valid_mask  # noqa: E402
 from workbench.errors import WorkbenchError  # noqa: E402
 from workbench.inference import load_model  # noqa: E402
 
-CAP_M = 80.0
 THIRDS = ("left", "centre", "right")
+# as `sfmwb eval depth` scores a frame (80 m cap, predictions clamped to it), without the crop
+EVAL = DepthEvalConfig(max_depth=80.0, crop="none")
 
 
 def third_errors(pred: np.ndarray, gt: np.ndarray) -> dict[str, dict[str, float]]:
-    """pred, gt: (H, W) depth in metres (gt 0 = no reading) -> per third of the columns
+    """pred (h, w) depth, resized to gt (H, W) metres (0 = no reading) -> per third of the columns
     {abs_rel, ratio (median of scaled pred / gt), n} after median scaling over the whole frame."""
-    valid = (gt > 0) & (gt <= CAP_M)
+    valid = valid_mask(gt, EVAL)
     if not valid.any():
         raise WorkbenchError("a depth file with no reading up to 80 m")
-    scaled = pred * (np.median(gt[valid]) / np.median(pred[valid]))
+    pred = resize_depth(pred, gt.shape).astype(np.float64)
+    scaled = np.clip(pred * (np.median(gt[valid]) / np.median(pred[valid])), EVAL.min_depth, EVAL.max_depth)
     W = gt.shape[1]
     out = {}
     for k, name in enumerate(THIRDS):
-        cols = np.zeros_like(valid)
-        cols[:, k * W // 3 : (k + 1) * W // 3] = True
-        m = valid & cols
-        if not m.any():
-            continue
-        out[name] = {
-            "abs_rel": float(np.mean(np.abs(scaled[m] - gt[m]) / gt[m])),
-            "ratio": float(np.median(scaled[m] / gt[m])),
-            "n": int(m.sum()),
-        }
+        m = valid.copy()
+        m[:, : k * W // 3] = False
+        m[:, (k + 1) * W // 3 :] = False
+        if m.any():
+            out[name] = {
+                "abs_rel": compute_errors(gt[m], scaled[m])["abs_rel"],
+                "ratio": float(np.median(scaled[m] / gt[m])),
+                "n": int(m.sum()),
+            }
     return out
 
 
@@ -58,25 +60,17 @@ def main(argv: list[str]) -> int:
     ap.add_argument("checkpoints", type=Path, nargs="+")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
-    depth_dir = args.scene / "depth"
-    files = sorted(depth_dir.glob("*.npy")) if depth_dir.is_dir() else []
-    if not files:
-        raise WorkbenchError(f"{depth_dir}: no depth files (prepare the scene with depth first)")
-    frames = []
-    for f in files:
-        img = cv2.imread(str(args.scene / f"{f.stem}.png"), cv2.IMREAD_COLOR)
-        if img is None:
-            raise WorkbenchError(f"{args.scene / (f.stem + '.png')}: not a readable image")
-        frames.append((f.stem, cv2.cvtColor(img, cv2.COLOR_BGR2RGB), np.load(f).astype(np.float64)))
+    scene = load_scene(args.scene)
+    if not scene.depth_frames:
+        raise WorkbenchError(f"{args.scene / 'depth'}: no depth files (prepare the scene with depth first)")
+    images = [scene.read_image(i) for i in scene.depth_frames]
+    gts = [scene.read_depth(i).astype(np.float64) for i in scene.depth_frames]
     result = {}
     for ckpt in args.checkpoints:
-        model = load_model(ckpt, device="cpu")
-        preds = model.predict_depth([img for _, img, _ in frames])
+        preds = load_model(ckpt, device="cpu").predict_depth(images)
         per_third: dict[str, list[dict]] = {t: [] for t in THIRDS}
-        for (_, _, gt), pred in zip(frames, preds, strict=True):
-            if pred.shape != gt.shape:
-                pred = cv2.resize(pred, (gt.shape[1], gt.shape[0]), interpolation=cv2.INTER_LINEAR)
-            for t, v in third_errors(pred.astype(np.float64), gt).items():
+        for gt, pred in zip(gts, preds, strict=True):
+            for t, v in third_errors(pred, gt).items():
                 per_third[t].append(v)
         result[str(ckpt)] = {
             t: {
@@ -90,7 +84,7 @@ def main(argv: list[str]) -> int:
         row = "  ".join(
             f"{t}: abs rel {v['abs_rel']:.3f}, ratio {v['ratio']:.2f}" for t, v in result[str(ckpt)].items()
         )
-        print(f"{ckpt}  ({len(frames)} frames)\n    {row}")
+        print(f"{ckpt}  ({len(images)} frames)\n    {row}")
     if args.json:
         atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
     return 0

@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -31,8 +32,11 @@ def test_a_third_put_too_far_shows_in_its_ratio_and_error():
 
 
 def test_a_scene_without_depth_is_refused_naming_the_folder(tmp_path):
-    scene = tmp_path / "scene"
+    scene = tmp_path / "scene"  # a readable scene (two frames, intrinsics) without depth files
     scene.mkdir()
+    for i in range(2):
+        cv2.imwrite(str(scene / f"{i:06d}.png"), np.zeros((8, 16, 3), np.uint8))
+    (scene / "cam.txt").write_text("10 0 8\n0 10 4\n0 0 1\n")
     proc = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "depth_by_image_third.py"), str(scene),
          str(tmp_path / "x.pt"), "--json", str(tmp_path / "out.json")],
