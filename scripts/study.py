@@ -842,9 +842,8 @@ def _fmt(stats, digits: int = 3) -> str:
     return f"{mean:.{digits}f}" if lo == hi else f"{mean:.{digits}f} ({lo:.{digits}f}-{hi:.{digits}f})"
 
 
-LAST_VALIDATIONS = (
-    5  # the held-out curve jumps from one validation to the next: also give a mean of the last few
-)
+# the held-out curve jumps from one validation to the next: the table also gives a mean of the last few
+LAST_VALIDATIONS = 5
 
 
 def last_validations_mean(record: dict, count: int = LAST_VALIDATIONS) -> float | None:
@@ -922,15 +921,15 @@ def write_curves(study: Study, runs: dict[str, dict]) -> Path:
         label = ("SfmLearner-Pytorch" if g == REFERENCE else g) + (f" ({mean[-1]:.3f})" if mean else "")
         ax.plot(common, mean, "o-", color=colour, markersize=2, label=label)
     base = next(iter(runs.values()), {}).get("baselines")
+    title = f"{study.name}: mean over seeds (line), each seed (faint)"
+    points = [(int(s), v) for r in runs.values() for s, v in r["curve"]]
     if base:  # on the curve's own scale (the trainer's score), which a study's evaluation may not share
         level = base.get("curve_constant_abs_rel", base["constant_abs_rel"])
         ax.axhline(level, color="grey", linestyle="--", label=f"constant depth ({level:.3f})")
-    title = f"{study.name}: mean over seeds (line), each seed (faint)"
-    points = [(int(s), v) for r in runs.values() for s, v in r["curve"]]
     if base and points:  # an early point far off (batch norm's running statistics) would flatten every curve
         steps = max(s for s, _ in points)
         later = max([v for s, v in points if s > steps / 4], default=0.0)
-        top = 1.05 * max(1.5 * base.get("curve_constant_abs_rel", base["constant_abs_rel"]), later)
+        top = 1.05 * max(1.5 * level, later)
         highest = max(v for _, v in points)
         if highest > top:
             ax.set_ylim(max(0.0, min(v for _, v in points) - 0.02), top)
