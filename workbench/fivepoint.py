@@ -31,7 +31,9 @@ The cache of a scene is ``<scene>/essential_L{length}_s{stride}.npz`` (written a
 arrays ``targets (P,)``, ``sources (P,)``, ``E (P,3,3)``, ``R (P,3,3)``, ``t (P,3)``,
 ``inliers (P,)``, ``status (P,) int8`` and ``meta``, a JSON string with the fingerprint of the
 dataset it was computed from (frame names, image size, K, snippet options, five-point settings,
-and each frame's content: its size in bytes and CRC-32). A cache whose fingerprint does not
+and each frame's content: its size in bytes and CRC-32) and ``e_frames``, the frames E was
+computed from: by default the full-size originals that ``sfmwb prepare`` recorded
+(``workbench.data.originals``), whose E in normalised coordinates is the prepared frames' E. A cache whose fingerprint does not
 match the scene on disk is refused, so a cache of another version of a dataset with the same
 frame names (another synth seed, re-prepared frames) is never used. The format, its reader and
 the status codes live in ``workbench.data.caches`` (beside the data, which reads it); this module
@@ -70,7 +72,8 @@ from workbench.data.caches import (
     load_essential_cache,
     refuse_mismatch,
 )
-from workbench.data.folders import SceneData, read_image
+from workbench.data.folders import SceneData
+from workbench.data.originals import FrameSource, frame_source
 from workbench.errors import WorkbenchError
 from workbench.geometry_np import rotvec_to_rotation, skew, to_normalized
 
@@ -111,7 +114,8 @@ cache_path = essential_cache_path
 
 @dataclasses.dataclass(frozen=True)
 class FivePointConfig:
-    """Settings of the five-point step (all distances in pixels of the images as stored)."""
+    """Settings of the five-point step (all distances in pixels of the frames it reads: the
+    originals by default, see ``sfmwb essential --size``)."""
 
     ratio: float = 0.8
     """Lowe's ratio test: keep a match if its distance is below ratio x the second best."""
@@ -423,17 +427,24 @@ def scene_fingerprint(
 
 
 def compute_pairs(
-    scene: SceneData, pairs: Sequence[tuple[int, int]], config: FivePointConfig = FivePointConfig()
+    scene: SceneData,
+    pairs: Sequence[tuple[int, int]],
+    config: FivePointConfig = FivePointConfig(),
+    frames: FrameSource | None = None,
 ) -> tuple[list[EssentialEstimate], list[str]]:
     """Five-point estimates of `pairs` (target, source) of a scene; SIFT runs once per frame.
+    `frames`: where the frames are read, at which size and K (``workbench.data.originals``;
+    default: the prepared frames with cam.txt's K). E in normalised coordinates is the same for
+    every size, so the cache holds it for the prepared scene whichever frames gave it.
     Returns the estimates and warnings (unreadable images, named by file)."""
+    frames = frames if frames is not None else frame_source(scene, "prepared")
     features: dict[int, Features | None] = {}
     warnings: list[str] = []
 
     def feats(i: int) -> Features | None:
         if i not in features:
             try:
-                features[i] = detect_features(read_image(scene.image_paths[i]), config)
+                features[i] = detect_features(frames.read(i), config)
             except WorkbenchError as e:
                 warnings.append(f"{e}; its pairs get status 3 (unreadable, epipolar weight 1)")
                 features[i] = None
@@ -445,7 +456,7 @@ def compute_pairs(
         if f_t is None or f_s is None:
             out.append(_failed(STATUS_UNREADABLE))
         else:
-            out.append(estimate_from_features(f_t, f_s, scene.K, config))
+            out.append(estimate_from_features(f_t, f_s, frames.K, config))
     return out, warnings
 
 
@@ -456,13 +467,16 @@ def write_essential_cache(
     pairs: Sequence[tuple[int, int]],
     estimates: Sequence[EssentialEstimate],
     config: FivePointConfig = FivePointConfig(),
+    frames: FrameSource | None = None,
 ) -> Path:
-    """Write the cache of one scene atomically. pairs and estimates in the same order."""
+    """Write the cache of one scene atomically. pairs and estimates in the same order; `frames`:
+    the frames they were computed from (recorded in the fingerprint's ``e_frames``)."""
     if len(pairs) != len(estimates):
         raise ValueError(f"{len(pairs)} pairs but {len(estimates)} estimates")
     P = len(pairs)
     pairs_a = np.asarray(pairs, dtype=np.int64).reshape(P, 2)
-    meta = scene_fingerprint(scene, length, stride, config)
+    frames = frames if frames is not None else frame_source(scene, "prepared")
+    meta = {**scene_fingerprint(scene, length, stride, config), "e_frames": frames.fingerprint()}
     return atomic_save_npz(
         cache_path(scene, length, stride),
         targets=pairs_a[:, 0],

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 
+from workbench.cli_types import existing_dir, finite_float, int_range, output_file, parsed
+
 NAME = "essential"
 HELP = "Five-point essential matrices (SIFT + RANSAC) for every snippet pair, cached per scene."
 
@@ -17,15 +19,57 @@ _CHUNK_TARGETS = 48  # targets per work unit: big enough to share SIFT between p
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("data", metavar="DATA", help="sequence-folder dataset root (or one scene folder)")
-    p.add_argument("--length", type=int, default=3, help="snippet length (odd, default 3)")
-    p.add_argument("--stride", type=int, default=1, help="frame stride inside a snippet (default 1)")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 = in this process)")
+    p.add_argument(
+        "data", metavar="DATA", type=existing_dir, help="sequence-folder dataset root (or one scene folder)"
+    )
+    p.add_argument("--length", type=int_range(3), default=3, help="snippet length (odd, default 3)")
+    p.add_argument("--stride", type=int_range(1), default=1, help="frame stride inside a snippet (default 1)")
+    p.add_argument(
+        "--workers", type=int_range(1), default=2, help="worker processes (default 2; 1 = in this process)"
+    )
     p.add_argument("--force", action="store_true", help="recompute scenes whose cache is valid")
-    p.add_argument("--json", metavar="OUT", default=None, help="also write a per-pair JSON report to OUT")
-    p.add_argument("--ratio", type=float, default=0.8, help="SIFT ratio test (default 0.8)")
-    p.add_argument("--threshold", type=float, default=1.0, help="RANSAC threshold in pixels (default 1.0)")
+    p.add_argument(
+        "--json",
+        metavar="OUT",
+        type=output_file(),
+        default=None,
+        help="also write a per-pair JSON report to OUT",
+    )
+    p.add_argument(
+        "--ratio",
+        type=finite_float(0.0, 1.0, min_inclusive=False),
+        default=0.8,
+        help="SIFT ratio test: a match is kept when its distance is below RATIO times the second best's "
+        "(default 0.8)",
+    )
+    p.add_argument(
+        "--threshold",
+        type=finite_float(0.0, min_inclusive=False),
+        default=1.0,
+        help="RANSAC threshold in pixels (default 1.0)",
+    )
+    p.add_argument(
+        "--size",
+        type=parsed(_frame_size, "original, prepared or HxW"),
+        default="original",
+        metavar="original|prepared|HxW",
+        help="the frames E is computed from: 'original' (default: the full-size frames `sfmwb prepare` "
+        "made the scene from, recorded in its originals.json; a scene without one is its own "
+        "original), 'prepared' (the frames as stored), or HxW (the originals resized, e.g. 128x416). "
+        "E in normalised coordinates holds for the prepared frames whatever the size; the RANSAC "
+        "threshold is in pixels of these frames",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _frame_size(text: str):
+    """argparse type of --size (workbench.data.originals.parse_size)."""
+    from workbench.data.originals import parse_size
+
+    try:
+        return parse_size(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def find_scenes(root):
@@ -91,14 +135,27 @@ def check_frame_sizes(scene) -> None:
             )
 
 
-def _work(scene, pairs, config):
+def _work(scene, pairs, config, frames):
     """Worker: five-point estimates of some pairs of one scene (picklable in, picklable out)."""
     import cv2
 
     from workbench.fivepoint import compute_pairs
 
     cv2.setNumThreads(1)
-    return compute_pairs(scene, pairs, config)
+    return compute_pairs(scene, pairs, config, frames)
+
+
+def _cache_reason(scene, length, stride, config, frames) -> str | None:
+    """Why the scene's cache must be (re)computed for these frames, or None when it is valid."""
+    from workbench.fivepoint import check_cache, load_essential_cache
+
+    reason = check_cache(scene, length, stride, config)
+    if reason is not None:
+        return reason
+    have = load_essential_cache(scene, length, stride, config).meta.get("e_frames")
+    if have != frames.fingerprint():
+        return f"computed from other frames ({have}), --size asks for {frames.fingerprint()}"
+    return None
 
 
 def _records(scene, cache):
@@ -148,12 +205,12 @@ def _run(args) -> int:
     from tqdm import tqdm
 
     from workbench.atomic import atomic_write_json
+    from workbench.data.originals import frame_source
     from workbench.data.snippets import check_snippet_options, snippet_pairs
     from workbench.errors import WorkbenchError
     from workbench.fivepoint import (
         STATUS_NAMES,
         FivePointConfig,
-        check_cache,
         load_essential_cache,
         write_essential_cache,
     )
@@ -170,10 +227,11 @@ def _run(args) -> int:
 
     for scene in scenes:
         check_frame_sizes(scene)
+    # where each scene's frames are read (originals by default), checked before any work
+    frames = {scene.path: frame_source(scene, args.size) for scene in scenes}
     todo, skipped = [], []
     for scene in scenes:
-        reason = None if args.force else check_cache(scene, args.length, args.stride, config)
-        if args.force or reason is not None:
+        if args.force or _cache_reason(scene, args.length, args.stride, config, frames[scene.path]):
             todo.append(scene)
         else:
             skipped.append(scene)
@@ -205,7 +263,7 @@ def _run(args) -> int:
         for k in sorted(chunks):
             pairs += chunks[k][0]
             estimates += chunks[k][1]
-        write_essential_cache(scene, args.length, args.stride, pairs, estimates, config)
+        write_essential_cache(scene, args.length, args.stride, pairs, estimates, config, frames[scene.path])
         counts.update(e.status for e in estimates)
 
     for si in results:
@@ -234,7 +292,7 @@ def _run(args) -> int:
     try:
         if args.workers == 1 or len(units) <= 1:
             for si, k, pairs in units:
-                accept(si, k, pairs, _work(todo[si], pairs, config))
+                accept(si, k, pairs, _work(todo[si], pairs, config, frames[todo[si].path]))
         else:
             ctx = mp.get_context("spawn")  # no fork of a process that may hold OpenCV or torch threads
             from workbench.children import die_with_parent
@@ -243,7 +301,8 @@ def _run(args) -> int:
                 max_workers=min(args.workers, len(units)), mp_context=ctx, initializer=die_with_parent
             ) as pool:  # a killed essential leaves no worker running
                 futures = {
-                    pool.submit(_work, todo[si], pairs, config): (si, k, pairs) for si, k, pairs in units
+                    pool.submit(_work, todo[si], pairs, config, frames[todo[si].path]): (si, k, pairs)
+                    for si, k, pairs in units
                 }
                 for fut in as_completed(futures):
                     si, k, pairs = futures[fut]

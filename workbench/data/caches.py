@@ -6,7 +6,8 @@ fingerprint (frames, content, size, K, options) differs from the scene on disk:
 
 - ``<scene>/essential_L{length}_s{stride}.npz``: the five-point step (``workbench.fivepoint``),
   arrays ``targets (P,)``, ``sources (P,)``, ``E (P,3,3)``, ``R (P,3,3)``, ``t (P,3)``,
-  ``inliers (P,)``, ``status (P,) int8`` (``STATUS_*``) and ``meta``, the JSON fingerprint;
+  ``inliers (P,)``, ``status (P,) int8`` (``STATUS_*``) and ``meta``, the JSON fingerprint
+  (with ``e_frames``: size, K and kind of the frames E came from, by default the originals);
   read with :func:`load_essential_cache` -> :class:`EssentialCache`.
 - ``<scene>/flow_dis_L{length}_s{stride}.npz``: DIS flow (``workbench.dense_flow``), arrays
   ``targets (P,)``, ``sources (P,)``, ``flow (P,H,W,2) float32`` and ``meta``; read with
@@ -74,7 +75,7 @@ STATUS_NAMES = {0: "ok", 1: "too few matches", 2: "degenerate", 3: "unreadable"}
 """The status of a five-point pair as the cache stores it (meanings: ``workbench.fivepoint``)."""
 
 ESSENTIAL_CACHE_FORMAT = "sfmwb-essential"
-ESSENTIAL_CACHE_VERSION = 2  # 2: the fingerprint covers the frames' content
+ESSENTIAL_CACHE_VERSION = 3  # 2: the fingerprint covers the frames' content; 3: E from the originals
 FLOW_CACHE_FORMAT = "sfmwb-flow"
 FLOW_CACHE_VERSION = 1
 
@@ -277,6 +278,12 @@ def load_essential_cache(
         raise WorkbenchError(
             f"{path}: unreadable five-point cache ({e}); rerun `sfmwb essential DATA --force`"
         ) from None
+    if meta.get("format") == ESSENTIAL_CACHE_FORMAT and meta.get("version") != ESSENTIAL_CACHE_VERSION:
+        raise WorkbenchError(
+            f"{path}: written by an older sfmwb (cache version {meta.get('version')}, now "
+            f"{ESSENTIAL_CACHE_VERSION}: E from the full-size originals); rebuild it with "
+            f"`sfmwb essential {scene.path.parent} --length {length} --stride {stride} --force`"
+        )
     want = essential_cache_fingerprint(scene, length, stride, config.as_dict() if config else None)
     fields = ["format", "version", "frames", "image_size", "K", "length", "stride"] + (
         ["config"] if config else []
