@@ -33,11 +33,11 @@ arrays ``targets (P,)``, ``sources (P,)``, ``E (P,3,3)``, ``R (P,3,3)``, ``t (P,
 dataset it was computed from (frame names, image size, K, snippet options, five-point settings,
 and each frame's content: its size in bytes and CRC-32) and ``e_frames``, the frames E was
 computed from: by default the full-size originals that ``sfmwb prepare`` recorded
-(``workbench.data.originals``), whose E in normalised coordinates is the prepared frames' E. A cache whose fingerprint does not
-match the scene on disk is refused, so a cache of another version of a dataset with the same
-frame names (another synth seed, re-prepared frames) is never used. The format, its reader and
-the status codes live in ``workbench.data.caches`` (beside the data, which reads it); this module
-computes and writes.
+(``workbench.data.originals``), whose E in normalised coordinates is the prepared frames' E.
+A cache whose fingerprint does not match the scene on disk is refused, so a cache of another
+version of a dataset with the same frame names (another synth seed, re-prepared frames) is
+never used. The format, its reader and the status codes live in ``workbench.data.caches``
+(beside the data, which reads it); this module computes and writes.
 
 This module imports only numpy and OpenCV (no torch), so the worker processes of
 ``sfmwb essential`` start fast.
