@@ -13,14 +13,23 @@ import math
 import typing
 from typing import Any, Literal
 
+from workbench.cli_types import Number, finite_float, int_range
+
 __all__ = ["ObjectiveConfig", "DEFAULT_MAX_RESIDUAL", "objective_field_help"]
 
 DEFAULT_MAX_RESIDUAL = 5.0
 """The paper's bound on the epipolar residual before exp: weights <= e^5."""
 
 
-def _f(default: Any, help: str) -> Any:
-    return dataclasses.field(default=default, metadata={"help": help})
+def _f(default: Any, help: str, type: Number | None = None) -> Any:
+    """A field with its help and, for a number, its range as a workbench.cli_types validator:
+    the `sfmwb train` option's argparse type and the check of ``__post_init__``."""
+    metadata = {"help": help} if type is None else {"help": help, "type": type}
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+_WEIGHT = finite_float(0.0)  # a term's weight: 0 turns it off
+_POSITIVE = finite_float(0.0, min_inclusive=False)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,7 +46,9 @@ class ObjectiveConfig:
         "edge_aware",
         "Edge-aware first order on inverse depth (eq. 5) or SfMLearner's second order on disparity.",
     )
-    smooth_weight: float = _f(0.2, "lambda_smooth at scale 0; scale l uses smooth_weight / smooth_decay^l.")
+    smooth_weight: float = _f(
+        0.2, "lambda_smooth at scale 0; scale l uses smooth_weight / smooth_decay^l.", _WEIGHT
+    )
     normalize_disp: bool = _f(
         True,
         "Unit-mean inverse depth. Applied by the DispNet (the trainer builds it with ``normalize_output = "
@@ -48,9 +59,10 @@ class ObjectiveConfig:
         "With normalize_disp: the mean each inverse-depth map is normalised to (the paper: 1). The pose "
         "net's output is scaled by 0.01 (SfMLearner), so the mean sets which translation scale the pose net "
         "must reach: SfMLearner's unnormalised disparity starts at 10 * sigmoid(0) = 5.",
+        _POSITIVE,
     )
     exp_weight: float = _f(
-        0.2, "Weight of the explainability regulariser at every scale ('explainability' only)."
+        0.2, "Weight of the explainability regulariser at every scale ('explainability' only).", _WEIGHT
     )
     residual: Literal["algebraic", "sampson", "sampson_px"] = _f(
         "algebraic",
@@ -60,9 +72,12 @@ class ObjectiveConfig:
     max_residual: float = _f(
         DEFAULT_MAX_RESIDUAL,
         "Bound on r / residual_temperature before exp (weight <= exp(max_residual)); see losses.epipolar.",
+        _POSITIVE,
     )
     residual_temperature: float = _f(
-        1.0, "w = exp(min(r / T, max_residual)): T < 1 sharpens a residual that is small in its units."
+        1.0,
+        "w = exp(min(r / T, max_residual)): T < 1 sharpens a residual that is small in its units.",
+        _POSITIVE,
     )
     weight_norm: Literal["none", "mean"] = _f(
         "none", "'mean': divide the epipolar weight by its (detached) mean over each image's valid pixels."
@@ -80,7 +95,9 @@ class ObjectiveConfig:
         "What the smoothness is applied to: the (normalised) disparity, or the depth 1/disparity.",
     )
     smooth_decay: float = _f(
-        2.0, "Scale l's smoothness weight is smooth_weight / smooth_decay^l (SfmLearner-Pytorch: 2.3)."
+        2.0,
+        "Scale l's smoothness weight is smooth_weight / smooth_decay^l (SfmLearner-Pytorch: 2.3).",
+        _POSITIVE,
     )
     moving_evidence: Literal["none", "flow", "automask", "flow+automask"] = _f(
         "none",
@@ -91,9 +108,11 @@ class ObjectiveConfig:
         "auto-mask: objects moving with the camera, a still camera); or both.",
     )
     flow_tau_px: float = _f(
-        1.0, "With moving_evidence 'flow': the residual (px) at which a pixel's weight falls to 1/e."
+        1.0,
+        "With moving_evidence 'flow': the residual (px) at which a pixel's weight falls to 1/e.",
+        _POSITIVE,
     )
-    num_scales: int = _f(4, "Scales of the disparity pyramid the objective expects.")
+    num_scales: int = _f(4, "Scales of the disparity pyramid the objective expects.", int_range(1, 6))
     padding_mode: Literal["zeros", "border"] = _f(
         "zeros", "grid_sample padding for the warp (invalid pixels are excluded either way)."
     )
@@ -116,20 +135,10 @@ class ObjectiveConfig:
                 raise ValueError(f"{f.name}={value!r}: must be a finite number")
             if hint is bool and not isinstance(value, bool):
                 raise ValueError(f"{f.name}={value!r}: must be true or false")
-        for field in ("smooth_weight", "exp_weight"):
-            if not getattr(self, field) >= 0:
-                raise ValueError(f"ObjectiveConfig.{field} must be >= 0, got {getattr(self, field)}")
-        for field in (
-            "max_residual",
-            "residual_temperature",
-            "smooth_decay",
-            "normalized_disp_mean",
-            "flow_tau_px",
-        ):
-            if not getattr(self, field) > 0:
-                raise ValueError(f"ObjectiveConfig.{field} must be > 0, got {getattr(self, field)}")
-        if not 1 <= self.num_scales <= 6:
-            raise ValueError(f"ObjectiveConfig.num_scales must be in 1..6, got {self.num_scales}")
+        for f in dataclasses.fields(self):  # the ranges: the validators of the train options
+            check = f.metadata.get("type")
+            if check is not None and (problem := check.problem(getattr(self, f.name))):
+                raise ValueError(f"ObjectiveConfig.{f.name} {problem}")
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)

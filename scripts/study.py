@@ -269,6 +269,7 @@ def make_data(study: Study, work: Path, places: dict) -> Path:
     killed call leaves no WORK/data that looks made."""
     from workbench.data.folders import list_scenes, write_split
 
+    work = Path(work).absolute()  # the stages run in the checkout: a relative WORK would land there
     data = work / "data"
     recipe = data_recipe(study)
     mark = data / DATA_MARK
@@ -773,10 +774,12 @@ def run_study(args: argparse.Namespace) -> int:
     )
     if not todo:
         return 0
-    work = Path(args.work)
+    # relative --work / --data mean what they mean where the user runs this script: the data
+    # stages run with the checkout as their working folder, where a relative path would land
+    work = Path(args.work).absolute()
     work.mkdir(parents=True, exist_ok=True)
     places = {"shared": Path(args.shared).resolve(), "work": work.resolve(), "study": study.folder.resolve()}
-    data = Path(args.data) if args.data else make_data(study, work, places)
+    data = Path(args.data).absolute() if args.data else make_data(study, work, places)
     base = baselines(data, study, work, places)
     study.runs_dir.mkdir(parents=True, exist_ok=True)
     lock = threading.Lock()

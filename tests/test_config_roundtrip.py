@@ -19,6 +19,13 @@ def _through_json(cfg: TrainConfig) -> TrainConfig:
     return TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
 
 
+@pytest.fixture(autouse=True)
+def _in_a_folder_with_data(tmp_path, monkeypatch):
+    """`sfmwb train DATA` checks at parse time that DATA is a folder: one here, named DATA."""
+    (tmp_path / "DATA").mkdir()
+    monkeypatch.chdir(tmp_path)
+
+
 def _cli_config(*argv: str) -> TrainConfig:
     from workbench.cli import build_parser
     from workbench.commands.train import config_from_args

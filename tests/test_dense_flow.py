@@ -7,6 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
+from support.cli_faults import cli, error_line
 
 from workbench.cli import main
 from workbench.data.folders import list_scenes, load_scene
@@ -173,6 +174,9 @@ class TestFlowCache:
         assert not [p for p in scene.path.iterdir() if "partial" in p.name or p.name.startswith(".")]
 
     def test_bad_options_exit_2(self, small, capsys):
-        assert main(["flow", str(small), "--length", "4"]) == 2
-        assert main(["flow", str(small), "--refine-iterations", "-3"]) == 2
-        assert "variational_iterations must be a non-negative integer" in capsys.readouterr().err
+        code, _, err = cli(capsys, "flow", small, "--length", "4")
+        assert code == 2 and "snippet length must be odd" in error_line(err)
+        code, _, err = cli(capsys, "flow", small, "--refine-iterations", "-3")
+        assert code == 2
+        assert "argument --refine-iterations: must be an integer >= 0, got '-3'" in error_line(err)
+        assert not list(small.rglob("flow_dis_*.npz"))

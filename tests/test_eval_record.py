@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
+from support.cli_faults import cli, error_line
 from test_kitti_tree import WALL, make_kitti_raw
 
 from workbench.cli import main
@@ -81,24 +81,13 @@ def test_record_to_unwritable_path_fails_before_work(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     out = tmp_path / "r.json"
-    rc = main(
-        [
-            "eval",
-            "depth",
-            "--kitti-raw",
-            str(raw),
-            "--split",
-            str(split),
-            "--predictions",
-            str(pred),
-            "--record",
-            str(blocker / "eval.rrd"),
-            "--json",
-            str(out),
-            "--no-progress",
-        ]
+    rc, _, err = cli(
+        capsys,
+        *["eval", "depth", "--kitti-raw", raw, "--split", split, "--predictions", pred],
+        *["--record", blocker / "eval.rrd", "--json", out, "--no-progress"],
     )
-    assert rc == 2 or pytest.fail(capsys.readouterr().err)
+    assert rc == 2, err  # refused as --record is read, before any work
+    assert f"argument --record: '{blocker / 'eval.rrd'}': '{blocker}' is a file" in error_line(err)
     assert not out.exists()
 
 

@@ -396,13 +396,15 @@ def test_binary_snippet_pose_file(capsys, tmp_path, data):
         ["eval", "depth", "--data", "{data}", "--predictions", "{tmp}/none.npy", "--json", "{tmp}/folder"],
         ["eval", "pose", "--data", "{data}", "--five-point", "--json", "{tmp}/folder", "--no-progress"],
         ["essential", "{data}", "--json", "{tmp}/folder", "--no-progress", "--workers", "1"],
-        ["import-checkpoint", "--dispnet", "a", "--posenet", "b", "--out", "{tmp}/folder"],
+        ["import-checkpoint", "--dispnet", "{tmp}/a", "--posenet", "{tmp}/b", "--out", "{tmp}/folder"],
     ],
     ids=["eval-depth-json", "eval-pose-json", "essential-json", "import-checkpoint-out"],
 )
 def test_output_file_is_an_existing_folder(capsys, tmp_path, copy, argv):
     folder = tmp_path / "folder"
     folder.mkdir()
+    for name in ("none.npy", "a", "b"):  # inputs that exist, so that the output is what is refused
+        (tmp_path / name).write_bytes(b"")
     argv = [a.format(data=copy, tmp=tmp_path) for a in argv]
     fails(capsys, *argv, needles=[folder, "is a folder"])
     assert list(folder.iterdir()) == []
@@ -537,11 +539,12 @@ def test_disk_full_during_a_report(capsys, tmp_path, data, monkeypatch):
 @pytest.mark.parametrize(
     "args,needle",
     [
-        (["--height", "16000", "--width", "16000"], "too large"),
-        (["--height", "8192", "--width", "32"], "too large"),
-        (["--frames", "100000000"], "frames must be between"),
+        (["--height", "16000", "--width", "16000"], "argument --height: must be an integer in 32..4096"),
+        (["--height", "8192", "--width", "32"], "argument --height: must be an integer in 32..4096"),
+        (["--height", "2048", "--width", "4096"], "too large"),  # each side fits, the pixels do not
+        (["--frames", "100000000"], "argument --frames: must be an integer in 3..100000"),
     ],
-    ids=["16000x16000", "8192-high", "frames"],
+    ids=["16000x16000", "8192-high", "2048x4096", "frames"],
 )
 def test_synth_absurd_size(capsys, tmp_path, args, needle):
     out = tmp_path / "world"

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from support.cli_faults import error_line, fails
+from support.cli_faults import cli, error_line, fails
 
 from workbench.cli import main
 
@@ -71,7 +71,11 @@ def test_train_leaves_no_folder_behind_when_it_refuses(capsys, data, tmp_path, t
 def test_train_out_pointing_at_a_file(capsys, data, tmp_path, tiny_train_argv):
     out = tmp_path / "a-file"
     out.write_bytes(b"mine")
-    fails(capsys, *_train(data, out, tiny_train_argv, "--steps", "1"), needles=[out, "not a folder"])
+    fails(
+        capsys,
+        *_train(data, out, tiny_train_argv, "--steps", "1"),
+        needles=[out, "argument --out", "is a file; must be a folder"],
+    )
     assert out.read_bytes() == b"mine"
 
 
@@ -235,18 +239,18 @@ def test_resume_from_elsewhere_with_a_same_named_other_dataset_is_refused(
 @pytest.mark.parametrize(
     "option, needle",
     [
-        (["--lr", "-1"], "--lr must be > 0"),
-        (["--lr", "0"], "--lr must be > 0"),
-        (["--lr", "nan"], "--lr must be a finite number"),
-        (["--lr", "inf"], "--lr must be a finite number"),
-        (["--beta1", "1.5"], "--beta1 must be in [0, 1)"),
-        (["--beta2", "-0.1"], "--beta2 must be in [0, 1)"),
-        (["--scale-max", "nan"], "--scale-max must be a finite number"),
+        (["--lr", "-1"], "argument --lr: must be a finite number > 0, got '-1'"),
+        (["--lr", "0"], "argument --lr: must be a finite number > 0, got '0'"),
+        (["--lr", "nan"], "argument --lr: must be a finite number > 0, got 'nan'"),
+        (["--lr", "inf"], "argument --lr: must be a finite number > 0, got 'inf'"),
+        (["--beta1", "1.5"], "argument --beta1: must be a number in [0, 1), got '1.5'"),
+        (["--beta2", "-0.1"], "argument --beta2: must be a number in [0, 1), got '-0.1'"),
+        (["--scale-max", "nan"], "argument --scale-max: must be a finite number >= 1, got 'nan'"),
         (["--objective", "smooth_weight=abc"], "smooth_weight='abc': must be a number"),
         (["--objective", "num_scales=2.5"], "num_scales=2.5: must be an integer"),
         (["--objective", "max_residual=inf"], "max_residual=inf: must be a finite number"),
         (["--objective", "normalize_disp=maybe"], "normalize_disp='maybe': must be true or false"),
-        (["--max-residual", "nan"], "max_residual=nan: must be a finite number"),
+        (["--max-residual", "nan"], "argument --max-residual: must be a finite number > 0, got 'nan'"),
     ],
 )
 def test_bad_numbers_are_named_before_anything_runs(capsys, data, tmp_path, tiny_train_argv, option, needle):
@@ -259,12 +263,19 @@ def test_bad_numbers_are_named_before_anything_runs(capsys, data, tmp_path, tiny
 @pytest.mark.parametrize(
     "option, needle",
     [
-        (["--port", "70000"], "must be 0..65535"),
-        (["--port", "-5"], "must be 0..65535"),
-        (["--port", "eighty"], "not a port number"),
+        (["--port", "70000"], "argument --port: must be an integer in 0..65535 (0: a free one), got '70000'"),
+        (["--port", "-5"], "argument --port: must be an integer in 0..65535 (0: a free one), got '-5'"),
+        (
+            ["--port", "eighty"],
+            "argument --port: must be an integer in 0..65535 (0: a free one), got 'eighty'",
+        ),
         (["--host", "not a host"], "--host not a host: cannot resolve it"),
         # TEST-NET-3: an address of no interface here; binding it sends nothing
-        (["--host", "203.0.113.7"], "--host 203.0.113.7: cannot bind to it on this machine"),
+        (["--host", "203.0.113.7"], "--host 203.0.113.7: refused: it would serve beyond this machine"),
+        (
+            ["--host", "203.0.113.7", "--allow-remote"],
+            "--host 203.0.113.7: cannot bind to it on this machine",
+        ),
     ],
 )
 def test_serving_options_fail_at_once_with_one_line(capsys, data, tmp_path, command, option, needle):
@@ -272,13 +283,10 @@ def test_serving_options_fail_at_once_with_one_line(capsys, data, tmp_path, comm
     rrd.write_bytes(b"")
     argv = ["view", str(rrd)] if command == "view" else ["app", "--data", str(data)]
     t0 = time.monotonic()
-    try:
-        code = main([*argv, *option])
-    except SystemExit as e:  # argparse's own refusal of a bad value
-        code = e.code
+    code, _, err = cli(capsys, *argv, *option)  # argparse's own refusal of a bad value is exit 2 too
     assert time.monotonic() - t0 < 10  # no server was started and waited on
     assert code == 2
-    assert needle in error_line(capsys.readouterr().err)
+    assert needle in error_line(err)
 
 
 # --------------------------------------------------------------------------------------------
@@ -367,7 +375,9 @@ def test_a_checkpoint_with_pickled_objects_is_refused_saying_why(capsys, data, t
     path = tmp_path / "unsafe.pt"
     torch.save({"state": _Pickled()}, path)
     line = fails(capsys, "predict", path, data, "--out", tmp_path / "pred", needles=[path, "refused"])
-    assert "could run code" in line and "weights_only=False" in line and "trust" in line
+    assert "this file holds pickled Python objects that could run code when loaded" in line
+    assert "only weights are loaded" in line
+    assert "weights_only" not in line  # not torch's advice to load it anyway
     assert not (tmp_path / "pred").exists()
 
 
@@ -636,3 +646,25 @@ def test_prepare_refuses_to_keep_a_scene_of_another_size_and_reaps_its_own_debri
           needles=[scene / "cam.txt", "other intrinsics"])  # fmt: skip
     assert _snapshot(out) == before  # the scene and the split files untouched
     assert main(["prepare", "tum", str(src), "--out", str(out), "--height", "48", "--width", "64"]) == 0
+
+
+def test_a_run_killed_before_its_first_checkpoint_starts_afresh_with_the_same_command(
+    capsys, data, tmp_path, tiny_train_argv
+):
+    """config.json and metrics.jsonl without a checkpoint are what a fresh run killed before its
+    first save leaves: the same command removes them and trains; another config is refused."""
+    out = tmp_path / "run"
+    argv = _train(data, out, tiny_train_argv, "--steps", "1")
+    code, _, err = cli(capsys, *argv)
+    assert code == 0, err
+    for name in ("last.pt", "best.pt"):
+        (out / name).unlink(missing_ok=True)
+    left = _snapshot(out)
+    assert {"config.json", "metrics.jsonl"} <= set(left)
+    other = _train(data, out, tiny_train_argv, "--steps", "2")
+    fails(capsys, *other, needles=[out, "config.json", "of another run"])
+    assert _snapshot(out) == left
+    code, _, err = cli(capsys, *argv)
+    assert code == 0, err
+    assert "stopped before its first checkpoint removed; starting afresh" in err
+    assert (out / "last.pt").is_file()

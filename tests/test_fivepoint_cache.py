@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from support.cli_faults import cli, error_line
 
 from workbench.cli import main
 from workbench.data.folders import load_scene, read_image
@@ -154,8 +155,9 @@ def test_missing_cam_txt_names_the_file(fresh, capsys):
 
 
 def test_missing_dataset_and_bad_options(tmp_path, capsys):
-    assert main(["essential", str(tmp_path / "nope")]) == 2
-    assert "dataset folder missing" in capsys.readouterr().err
+    code, _, err = cli(capsys, "essential", tmp_path / "nope")  # refused as the option is read
+    assert code == 2
+    assert f"argument DATA: no such folder: '{tmp_path / 'nope'}'" in error_line(err)
     assert main(["essential", str(tmp_path), "--length", "4"]) == 2
     assert "odd" in capsys.readouterr().err
 

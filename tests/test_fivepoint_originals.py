@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -92,10 +93,8 @@ def test_named_size_resizes_the_originals(capsys, kitti_scene):
 @pytest.mark.parametrize("value", ["big", "0x10", "10x", "-5x20", "99999x10"])
 def test_a_bad_size_is_refused_by_the_option(capsys, kitti_scene, value):
     root, scene, _ = kitti_scene
-    with pytest.raises(SystemExit) as e:
-        cli(capsys, "essential", root, "--size", value)
-    assert e.value.code == 2
-    err = capsys.readouterr().err
+    code, _, err = cli(capsys, "essential", root, "--size", value)  # argparse's exit status
+    assert code == 2
     assert "argument --size" in err and "Traceback" not in err
     assert not essential_cache_path(scene, 3, 1).exists()
 
@@ -149,3 +148,55 @@ def test_a_cache_of_the_previous_version_is_refused_saying_how_to_rebuild(capsys
     line = fails(capsys, *argv, needles=(str(path), "older sfmwb", "--force"))
     assert f"sfmwb essential {root}" in line
     assert not (tmp_path / "run" / "last.pt").exists()
+
+
+def test_prepare_records_the_originals_and_essential_reads_them(capsys, shared_data, tmp_path):
+    """prepare kitti-odometry writes originals.json (the full-size frames it read, their K); the
+    default `sfmwb essential` computes E from them."""
+    out = tmp_path / "o6"
+    code, _, err = cli(
+        capsys,
+        "prepare",
+        "kitti-odometry",
+        shared_data / "kitti_odom_06",
+        "--min-parallax",
+        "0",
+        "--out",
+        out,
+    )
+    assert code == 0, err
+    payload = json.loads((out / "06" / ORIGINALS_FILE).read_text())
+    assert payload["image_size"] == [370, 1226]
+    assert np.allclose(payload["K"], K_FULL)
+    want = [str((shared_data / "kitti_odom_06" / "image_2" / f"{f:06d}.png").resolve()) for f in FRAMES]
+    assert [str(Path(p).resolve()) for p in payload["frames"]] == want
+    code, out_text, err = cli(capsys, "essential", out, "--workers", "1", "--no-progress")
+    assert code == 0, err
+    frames = load_essential_cache(load_scene(out / "06"), 3, 1).meta["e_frames"]
+    assert frames["kind"] == "original" and frames["size"] == [370, 1226]
+
+
+def test_prepare_video_of_a_folder_records_its_frames_as_originals(capsys, shared_data, tmp_path):
+    src = shared_data / "kitti_odom_06" / "image_2"
+    out = tmp_path / "v"
+    code, _, err = cli(
+        capsys,
+        "prepare",
+        "video",
+        src,
+        "--out",
+        out,
+        "--fx",
+        "707.0912",
+        "--min-parallax",
+        "0",
+        "--height",
+        "128",
+        "--width",
+        "416",
+    )
+    assert code == 0, err
+    (scene,) = [p for p in out.iterdir() if p.is_dir()]
+    payload = json.loads((scene / ORIGINALS_FILE).read_text())
+    assert len(payload["frames"]) == len(load_scene(scene)) == 4
+    assert payload["image_size"] == [370, 1226] and payload["K"][0][0] == pytest.approx(707.0912)

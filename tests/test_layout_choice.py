@@ -74,10 +74,12 @@ def test_a_damaged_cache_is_measured_again_and_rewritten_whole(cache_dir):
     assert [p.name for p in layout_cache_path().parent.iterdir()] == ["layout.json"]  # no temporary left
 
 
-def test_the_cli_leaves_it_unset_by_default_and_the_config_round_trips():
+def test_the_cli_leaves_it_unset_by_default_and_the_config_round_trips(tmp_path, monkeypatch):
     from workbench.cli import build_parser
     from workbench.commands.train import config_from_args
 
+    (tmp_path / "DATA").mkdir()  # DATA is checked to be a folder as it is parsed
+    monkeypatch.chdir(tmp_path)
     parser = build_parser()
     for flags, expected in (([], None), (["--channels-last"], True), (["--no-channels-last"], False)):
         args = parser.parse_args(["train", "DATA", "--out", "RUN", *flags])

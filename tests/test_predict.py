@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from support.cli_faults import error_line
+from support.cli_faults import cli, error_line
 
 from models.arch import build_networks
 from workbench.cli import main
@@ -160,8 +160,10 @@ def test_predict_plain_folder_is_centre_cropped(ckpt, tmp_path, capsys):
 
 
 def test_predict_bad_inputs(ckpt, tmp_path, capsys):
-    assert main(["predict", str(ckpt), str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
-    assert "no such file or folder" in capsys.readouterr().err
+    code, _, err = cli(capsys, "predict", ckpt, tmp_path / "nope", "--out", tmp_path / "o")
+    assert code == 2  # refused as the option is read
+    assert f"argument DATA: no such file or folder: '{tmp_path / 'nope'}'" in error_line(err)
+    assert not (tmp_path / "o").exists()
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
     assert main(["predict", str(bad), str(tmp_path), "--out", str(tmp_path / "o")]) == 2

@@ -7,6 +7,7 @@ import re
 
 import numpy as np
 import pytest
+from support.cli_faults import cli, error_line
 
 from workbench.cli import main
 from workbench.data import kitti
@@ -188,24 +189,32 @@ class TestBadInput:
     @pytest.mark.parametrize(
         "args, words",
         [
-            (["--scenes", "0"], "scenes"),
-            (["--frames", "-3"], "frames"),
-            (["--frames", "2"], "frames"),
-            (["--height", "0"], "height"),
-            (["--height", "-64"], "height"),
-            (["--width", "100"], "width 100 is not divisible by 8"),
-            (["--height", "24"], "height 24 is too small"),
-            (["--moving", "-1"], "moving"),
-            (["--scenes", "2", "--val-scenes", "2"], "val_scenes"),
-            (["--seed", "-1"], "seed"),
+            (["--scenes", "0"], "argument --scenes: must be an integer in 1..9999, got '0'"),
+            (["--frames", "-3"], "argument --frames: must be an integer in 3..100000, got '-3'"),
+            (["--frames", "2"], "argument --frames: must be an integer in 3..100000, got '2'"),
+            (
+                ["--height", "0"],
+                "argument --height: must be an integer in 32..4096, a multiple of 8, got '0'",
+            ),
+            (["--height", "-64"], "argument --height: must be an integer in 32..4096, a multiple of 8"),
+            (
+                ["--width", "100"],
+                "argument --width: must be an integer in 32..4096, a multiple of 8, got '100'",
+            ),
+            (
+                ["--height", "24"],
+                "argument --height: must be an integer in 32..4096, a multiple of 8, got '24'",
+            ),
+            (["--moving", "-1"], "argument --moving: must be an integer in 0..50, got '-1'"),
+            (["--scenes", "2", "--val-scenes", "2"], "error: sfmwb synth: val_scenes"),
+            (["--seed", "-1"], "argument --seed: must be an integer >= 0, got '-1'"),
         ],
     )
     def test_clear_one_line_error_and_nothing_written(self, tmp_path, capsys, args, words):
         out = tmp_path / "out"
-        rc = main(["synth", str(out), "--frames", "3", "--height", "32", "--width", "96"] + args)
-        err = capsys.readouterr().err
+        rc, _, err = cli(capsys, "synth", out, "--frames", "3", "--height", "32", "--width", "96", *args)
         assert rc == 2
-        assert err.startswith("error: ") and err.count("\n") == 1 and words in err
+        assert words in error_line(err)  # argparse's line naming the option, or the config's
         assert not out.exists()
         assert list(tmp_path.iterdir()) == []
 

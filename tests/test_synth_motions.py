@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.cli_faults import error_line
 
 from workbench.data.epipolar_truth import (
     CLASS_ACROSS,
@@ -137,7 +138,10 @@ class TestMotionMix:
                 ["--moving", "2", "--motion-mix", "crossing=3"],
                 "--moving 2 differs from the --motion-mix total (3)",
             ),
-            (["--ego-turn", "45"], "ego turn must be between 0 and 30 degrees"),
+            (
+                ["--ego-turn", "45"],
+                "sfmwb synth: error: argument --ego-turn: must be a number in [0, 30], got '45'",
+            ),
         ):
             r = subprocess.run(
                 [sys.executable, "-m", "workbench.cli", "synth", str(out), "--frames", "4", *extra],
@@ -145,8 +149,8 @@ class TestMotionMix:
                 text=True,
             )
             assert r.returncode == 2, r.stderr
-            lines = r.stderr.strip().splitlines()
-            assert len(lines) == 1 and lines[0].startswith("error: sfmwb synth: ") and message in lines[0]
+            line = error_line(r.stderr)  # one line: the command's own, or argparse's after its usage
+            assert line.startswith(("error: sfmwb synth: ", "sfmwb synth: error: ")) and message in line
             assert not out.exists()
 
 

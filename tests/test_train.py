@@ -93,7 +93,7 @@ def run_interrupted(data, out, steps, kill_at, every, val_every=None):
     cfg = cfg_for(data, out, steps=steps, checkpoint_every=every, val_every=val_every or every)
     with pytest.raises(KeyboardInterrupt):
         train(cfg, observers=[Kill(kill_at)])
-    assert load_checkpoint(out / "last.pt")["step"] == (kill_at // every) * every
+    assert load_checkpoint(out / "last.pt")["step"] == kill_at  # saved by the interrupt
     return train(cfg, resume=True)
 
 
@@ -107,7 +107,7 @@ def test_train_options_parse_without_torch():
         "import argparse, sys\n"
         "from workbench.commands import train\n"
         "p = argparse.ArgumentParser(); train.add_arguments(p)\n"
-        "a = p.parse_args(['D', '--out', 'R', '--residual', 'sampson_px', '--variant', 'ours'])\n"
+        "a = p.parse_args(['.', '--out', 'R', '--residual', 'sampson_px', '--variant', 'ours'])\n"
         "assert a.residual == 'sampson_px', a\n"
         "print('torch' in sys.modules)\n"
     )
@@ -117,7 +117,7 @@ def test_train_options_parse_without_torch():
 
 
 def test_resume_is_exact(data, tmp_path):
-    """8 steps straight == 4 steps (+ a step lost to the interrupt) and a resume, bit for bit.
+    """8 steps straight == 5 steps ended by an interrupt (which saves last.pt) and a resume, bit for bit.
     10 training snippets (2 scenes x 5), batch 2: 5 batches an epoch, so the run crosses an epoch."""
     straight = train(cfg_for(data, tmp_path / "a", steps=8, checkpoint_every=4, val_every=8))
     assert straight.step == 8 and (tmp_path / "a" / "best.pt").is_file()

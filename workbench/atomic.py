@@ -9,6 +9,15 @@ touching the files of a writer that is still running. Files and folders get the 
 ordinary ``open()`` / ``mkdir()`` would give them (0666 / 0777 less the umask), not mkstemp's 0600.
 A failed write (disk full, permission denied, a folder in the way) raises WorkbenchError naming
 the file and what went wrong, and leaves no temporary behind.
+
+Every write of a target first removes the temporaries of that same target that a killed writer
+left beside it (:func:`remove_stale_temporaries`, its folder listed once per process), so the
+next writer of a place clears what a kill -9 left there; readers never see them (they read the
+target name only). A folder is replaced in one step where Linux can swap two names
+(``renameat2`` with ``RENAME_EXCHANGE``): a reader sees the old folder or the new one, never
+none. Tests set ``SFMWB_TEST_KILL_AT=<target name or fnmatch pattern>`` to have the process kill
+itself (SIGKILL) just before the temporary of that target is renamed into place: a kill exactly
+mid-write.
 """
 
 from __future__ import annotations
@@ -20,7 +29,9 @@ import json
 import os
 import re
 import shutil
+import sys
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -38,6 +49,7 @@ __all__ = [
     "write_error",
     "check_file_target",
     "remove_stale_temporaries",
+    "removed_if_left_empty",
     "is_own_temporary",
 ]
 
@@ -56,6 +68,49 @@ def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+def _test_kill_point(target: Path) -> None:
+    """SIGKILL this process here when SFMWB_TEST_KILL_AT (a name, or an fnmatch pattern) matches
+    `target`'s name: the kill tests' hook, read by nothing else."""
+    pattern = os.environ.get("SFMWB_TEST_KILL_AT")
+    if pattern:
+        import fnmatch
+        import signal
+
+        if fnmatch.fnmatchcase(target.name, pattern):
+            os.kill(os.getpid(), signal.SIGKILL)
+
+
+# folder -> {target name: its temporaries} as first listed in this process (bounded: a long-lived
+# process such as the app writes into a few folders only, a command into some dozens)
+_LISTED: dict[str, dict[str, list[str]]] = {}
+_LISTED_LOCK = threading.Lock()
+
+
+def _clear_stale(target: Path) -> None:
+    """Before a write of `target`: remove the temporaries of `target` a killed writer left in its
+    folder. The folder is listed once per process, so writing many files into one folder stays
+    linear; the (rare) folder with debris of this name is listed again by the removal."""
+    folder = str(target.parent)
+    with _LISTED_LOCK:
+        found = _LISTED.get(folder)
+        if found is None:
+            found = {}
+            try:
+                entries = os.listdir(folder)
+            except OSError:
+                entries = []
+            for name in entries:
+                m = _TEMP_RE.match(name)
+                if m is not None:
+                    found.setdefault(m.group("name"), []).append(name)
+            if len(_LISTED) >= 256:
+                _LISTED.clear()
+            _LISTED[folder] = found
+        stale = found.pop(target.name, None)
+    if stale:
+        remove_stale_temporaries(target.parent, {target.name})
 
 
 def write_error(path: str | os.PathLike, e: OSError) -> WorkbenchError:
@@ -103,12 +158,14 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+        _clear_stale(path)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
         with os.fdopen(fd, "wb") as f:
             os.fchmod(f.fileno(), 0o666 & ~_umask())
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        _test_kill_point(path)
         os.replace(tmp, path)
     except BaseException as e:
         if tmp is not None:
@@ -154,9 +211,12 @@ def atomic_save_torch(path: str | os.PathLike, obj: Any) -> Path:
 def load_torch_file(path: str | os.PathLike, what: str = "torch file") -> Any:
     """`torch.load(path, weights_only=True)` on the CPU, as the counterpart of atomic_save_torch.
 
-    A missing or unreadable file (truncated, text, not a torch file, pickled code that
-    weights_only refuses) raises WorkbenchError "<path>: <what> missing" / "<path>: not a
-    readable <what> ..."."""
+    Only weights are loaded: tensors, numbers, strings and containers of them. A file that holds
+    other pickled Python objects is refused, since unpickling those could run code from the
+    file: "<path>: refused: this file holds pickled Python objects ...". The message does not
+    repeat torch's advice to load it with weights_only=False. A missing or unreadable file
+    (truncated, text, not a torch file) raises WorkbenchError "<path>: <what> missing" /
+    "<path>: not a readable <what> ..."."""
     import torch
 
     path = Path(path)
@@ -171,10 +231,9 @@ def load_torch_file(path: str | os.PathLike, what: str = "torch file") -> Any:
     except Exception as e:  # pickle, zip, KeyError (a text file), ValueError, OSError, ...
         if "Unsupported global" in str(e):  # pickled objects beyond tensors and containers
             raise WorkbenchError(
-                f"{path}: refused: it holds pickled Python objects, and loading those could run code "
-                f"from the file; if you trust its origin, convert it once to plain tensors (load it "
-                f"yourself with weights_only=False and torch.save its state dicts), or import a "
-                f"SfmLearner-Pytorch checkpoint with `sfmwb import-checkpoint`"
+                f"{path}: refused: this file holds pickled Python objects that could run code when "
+                f"loaded; only weights are loaded from a {what} (tensors, numbers, strings and "
+                "containers of them)"
             ) from None
         detail = str(e).splitlines()[0][:200] if str(e) else ""
         raise WorkbenchError(f"{path}: not a readable {what} ({type(e).__name__}: {detail})") from None
@@ -218,6 +277,7 @@ def atomic_directory(final: str | os.PathLike, overwrite: bool = False) -> Itera
     final = Path(final)
     try:
         final.parent.mkdir(parents=True, exist_ok=True)
+        _clear_stale(final)
         tmp = Path(
             tempfile.mkdtemp(prefix=f".{final.name}.{os.getpid()}.", suffix=".partial", dir=final.parent)
         )
@@ -233,24 +293,75 @@ def atomic_directory(final: str | os.PathLike, overwrite: bool = False) -> Itera
         if isinstance(e, WorkbenchError) and str(tmp) in str(e):  # name the folder the user sees
             raise WorkbenchError(str(e).replace(str(tmp), str(final))) from None
         raise
+    from workbench.interrupts import deferred
+
+    old = None
     try:
+        _test_kill_point(final)
         if final.exists():
             if not overwrite:
-                shutil.rmtree(tmp, ignore_errors=True)
                 raise FileExistsError(f"{final} exists")
-            old = final.with_name(f".{final.name}.{os.getpid()}.old.partial")
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(final, old)
-            os.replace(tmp, final)
-            shutil.rmtree(old, ignore_errors=True)
+            if not (final.is_dir() and not final.is_symlink() and _exchange(tmp, final)):
+                # two renames; a Ctrl-C or SIGTERM waits for both
+                old = final.with_name(f".{final.name}.{os.getpid()}.old.partial")
+                with deferred():
+                    shutil.rmtree(old, ignore_errors=True)
+                    os.replace(final, old)
+                    os.replace(tmp, final)
         else:
             os.replace(tmp, final)
-    except FileExistsError:
-        raise
-    except OSError as e:
+    except BaseException as e:  # an error or an interrupt: the old folder (or none) stays
+        if old is not None and old.exists() and not final.exists():
+            with contextlib.suppress(OSError):
+                os.replace(old, final)
         shutil.rmtree(tmp, ignore_errors=True)
-        raise write_error(final, e) from None
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        if isinstance(e, OSError) and not isinstance(e, FileExistsError):
+            raise write_error(final, e) from None
+        raise
+    # after an exchange the temporary name holds the old folder; after two renames `old` does
+    shutil.rmtree(tmp, ignore_errors=True)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
     _fsync_dir(final.parent)
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap the names `a` and `b` in one step (Linux renameat2 RENAME_EXCHANGE) -> whether it was
+    done; False where the system or the file system cannot (then nothing changed)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):  # glibc before 2.28
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd, rename_exchange = -100, 2
+    if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP, errno.EXDEV):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+@contextlib.contextmanager
+def removed_if_left_empty(folder: str | os.PathLike) -> Iterator[Path]:
+    """For a command that writes into `folder`: if the block fails (an error, Ctrl-C, SIGTERM)
+    and `folder` did not exist before it and is empty after it, `folder` is removed, so that a
+    failed command leaves no empty folder the user did not have. Anything in it is kept."""
+    folder = Path(folder)
+    existed = os.path.lexists(folder)
+    try:
+        yield folder
+    except BaseException:
+        if not existed:
+            with contextlib.suppress(OSError):
+                folder.rmdir()  # only if empty
+        raise
 
 
 def is_own_temporary(name: str) -> bool:

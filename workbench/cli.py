@@ -6,10 +6,10 @@ import argparse
 import importlib
 import pkgutil
 import re
-import signal
 import sys
 
 from workbench import __version__, commands
+from workbench.cli_types import DomainHelpFormatter
 from workbench.errors import WorkbenchError
 
 # The order in `sfmwb --help`: the pipeline from data to inspection.
@@ -38,12 +38,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sfmwb",
         description="SfM Workbench: train, record and inspect SfMLearner++ and SfMLearner.",
+        formatter_class=DomainHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"sfmwb {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module in _command_modules():
-        p = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
+        # each option's help ends with what its type accepts (workbench.cli_types)
+        p = sub.add_parser(
+            module.NAME, help=module.HELP, description=module.HELP, formatter_class=DomainHelpFormatter
+        )
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser
@@ -69,20 +73,26 @@ def one_line(e: BaseException) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    # A shell starts background jobs with SIGINT ignored, and Python then never raises
-    # KeyboardInterrupt: the servers (view, app) could not be stopped with Ctrl-C / SIGINT.
-    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+    """Run one `sfmwb` command -> its exit status: 0, 2 with one `error: ...` line for a
+    WorkbenchError, 128 + the signal for Ctrl-C or SIGTERM (130, 143; workbench.interrupts: both
+    raise Interrupted, so a training saves last.pt, a server stops and a write removes its
+    temporary whichever of the two ended it)."""
+    from workbench.interrupts import exit_status, handle_signals
+    from workbench.output_paths import check_command_outputs
+
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        return int(args._run(args) or 0)
-    except WorkbenchError as e:
-        print(f"error: {one_line(e)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    with handle_signals():
+        try:
+            # no command writes onto its own inputs (workbench.output_paths)
+            check_command_outputs(parser, args)
+            return int(args._run(args) or 0)
+        except WorkbenchError as e:
+            print(f"error: {one_line(e)}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt as e:
+            print("interrupted", file=sys.stderr)
+            return exit_status(e)
 
 
 if __name__ == "__main__":

@@ -14,8 +14,12 @@ _ERROR = re.compile(r"^(?:sfmwb(?: [\w-]+)*: )?error:")
 
 
 def cli(capsys, *argv) -> tuple[int, str, str]:
-    """`sfmwb argv` in this process -> (exit code, stdout, stderr)."""
-    code = main([str(a) for a in argv])
+    """`sfmwb argv` in this process -> (exit code, stdout, stderr). argparse's refusal of an
+    option value (and --help) ends in SystemExit: its code is returned, as the shell sees it."""
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as e:
+        code = e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     cap = capsys.readouterr()
     return code, cap.out, cap.err
 
@@ -29,7 +33,8 @@ def error_line(err: str) -> str:
 
 
 def fails(capsys, *argv, needles=()) -> str:
-    """Run `sfmwb argv`: exit status 2 and one error line holding every needle -> that line."""
+    """Run `sfmwb argv`: exit status 2 (a WorkbenchError, or argparse refusing an option value)
+    and one error line holding every needle -> that line."""
     code, out, err = cli(capsys, *argv)
     assert code == 2, (code, out, err)
     line = error_line(err)

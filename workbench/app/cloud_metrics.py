@@ -11,10 +11,12 @@ import numpy as np
 
 from workbench.app.failure import cloud_metrics
 from workbench.app.scene import cloud_points
+from workbench.memo import BoundedCache
 
 __all__ = ["CloudMetrics", "SETTLE_S"]
 
 SETTLE_S = 0.3  # metrics start once a frame has been shown this long
+MAX_RESULTS = 4096  # (scene, frame, model) entries kept; a frame shown again is computed again
 
 
 class CloudMetrics:
@@ -30,7 +32,8 @@ class CloudMetrics:
         done: Callable[[str, int], None],
         log: Callable[[str], None],
     ):
-        self.results: dict[tuple[str, int, str], dict[str, float]] = {}
+        # written by the render thread (queued: {}) and the worker, read by both (workbench.memo)
+        self.results = BoundedCache(MAX_RESULTS)
         self.pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="sfmwb-metrics")
         self._shown, self._done, self._log = shown, done, log
         self._stop = threading.Event()
@@ -50,9 +53,9 @@ class CloudMetrics:
     ) -> None:
         """pred, gt: (H, W) depth in the camera frame (pred median-scaled); K: (3, 3)."""
         key = (scene, frame, name)
-        if key in self.results:
+        _, queued = self.results.setdefault(key, {})
+        if not queued:
             return
-        self.results[key] = {}
 
         def shown() -> bool:
             return not self._stop.is_set() and self._shown(scene, frame)
@@ -66,7 +69,7 @@ class CloudMetrics:
             try:
                 p, _ = cloud_points(pred, K, np.eye(4), max_depth=max_depth)
                 g, _ = cloud_points(gt, K, np.eye(4), max_depth=max_depth)
-                self.results[key] = cloud_metrics(p, g)
+                self.results.put(key, cloud_metrics(p, g))
             except Exception as e:  # a failing metric must not break the app
                 self._log(f"warning: point-cloud metrics of {name} at frame {frame} failed: {e}")
                 return

@@ -4,11 +4,10 @@ source) and the reduced frames the frustums show."""
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 
 from workbench.data.folders import SceneData
+from workbench.memo import BoundedCache
 
 __all__ = ["FrameCache"]
 
@@ -16,24 +15,22 @@ THUMB_WIDTH = 208  # a quarter of the JPEG work of a 416-wide frame in every fru
 
 
 class FrameCache:
+    """The `size` frames read last (workbench.memo.BoundedCache: the render thread and the
+    point-cloud worker share it)."""
+
     def __init__(self, size: int = 24):
         self.size = size
-        self._images: dict[tuple[str, int], np.ndarray] = {}
-        self._lock = threading.Lock()
+        self._images = BoundedCache(size)
 
     def read(self, scene: SceneData, i: int) -> np.ndarray:
         """Frame i (H, W, 3) uint8, read-only."""
-        key = (scene.name, i)
-        with self._lock:
-            img = self._images.get(key)
-        if img is None:
+
+        def load() -> np.ndarray:
             img = scene.read_image(i)
             img.setflags(write=False)
-            with self._lock:
-                self._images[key] = img
-                while len(self._images) > self.size:
-                    self._images.pop(next(iter(self._images)))
-        return img
+            return img
+
+        return self._images.get_or_make((scene.name, i), load)
 
     def thumbnail(self, scene: SceneData, i: int) -> np.ndarray:
         """Frame i at most THUMB_WIDTH pixels wide."""

@@ -24,6 +24,7 @@ from workbench.geometry_np import (
     rotation_to_quaternion,
     to_normalized,
 )
+from workbench.memo import BoundedCache
 
 __all__ = [
     "GT_NAME",
@@ -46,20 +47,22 @@ def node_name(name: str) -> str:
     return "ground_truth" if name == GT_NAME else re.sub(r"[^A-Za-z0-9_.-]", "_", name)
 
 
-_RAYS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+# shared by the render thread and the point-cloud worker (workbench.memo)
+_RAYS = BoundedCache(16)
 
 
 def _rays(K: np.ndarray, H: int, W: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
-    """Cached K^-1 [u, v, 1] of the pixel grid: rays (M, 3) float32, pix (M, 2) int."""
-    key = (H, W, stride, tuple(np.round(K, 9).ravel()))
-    if key not in _RAYS:
+    """Cached K^-1 [u, v, 1] of the pixel grid: rays (M, 3) float32, pix (M, 2) int (read-only)."""
+
+    def make():
         v, u = np.mgrid[0:H:stride, 0:W:stride]
         pix = np.stack([u.ravel(), v.ravel()], 1)
-        rays = to_normalized(pix, K)  # (M, 3)
-        if len(_RAYS) > 16:
-            _RAYS.clear()
-        _RAYS[key] = (np.ascontiguousarray(rays, np.float32), pix)
-    return _RAYS[key]
+        rays = np.ascontiguousarray(to_normalized(pix, K), np.float32)  # (M, 3)
+        rays.setflags(write=False)
+        pix.setflags(write=False)
+        return rays, pix
+
+    return _RAYS.get_or_make((H, W, stride, tuple(np.round(K, 9).ravel())), make)
 
 
 def cloud_points(

@@ -9,6 +9,12 @@ Threads: viser calls the callbacks from its thread pool (and synchronously when 
 handle's value); a play loop advances the frame; a worker computes point-cloud metrics
 (:mod:`workbench.app.cloud_metrics`). What is loaded before the server starts:
 :mod:`workbench.app.inputs`; per-scene caches: :mod:`workbench.app.scene_cache`.
+
+What these threads share: the view state (immutable snapshots; a render takes one and reads
+nothing else of the view), written only by callbacks that read their handles under one GUI lock
+(so the state ends as the handles show, whatever order several clients' callbacks run in); the
+scene nodes, touched under the render lock; and the in-memory caches (frames, rays, the
+diagnostics caches, point-cloud metrics), each a bounded ``workbench.memo.BoundedCache``.
 """
 
 from __future__ import annotations
@@ -58,6 +64,10 @@ class WorkbenchApp:
         first = self.dataset.scenes[0]
         self.state = AppState(ViewState(scene=first.name), {s.name: len(s) for s in self.dataset.scenes})
         self._render_lock = threading.RLock()
+        # held while a callback reads the handles it was called for and writes the state, so
+        # that after concurrent changes (several browser tabs, the play loop) the state is what
+        # the handles show (re-entrant: setting a handle runs its callback in the same thread)
+        self._gui_lock = threading.RLock()
         self._pending_lock = threading.Lock()
         self._render_wanted = threading.Event()
         self._hold = 0
@@ -136,24 +146,22 @@ class WorkbenchApp:
 
         sc = self.scrub
         sc.gui_scene.on_update(lambda _: self._on_scene_changed())
-        sc.gui_frame.on_update(lambda e: self._changed(frame=int(e.target.value)))
+        sc.gui_frame.on_update(lambda _: self._changed(frame=lambda: int(sc.gui_frame.value)))
         sc.gui_prev.on_click(lambda _: self._step(-1))
         sc.gui_next.on_click(lambda _: self._step(+1))
         sc.gui_play.on_click(lambda _: self._toggle_play())
-        sc.gui_fps.on_update(lambda e: self._changed(fps=float(e.target.value)))
+        sc.gui_fps.on_update(lambda _: self._changed(fps=lambda: float(sc.gui_fps.value)))
         for name, h in self.view.gui_visible.items():
-            h.on_update(lambda e, n=name: self._changed_visible(n, e.target.value))
-        self.view.gui_color.on_update(lambda e: self._changed(color_mode=e.target.value))
-        self.view.gui_point_size.on_update(lambda e: self._changed(point_size=float(e.target.value)))
+            h.on_update(lambda _, n=name, h=h: self._changed_visible(n, lambda: bool(h.value)))
+        v = self.view
+        v.gui_color.on_update(lambda _: self._changed(color_mode=lambda: v.gui_color.value))
+        v.gui_point_size.on_update(lambda _: self._changed(point_size=lambda: float(v.gui_point_size.value)))
         self.view.gui_trajectories.on_update(lambda _: self._apply_trajectories())
         self.view.gui_camera.on_click(lambda _: self._place_camera())
-        self.epi.gui_u.on_update(
-            lambda _: self._changed(pixel=(int(self.epi.gui_u.value), int(self.epi.gui_v.value)))
-        )
-        self.epi.gui_v.on_update(
-            lambda _: self._changed(pixel=(int(self.epi.gui_u.value), int(self.epi.gui_v.value)))
-        )
-        self.epi.gui_clear.on_click(lambda _: self._changed(pixel=None))
+        pixel = lambda: (int(self.epi.gui_u.value), int(self.epi.gui_v.value))  # noqa: E731
+        self.epi.gui_u.on_update(lambda _: self._changed(pixel=pixel))
+        self.epi.gui_v.on_update(lambda _: self._changed(pixel=pixel))
+        self.epi.gui_clear.on_click(lambda _: self._changed(pixel=lambda: None))
         f = self.failure
         for h in (f.gui_ranking, f.gui_model, f.gui_other):
             h.on_update(lambda _: self._update_failures())
@@ -161,23 +169,29 @@ class WorkbenchApp:
             b.on_click(lambda _, k=k: self.choose_failure(k))
         s.scene.on_click()(self._on_scene_click)
 
-    def _changed(self, **changes) -> None:
-        self.state.update(**changes)
+    def _changed(self, **readers: Callable[[], object]) -> None:
+        """Set state fields from their handles' values, read now (under the GUI lock: a callback
+        that ran late cannot put back a value the handle no longer shows)."""
+        with self._gui_lock:
+            self.state.update(**{k: read() for k, read in readers.items()})
         self.request_render()
 
-    def _changed_visible(self, name: str, shown: bool) -> None:
-        self.state.set_visible(name, shown)
+    def _changed_visible(self, name: str, shown: Callable[[], bool]) -> None:
+        with self._gui_lock:
+            self.state.set_visible(name, shown())
         self.request_render()
 
-    def _step(self, delta: int) -> None:
-        view = self.state.step(delta)
-        self.scrub.gui_frame.value = view.frame  # fires the slider's callback if it moved
+    def _step(self, delta: int, wrap: bool = False) -> None:
+        with self._gui_lock:
+            view = self.state.step(delta, wrap=wrap)
+            self.scrub.gui_frame.value = view.frame  # fires the slider's callback if it moved
 
     def _toggle_play(self) -> None:
-        playing = not self.state.view.playing
-        self.state.update(playing=playing)
-        self.scrub.gui_play.label = "Pause" if playing else "Play"
-        self.scrub.gui_play.icon = "player-pause" if playing else "player-play"
+        with self._gui_lock:
+            playing = not self.state.view.playing
+            self.state.update(playing=playing)
+            self.scrub.gui_play.label = "Pause" if playing else "Play"
+            self.scrub.gui_play.icon = "player-pause" if playing else "player-play"
 
     def _play_loop(self) -> None:
         while not self._stop.is_set():
@@ -185,8 +199,7 @@ class WorkbenchApp:
             if self._stop.wait(1.0 / max(view.fps, 0.1)):
                 return
             if self.state.view.playing and self.server is not None:
-                nxt = self.state.step(1, wrap=True)
-                self.scrub.gui_frame.value = nxt.frame
+                self._step(1, wrap=True)
 
     @contextlib.contextmanager
     def _batch(self):
@@ -201,8 +214,8 @@ class WorkbenchApp:
             self.request_render()
 
     def _on_scene_changed(self) -> None:
-        name = self.scrub.gui_scene.value
-        with self._batch():
+        with self._gui_lock, self._batch():
+            name = self.scrub.gui_scene.value
             self.state.update(scene=name, frame=0, pixel=None)
             n = self.state.n_frames(name)
             self.scrub.gui_frame.max = max(n - 1, 0)
@@ -242,7 +255,7 @@ class WorkbenchApp:
         uv = pick_pixel(event.ray_origin, event.ray_direction, pts, pix)
         if uv is None:
             return
-        with self._batch():
+        with self._gui_lock, self._batch():
             self.epi.gui_u.value, self.epi.gui_v.value = uv
             self.state.update(pixel=uv)
 
@@ -260,6 +273,10 @@ class WorkbenchApp:
         return next((m for m in self.models if m.name == name), None)
 
     def _update_failures(self) -> None:
+        with self._gui_lock:
+            self._rank_failures()
+
+    def _rank_failures(self) -> None:
         f = self.failure
         scene = self.state.view.scene
         ranking = f.gui_ranking.value
@@ -287,8 +304,9 @@ class WorkbenchApp:
 
     def choose_failure(self, k: int) -> None:
         """Jump the frame slider to the k-th ranked failure case."""
-        if k < len(self.ranked):
-            self.scrub.gui_frame.value = self.ranked[k].frame
+        ranked = self.ranked  # one list: a callback may replace it meanwhile
+        if k < len(ranked):
+            self.scrub.gui_frame.value = ranked[k].frame
 
     def _apply_trajectories(self) -> None:
         name = self.state.view.scene
@@ -339,18 +357,14 @@ class WorkbenchApp:
 
 
 def serve(app: WorkbenchApp, ready: Callable[[str], None] | None = None) -> None:
-    """Run until Ctrl-C (or SIGTERM), then stop the server cleanly."""
-    import signal
-
-    stop = threading.Event()
-    old = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    """Run until Ctrl-C or SIGTERM (both a KeyboardInterrupt under `sfmwb`, workbench.interrupts),
+    then stop the server cleanly."""
     try:
         if ready:
             ready(app.url)
-        while not stop.wait(0.5):
-            pass
+        while True:
+            time.sleep(0.5)
     except KeyboardInterrupt:
         pass
     finally:
-        signal.signal(signal.SIGTERM, old)
         app.stop()

@@ -4,17 +4,21 @@ from __future__ import annotations
 
 import argparse
 
-from workbench.net_options import check_bindable_host, port_number
+from workbench.cli_types import existing_dir, existing_file, existing_path, int_range, named_path
+from workbench.net_options import add_host_options, port_number, serving_host
 
 NAME = "app"
 HELP = "open the viser workbench app: scrub a dataset, compare models, find failure cases, open recordings"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", required=True, help="dataset root (sequence folders) or one scene folder")
+    p.add_argument(
+        "--data", required=True, type=existing_dir, help="dataset root (sequence folders) or one scene folder"
+    )
     p.add_argument(
         "--model",
         action="append",
+        type=named_path(existing_path),
         default=[],
         metavar="NAME=PATH",
         help="a model: a checkpoint (this project's or an imported SfmLearner-Pytorch one) or a predictions "
@@ -23,6 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--recording",
         action="append",
+        type=existing_file,
         default=[],
         metavar="FILE.rrd",
         help="a training or evaluation recording to scrub; repeat for several",
@@ -30,21 +35,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--eval",
         action="append",
+        type=named_path(existing_file),
         default=[],
         metavar="NAME=REPORT.json",
         help="per-frame metrics of model NAME from its `sfmwb eval depth --json` report instead of the "
         "app's own; repeat for several",
     )
-    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    add_host_options(p)
     p.add_argument("--port", type=port_number, default=8080, help="port (the next free one is used if taken)")
-    p.add_argument("--snippet-length", type=int, default=3, help="frames per snippet (default 3)")
-    p.add_argument("--stride", type=int, default=1, help="frame stride within a snippet (default 1)")
+    p.add_argument(
+        "--snippet-length", type=int_range(3), default=3, help="frames per snippet, odd (default 3)"
+    )
+    p.add_argument("--stride", type=int_range(1), default=1, help="frame stride within a snippet (default 1)")
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    check_bindable_host(args.host)  # before loading anything: a bad address is one line at once
+    host = serving_host(args)  # before loading anything: a bad or remote address is one line at once
 
     import cv2
 
@@ -59,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         models=tuple(parse_model_arg(m) for m in args.model),
         recordings=tuple(Path(r) for r in args.recording),
         evals=tuple(parse_model_arg(e, "--eval") for e in args.eval),
-        host=args.host,
+        host=host,
         port=args.port,
         snippet_length=args.snippet_length,
         stride=args.stride,

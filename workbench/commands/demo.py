@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from workbench.cli_types import int_range, output_dir, text
 from workbench.demo import VARIANTS as DEFAULT_VARIANTS  # imports no torch: --help stays fast
 
 NAME = "demo"
@@ -17,15 +18,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--quick", action="store_true", help="a tiny schedule (under 3 minutes): what the tests run"
     )
-    p.add_argument("--out", default="demo-out", help="folder for data, runs and reports (default demo-out)")
     p.add_argument(
-        "--recordings", default="recordings", help="folder for the .rrd files (default recordings)"
+        "--out",
+        type=output_dir,
+        default="demo-out",
+        help="folder for data, runs and reports (default demo-out)",
     )
     p.add_argument(
-        "--steps", type=int, default=None, help="training steps per variant (default: the preset's)"
+        "--recordings",
+        type=output_dir,
+        default="recordings",
+        help="folder for the .rrd files (default recordings)",
+    )
+    p.add_argument(
+        "--steps", type=int_range(1), default=None, help="training steps per variant (default: the preset's)"
     )
     p.add_argument(
         "--variants",
+        type=text("comma-separated variant names"),
         default=",".join(DEFAULT_VARIANTS),
         help="comma-separated variants to train side by side and compare (default: %(default)s; e.g. "
         "add ours-flow: one training per core, so a third variant on 2 cores adds about half the "

@@ -74,7 +74,9 @@ def _frame_size(text: str):
 
 def find_scenes(root):
     """The scene folders of a dataset root: those listed in train.txt / val.txt if present, else
-    every sub-folder with a cam.txt or image frames; a folder with a cam.txt is itself one scene."""
+    every sub-folder with a cam.txt or image frames; a folder with a cam.txt is itself one scene.
+    Every scene is a folder inside `root` (workbench.output_paths.resolve_under), never a link
+    out of it."""
     from pathlib import Path
 
     from workbench.data.folders import IMAGE_SUFFIXES, load_scene, read_split
@@ -107,7 +109,11 @@ def find_scenes(root):
         raise WorkbenchError(
             f"{root}: no scenes (no train.txt / val.txt, no folder with a cam.txt or images)"
         )
-    return [load_scene(root / n) for n in names]  # raises naming a missing cam.txt
+    # the caches go beside each scene's frames: a scene folder that is a symbolic link out of the
+    # root would put them there (split-list entries are checked by read_split already)
+    from workbench.output_paths import resolve_under
+
+    return [load_scene(resolve_under(root, n, f"{root}: scene {n}", plain=True)) for n in names]
 
 
 def check_frame_sizes(scene) -> None:
@@ -304,9 +310,13 @@ def _run(args) -> int:
                     pool.submit(_work, todo[si], pairs, config, frames[todo[si].path]): (si, k, pairs)
                     for si, k, pairs in units
                 }
-                for fut in as_completed(futures):
-                    si, k, pairs = futures[fut]
-                    accept(si, k, pairs, fut.result())
+                try:
+                    for fut in as_completed(futures):
+                        si, k, pairs = futures[fut]
+                        accept(si, k, pairs, fut.result())
+                except BaseException:  # Ctrl-C, SIGTERM, a failed chunk: drop the queued work
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    raise
     finally:
         bar.close()
 

@@ -14,21 +14,48 @@ from __future__ import annotations
 
 import argparse
 
+from workbench.cli_types import (
+    existing_dir,
+    existing_file,
+    finite_float,
+    int_range,
+    output_dir,
+    output_file,
+    recording_target,
+    text,
+)
+
 NAME = "eval"
 HELP = "Evaluate depth (Eigen protocol, moving-object AUC, point clouds) or pose (snippet ATE, ATDE)."
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--checkpoint", metavar="CKPT", default=None, help="an sfmwb (or imported) checkpoint")
-    p.add_argument("--json", metavar="OUT", default=None, help="write the report as JSON (atomically)")
+    p.add_argument(
+        "--checkpoint",
+        metavar="CKPT",
+        type=existing_file,
+        default=None,
+        help="an sfmwb (or imported) checkpoint",
+    )
+    p.add_argument(
+        "--json",
+        metavar="OUT",
+        type=output_file(),
+        default=None,
+        help="write the report as JSON (atomically)",
+    )
     p.add_argument(
         "--record",
         metavar="PATH",
+        type=recording_target,
         default=None,
         help="record the evaluation to Rerun (.rrd file or grpc:// URL)",
     )
     p.add_argument(
-        "--device", default=None, help="torch device for --checkpoint (default: cuda if available)"
+        "--device",
+        type=text("a torch device"),
+        default=None,
+        help="torch device for --checkpoint (default: cuda if available)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress output")
 
@@ -39,13 +66,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p = sub.add_parser("depth", help="depth metrics (abs rel, sq rel, RMSE, RMSE log, d<1.25^k)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument(
-        "--kitti-raw", metavar="RAW", default=None, help="KITTI raw root (GT from velodyne + calib)"
+        "--kitti-raw",
+        metavar="RAW",
+        type=existing_dir,
+        default=None,
+        help="KITTI raw root (GT from velodyne + calib)",
     )
     src.add_argument(
-        "--data", metavar="DATA", default=None, help="sequence folders with depth/ (synthetic, TUM)"
+        "--data",
+        metavar="DATA",
+        type=existing_dir,
+        default=None,
+        help="sequence folders with depth/ (synthetic, TUM)",
     )
     p.add_argument(
         "--split",
+        type=text("an image list or a split name"),
         default=None,
         help="--kitti-raw: the image list (default: shipped test_files_eigen.txt); "
         "--data: test, val, train or all (default test.txt, else val.txt, else all)",
@@ -53,6 +89,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--predictions",
         metavar="NPY",
+        type=existing_file,
         default=None,
         help="(N, H, W) depth .npy in SfMLearner's format "
         "(rows in split order, or named by frames.txt beside it)",
@@ -60,12 +97,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--frames",
         metavar="TXT",
+        type=existing_file,
         default=None,
         help="frames.txt naming the rows (default: beside --predictions)",
     )
     p.add_argument(
         "--max-depth",
-        type=float,
+        type=finite_float(0.0, min_inclusive=False),
         nargs="+",
         default=[80.0, 50.0],
         help="caps in metres; the first is the headline (default 80 50)",
@@ -78,7 +116,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--gt-pixel-offset",
-        type=int,
+        type=int_range(0, 1),
         choices=(1, 0),
         default=1,
         help="--kitti-raw: velodyne pixel = round(u) - 1 as the KITTI devkit, SfMLearner and monodepth2 "
@@ -104,8 +142,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--pointclouds", action="store_true", help="chamfer distance and ICP RMSE/fitness per frame"
     )
-    p.add_argument("--ply", metavar="DIR", default=None, help="export predicted and GT point clouds as PLY")
-    p.add_argument("--limit", type=int, default=None, help="only the first N images (quick checks)")
+    p.add_argument(
+        "--ply",
+        metavar="DIR",
+        type=output_dir,
+        default=None,
+        help="export predicted and GT point clouds as PLY",
+    )
+    p.add_argument("--limit", type=int_range(1), default=None, help="only the first N images (quick checks)")
     _common(p)
 
     p = sub.add_parser("pose", help="snippet ATE (SfMLearner's formula and true RMSE), ATDE vs five-point")
@@ -113,27 +157,47 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src.add_argument(
         "--kitti-odometry",
         metavar="ROOT",
+        type=existing_dir,
         default=None,
         help="odometry root (sequences/, poses/) or one sequence folder (image_2/)",
     )
     src.add_argument(
-        "--data", metavar="DATA", default=None, help="sequence folders with poses.txt (synthetic, TUM)"
+        "--data",
+        metavar="DATA",
+        type=existing_dir,
+        default=None,
+        help="sequence folders with poses.txt (synthetic, TUM)",
     )
-    p.add_argument("--sequence", default=None, help="--kitti-odometry: sequence name, e.g. 09")
+    p.add_argument(
+        "--sequence",
+        type=text("a sequence name"),
+        default=None,
+        help="--kitti-odometry: sequence name, e.g. 09",
+    )
     p.add_argument(
         "--cam",
-        type=int,
+        type=int_range(0),
         default=None,
         help="--kitti-odometry: camera, e.g. 0 for the left grayscale one (default: 2 where image_2/ "
         "exists, else the only image_N/ folder)",
     )
     p.add_argument(
-        "--frames", default=None, metavar="FIRST-LAST", help="--kitti-odometry: only these frames, e.g. 12-14"
+        "--frames",
+        type=text("FIRST-LAST"),
+        default=None,
+        metavar="FIRST-LAST",
+        help="--kitti-odometry: only these frames, e.g. 12-14",
     )
-    p.add_argument("--split", default=None, help="--data: test, val, train or all")
+    p.add_argument(
+        "--split",
+        type=text("a split name"),
+        default=None,
+        help="--data: test, val, train or all",
+    )
     p.add_argument(
         "--predictions",
         metavar="DIR",
+        type=existing_dir,
         default=None,
         help="SfMLearner snippet files: DIR/<scene>/%%06d.txt or DIR/%%06d.txt "
         "(or sfmwb predict's OUT, with OUT/poses/)",
@@ -145,12 +209,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--length",
-        type=int,
+        type=int_range(3),
         default=None,
         help="snippet length (default: the model's, the files', or 3); with --checkpoint a longer one "
         "(5 for a 3-frame net) chains the net's windows",
     )
-    p.add_argument("--stride", type=int, default=1, help="frame stride inside a snippet (default 1)")
+    p.add_argument("--stride", type=int_range(1), default=1, help="frame stride inside a snippet (default 1)")
     _common(p)
 
 
@@ -183,10 +247,23 @@ def _load_model(args):
 
 
 def _check_json(args) -> None:
+    """--json before the evaluation: a file, not a folder; and neither it nor --record one of the
+    files read beside --predictions that the argv does not name (frames.txt, the predictions of
+    sfmwb predict's OUT). Those the argv names are checked for every command by sfmwb itself
+    (workbench.output_paths.check_command_outputs)."""
+    from pathlib import Path
+
+    from workbench.output_paths import refuse_outputs_among_inputs
+
     if args.json:
         from workbench.atomic import check_file_target
 
         check_file_target(args.json)  # a folder given as --json fails now, not after the evaluation
+    if args.what == "depth" and args.predictions:
+        beside = Path(args.predictions).parent
+        implicit = {} if args.frames else {"frames.txt beside --predictions": beside / "frames.txt"}
+        implicit["the folder of --predictions"] = beside
+        refuse_outputs_among_inputs({"--json": args.json, "--record": args.record}, implicit)
 
 
 def run(args: argparse.Namespace) -> int:

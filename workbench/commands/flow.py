@@ -10,14 +10,18 @@ from __future__ import annotations
 
 import argparse
 
+from workbench.cli_types import existing_dir, int_range
+
 NAME = "flow"
 HELP = "Dense DIS optical flow (OpenCV) for every snippet pair, cached per scene beside the five-point cache."
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("data", metavar="DATA", help="sequence-folder dataset root (or one scene folder)")
-    p.add_argument("--length", type=int, default=3, help="snippet length (odd, default 3)")
-    p.add_argument("--stride", type=int, default=1, help="frame stride inside a snippet (default 1)")
+    p.add_argument(
+        "data", metavar="DATA", type=existing_dir, help="sequence-folder dataset root (or one scene folder)"
+    )
+    p.add_argument("--length", type=int_range(3), default=3, help="snippet length (odd, default 3)")
+    p.add_argument("--stride", type=int_range(1), default=1, help="frame stride inside a snippet (default 1)")
     p.add_argument(
         "--preset",
         choices=["ultrafast", "fast", "medium"],
@@ -26,13 +30,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--finest-scale",
-        type=int,
+        type=int_range(-1, 10),
         default=0,
         help="finest pyramid level computed, 0 = full resolution (default 0); -1: the preset's own",
     )
     p.add_argument(
         "--refine-iterations",
-        type=int,
+        type=int_range(0),
         default=None,
         help="variational refinement iterations per level (default: the preset's)",
     )

@@ -9,20 +9,25 @@ DATA is one of
 
 Writes (DEVELOPERS.md, "Predictions on disk"): ``OUT/depth.npy`` (N, H, W) float32 depth at the
 model's size (SfMLearner's format), ``OUT/frames.txt`` (``scene frame_stem`` per row),
-with ``--png`` ``OUT/png/<scene>/<stem>.png`` colour-mapped disparity, and with ``--poses``
+with ``--png`` ``OUT/png/<scene>/<stem>.png`` colour-mapped disparity (for a split list,
+<scene> is the entry's folder, which must stay inside OUT/png: no ``..``, not absolute), and with ``--poses``
 (sequence folders) ``OUT/poses/<scene>/%06d.txt``: SfMLearner's snippet files, named after the
 snippet's first frame, lines ``t tx ty tz qx qy qz qw`` of each frame relative to the first.
 
 OUT is written whole: into a folder beside it, renamed into place when every file is there, with
 ``OUT/.sfmwb-predictions.json`` naming what wrote it (checkpoint, data, counts). An OUT that holds
 that marker is replaced only once the new predictions are complete, so a killed or failed run
-leaves the old ones as they were, never depth of one model beside poses of another; an OUT that
-holds anything else is refused.
+leaves the old ones as they were, never depth of one model beside poses of another. The files
+a user added to such an OUT (an eval report, notes) are carried into the new one
+(:func:`keep_users_files`); the old run's own files go with it. An OUT without the marker that
+holds anything is refused.
 """
 
 from __future__ import annotations
 
 import argparse
+
+from workbench.cli_types import existing_dir, existing_file, existing_path, int_range, output_dir, text
 
 NAME = "predict"
 HELP = "predict depth (SfMLearner .npy) and snippet poses with a checkpoint"
@@ -30,12 +35,18 @@ HELP = "predict depth (SfMLearner .npy) and snippet poses with a checkpoint"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "checkpoint", metavar="CHECKPOINT", help="an sfmwb checkpoint (last.pt, best.pt, imported)"
+        "checkpoint",
+        metavar="CHECKPOINT",
+        type=existing_file,
+        help="an sfmwb checkpoint (last.pt, best.pt, imported)",
     )
     p.add_argument(
-        "data", metavar="DATA", help="sequence-folder dataset, split list (.txt) or folder of images"
+        "data",
+        metavar="DATA",
+        type=existing_path,
+        help="sequence-folder dataset, split list (.txt) or folder of images",
     )
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, type=output_dir, help="output folder")
     p.add_argument(
         "--split",
         choices=["train", "val", "all"],
@@ -43,23 +54,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="which scenes of a sequence-folder dataset (default: all scene folders)",
     )
     p.add_argument(
-        "--root", default=None, help="base folder of the paths in a split list (default: its folder)"
+        "--root",
+        type=existing_dir,
+        default=None,
+        help="base folder of the paths in a split list (default: its folder)",
     )
     p.add_argument("--png", action="store_true", help="also write colour-mapped disparity PNGs")
     p.add_argument(
         "--poses", action="store_true", help="also write SfMLearner snippet pose files (sequence folders)"
     )
-    p.add_argument("--stride", type=int, default=1, help="frame stride of the pose snippets")
-    p.add_argument("--batch-size", type=int, default=8, help="images per forward pass")
-    p.add_argument("--device", default="auto", help="auto, cpu or cuda")
+    p.add_argument("--stride", type=int_range(1), default=1, help="frame stride of the pose snippets")
+    p.add_argument("--batch-size", type=int_range(1), default=8, help="images per forward pass")
+    p.add_argument("--device", type=text("a torch device"), default="auto", help="auto, cpu or cuda")
 
 
-def _sources(data, split, root):
-    """-> (kind, list of (scene name, frame stem, image path), scenes or None)."""
+def _sources(data, split, root, png: bool = False):
+    """-> (kind, list of (scene name, frame stem, image path), scenes or None).
+
+    A split list's entry names its image's scene (the entry's folder) in frames.txt and, with
+    `png`, the PNG written under OUT/png: such an entry must then be a relative path with no
+    ``..`` (workbench.output_paths.check_entry), or a WorkbenchError names the list's line."""
     from pathlib import Path
 
-    from workbench.data.folders import IMAGE_SUFFIXES, list_scenes, read_text_file
+    from workbench.data.folders import IMAGE_SUFFIXES, list_scenes, read_text_file, scene_folder_names
     from workbench.errors import WorkbenchError
+    from workbench.output_paths import check_entry
 
     data = Path(data)
     if data.is_file():
@@ -69,6 +88,8 @@ def _sources(data, split, root):
             rel = line.strip().split()[0] if line.strip() else ""
             if not rel:
                 continue
+            if png:  # OUT/png/<entry's folder>/<stem>.png must stay inside OUT/png
+                check_entry(rel, f"{data}:{lineno}", root="OUT/png, where --png writes its PNG")
             path = base / rel
             if not path.is_file():
                 alt = [path.with_suffix(s) for s in IMAGE_SUFFIXES if path.with_suffix(s).is_file()]
@@ -81,7 +102,7 @@ def _sources(data, split, root):
         return "list", items, None
     if not data.is_dir():
         raise WorkbenchError(f"{data}: no such file or folder")
-    if any((p / "cam.txt").is_file() for p in data.iterdir() if p.is_dir()):
+    if scene_folder_names(data):
         scenes = list_scenes(data, None if split == "all" else split)
         items = [(sc.name, sc.frame_stem(i), sc.image_paths[i]) for sc in scenes for i in range(len(sc))]
         if not items:
@@ -90,7 +111,7 @@ def _sources(data, split, root):
     images = sorted(p for p in data.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
     if not images:
         raise WorkbenchError(f"{data}: neither scene folders (with cam.txt) nor images")
-    return "images", [(data.name, p.stem, p) for p in images], None
+    return "images", [(data.resolve().name, p.stem, p) for p in images], None
 
 
 def _npy_bytes(arr) -> bytes:
@@ -151,6 +172,75 @@ def check_out_folder(out) -> None:
         )
 
 
+def _written_by_predict(rel) -> bool:
+    """Whether a path of an earlier OUT (relative to it) is one sfmwb predict writes: depth.npy,
+    frames.txt and the marker at the top, the PNGs under png/, the snippet files under poses/."""
+    import re
+
+    from workbench.atomic import is_own_temporary
+
+    top = rel.parts[0]
+    if is_own_temporary(rel.name):  # an atomic write's temporary: never the user's
+        return True
+    if len(rel.parts) == 1:
+        return top in ("depth.npy", "frames.txt", MARKER)
+    if top == "png":
+        return rel.suffix == ".png"
+    return top == "poses" and re.fullmatch(r"\d+\.txt", rel.name) is not None
+
+
+def keep_users_files(old, new) -> list[str]:
+    """Carry the files a user added to an earlier OUT (`old`: an eval report, notes; everything
+    :func:`_written_by_predict` does not claim) into the new one (`new`, not yet in place), at
+    the same relative paths: hard links (a copy where the file system has none), symbolic links
+    as links, empty folders as folders. `old` is untouched, so a failure before the swap loses
+    nothing; after it the user's files are in the new OUT. A user's file where this run writes
+    one of its own is refused (WorkbenchError naming it). -> the carried paths, relative."""
+    import os
+    import shutil
+    from pathlib import Path
+
+    from workbench.errors import WorkbenchError
+
+    old, new = Path(old), Path(new)
+    if not old.is_dir() or old.is_symlink():
+        return []
+    kept: list[str] = []
+    for dirpath, dirnames, filenames in os.walk(old):
+        here = Path(dirpath)
+        rel_dir = here.relative_to(old)
+        links = [d for d in dirnames if (here / d).is_symlink()]
+        dirnames[:] = sorted(d for d in dirnames if d not in links)
+        if rel_dir.parts and rel_dir.parts[0] not in ("png", "poses"):
+            (new / rel_dir).mkdir(parents=True, exist_ok=True)  # a folder of the user's, even empty
+        for name in sorted(filenames + links):
+            rel = rel_dir / name
+            if _written_by_predict(rel):
+                continue
+            src, dst = here / name, new / rel
+            if dst.exists() or dst.is_symlink():
+                raise WorkbenchError(
+                    f"{src}: a file of yours where sfmwb predict writes its {rel}; move it out of "
+                    f"{old} first; nothing was changed"
+                )
+            try:
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                if src.is_symlink():
+                    os.symlink(os.readlink(src), dst)
+                else:
+                    try:
+                        os.link(src, dst, follow_symlinks=False)
+                    except OSError:
+                        shutil.copy2(src, dst)
+            except OSError as e:
+                raise WorkbenchError(
+                    f"{src}: cannot keep this file of yours in the new {old} ({e.strerror or e}); "
+                    "nothing was changed"
+                ) from None
+            kept.append(str(rel))
+    return kept
+
+
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -166,7 +256,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_out_folder(out)
     model = load_model(args.checkpoint, device=args.device)
-    kind, items, scenes = _sources(args.data, args.split, args.root)
+    kind, items, scenes = _sources(args.data, args.split, args.root, png=args.png)
     if args.poses and kind != "folders":
         raise WorkbenchError(
             f"{args.data}: --poses needs a sequence-folder dataset (frames in order, one folder a scene)"
@@ -186,12 +276,12 @@ def run(args: argparse.Namespace) -> int:
         atomic_write_bytes(tmp / "depth.npy", _npy_bytes(depth))
         atomic_write_text(tmp / "frames.txt", "".join(f"{s} {f}\n" for s, f, _ in items))
         if args.png:
+            from workbench.output_paths import resolve_under
             from workbench.recording.colormaps import colorize, encode_png
 
             for (scene, stem, _), d in zip(items, depth, strict=False):
-                atomic_write_bytes(
-                    tmp / "png" / scene / f"{stem}.png", encode_png(colorize(1.0 / d, cmap="magma"))
-                )
+                png = resolve_under(tmp / "png", f"{scene}/{stem}.png", f"--png {scene} {stem}")
+                atomic_write_bytes(png, encode_png(colorize(1.0 / d, cmap="magma")))
         if args.poses:
             for sc in scenes:
                 n_poses += write_snippet_poses(model, sc, tmp / "poses" / sc.name, args.stride)
@@ -205,9 +295,12 @@ def run(args: argparse.Namespace) -> int:
             "stride": args.stride,
         }
         atomic_write_json(tmp / MARKER, marker)
+        kept = keep_users_files(out, tmp)  # the user's own files in an earlier OUT stay
+    shown = ", ".join(kept[:3]) + (f" and {len(kept) - 3} more" if len(kept) > 3 else "")
     print(
         f"wrote {out / 'depth.npy'} ({len(items)} x {H} x {W} depth)"
         + (f", {n_poses} snippet pose files" if args.poses else "")
         + (", PNGs" if args.png else "")
+        + (f"; kept your {shown} in {out}" if kept else "")
     )
     return 0

@@ -9,20 +9,36 @@ HELP = "generate the synthetic driving world (frames, depth, motion masks, flow,
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("out", metavar="OUT", help="output folder (must be empty or absent unless --overwrite)")
-    p.add_argument("--scenes", type=int, default=4, help="number of scenes (default 4)")
-    p.add_argument("--frames", type=int, default=100, help="frames per scene, 10 per second (default 100)")
-    p.add_argument("--height", type=int, default=128, help="image height, divisible by 8 (default 128)")
-    p.add_argument("--width", type=int, default=416, help="image width, divisible by 8 (default 416)")
+    from workbench.cli_types import finite_float, int_range, output_dir, text
+    from workbench.data.sizes import MIN_SIZE, MULTIPLE
+    from workbench.data.synth.config import MAX_EGO_TURN_DEG, MAX_FRAMES, MAX_SIDE
+
+    side = int_range(MIN_SIZE, MAX_SIDE, multiple_of=MULTIPLE)
+    p.add_argument(
+        "out",
+        metavar="OUT",
+        type=output_dir,
+        help="output folder (must be empty or absent unless --overwrite)",
+    )
+    p.add_argument("--scenes", type=int_range(1, 9999), default=4, help="number of scenes (default 4)")
+    p.add_argument(
+        "--frames",
+        type=int_range(3, MAX_FRAMES),
+        default=100,
+        help="frames per scene, 10 per second (default 100)",
+    )
+    p.add_argument("--height", type=side, default=128, help="image height, divisible by 8 (default 128)")
+    p.add_argument("--width", type=side, default=416, help="image width, divisible by 8 (default 416)")
     p.add_argument(
         "--moving",
-        type=int,
+        type=int_range(0, 50),
         default=None,
         help="independently moving objects per scene, cars along and against the ego direction and "
         "people crossing in rotation (default 3; with --motion-mix: its total, or leave it out)",
     )
     p.add_argument(
         "--motion-mix",
+        type=text("KIND=N,..."),
         metavar="KIND=N,...",
         default=None,
         help="moving objects by kind instead of the default rotation, e.g. "
@@ -34,14 +50,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--ego-turn",
-        type=float,
+        type=finite_float(0.0, MAX_EGO_TURN_DEG),
         default=0.0,
         metavar="DEG",
         help="stretches 10-40 m apart where the ego camera swerves inside its lane (1.25 m) and turns "
         "by up to DEG degrees of yaw, 0 to 30 (default 0: the camera follows the road)",
     )
     p.add_argument(
-        "--seed", type=int, default=0, help="random seed; the same seed gives the same bytes (default 0)"
+        "--seed",
+        type=int_range(0),
+        default=0,
+        help="random seed; the same seed gives the same bytes (default 0)",
     )
     p.add_argument(
         "--layout",
@@ -51,7 +70,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--val-scenes",
-        type=int,
+        type=int_range(0),
         default=None,
         help="scenes held out in val.txt (default 1, 0 for a single scene)",
     )

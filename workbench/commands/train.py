@@ -12,6 +12,7 @@ from pathlib import Path
 
 # neither imports torch: parsing (and --help) answers at once
 from losses.config import ObjectiveConfig
+from workbench.cli_types import OptionType, existing_dir, output_dir, text
 from workbench.training.config import VARIANT_NAMES, TrainConfig, parse_override
 
 NAME = "train"
@@ -19,14 +20,26 @@ HELP = "train the depth and pose networks on a sequence-folder dataset (resumabl
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("data", metavar="DATA", help="sequence-folder dataset root (train.txt, val.txt, scenes)")
-    p.add_argument("--out", required=True, metavar="RUN", help="run folder: last.pt, best.pt, config.json")
+    p.add_argument(
+        "data",
+        metavar="DATA",
+        type=existing_dir,
+        help="sequence-folder dataset root (train.txt, val.txt, scenes)",
+    )
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="RUN",
+        type=output_dir,
+        help="run folder: last.pt, best.pt, config.json",
+    )
     p.add_argument(
         "--resume", action="store_true", help="continue RUN/last.pt exactly (same variant and data settings)"
     )
     p.add_argument(
         "--objective",
         action="append",
+        type=text("KEY=VALUE"),
         default=[],
         metavar="KEY=VALUE",
         help="override a field of the variant's objective (losses.config.ObjectiveConfig), e.g. "
@@ -49,6 +62,10 @@ def _fields(cls):
 
 
 def _add_option(p, f, hint, default, help_text: str) -> None:
+    """The option of dataclass field `f`: a switch for a bool, the choices of a Literal (or of
+    ``metadata["choices"]``), else the validator of ``metadata["type"]`` (workbench.cli_types),
+    which the config's own check uses too. A field with none of them is a mistake here, not an
+    option that takes any text."""
     flag = "--" + f.name.replace("_", "-")
     if hint is bool or hint == (bool | None):  # None: unset (the config decides)
         p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_text)
@@ -56,8 +73,14 @@ def _add_option(p, f, hint, default, help_text: str) -> None:
         p.add_argument(flag, choices=typing.get_args(hint), default=default, help=help_text)
     elif f.name == "variant":
         p.add_argument(flag, choices=VARIANT_NAMES, default=default, help=help_text)
+    elif "choices" in f.metadata:
+        p.add_argument(flag, choices=f.metadata["choices"], default=default, help=help_text)
+    elif isinstance(f.metadata.get("type"), OptionType):
+        p.add_argument(flag, type=f.metadata["type"], default=default, help=help_text)
     else:
-        p.add_argument(flag, type={int: int, float: float}.get(hint, str), default=default, help=help_text)
+        raise TypeError(
+            f"field {f.name}: give it metadata type= (a workbench.cli_types validator) or choices="
+        )
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:

@@ -26,6 +26,12 @@ Layout of a dataset root::
       (definitions and thresholds: workbench.data.epipolar_truth)
 
 The ground-truth subfolders are this project's extension; every other tool ignores them.
+
+A dot-named folder is never a scene (:func:`is_scene_folder`): it is the temporary of a writer
+that is running or was killed (workbench.atomic). Every file is read by one reader that checks
+it (workbench.data.checked): cam.txt 9 finite numbers, poses.txt 12 finite numbers a line with
+a rotation block that is a rotation and a translation under 1e6 m, depth and flow finite and of
+their shapes; a damaged one stops the command with one line naming the file (and line).
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from workbench.data.checked import finite_array, numeric_lines, parse_numbers, read_text_file, rigid_poses
 from workbench.errors import WorkbenchError
 
 __all__ = [
@@ -52,6 +59,8 @@ __all__ = [
     "check_scene_images",
     "load_scene",
     "read_split",
+    "is_scene_folder",
+    "scene_folder_names",
     "list_scenes",
     "SceneWriter",
     "write_split",
@@ -133,10 +142,7 @@ class SceneData:
     def read_depth(self, i: int) -> np.ndarray:
         """(H, W) float32 metres, 0 where there is no surface."""
         path = self.depth_path(i)
-        try:
-            depth = np.load(path)
-        except (OSError, ValueError) as e:
-            raise WorkbenchError(f"{path}: cannot read depth ({e})") from None
+        depth = _load_npy(path, "depth")
         if depth.ndim != 2:
             raise WorkbenchError(f"{path}: depth must be (H, W), got shape {depth.shape}")
         if depth.dtype.kind != "f":
@@ -159,10 +165,8 @@ class SceneData:
     def read_flow(self, i: int, direction: str) -> np.ndarray:
         """(H, W, 2) float32 displacement [du, dv] from frame i to frame i+1 ('next') or i-1 ('prev')."""
         path = self.flow_path(i, direction)
-        try:
-            return np.load(path).astype(np.float32, copy=False)
-        except (OSError, ValueError) as e:
-            raise WorkbenchError(f"{path}: cannot read flow ({e})") from None
+        flow = finite_array(_load_npy(path, "flow"), path, "flow [du, dv]", shape=(None, None, 2), dtype=None)
+        return flow.astype(np.float32, copy=False)
 
     def read_epipolar(self, i: int, direction: str):
         """The epipolar ground truth of frame i against frame i+1 ('next') or i-1 ('prev'):
@@ -172,36 +176,31 @@ class SceneData:
         return read_epipolar_truth(self.epipolar_path(i, direction))
 
 
-def read_text_file(path: Path, what: str = "text file") -> str:
-    """The UTF-8 text of `path`, or a WorkbenchError naming it (missing, a folder, binary)."""
-    path = Path(path)
+def _load_npy(path: Path, what: str) -> np.ndarray:
+    """A .npy file (no pickles), or a WorkbenchError naming it: missing, empty, truncated."""
     try:
-        return path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as e:
-        raise WorkbenchError(f"{path}: not a {what} (binary, not UTF-8 text at byte {e.start})") from None
-    except IsADirectoryError:
-        raise WorkbenchError(f"{path}: is a folder, not a {what}") from None
+        return np.load(path, allow_pickle=False)
     except FileNotFoundError:
-        raise WorkbenchError(f"{path}: missing") from None
-    except OSError as e:
-        raise WorkbenchError(f"{path}: cannot read ({e.strerror or e})") from None
+        raise WorkbenchError(f"{path}: {what} file missing") from None
+    except EOFError:
+        raise WorkbenchError(f"{path}: cannot read {what} (empty file: 0 bytes)") from None
+    except (OSError, ValueError) as e:
+        raise WorkbenchError(f"{path}: cannot read {what} ({e})") from None
 
 
 def read_matrix(path: Path, shape: tuple[int, int]) -> np.ndarray:
-    """A whitespace-separated matrix file (cam.txt) as float64 of `shape`, or a WorkbenchError."""
+    """A whitespace-separated matrix file (cam.txt) as float64 of `shape`: exactly that many
+    finite numbers, or a WorkbenchError naming the file (workbench.data.checked)."""
     path = Path(path)
     if not path.is_file():
         raise WorkbenchError(f"{path}: missing")
-    try:
-        values = np.array(read_text_file(path, "matrix file").split(), dtype=np.float64)
-    except ValueError:
-        raise WorkbenchError(f"{path}: not a whitespace-separated list of numbers") from None
-    if values.size != shape[0] * shape[1]:
-        raise WorkbenchError(f"{path}: expected {shape[0] * shape[1]} numbers, found {values.size}")
-    M = values.reshape(shape)
-    if not np.all(np.isfinite(M)):
-        raise WorkbenchError(f"{path}: holds non-finite values")
-    return M
+    text = read_text_file(path, "matrix file")
+    if not text.strip():
+        raise WorkbenchError(
+            f"{path}: {'empty (0 bytes)' if not text else 'blank'}; expected a {shape[0]}x{shape[1]} matrix"
+        )
+    values = parse_numbers(text, path, f"{shape[0]}x{shape[1]} matrix", count=shape[0] * shape[1])
+    return values.reshape(shape)
 
 
 def check_intrinsics(K: np.ndarray, path: Path) -> np.ndarray:
@@ -224,25 +223,17 @@ def check_intrinsics(K: np.ndarray, path: Path) -> np.ndarray:
 
 
 def read_poses_file(path: Path, expected: int | None = None) -> np.ndarray:
-    """N lines of 12 numbers (3x4 row-major) -> (N, 4, 4) float64. KITTI odometry and poses.txt."""
+    """N lines of 12 numbers (3x4 row-major T_world_cam) -> (N, 4, 4) float64: poses.txt and KITTI
+    odometry's poses/NN.txt. Every line is checked (workbench.data.checked): 12 finite numbers, a
+    rotation block that is a rotation, a translation under MAX_TRANSLATION_M; `expected`: that
+    many poses. WorkbenchError naming the file and the line otherwise."""
     path = Path(path)
-    rows = []
-    for lineno, line in enumerate(read_text_file(path, "pose file").splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            vals = [float(x) for x in line.split()]
-        except ValueError:
-            raise WorkbenchError(f"{path}:{lineno}: not numbers") from None
-        if len(vals) != 12:
-            raise WorkbenchError(f"{path}:{lineno}: expected 12 numbers, found {len(vals)}")
-        rows.append(vals)
+    rows, linenos = numeric_lines(path, "pose", 12, file_kind="pose file")
     if expected is not None and len(rows) != expected:
         raise WorkbenchError(f"{path}: {len(rows)} poses for {expected} frames")
     poses = np.tile(np.eye(4), (len(rows), 1, 1))
-    if rows:
-        poses[:, :3, :] = np.array(rows).reshape(-1, 3, 4)
-    return poses
+    poses[:, :3, :] = rows.reshape(-1, 3, 4)
+    return rigid_poses(poses, path, "pose", linenos)
 
 
 def format_poses(poses: np.ndarray) -> str:
@@ -317,23 +308,53 @@ def load_scene(path: str | Path) -> SceneData:
 
 
 def read_split(root: Path, split: str) -> list[str]:
-    """Scene names listed in root/<split>.txt."""
+    """Scene names listed in root/<split>.txt, one a line (blank lines skipped).
+
+    Each entry must be a plain folder name under `root` (no ``/``, no ``..``, not absolute, not a
+    symbolic link that points outside `root`): the commands write beside a scene's frames (its
+    caches), so an entry that left the root would make them write there. WorkbenchError naming
+    the list file, the line and the entry otherwise (workbench.output_paths.resolve_under)."""
+    from workbench.output_paths import resolve_under
+
     f = Path(root) / f"{split}.txt"
     if not f.is_file():
         raise WorkbenchError(
             f"{f}: missing (a sequence-folder dataset lists its scenes in train.txt and val.txt)"
         )
-    return [line.strip() for line in read_text_file(f, "split file").splitlines() if line.strip()]
+    names = []
+    for lineno, line in enumerate(read_text_file(f, "split file").splitlines(), 1):
+        name = line.strip()
+        if name:
+            resolve_under(root, name, f"{f}:{lineno}", plain=True)
+            names.append(name)
+    return names
+
+
+def is_scene_folder(path: Path) -> bool:
+    """Whether `path` is a scene folder: a folder with a cam.txt whose name does not start with a
+    dot. Dot-named folders are never scenes: they are the temporaries of a writer that is still
+    running or was killed (``.NAME.PID.XXXXXXXX.partial``, workbench.atomic), half-written."""
+    path = Path(path)
+    return not path.name.startswith(".") and (path / "cam.txt").is_file()
+
+
+def scene_folder_names(root: str | Path) -> list[str]:
+    """The scene folders of a dataset root (:func:`is_scene_folder`), sorted by name: what every
+    command that scans DATA for scenes uses (a split file names them otherwise)."""
+    root = Path(root)
+    if not root.is_dir():
+        return []
+    return sorted(p.name for p in root.iterdir() if is_scene_folder(p))
 
 
 def list_scenes(root: str | Path, split: str | None = None) -> list[SceneData]:
     """The scenes of a dataset root: those of `split` ('train', 'val'), or all scene folders
-    (folders with a cam.txt) when `split` is None."""
+    (:func:`scene_folder_names`: folders with a cam.txt, none dot-named) when `split` is None."""
     root = Path(root)
     if not root.is_dir():
         raise WorkbenchError(f"{root}: dataset folder missing")
     if split is None:
-        names = sorted(p.name for p in root.iterdir() if (p / "cam.txt").is_file())
+        names = scene_folder_names(root)
     else:
         names = read_split(root, split)
     if not names:
@@ -343,10 +364,21 @@ def list_scenes(root: str | Path, split: str | None = None) -> list[SceneData]:
     return [load_scene(root / n) for n in names]
 
 
-def write_split(root: Path, split: str, names: Sequence[str]) -> None:
+def write_split(root: Path, split: str, names: Sequence[str], append: bool = False) -> None:
+    """root/<split>.txt listing `names`, one a line, written atomically. `append`: after the lines
+    already there, kept byte for byte (a list the user wrote). Every name is checked as
+    :func:`read_split` reads it (a plain folder name under `root`), so no list is written that
+    the next reader would refuse."""
     from workbench.atomic import atomic_write_text
+    from workbench.output_paths import resolve_under
 
-    atomic_write_text(Path(root) / f"{split}.txt", "".join(f"{n}\n" for n in names))
+    path = Path(root) / f"{split}.txt"
+    for name in names:
+        resolve_under(root, name, f"{path}: scene name", plain=True)
+    before = read_text_file(path, "split file") if append and path.is_file() else ""
+    if before and not before.endswith("\n"):
+        before += "\n"
+    atomic_write_text(path, before + "".join(f"{n}\n" for n in names))
 
 
 def why_not_written(folder: Path) -> str:

@@ -5,6 +5,8 @@ KITTI raw::
 
     RAW/<date>/calib_cam_to_cam.txt        P_rect_0k (3x4), R_rect_00 (3x3), S_rect_0k (W H) ...
     RAW/<date>/calib_velo_to_cam.txt       R (3x3), T (3): velodyne -> camera 0 (unrectified)
+    RAW/<date>/calib_imu_to_velo.txt       R (3x3), T (3): OXTS (IMU) -> velodyne
+    RAW/<date>/<date>_drive_<nnnn>_sync/oxts/data/%010d.txt            GPS/IMU (workbench.data.oxts)
     RAW/<date>/<date>_drive_<nnnn>_sync/image_02/data/%010d.png
     RAW/<date>/<date>_drive_<nnnn>_sync/velodyne_points/data/%010d.bin   float32 (x, y, z, refl)
 
@@ -23,6 +25,10 @@ rotation); pixel = round(u) - 1, round(v) - 1 (the KITTI development kit's 1-bas
 which the reference evaluations keep; ``pixel_offset=0`` drops it);
 points outside the image are dropped; where several points land on one pixel the nearest wins;
 no interpolation.
+
+Every reader checks what it parsed (workbench.data.checked): a calibration key's count and
+finite values (naming the file and line), its rotations, a scan's size (16-byte points, at
+least one) and finite values.
 """
 
 from __future__ import annotations
@@ -33,17 +39,27 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.data.folders import read_text_file
+from workbench.data.checked import (
+    binary_records,
+    finite_array,
+    numeric_lines,
+    read_text_file,
+    rigid_poses,
+    where,
+)
 from workbench.errors import WorkbenchError
 
 DEPTH_KINDS = ("velodyne_x", "camera_z")
 """Ground-truth depth of a velodyne point: its forward distance x (published) or the camera z."""
 
 __all__ = [
+    "CalibFile",
     "read_calib_file",
+    "calib_values",
     "CamToCam",
     "read_cam_to_cam",
     "read_velo_to_cam",
+    "read_imu_to_velo",
     "read_velodyne",
     "DEPTH_KINDS",
     "velodyne_depth_map",
@@ -66,6 +82,7 @@ __all__ = [
     "KITTI_ODOMETRY_K2",
     "write_calib_cam_to_cam",
     "write_calib_velo_to_cam",
+    "write_calib_imu_to_velo",
     "write_velodyne",
     "write_odometry_calib",
 ]
@@ -82,33 +99,77 @@ KITTI_ODOMETRY_K2 = np.array([[707.0912, 0.0, 601.8873], [0.0, 707.0912, 183.110
 # --------------------------------------------------------------------------------------------
 
 
-def read_calib_file(path: str | Path) -> dict[str, np.ndarray]:
-    """A KITTI calibration file (``key: numbers`` per line) -> {key: float64 array}.
-    Lines whose values are not numbers (``calib_time: ...``) are skipped."""
+class CalibFile(dict):
+    """{key: float64 array} of a KITTI calibration file, with the line each key is on
+    (``lineno``) and the keys whose values are not all numbers (``unparsed``: key -> the first
+    word that is not), so that a reader that needs such a key can say where and why."""
+
+    def __init__(self, path: Path):
+        super().__init__()
+        self.path = path
+        self.lineno: dict[str, int] = {}
+        self.unparsed: dict[str, str] = {}
+
+
+def read_calib_file(path: str | Path) -> CalibFile:
+    """A KITTI calibration file (``key: numbers`` per line) -> {key: float64 array}. Lines whose
+    values are not numbers (``calib_time: 09-Jan-2012 13:57:47``) are kept aside, not dropped:
+    :func:`calib_values` names them if a reader needs one. An empty file is refused."""
     path = Path(path)
     if not path.is_file():
         raise WorkbenchError(f"{path}: calibration file missing")
-    out: dict[str, np.ndarray] = {}
-    for line in read_text_file(path, "KITTI calibration file").splitlines():
+    text = read_text_file(path, "KITTI calibration file")
+    out = CalibFile(path)
+    for lineno, line in enumerate(text.splitlines(), 1):
         if ":" not in line:
             continue
         key, value = line.split(":", 1)
+        key = key.strip()
+        out.lineno[key] = lineno
         try:
-            out[key.strip()] = np.array([float(v) for v in value.split()], dtype=np.float64)
+            out[key] = np.array([float(v) for v in value.split()], dtype=np.float64)
+            out.unparsed.pop(key, None)
         except ValueError:
-            continue
+            out.pop(key, None)
+            out.unparsed[key] = next(v for v in value.split() if not _is_number(v))
+    if not out and not out.unparsed:
+        empty = "empty (0 bytes)" if not text else "no 'key: numbers' line"
+        raise WorkbenchError(f"{path}: {empty}; not a KITTI calibration file")
     return out
 
 
-def _take(calib: dict[str, np.ndarray], path: Path, key: str, size: int) -> np.ndarray:
+def _is_number(word: str) -> bool:
+    try:
+        float(word)
+    except ValueError:
+        return False
+    return True
+
+
+def calib_values(calib: dict[str, np.ndarray], path: Path, key: str, size: int) -> np.ndarray:
+    """The `size` finite numbers of `key` in a calibration file read by :func:`read_calib_file`,
+    or a WorkbenchError naming the file and the key's line (missing, not numbers, a wrong
+    count, NaN or inf)."""
+    lineno = getattr(calib, "lineno", {}).get(key)
+    unparsed = getattr(calib, "unparsed", {})
+    if key in unparsed:
+        raise WorkbenchError(f"{where(path, lineno)}: {key}: {unparsed[key][:40]!r} is not a number")
     if key not in calib:
         raise WorkbenchError(f"{path}: no {key}")
     v = calib[key]
     if v.size != size:
-        raise WorkbenchError(f"{path}: {key} has {v.size} numbers, expected {size}")
-    if not np.all(np.isfinite(v)):
-        raise WorkbenchError(f"{path}: {key} holds non-finite values")
-    return v
+        raise WorkbenchError(f"{where(path, lineno)}: {key} has {v.size} numbers, expected {size}")
+    return finite_array(v, path, key, lineno=lineno)
+
+
+def _rigid(R: np.ndarray, t: np.ndarray, calib: dict, path: Path, key: str) -> np.ndarray:
+    """[R | t] as a (4, 4) transform, R checked to be a rotation (workbench.data.checked)."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    lineno = getattr(calib, "lineno", {}).get(key)
+    rigid_poses(T[None], path, key, None if lineno is None else [lineno])
+    return T
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,33 +194,48 @@ def read_cam_to_cam(path: str | Path, cam: int = 2) -> CamToCam:
     """calib_cam_to_cam.txt -> P_rect_0{cam}, R_rect_00, S_rect_0{cam}."""
     path = Path(path)
     calib = read_calib_file(path)
-    P = _take(calib, path, f"P_rect_{cam:02d}", 12).reshape(3, 4)
-    R = _take(calib, path, "R_rect_00", 9).reshape(3, 3)
-    S = _take(calib, path, f"S_rect_{cam:02d}", 2)
+    P = calib_values(calib, path, f"P_rect_{cam:02d}", 12).reshape(3, 4)
+    R = calib_values(calib, path, "R_rect_00", 9).reshape(3, 3)
+    _rigid(R, np.zeros(3), calib, path, "R_rect_00")
+    S = calib_values(calib, path, f"S_rect_{cam:02d}", 2)
+    if P[0, 0] <= 0 or P[1, 1] <= 0 or abs(P[2, 2] - 1.0) > 1e-6:
+        at = where(path, calib.lineno.get(f"P_rect_{cam:02d}"))
+        raise WorkbenchError(
+            f"{at}: P_rect_{cam:02d} is not a rectified projection (fx, fy > 0, P[2, 2] = 1)"
+        )
+    if np.any(S < 1) or np.any(S != np.round(S)):
+        at = where(path, calib.lineno.get(f"S_rect_{cam:02d}"))
+        raise WorkbenchError(f"{at}: S_rect_{cam:02d} must be the image size W H in whole pixels, got {S}")
     return CamToCam(P_rect=P, R_rect_00=R, image_size=(int(round(S[1])), int(round(S[0]))))
 
 
 def read_velo_to_cam(path: str | Path) -> np.ndarray:
-    """calib_velo_to_cam.txt -> T_cam0_velo (4, 4) float64."""
+    """calib_velo_to_cam.txt -> T_cam0_velo (4, 4) float64 (R a rotation, T metres)."""
+    return _read_rigid_calib(path)
+
+
+def read_imu_to_velo(path: str | Path) -> np.ndarray:
+    """calib_imu_to_velo.txt -> T_velo_imu (4, 4) float64 (R a rotation, T metres): maps OXTS
+    (IMU) coordinates, x forward, y left, z up, to velodyne coordinates."""
+    return _read_rigid_calib(path)
+
+
+def _read_rigid_calib(path: str | Path) -> np.ndarray:
+    """A KITTI ``R: 9 numbers / T: 3 numbers`` calibration file -> (4, 4) [R | T]."""
     path = Path(path)
     calib = read_calib_file(path)
-    T = np.eye(4)
-    T[:3, :3] = _take(calib, path, "R", 9).reshape(3, 3)
-    T[:3, 3] = _take(calib, path, "T", 3)
-    return T
+    R = calib_values(calib, path, "R", 9).reshape(3, 3)
+    return _rigid(R, calib_values(calib, path, "T", 3), calib, path, "R")
 
 
 def read_velodyne(path: str | Path) -> np.ndarray:
-    """A velodyne scan (.bin, float32 x, y, z, reflectance) -> (N, 4) float32."""
+    """A velodyne scan (.bin, float32 x, y, z, reflectance: 16 bytes a point) -> (N, 4) float32,
+    N >= 1, every value finite; a WorkbenchError naming the file otherwise (empty, truncated,
+    NaN or inf)."""
     path = Path(path)
-    if not path.is_file():
-        raise WorkbenchError(f"{path}: velodyne scan missing")
-    data = np.fromfile(path, dtype=np.float32)
-    if data.size % 4:
-        raise WorkbenchError(
-            f"{path}: size {data.size * 4} bytes is not a whole number of (x, y, z, r) points"
-        )
-    return data.reshape(-1, 4)
+    binary_records(path, 16, "velodyne scan", "(x, y, z, reflectance) point")
+    data = np.fromfile(path, dtype=np.float32).reshape(-1, 4)
+    return finite_array(data, path, "velodyne scan", shape=(None, 4), dtype=None)
 
 
 def velodyne_depth_map(
@@ -248,23 +324,18 @@ class OdometryCalib:
 def read_odometry_calib(path: str | Path) -> OdometryCalib:
     path = Path(path)
     calib = read_calib_file(path)
-    P = np.stack([_take(calib, path, f"P{k}", 12).reshape(3, 4) for k in range(4)])
+    P = np.stack([calib_values(calib, path, f"P{k}", 12).reshape(3, 4) for k in range(4)])
     Tr = None
-    if "Tr" in calib:
-        Tr = np.eye(4)
-        Tr[:3] = _take(calib, path, "Tr", 12).reshape(3, 4)
+    if "Tr" in calib or "Tr" in calib.unparsed:
+        Tr34 = calib_values(calib, path, "Tr", 12).reshape(3, 4)
+        Tr = _rigid(Tr34[:, :3], Tr34[:, 3], calib, path, "Tr")
     return OdometryCalib(P=P, Tr=Tr)
 
 
 def read_times(path: str | Path) -> np.ndarray:
-    """times.txt -> (N,) float64 seconds."""
-    path = Path(path)
-    if not path.is_file():
-        raise WorkbenchError(f"{path}: missing")
-    try:
-        return np.array(read_text_file(path, "times file").split(), dtype=np.float64)
-    except ValueError:
-        raise WorkbenchError(f"{path}: not a list of numbers") from None
+    """times.txt (one timestamp a line) -> (N,) float64 seconds, N >= 1, finite."""
+    rows, _ = numeric_lines(path, "timestamp (seconds)", 1, file_kind="times file")
+    return rows[:, 0]
 
 
 # --------------------------------------------------------------------------------------------
@@ -533,6 +604,14 @@ def write_calib_velo_to_cam(path: str | Path, T_cam0_velo: np.ndarray) -> None:
     text = f"calib_time: 15-Mar-2012 11:37:16\nR: {_fmt(T[:3, :3])}\nT: {_fmt(T[:3, 3])}\n"
     text += "delta_f: 0.000000e+00 0.000000e+00\ndelta_c: 0.000000e+00 0.000000e+00\n"
     atomic_write_text(path, text)
+
+
+def write_calib_imu_to_velo(path: str | Path, T_velo_imu: np.ndarray) -> None:
+    """Write calib_imu_to_velo.txt: R (3x3) and T (3) of T_velo_imu (IMU -> velodyne)."""
+    from workbench.atomic import atomic_write_text
+
+    T = np.asarray(T_velo_imu, dtype=np.float64)
+    atomic_write_text(path, f"calib_time: 25-May-2012 16:47:16\nR: {_fmt(T[:3, :3])}\nT: {_fmt(T[:3, 3])}\n")
 
 
 def write_velodyne(path: str | Path, points: np.ndarray) -> None:

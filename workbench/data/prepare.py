@@ -3,7 +3,10 @@ sequence folders (workbench.data.folders) at one size, with K scaled to match.
 
 Every scene is written into a temporary folder and renamed when complete
 (:func:`workbench.atomic.atomic_directory`), so a killed run leaves whole scenes or none; a scene
-that already exists is kept (a rerun resumes) unless ``overwrite`` is set.
+that already exists is kept (a rerun resumes) unless ``overwrite`` is set, and then only a scene
+sfmwb wrote is replaced (:func:`_scene_target`: a scene name is one folder name inside ``out``).
+train.txt / val.txt are recomputed while they are prepare's own; lists of the user's are only
+added to (:func:`_write_splits`).
 
 - KITTI raw (the Eigen training split): drives of ``test_scenes_eigen.txt`` are excluded; the
   frames of ``static_frames.txt`` are removed first and each drive is cut into runs of
@@ -18,7 +21,11 @@ that already exists is kept (a rerun resumes) unless ``overwrite`` is set.
   depth --gt-depth``), or the camera z (``"camera_z"``); pixel = round(u) (pixel centres at
   integers, the prepared images' convention; the devkit's extra -1 would shift the points by
   1/scale full-size pixels). A drive with scans for some frames only (e.g. every third) gives
-  depth for those frames only (workbench.data.folders.SceneData.depth_frames).
+  depth for those frames only (workbench.data.folders.SceneData.depth_frames). A drive with
+  OXTS files (``oxts/data/%010d.txt``) gets ``poses.txt``: each kept frame's OXTS pose through
+  calib_imu_to_velo.txt, calib_velo_to_cam.txt, R_rect_00 and the camera's rectified baseline
+  (workbench.data.oxts), relative to the scene's first frame. ``keep_test_drives`` prepares the
+  test drives as well, on purpose (test-time training: an Eigen score on them is not held out).
 - KITTI raw, the Eigen *test* images (``split="test"``): one scene per (drive, camera) holding
   just the listed frames, named by their KITTI frame number (``0000000069.png``), so that
   predictions on them (``frames.txt``) map back to the velodyne ground truth.
@@ -45,15 +52,17 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import re
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from workbench.data import kitti, sevenscenes, tum
+from workbench.data import kitti, oxts, sevenscenes, tum
 from workbench.data.folders import (
     IMAGE_SUFFIXES,
     SceneWriter,
+    check_image_file,
     check_intrinsics,
     read_image,
     read_matrix,
@@ -61,6 +70,7 @@ from workbench.data.folders import (
     write_split,
 )
 from workbench.data.kitti import splits_dir
+from workbench.data.originals import ORIGINALS_FILE, originals_payload
 from workbench.data.resize import resize_depth_nearest, resize_rgb, scaled_K
 from workbench.data.static_frames import MotionConfig, thin_by_parallax
 from workbench.errors import WorkbenchError
@@ -167,13 +177,17 @@ def intrinsics_from_values(
 # --------------------------------------------------------------------------------------------
 
 
-def _check_kept_scene(
-    final: Path, K_src: np.ndarray, first_frame, load: Callable, cfg: PrepareConfig
-) -> None:
-    """A scene kept from an earlier prepare (no --force) must be what this one would write: the
-    same size and K. Otherwise the dataset would mix resolutions or intrinsics without a word."""
+def _check_kept_scene(final: Path, K_src: np.ndarray, src_size: tuple[int, int], cfg: PrepareConfig) -> None:
+    """A scene kept from an earlier prepare (no --force) must be what this one would write: frames
+    of the output size and the cam.txt of K_src (K at the original size `src_size`, (H, W))
+    scaled to it. Otherwise the dataset would mix resolutions or intrinsics without a word.
+    Every preparer calls it when it keeps a scene (``if _kept_existing(...): _check_kept_scene(out
+    / name, K_src, src_size, cfg)``, and _write_scene); a folder that is not a whole scene,
+    without frames or cam.txt, is left to the split files."""
     from workbench.data.folders import IMAGE_SUFFIXES, load_scene
 
+    if not final.is_dir():
+        return
     images = sorted(p for p in final.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     if not images or not (final / "cam.txt").is_file():
         return  # not a scene this module wrote whole: the split files decide what is used
@@ -184,13 +198,12 @@ def _check_kept_scene(
             f"{final}: kept from an earlier prepare at {w}x{h}, but --width/--height ask for "
             f"{cfg.width}x{cfg.height}; pass --force to rewrite it, or use another --out"
         )
-    rgb = load(first_frame)[0]
-    K = scaled_K(K_src, rgb.shape[:2], (cfg.height, cfg.width))
+    K = scaled_K(K_src, tuple(src_size), (cfg.height, cfg.width))
     if not np.allclose(scene.K, K, rtol=1e-6, atol=1e-6):
         raise WorkbenchError(
             f"{final / 'cam.txt'}: kept from an earlier prepare with other intrinsics (fx "
-            f"{scene.K[0, 0]:.3f} against {K[0, 0]:.3f} now); pass --force to rewrite it, or use "
-            "another --out"
+            f"{scene.K[0, 0]:.3f}, cx {scene.K[0, 2]:.3f} against fx {K[0, 0]:.3f}, cx {K[0, 2]:.3f} "
+            "now); pass --force to rewrite it, or use another --out"
         )
 
 
@@ -204,19 +217,26 @@ def _write_scene(
     report: PrepareReport,
     names: Sequence[str] | None = None,
     sources: Sequence[str] | None = None,
+    originals: Sequence[Path] | None = None,
+    frame_path: Callable | None = None,
 ) -> bool:
     """Write one scene atomically. `load(frame)` -> (rgb, pose or None, depth or None) at the
     original size (a depth may come already at the output size, e.g. a projected velodyne
     scan: it is written as it is); K_src is K at that size. With `names`, frames are written under those stems
     (and without poses/depth). With `sources`, source_frames.txt names each written frame's
-    original frame (one a line: which frames a stride or the static-frame thinning kept).
+    original frame (one a line: which frames a stride or the static-frame thinning kept). With
+    `originals` (one image file a frame, the files `load` reads), originals.json records them and
+    K_src, so `sfmwb essential` can compute E at the original size (workbench.data.originals).
+    `frame_path(frame)`: the file a frame is read from, for messages (default: the frame itself).
     Returns False when the scene existed and was kept."""
     from workbench.atomic import atomic_directory, remove_stale_temporaries
 
-    final = out / name
+    name_of = frame_path or (lambda frame: frame)
+
+    final = _scene_target(out, name, cfg)  # a plain name; --force replaces only sfmwb's scenes
     remove_stale_temporaries(out, {name})  # the half-written copy of a killed prepare
     if final.exists() and not cfg.overwrite:
-        _check_kept_scene(final, K_src, frames[0], load, cfg)
+        _check_kept_scene(final, K_src, load(frames[0])[0].shape[:2], cfg)
         report.skipped_existing.append(name)
         return False
     H, W = cfg.height, cfg.width
@@ -230,7 +250,9 @@ def _write_scene(
                 src_size = rgb.shape[:2]
             elif rgb.shape[:2] != src_size:
                 raise WorkbenchError(
-                    f"{frame}: image size {rgb.shape[:2]} differs from the scene's {src_size}"
+                    f"{name_of(frame)}: image size {rgb.shape[1]}x{rgb.shape[0]} differs from the "
+                    f"scene's first frame {name_of(frames[0])} ({src_size[1]}x{src_size[0]}); a "
+                    "scene's frames share one size and K"
                 )
             small = resize_rgb(rgb, H, W)
             if names is not None:
@@ -246,6 +268,8 @@ def _write_scene(
             raise WorkbenchError(f"{final}: no frames to write")
         if sources is not None and names is None:
             (tmp / "source_frames.txt").write_text("".join(f"{n}\n" for n in sources))
+        if originals is not None and names is None:
+            (tmp / ORIGINALS_FILE).write_text(originals_payload(K_src, src_size, originals))
         writer.close()
     report.scenes.append(name)
     report.frames += len(frames)
@@ -258,36 +282,29 @@ def _write_splits(
     cfg: PrepareConfig,
     val: Sequence[str] | None = None,
     report: PrepareReport | None = None,
+    every_scene_in_val: bool = False,
 ) -> None:
+    """train.txt / val.txt of the dataset `out` holding `scenes` (every scene folder there).
+
+    Lists prepare wrote itself (the record :data:`SPLITS_RECORD` holds exactly them) are
+    recomputed: `val` the scenes of val.txt (None: every k-th scene, cfg.val_fraction of them;
+    `every_scene_in_val`: all of them, as for one own video), train.txt the others. Lists of the
+    user's (made or edited by hand, or older than the record) are never rewritten: the scenes
+    this call wrote that they do not name yet are appended (to val.txt those of `val`, to
+    train.txt the others), every line already there kept as it is (:func:`_add_to_users_splits`).
+    """
     scenes = sorted(set(scenes))
     if not scenes:
         # the report's last note says why the last candidate scene was not written
         why = f"; {report.notes[-1]}" if report is not None and report.notes else ""
         raise WorkbenchError(f"{out}: nothing was prepared (no usable scenes){why}")
-    users = _users_splits(out) if val is None else None
+    users = _users_splits(out)
     if users is not None:
-        # the user's own lists (not the last ones prepare wrote) are kept; new scenes go to train
-        train_u, val_u = users
-        listed = set(train_u) | set(val_u)
-        # the scenes this call wrote; one the user left out of both lists stays out
-        written_now = set(report.scenes) if report is not None else set(scenes)
-        new = [s for s in scenes if s not in listed and s in written_now]
-        gone = sorted(listed - set(scenes))
-        train = [s for s in train_u if s in scenes] + new
-        val = [s for s in val_u if s in scenes]
-        if report is not None:
-            report.notes.append(
-                f"{out}: kept your train.txt / val.txt ({len(val)} val scenes)"
-                + (f"; new scenes added to train.txt: {', '.join(new)}" if new else "")
-                + (f"; scenes no longer there dropped from them: {', '.join(gone)}" if gone else "")
-            )
-        if not val:
-            raise WorkbenchError(
-                f"{out / 'val.txt'}: your val split names no scene that exists; fix or remove it"
-            )
-        _write_split_lists(out, train or val, val)
+        _add_to_users_splits(out, users, scenes, val, report)
         return
-    if val is None:
+    if every_scene_in_val:
+        val = scenes
+    elif val is None:
         n_val = int(round(cfg.val_fraction * len(scenes)))
         if len(scenes) >= 2:
             n_val = max(1, n_val)
@@ -298,12 +315,52 @@ def _write_splits(
     _write_split_lists(out, train, list(val) or train[:1])
 
 
+def _add_to_users_splits(
+    out: Path,
+    users: dict[str, list[str]],
+    scenes: Sequence[str],
+    val: Sequence[str] | None,
+    report: PrepareReport | None,
+) -> None:
+    """Append the scenes this call wrote (report.scenes; all of `scenes` without a report) that
+    the user's lists `users` ({split: names}, the files there) do not name: to val.txt those in
+    `val`, to train.txt the others. A scene the user left out of both stays out unless this call
+    wrote it anew; an entry naming no scene folder is kept (the user's to fix) and named in the
+    note. Nothing is written when nothing is new, and the record is not touched: the lists stay
+    the user's."""
+    listed = {name for names in users.values() for name in names}
+    written_now = set(report.scenes) if report is not None else set(scenes)
+    new = [s for s in scenes if s not in listed and s in written_now]
+    to_val = [s for s in new if val is not None and s in set(val)]
+    to_train = [s for s in new if s not in set(to_val)]
+    for split, names in (("train", to_train), ("val", to_val)):
+        if names:
+            write_split(out, split, names, append=True)
+    if report is None:
+        return
+    not_there = sorted(listed - set(scenes))
+    n_val = len(users.get("val", [])) + len(to_val)
+    report.notes.append(
+        f"{out}: kept your train.txt / val.txt ({n_val} val scenes)"
+        + (f"; new scenes added to train.txt: {', '.join(to_train)}" if to_train else "")
+        + (f"; new scenes added to val.txt: {', '.join(to_val)}" if to_val else "")
+        + (
+            f"; they name scene folders that are not there (kept): {', '.join(not_there)}"
+            if not_there
+            else ""
+        )
+        + ("; val.txt names no scene (sfmwb train needs one)" if not n_val else "")
+    )
+
+
 SPLITS_RECORD = ".sfmwb-splits.json"
 
 
 def _write_split_lists(out: Path, train: Sequence[str], val: Sequence[str]) -> None:
-    """train.txt and val.txt, and a record of what prepare wrote, so that a later call can tell
-    the user's own lists (kept) from its own (recomputed)."""
+    """train.txt and val.txt as prepare's own, and the record of them (:data:`SPLITS_RECORD`), so
+    that a later call can tell its own lists (recomputed) from the user's (only added to). The
+    record is written last: a kill between leaves lists that no longer match it, taken as the
+    user's (kept), never the other way round."""
     from workbench.atomic import atomic_write_json
 
     write_split(out, "train", list(train))
@@ -311,40 +368,111 @@ def _write_split_lists(out: Path, train: Sequence[str], val: Sequence[str]) -> N
     atomic_write_json(out / SPLITS_RECORD, {"train": list(train), "val": list(val)})
 
 
-def _users_splits(out: Path) -> tuple[list[str], list[str]] | None:
-    """(train, val) when train.txt / val.txt exist and are not what prepare last wrote (the user
-    edited them, or made them); None when prepare may rewrite them."""
+def _users_splits(out: Path) -> dict[str, list[str]] | None:
+    """{split: names} of the train.txt / val.txt in `out` when they are the user's, None when
+    there are none or they are exactly what prepare last wrote (both files there, equal to the
+    record). The user's: made or edited by hand, one of the two missing, an empty one, or lists
+    of a dataset prepared before the record existed (they cannot be told from the user's, so
+    they are kept: nothing the user chose is lost). An entry read_split refuses (``..``, a path)
+    is a WorkbenchError naming the list and the line."""
     import json
 
-    if not (out / "train.txt").is_file() and not (out / "val.txt").is_file():
+    present = {
+        split: read_split(out, split) for split in ("train", "val") if (out / f"{split}.txt").is_file()
+    }
+    if not present:
         return None
-    lists = {}
-    for split in ("train", "val"):
-        try:
-            lists[split] = read_split(out, split)
-        except WorkbenchError:
-            lists[split] = []
     try:
         written = json.loads((out / SPLITS_RECORD).read_text())
     except (OSError, ValueError):
         written = None
-    if written == lists or not lists["val"]:
+    if set(present) == {"train", "val"} and written == present:
         return None
-    # edited, or made by the user; also a dataset prepared before the record existed, whose
-    # lists cannot be told from the user's: kept (nothing the user chose is lost)
-    return lists["train"], lists["val"]
+    return present
 
 
 def _existing_scenes(out: Path) -> list[str]:
-    return sorted(p.name for p in out.iterdir() if (p / "cam.txt").is_file()) if out.is_dir() else []
+    from workbench.data.folders import scene_folder_names
+
+    return scene_folder_names(out)  # never a dot-named temporary of a killed writer
 
 
 def _kept_existing(out: Path, name: str, cfg: PrepareConfig, report: PrepareReport) -> bool:
-    """True (and recorded) when scene `name` exists and is kept: nothing to measure or write."""
-    if (out / name).exists() and not cfg.overwrite:
+    """True (and recorded) when scene `name` exists and is kept: nothing to measure or write.
+    The name is checked first (:func:`_scene_target`), and a folder ``--force`` would replace
+    must be a scene sfmwb wrote."""
+    final = _scene_target(out, name, cfg)
+    if final.exists() and not cfg.overwrite:
         report.skipped_existing.append(name)
         return True
     return False
+
+
+# What a scene folder holds when sfmwb wrote it: prepare's frames and files (SceneWriter,
+# _write_scene; synth's times.txt), the ground-truth subfolders with their per-frame files, and
+# the caches `sfmwb essential` / `sfmwb flow` add later.
+_SCENE_FILE = re.compile(
+    r"\d+\.(?:png|jpg)|cam\.txt|poses\.txt|source_frames\.txt|times\.txt|"
+    + re.escape(ORIGINALS_FILE)
+    + r"|(?:essential|flow_dis)_L\d+_s\d+\.npz"
+)
+_SCENE_SUBFOLDER_FILE = {
+    "depth": re.compile(r"\d+\.npy"),
+    "motion": re.compile(r"\d+\.png"),
+    "flow": re.compile(r"\d+_(?:next|prev)\.npy"),
+    "epipolar": re.compile(r"\d+_(?:next|prev)\.npz"),
+}
+
+
+def _not_written_by_sfmwb(folder: Path) -> list[str]:
+    """The entries of a scene folder that no sfmwb command writes there (a user's notes, a folder
+    of theirs, a symbolic link), as relative names; [] for a folder of sfmwb's files only."""
+    from workbench.atomic import is_own_temporary
+
+    foreign = []
+    for p in sorted(folder.iterdir()):
+        pattern = _SCENE_SUBFOLDER_FILE.get(p.name)
+        if p.is_symlink():
+            foreign.append(p.name)
+        elif p.is_dir() and pattern is not None:
+            foreign += [
+                f"{p.name}/{q.name}"
+                for q in sorted(p.iterdir())
+                if q.is_symlink()
+                or not q.is_file()
+                or not (pattern.fullmatch(q.name) or is_own_temporary(q.name))
+            ]
+        elif p.is_dir() or not (_SCENE_FILE.fullmatch(p.name) or is_own_temporary(p.name)):
+            foreign.append(p.name + ("/" if p.is_dir() else ""))
+    return foreign
+
+
+def _scene_target(out: Path, name: str, cfg: PrepareConfig, what: str = "scene name") -> Path:
+    """``out / name``, the folder a scene `name` is written to, after two checks: the name is one
+    plain folder name inside `out` (no ``/``, ``..``, absolute path or symbolic link out of it:
+    workbench.output_paths.resolve_under); and, when cfg.overwrite (--force) would replace an
+    existing folder, that folder is a scene sfmwb wrote: a real folder with cam.txt and frames,
+    holding only what sfmwb writes in a scene (:func:`_not_written_by_sfmwb`). Anything else is
+    refused, naming the folder, and left as it is."""
+    from workbench.output_paths import resolve_under
+
+    final = resolve_under(out, name, what, plain=True)
+    if not cfg.overwrite or not (final.exists() or final.is_symlink()):
+        return final
+    keep = "--force replaces only scenes sfmwb wrote, so it was left as it is: choose another name or --out"
+    if final.is_symlink() or not final.is_dir():
+        kind = "a symbolic link" if final.is_symlink() else "a file"
+        raise WorkbenchError(f"{final}: is {kind}, not a scene folder; {keep}")
+    frames = [p for p in final.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES]
+    if not (final / "cam.txt").is_file() or not frames:
+        raise WorkbenchError(f"{final}: not a scene folder (no cam.txt and frames); {keep}")
+    foreign = _not_written_by_sfmwb(final)
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+        raise WorkbenchError(
+            f"{final}: holds files sfmwb does not write in a scene ({shown}); {keep}, or move them out"
+        )
+    return final
 
 
 def _thin(
@@ -390,6 +518,30 @@ def _velodyne_path(drive_path: Path, fid: int) -> Path:
     return drive_path / "velodyne_points" / "data" / f"{fid:010d}.bin"
 
 
+def _raw_runs(drive: kitti.RawDrive, cam: int, static: set, cfg: PrepareConfig) -> list[list[int]]:
+    """The runs of consecutive frames of one camera of a drive left after static_frames.txt, each
+    at least cfg.min_run long (before any --min-parallax thinning)."""
+    ids = [i for i in kitti.raw_frame_ids(drive.path, cam) if (drive.name, i) not in static]
+    return [r for r in consecutive_runs(ids) if len(r) >= cfg.min_run]
+
+
+def _drive_oxts(drive: kitti.RawDrive, cams: Sequence[int], static: set, cfg: PrepareConfig) -> dict:
+    """{frame: OXTS packet (30,)} of every frame a scene of the drive may use (workbench.data.oxts,
+    every file checked), {} for a drive without oxts/: read before anything is written."""
+    frames = sorted(
+        {
+            f
+            for cam in cams
+            if (drive.path / f"image_{cam:02d}" / "data").is_dir()
+            for run in _raw_runs(drive, cam, static, cfg)
+            for f in run
+        }
+    )
+    if not oxts.has_oxts(drive.path) or not frames:
+        return {}
+    return dict(zip(frames, oxts.read_oxts_drive(drive.path, frames), strict=True))
+
+
 def prepare_kitti_raw(
     raw: Path,
     out: Path,
@@ -400,23 +552,52 @@ def prepare_kitti_raw(
     progress: Callable | None = None,
     depth_kind: str = "velodyne_x",
     motion: MotionConfig | None = None,
+    keep_test_drives: bool = False,
 ) -> PrepareReport:
     """The Eigen training split of a KITTI raw tree into sequence folders (see the module doc),
     with the velodyne depth of the frames that have a scan (depth_kind: "velodyne_x", the
-    published protocol and default, or "camera_z"; workbench.data.kitti.velodyne_depth_map)."""
+    published protocol and default, or "camera_z"; workbench.data.kitti.velodyne_depth_map) and,
+    for a drive with OXTS files, poses.txt of each camera (workbench.data.oxts, relative to the
+    scene's first frame; every OXTS file of the frames used is read and checked before anything
+    is written). keep_test_drives: prepare the Eigen test drives too (none excluded; `test_scenes`
+    must then be None): their frames are then training data, so an Eigen score on them is
+    test-time training, not a held-out result."""
     raw, out = Path(raw), Path(out)
     if depth_kind not in kitti.DEPTH_KINDS:
         raise WorkbenchError(
             f"prepare kitti-raw: depth kind must be one of {kitti.DEPTH_KINDS}, got {depth_kind!r}"
         )
-    excluded = kitti.read_test_scenes(test_scenes or splits_dir() / "test_scenes_eigen.txt")
+    if keep_test_drives and test_scenes is not None:
+        raise WorkbenchError(
+            "prepare kitti-raw: --keep-test-drives keeps every drive; give it or --test-scenes, not both"
+        )
+    eigen_test = kitti.read_test_scenes(test_scenes or splits_dir() / "test_scenes_eigen.txt")
+    excluded = set() if keep_test_drives else eigen_test
     static = kitti.read_static_frames(static_frames or splits_dir() / "static_frames.txt")
     report = PrepareReport(out=out)
     drives = kitti.list_raw_drives(raw)
     kept = [d for d in drives if d.short_name not in excluded]
-    report.notes.append(f"{len(drives) - len(kept)} of {len(drives)} drives excluded (Eigen test scenes)")
+    if keep_test_drives:
+        test_here = [d.name for d in drives if d.short_name in eigen_test]
+        report.notes.append(
+            f"--keep-test-drives: {len(test_here)} Eigen test drive(s) prepared as training data"
+            + (f" ({', '.join(test_here)})" if test_here else "")
+            + ": an Eigen depth score on them is test-time training, not a held-out result"
+        )
+    else:
+        report.notes.append(f"{len(drives) - len(kept)} of {len(drives)} drives excluded (Eigen test scenes)")
     calib_cache: dict[tuple[str, int], kitti.CamToCam] = {}
     velo_cache: dict[str, np.ndarray] = {}
+    imu_cache: dict[str, np.ndarray] = {}
+    # every OXTS file (and the calibration the poses need) checked before anything is written
+    oxts_of: dict[str, dict[int, np.ndarray]] = {}
+    for drive in kept:
+        oxts_of[drive.name] = _drive_oxts(drive, cams, static, cfg)
+        if oxts_of[drive.name] and drive.date not in imu_cache:
+            imu_cache[drive.date] = kitti.read_imu_to_velo(raw / drive.date / "calib_imu_to_velo.txt")
+            velo_cache[drive.date] = kitti.read_velo_to_cam(raw / drive.date / "calib_velo_to_cam.txt")
+        elif not oxts_of[drive.name] and not oxts.has_oxts(drive.path):
+            report.notes.append(f"{drive.path}: no oxts/, so no poses.txt")
     # the cameras share the rig's motion: measure a run once (first camera), thin every camera alike
     thinned: dict[tuple[str, tuple[int, ...]], tuple[str, list[int]]] = {}
     for drive in kept:
@@ -428,17 +609,21 @@ def prepare_kitti_raw(
             if key not in calib_cache:
                 calib_cache[key] = kitti.read_cam_to_cam(raw / drive.date / "calib_cam_to_cam.txt", cam)
             cal = calib_cache[key]
-            ids = [i for i in kitti.raw_frame_ids(drive.path, cam) if (drive.name, i) not in static]
-            runs = [r for r in consecutive_runs(ids) if len(r) >= cfg.min_run]
+
+            def image_path(fid, drive=drive, cam=cam):
+                return kitti.resolve_raw_image(drive.path, cam, fid)
+
+            runs = _raw_runs(drive, cam, static, cfg)
             for k, run in enumerate(runs):
                 name = f"{drive.name}_{cam:02d}" + (f"_{k}" if len(runs) > 1 else "")
                 if _kept_existing(out, name, cfg, report):
+                    _check_kept_scene(out / name, cal.K, check_image_file(image_path(run[0])), cfg)
                     continue
                 key_run = (drive.name, tuple(run))
                 if key_run not in thinned:
 
-                    def rgb_of(fid, drive=drive, cam=cam):
-                        return read_image(kitti.resolve_raw_image(drive.path, cam, fid))
+                    def rgb_of(fid, image_path=image_path):
+                        return read_image(image_path(fid))
 
                     thinned[key_run] = (name, _thin(run, rgb_of, cal.K, motion, name, cfg, report))
                 elif motion is not None:
@@ -451,12 +636,24 @@ def prepare_kitti_raw(
                     velo_cache[drive.date] = kitti.read_velo_to_cam(
                         raw / drive.date / "calib_velo_to_cam.txt"
                     )
+                poses = None
+                if oxts_of[drive.name]:
+                    # the kept frames' own OXTS (thinning and static frames followed), camera `cam`;
+                    # the Mercator scale of the drive's first frame, as the devkit's
+                    packets = oxts_of[drive.name]
+                    scale = oxts.mercator_scale(packets[min(packets)][oxts.LAT])
+                    T_world_imu = oxts.poses_from_oxts(np.stack([packets[f] for f in run]), scale)
+                    T = oxts.camera_poses_from_oxts(
+                        T_world_imu, imu_cache[drive.date], velo_cache[drive.date], cal.R_rect_00, cal.P_rect
+                    )
+                    poses = dict(zip(run, T, strict=True))
 
-                def load(fid, drive=drive, cam=cam, cal=cal):
-                    rgb = read_image(kitti.resolve_raw_image(drive.path, cam, fid))
+                def load(fid, drive=drive, cal=cal, image_path=image_path, poses=poses):
+                    rgb = read_image(image_path(fid))
+                    pose = None if poses is None else poses[fid]
                     scan = _velodyne_path(drive.path, fid)
                     if not scan.is_file():
-                        return rgb, None, None
+                        return rgb, pose, None
                     P = scaled_projection(cal.P_rect, rgb.shape[:2], (cfg.height, cfg.width))
                     depth = kitti.velodyne_depth_map(
                         kitti.read_velodyne(scan),
@@ -467,13 +664,27 @@ def prepare_kitti_raw(
                         pixel_offset=0,
                         depth_kind=depth_kind,
                     )
-                    return rgb, None, depth  # already at the output size: written as it is
+                    return rgb, pose, depth  # already at the output size: written as it is
 
                 src_names = [f"{f:010d}" for f in run]
-                if _write_scene(out, name, cal.K, run, load, cfg, report, sources=src_names) and with_scan:
+                written = _write_scene(
+                    out,
+                    name,
+                    cal.K,
+                    run,
+                    load,
+                    cfg,
+                    report,
+                    sources=src_names,
+                    frame_path=image_path,
+                    originals=[image_path(f) for f in run],
+                )
+                if written and with_scan:
                     report.notes.append(
                         f"{name}: velodyne depth ({depth_kind}) for {len(with_scan)} of {len(run)} frames"
                     )
+                if written and poses is not None:
+                    report.notes.append(f"{name}: poses.txt from OXTS, relative to frame {run[0]:010d}")
                 if progress:
                     progress(name)
     _write_splits(out, _existing_scenes(out), cfg, report=report)
@@ -506,7 +717,15 @@ def prepare_kitti_raw_test(
             return read_image(kitti.resolve_raw_image(dpath, cam, fid)), None, None
 
         _write_scene(
-            out, f"{drive}_{cam:02d}", K, frames, load, cfg, report, names=[f"{f:010d}" for f in frames]
+            out,
+            f"{drive}_{cam:02d}",
+            K,
+            frames,
+            load,
+            cfg,
+            report,
+            names=[f"{f:010d}" for f in frames],
+            frame_path=lambda fid, dpath=dpath, cam=cam: kitti.resolve_raw_image(dpath, cam, fid),
         )
     scenes = sorted(set(report.scenes) | set(report.skipped_existing))
     if not scenes:
@@ -561,6 +780,7 @@ def prepare_kitti_odometry(
         for k, run in enumerate(runs):
             name = seq.name + (f"_{k}" if len(runs) > 1 else "")
             if _kept_existing(out, name, cfg, report):
+                _check_kept_scene(out / name, seq.K, check_image_file(by_frame[run[0]]), cfg)
                 continue
             run = _thin(run, lambda fid, b=by_frame: read_image(b[fid]), seq.K, motion, name, cfg, report)
             if not run:
@@ -569,7 +789,18 @@ def prepare_kitti_odometry(
             def load(fid, by_frame=by_frame, poses=poses):
                 return read_image(by_frame[fid]), (None if poses is None else poses[fid]), None
 
-            _write_scene(out, name, seq.K, run, load, cfg, report, sources=[f"{f:06d}" for f in run])
+            _write_scene(
+                out,
+                name,
+                seq.K,
+                run,
+                load,
+                cfg,
+                report,
+                sources=[f"{f:06d}" for f in run],
+                originals=[by_frame[f] for f in run],
+                frame_path=by_frame.__getitem__,
+            )
             if val_sequences and seq.name in val_sequences:
                 val_scenes.append(name)
         if not runs:
@@ -626,7 +857,18 @@ def prepare_tum(
             d = tum.read_depth_png(seq.depth_paths[i]) if seq.depth_paths[i] is not None else None
             return read_image(seq.rgb_paths[i]), seq.poses[i], d
 
-        _write_scene(out, scene, K, run, load, cfg, report, sources=[seq.rgb_paths[i].stem for i in run])
+        _write_scene(
+            out,
+            scene,
+            K,
+            run,
+            load,
+            cfg,
+            report,
+            sources=[seq.rgb_paths[i].stem for i in run],
+            originals=[seq.rgb_paths[i] for i in run],
+            frame_path=seq.rgb_paths.__getitem__,
+        )
     _write_splits(out, _existing_scenes(out), cfg)
     return report
 
@@ -715,6 +957,7 @@ def prepare_sevenscenes(
     report = PrepareReport(out=out)
     for scene, run in named_runs:
         if _kept_existing(out, scene, cfg, report):
+            _check_kept_scene(out / scene, K, size, cfg)
             continue
         run = _thin(run, lambda f: read_image(seq.color_paths[at[f]]), K, motion, scene, cfg, report)
         if not run:
@@ -726,7 +969,19 @@ def prepare_sevenscenes(
             depth = None if d is None else sevenscenes.read_depth_png(d, size)
             return read_image(seq.color_paths[i]), sevenscenes.read_pose(seq.pose_paths[i]), depth
 
-        if _write_scene(out, scene, K, run, load, cfg, report, sources=[f"frame-{f:06d}" for f in run]):
+        originals = [seq.color_paths[at[f]] for f in run]
+        if _write_scene(
+            out,
+            scene,
+            K,
+            run,
+            load,
+            cfg,
+            report,
+            sources=[f"frame-{f:06d}" for f in run],
+            originals=originals,
+            frame_path=lambda f: seq.color_paths[at[f]],
+        ):
             n_depth = sum(seq.depth_paths[at[f]] is not None for f in run)
             report.notes.append(
                 f"{scene}: depth for {n_depth} of {len(run)} frames (the frames with a depth PNG; "
@@ -808,14 +1063,21 @@ def prepare_video(
         raise WorkbenchError(f"{source}: no such folder or video file")
     K = intrinsics_from_values(first.shape[:2], fx, fy, cx, cy, intrinsics_file)
     report = PrepareReport(out=out)
-    scene = name or source.stem
-    if not _kept_existing(out, scene, cfg, report):
+    scene = name or source.resolve().stem
+    # before any work: the scene's folder (a plain name inside --out; with --force one of
+    # sfmwb's scenes) and the split lists there (the user's entries must be readable)
+    _scene_target(out, scene, cfg, what="--name" if name else "scene name (the source's name)")
+    _users_splits(out)
+    if _kept_existing(out, scene, cfg, report):
+        _check_kept_scene(out / scene, K, first.shape[:2], cfg)  # same size and --fx, or refused
+    else:
         frames = _thin(frames, lambda f: load(f)[0], K, motion, scene, cfg, report)
         if not frames:
             raise WorkbenchError(f"{source}: {report.notes[-1]}")
         names = [f.name if isinstance(f, Path) else str(f * stride) for f in frames]
-        _write_scene(out, scene, K, frames, load, cfg, report, sources=names)
-    scenes = _existing_scenes(out)
-    write_split(out, "train", scenes)
-    write_split(out, "val", scenes)
+        # a folder of frames is its own original; a video file's frames exist only decoded
+        originals = list(frames) if source.is_dir() else None
+        _write_scene(out, scene, K, frames, load, cfg, report, sources=names, originals=originals)
+    # one own video is its own validation scene too; the user's lists are only added to
+    _write_splits(out, _existing_scenes(out), cfg, report=report, every_scene_in_val=True)
     return report

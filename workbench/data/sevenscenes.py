@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.data.folders import read_text_file
+from workbench.data.checked import parse_numbers, read_text_file, rigid_poses, where
 from workbench.errors import WorkbenchError
 
 __all__ = [
@@ -70,27 +70,19 @@ class SevenScenesSequence:
 def read_pose(path: str | Path) -> np.ndarray:
     """A ``frame-*.pose.txt``: 4x4 numbers (T_world_cam, metres) -> (4, 4) float64.
     WorkbenchError naming the file unless it holds 16 finite numbers, 4 a row, a rotation block
-    that is a rotation, and the last row 0 0 0 1."""
+    that is a rotation, a translation under MAX_TRANSLATION_M and the last row 0 0 0 1
+    (workbench.data.checked)."""
     path = Path(path)
-    try:
-        lines = [ln.split() for ln in read_text_file(path, "7-Scenes text file").splitlines() if ln.strip()]
-    except FileNotFoundError:
-        raise WorkbenchError(f"{path}: pose file missing") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise WorkbenchError(f"{path}: cannot read pose file ({e})") from None
-    try:
-        T = np.array([[float(v) for v in ln] for ln in lines], dtype=np.float64)
-    except ValueError:
-        raise WorkbenchError(f"{path}: not a 4x4 matrix of numbers") from None
-    if T.shape != (4, 4):
-        shape = "x".join(str(len(ln)) for ln in lines) or "empty"
-        raise WorkbenchError(f"{path}: not a 4x4 matrix of numbers (rows of {shape})")
-    if not np.all(np.isfinite(T)):
-        raise WorkbenchError(f"{path}: pose holds non-finite values")
-    R = T[:3, :3]
-    if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6) or not np.allclose(R @ R.T, np.eye(3), atol=1e-3):
-        raise WorkbenchError(f"{path}: not a rigid camera-to-world pose (last row 0 0 0 1, R orthonormal)")
-    return T
+    text = read_text_file(path, "7-Scenes pose file")
+    lines = [(k, ln) for k, ln in enumerate(text.splitlines(), 1) if ln.strip()]
+    if not lines:
+        raise WorkbenchError(f"{path}: {'empty (0 bytes)' if not text else 'blank'}; expected a 4x4 pose")
+    if len(lines) != 4:
+        raise WorkbenchError(f"{path}: {len(lines)} rows of numbers, expected a 4x4 pose (4 rows)")
+    T = np.stack([parse_numbers(ln, path, "pose row", k, count=4) for k, ln in lines])
+    if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6):
+        raise WorkbenchError(f"{where(path, lines[3][0])}: the last row of a 4x4 pose must be 0 0 0 1")
+    return rigid_poses(T[None], path, "pose")[0]
 
 
 def read_depth_png(path: str | Path, size: tuple[int, int] = IMAGE_SIZE) -> np.ndarray:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.data.folders import read_text_file
+from workbench.data.checked import parse_numbers, read_text_file, rigid_poses
 from workbench.errors import WorkbenchError
 from workbench.geometry_np import quaternion_to_rotation
 
@@ -52,22 +52,25 @@ TUM_INTRINSICS: dict[str, tuple[float, float, float, float]] = {
 def read_file_list(path: str | Path) -> list[tuple[float, list[str]]]:
     """A TUM list file as [(timestamp, [fields after the timestamp])], in file order.
 
-    Blank lines and lines starting with '#' are skipped; commas count as whitespace.
+    Blank lines and lines starting with '#' are skipped; commas count as whitespace. A timestamp
+    that is not a finite number is refused naming the file and line.
     """
+    return [(t, rest) for _, t, rest in _numbered_file_list(path)]
+
+
+def _numbered_file_list(path: str | Path) -> list[tuple[int, float, list[str]]]:
+    """:func:`read_file_list` with each entry's line number first."""
     path = Path(path)
     if not path.is_file():
         raise WorkbenchError(f"{path}: missing")
-    out: list[tuple[float, list[str]]] = []
+    out: list[tuple[int, float, list[str]]] = []
     for lineno, line in enumerate(read_text_file(path, "TUM list file").splitlines(), 1):
         line = line.replace(",", " ").strip()
         if not line or line.startswith("#"):
             continue
         parts = line.split()
-        try:
-            t = float(parts[0])
-        except ValueError:
-            raise WorkbenchError(f"{path}:{lineno}: timestamp {parts[0]!r} is not a number") from None
-        out.append((t, parts[1:]))
+        t = parse_numbers(parts[0], path, "timestamp", lineno)[0]
+        out.append((lineno, float(t), parts[1:]))
     return out
 
 
@@ -85,31 +88,24 @@ def read_image_list(path: str | Path) -> tuple[np.ndarray, list[Path]]:
 
 
 def read_groundtruth(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """groundtruth.txt -> (timestamps (N,) float64, T_world_cam (N, 4, 4) float64)."""
+    """groundtruth.txt -> (timestamps (N,) float64, T_world_cam (N, 4, 4) float64). Each line:
+    7 finite numbers after the timestamp, a non-zero quaternion, a translation under
+    MAX_TRANSLATION_M (workbench.data.checked); WorkbenchError naming the file and line."""
     path = Path(path)
-    entries = read_file_list(path)
+    entries = _numbered_file_list(path)
     if not entries:
         raise WorkbenchError(f"{path}: no poses")
     times = np.empty(len(entries))
     vals = np.empty((len(entries), 7))
-    for k, (t, rest) in enumerate(entries):
-        if len(rest) != 7:
-            raise WorkbenchError(
-                f"{path}: pose at t={t} has {len(rest)} values, expected 7 (tx ty tz qx qy qz qw)"
-            )
-        try:
-            vals[k] = [float(v) for v in rest]
-        except ValueError:
-            raise WorkbenchError(f"{path}: pose at t={t} is not numbers") from None
+    for k, (lineno, t, rest) in enumerate(entries):
+        vals[k] = parse_numbers(" ".join(rest), path, "pose (tx ty tz qx qy qz qw)", lineno, count=7)
+        if np.linalg.norm(vals[k, 3:]) < 1e-12:
+            raise WorkbenchError(f"{path}:{lineno}: pose holds a zero quaternion")
         times[k] = t
-    if not np.all(np.isfinite(vals)):
-        raise WorkbenchError(f"{path}: holds non-finite values")
-    if np.any(np.linalg.norm(vals[:, 3:], axis=1) < 1e-12):
-        raise WorkbenchError(f"{path}: holds a zero quaternion")
     T = np.tile(np.eye(4), (len(entries), 1, 1))
     T[:, :3, :3] = quaternion_to_rotation(vals[:, 3:])
     T[:, :3, 3] = vals[:, :3]
-    return times, T
+    return times, rigid_poses(T, path, "pose", [e[0] for e in entries])
 
 
 def associate(

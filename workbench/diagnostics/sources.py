@@ -10,7 +10,8 @@ class of each pixel, each with its per-scene cache (read through ``workbench.dat
 - the motion class of each pixel of the target (:func:`snippet_motion_classes`, codes of
   ``workbench.data.epipolar_truth``, names :data:`MOTION_CLASSES`).
 
-Each cache is kept in memory per file and modification time (loading checks every frame).
+Each cache is kept in memory per file and modification time (loading checks every frame), in a
+bounded thread-safe cache (``workbench.memo``: the app's threads share it).
 Shapes: S sources, (H, W) the scene's image size.
 """
 
@@ -21,6 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from workbench.data.caches import E_SOURCES
+from workbench.memo import BoundedCache
 
 __all__ = [
     "E_SOURCES",
@@ -78,7 +80,9 @@ def snippet_essential(
     return np.zeros((S, 3, 3), np.float32), np.zeros(S, bool), "none"
 
 
-_CACHES: dict = {}
+# per file and modification time; shared by the app's threads (workbench.memo): bounded, since
+# the app goes through every scene of a dataset
+_CACHES = BoundedCache(32)
 
 
 def _cache(scene, length: int, stride: int):
@@ -91,12 +95,14 @@ def _cache(scene, length: int, stride: int):
     if not path.is_file():
         return None
     key = (str(path), path.stat().st_mtime_ns)
-    if key not in _CACHES:
+
+    def load():
         try:
-            _CACHES[key] = caches.load_essential_cache(scene, length, stride)
+            return caches.load_essential_cache(scene, length, stride)
         except WorkbenchError:
-            _CACHES[key] = None
-    return _CACHES[key]
+            return None
+
+    return _CACHES.get_or_make(key, load)
 
 
 def snippet_flow_residual(
@@ -145,7 +151,7 @@ def snippet_flow_residual(
     return res, np.isfinite(res), source
 
 
-_FLOW_CACHES: dict = {}
+_FLOW_CACHES = BoundedCache(1)  # one scene's flows at a time: they are the largest arrays here
 
 
 def _flow_cache(scene, length: int, stride: int):
@@ -158,13 +164,14 @@ def _flow_cache(scene, length: int, stride: int):
     if not path.is_file():
         return None
     key = (str(path), path.stat().st_mtime_ns)
-    if key not in _FLOW_CACHES:
-        _FLOW_CACHES.clear()  # one scene's flows at a time: they are the largest arrays here
+
+    def load():
         try:
-            _FLOW_CACHES[key] = caches.load_flow_cache(scene, length, stride)
+            return caches.load_flow_cache(scene, length, stride)
         except WorkbenchError:
-            _FLOW_CACHES[key] = None
-    return _FLOW_CACHES[key]
+            return None
+
+    return _FLOW_CACHES.get_or_make(key, load)
 
 
 def snippet_motion_classes(

@@ -88,7 +88,7 @@ def kitti_raw_items(
 
 
 def _scene_names(root: Path, split: str | None) -> list[str]:
-    from workbench.data.folders import read_split
+    from workbench.data.folders import read_split, scene_folder_names
 
     if split in (None, "auto"):
         for s in ("test", "val"):
@@ -96,7 +96,7 @@ def _scene_names(root: Path, split: str | None) -> list[str]:
                 return read_split(root, s)
         split = "all"
     if split == "all":
-        return sorted(p.name for p in root.iterdir() if (p / "cam.txt").is_file())
+        return scene_folder_names(root)
     return read_split(root, split)
 
 

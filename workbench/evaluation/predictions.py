@@ -176,40 +176,31 @@ def model_predictions(model, items: Sequence[DepthItem], batch_size: int = 8) ->
 
 
 def read_snippet_file(path: str | Path, expected_lines: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """An SfMLearner snippet file -> (times (n,), T_first_i (n, 4, 4))."""
+    """An SfMLearner snippet file -> (times (n,), T_first_i (n, 4, 4)). Each line (``#`` comments
+    and blank lines skipped) holds 8 finite numbers ``t tx ty tz qx qy qz qw``, a non-zero
+    quaternion and a translation under MAX_TRANSLATION_M (workbench.data.checked); at least 2
+    lines, `expected_lines` when given. WorkbenchError naming the file and line otherwise."""
+    from workbench.data.checked import numeric_lines, rigid_poses
+
     path = Path(path)
     if not path.is_file():
         raise WorkbenchError(f"{path}: snippet pose file missing")
-    rows = []
-    from workbench.data.folders import read_text_file
-
-    for lineno, line in enumerate(read_text_file(path, "snippet pose file").splitlines(), 1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        try:
-            vals = [float(v) for v in line.split()]
-        except ValueError:
-            raise WorkbenchError(f"{path}:{lineno}: not numbers") from None
-        if len(vals) != 8:
-            raise WorkbenchError(
-                f"{path}:{lineno}: expected 8 numbers (t tx ty tz qx qy qz qw), found {len(vals)}"
-            )
-        rows.append(vals)
-    if expected_lines is not None and len(rows) != expected_lines:
+    a, linenos = numeric_lines(
+        path, "snippet pose (t tx ty tz qx qy qz qw)", 8, comments=True, file_kind="snippet pose file"
+    )
+    if expected_lines is not None and len(a) != expected_lines:
         raise WorkbenchError(
-            f"{path}: {len(rows)} poses, expected {expected_lines} (one per frame of the snippet)"
+            f"{path}: {len(a)} poses, expected {expected_lines} (one per frame of the snippet)"
         )
-    if len(rows) < 2:
-        raise WorkbenchError(f"{path}: {len(rows)} poses; a snippet has at least 2")
-    a = np.array(rows)
-    if not np.all(np.isfinite(a)):
-        raise WorkbenchError(f"{path}: holds non-finite values")
-    if np.any(np.linalg.norm(a[:, 4:], axis=1) < 1e-12):
-        raise WorkbenchError(f"{path}: holds a zero quaternion")
+    if len(a) < 2:
+        raise WorkbenchError(f"{path}: {len(a)} poses; a snippet has at least 2")
+    zero = np.linalg.norm(a[:, 4:], axis=1) < 1e-12
+    if zero.any():
+        raise WorkbenchError(f"{path}:{linenos[int(np.flatnonzero(zero)[0])]}: holds a zero quaternion")
     T = np.tile(np.eye(4), (len(a), 1, 1))
     T[:, :3, :3] = quaternion_to_rotation(a[:, 4:])
     T[:, :3, 3] = a[:, 1:4]
-    return a[:, 0], T
+    return a[:, 0], rigid_poses(T, path, "snippet pose", linenos)
 
 
 def format_snippet(times: Sequence[float], T_first_i: np.ndarray) -> str:

@@ -262,6 +262,14 @@ def start_web_viewer(
     return WebViewer(proc, host, web_port, grpc_port, log)
 
 
-def native_viewer_command(path: str | os.PathLike) -> list[str]:
-    """The command that opens `path` in the native viewer (needs a display)."""
-    return [*rerun_command(), str(_check_recording(path))]
+def native_viewer_command(
+    path: str | os.PathLike, host: str = "127.0.0.1", grpc_port: int | None = None
+) -> list[str]:
+    """The command that opens `path` in the native viewer (needs a display). The viewer also
+    runs a gRPC server (Rerun's default: 0.0.0.0:9876, every interface); here it binds `host`
+    on `grpc_port` (checked free) or a free port, so that it listens where the web viewer would."""
+    path = _check_recording(path)
+    if grpc_port:
+        check_port_free(host, grpc_port, "--grpc-port")
+    port = grpc_port or free_port(host)
+    return [*rerun_command(), str(path), "--bind", host, "--port", str(port)]

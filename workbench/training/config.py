@@ -23,7 +23,6 @@ never drift apart.
 from __future__ import annotations
 
 import dataclasses
-import math
 import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import InitVar, dataclass, field
@@ -31,6 +30,8 @@ from typing import Any, Literal, NamedTuple
 
 from losses.config import ObjectiveConfig
 from losses.variants import VARIANTS
+from workbench.cli_types import Number, existing_file, finite_float, int_range, recording_target
+from workbench.data.sizes import MIN_SIZE, MULTIPLE
 from workbench.errors import WorkbenchError
 
 __all__ = [
@@ -65,7 +66,15 @@ def bf16_is_native(device: Any) -> bool:
 
 
 def _f(default: Any, help: str, **kw: Any) -> Any:
+    """A field with its help; ``type=`` a workbench.cli_types validator (its option's argparse
+    type and the range ``__post_init__`` checks), ``choices=``, ``cli=False`` (not an option)."""
     return field(default=default, metadata={"help": help, **kw})
+
+
+_POSITIVE = int_range(1)
+_COUNT = int_range(0)
+_SIDE = int_range(MIN_SIZE, multiple_of=MULTIPLE)
+DEVICES = ("auto", "cpu", "cuda")
 
 
 Overrides = Mapping[str, Any] | Sequence[str]
@@ -90,17 +99,17 @@ class TrainConfig:
     objective: InitVar[Overrides] = ()
     """Construction only: fields of the preset's objective to replace (typed, or KEY=VALUE items);
     the result is ``objective_config``. Not stored: ``replace`` keeps ``objective_config``."""
-    steps: int = _f(100_000, "number of optimiser steps")
-    batch_size: int = _f(4, "snippets per step (per process under torchrun)")
-    lr: float = _f(2e-4, "Adam learning rate")
-    beta1: float = _f(0.9, "Adam beta1")
-    beta2: float = _f(0.999, "Adam beta2")
-    height: int = _f(128, "network input height (divisible by 8); images are resized to it")
-    width: int = _f(416, "network input width (divisible by 8); images are resized to it")
-    length: int = _f(3, "snippet length (odd); the middle frame is the target")
-    stride: int = _f(1, "frame stride inside a snippet")
+    steps: int = _f(100_000, "number of optimiser steps", type=_POSITIVE)
+    batch_size: int = _f(4, "snippets per step (per process under torchrun)", type=_POSITIVE)
+    lr: float = _f(2e-4, "Adam learning rate", type=finite_float(0.0, min_inclusive=False))
+    beta1: float = _f(0.9, "Adam beta1", type=finite_float(0.0, 1.0, max_inclusive=False))
+    beta2: float = _f(0.999, "Adam beta2", type=finite_float(0.0, 1.0, max_inclusive=False))
+    height: int = _f(128, "network input height (divisible by 8); images are resized to it", type=_SIDE)
+    width: int = _f(416, "network input width (divisible by 8); images are resized to it", type=_SIDE)
+    length: int = _f(3, "snippet length (odd); the middle frame is the target", type=int_range(3))
+    stride: int = _f(1, "frame stride inside a snippet", type=_POSITIVE)
     augment: bool = _f(True, "random scale 1..scale_max and crop back, K updated")
-    scale_max: float = _f(1.15, "largest random scale factor of the augmentation")
+    scale_max: float = _f(1.15, "largest random scale factor of the augmentation", type=finite_float(1.0))
     flip: bool = _f(
         True,
         "with --augment, mirror half the snippets left-right (K, poses and E mirrored with them), "
@@ -112,15 +121,18 @@ class TrainConfig:
         "and off for every other variant (SfMLearner's networks, which learn faster at batch 4: "
         "docs/results.md section 1a)",
     )
-    checkpoint_every: int = _f(1000, "write last.pt every N steps (and at the end)")
-    val_every: int = _f(1000, "validation loss every N steps (and at the end); best.pt follows it")
-    val_batches: int = _f(20, "validation batches per evaluation (0 = the whole val split)")
+    checkpoint_every: int = _f(1000, "write last.pt every N steps (and at the end)", type=_POSITIVE)
+    val_every: int = _f(
+        1000, "validation loss every N steps (and at the end); best.pt follows it", type=_POSITIVE
+    )
+    val_batches: int = _f(20, "validation batches per evaluation (0 = the whole val split)", type=_COUNT)
     val_depth_frames: int = _f(
         200,
         "with validation: score median-scaled depth (abs rel ...) on up to this many frames of the val "
         "scenes that have ground-truth depth/ (0 = off); written to metrics.jsonl",
+        type=_COUNT,
     )
-    seed: int = _f(0, "seed of weights, data order and augmentation")
+    seed: int = _f(0, "seed of weights, data order and augmentation", type=_COUNT)
     precision: Precision = _f(
         "fp32",
         "fp32; bf16 autocast for the networks (the objective stays fp32); or auto: bf16 where the device "
@@ -135,16 +147,26 @@ class TrainConfig:
         "networks faster on this device, measured at the first run of a configuration and cached "
         "(workbench.training.layout_choice); --no-channels-last for contiguous networks throughout",
     )
-    max_nonfinite: int = _f(10, "stop after this many non-finite losses in a row (each one skips its step)")
-    workers: int = _f(2, "DataLoader worker processes")
-    device: str = _f("auto", "auto (cuda if available), cpu or cuda")
+    max_nonfinite: int = _f(
+        10, "stop after this many non-finite losses in a row (each one skips its step)", type=_POSITIVE
+    )
+    workers: int = _f(2, "DataLoader worker processes", type=_COUNT)
+    device: str = _f("auto", "auto (cuda if available), cpu or cuda", choices=DEVICES)
     init: str | None = _f(
         None,
         "start from the networks of this checkpoint (a fine-tune: its depth and pose weights, a new "
         "optimiser, step 0, this run's data and schedule); its networks must be the variant's",
+        type=existing_file,
     )
-    record: str | None = _f(None, "write a Rerun recording of training to this .rrd file")
-    log_images_every: int = _f(100, "with --record: log images, depth and warps every N steps")
+    record: str | None = _f(
+        None,
+        "write a Rerun recording of training to this .rrd file (or stream it to a live viewer's "
+        "grpc:// address)",
+        type=recording_target,
+    )
+    log_images_every: int = _f(
+        100, "with --record: log images, depth and warps every N steps", type=_POSITIVE
+    )
     progress: bool = _f(True, "show a progress bar")
     objective_config: ObjectiveConfig | None = _f(
         None,
@@ -156,39 +178,18 @@ class TrainConfig:
         from workbench.data.sizes import check_image_size
 
         check_image_size(self.height, self.width, "sfmwb train --height/--width")
-        for name in (
-            "steps",
-            "batch_size",
-            "checkpoint_every",
-            "val_every",
-            "max_nonfinite",
-            "log_images_every",
-        ):
-            if getattr(self, name) < 1:
-                raise WorkbenchError(
-                    f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}"
-                )
-        if self.workers < 0 or self.val_batches < 0 or self.val_depth_frames < 0:
-            raise WorkbenchError("--workers, --val-batches and --val-depth-frames must be >= 0")
-        for name in ("lr", "beta1", "beta2", "scale_max"):  # nan and inf pass every comparison below
-            if not math.isfinite(getattr(self, name)):
-                raise WorkbenchError(
-                    f"--{name.replace('_', '-')} must be a finite number, got {getattr(self, name)}"
-                )
-        if not self.lr > 0:
-            raise WorkbenchError(f"--lr must be > 0, got {self.lr}")
-        for name in ("beta1", "beta2"):
-            if not 0 <= getattr(self, name) < 1:
-                raise WorkbenchError(f"--{name} must be in [0, 1), got {getattr(self, name)}")
-        if not self.scale_max >= 1.0:
-            raise WorkbenchError(f"--scale-max must be >= 1, got {self.scale_max}")
+        # the ranges of the numeric fields: the same validators that type their options
+        for f in dataclasses.fields(self):
+            check = f.metadata.get("type")
+            if isinstance(check, Number) and (problem := check.problem(getattr(self, f.name))):
+                raise WorkbenchError(f"--{f.name.replace('_', '-')} {problem}")
         if self.precision not in typing.get_args(Precision):
             raise WorkbenchError(
                 f"--precision must be one of {typing.get_args(Precision)}, got {self.precision!r}"
             )
         if self.batch_norm not in typing.get_args(BatchNormChoice):
             raise WorkbenchError(f"--batch-norm must be one of {typing.get_args(BatchNormChoice)}")
-        if self.device not in ("auto", "cpu", "cuda"):
+        if self.device not in DEVICES:
             raise WorkbenchError(f"--device must be auto, cpu or cuda, got {self.device!r}")
         if self.variant not in VARIANTS:
             raise WorkbenchError(f"unknown variant {self.variant!r}; choose one of {', '.join(VARIANTS)}")

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import math
 import os
 import sys
@@ -239,12 +240,33 @@ def _refusals(cfg: TrainConfig, out: Path, arch: dict, resume: bool) -> dict | N
             f"{last_path}: exists; pass --resume to continue that run, or choose another --out"
         )
     found = [name for name in RUN_FILES if (out / name).exists()]
-    if found:  # another run's outputs: a fresh run would overwrite them
+    if found and _stopped_before_first_checkpoint(out, cfg):
+        # this same run, killed before it saved a checkpoint: its log holds no weights to keep
+        for name in found:
+            (out / name).unlink()
+        print(
+            f"note: {out}: {', '.join(found)} of this same run stopped before its first checkpoint "
+            "removed; starting afresh",
+            file=sys.stderr,
+        )
+    elif found:  # another run's outputs: a fresh run would overwrite them
         raise WorkbenchError(
             f"{out}: holds {', '.join(found)} of another run but no last.pt to resume; choose another "
             "--out (or remove them to start afresh); nothing was written"
         )
     return None
+
+
+def _stopped_before_first_checkpoint(out: Path, cfg: TrainConfig) -> bool:
+    """True when OUT holds no checkpoint and its config.json is this very run's config: what a
+    fresh `sfmwb train` killed before its first save leaves (config.json, metrics.jsonl)."""
+    if (out / "last.pt").exists() or (out / "best.pt").exists() or not (out / "config.json").is_file():
+        return False
+    try:
+        stored = TrainConfig.from_dict(json.loads((out / "config.json").read_text(encoding="utf-8")))
+    except (OSError, UnicodeDecodeError, ValueError, WorkbenchError):
+        return False
+    return stored.to_dict() == cfg.to_dict()
 
 
 def make_networks(
@@ -284,6 +306,7 @@ class _Run:
             else nullcontext
         )
         self.active: list[Any] = []
+        self.mid_step = False  # inside a training step (an interrupt there saves nothing)
         self.bar = None
         self.metrics = None
         if ctx.is_main:
@@ -510,6 +533,26 @@ class _Run:
         save_checkpoint(path, ck)
         return True
 
+    def save_interrupted(self) -> None:
+        """After Ctrl-C or SIGTERM, on rank 0: last.pt at the step reached, so that --resume loses
+        no step (unless last.pt already holds it, no step was made, the interrupt cut a DDP step
+        in two, or a weight is not finite). No barrier: the other ranks are stopping too."""
+        from workbench.atomic import atomic_write_json
+
+        if not self.ctx.is_main:
+            return
+        if self.mid_step or self.last_saved == self.step or self.step == 0:
+            kept = f"{self.last_path} (step {self.last_saved})" if self.last_saved is not None else "nothing"
+            self.say(f"interrupted at step {self.step}; {kept} kept")
+            return
+        try:
+            if self.save_finite(self.last_path, self.checkpoint_dict()):
+                atomic_write_json(self.out / "config.json", self.cfg.to_dict())
+                self.last_saved = self.step
+                self.say(f"interrupted at step {self.step}: {self.last_path} saved; continue with --resume")
+        except WorkbenchError as e:  # a full disk: the interrupt still ends the run
+            self.say(f"interrupted at step {self.step}; last.pt not saved: {e}")
+
     def save_last(self, finite: bool) -> None:
         from workbench.atomic import atomic_write_json
         from workbench.training import distributed as D
@@ -627,29 +670,45 @@ class _Run:
             self.objective_fn,
             lambda flag: D.all_true(flag, ctx),
         )
+        try:
+            return self._steps(train_step)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM (workbench.interrupts)
+            self.save_interrupted()
+            raise
+
+    def _steps(self, train_step: TrainStep) -> TrainResult:
+        from workbench.interrupts import deferred
+
+        cfg, ctx = self.cfg, self.ctx
         nonfinite_run, first_bad, last_loss = 0, None, float("nan")
         t_prev = time.perf_counter()
         while self.step < cfg.steps:
             self.sampler.set_epoch(self.epoch, self.batch_in_epoch)
             for batch in self.loader:
-                t0 = time.perf_counter()
-                batch = _to(batch, self.device)
-                result = train_step(batch)
-                self.step += 1
-                self.batch_in_epoch += 1
-                if self.batch_in_epoch >= self.sampler.batches_per_epoch:
-                    self.epoch, self.batch_in_epoch = self.epoch + 1, 0
-                if result.finite:
-                    nonfinite_run, first_bad, last_loss = 0, None, result.loss
-                else:
-                    nonfinite_run += 1
-                    first_bad = first_bad or self.step
-                    self.say(
-                        f"step {self.step}: non-finite loss ({result.loss}) or gradient; step skipped "
-                        f"({nonfinite_run} in a row, limit {cfg.max_nonfinite})"
-                    )
-                if ctx.is_main:
-                    self._report_step(result, batch, t0, time.perf_counter(), t_prev)
+                # the weights, Adam's state, the step counter and the step's metrics line change
+                # together: an interrupt waits for the step's end, so the last.pt it saves has its
+                # step logged (under DDP it does not wait: the other ranks might not)
+                with deferred(enabled=not ctx.distributed):
+                    self.mid_step = True
+                    t0 = time.perf_counter()
+                    batch = _to(batch, self.device)
+                    result = train_step(batch)
+                    self.step += 1
+                    self.batch_in_epoch += 1
+                    if self.batch_in_epoch >= self.sampler.batches_per_epoch:
+                        self.epoch, self.batch_in_epoch = self.epoch + 1, 0
+                    self.mid_step = False
+                    if result.finite:
+                        nonfinite_run, first_bad, last_loss = 0, None, result.loss
+                    else:
+                        nonfinite_run += 1
+                        first_bad = first_bad or self.step
+                        self.say(
+                            f"step {self.step}: non-finite loss ({result.loss}) or gradient; step skipped "
+                            f"({nonfinite_run} in a row, limit {cfg.max_nonfinite})"
+                        )
+                    if ctx.is_main:
+                        self._report_step(result, batch, t0, time.perf_counter(), t_prev)
                 finite = result.finite
                 del result
                 if nonfinite_run >= cfg.max_nonfinite:
