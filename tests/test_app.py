@@ -532,3 +532,30 @@ def test_flow_residual_and_auto_mask_tiles(app):
     assert 0 < masked.mean() < 1
     p = app.models[0].scene(app.state.view.scene)
     np.testing.assert_array_equal(flow, p.maps.flow_residual[5])
+
+
+def test_a_bare_predictions_array_is_a_model_in_the_datasets_frame_order(synth_root, tmp_path):
+    """NAME=FILE.npy (another network's published predictions): row i is the dataset's i-th frame;
+    it shows the same depth as the predictions folder it was made from, and a wrong row count is
+    refused naming the file."""
+    from workbench.app.folder_source import PredictionsArraySource
+    from workbench.app.sources import make_source
+
+    pred = write_predictions_from_gt(synth_root, tmp_path / "m", seed=3)
+    ds = open_dataset(synth_root)
+    depth = np.load(pred / "depth.npy")
+    row = {tuple(ln.split()): i for i, ln in enumerate((pred / "frames.txt").read_text().splitlines())}
+    order = [row[(s.name, s.frame_stem(i))] for s in ds.scenes for i in range(len(s))]
+    bare = tmp_path / "bare" / "published.npy"
+    bare.parent.mkdir()
+    np.save(bare, depth[order])
+    source = make_source("other", bare)
+    assert isinstance(source, PredictionsArraySource)
+    log = lambda m: None  # noqa: E731
+    got = load_model_predictions(source, ds, log=log)
+    want = load_model_predictions(PredictionsSource("m", pred), ds, log=log)
+    for name in ds.names:
+        np.testing.assert_array_equal(np.asarray(got[name].depth), np.asarray(want[name].depth))
+    np.save(bare, depth[order][:-1])
+    with pytest.raises(WorkbenchError, match=r"published\.npy: \d+ rows of depth, but .* has \d+ frames"):
+        make_source("other", bare).check(ds)

@@ -1,8 +1,10 @@
 """SfMLearner-format predictions in a folder as a model of the app (``sfmwb predict`` writes this
 format): ``depth.npy`` (N, H, W) depth, ``frames.txt`` (``scene frame_stem`` per row) and optional
 ``poses/<scene>/%06d.txt`` snippet files (``t tx ty tz qx qy qz qw`` per line, relative to the
-snippet's first frame). The maps come from the predicted depth and poses through
-``workbench.diagnostics`` (:func:`workbench.app.maps.maps_of_predictions`)."""
+snippet's first frame). A bare ``.npy`` file (:class:`PredictionsArraySource`, e.g. another
+network's published predictions) is one row a frame of the dataset, scenes in the app's order.
+The maps come from the predicted depth and poses through ``workbench.diagnostics``
+(:func:`workbench.app.maps.maps_of_predictions`)."""
 
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ from workbench.errors import WorkbenchError
 from workbench.evaluation.predictions import read_snippet_file
 from workbench.geometry_np import src_tgt_from_snippet
 
-__all__ = ["PredictionsSource", "file_print"]
+__all__ = ["PredictionsSource", "PredictionsArraySource", "file_print"]
 
 
 def file_print(path: Path, head_bytes: int = 1 << 20) -> str:
@@ -38,29 +40,7 @@ class PredictionsSource:
     def __init__(self, name: str, path: Path):
         self.name = name
         self.path = Path(path)
-        if not (self.path / "depth.npy").is_file():
-            raise WorkbenchError(
-                f"{self.path / 'depth.npy'}: missing (a predictions folder holds depth.npy and frames.txt)"
-            )
-        if not (self.path / "frames.txt").is_file():
-            raise WorkbenchError(
-                f"{self.path / 'frames.txt'}: missing (one 'scene frame_stem' line per row of depth.npy)"
-            )
-        from workbench.evaluation.predictions import open_prediction_array
-
-        # eval depth's rule (shape, type, no zero or negative depth), except that rows holding
-        # NaN are counted and shown as no depth instead of refusing the whole file
-        self._depth, nonfinite = open_prediction_array(self.path / "depth.npy", nonfinite_rows="count")
-        self.warnings: list[str] = []
-        bad = int(nonfinite.sum())
-        if bad:
-            where = f"{self.path / 'depth.npy'}"
-            if bad == self._depth.shape[0]:
-                raise WorkbenchError(f"{where}: every row holds NaN or inf; no usable depth")
-            self.warnings.append(
-                f"{where}: {bad} of {self._depth.shape[0]} rows hold NaN or inf (those frames show "
-                "no depth and are left out of the metrics)"
-            )
+        self._read_depth(self.path / "depth.npy")
         self._rows: list[tuple[str, str]] = []
         from workbench.data.folders import read_text_file
 
@@ -78,6 +58,29 @@ class PredictionsSource:
             raise WorkbenchError(
                 f"{self.path / 'frames.txt'}: {len(self._rows)} frames for {self._depth.shape[0]} "
                 "rows of depth.npy"
+            )
+
+    def _read_depth(self, path: Path) -> None:
+        """self._depth (N, H, W) from `path` by eval depth's rule (shape, type, no zero or negative
+        depth), except that rows holding NaN are counted and shown as no depth instead of
+        refusing the whole file (self.warnings says how many)."""
+        from workbench.evaluation.predictions import open_prediction_array
+
+        if not path.is_file():
+            raise WorkbenchError(f"{path}: missing (a predictions folder holds depth.npy and frames.txt)")
+        if not (path.parent / "frames.txt").is_file() and path.name == "depth.npy":
+            raise WorkbenchError(
+                f"{path.parent / 'frames.txt'}: missing (one 'scene frame_stem' line per row of depth.npy)"
+            )
+        self._depth, nonfinite = open_prediction_array(path, nonfinite_rows="count")
+        self.warnings: list[str] = []
+        bad = int(nonfinite.sum())
+        if bad:
+            if bad == self._depth.shape[0]:
+                raise WorkbenchError(f"{path}: every row holds NaN or inf; no usable depth")
+            self.warnings.append(
+                f"{path}: {bad} of {self._depth.shape[0]} rows hold NaN or inf (those frames show "
+                "no depth and are left out of the metrics)"
             )
 
     def fingerprint(self) -> str:
@@ -153,3 +156,42 @@ class PredictionsSource:
                     raise WorkbenchError(f"{f}: snippet runs past the end of scene {scene.path} ({n} frames)")
                 T[tgt] = src_tgt_from_snippet(poses, half // stride)
         return RawPredictions(depth=depth, T_src_tgt=T)
+
+
+class PredictionsArraySource(PredictionsSource):
+    """A bare SfMLearner-format depth array (``NAME=FILE.npy``, (N, H, W) depth up to scale, no
+    frames.txt): row i is the i-th frame of the dataset, its scenes in the app's order, each scene
+    in frame order. The count must match the dataset's frames, or the file is refused: a bare
+    array carries nothing else that could tell a wrong pairing. No poses."""
+
+    def __init__(self, name: str, path: Path):
+        self.name = name
+        self.path = Path(path)
+        self._read_depth(self.path)
+        self._rows = []
+
+    def fingerprint(self) -> str:
+        return file_print(self.path)
+
+    def _pose_files(self) -> list[Path]:
+        return []
+
+    def cache_root(self) -> Path:
+        return self.path.parent / "app_cache"
+
+    def check(self, dataset: Dataset) -> None:
+        rows = [(s.name, s.frame_stem(i)) for s in dataset.scenes for i in range(len(s))]
+        if len(rows) != self._depth.shape[0]:
+            raise WorkbenchError(
+                f"{self.path}: {self._depth.shape[0]} rows of depth, but {dataset.root} has "
+                f"{len(rows)} frames; a bare predictions array is one row a frame of the dataset, "
+                "in its order (give a predictions folder with frames.txt otherwise)"
+            )
+        self._rows = rows
+
+    def predict_scene(
+        self, scene: SceneData, offsets: Sequence[int], progress: Progress
+    ) -> RawPredictions | None:
+        if not self._rows:
+            raise WorkbenchError(f"{self.path}: checked against no dataset yet")
+        return super().predict_scene(scene, offsets, progress)

@@ -1,5 +1,6 @@
 """Which model source a ``--model NAME=PATH`` names: a predictions folder (holds depth.npy,
-:class:`~workbench.app.folder_source.PredictionsSource`) or a checkpoint file
+:class:`~workbench.app.folder_source.PredictionsSource`), a bare predictions array ``.npy``
+(:class:`~workbench.app.folder_source.PredictionsArraySource`) or a checkpoint file
 (:class:`~workbench.app.checkpoint.CheckpointSource`)."""
 
 from __future__ import annotations
@@ -7,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from workbench.app.checkpoint import CheckpointSource
-from workbench.app.folder_source import PredictionsSource
+from workbench.app.folder_source import PredictionsArraySource, PredictionsSource
 from workbench.app.predictions import ModelSource
 from workbench.errors import WorkbenchError
 
@@ -23,10 +24,14 @@ def parse_model_arg(text: str, option: str = "--model") -> tuple[str, Path]:
 
 
 def make_source(name: str, path: Path) -> ModelSource:
-    """A predictions folder (holds depth.npy) or a checkpoint file."""
+    """A predictions folder (holds depth.npy), a bare predictions array (.npy) or a checkpoint file."""
     path = Path(path)
     if path.is_dir():
         return PredictionsSource(name, path)
+    if path.is_file() and path.suffix.lower() == ".npy":
+        return PredictionsArraySource(name, path)
     if path.is_file():
         return CheckpointSource(name, path)
-    raise WorkbenchError(f"{path}: model {name!r} not found (give a checkpoint file or a predictions folder)")
+    raise WorkbenchError(
+        f"{path}: model {name!r} not found (give a checkpoint file, a predictions folder or a .npy array)"
+    )
