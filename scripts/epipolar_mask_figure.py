@@ -189,7 +189,9 @@ def main(argv: list[str]) -> int:
             frames = pick_frames(scene, model.num_views, args.count)
         rows = [frame_maps(model, scene, t) for t in frames]
         title = (
-            f"{scene.name}: {model.variant} ({args.checkpoint}, step {model.step}); "
+            # the run folder's name, not the machine's path, goes into a figure that may be committed
+            f"{scene.name}: {model.variant} ({args.checkpoint.parent.name}/{args.checkpoint.name}, "
+            f"step {model.step}); "
             f"E from {rows[0]['e_source']}; the model's loss weights by {rows[0]['weighting']}"
         )
         atomic_write_bytes(args.out, plot(rows, title))

@@ -109,7 +109,9 @@ def test_web_viewer_shows_the_recording(tmp_path):
                 shot = page.screenshot(timeout=shot_timeout_ms)
                 frac = saturated_fraction(shot)
                 if frac > want:
-                    time.sleep(2)  # let the remaining views finish loading
+                    # let the remaining views finish loading; a long recording streams in for
+                    # longer (SFMWB_VIEW_SETTLE_S, for a docs screenshot of its last step)
+                    time.sleep(float(os.environ.get("SFMWB_VIEW_SETTLE_S", "2")))
                     shot = page.screenshot(timeout=shot_timeout_ms)
                     frac = saturated_fraction(shot)
                     break
