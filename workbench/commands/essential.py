@@ -153,12 +153,13 @@ def _work(scene, pairs, config, frames):
 
 def _cache_reason(scene, length, stride, config, frames) -> str | None:
     """Why the scene's cache must be (re)computed for these frames, or None when it is valid."""
-    from workbench.fivepoint import check_cache, load_essential_cache
+    from workbench.errors import WorkbenchError
+    from workbench.fivepoint import load_essential_cache
 
-    reason = check_cache(scene, length, stride, config)
-    if reason is not None:
-        return reason
-    have = load_essential_cache(scene, length, stride, config).meta.get("e_frames")
+    try:
+        have = load_essential_cache(scene, length, stride, config).meta.get("e_frames")
+    except WorkbenchError as e:
+        return str(e)
     if have != frames.fingerprint():
         return f"computed from other frames ({have}), --size asks for {frames.fingerprint()}"
     return None

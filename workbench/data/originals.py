@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.data.caches import image_size
 from workbench.data.folders import SceneData, check_intrinsics, read_image
 from workbench.errors import WorkbenchError
 
@@ -175,7 +176,7 @@ def frame_source(scene: SceneData, size: str | tuple[int, int] = "original") -> 
     """
     from workbench.data.resize import scaled_K
 
-    prepared_size = _prepared_size(scene)
+    prepared_size = tuple(image_size(scene) or (0, 0))
     prepared = FrameSource("prepared", tuple(scene.image_paths), np.asarray(scene.K), prepared_size)
     if size == "prepared":
         return prepared
@@ -195,13 +196,3 @@ def frame_source(scene: SceneData, size: str | tuple[int, int] = "original") -> 
         return base
     h, w = size
     return FrameSource("resized", base.paths, scaled_K(base.K, base.size, (h, w)), (h, w), resize_to=(h, w))
-
-
-def _prepared_size(scene: SceneData) -> tuple[int, int]:
-    import cv2
-
-    for p in scene.image_paths[:3]:
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        if img is not None:
-            return int(img.shape[0]), int(img.shape[1])
-    return (0, 0)
