@@ -18,7 +18,7 @@ written into a temporary folder beside it that is renamed only when complete: a 
 killed export leaves no OUT (and with --overwrite the old OUT stays until the new one is whole).
 Errors are one line, `error: <file>: <what>`, exit status 2.
 
-    python scripts/export_sfmlearner_pytorch.py /work/study/data /work/ref/data-w0
+    python scripts/export_sfmlearner_pytorch.py WORK/study/data WORK/ref/data-w0
 """
 
 from __future__ import annotations

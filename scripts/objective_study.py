@@ -10,9 +10,9 @@ Every run is `sfmwb train` itself (the code users run) with
 trainer's own (workbench.training.heldout: median-scaled abs rel on every frame of the
 held-out scenes, 0 < gt < 80 m, no crop).
 
-    python scripts/objective_study.py --work /work/study              # all runs, 2 at a time
-    python scripts/objective_study.py --work /work/study --only spt-s0,ours-paper
-    python scripts/objective_study.py --work /work/study --report-only
+    python scripts/objective_study.py --work WORK/study              # all runs, 2 at a time
+    python scripts/objective_study.py --work WORK/study --only spt-s0,ours-paper
+    python scripts/objective_study.py --work WORK/study --report-only
 
 Data (made when WORK/data is missing): `sfmwb synth WORK/data --scenes 8 --frames 40 --height 64
 --width 208 --seed 0 --val-scenes 2` (6 train + 2 held-out scenes, 80 held-out frames; a

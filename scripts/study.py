@@ -1,8 +1,8 @@
 """Learning studies on a fixed dataset, in parts that any machine can continue: whole runs, each
 finished run's numbers committed as small JSON, the tables and plots rebuilt from that JSON alone.
 
-    .venv/bin/python scripts/study.py run docs/results/kitchen --work /work/kitchen --budget-min 100 \\
-        --reference-checkout /work/refs/SfmLearner-Pytorch --reference-python /work/refs/venv/bin/python
+    .venv/bin/python scripts/study.py run docs/results/kitchen --work WORK/kitchen --budget-min 100 \\
+        --reference-checkout WORK/refs/SfmLearner-Pytorch --reference-python WORK/refs/venv/bin/python
     .venv/bin/python scripts/study.py status docs/results/kitchen
     .venv/bin/python scripts/study.py report docs/results/kitchen    # -> report.md, curves.png
 
