@@ -51,6 +51,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -116,6 +117,11 @@ class Study:
     reference_seeds: tuple[int, ...]
     reference_args: tuple[str, ...]
     evaluate: dict[str, tuple[str, ...]] | None = None
+    depth_columns: dict[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
+    """Further depth evaluations, each its own column (e.g. the 4 Eigen test frames of a drive)."""
+    predictions: dict[str, str] = dataclasses.field(default_factory=dict)
+    """Rows of other methods' predictions: label -> a predictions array aligned with the lines of
+    evaluate.depth's --split (e.g. PyDNet's), scored by every depth command."""
 
     @property
     def runs_dir(self) -> Path:
@@ -177,6 +183,13 @@ def load_study(folder: str | Path) -> Study:
             }
             if evaluate["depth"] is None:
                 raise bad("evaluate.depth: a depth evaluation command is needed")
+            extra = spec["evaluate"].get("depth_columns") or {}
+            columns = {str(k): tuple(str(a) for a in v) for k, v in extra.items()}
+        else:
+            columns = {}
+        predictions = {str(k): str(v) for k, v in (spec.get("predictions") or {}).items()}
+        if predictions and evaluate is None:
+            raise bad("predictions: rows of predictions need an evaluate.depth command with --split")
         seeds = tuple(int(s) for s in spec.get("seeds", ()))
         ref = spec.get("reference") or {}
         ref_seeds = tuple(int(s) for s in ref.get("seeds", ()))
@@ -217,6 +230,8 @@ def load_study(folder: str | Path) -> Study:
         reference_seeds=ref_seeds,
         reference_args=ref_args,
         evaluate=evaluate,
+        depth_columns=columns,
+        predictions=predictions,
     )
 
 
@@ -249,11 +264,27 @@ def finished_runs(study: Study) -> dict[str, dict]:
 
 
 def _expand(arg: str, data: Path, **places: Path | str) -> str:
-    """`arg` with {data} and each of `places` ({shared}, {work}, {study}, ...) filled in."""
+    """`arg` with {data} and each of `places` ({shared}, {work}, {study}, the --input names, ...)
+    filled in; WorkbenchError naming a placeholder left unfilled."""
     out = arg.replace("{data}", str(data))
     for key, value in places.items():
         out = out.replace("{" + key + "}", str(value))
+    left = re.findall(r"\{([A-Za-z_][A-Za-z0-9_]*)\}", out)
+    if left:
+        raise WorkbenchError(
+            f"{arg!r}: placeholder {{{left[0]}}} is not filled (give it with --input {left[0]}=PATH)"
+        )
     return out
+
+
+def _unexpand(arg: str, data: Path, places: dict) -> str:
+    """The reverse of _expand for a record: this machine's folders back to their placeholders, so
+    that a committed record carries no path of the machine it was made on."""
+    pairs = [("data", str(data))] + [(k, str(v)) for k, v in places.items() if isinstance(v, (str, Path))]
+    for key, value in sorted(pairs, key=lambda kv: -len(kv[1])):  # the longest (innermost) first
+        if value and value not in (".", "/"):
+            arg = arg.replace(value, "{" + key + "}")
+    return arg
 
 
 def data_recipe(study: Study) -> dict:
@@ -376,8 +407,15 @@ def evaluate(study: Study, data: Path, ckpt: Path, reports: Path, log, places: d
     depth = json.loads(depth_json.read_text())
     pose = json.loads(pose_json.read_text()) if commands["pose"] is not None else {}
     refs = pose.get("reference_predictors") or {}
+    columns = {}
+    for column, command in study.depth_columns.items():
+        out = reports / f"depth-{column}.json"
+        _sfmwb([_expand(a, data, checkpoint=ckpt, json=out, **places) for a in command], log)
+        rep = json.loads(out.read_text())
+        columns[column] = {k: rep.get(k) for k in DEPTH_KEYS}
     return {
         "depth": {k: depth.get(k) for k in DEPTH_KEYS},
+        **({"depth_columns": columns} if columns else {}),
         "pose": {k: pose.get(k) for k in POSE_KEYS},
         "pose_reference_predictors": {k: (v or {}).get("ate_mean") for k, v in refs.items()},
     }
@@ -511,7 +549,10 @@ def train_ours(study: Study, name: str, data: Path, work: Path, deadline: float 
             raise WorkbenchError(f"{run_dir / 'train.log'}: training {name} failed (exit {proc.returncode})")
         final = evaluate(study, data, run_dir / "last.pt", run_dir / "reports", log, places)
     curve = [(step, v) for step, v, _ in curve_from_metrics(run_dir / "metrics.jsonl")]
-    extra = {"weight_stats_last100": weight_stats(run_dir / "metrics.jsonl", s.steps), "train_argv": argv[3:]}
+    extra = {
+        "weight_stats_last100": weight_stats(run_dir / "metrics.jsonl", s.steps),
+        "train_argv": [_unexpand(a, data, places) for a in argv[3:]],
+    }
     return record(study, name, before + time.monotonic() - t0, curve, final, extra)
 
 
@@ -636,7 +677,8 @@ def train_reference(
     return record(study, name, wall, curve, final, extra)
 
 
-BASELINES_VERSION = 2  # 2: constant and untrained scored by the study's own depth evaluation
+# 2: constant and untrained scored by the study's own depth evaluation; 3: depth columns, predictions rows
+BASELINES_VERSION = 3
 
 
 def baselines(data: Path, study: Study, work: Path, places: dict) -> dict:
@@ -707,6 +749,53 @@ def baselines(data: Path, study: Study, work: Path, places: dict) -> dict:
                     for a in _with_predictions(study.evaluate["depth"], ones)]  # fmt: skip
             _sfmwb(argv, log)
             const = json.loads((folder / "constant.json").read_text())
+            columns, rows = {}, {}
+            main_lines = _split_lines(study.evaluate["depth"], data, places)
+            for column, command in study.depth_columns.items():
+                col: dict = {}
+                argv = [_expand(a, data, checkpoint=untrained_pt, json=folder / f"untrained-{column}.json",
+                                **places) for a in command]  # fmt: skip
+                _sfmwb(argv, log)
+                col["untrained"] = json.loads((folder / f"untrained-{column}.json").read_text())["abs_rel"]
+                n_col = len(_split_lines(command, data, places))
+                np.save(folder / f"constant-{column}.npy", np.ones((n_col, 8, 8), np.float32))
+                argv = [_expand(a, data, json=folder / f"constant-{column}.json", **places)
+                        for a in _with_predictions(command, folder / f"constant-{column}.npy")]  # fmt: skip
+                _sfmwb(argv, log)
+                col["constant"] = json.loads((folder / f"constant-{column}.json").read_text())["abs_rel"]
+                columns[column] = col
+            for k, (label, file) in enumerate(study.predictions.items()):
+                preds = Path(_expand(file, data, **places))
+                row: dict = {"file": _unexpand(str(preds), data, places)}
+                argv = [_expand(a, data, json=folder / f"row{k}.json", **places)
+                        for a in _with_predictions(study.evaluate["depth"], preds)]  # fmt: skip
+                _sfmwb(argv, log)
+                got = json.loads((folder / f"row{k}.json").read_text())
+                row["depth"] = {m: got.get(m) for m in DEPTH_KEYS}
+                array = np.load(preds)
+                if len(array) != len(main_lines):
+                    raise WorkbenchError(
+                        f"{preds}: {len(array)} predictions for the {len(main_lines)} lines of "
+                        "evaluate.depth's --split"
+                    )
+                row["depth_columns"] = {}
+                for column, command in study.depth_columns.items():
+                    lines = _split_lines(command, data, places)
+                    index = {line: i for i, line in enumerate(main_lines)}
+                    missing = [line for line in lines if line not in index]
+                    if missing:
+                        raise WorkbenchError(
+                            f"{study.folder / SPEC_FILE}: depth_columns.{column}'s split has {missing[0]!r}, "
+                            "not a line of evaluate.depth's split (a predictions row cannot be scored there)"
+                        )
+                    sub = folder / f"row{k}-{column}.npy"
+                    np.save(sub, array[[index[line] for line in lines]])
+                    argv = [_expand(a, data, json=folder / f"row{k}-{column}.json", **places)
+                            for a in _with_predictions(command, sub)]  # fmt: skip
+                    _sfmwb(argv, log)
+                    got = json.loads((folder / f"row{k}-{column}.json").read_text())
+                    row["depth_columns"][column] = {m: got.get(m) for m in DEPTH_KEYS}
+                rows[label] = row
         out.update(
             constant_abs_rel=const["abs_rel"],
             constant_a1=const["a1"],
@@ -715,8 +804,23 @@ def baselines(data: Path, study: Study, work: Path, places: dict) -> dict:
             depth_frames=int(rep["n_images"]),
             scored_by="the study's evaluate.depth command",
         )
+        if columns:
+            out["depth_columns"] = columns
+        if rows:
+            out["predictions"] = rows
     atomic_write_json(cache, out)
     return out
+
+
+def _split_lines(argv: tuple[str, ...], data: Path, places: dict) -> list[str]:
+    """The lines of an eval command's ``--split FILE`` (the order its predictions rows follow)."""
+    if "--split" not in argv:
+        raise WorkbenchError(f"{shlex.join(argv)}: a predictions row needs a --split FILE to align with")
+    path = Path(_expand(argv[argv.index("--split") + 1], data, **places))
+    try:
+        return [line.strip() for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
+    except OSError as e:
+        raise WorkbenchError(f"{path}: the split list cannot be read ({e.strerror})") from None
 
 
 def _with_predictions(argv: tuple[str, ...], predictions: Path) -> list[str]:
@@ -779,6 +883,15 @@ def run_study(args: argparse.Namespace) -> int:
     work = Path(args.work).absolute()
     work.mkdir(parents=True, exist_ok=True)
     places = {"shared": Path(args.shared).resolve(), "work": work.resolve(), "study": study.folder.resolve()}
+    for item in args.input or ():
+        key, sep, value = item.partition("=")
+        if not sep or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", key) or not value:
+            raise WorkbenchError(f"--input {item!r}: expected NAME=PATH (fills {{NAME}} in study.json)")
+        if key in places or key in ("data", "checkpoint", "json"):
+            raise WorkbenchError(f"--input {item!r}: {{{key}}} is the runner's own placeholder")
+        if not Path(value).exists():
+            raise WorkbenchError(f"--input {item!r}: {value} does not exist")
+        places[key] = Path(value).resolve()
     data = Path(args.data).absolute() if args.data else make_data(study, work, places)
     base = baselines(data, study, work, places)
     study.runs_dir.mkdir(parents=True, exist_ok=True)
@@ -857,16 +970,19 @@ def last_validations_mean(record: dict, count: int = LAST_VALIDATIONS) -> float 
 
 def report_table(study: Study, runs: dict[str, dict]) -> str:
     """Markdown: per variant (and the reference) the mean over its finished seeds and the range."""
+    cols = list(study.depth_columns)
+    head = "".join(f" {c}: abs rel |" for c in cols)
     lines = [
-        f"| run | seeds | abs rel | d<1.25 | snippet ATE (m) | last {LAST_VALIDATIONS} val "
+        f"| run | seeds | abs rel | d<1.25 |{head} snippet ATE (m) | last {LAST_VALIDATIONS} val "
         "| applied w p50 / p99 | r p50 / p99 | steps | wall (min) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|" + "---|" * len(cols) + "---|---|---|---|---|---|",
     ]
+    blank = " |" * len(cols)
     groups = ([REFERENCE] if study.reference_seeds else []) + list(study.variants)
     for g in groups:
         recs = [r for n, r in sorted(runs.items()) if split_name(n)[0] == g]
         if not recs:
-            lines.append(f"| {g} | none yet | | | | | | | | |")
+            lines.append(f"| {g} | none yet | | |{blank} | | | | | |")
             continue
         ws = [r.get("weight_stats_last100") or {} for r in recs]
         w50 = _stats([w.get("epipolar_weight_p50") for w in ws])
@@ -882,7 +998,11 @@ def report_table(study: Study, runs: dict[str, dict]) -> str:
             f"| {label} | {', '.join(str(r['seed']) for r in recs)} "
             f"| {_fmt(_stats([r['depth']['abs_rel'] for r in recs]))} "
             f"| {_fmt(_stats([r['depth']['a1'] for r in recs]))} "
-            f"| {_fmt(_stats([r['pose']['ate_mean'] for r in recs]), 4)} "
+            + "".join(
+                f"| {_fmt(_stats([(r.get('depth_columns') or {}).get(c, {}).get('abs_rel') for r in recs]))} "
+                for c in cols
+            )
+            + f"| {_fmt(_stats([r['pose']['ate_mean'] for r in recs]), 4)} "
             f"| {_fmt(_stats([last_validations_mean(r) for r in recs]))} | {wtxt} | {rtxt} "
             f"| {recs[0]['schedule']['steps']} | {_fmt(_stats([r['wall_s'] / 60 for r in recs]), 0)} |"
         )
@@ -890,14 +1010,27 @@ def report_table(study: Study, runs: dict[str, dict]) -> str:
     if base is not None and base.get("baselines"):
         b = base["baselines"]
         zm = "-" if b.get("zero_motion_ate") is None else f"{b['zero_motion_ate']:.4f}"
+        bcols = b.get("depth_columns") or {}
+
+        def col(kind: str) -> str:
+            return "".join(f" {bcols[c][kind]:.3f} |" if c in bcols else " - |" for c in cols)
+
         lines.append(
             f"| constant depth / zero motion | - | {b['constant_abs_rel']:.3f} | {b['constant_a1']:.3f} "
-            f"| {zm} | - | - | - | 0 | - |"
+            f"|{col('constant')} {zm} | - | - | - | 0 | - |"
         )
         lines.append(
             f"| untrained network (`ours`, seed 0) | - | {b['untrained_abs_rel']:.3f} "
-            f"| {b['untrained_a1']:.3f} | - | - | - | - | 0 | - |"
+            f"| {b['untrained_a1']:.3f} |{col('untrained')} - | - | - | - | 0 | - |"
         )
+        for label, row in (b.get("predictions") or {}).items():
+            rc = row.get("depth_columns") or {}
+            lines.append(
+                f"| {label} (`{row['file']}`) | - | {row['depth']['abs_rel']:.3f} "
+                f"| {row['depth']['a1']:.3f} |"
+                + "".join(f" {rc[c]['abs_rel']:.3f} |" if c in rc else " - |" for c in cols)
+                + " - | - | - | - | - | - |"
+            )
     return "\n".join(lines)
 
 
@@ -999,6 +1132,13 @@ def main(argv: list[str]) -> int:
     )
     p.add_argument(
         "--only", nargs="+", default=None, help="run only these, in this order (e.g. ours-s0 reference-s0)"
+    )
+    p.add_argument(
+        "--input",
+        action="append",
+        metavar="NAME=PATH",
+        help="fill {NAME} in study.json with PATH (data a study names but cannot ship, e.g. a fetched KITTI "
+        "raw tree); repeat for more",
     )
     p.add_argument("--reference-checkout", default=None, help="SfmLearner-Pytorch's checkout (its train.py)")
     p.add_argument("--reference-python", default=sys.executable, help="the Python that runs the reference")
