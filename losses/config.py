@@ -82,9 +82,13 @@ class ObjectiveConfig:
     weight_norm: Literal["none", "mean"] = _f(
         "none", "'mean': divide the epipolar weight by its (detached) mean over each image's valid pixels."
     )
-    source_reduction: Literal["sum", "mean"] = _f(
+    source_reduction: Literal["sum", "mean", "min"] = _f(
         "sum",
-        "Photometric term over the source views: summed (eq. 3, SfMLearner-TF and -Pytorch) or averaged.",
+        "Photometric term over the source views: summed (eq. 3, SfMLearner-TF and -Pytorch), averaged, or "
+        "'min': per target pixel the smallest weighted error among the sources whose warp is valid there "
+        "(monodepth2's per-pixel minimum reprojection; pixels with no valid source take no part), then "
+        "the mean over pixels. A minimum has about 1/S of a sum's magnitude (S sources), so smooth_weight "
+        "weighs about S times more against it.",
     )
     photometric_mean: Literal["valid", "all"] = _f(
         "valid",

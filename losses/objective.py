@@ -7,13 +7,23 @@ the disparity's size (``F.interpolate(mode="area")``, ``intrinsics_pyramid``):
                                                    network applies the unit-mean normalisation
                                                    when ``normalize_disp`` is set)
     warp every source into the target             (workbench.geometry.inverse_warp, eq. 2)
-    photometric_l  = SUM over sources s of the mean over pixels of w(p) |I_t(p) - I^_s(p)|
-                     (eq. 3; ``source_reduction="mean"`` divides by S, as this project once did)
-                     mean over the valid pixels, or over all pixels with invalid ones counting 0
-                     (``photometric_mean="all"``, SfmLearner-Pytorch)
+    e_s(p)         = w_s(p) m_s(p) |I_t(p) - I^_s(p)|      (mean over colour channels)
                      w = exp(epipolar residual)   ('epipolar', eq. 7; 1 where E_valid is False)
                      w = explainability mask      ('explainability', SfMLearner)
                      w = 1                        ('none')
+                     m = the moving-evidence factor (``moving_evidence``; 1 for 'none')
+    photometric_l  = SUM over sources s of the mean over pixels of e_s(p)       ("sum", eq. 3)
+                     "mean": that sum divided by S (as this project once did)
+                     the mean over source s's valid pixels, or over all pixels with its invalid
+                     ones counting 0 (``photometric_mean="all"``, SfmLearner-Pytorch)
+                   = mean over pixels p of MIN over the sources s valid at p of e_s(p)   ("min")
+                     (monodepth2's per-pixel minimum reprojection, Godard et al. ICCV 2019,
+                     section 3.3: a pixel occluded or out of view in one source is scored by one
+                     that sees it; the gradient reaches only the selected source at each pixel).
+                     Pixels where no source is valid take no part; the mean is over the pixels
+                     with a valid source, or over all pixels with the others counting 0 ("all").
+                     A minimum over S sources has about 1/S of a sum's magnitude, so the same
+                     smooth_weight weighs the smoothness about S times more against it.
     smoothness_l   = edge-aware 1st order (eq. 5) or SfMLearner's 2nd order, on the disparity
                      or on the depth (``smooth_target``, SfmLearner-Pytorch smooths depth)
     total = sum_l photometric_l + smooth_weight / smooth_decay^l * smoothness_l
@@ -44,7 +54,12 @@ from losses.epipolar import (
     sampson_residual_pixels,
 )
 from losses.explainability import explainability_regularizer
-from losses.photometric import per_source_masked_mean, photometric_error
+from losses.photometric import (
+    masked_mean,
+    min_over_valid_sources,
+    per_source_masked_mean,
+    photometric_error,
+)
 from losses.smoothness import edge_aware_smoothness, second_order_smoothness
 from workbench.geometry import check_shape, intrinsics_pyramid, inverse_warp, pixel_grid, to_normalized
 
@@ -253,11 +268,7 @@ def objective_of_tensors(
             weight = moving if weight is None else weight * moving
 
         weighted = err if weight is None else weight * err
-        count = valid if cfg.photometric_mean == "valid" else torch.ones_like(valid)
-        per_source = per_source_masked_mean(
-            weighted.reshape(B, S, 1, h, w), valid.reshape(B, S, 1, h, w), count.reshape(B, S, 1, h, w)
-        )  # (S,)
-        photo = per_source.sum() if cfg.source_reduction == "sum" else per_source.mean()
+        photo = _photometric_term(cfg, weighted.reshape(B, S, 1, h, w), valid.reshape(B, S, 1, h, w))
         smooth_map = disp if cfg.smooth_target == "disparity" else depth
         if cfg.smoothness == "edge_aware":
             smooth = edge_aware_smoothness(smooth_map, tgt_l)
@@ -296,6 +307,17 @@ def objective_of_tensors(
     terms["epipolar_clip_fraction"] = n_clip / n_clip_base.clamp(min=1)
     terms.update(stats0)
     return ObjectiveOutput(total, terms, maps)
+
+
+def _photometric_term(cfg: ObjectiveConfig, weighted: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """A scale's photometric term (module docstring) of the weighted errors ``w m |I_t - I^_s|``
+    (B, S, 1, h, w) and the warps' validity (B, S, 1, h, w) bool -> scalar."""
+    if cfg.source_reduction == "min":
+        per_pixel, any_valid = min_over_valid_sources(weighted, valid)  # (B, 1, h, w) each
+        return masked_mean(per_pixel, any_valid) if cfg.photometric_mean == "valid" else per_pixel.mean()
+    count = valid if cfg.photometric_mean == "valid" else torch.ones_like(valid)
+    per_source = per_source_masked_mean(weighted, valid, count)  # (S,)
+    return per_source.sum() if cfg.source_reduction == "sum" else per_source.mean()
 
 
 def _residual(

@@ -1,4 +1,5 @@
-"""Photometric reconstruction error (paper eq. 3) and the masked mean every term uses."""
+"""Photometric reconstruction error (paper eq. 3), the masked means every term uses and the
+per-pixel minimum over sources."""
 
 from __future__ import annotations
 
@@ -6,7 +7,13 @@ import torch
 
 from workbench.geometry import check_shape
 
-__all__ = ["photometric_error", "masked_mean", "per_source_masked_mean", "weighted_photometric_loss"]
+__all__ = [
+    "photometric_error",
+    "masked_mean",
+    "per_source_masked_mean",
+    "min_over_valid_sources",
+    "weighted_photometric_loss",
+]
 
 
 def photometric_error(target: torch.Tensor, warped: torch.Tensor) -> torch.Tensor:
@@ -43,6 +50,22 @@ def per_source_masked_mean(x: torch.Tensor, valid: torch.Tensor, count: torch.Te
     zero = torch.zeros((), dtype=x.dtype, device=x.device)
     total = torch.where(valid, x, zero).sum((0, 2, 3, 4))
     return total / count.sum((0, 2, 3, 4)).clamp(min=1).to(x.dtype)
+
+
+def min_over_valid_sources(x: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per target pixel, the minimum of `x` over the sources whose warp is valid there: monodepth2's
+    per-pixel minimum reprojection (Godard et al., ICCV 2019, section 3.3), so that a pixel
+    occluded or out of view in one source is scored by a source that sees it.
+
+    x: (B, S, 1, H, W), valid: (B, S, 1, H, W) bool -> (minimum (B, 1, H, W), 0 where no source is
+    valid; any_valid (B, 1, H, W) bool). The gradient reaches only the selected source at each
+    pixel (one of them on a tie), and none where no source is valid.
+    """
+    check_shape("valid", valid, tuple(x.shape))
+    inf = torch.full((), float("inf"), dtype=x.dtype, device=x.device)
+    best = torch.where(valid, x, inf).min(1).values  # (B, 1, H, W); inf where no source is valid
+    any_valid = valid.any(1)
+    return torch.where(any_valid, best, torch.zeros_like(best)), any_valid
 
 
 def weighted_photometric_loss(
