@@ -11,7 +11,8 @@ Start-up: a 500-frame sequence (the synthetic frames repeated along a continuing
 three models whose predictions are already cached (a first start computes and caches them; that
 time is printed too): load the inputs and start the server, median of several starts.
 
-Run: .venv/bin/python benchmarks/app_switch.py [--frames 40] [--long-frames 500] [--switches 60]
+Run from the checkout, as a module (it uses the test suite's helpers, tests/support):
+.venv/bin/python -m benchmarks.app_switch [--frames 40] [--long-frames 500] [--switches 60]
 """
 
 from __future__ import annotations
@@ -68,10 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     import cv2
 
     cv2.setNumThreads(1)  # as `sfmwb app` does
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test doubles
-    from support.app import wait_idle, wait_rendered
-    from support.fake import write_predictions_from_gt
-
+    from tests.support.app import wait_idle, wait_rendered  # the test doubles
+    from tests.support.fake import write_predictions_from_gt
     from workbench.app.server import AppConfig, WorkbenchApp, load_inputs
     from workbench.data.synth import SynthConfig, generate
 

@@ -91,7 +91,6 @@ def main(argv: list[str]) -> int:
 
     print(machine_line(), flush=True)  # speed is machine-specific
 
-    sys.path.insert(0, str(ROOT))
     from workbench.cli import main as sfmwb
     from workbench.data.snippets import snippet_pairs
 

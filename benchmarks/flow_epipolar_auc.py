@@ -1,4 +1,4 @@
-"""Moving-object AUC of the flow-epipolar residual per motion class (issue 15), on held-out scenes
+"""Moving-object AUC of the flow-epipolar residual per motion class, on held-out scenes
 of the synthetic world with movers that cross the epipolar lines.
 
     .venv/bin/python benchmarks/flow_epipolar_auc.py                    # defaults below
@@ -8,10 +8,10 @@ of the synthetic world with movers that cross the epipolar lines.
 Builds the world (`sfmwb synth` with --motion-mix / --ego-turn), the five-point cache
 (`sfmwb essential`) and the DIS flow cache (`sfmwb flow`), then scores every pixel of every
 (target, source) pair with a usable five-point E by the Sampson distance in pixels of its
-correspondence (workbench.dense_flow.flow_epipolar_residual) and pools the ROC AUC of each
+correspondence (workbench.flow_kernels.flow_epipolar_residual) and pools the ROC AUC of each
 motion class of the epipolar ground truth (epipolar/) against the static pixels (sky left out:
 it has no depth). Correspondences: the ground-truth flow, or DIS; lines: the five-point E, or the
-ground-truth E. Target (issue 15): DIS + five-point >= 0.9 for `across` at 128x416.
+ground-truth E. Target: DIS + five-point >= 0.9 for `across` at 128x416.
 """
 
 from __future__ import annotations
@@ -50,9 +50,10 @@ def main(argv: list[str]) -> int:
     from workbench.cli import main as sfmwb
     from workbench.data.epipolar_truth import CLASS_NAMES, CLASS_NONE
     from workbench.data.folders import list_scenes
-    from workbench.dense_flow import FlowConfig, flow_epipolar_residual, load_flow_cache
+    from workbench.dense_flow import load_flow_cache
     from workbench.diagnostics.moving import roc_auc
     from workbench.fivepoint import load_essential_cache
+    from workbench.flow_kernels import FlowConfig, flow_epipolar_residual
     from workbench.geometry_np import essential_from_pose, relative_pose
 
     with tempfile.TemporaryDirectory(prefix="flow_auc.") as tmp:

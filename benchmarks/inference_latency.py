@@ -20,10 +20,6 @@ import shlex
 import statistics
 import sys
 import time
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 
 def median_ms(fn, warmup: int, runs: int) -> tuple[float, float]:

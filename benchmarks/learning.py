@@ -6,9 +6,9 @@ validation every --val-every steps, and prints and plots (WORK/learning.png) the
 held-out score at each (workbench.training.heldout: median-scaled abs rel over every frame of
 the held-out scenes, 0 < gt < 80 m, no crop) beside the constant-depth reference.
 
-    python benchmarks/learning.py --work /tmp/learn --steps 6000     # the ~1 hour schedule (2 cores)
-    python benchmarks/learning.py --work /tmp/learn --steps 150      # a few minutes
-    python benchmarks/learning.py --work /tmp/spt --variant sfmlearner-pytorch --steps 6000
+    python benchmarks/learning.py --work WORK/learn --steps 6000     # the ~1 hour schedule (2 cores)
+    python benchmarks/learning.py --work WORK/learn --steps 150      # a few minutes
+    python benchmarks/learning.py --work WORK/spt --variant sfmlearner-pytorch --steps 6000
 """
 
 from __future__ import annotations
@@ -20,11 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-# the curve reader is shared with scripts/ablation.py; imported here under its old name
-from workbench.evaluation.curves import curve_from_metrics  # noqa: E402
+from workbench.evaluation.curves import curve_from_metrics
 
 
 def heldout(nets, val_ds, device) -> dict[str, float]:

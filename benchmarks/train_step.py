@@ -154,7 +154,7 @@ def reference_step(directory: Path, args, dev):
 
     if not (directory / "loss_functions.py").is_file():
         raise SystemExit(f"{directory}: no loss_functions.py (is --reference a SfmLearner-Pytorch checkout?)")
-    sys.path.insert(0, str(directory))  # its loss_functions imports inverse_warp by top-level name
+    _import_from(directory, "inverse_warp", "inverse_warp")  # its loss_functions imports it by this name
     ref_models = _import_from(directory, "models", "sfmlearner_pytorch_models")
     losses = _import_from(directory, "loss_functions", "sfmlearner_pytorch_losses")
     torch.manual_seed(0)
@@ -239,7 +239,6 @@ def main() -> int:
     p.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
 
-    sys.path.insert(0, str(ROOT))
     import resource
 
     if args.primitive_cache > 0:  # read by oneDNN when it builds its first kernel

@@ -34,8 +34,9 @@ constant, so its gradient there is zero.
 
 Sampson distance (an extension, not in the paper; ``residual="sampson"``): the first-order
 geometric distance ``|x'^T E x| / sqrt((Ex)_1^2 + (Ex)_2^2 + (E^T x')_1^2 + (E^T x')_2^2)``, in
-normalised units. It does not depend on where the epipole is, which the algebraic residual does
-(its value is the point-line distance times the length of the line's normal).
+normalised units (``workbench.geometry.sampson_error``). It does not depend on where the epipole
+is, which the algebraic residual does (its value is the point-line distance times the length of
+the line's normal).
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ from typing import Literal
 import torch
 
 from losses.config import DEFAULT_MAX_RESIDUAL
-from workbench.geometry import check_shape
+from workbench.geometry import check_shape, fundamental_from_essential, sampson_error
 
 __all__ = [
     "NORMALIZED_BOUND",
@@ -58,7 +59,6 @@ __all__ = [
 ]
 
 NORMALIZED_BOUND = 1000.0
-_SAMPSON_EPS = 1e-12
 
 
 def _flatten(p: torch.Tensor) -> torch.Tensor:
@@ -85,19 +85,7 @@ def sampson_residual(p_src: torch.Tensor, p_tgt: torch.Tensor, E: torch.Tensor) 
     N, _, H, W = p_src.shape
     check_shape("p_tgt", p_tgt, (N, 3, H, W))
     check_shape("E", E, (N, 3, 3))
-    return _sampson(E, _flatten(p_src), _flatten(p_tgt)).reshape(N, 1, H, W)
-
-
-def _sampson(M: torch.Tensor, xs: torch.Tensor, xt: torch.Tensor) -> torch.Tensor:
-    """Sampson distance of correspondences under the bilinear form ``xs^T M xt = 0`` (M an
-    essential matrix on normalised coordinates, or a fundamental matrix on pixels).
-
-    M: (N, 3, 3), xs, xt: (N, 3, P) homogeneous -> (N, P), in the units of xs and xt."""
-    Mxt = M @ xt  # (N, 3, P): the epipolar line of each target point in the source
-    Mtxs = M.transpose(1, 2) @ xs  # (N, 3, P)
-    num = (xs * Mxt).sum(1).abs()
-    den = Mxt[:, 0] ** 2 + Mxt[:, 1] ** 2 + Mtxs[:, 0] ** 2 + Mtxs[:, 1] ** 2
-    return num / (den + _SAMPSON_EPS).sqrt()
+    return sampson_error(E, _flatten(p_src), _flatten(p_tgt)).abs().reshape(N, 1, H, W)
 
 
 _PIXEL_BOUND = 1e5  # |pixel coordinate| clamp: squares stay finite in float32
@@ -114,12 +102,10 @@ def sampson_residual_pixels(
     N, _, H, W = ph_src.shape
     check_shape("ph_tgt", ph_tgt, (N, 3, H, W))
     check_shape("E", E, (N, 3, 3))
-    check_shape("K", K, (N, 3, 3))
-    Kinv = torch.linalg.inv(K)
-    F = Kinv.transpose(1, 2) @ E @ Kinv
+    F = fundamental_from_essential(E, K)  # (N, 3, 3); checks K's shape
     xs = ph_src.clamp(-_PIXEL_BOUND, _PIXEL_BOUND).reshape(N, 3, -1)
     xt = ph_tgt.clamp(-_PIXEL_BOUND, _PIXEL_BOUND).reshape(N, 3, -1)
-    return _sampson(F, xs, xt).reshape(N, 1, H, W)
+    return sampson_error(F, xs, xt).abs().reshape(N, 1, H, W)
 
 
 def epipolar_residual(

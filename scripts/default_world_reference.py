@@ -7,7 +7,7 @@ code of commit 5190035 (before the motion mix existed) generated it. Its bytes d
 the files mean (images, depth, motion ids, flow, poses, K, the file list) within tolerances, not
 their bytes.
 
-    python scripts/default_world_reference.py [--code DIR]
+    python -m scripts.default_world_reference [--code DIR]    # from the checkout (tests/support)
 
 --code DIR: a checkout of that commit (`git archive 5190035 | tar -x -C DIR`) to generate with;
 without it the current code generates (the test says that it must agree within tolerances).
@@ -16,6 +16,7 @@ without it the current code generates (the test says that it must agree within t
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -23,10 +24,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "tests" / "data" / "default_world_5190035.npz"
-GENERATE = (
-    "import sys; sys.path.insert(0, sys.argv[1]);"
+GENERATE = (  # run with the checkout to generate with on PYTHONPATH
+    "import sys;"
     "from workbench.data.synth import SynthConfig, generate;"
-    "generate(sys.argv[2], SynthConfig(scenes=2, frames=5, height=32, width=96, seed=0))"
+    "generate(sys.argv[1], SynthConfig(scenes=2, frames=5, height=32, width=96, seed=0))"
 )
 
 
@@ -35,12 +36,12 @@ def main() -> int:
     p.add_argument("--code", default=str(ROOT), help="the checkout whose synth generates the world")
     p.add_argument("--out", default=str(OUT))
     args = p.parse_args()
-    sys.path.insert(0, str(ROOT))
     from tests.support.world_reference import arrays_of_world, save_reference
 
     with tempfile.TemporaryDirectory() as tmp:
         world = Path(tmp) / "w"
-        subprocess.run([sys.executable, "-c", GENERATE, args.code, str(world)], check=True, cwd=tmp)
+        env = {**os.environ, "PYTHONPATH": str(Path(args.code).resolve())}
+        subprocess.run([sys.executable, "-c", GENERATE, str(world)], check=True, cwd=tmp, env=env)
         save_reference(Path(args.out), arrays_of_world(world))
     print(f"wrote {args.out} ({Path(args.out).stat().st_size / 1024:.0f} KiB)")
     return 0

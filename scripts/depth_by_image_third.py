@@ -19,12 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from workbench.atomic import atomic_write_text  # noqa: E402
-from workbench.data.folders import load_scene  # noqa: E402
-from workbench.depth_metrics import DepthEvalConfig, compute_errors, resize_depth, valid_mask  # noqa: E402
-from workbench.errors import WorkbenchError  # noqa: E402
-from workbench.inference import load_model  # noqa: E402
+from workbench.atomic import atomic_write_text
+from workbench.data.folders import load_scene
+from workbench.depth_metrics import DepthEvalConfig, compute_errors, resize_depth, valid_mask
+from workbench.errors import WorkbenchError
+from workbench.inference import load_model
 
 THIRDS = ("left", "centre", "right")
 # as `sfmwb eval depth` scores a frame (80 m cap, predictions clamped to it), without the crop

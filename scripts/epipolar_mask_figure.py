@@ -26,7 +26,6 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 FLOW_MOVING_PX = 1.0  # a flow-epipolar residual above this marks a likely mover (frame choice)
 MIN_GAP = 4  # default frames are at least this far apart

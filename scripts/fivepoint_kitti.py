@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from workbench.data.folders import read_image, read_poses_file
-from workbench.fivepoint import estimate_essential
+from workbench.fivepoint_kernels import estimate_essential
 from workbench.geometry import relative_pose, scale_intrinsics
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "kitti_odom_06"

@@ -8,7 +8,7 @@ For every pair of consecutive frames (target t, source t + N) the OXTS motion ``
 camera X (workbench.data.oxts, what ``sfmwb prepare kitti-raw`` writes to poses.txt) is compared
 with
 
-- the five-point estimate from the two full-size images (workbench.fivepoint.estimate_essential,
+- the five-point estimate from the two full-size images (workbench.fivepoint_kernels.estimate_essential,
   K of P_rect_0X): its rotation, and its translation direction (it has no scale),
 - ICP between the two velodyne scans (open3d point-to-plane, from the identity, coarse to fine),
   moved into camera X's frame with the same calibration: rotation and translation direction,
@@ -51,7 +51,7 @@ def oxts_steps(drive: Path, cam: int, frames: list[int], every: int) -> tuple[np
 
 def five_point_steps(drive: Path, cam: int, frames: list[int], every: int, K: np.ndarray) -> list:
     """The five-point T_src_tgt (4, 4, unit translation) of each pair, None where it failed."""
-    from workbench.fivepoint import estimate_essential
+    from workbench.fivepoint_kernels import estimate_essential
 
     imgs = [read_image(kitti.resolve_raw_image(drive, cam, f)) for f in frames]
     out = []

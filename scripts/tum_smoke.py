@@ -13,7 +13,7 @@ Printed: the training loss at the start and end, how many steps were non-finite,
 validation loss, and the metrics. There are only 14 usable frames, so training and evaluation
 see the same frames: this is a smoke run on real camera data, not a held-out result.
 
-    python scripts/tum_smoke.py --work /tmp/tum-smoke --steps 300
+    python scripts/tum_smoke.py --work WORK/tum-smoke --steps 300
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@
 - ``make_synth(path=None, **fields)``: build another dataset; `fields` are SynthConfig fields
   over small defaults (2 scenes x 12 frames, 64x208, 2 moving, seed 0, folders). `path` None
   makes a fresh temporary folder. Returns the dataset root.
-- ``shared_data``: /work/shared/data (the real samples), skipped where absent.
+- ``shared_data``: ../shared/data beside the checkout (the real samples), skipped where absent.
 - ``tiny_train_argv(data, out, *extra)``: `sfmwb train` arguments for a seconds-long run
   (32x96, batch 2, no DataLoader workers, no progress bar) followed by `extra`.
 - ``module_tmp.mktemp(name)``: a folder for a module-scoped fixture, removed when the module ends

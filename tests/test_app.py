@@ -17,7 +17,7 @@ from support.app import wait_idle, wait_rendered
 from support.fake import write_predictions_from_gt
 
 from workbench.app.cache import load_model_predictions
-from workbench.app.dataset import open_dataset
+from workbench.app.dataset_root import open_dataset
 from workbench.app.failure import rank_by_auc, rank_by_difference, rank_by_error, rank_by_hole_rate
 from workbench.app.folder_source import PredictionsSource
 from workbench.app.scene import GT_NAME, chain_trajectory, cloud_points, pick_pixel
@@ -494,7 +494,7 @@ def test_motion_tile_colours_the_motion_classes(make_synth, tmp_path):
     from types import SimpleNamespace
 
     from workbench.app import images as im
-    from workbench.app.render import FrameRenderer
+    from workbench.app.frame_renderer import FrameRenderer
     from workbench.data.folders import load_scene
     from workbench.diagnostics import snippet_motion_classes
 
@@ -539,7 +539,7 @@ def test_a_bare_predictions_array_is_a_model_in_the_datasets_frame_order(synth_r
     it shows the same depth as the predictions folder it was made from, and a wrong row count is
     refused naming the file."""
     from workbench.app.folder_source import PredictionsArraySource
-    from workbench.app.sources import make_source
+    from workbench.app.model_sources import make_source
 
     pred = write_predictions_from_gt(synth_root, tmp_path / "m", seed=3)
     ds = open_dataset(synth_root)

@@ -10,13 +10,13 @@ import pytest
 from support.checkpoints import random_checkpoint
 
 from workbench.app.cache import load_model_predictions
-from workbench.app.dataset import open_dataset
+from workbench.app.dataset_root import open_dataset
 
 
 @pytest.mark.parametrize("pose_net", [pytest.param("PoseNet", marks=pytest.mark.slow), "PoseExpNet"])
 def test_checkpoint_model_predicted_once_and_cached(synth_root, tmp_path, pose_net, monkeypatch):
-    from workbench.app import checkpoint
-    from workbench.app.checkpoint import CheckpointSource
+    from workbench.app import checkpoint_source as checkpoint
+    from workbench.app.checkpoint_source import CheckpointSource
 
     variant = "ours" if pose_net == "PoseNet" else "sfmlearner"
     path = random_checkpoint(tmp_path / "run" / "best.pt", 64, 208, pose_net, variant, step=1)
@@ -71,7 +71,7 @@ def test_sfmwb_predict_output_matches_the_checkpoint_source(synth_root, tmp_path
     import torch
 
     from models.arch import build_networks
-    from workbench.app.checkpoint import CheckpointSource
+    from workbench.app.checkpoint_source import CheckpointSource
     from workbench.app.folder_source import PredictionsSource
     from workbench.cli import main
     from workbench.training.checkpoint import make_checkpoint, save_checkpoint

@@ -13,13 +13,13 @@ from support.fake import write_predictions_from_gt
 
 from workbench.app import cache
 from workbench.app.cache import load_model_predictions
-from workbench.app.dataset import open_dataset
+from workbench.app.dataset_root import open_dataset
 from workbench.app.failure import CLASS_AUC_KEYS, METRIC_NAMES, RANKINGS, rank_frames
 from workbench.app.folder_source import PredictionsSource
-from workbench.app.maps import class_aucs, motion_at
+from workbench.app.scene_maps import motion_at
 from workbench.data.epipolar_truth import CLASS_ACROSS, CLASS_ALONG, CLASS_WITH_CAMERA
 from workbench.diagnostics import snippet_motion_classes
-from workbench.diagnostics.moving import roc_auc
+from workbench.diagnostics.moving import class_aucs, roc_auc
 
 CLASS_RANKS = ("lowest AUC: across the lines", "lowest AUC: along the lines", "lowest AUC: with the camera")
 
@@ -228,7 +228,7 @@ def test_checkpoint_maps_have_class_aucs_at_the_model_size(world, tmp_path):
     size, NaN at the ends and for the absent class, finite for the across movers."""
     from support.checkpoints import random_checkpoint
 
-    from workbench.app.checkpoint import CheckpointSource
+    from workbench.app.checkpoint_source import CheckpointSource
 
     path = random_checkpoint(tmp_path / "run" / "best.pt", 32, 96, "PoseNet", "ours", step=1)
     ds = open_dataset(world)

@@ -8,7 +8,8 @@ from workbench.data.dataset import ResumableSampler, SnippetDataset
 from workbench.data.folders import SceneWriter, write_split
 from workbench.data.snippets import snippet_pairs
 from workbench.errors import WorkbenchError
-from workbench.fivepoint import EssentialEstimate, write_essential_cache
+from workbench.fivepoint import write_essential_cache
+from workbench.fivepoint_kernels import EssentialEstimate
 from workbench.geometry import essential_from_pose, pose_vec_to_mat
 
 H0, W0 = 40, 120  # stored images; the network size below is 32x96 (a resize happens)

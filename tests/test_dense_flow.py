@@ -11,14 +11,9 @@ from support.cli_faults import cli, error_line
 
 from workbench.cli import main
 from workbench.data.folders import list_scenes, load_scene
-from workbench.dense_flow import (
-    FlowConfig,
-    dis_flow,
-    flow_cache_path,
-    flow_epipolar_residual,
-    load_flow_cache,
-)
+from workbench.dense_flow import flow_cache_path, load_flow_cache
 from workbench.errors import WorkbenchError
+from workbench.flow_kernels import FlowConfig, dis_flow, flow_epipolar_residual
 from workbench.geometry_np import essential_from_pose, relative_pose
 
 
@@ -93,7 +88,7 @@ class TestFlowEpipolarResidual:
         static pixels (0.87 measured on this scene; sky left out, as it has no depth)."""
         from workbench.data.epipolar_truth import CLASS_ACROSS
         from workbench.diagnostics.moving import roc_auc
-        from workbench.fivepoint import estimate_essential
+        from workbench.fivepoint_kernels import estimate_essential
 
         scene = list_scenes(crossing_root)[0]
         scores, labels = [], []

@@ -54,8 +54,8 @@ def data(module_tmp):
 @pytest.mark.parametrize("variant", ["ours", "sfmlearner"])
 def test_eval_recorder_and_app_give_the_same_maps_and_aucs(data, tmp_path, variant):
     from workbench.app.cache import load_model_predictions
-    from workbench.app.checkpoint import CheckpointSource
-    from workbench.app.dataset import open_dataset
+    from workbench.app.checkpoint_source import CheckpointSource
+    from workbench.app.dataset_root import open_dataset
     from workbench.data.dataset import SnippetDataset
     from workbench.diagnostics import ModelNetworks, objective_for, snippet_score_maps
     from workbench.diagnostics.moving import source_mean

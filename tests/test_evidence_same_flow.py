@@ -39,13 +39,13 @@ def _objective_flows(monkeypatch) -> list[torch.Tensor]:
 
 
 def test_app_and_eval_give_ours_flow_the_same_flow(flow_world, tmp_path, monkeypatch):
-    from workbench.app.checkpoint import predict_scene_with_checkpoint
+    from workbench.app.checkpoint_source import predict_scene_with_checkpoint
     from workbench.data.folders import list_scenes
     from workbench.data.snippets import source_offsets
-    from workbench.dense_flow import dis_flow, flow_epipolar_residual
     from workbench.diagnostics import diagnose_scene_snippet
     from workbench.evaluation.items import folder_items
-    from workbench.evaluation.run_moving import run_moving
+    from workbench.evaluation.run_moving import moving_report
+    from workbench.flow_kernels import dis_flow, flow_epipolar_residual
     from workbench.inference import load_model
 
     ckpt = random_checkpoint(tmp_path / "ours-flow.pt", 64, 208, variant="ours-flow")
@@ -55,7 +55,7 @@ def test_app_and_eval_give_ours_flow_the_same_flow(flow_world, tmp_path, monkeyp
     targets = [1, 2, 3]
 
     seen = _objective_flows(monkeypatch)
-    report = run_moving(model, folder_items(flow_world, "all"))
+    report = moving_report(model, folder_items(flow_world, "all"))
     eval_flows, seen[:] = list(seen), []
     assert report["flow"] == {"flow cache": len(targets)}
 

@@ -10,7 +10,7 @@ import pytest
 
 from workbench.data.folders import read_image, read_poses_file
 from workbench.errors import WorkbenchError
-from workbench.fivepoint import (
+from workbench.fivepoint_kernels import (
     STATUS_DEGENERATE,
     STATUS_OK,
     STATUS_TOO_FEW_MATCHES,

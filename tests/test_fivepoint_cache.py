@@ -14,13 +14,8 @@ from support.cli_faults import cli, error_line
 from workbench.cli import main
 from workbench.data.folders import load_scene, read_image
 from workbench.errors import WorkbenchError
-from workbench.fivepoint import (
-    STATUS_OK,
-    STATUS_UNREADABLE,
-    cache_path,
-    compute_pairs,
-    load_essential_cache,
-)
+from workbench.fivepoint import cache_path, compute_pairs, load_essential_cache
+from workbench.fivepoint_kernels import STATUS_OK, STATUS_UNREADABLE
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 KITTI = DATA / "kitti_odom_06"

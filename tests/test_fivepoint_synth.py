@@ -23,7 +23,8 @@ import pytest
 
 from workbench.data.folders import load_scene
 from workbench.diagnostics.moving import roc_auc
-from workbench.fivepoint import STATUS_DEGENERATE, STATUS_OK, compute_pairs, estimate_essential
+from workbench.fivepoint import compute_pairs
+from workbench.fivepoint_kernels import STATUS_DEGENERATE, STATUS_OK, estimate_essential
 
 pytest.importorskip("workbench.data.synth")
 

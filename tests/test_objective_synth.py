@@ -11,7 +11,7 @@ import torch.nn.functional as F
 
 from losses import VARIANTS, objective_of_tensors, variant_config
 from workbench.data.folders import load_scene
-from workbench.fivepoint import estimate_essential
+from workbench.fivepoint_kernels import estimate_essential
 
 pytest.importorskip("workbench.data.synth")
 

@@ -498,7 +498,7 @@ def test_prepare_video_keeps_a_users_empty_val_list(capsys, tmp_path):
 def test_the_other_prepares_keep_a_users_empty_val_list(tmp_path):
     """_write_splits is what prepare kitti-raw / kitti-odometry / tum / 7scenes end with: an empty
     val.txt of the user's once made them take both lists for their own and rewrite them."""
-    from workbench.data import prepare as P
+    from workbench.data.prepare import split_lists as P
 
     out = tmp_path / "data"
     for name in ("a", "b"):

@@ -256,7 +256,7 @@ class TestPrepareKittiRawPoses:
             np.testing.assert_allclose(load_scene(scene).poses, want, atol=1e-6)
 
     def test_poses_follow_the_thinned_frames(self, tmp_path, capsys, monkeypatch):
-        from workbench.data import prepare as P
+        from workbench.data.prepare import common as P
 
         class EveryOther:  # thin_by_parallax's answer: keep frames 0, 2, 4, ... of the run
             def __init__(self, frames, *args, **kwargs):

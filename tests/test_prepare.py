@@ -10,8 +10,8 @@ import pytest
 from test_kitti_tree import K_RAW, SIZE, make_kitti_raw
 
 from workbench.cli import main
-from workbench.data import prepare as P
 from workbench.data.folders import list_scenes, load_scene, read_split
+from workbench.data.prepare import from_kitti_raw as P
 from workbench.errors import WorkbenchError
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"

@@ -1,7 +1,10 @@
-"""scripts/study.py at a toy size, run as a user runs it (subprocesses): a study made from its
-stages, runs recorded as JSON, a second call that has nothing left to do, the report rebuilt from
-the committed JSON alone, and SfmLearner-Pytorch's train.py stood in for by a script that writes
-what it writes (a checkpoint pair per epoch) so the runner's copying, import and scoring run."""
+"""`sfmwb study` at a toy size, run as a user runs it (subprocesses): a study made from its
+stages, runs recorded as JSON, a second call that has nothing left to do (through the
+compatibility script scripts/study.py), the report rebuilt from the committed JSON alone, and
+SfmLearner-Pytorch's train.py stood in for by a script that writes what it writes (a checkpoint
+pair per epoch) so the runner's copying, import and scoring run. The study's data and KITTI-style
+evaluation with --input, depth columns and predictions rows: tests/test_study_inputs.py; the job
+runner: tests/test_study_runner.py."""
 
 from __future__ import annotations
 
@@ -12,9 +15,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from support.cli_faults import error_line
+
+from workbench.errors import WorkbenchError
+from workbench.study.spec import expand, load_study, runs_to_do, unexpand
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "scripts" / "study.py"
+SCRIPT = ROOT / "scripts" / "study.py"  # the compatibility wrapper of `sfmwb study`
 
 SCHEDULE = {"steps": 2, "batch_size": 2, "height": 32, "width": 64, "val_every": 1, "checkpoint_every": 1}
 
@@ -70,17 +77,18 @@ def _study(folder: Path, **over) -> Path:
     return folder
 
 
-def _run(*args: str) -> subprocess.CompletedProcess:
+def _run(*args: str, script: bool = False) -> subprocess.CompletedProcess:
+    """`sfmwb study ARGS` (or `python scripts/study.py ARGS`) as a user runs it."""
+    command = [str(SCRIPT)] if script else ["-m", "workbench", "study"]
     return subprocess.run(
-        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, cwd=ROOT, timeout=600
+        [sys.executable, *command, *args], capture_output=True, text=True, cwd=ROOT, timeout=600
     )
 
 
 def _error(proc: subprocess.CompletedProcess) -> str:
+    """Exit 2 and one error line: `error: ...` (a WorkbenchError) or argparse's refusal."""
     assert proc.returncode == 2, proc.stdout + proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
-    return lines[0]
+    return error_line(proc.stderr)
 
 
 def test_runs_recorded_continued_and_reported_from_json_alone(tmp_path):
@@ -103,10 +111,14 @@ def test_runs_recorded_continued_and_reported_from_json_alone(tmp_path):
     ]
     assert (work / "runs" / "sfmlearner-pytorch-s0" / "last.pt").is_file()
 
-    # a second call has nothing to do and changes nothing
+    # no machine path in the record: train_argv keeps the placeholders
+    assert str(tmp_path) not in rec_path.read_text()
+    assert rec["train_argv"][0] == "{work}/runs/sfmlearner-pytorch-s0"
+
+    # a second call (here through the compatibility script) has nothing to do and changes nothing
     before = rec_path.stat().st_mtime_ns
-    proc = _run("run", str(study), "--work", str(work))
-    assert proc.returncode == 0 and "1 runs finished, 0 to run" in proc.stdout
+    proc = _run("run", str(study), "--work", str(work), script=True)
+    assert proc.returncode == 0 and "1 runs finished, 0 to run" in proc.stdout, proc.stdout + proc.stderr
     assert rec_path.stat().st_mtime_ns == before
 
     # another machine: the committed folder alone rebuilds the table and the plot
@@ -118,6 +130,7 @@ def test_runs_recorded_continued_and_reported_from_json_alone(tmp_path):
     report = (copy / "report.md").read_text()
     assert "| `sfmlearner-pytorch` | 0 |" in report and f"{rec['depth']['abs_rel']:.3f}" in report
     assert "constant depth" in report and (copy / "curves.png").stat().st_size > 1000
+    assert f"Built by `sfmwb study report {copy}` from 1 run records." in report
 
     # a study whose data was made from other stages is refused, naming the mark file
     changed = json.loads((study / "study.json").read_text())
@@ -158,7 +171,10 @@ def test_faults_name_the_file(tmp_path):
     assert not (tmp_path / "w").exists()
     (bad / "study.json").write_text("{not json")
     assert "study.json: not readable as JSON" in _error(_run("report", str(bad)))
-    assert "study.json: missing" in _error(_run("status", str(tmp_path / "nothing")))
+    (tmp_path / "empty").mkdir()
+    assert "study.json: missing" in _error(_run("status", str(tmp_path / "empty")))
+    line = _error(_run("status", str(tmp_path / "nothing")))  # argparse: STUDY is an existing folder
+    assert "argument STUDY: no such folder" in line and str(tmp_path / "nothing") in line
     ok = _study(tmp_path / "ok", variants=[], seeds=[], reference={"seeds": [0], "args": []})
     line = _error(_run("run", str(ok), "--work", str(tmp_path / "w"), "--reference-checkout", str(tmp_path)))
     assert "train.py: missing" in line
@@ -171,9 +187,6 @@ def test_faults_name_the_file(tmp_path):
 def test_named_runs_and_evaluation_commands_are_read_from_the_study(tmp_path):
     """A run other than a plain preset (e.g. a fine-tune) is a "runs" entry with its own train
     arguments; "evaluate" replaces the default evaluation; placeholders name the folders."""
-    sys.path.insert(0, str(ROOT / "scripts"))
-    import study as S
-
     folder = _study(
         tmp_path / "s",
         runs=[{"name": "ours-ft", "variant": "ours", "train_args": ["--init", "{work}/demo/ours/last.pt"]}],
@@ -183,98 +196,92 @@ def test_named_runs_and_evaluation_commands_are_read_from_the_study(tmp_path):
             "pose": ["eval", "pose", "--data", "{data}", "--checkpoint", "{checkpoint}", "--json", "{json}"],
         },
     )  # fmt: skip
-    st = S.load_study(folder)
+    st = load_study(folder)
     assert st.run_names() == ["sfmlearner-pytorch-s0", "ours-ft-s0"]
     assert st.run_specs["ours-ft"] == ("ours", ("--init", "{work}/demo/ours/last.pt"))
     places = {"shared": Path("/sh"), "work": Path("/w"), "study": folder}
-    assert S._expand("{work}/demo/ours/last.pt", Path("/d"), **places) == "/w/demo/ours/last.pt"
-    assert [S._expand(a, Path("/d"), checkpoint="C", json="J", **places) for a in st.evaluate["depth"]] == [
+    assert expand("{work}/demo/ours/last.pt", Path("/d"), **places) == "/w/demo/ours/last.pt"
+    assert [expand(a, Path("/d"), checkpoint="C", json="J", **places) for a in st.evaluate["depth"]] == [
         "eval", "depth", "--kitti-raw", "/sh/kitti", "--checkpoint", "C", "--json", "J",
     ]  # fmt: skip
+    # and back, for a record: the innermost folder first, "/" and "." never replaced
+    assert unexpand("/w/data/x /sh/k", Path("/w/data"), places) == "{data}/x {shared}/k"
+    assert unexpand("/d", Path("/"), {"work": "."}) == "/d"
     bad = _study(tmp_path / "b", runs=[{"name": "x", "variant": "nonsense"}])
-    with pytest.raises(S.WorkbenchError, match="unknown variant 'nonsense'"):
-        S.load_study(bad)
+    with pytest.raises(WorkbenchError, match="unknown variant 'nonsense'"):
+        load_study(bad)
     twice = _study(tmp_path / "t", runs=[{"name": "sfmlearner-pytorch", "variant": "ours"}])
-    with pytest.raises(S.WorkbenchError, match="named twice"):
-        S.load_study(twice)
+    with pytest.raises(WorkbenchError, match="named twice"):
+        load_study(twice)
 
 
 def test_only_runs_in_the_order_given_and_skips_recorded_ones(tmp_path):
-    sys.path.insert(0, str(ROOT / "scripts"))
-    import study as S
-
-    st = S.load_study(_study(tmp_path / "s", variants=["sfmlearner-pytorch", "ours", "sfmlearner"]))
-    assert S.runs_to_do(st, {}, None) == ["sfmlearner-pytorch-s0", "ours-s0", "sfmlearner-s0"]
+    st = load_study(_study(tmp_path / "s", variants=["sfmlearner-pytorch", "ours", "sfmlearner"]))
+    assert runs_to_do(st, {}, None) == ["sfmlearner-pytorch-s0", "ours-s0", "sfmlearner-s0"]
     # the user's order, a name given twice run once, a recorded run left out
     only = ["sfmlearner-s0", "ours-s0", "sfmlearner-s0", "sfmlearner-pytorch-s0"]
-    assert S.runs_to_do(st, {"ours-s0": {}}, only) == ["sfmlearner-s0", "sfmlearner-pytorch-s0"]
-    with pytest.raises(S.WorkbenchError, match=r"--only ours-s9: not runs of .*study.json"):
-        S.runs_to_do(st, {}, ["ours-s9"])
+    assert runs_to_do(st, {"ours-s0": {}}, only) == ["sfmlearner-s0", "sfmlearner-pytorch-s0"]
+    with pytest.raises(WorkbenchError, match=r"--only ours-s9: not runs of .*study.json"):
+        runs_to_do(st, {}, ["ours-s9"])
 
 
 def test_last_validations_mean_is_over_the_curves_last_points_in_step_order():
-    sys.path.insert(0, str(ROOT / "scripts"))
-    import study as S
+    from workbench.study.report import last_validations_mean
 
     # stored out of order: the mean is over the five highest steps, not the last five entries
     curve = [[600, 0.9], [100, 0.5], [200, 0.4], [300, 0.3], [400, 0.2], [500, 0.1]]
-    assert S.last_validations_mean({"curve": curve}) == pytest.approx((0.4 + 0.3 + 0.2 + 0.1 + 0.9) / 5)
-    assert S.last_validations_mean({"curve": curve[:4]}) is None  # fewer points than asked for
-    assert S.last_validations_mean({"curve": curve}, count=2) == pytest.approx(0.5)
+    assert last_validations_mean({"curve": curve}) == pytest.approx((0.4 + 0.3 + 0.2 + 0.1 + 0.9) / 5)
+    assert last_validations_mean({"curve": curve[:4]}) is None  # fewer points than asked for
+    assert last_validations_mean({"curve": curve}, count=2) == pytest.approx(0.5)
 
 
-def test_wall_time_is_on_disk_while_the_run_trains(tmp_path, monkeypatch):
-    """A runner killed mid-run (SIGKILL, a lost machine: no `finally` runs) leaves the wall time of
-    the part it ran in study-wall.json, so the resumed run's record counts both parts."""
+def test_a_runs_wall_clock_is_on_disk_while_it_trains(tmp_path):
+    """train_ours hands its WallClock to the wait: WORK/runs/NAME/study-wall.json is written as
+    soon as the training process runs (a runner killed then still leaves it), long before the
+    training writes its first metrics; the record's wall time counts from it. (The clock itself:
+    tests/test_study_runner.py.)"""
     import threading
     import time
 
-    sys.path.insert(0, str(ROOT / "scripts"))
-    import study as S
+    from workbench.study.data import make_data
+    from workbench.study.ours import WALL_FILE, train_ours
+    from workbench.study.runner import JobContext
 
-    # the clock writes again and again while the child still runs (_wait polls once a second)
-    timing = tmp_path / "study-wall.json"
-    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
-    t0 = time.monotonic()
-    waiter = threading.Thread(target=S._wait, args=(proc, None, S.wall_clock(timing, 100.0, t0, every_s=0.2)))
-    waiter.start()
-    try:
-        during = 0.0
-        while time.monotonic() - t0 < 30 and during < 100.5:  # a later write than the first
-            time.sleep(0.1)
-            during = json.loads(timing.read_text())["wall_s"] if timing.is_file() else 0.0
-        assert proc.poll() is None and 100.5 <= during <= 100.0 + (time.monotonic() - t0), during
-    finally:
-        proc.kill()
-        waiter.join(timeout=10)
-
-    # and a run's training is waited for with it: the file is there before train_ours' own write
-    study = S.load_study(_study(tmp_path / "study"))
+    study = load_study(_study(tmp_path / "study"))
     work = tmp_path / "work"
     places = {"shared": tmp_path, "work": work, "study": study.folder}
-    data = S.make_data(study, work, places)
-    seen = []
-    real_wait = S._wait
-
-    def spy(proc, deadline, poll=None):
-        real_wait(proc, deadline, poll)
-        seen.append(json.loads((work / "runs" / "sfmlearner-pytorch-s0" / "study-wall.json").read_text()))
-
-    monkeypatch.setattr(S, "_wait", spy)
-    rec = S.train_ours(study, "sfmlearner-pytorch-s0", data, work, None, places)
-    assert len(seen) == 1 and 0 <= seen[0]["wall_s"] <= rec["wall_s"]
+    data = make_data(study, work, places)
+    run_dir = work / "runs" / "sfmlearner-pytorch-s0"
+    out: dict = {}
+    ctx = JobContext("sfmlearner-pytorch-s0", None, threading.Event())
+    worker = threading.Thread(
+        target=lambda: out.update(rec=train_ours(ctx, study, ctx.name, data, work, places))
+    )
+    worker.start()
+    seen = None
+    while worker.is_alive() and seen is None:
+        if (run_dir / WALL_FILE).is_file():
+            seen = {
+                "metrics": (run_dir / "metrics.jsonl").exists(),
+                "wall": json.loads((run_dir / WALL_FILE).read_text()),
+            }
+        time.sleep(0.05)
+    worker.join(timeout=600)
+    assert seen is not None and not seen["metrics"], seen  # written while the child starts up
+    rec = out["rec"]
+    assert 0 <= seen["wall"]["wall_s"] <= rec["wall_s"]
+    assert json.loads((run_dir / WALL_FILE).read_text())["wall_s"] <= rec["wall_s"]
 
 
 def test_baseline_rows_are_scored_by_the_studys_own_evaluation(tmp_path):
     """With its own depth evaluation (here the Eigen crop on the synthetic frames) a study's
     constant-depth and untrained rows are scored by that command, as its runs are; the curve's
     constant stays the trainer's score (no crop)."""
-    sys.path.insert(0, str(ROOT / "scripts"))
     import numpy as np
-    import study as S
 
     from workbench.data.folders import list_scenes
     from workbench.depth_metrics import DepthEvalConfig, evaluate_image, mean_metrics
+    from workbench.study.baselines import baselines
     from workbench.training.heldout import scenes_with_depth
 
     data = tmp_path / "data"
@@ -284,10 +291,10 @@ def test_baseline_rows_are_scored_by_the_studys_own_evaluation(tmp_path):
     eigen = ["eval", "depth", "--data", "{data}", "--split", "val", "--crop", "eigen", "--checkpoint",
              "{checkpoint}", "--device", "cpu", "--json", "{json}", "--no-progress"]  # fmt: skip
     places = {"shared": tmp_path, "work": tmp_path / "w1", "study": tmp_path}
-    own = S.baselines(
-        data, S.load_study(_study(tmp_path / "s1", evaluate={"depth": eigen})), tmp_path / "w1", places
+    own = baselines(
+        data, load_study(_study(tmp_path / "s1", evaluate={"depth": eigen})), tmp_path / "w1", places
     )
-    default = S.baselines(data, S.load_study(_study(tmp_path / "s2")), tmp_path / "w2", places)
+    default = baselines(data, load_study(_study(tmp_path / "s2")), tmp_path / "w2", places)
 
     scenes = scenes_with_depth(list_scenes(data, "val"))
 
@@ -305,5 +312,36 @@ def test_baseline_rows_are_scored_by_the_studys_own_evaluation(tmp_path):
     assert 0 < own["untrained_abs_rel"] < 1 and own["untrained_abs_rel"] != own["constant_abs_rel"]
     assert (tmp_path / "w1" / "baselines" / "untrained.json").is_file()
     # cached: a second call reads WORK/baselines.json
-    again = S.baselines(data, S.load_study(_study(tmp_path / "s1")), tmp_path / "w1", places)
+    again = baselines(data, load_study(_study(tmp_path / "s1")), tmp_path / "w1", places)
     assert again == own
+
+
+def test_a_small_export_is_listed_again_until_an_epoch_holds_val_every_batches(tmp_path):
+    """train.py ends an epoch at min(batches, --epoch-size): 5 frames (3 three-frame samples) and
+    val_every 4 x batch 2 = 8 samples need train.txt listed 3 times; the kitchen's 590 samples
+    need no repeat; a second call leaves a filled list as it is."""
+    from workbench.study.reference import fill_reference_epochs
+
+    spec = _study(tmp_path / "s", reference={"seeds": [0], "args": ["--sequence-length", "3"]})
+    raw = json.loads((spec / "study.json").read_text())
+    raw["schedule"] = {**SCHEDULE, "steps": 8, "val_every": 4}
+    (spec / "study.json").write_text(json.dumps(raw))
+    study = load_study(spec)
+    export = tmp_path / "export"
+    (export / "a").mkdir(parents=True)
+    for i in range(5):
+        (export / "a" / f"{i:06d}.jpg").write_bytes(b"")
+    (export / "train.txt").write_text("a\n")
+    assert fill_reference_epochs(study, export) == 3
+    assert (export / "train.txt").read_text() == "a\na\na\n"
+    assert fill_reference_epochs(study, export) == 3
+    assert (export / "train.txt").read_text() == "a\na\na\n"
+    for i in range(5, 12):  # 12 frames: 10 samples >= 8
+        (export / "a" / f"{i:06d}.jpg").write_bytes(b"")
+    (export / "train.txt").write_text("a\n")
+    assert fill_reference_epochs(study, export) == 1
+    assert (export / "train.txt").read_text() == "a\n"
+    (export / "train.txt").write_text("b\n")
+    (export / "b").mkdir()
+    with pytest.raises(WorkbenchError, match="train.txt: no training sample"):
+        fill_reference_epochs(study, export)

@@ -25,6 +25,7 @@ COMMAND_ORDER = [
     "view",
     "app",
     "demo",
+    "study",
 ]
 
 

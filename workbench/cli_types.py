@@ -33,6 +33,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from workbench.errors import WorkbenchError
+from workbench.named_paths import split_named_path
+
 __all__ = [
     "OptionType",
     "Number",
@@ -250,10 +253,11 @@ class NamedPath(OptionType):
         self.__name__ = "named path"
 
     def __call__(self, text: str) -> str:
-        name, sep, path = text.partition("=")
-        if not sep or not name.strip() or not path:
-            raise argparse.ArgumentTypeError(f"must be NAME=PATH, got {text!r}")
-        self.path_type(path)
+        try:
+            split_named_path(text)
+        except WorkbenchError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+        self.path_type(text.partition("=")[2])  # as typed: the message names the user's path
         return text
 
 

@@ -1,13 +1,7 @@
-"""Dense correspondences from OpenCV's DIS optical flow, their per-scene cache, and the
-flow-epipolar residual (issue 15's evidence maps).
+"""The per-scene cache of DIS optical flow: computed for every snippet pair and written.
 
-DIS (Kroeger et al., ECCV 2016, ``cv2.DISOpticalFlow_create``) on the grey target and source
-gives, per target pixel, a displacement to the source: ``p_s = p_t + flow(p_t)``. Under the
-five-point E of the pair, the **flow-epipolar residual** is the Sampson distance of that
-correspondence in pixels (``F = K^-T E K^-1``, workbench.fivepoint.sampson_errors): ~0 where
-the flow is right and the pixel is static, large where the pixel moves across its epipolar line.
-
-Cache, per scene, beside the five-point cache and under the same rules:
+The flow and the flow-epipolar residual themselves are ``workbench.flow_kernels``. Cache, per
+scene, beside the five-point cache and under the same rules:
 ``<scene>/flow_dis_L{length}_s{stride}.npz`` (written atomically) with arrays ``targets (P,)``,
 ``sources (P,)`` (the snippet pairs of workbench.data.snippets.snippet_pairs, in that order),
 ``flow (P, H, W, 2) float32`` [du, dv] target -> source, and ``meta``, a JSON string with the
@@ -22,13 +16,10 @@ Like workbench.fivepoint this module imports only numpy and OpenCV.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Literal
 
-import cv2
 import numpy as np
 
 from workbench.atomic import atomic_save_npz
@@ -43,17 +34,15 @@ from workbench.data.caches import (
     load_flow_cache,
 )
 from workbench.data.folders import SceneData, read_image
-from workbench.errors import WorkbenchError
-from workbench.fivepoint import sampson_errors
-from workbench.geometry_np import fundamental_from_essential, pixel_grid
+
+# The kernels, re-exported for the callers that still import them from here (commands/flow.py,
+# diagnostics/maps.py, diagnostics/sources.py, benchmarks/flow_epipolar_auc.py); their home is
+# workbench.flow_kernels.
+from workbench.flow_kernels import FlowConfig, dis_flow, flow_epipolar_residual
 
 __all__ = [
     "CACHE_FORMAT",
     "CACHE_VERSION",
-    "PRESETS",
-    "FlowConfig",
-    "dis_flow",
-    "flow_epipolar_residual",
     "flow_cache_path",
     "flow_fingerprint",
     "compute_flows",
@@ -61,81 +50,14 @@ __all__ = [
     "FlowCache",
     "load_flow_cache",
     "check_flow_cache",
+    "FlowConfig",
+    "dis_flow",
+    "flow_epipolar_residual",
 ]
 
 CACHE_FORMAT = FLOW_CACHE_FORMAT
 CACHE_VERSION = FLOW_CACHE_VERSION
-PRESETS = {
-    "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
-    "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
-    "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
-}
-
-
-@dataclasses.dataclass(frozen=True)
-class FlowConfig:
-    """Settings of the DIS flow (OpenCV's names)."""
-
-    preset: Literal["ultrafast", "fast", "medium"] = "medium"
-    """DIS preset: patch size, stride and iterations of OpenCV's presets."""
-    finest_scale: int | None = 0
-    """Finest pyramid level computed: 0 = full resolution (the default: on the synthetic world
-    it halves the static-pixel flow error of the medium preset's own level 1, which upsamples
-    the flow of the half-size image, for 1.7x the time); None: the preset's."""
-    variational_iterations: int | None = None
-    """Iterations of the variational refinement at each level (None: the preset's, 5)."""
-
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    def validate(self, what: str = "flow") -> None:
-        if self.preset not in PRESETS:
-            raise WorkbenchError(f"{what}: preset must be one of {', '.join(PRESETS)}, got {self.preset!r}")
-        for name in ("finest_scale", "variational_iterations"):
-            v = getattr(self, name)
-            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
-                raise WorkbenchError(f"{what}: {name} must be a non-negative integer, got {v!r}")
-
-
-def _grey(name: str, img: np.ndarray) -> np.ndarray:
-    img = np.asarray(img)
-    if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
-        raise WorkbenchError(f"{name}: expected an (H, W, 3) uint8 RGB image, got {img.dtype} {img.shape}")
-    return cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2GRAY)
-
-
-def dis_flow(img_tgt: np.ndarray, img_src: np.ndarray, config: FlowConfig = FlowConfig()) -> np.ndarray:
-    """DIS flow from the target to the source.
-
-    img_tgt, img_src: (H, W, 3) uint8 RGB of one size -> (H, W, 2) float32 [du, dv], so that
-    ``img_src[v + dv, u + du] ~ img_tgt[v, u]``.
-    """
-    g_t, g_s = _grey("target image", img_tgt), _grey("source image", img_src)
-    if g_t.shape != g_s.shape:
-        raise WorkbenchError(f"target and source differ in size: {g_t.shape} vs {g_s.shape}")
-    dis = cv2.DISOpticalFlow_create(PRESETS[config.preset])
-    if config.finest_scale is not None:
-        dis.setFinestScale(config.finest_scale)
-    if config.variational_iterations is not None:
-        dis.setVariationalRefinementIterations(config.variational_iterations)
-    return dis.calc(g_t, g_s, None).astype(np.float32, copy=False)
-
-
-def flow_epipolar_residual(flow: np.ndarray, E: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Sampson distance in pixels of each flow correspondence under E.
-
-    flow: (H, W, 2) target -> source; E: (3, 3) with ``p~_s^T E p~_t = 0`` (the five-point E of
-    the pair); K: (3, 3) -> (H, W) float32 (NaN where the flow is). Zero for E = 0: callers
-    leave out pairs without a usable E.
-    """
-    H, W = flow.shape[:2]
-    if flow.shape != (H, W, 2):
-        raise ValueError(f"flow must be (H, W, 2), got {flow.shape}")
-    p_t = pixel_grid(H, W).reshape(-1, 3)
-    p_s = p_t.copy()
-    p_s[:, :2] += flow.reshape(-1, 2)
-    r = sampson_errors(fundamental_from_essential(E, K), p_t, p_s)
-    return np.abs(r).reshape(H, W).astype(np.float32)
+_DEFAULTS = FlowConfig()  # frozen: one instance serves as every default
 
 
 # --------------------------------------------------------------------------------------------
@@ -143,14 +65,14 @@ def flow_epipolar_residual(flow: np.ndarray, E: np.ndarray, K: np.ndarray) -> np
 # --------------------------------------------------------------------------------------------
 
 
-def flow_fingerprint(scene: SceneData, length: int, stride: int, config: FlowConfig = FlowConfig()) -> dict:
+def flow_fingerprint(scene: SceneData, length: int, stride: int, config: FlowConfig = _DEFAULTS) -> dict:
     """What a flow cache must match: frame names and content, image size, snippet options, DIS
     settings (the format: workbench.data.caches.flow_cache_fingerprint)."""
     return flow_cache_fingerprint(scene, length, stride, config.as_dict())
 
 
 def compute_flows(
-    scene: SceneData, pairs: Sequence[tuple[int, int]], config: FlowConfig = FlowConfig()
+    scene: SceneData, pairs: Sequence[tuple[int, int]], config: FlowConfig = _DEFAULTS
 ) -> np.ndarray:
     """DIS flows of `pairs` (target, source) of a scene, each frame read once.
     -> (P, H, W, 2) float32. An unreadable frame raises WorkbenchError naming it."""
@@ -174,7 +96,7 @@ def write_flow_cache(
     stride: int,
     pairs: Sequence[tuple[int, int]],
     flows: np.ndarray,
-    config: FlowConfig = FlowConfig(),
+    config: FlowConfig = _DEFAULTS,
 ) -> Path:
     """Write the flow cache of one scene atomically. pairs (P,) and flows (P, H, W, 2) in one order."""
     if len(pairs) != len(flows):

@@ -39,6 +39,8 @@ __all__ = [
     "skew",
     "essential_from_pose",
     "normalize_essential",
+    "fundamental_from_essential",
+    "sampson_error",
     "to_normalized",
     "scale_intrinsics",
     "crop_intrinsics",
@@ -264,6 +266,35 @@ def essential_from_pose(T_src_tgt: torch.Tensor) -> torch.Tensor:
     R = T_src_tgt[..., :3, :3]
     t = T_src_tgt[..., :3, 3]
     return normalize_essential(skew(t) @ R)
+
+
+def fundamental_from_essential(E: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
+    """``F = K^-T E K^-1``: the epipolar constraint in pixels, ``p_s^T F p_t = 0`` with p = [u, v, 1]
+    (one K for both views). E, K: (B, 3, 3) -> (B, 3, 3)."""
+    check_shape("K", K, (E.shape[0], 3, 3))
+    Kinv = torch.linalg.inv(K)
+    return Kinv.transpose(1, 2) @ E @ Kinv
+
+
+def sampson_error(
+    M: torch.Tensor, x_src: torch.Tensor, x_tgt: torch.Tensor, eps: float = 1e-12
+) -> torch.Tensor:
+    """Signed Sampson error (first-order geometric distance) of correspondences under the bilinear
+    form ``x_src^T M x_tgt = 0``: ``x_s^T M x_t / sqrt((M x_t)_1^2 + (M x_t)_2^2 + (M^T x_s)_1^2 +
+    (M^T x_s)_2^2)``, its absolute value the distance. M an essential matrix on normalised
+    coordinates gives normalised units; a fundamental matrix on pixels, pixels.
+
+    M: (B, 3, 3); x_src, x_tgt: (B, 3, P) homogeneous -> (B, P). `eps` keeps a zero M finite (0,
+    not NaN), its gradient too; in float32 it is far below the squared line normal of any camera.
+    """
+    B, _, P = x_src.shape
+    check_shape("M", M, (B, 3, 3))
+    check_shape("x_tgt", x_tgt, (B, 3, P))
+    line_src = M @ x_tgt  # (B, 3, P): the epipolar line of each target point in the source
+    line_tgt = M.transpose(1, 2) @ x_src  # (B, 3, P): the epipolar line of each source point
+    num = (x_src * line_src).sum(1)  # (B, P)
+    den = line_src[:, 0] ** 2 + line_src[:, 1] ** 2 + line_tgt[:, 0] ** 2 + line_tgt[:, 1] ** 2
+    return num / (den + eps).sqrt()
 
 
 def to_normalized(pixels: torch.Tensor, K: torch.Tensor) -> torch.Tensor:

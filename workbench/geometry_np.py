@@ -12,7 +12,8 @@ Same conventions (method.md section 2), the same names where a function has a to
 
 Points are row-major here, ``(..., 3)`` (numpy's habit), where the torch module is channel-major
 ``(B, 3, H, W)``. Only numpy has: quaternions (TUM's and SfMLearner's ``[qx, qy, qz, qw]``),
-the rotation-vector exponential, and the snippet pose conversion of SfMLearner's pose files.
+the rotation-vector exponential, the snippet pose conversion of SfMLearner's pose files, and
+the clipping of image lines (epipolar lines) to the image, for drawing them.
 ``tests/test_geometry_np.py`` checks every twin against :mod:`workbench.geometry`.
 """
 
@@ -35,6 +36,8 @@ __all__ = [
     "normalize_essential",
     "essential_from_pose",
     "fundamental_from_essential",
+    "sampson_error",
+    "clip_lines_to_image",
     "pixel_grid",
     "rotvec_to_rotation",
     "quaternion_to_rotation",
@@ -196,6 +199,68 @@ def fundamental_from_essential(E: np.ndarray, K: np.ndarray) -> np.ndarray:
     E: (..., 3, 3), K: (3, 3) -> (..., 3, 3)."""
     Kinv = np.linalg.inv(np.asarray(K, dtype=np.float64))
     return Kinv.T @ np.asarray(E, dtype=np.float64) @ Kinv
+
+
+def sampson_error(M: np.ndarray, x_src: np.ndarray, x_tgt: np.ndarray, eps: float = 1e-30) -> np.ndarray:
+    """Signed Sampson error (first-order geometric distance) of correspondences under the bilinear
+    form ``x_src^T M x_tgt = 0``: ``x_s^T M x_t / sqrt((M x_t)_1^2 + (M x_t)_2^2 + (M^T x_s)_1^2 +
+    (M^T x_s)_2^2)``, its absolute value the distance. M an essential matrix on normalised
+    coordinates gives normalised units; a fundamental matrix on pixels, pixels.
+
+    M: (..., 3, 3); x_src, x_tgt: (..., N, 3) homogeneous -> (..., N). `eps` keeps a zero M finite
+    (0, not NaN). As :func:`workbench.geometry.sampson_error`, with points row-major.
+    """
+    M = np.asarray(M, dtype=np.float64)
+    line_src = x_tgt @ np.swapaxes(M, -1, -2)  # (..., N, 3): the epipolar line of each target point
+    line_tgt = x_src @ M  # (..., N, 3): the epipolar line of each source point in the target
+    num = (x_src * line_src).sum(-1)
+    den = line_src[..., 0] ** 2 + line_src[..., 1] ** 2 + line_tgt[..., 0] ** 2 + line_tgt[..., 1] ** 2
+    return num / np.sqrt(den + eps)
+
+
+_CLIP_TOL = 1e-6  # pixels: a crossing this far outside the image border still counts as on it
+
+
+def clip_lines_to_image(lines: np.ndarray, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Image lines ``a u + b v + c = 0`` clipped to the rectangle of pixel centres
+    ``[0, W-1] x [0, H-1]``.
+
+    lines: (N, 3) [a, b, c] -> (segments (N, 2, 2) float64 [[u0, v0], [u1, v1]], hit (N,) bool).
+    The end points are the two crossings of the line with the rectangle's border that lie farthest
+    apart (a line through a corner crosses two sides there). hit is False, and the segment NaN,
+    where the line misses the rectangle, or is not finite, or is degenerate (a = b = 0); a line
+    that only touches a corner gets a segment of length zero.
+    """
+    L = np.asarray(lines, dtype=np.float64).reshape(-1, 3)
+    a, b, c = (L[:, k : k + 1] for k in range(3))  # (N, 1) each
+    u_side = np.array([0.0, width - 1.0])  # the left and right sides
+    v_side = np.array([0.0, height - 1.0])  # the top and bottom sides
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v_at = -(a * u_side + c) / b  # (N, 2): where the line crosses u = 0 and u = W-1
+        u_at = -(b * v_side + c) / a  # (N, 2): where it crosses v = 0 and v = H-1
+    crossings = np.concatenate(
+        [
+            np.stack([np.broadcast_to(u_side, v_at.shape), v_at], -1),
+            np.stack([u_at, np.broadcast_to(v_side, u_at.shape)], -1),
+        ],
+        1,
+    )  # (N, 4, 2)
+    on_border = np.concatenate(
+        [
+            (np.abs(b) > 1e-12) & (v_at >= -_CLIP_TOL) & (v_at <= height - 1.0 + _CLIP_TOL),
+            (np.abs(a) > 1e-12) & (u_at >= -_CLIP_TOL) & (u_at <= width - 1.0 + _CLIP_TOL),
+        ],
+        1,
+    )  # (N, 4); NaN compares False
+    crossings = np.where(on_border[..., None], crossings, 0.0)  # no inf or NaN in the distances
+    both = on_border[:, :, None] & on_border[:, None, :]  # (N, 4, 4)
+    d = np.where(both, ((crossings[:, :, None] - crossings[:, None]) ** 2).sum(-1), -1.0)
+    i, j = np.divmod(d.reshape(len(L), 16).argmax(1), 4)  # the pair farthest apart (first of ties)
+    rows = np.arange(len(L))
+    segments = np.stack([crossings[rows, i], crossings[rows, j]], 1)  # (N, 2, 2)
+    hit = on_border.sum(1) >= 2
+    segments[~hit] = np.nan
+    return segments, hit
 
 
 def pixel_grid(height: int, width: int) -> np.ndarray:

@@ -96,10 +96,10 @@ class LoadedModel:
         if not out:
             return np.zeros((0, self.height, self.width), np.float32)
         disp = torch.cat(out).numpy()
-        self._check_finite(disp, "depth")
+        self.check_finite(disp, "depth")
         return disp
 
-    def _check_finite(self, values: np.ndarray, what: str) -> None:
+    def check_finite(self, values: np.ndarray, what: str) -> None:
         """A diverged checkpoint (finite but huge weights) predicts NaN / inf: refuse it rather
         than write or score such predictions."""
         if not np.all(np.isfinite(values)):
@@ -127,7 +127,7 @@ class LoadedModel:
         out = self.pose_net(tgt, srcs)
         pose = out[0] if isinstance(out, tuple) else out
         vecs = pose[0].double().cpu().numpy()
-        self._check_finite(vecs, "pose")
+        self.check_finite(vecs, "pose")
         return vecs
 
     def predict_poses(self, snippet: Sequence[np.ndarray]) -> np.ndarray:

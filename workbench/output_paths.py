@@ -218,10 +218,11 @@ def is_path_option(action: argparse.Action) -> bool:
 
 def _value_paths(action: argparse.Action, value) -> list[str]:
     from workbench.cli_types import NamedPath
+    from workbench.named_paths import split_named_path
 
     paths = _paths(value)
     if isinstance(action.type, NamedPath):  # NAME=PATH
-        paths = [p.partition("=")[2] for p in paths]
+        paths = [str(split_named_path(p)[1]) for p in paths]
     return paths
 
 

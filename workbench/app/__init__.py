@@ -2,11 +2,12 @@
 
 Parts, each one job:
 
-- ``dataset``: the dataset root and its per-scene fingerprints;
-- ``predictions``: what the app holds per model and scene, and the model-source protocol;
-- ``folder_source``, ``checkpoint``: the two model sources (SfMLearner-format predictions, a
-  checkpoint); ``sources``: which one a ``--model NAME=PATH`` names;
-- ``maps``: the per-frame diagnostics maps (made by ``workbench.diagnostics``) at display size;
+- ``dataset_root``: the dataset root and its per-scene fingerprints;
+- ``prediction_types``: what the app holds per model and scene, and the model-source protocol;
+- ``folder_source``, ``checkpoint_source``: the model sources (SfMLearner-format predictions, a
+  checkpoint); ``model_sources``: which one the PATH of a ``--model NAME=PATH`` names;
+- ``scene_maps``: the per-frame diagnostics maps of a model on a scene (made by
+  ``workbench.diagnostics``) at display size;
 - ``cache``: the on-disk prediction cache and loading every scene of a model;
 - ``failure``: per-frame depth metrics, point-cloud metrics and the failure-case rankings;
 - ``inputs``: what `sfmwb app` was given and loading it before the server starts;
@@ -15,7 +16,8 @@ Parts, each one job:
 - ``panels``: GUI panel builders; ``scene``: the 3D scene nodes and their geometry;
 - ``scene_cache``: what is computed once per scene; ``frames``: the frame-image cache;
 - ``cloud_metrics``: the point-cloud metrics worker;
-- ``render``: one render of one view, in one ``server.atomic()`` update;
+- ``frame_renderer``: one render of one view, in one ``server.atomic()`` update, reading the
+  app through its typed ``RenderView``;
 - ``recordings``: training / evaluation .rrd files, scrubbed step by step;
 - ``server``: the running app, its callbacks and the render loop.
 """

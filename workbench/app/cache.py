@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.app.dataset import Dataset
-from workbench.app.maps import maps_of_predictions
-from workbench.app.predictions import ModelSource, Progress, SceneMaps, ScenePredictions, tqdm_progress
+from workbench.app.dataset_root import Dataset
+from workbench.app.prediction_types import ModelSource, Progress, SceneMaps, ScenePredictions, tqdm_progress
+from workbench.app.scene_maps import maps_of_predictions
 from workbench.atomic import atomic_directory
 from workbench.data.folders import SceneData
 from workbench.data.snippets import source_offsets

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.app.dataset import Dataset
-from workbench.app.predictions import ScenePredictions
+from workbench.app.dataset_root import Dataset
+from workbench.app.prediction_types import ScenePredictions
 from workbench.errors import WorkbenchError
 
 __all__ = ["DEPTH_KEYS", "read_eval_metrics", "kitti_raw_labels", "apply_eval_metrics"]

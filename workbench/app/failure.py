@@ -77,7 +77,7 @@ def frame_metrics(
 ) -> dict[str, np.ndarray]:
     """Every frame's metrics of one model on one scene.
 
-    depth: (N, H, W), has_depth: (N,) bool, auc: (N,) moving-object AUCs (workbench.app.maps,
+    depth: (N, H, W), has_depth: (N,) bool, auc: (N,) moving-object AUCs (workbench.app.scene_maps,
     taken from the diagnostics) or None, auc_by_class: (N, 3) the same per motion class
     (``SceneMaps.auc_by_class``) or None
     -> dict of (N,) float64 arrays (METRIC_NAMES: auc_across, auc_along, auc_with-camera from the

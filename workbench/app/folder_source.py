@@ -4,7 +4,7 @@ format): ``depth.npy`` (N, H, W) depth, ``frames.txt`` (``scene frame_stem`` per
 snippet's first frame). A bare ``.npy`` file (:class:`PredictionsArraySource`, e.g. another
 network's published predictions) is one row a frame of the dataset, scenes in the app's order.
 The maps come from the predicted depth and poses through ``workbench.diagnostics``
-(:func:`workbench.app.maps.maps_of_predictions`)."""
+(:func:`workbench.app.scene_maps.maps_of_predictions`)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.app.dataset import Dataset
-from workbench.app.predictions import Progress, RawPredictions
+from workbench.app.dataset_root import Dataset
+from workbench.app.prediction_types import Progress, RawPredictions
 from workbench.data.folders import SceneData, read_image
 from workbench.errors import WorkbenchError
 from workbench.evaluation.predictions import read_snippet_file

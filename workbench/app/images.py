@@ -12,6 +12,8 @@ import dataclasses
 import cv2
 import numpy as np
 
+from workbench.geometry_np import clip_lines_to_image
+
 __all__ = [
     "MODEL_COLORS",
     "Range",
@@ -183,19 +185,12 @@ def draw_marker(img: np.ndarray, uv: tuple[float, float], color, radius: int = 4
 
 
 def draw_line(img: np.ndarray, line: np.ndarray, color) -> None:
-    """Draw the image line a u + b v + c = 0 (line: (3,)) across `img` in place."""
-    a, b, c = (float(x) for x in line)
-    h, w = img.shape[:2]
-    pts = []
-    if abs(b) > 1e-12:
-        for u in (0.0, w - 1.0):
-            pts.append((u, -(a * u + c) / b))
-    if abs(a) > 1e-12:
-        for v in (0.0, h - 1.0):
-            pts.append((-(b * v + c) / a, v))
-    inside = [(u, v) for u, v in pts if -1 <= u <= w and -1 <= v <= h and np.isfinite(u) and np.isfinite(v)]
-    if len(inside) >= 2:
-        (u0, v0), (u1, v1) = inside[0], inside[-1]
+    """Draw the image line a u + b v + c = 0 (line: (3,)) across `img` in place, between its
+    crossings of the image border (``workbench.geometry_np.clip_lines_to_image``); nothing where
+    it misses the image."""
+    segments, hit = clip_lines_to_image(np.asarray(line, np.float64)[None], *img.shape[:2])
+    if hit[0]:
+        (u0, v0), (u1, v1) = segments[0]
         cv2.line(
             img,
             (int(round(u0)), int(round(v0))),

@@ -10,9 +10,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from workbench.app.cache import load_model_predictions
-from workbench.app.dataset import Dataset, open_dataset
-from workbench.app.predictions import ScenePredictions
-from workbench.app.sources import make_source
+from workbench.app.dataset_root import Dataset, open_dataset
+from workbench.app.model_sources import make_source
+from workbench.app.prediction_types import ScenePredictions
 from workbench.data.snippets import source_offsets
 from workbench.errors import WorkbenchError
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from workbench.app import images as im
-from workbench.app.dataset import Dataset
+from workbench.app.dataset_root import Dataset
 from workbench.errors import WorkbenchError
 
 __all__ = ["RecordingData", "load_recording", "check_recording_dataset", "RecordingView"]
@@ -160,11 +160,12 @@ def _as_rgb(value: np.ndarray, arch: str) -> np.ndarray:
 class RecordingView:
     """The 'Recording' tab of the image panel and the /recording scene nodes."""
 
-    def __init__(self, app, recordings: list[RecordingData], panel):
-        self.app = app
+    def __init__(self, server, recordings: list[RecordingData], panel):
+        """server: the app's ``viser.ViserServer``; panel: the image panel's tab group."""
+        self.server = server
         self.recordings = {r.name: r for r in recordings}
         self.lock = threading.Lock()
-        s = app.server
+        s = server
         names = tuple(self.recordings)
         with panel.add_tab("Recording", "chart-line"):
             self.gui_file = s.gui.add_dropdown("Recording", names, initial_value=names[0])
@@ -238,7 +239,7 @@ class RecordingView:
                 at = vals[steps == step]
                 if at.size:
                     lines.append(f"- `{e}`: {at[-1]:.4g}")
-            with self.app.server.atomic():
+            with self.server.atomic():
                 self.gui_image.image = mont
                 self.gui_info.content = "\n".join(lines)
                 for e in r.points:
@@ -257,7 +258,7 @@ class RecordingView:
                     name = "/recording/" + re.sub(r"[^A-Za-z0-9_/]", "_", e)
                     h = self.clouds.get(e)
                     if h is None:
-                        self.clouds[e] = self.app.server.scene.add_point_cloud(
+                        self.clouds[e] = self.server.scene.add_point_cloud(
                             name, pts, col, point_size=0.03, precision="float32", point_shape="rounded"
                         )
                     else:

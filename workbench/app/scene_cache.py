@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from workbench.app import images as im
-from workbench.app.dataset import Dataset
+from workbench.app.dataset_root import Dataset
 from workbench.app.inputs import AppModel
 from workbench.app.scene import GT_NAME, align_scale, chain_trajectory, scale_trajectory
 

@@ -4,7 +4,7 @@ Callbacks only record what changed in :class:`~workbench.app.state.AppState` and
 render; one render loop (its own thread, as viser's colmap example's main loop) renders the
 newest state whenever one was asked for (requests that arrive during a render merge into the
 next one), and each render
-(:class:`~workbench.app.render.FrameRenderer`) updates the scene inside ``server.atomic()``.
+(:class:`~workbench.app.frame_renderer.FrameRenderer`) updates the scene inside ``server.atomic()``.
 Threads: viser calls the callbacks from its thread pool (and synchronously when Python assigns a
 handle's value); a play loop advances the frame; a worker computes point-cloud metrics
 (:mod:`workbench.app.cloud_metrics`). What is loaded before the server starts:
@@ -29,6 +29,7 @@ import numpy as np
 
 from workbench.app.cloud_metrics import CloudMetrics
 from workbench.app.failure import rank_frames
+from workbench.app.frame_renderer import FrameRenderer, RenderView, metrics_text
 from workbench.app.frames import FrameCache
 from workbench.app.inputs import AppConfig, AppInputs, AppModel, load_inputs
 from workbench.app.panels import (
@@ -38,7 +39,6 @@ from workbench.app.panels import (
     build_scrub_panel,
     build_view_panel,
 )
-from workbench.app.render import FrameRenderer, metrics_text
 from workbench.app.scene import GT_NAME, SceneView, pick_pixel
 from workbench.app.scene_cache import SceneCaches, weight_range
 from workbench.app.state import AppState, ViewState
@@ -81,6 +81,7 @@ class WorkbenchApp:
         self.pick: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros((0, 2), int))
         self.weight_range = weight_range(self.models)
         self.server = None
+        self.render_view: RenderView | None = None  # what a render reads, once the panels exist
         self.last_render_s = float("nan")
         self.last_frame_info: dict = {}
         self.ranked: list = []
@@ -105,6 +106,7 @@ class WorkbenchApp:
             control_width="large", dark_mode=True, show_share_button=False, brand_color=(255, 127, 14)
         )
         self._build_gui()
+        self.render_view = self._render_view()
         self._render_thread = threading.Thread(target=self._render_loop, name="sfmwb-render", daemon=True)
         self._render_thread.start()
         self._on_scene_changed()
@@ -139,7 +141,7 @@ class WorkbenchApp:
         if self.inputs.recordings:
             from workbench.app.recordings import RecordingView
 
-            self.recording_view = RecordingView(self, self.inputs.recordings, self.image_panel_handle)
+            self.recording_view = RecordingView(s, self.inputs.recordings, self.image_panel_handle)
         if self.inputs.problems:
             self.images.gui_notices.content = "\n".join(f"- ⚠ {p}" for p in self.inputs.problems)
             self.images.gui_notices.visible = True
@@ -168,6 +170,29 @@ class WorkbenchApp:
         for k, b in enumerate(f.gui_cases):
             b.on_click(lambda _, k=k: self.choose_failure(k))
         s.scene.on_click()(self._on_scene_click)
+
+    def _render_view(self) -> RenderView:
+        """What :class:`~workbench.app.frame_renderer.FrameRenderer` reads of this app (after
+        :meth:`_build_gui`: it holds the panels)."""
+        return RenderView(
+            dataset=self.dataset,
+            models=tuple(self.models),
+            offsets=tuple(self.offsets),
+            scene_caches=self.scene_caches,
+            frames=self.frames,
+            cloud_metrics=self.cloud_metrics,
+            weight_range=self.weight_range,
+            scene_view=self.scene_view,
+            images=self.images,
+            epipolar=self.epi,
+            atomic=self.server.atomic,
+            set_pick=self.set_pick,
+        )
+
+    def set_pick(self, pick: tuple[np.ndarray, np.ndarray]) -> None:
+        """The points a click in the 3D view picks a pixel from: ((M, 3) world points, (M, 2)
+        int [u, v] pixels) of the frame shown (a render sets them)."""
+        self.pick = pick
 
     def _changed(self, **readers: Callable[[], object]) -> None:
         """Set state fields from their handles' values, read now (under the GUI lock: a callback
@@ -267,7 +292,7 @@ class WorkbenchApp:
 
     def _cloud_metrics_done(self, scene: str, frame: int) -> None:
         with self._render_lock:
-            self.images.gui_metrics.content = metrics_text(self, self.state.view)
+            self.images.gui_metrics.content = metrics_text(self.render_view, self.state.view)
 
     def _model(self, name: str) -> AppModel | None:
         return next((m for m in self.models if m.name == name), None)
@@ -350,7 +375,7 @@ class WorkbenchApp:
             if not force and version == self.rendered_version:
                 return
             t0 = time.perf_counter()
-            frame = FrameRenderer(self, view).run()
+            frame = FrameRenderer(self.render_view, view).run()
             self.rendered_version = version
             self.last_frame_info = frame
             self.last_render_s = time.perf_counter() - t0

@@ -60,13 +60,13 @@ def run(args: argparse.Namespace) -> int:
     # machine its threads wait for cores (measured: colour maps 13 ms -> 3 ms a call)
     cv2.setNumThreads(1)
     from workbench.app.server import AppConfig, WorkbenchApp, load_inputs, serve
-    from workbench.app.sources import parse_model_arg
+    from workbench.named_paths import split_named_path
 
     config = AppConfig(
         data=Path(args.data),
-        models=tuple(parse_model_arg(m) for m in args.model),
+        models=tuple(split_named_path(m, "--model") for m in args.model),
         recordings=tuple(Path(r) for r in args.recording),
-        evals=tuple(parse_model_arg(e, "--eval") for e in args.eval),
+        evals=tuple(split_named_path(e, "--eval") for e in args.eval),
         host=host,
         port=args.port,
         snippet_length=args.snippet_length,

@@ -185,7 +185,7 @@ def _records(scene, cache):
 
 
 def _status_name(code: int) -> str:
-    from workbench.fivepoint import STATUS_NAMES
+    from workbench.fivepoint_kernels import STATUS_NAMES
 
     return STATUS_NAMES.get(code, "unknown")
 
@@ -215,12 +215,8 @@ def _run(args) -> int:
     from workbench.data.originals import frame_source
     from workbench.data.snippets import check_snippet_options, snippet_pairs
     from workbench.errors import WorkbenchError
-    from workbench.fivepoint import (
-        STATUS_NAMES,
-        FivePointConfig,
-        load_essential_cache,
-        write_essential_cache,
-    )
+    from workbench.fivepoint import load_essential_cache, write_essential_cache
+    from workbench.fivepoint_kernels import STATUS_NAMES, FivePointConfig
 
     check_snippet_options(args.length, args.stride)
     if args.workers < 1:

@@ -8,11 +8,23 @@
 
 The JSON report (--json OUT) is written atomically once everything is computed: an error midway
 leaves no report behind.
+
+The options make one typed config (workbench.evaluation.config: ``EvalDepthConfig``,
+``EvalPoseConfig``), handed whole to ``run_depth`` / ``run_pose``. ``--config FILE`` (TOML or
+JSON: the config's fields, named as the options' dests, ``median_scaling`` and ``progress``
+for the negated switches) gives its values; the options typed on the command line replace
+them (a switch typed on the command line wins over the file, e.g. --no-progress over
+``progress = true``; a file's ``moving = true`` has no command-line switch that clears it).
+``--print-config`` writes the resolved config as TOML and evaluates nothing; given back to
+``--config`` it makes the same config. Relative paths in a file are taken from the current
+folder, as on the command line.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import typing
 
 from workbench.cli_types import (
     existing_dir,
@@ -24,6 +36,10 @@ from workbench.cli_types import (
     recording_target,
     text,
 )
+from workbench.config_files import Store, StoreTrue
+
+if typing.TYPE_CHECKING:
+    from workbench.evaluation.config import EvalConfig
 
 NAME = "eval"
 HELP = "Evaluate depth (Eigen protocol, moving-object AUC, point clouds) or pose (snippet ATE, ATDE)."
@@ -32,6 +48,7 @@ HELP = "Evaluate depth (Eigen protocol, moving-object AUC, point clouds) or pose
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--checkpoint",
+        action=Store,
         metavar="CKPT",
         type=existing_file,
         default=None,
@@ -39,6 +56,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--json",
+        action=Store,
         metavar="OUT",
         type=output_file(),
         default=None,
@@ -46,6 +64,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--record",
+        action=Store,
         metavar="PATH",
         type=recording_target,
         default=None,
@@ -53,20 +72,37 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--device",
+        action=Store,
         type=text("a torch device"),
         default=None,
         help="torch device for --checkpoint (default: cuda if available)",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress output")
+    p.add_argument("--no-progress", action=StoreTrue, help="no progress output")
+    p.add_argument(
+        "--config",
+        action=Store,
+        metavar="FILE",
+        type=existing_file,
+        default=None,
+        help="this evaluation's settings from a TOML (.toml) or JSON (.json) file, as --print-config "
+        "prints them; the options given here replace its values",
+    )
+    p.add_argument(
+        "--print-config",
+        action=StoreTrue,
+        help="write the resolved config (--config's file, then the options) as TOML to stdout and exit "
+        "without evaluating",
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="what", metavar="WHAT")
     sub.required = True
     p = sub.add_parser("depth", help="depth metrics (abs rel, sq rel, RMSE, RMSE log, d<1.25^k)")
-    src = p.add_mutually_exclusive_group(required=True)
+    src = p.add_mutually_exclusive_group()  # one of them: the config checks it (or --config has it)
     src.add_argument(
         "--kitti-raw",
+        action=Store,
         metavar="RAW",
         type=existing_dir,
         default=None,
@@ -74,6 +110,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     src.add_argument(
         "--data",
+        action=Store,
         metavar="DATA",
         type=existing_dir,
         default=None,
@@ -81,6 +118,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--split",
+        action=Store,
         type=text("an image list or a split name"),
         default=None,
         help="--kitti-raw: the image list (default: shipped test_files_eigen.txt); "
@@ -88,6 +126,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--predictions",
+        action=Store,
         metavar="NPY",
         type=existing_file,
         default=None,
@@ -96,6 +135,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--frames",
+        action=Store,
         metavar="TXT",
         type=existing_file,
         default=None,
@@ -103,6 +143,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--max-depth",
+        action=Store,
         type=finite_float(0.0, min_inclusive=False),
         nargs="+",
         default=[80.0, 50.0],
@@ -110,12 +151,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--crop",
+        action=Store,
         choices=("eigen", "none", "auto"),
         default="auto",
         help="valid-pixel crop (default: eigen for --kitti-raw, none for --data)",
     )
     p.add_argument(
         "--gt-pixel-offset",
+        action=Store,
         type=int_range(0, 1),
         choices=(1, 0),
         default=1,
@@ -124,38 +167,45 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--gt-depth",
+        action=Store,
         choices=("velodyne-x", "camera-z"),
         default="velodyne-x",
         help="--kitti-raw: the depth of a velodyne point is its forward distance x, as SfMLearner's "
         "eval_depth and monodepth2's export_gt_depth (generate_depth_map vel_depth=True; default), or "
         "the camera z of its projection",
     )
-    p.add_argument("--no-median-scaling", action="store_true", help="score the raw predicted scale")
+    p.add_argument("--no-median-scaling", action=StoreTrue, help="score the raw predicted scale")
     p.add_argument(
         "--moving",
-        action="store_true",
+        action=StoreTrue,
         help="moving objects vs motion/ masks: AUC of each evidence map (network-warp epipolar weight, "
         "inverted explainability, auto-mask, flow-epipolar residual), per motion class where the data "
         "has epipolar/, and depth on moving pixels with the hole rate (needs --data with motion/; "
         "prediction folders get the flow residual and the depth keys)",
     )
-    p.add_argument(
-        "--pointclouds", action="store_true", help="chamfer distance and ICP RMSE/fitness per frame"
-    )
+    p.add_argument("--pointclouds", action=StoreTrue, help="chamfer distance and ICP RMSE/fitness per frame")
     p.add_argument(
         "--ply",
+        action=Store,
         metavar="DIR",
         type=output_dir,
         default=None,
         help="export predicted and GT point clouds as PLY",
     )
-    p.add_argument("--limit", type=int_range(1), default=None, help="only the first N images (quick checks)")
+    p.add_argument(
+        "--limit",
+        action=Store,
+        type=int_range(1),
+        default=None,
+        help="only the first N images (quick checks)",
+    )
     _common(p)
 
     p = sub.add_parser("pose", help="snippet ATE (SfMLearner's formula and true RMSE), ATDE vs five-point")
-    src = p.add_mutually_exclusive_group(required=True)
+    src = p.add_mutually_exclusive_group()  # one of them: the config checks it (or --config has it)
     src.add_argument(
         "--kitti-odometry",
+        action=Store,
         metavar="ROOT",
         type=existing_dir,
         default=None,
@@ -163,6 +213,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     src.add_argument(
         "--data",
+        action=Store,
         metavar="DATA",
         type=existing_dir,
         default=None,
@@ -170,12 +221,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--sequence",
+        action=Store,
         type=text("a sequence name"),
         default=None,
         help="--kitti-odometry: sequence name, e.g. 09",
     )
     p.add_argument(
         "--cam",
+        action=Store,
         type=int_range(0),
         default=None,
         help="--kitti-odometry: camera, e.g. 0 for the left grayscale one (default: 2 where image_2/ "
@@ -183,6 +236,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--frames",
+        action=Store,
         type=text("FIRST-LAST"),
         default=None,
         metavar="FIRST-LAST",
@@ -190,12 +244,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--split",
+        action=Store,
         type=text("a split name"),
         default=None,
         help="--data: test, val, train or all",
     )
     p.add_argument(
         "--predictions",
+        action=Store,
         metavar="DIR",
         type=existing_dir,
         default=None,
@@ -204,169 +260,79 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--five-point",
-        action="store_true",
+        action=StoreTrue,
         help="five-point ATDE (the scene's cache, or computed on the fly); alone: five-point only",
     )
     p.add_argument(
         "--length",
+        action=Store,
         type=int_range(3),
         default=None,
         help="snippet length (default: the model's, the files', or 3); with --checkpoint a longer one "
         "(5 for a 3-frame net) chains the net's windows",
     )
-    p.add_argument("--stride", type=int_range(1), default=1, help="frame stride inside a snippet (default 1)")
+    p.add_argument(
+        "--stride",
+        action=Store,
+        type=int_range(1),
+        default=1,
+        help="frame stride inside a snippet (default 1)",
+    )
     _common(p)
 
 
-def _progress(args):
-    if args.no_progress:
-        return None
-    import sys
+def config_from_args(args: argparse.Namespace) -> EvalConfig:
+    """The typed config of the parsed options (workbench.evaluation.config): each field from its
+    option, ``median_scaling`` and ``progress`` from the switches that turn them off. With
+    --config, the file's values where the command line does not type the option (typing one of
+    ``EXCLUSIVE``'s fields, e.g. --predictions, replaces the file's others, e.g. its checkpoint).
+    Raises WorkbenchError ``FILE: field NAME: ...`` for a config file that does not load."""
+    from workbench.config_files import check_fields, given_options, read_config_file
+    from workbench.evaluation.config import EXCLUSIVE, NEGATED_SWITCHES, EvalDepthConfig, EvalPoseConfig
 
-    def show(k, n):
-        if k == n or k % 25 == 0:
-            print(f"\r  {k}/{n}", end="\n" if k == n else "", file=sys.stderr, flush=True)
-
-    return show
-
-
-def _open_recorder(args, run_name):
-    if not args.record:
-        return None
-    from workbench.recording.evaluation import EvaluationRecorder  # imports rerun: only with --record
-
-    return EvaluationRecorder.open(args.record, run_name=run_name)
-
-
-def _load_model(args):
-    if not args.checkpoint:
-        return None
-    from workbench.inference import load_model
-
-    return load_model(args.checkpoint, device=args.device)
-
-
-def _check_json(args) -> None:
-    """--json before the evaluation: a file, not a folder; and neither it nor --record one of the
-    files read beside --predictions that the argv does not name (frames.txt, the predictions of
-    sfmwb predict's OUT). Those the argv names are checked for every command by sfmwb itself
-    (workbench.output_paths.check_command_outputs)."""
-    from pathlib import Path
-
-    from workbench.output_paths import refuse_outputs_among_inputs
-
-    if args.json:
-        from workbench.atomic import check_file_target
-
-        check_file_target(args.json)  # a folder given as --json fails now, not after the evaluation
-    if args.what == "depth" and args.predictions:
-        beside = Path(args.predictions).parent
-        implicit = {} if args.frames else {"frames.txt beside --predictions": beside / "frames.txt"}
-        implicit["the folder of --predictions"] = beside
-        refuse_outputs_among_inputs({"--json": args.json, "--record": args.record}, implicit)
+    cls = EvalDepthConfig if args.what == "depth" else EvalPoseConfig
+    typed = given_options(args)
+    from_file = check_fields(cls, read_config_file(args.config), args.config) if args.config else {}
+    for group in EXCLUSIVE[cls]:
+        if typed & set(group):
+            for name in group:
+                from_file.pop(name, None)
+    values = {}
+    for f in dataclasses.fields(cls):
+        dest = NEGATED_SWITCHES.get(f.name, f.name)
+        if f.name in from_file and dest not in typed:
+            values[f.name] = from_file[f.name]
+        elif f.name in NEGATED_SWITCHES:
+            values[f.name] = not getattr(args, dest)
+        else:
+            values[f.name] = getattr(args, dest)
+    if "max_depth" in values:
+        values["max_depth"] = tuple(values["max_depth"])
+    return cls(**values)
 
 
 def run(args: argparse.Namespace) -> int:
+    cfg = config_from_args(args)
+    if args.print_config:
+        from workbench.config_files import to_toml
+
+        header = f"sfmwb eval {args.what} config (workbench.evaluation.config.{type(cfg).__name__})"
+        print(to_toml(dataclasses.asdict(cfg), header=header), end="")
+        return 0
     if args.what == "depth":
-        return _run_depth(args)
-    return _run_pose(args)
+        return _run_depth(cfg)
+    return _run_pose(cfg)
 
 
-def _run_depth(args) -> int:
-    from pathlib import Path
-
-    from workbench.data.kitti import splits_dir
-    from workbench.depth_metrics import DepthEvalConfig
-    from workbench.errors import WorkbenchError
+def _run_depth(cfg) -> int:
     from workbench.evaluation import report as R
-    from workbench.evaluation.items import folder_items, kitti_raw_items
-    from workbench.evaluation.predictions import array_predictions, model_predictions
     from workbench.evaluation.run_depth import run_depth
-    from workbench.evaluation.run_moving import run_moving
 
-    _check_json(args)
-    if (args.checkpoint is None) == (args.predictions is None):
-        raise WorkbenchError("eval depth: give exactly one of --checkpoint and --predictions")
-    if args.moving and args.data is None:
-        raise WorkbenchError("eval depth --moving: needs --data (sequence folders with motion/)")
-    if args.kitti_raw:
-        split_file = Path(args.split) if args.split else splits_dir() / "test_files_eigen.txt"
-        items = kitti_raw_items(
-            Path(args.kitti_raw), split_file, args.gt_pixel_offset, args.gt_depth.replace("-", "_")
-        )
-        split_name = str(split_file)
-        crop = "eigen" if args.crop == "auto" else args.crop
-    else:
-        items = folder_items(Path(args.data), args.split)
-        split_name = f"{args.data} ({args.split or 'default split'})"
-        crop = "none" if args.crop == "auto" else args.crop
-    model = _load_model(args)
-    if model is not None:
-        preds = model_predictions(model, items)
-    else:
-        preds = array_predictions(
-            Path(args.predictions),
-            items,
-            split_name,
-            kitti_raw=bool(args.kitti_raw),
-            frames_file=Path(args.frames) if args.frames else None,
-        )
-    if args.limit is not None:
-        items = items[: args.limit]
-    pose_dir, length = None, 3
-    if args.moving and args.predictions and (Path(args.predictions).parent / "poses").is_dir():
-        from workbench.evaluation.predictions import snippet_length
-
-        pose_dir = Path(args.predictions).parent / "poses"  # sfmwb predict's OUT/poses
-        length = snippet_length(pose_dir)
-    recorder = _open_recorder(args, "eval depth")
-    try:
-        moving_maps: dict = {}
-        moving = (
-            run_moving(
-                model,
-                items,
-                maps_out=moving_maps if recorder is not None else None,
-                preds=preds,
-                length=length,
-                pose_dir=pose_dir,
-                depth_cfg=DepthEvalConfig(
-                    max_depth=float(args.max_depth[0]), crop=crop, median_scaling=not args.no_median_scaling
-                ),
-            )
-            if args.moving
-            else None
-        )
-        rep = run_depth(
-            items,
-            preds,
-            caps=args.max_depth,
-            crop=crop,
-            median_scaling=not args.no_median_scaling,
-            pointclouds=args.pointclouds,
-            ply_dir=Path(args.ply) if args.ply else None,
-            recorder=recorder,
-            moving=moving,
-            moving_maps=moving_maps,
-            progress=_progress(args),
-        )
-        rep["split"] = split_name
-        if args.kitti_raw:
-            rep["protocol"]["gt_pixel_offset"] = args.gt_pixel_offset
-            rep["protocol"]["gt_depth"] = args.gt_depth
-        table = R.depth_table({f"cap {k} m": v for k, v in rep["caps"].items() if v})
-        if recorder is not None:
-            recorder.log_summary(table)
-    except BaseException:
-        if recorder is not None:
-            recorder.close(complete=False)  # the recording already at --record stays as it was
-        raise
-    else:
-        if recorder is not None:
-            recorder.close()
-    print(table)
+    rep = run_depth(cfg)
+    print(R.depth_summary(rep))
     if rep.get("n_skipped"):
         print(f"note: {rep['n_skipped']} images had no valid ground truth and were skipped")
+    moving = rep.get("moving")
     if moving:
         print(R.moving_table({k: v for k, v in moving.items() if isinstance(v, dict) and "auc_overall" in v}))
         by_class = {
@@ -384,93 +350,26 @@ def _run_depth(args) -> int:
                 f"moving pixels: abs rel {d['abs_rel_moving']:.4f} (static {d['abs_rel_static']:.4f}), "
                 f"hole rate {d['hole_rate']:.4f} ({d['n_holes']} of {d['n_moving']})"
             )
-    if args.pointclouds:
+    if cfg.pointclouds:
         print(R.pointcloud_table(rep["pointclouds"]))
-    if args.json:
-        R.write_report(args.json, rep)
-        print(f"wrote {args.json}")
+    if cfg.json:
+        R.write_report(cfg.json, rep)
+        print(f"wrote {cfg.json}")
     return 0
 
 
-def _run_pose(args) -> int:
-    from pathlib import Path
-
-    from workbench.errors import WorkbenchError
+def _run_pose(cfg) -> int:
     from workbench.evaluation import report as R
-    from workbench.evaluation.items import folder_pose_sequences, odometry_pose_sequence, parse_frame_range
-    from workbench.evaluation.pose import baseline_table, reference_table
     from workbench.evaluation.run_pose import run_pose
 
-    _check_json(args)
-    if args.checkpoint and args.predictions:
-        raise WorkbenchError("eval pose: give --checkpoint or --predictions, not both")
-    if args.kitti_odometry:
-        root = Path(args.kitti_odometry)
-        cam = args.cam if args.cam is not None else _odometry_cam(root, args.sequence)
-        seqs = [odometry_pose_sequence(root, args.sequence, parse_frame_range(args.frames), cam=cam)]
-    else:
-        if args.frames or args.cam is not None:
-            raise WorkbenchError("--frames and --cam work with --kitti-odometry only")
-        seqs = folder_pose_sequences(Path(args.data), args.split)
-    model = _load_model(args)
-    recorder = _open_recorder(args, "eval pose")
-    try:
-        traj: list = []
-        rep = run_pose(
-            seqs,
-            model=model,
-            pred_dir=Path(args.predictions) if args.predictions else None,
-            length=args.length,
-            stride=args.stride,
-            five_point="on" if args.five_point else "auto",
-            progress=_progress(args),
-            trajectory_out=traj if recorder is not None else None,
-        )
-        if rep.get("n_missing_files"):
-            _warn_missing(rep)
-        table = "\n\n".join(
-            [
-                R.pose_table(rep, rep["length"]),
-                "ATDE by baseline (rad)\n" + baseline_table(rep),
-                "Against poses that look at no image, same snippets\n" + reference_table(rep),
-            ]
-        )
-        if recorder is not None:
-            _record_trajectory(recorder, traj, args.stride)
-            recorder.log_summary(table)
-    except BaseException:
-        if recorder is not None:
-            recorder.close(complete=False)  # the recording already at --record stays as it was
-        raise
-    else:
-        if recorder is not None:
-            recorder.close()
-    print(table)
-    if args.json:
-        R.write_report(args.json, rep)
-        print(f"wrote {args.json}")
+    rep = run_pose(cfg)
+    if rep.get("n_missing_files"):
+        _warn_missing(rep)
+    print(R.pose_summary(rep))
+    if cfg.json:
+        R.write_report(cfg.json, rep)
+        print(f"wrote {cfg.json}")
     return 0
-
-
-def _odometry_cam(root, sequence) -> int:
-    """The camera of an odometry sequence when --cam is not given: 2 (the left colour camera, the
-    benchmark's) where its folder exists, else the one image_N/ folder there (e.g. a grayscale-only
-    copy); several without image_2 ask for --cam."""
-    import re
-
-    from workbench.errors import WorkbenchError
-
-    seq_dir = root / "sequences" / sequence if (root / "sequences").is_dir() and sequence else root
-    if (seq_dir / "image_2").is_dir() or not seq_dir.is_dir():
-        return 2  # the loader says what is missing
-    cams = sorted(int(m.group(1)) for p in seq_dir.iterdir() if (m := re.fullmatch(r"image_(\d)", p.name)))
-    if len(cams) == 1:
-        return cams[0]
-    if cams:
-        raise WorkbenchError(
-            f"{seq_dir}: no image_2/; name the camera, one of --cam {', '.join(map(str, cams))}"
-        )
-    return 2
 
 
 def _warn_missing(rep) -> None:
@@ -485,25 +384,3 @@ def _warn_missing(rep) -> None:
         f"{rep['n_snippets']} only (n_missing_files in the report)",
         file=sys.stderr,
     )
-
-
-def _record_trajectory(recorder, traj, stride: int) -> None:
-    """The first scene's snippets chained (each scaled by its ATE scale) against the ground truth."""
-    import numpy as np
-
-    from workbench.evaluation.pose import chain_snippets
-
-    if not traj:
-        return
-    scene = traj[0][0]
-    run = [t for t in traj if t[0] == scene]
-    # consecutive snippets only: each starts `stride` frames after the previous one
-    keep = [run[0]]
-    for t in run[1:]:
-        if t[1][0] != keep[-1][1][0] + stride:
-            break
-        keep.append(t)
-    T0 = keep[0][2][0]
-    pred = chain_snippets([t[3] for t in keep], [t[4] for t in keep], T0)
-    gt = np.stack([t[2][0][:3, 3] for t in keep] + [keep[-1][2][1][:3, 3]])
-    recorder.log_trajectories(pred, gt)

@@ -63,7 +63,8 @@ def _run(args) -> int:
 
     from workbench.commands.essential import check_frame_sizes, find_scenes
     from workbench.data.snippets import check_snippet_options, snippet_pairs
-    from workbench.dense_flow import FlowConfig, check_flow_cache, compute_flows, write_flow_cache
+    from workbench.dense_flow import check_flow_cache, compute_flows, write_flow_cache
+    from workbench.flow_kernels import FlowConfig
 
     check_snippet_options(args.length, args.stride)
     config = FlowConfig(

@@ -1,7 +1,7 @@
 """`sfmwb prepare {kitti-raw, kitti-odometry, tum, 7scenes, video} SRC --out DATA`: datasets into
 sequence folders at one size (default 128x416; TUM and 7-Scenes 192x256, their 4:3 aspect), K
-scaled to match. See workbench.data.prepare for what each one keeps and leaves out, and
-workbench.data.static_frames for --min-parallax."""
+scaled to match. See workbench.data.prepare (a module a dataset) for what each one keeps and
+leaves out, and workbench.data.static_frames for --min-parallax."""
 
 from __future__ import annotations
 

@@ -1,6 +1,14 @@
 """`sfmwb train DATA --out RUN`: train the depth and pose nets (options from TrainConfig's fields).
 
 Under `torchrun --nproc_per_node N -m workbench train ...` it trains with DistributedDataParallel.
+
+A run from a file: ``sfmwb train DATA --out RUN --config RUN.toml`` (or a run's config.json)
+takes the file's values (``workbench.training.config.config_file_values``); the options typed
+on the command line replace them, the objective's too (the variant's preset, then the file's
+``[objective_config]``, then ``--objective KEY=VALUE``, then the named objective options such as
+``--residual``); DATA and ``--out`` are the command line's. ``--print-config`` writes the
+resolved config as TOML to stdout and trains nothing; given back to ``--config`` it makes the
+same config. A file that does not load is refused before anything is written.
 """
 
 from __future__ import annotations
@@ -12,8 +20,9 @@ from pathlib import Path
 
 # neither imports torch: parsing (and --help) answers at once
 from losses.config import ObjectiveConfig
-from workbench.cli_types import OptionType, existing_dir, output_dir, text
-from workbench.training.config import VARIANT_NAMES, TrainConfig, parse_override
+from workbench.cli_types import OptionType, existing_dir, existing_file, output_dir, text
+from workbench.config_files import Append, BooleanOptional, Store, StoreTrue, given_options
+from workbench.training.config import TrainConfig, config_file_values, parse_override
 
 NAME = "train"
 HELP = "train the depth and pose networks on a sequence-folder dataset (resumable, DDP under torchrun)"
@@ -37,8 +46,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--resume", action="store_true", help="continue RUN/last.pt exactly (same variant and data settings)"
     )
     p.add_argument(
+        "--config",
+        metavar="FILE",
+        type=existing_file,
+        default=None,
+        help="the run's settings from a TOML (.toml) or JSON (.json) file, as --print-config prints them, "
+        "or a run's config.json; the options given here replace its values",
+    )
+    p.add_argument(
+        "--print-config",
+        action=StoreTrue,
+        help="write the resolved config (--config's file, then the options) as TOML to stdout and exit "
+        "without training",
+    )
+    p.add_argument(
         "--objective",
-        action="append",
+        action=Append,
         type=text("KEY=VALUE"),
         default=[],
         metavar="KEY=VALUE",
@@ -68,15 +91,13 @@ def _add_option(p, f, hint, default, help_text: str) -> None:
     option that takes any text."""
     flag = "--" + f.name.replace("_", "-")
     if hint is bool or hint == (bool | None):  # None: unset (the config decides)
-        p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_text)
+        p.add_argument(flag, action=BooleanOptional, default=default, help=help_text)
     elif typing.get_origin(hint) is typing.Literal:
-        p.add_argument(flag, choices=typing.get_args(hint), default=default, help=help_text)
-    elif f.name == "variant":
-        p.add_argument(flag, choices=VARIANT_NAMES, default=default, help=help_text)
+        p.add_argument(flag, action=Store, choices=typing.get_args(hint), default=default, help=help_text)
     elif "choices" in f.metadata:
-        p.add_argument(flag, choices=f.metadata["choices"], default=default, help=help_text)
+        p.add_argument(flag, action=Store, choices=f.metadata["choices"], default=default, help=help_text)
     elif isinstance(f.metadata.get("type"), OptionType):
-        p.add_argument(flag, type=f.metadata["type"], default=default, help=help_text)
+        p.add_argument(flag, action=Store, type=f.metadata["type"], default=default, help=help_text)
     else:
         raise TypeError(
             f"field {f.name}: give it metadata type= (a workbench.cli_types validator) or choices="
@@ -84,14 +105,21 @@ def _add_option(p, f, hint, default, help_text: str) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    """The typed config of the parsed options: the --variant preset with the given settings, and
-    its objective with the overrides, typed here once (--objective KEY=VALUE items by their
-    field's type, then the named options such as --residual, which win)."""
+    """The typed config of the parsed options: the --variant preset with the settings (--config's
+    file, where given, then the options typed on the command line), and its objective with the
+    overrides, typed here once (the file's ``objective_config`` fields, then --objective
+    KEY=VALUE items by their field's type, then the named options such as --residual, which win).
+    Raises WorkbenchError ``FILE: field NAME: ...`` for a config file that does not load."""
     values = {f.name: getattr(args, f.name) for f, _ in _fields(TrainConfig) if hasattr(args, f.name)}
+    overrides: dict = {}
+    if getattr(args, "config", None):
+        typed = given_options(args)
+        from_file, overrides = config_file_values(args.config)
+        values.update({k: v for k, v in from_file.items() if k not in typed})
     values["data"], values["out"] = str(args.data), str(args.out)
     if values.get("init"):  # stored absolute: a resume from another folder finds the same file
         values["init"] = str(Path(values["init"]).resolve())
-    overrides = dict(parse_override(item) for item in getattr(args, "objective", ()))
+    overrides.update(parse_override(item) for item in getattr(args, "objective", ()))
     for f, _ in _fields(ObjectiveConfig):
         if (v := getattr(args, f.name, None)) is not None:
             overrides[f.name] = v
@@ -99,9 +127,12 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    cfg = config_from_args(args)
+    if getattr(args, "print_config", False):
+        print(cfg.to_toml(), end="")
+        return 0
     from workbench.training.trainer import train
 
-    cfg = config_from_args(args)
     observers = []
     if cfg.record:  # before the data and networks are set up: a bad target fails in seconds
         from workbench.recording.stream import check_reachable, check_writable, is_live_target

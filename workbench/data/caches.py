@@ -1,13 +1,15 @@
 """The per-scene caches beside the data: their file names, keys, versions and fingerprint rule,
-and how they are read and checked (the algorithms that fill them live above the data layer).
+and how they are read and checked (the writers that fill them live above the data layer, the
+compute kernels they run below it).
 
 Two caches per scene and snippet options, each written atomically, each refused when its
 fingerprint (frames, content, size, K, options) differs from the scene on disk:
 
 - ``<scene>/essential_L{length}_s{stride}.npz``: the five-point step (``workbench.fivepoint``),
   arrays ``targets (P,)``, ``sources (P,)``, ``E (P,3,3)``, ``R (P,3,3)``, ``t (P,3)``,
-  ``inliers (P,)``, ``status (P,) int8`` (``STATUS_*``) and ``meta``, the JSON fingerprint
-  (with ``e_frames``: size, K and kind of the frames E came from, by default the originals);
+  ``inliers (P,)``, ``status (P,) int8`` (``workbench.fivepoint_kernels.STATUS_*``) and
+  ``meta``, the JSON fingerprint (with ``e_frames``: size, K and kind of the frames E came from,
+  by default the originals);
   read with :func:`load_essential_cache` -> :class:`EssentialCache`.
 - ``<scene>/flow_dis_L{length}_s{stride}.npz``: DIS flow (``workbench.dense_flow``), arrays
   ``targets (P,)``, ``sources (P,)``, ``flow (P,H,W,2) float32`` and ``meta``; read with
@@ -18,13 +20,15 @@ fingerprint (frames, content, size, K, options) differs from the scene on disk:
 with those settings. :data:`E_SOURCES` names where the E of a batch or a diagnostic came from
 (the batch's ``E_source`` indexes it).
 
-This module imports only numpy and OpenCV (no torch), like the algorithms that write the caches.
+This module imports only numpy and OpenCV (no torch), like the algorithms that write the caches,
+and of those only the status codes (``workbench.fivepoint_kernels``, a compute kernel).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Protocol
@@ -36,14 +40,10 @@ from workbench.atomic import load_npz_arrays
 from workbench.data.folders import SceneData
 from workbench.data.snippets import check_snippet_options, snippet_pairs, snippet_targets
 from workbench.errors import WorkbenchError
+from workbench.fivepoint_kernels import STATUS_OK
 
 __all__ = [
     "E_SOURCES",
-    "STATUS_OK",
-    "STATUS_TOO_FEW_MATCHES",
-    "STATUS_DEGENERATE",
-    "STATUS_UNREADABLE",
-    "STATUS_NAMES",
     "ESSENTIAL_CACHE_FORMAT",
     "ESSENTIAL_CACHE_VERSION",
     "FLOW_CACHE_FORMAT",
@@ -66,13 +66,6 @@ __all__ = [
 
 E_SOURCES = ("five-point cache", "five-point on the fly", "ground-truth poses", "none")
 """Where the E of the diagnostics came from (the app and the recording say it)."""
-
-STATUS_OK = 0
-STATUS_TOO_FEW_MATCHES = 1
-STATUS_DEGENERATE = 2
-STATUS_UNREADABLE = 3
-STATUS_NAMES = {0: "ok", 1: "too few matches", 2: "degenerate", 3: "unreadable"}
-"""The status of a five-point pair as the cache stores it (meanings: ``workbench.fivepoint``)."""
 
 ESSENTIAL_CACHE_FORMAT = "sfmwb-essential"
 ESSENTIAL_CACHE_VERSION = 3  # 2: the fingerprint covers the frames' content; 3: E from the originals
@@ -116,8 +109,6 @@ def image_size(scene: SceneData) -> list[int] | None:
 def frame_content(path: Path) -> list[int]:
     """[size in bytes, CRC-32] of a frame file ([-1, 0] when unreadable): cheap (a few ms a
     megabyte) and changes with any edit of the file."""
-    import zlib
-
     try:
         with open(path, "rb") as f:
             crc, size = 0, 0

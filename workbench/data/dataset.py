@@ -2,7 +2,7 @@
 
 Each item is one snippet of a sequence-folder scene (``workbench.data.snippets``): the target,
 its sources in temporal order, K, the five-point E of every (target, source) pair (from the
-per-scene cache, ``workbench.fivepoint``) and, where the scenes have them, ground-truth depth,
+per-scene cache of ``workbench.fivepoint``) and, where the scenes have them, ground-truth depth,
 moving-object ids and relative poses.
 
 Images are resized to the network size (``height x width``) and K with them. With ``augment``
@@ -33,11 +33,20 @@ import numpy as np
 import torch
 import torch.utils.data
 
-from workbench.data.caches import E_SOURCES
+from workbench.data.caches import E_SOURCES, load_essential_cache, load_flow_cache
 from workbench.data.folders import SceneData, check_scene_images, list_scenes, read_image
 from workbench.data.snippets import check_snippet_options, snippet_targets, source_offsets
 from workbench.errors import WorkbenchError
-from workbench.geometry import mirror_essential_x, mirror_pose_x, relative_pose
+from workbench.flow_kernels import flow_epipolar_residual
+from workbench.geometry import (
+    crop_intrinsics,
+    essential_from_pose,
+    flip_intrinsics,
+    mirror_essential_x,
+    mirror_pose_x,
+    relative_pose,
+    scale_intrinsics,
+)
 
 __all__ = ["AugmentParams", "draw_augmentation", "SnippetDataset", "ResumableSampler", "image_size_of"]
 
@@ -84,8 +93,6 @@ def draw_augmentation(
 
 
 def _intrinsics_after(K: np.ndarray, h0: int, w0: int, p: AugmentParams, width: int) -> np.ndarray:
-    from workbench.geometry import crop_intrinsics, flip_intrinsics, scale_intrinsics
-
     Kt = torch.as_tensor(K, dtype=torch.float64)
     Kt = crop_intrinsics(scale_intrinsics(Kt, p.scaled_w / w0, p.scaled_h / h0), p.x0, p.y0)
     return (flip_intrinsics(Kt, width) if p.flip else Kt).numpy()
@@ -159,8 +166,6 @@ class SnippetDataset(torch.utils.data.Dataset):
             )
         self.caches = None
         if essential:
-            from workbench.data.caches import load_essential_cache
-
             self.caches = [load_essential_cache(sc, length, stride) for sc in self.scenes]
         self.has_depth = ground_truth and all(sc.has_depth for sc in self.scenes)
         self.has_motion = ground_truth and all(sc.has_motion for sc in self.scenes)
@@ -170,8 +175,6 @@ class SnippetDataset(torch.utils.data.Dataset):
         if flow:
             if self.caches is None:
                 raise ValueError("flow=True needs essential=True: the flow residual is measured against E")
-            from workbench.data.caches import load_flow_cache
-
             self.flow_caches = [load_flow_cache(sc, length, stride) for sc in self.scenes]
 
     @staticmethod
@@ -201,8 +204,6 @@ class SnippetDataset(torch.utils.data.Dataset):
         """(S, 1, H, W) Sampson px of each pixel's DIS flow correspondence to the five-point line of
         its pair (0 where the pair has no E), in the augmented frame: resized and cropped like the
         images, its pixels scaled with them; a distance, so the mirror leaves it as it is."""
-        from workbench.dense_flow import flow_epipolar_residual
-
         scene = self.scenes[si]
         h0, w0 = self.sizes[si]
         maps = []
@@ -247,8 +248,6 @@ class SnippetDataset(torch.utils.data.Dataset):
             if self.flow_caches is not None:
                 out["flow_residual"] = self._flow_residual(si, t, sources, E, valid, p)
         elif self.E_from_poses and scene.poses is not None:
-            from workbench.geometry import essential_from_pose
-
             P = torch.from_numpy(scene.poses)
             T = relative_pose(P[t].expand(S, 4, 4), P[sources]).float()
             E = essential_from_pose(mirror_pose_x(T) if p.flip else T)

@@ -4,7 +4,7 @@ KITTI's ``static_frames.txt`` names frames of the drives it covers only; a user'
 KITTI odometry or 7-Scenes have no such list. This module measures the camera's motion between
 two frames from the pixels:
 
-1. DIS optical flow (workbench.dense_flow) from frame a to frame b, both resized to a fixed
+1. DIS optical flow (workbench.flow_kernels) from frame a to frame b, both resized to a fixed
    working width (``work_width``, 416 px: KITTI's training width, so one threshold means the
    same share of the image whatever ``--width`` a preparation writes);
 2. the camera ROTATION that best explains that flow (the infinite homography ``K R K^-1``,
@@ -35,7 +35,9 @@ from collections.abc import Callable, Sequence
 import cv2
 import numpy as np
 
+from workbench.data.resize import resize_rgb, scaled_K
 from workbench.errors import WorkbenchError
+from workbench.flow_kernels import FlowConfig, dis_flow
 
 __all__ = [
     "DEFAULT_MIN_PARALLAX",
@@ -69,7 +71,7 @@ class MotionConfig:
     iterations: int = 4
     """Gauss-Newton rounds of the rotation fit."""
     preset: str = "fast"
-    """DIS preset (workbench.dense_flow.PRESETS)."""
+    """DIS preset (a name of workbench.flow_kernels.DIS_PRESETS)."""
 
     def __post_init__(self):
         if not np.isfinite(self.min_parallax) or self.min_parallax < 0:
@@ -176,8 +178,6 @@ class Thinning:
 
 
 def _work_image(rgb: np.ndarray, width: int) -> np.ndarray:
-    from workbench.data.resize import resize_rgb
-
     h = max(8, int(round(rgb.shape[0] * width / rgb.shape[1])))
     return resize_rgb(rgb, h, width)
 
@@ -199,9 +199,6 @@ def thin_by_parallax(
     original size, of one size for all frames; K: (3, 3) at that size -> Thinning (the module
     docstring says what is kept). With config.min_parallax 0 every frame is kept, nothing read.
     """
-    from workbench.data.resize import scaled_K
-    from workbench.dense_flow import FlowConfig, dis_flow
-
     n = len(frames)
     if not config.enabled or n < 2:
         return Thinning(n, tuple(range(n)), (), config)

@@ -30,7 +30,21 @@ import numpy as np
 from workbench.diagnostics.maps import Diagnostics
 from workbench.diagnostics.moving import at_size, class_aucs, frame_auc, source_mean
 
-__all__ = ["Prediction", "SnippetEvidence", "diagnose_scene_snippet"]
+__all__ = ["Prediction", "SnippetEvidence", "diagnose_scene_snippet", "has_motion_at", "motion_or_none"]
+
+
+def has_motion_at(scene, t: int) -> bool:
+    """Whether frame t of `scene` (workbench.data.folders.SceneData) has a ground-truth motion
+    mask: its ``motion/`` file. A dataset without ``motion/`` has none; a frame without a file has
+    no mask (so no moving-object AUC there), whatever the other frames have."""
+    return scene.motion_path(t).is_file()
+
+
+def motion_or_none(scene, t: int) -> np.ndarray | None:
+    """The motion mask of frame t of `scene`: (H0, W0) int32 object ids, 0 static, or None where
+    the frame has none (:func:`has_motion_at`). A damaged file raises the WorkbenchError of
+    ``SceneData.read_motion`` naming it."""
+    return scene.read_motion(t) if has_motion_at(scene, t) else None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -183,8 +197,8 @@ def diagnose_scene_snippet(
     images = {i: read(i) for i in sorted({int(t), *srcs})}
     E, E_valid, e_source = snippet_essential(scene, t, list(srcs), images)
     res, res_ok, flow_source = snippet_flow_residual(scene, t, list(srcs), E, E_valid, images)
-    if motion is None and scene.has_motion and scene.motion_path(t).is_file():
-        motion = scene.read_motion(t)
+    if motion is None:
+        motion = motion_or_none(scene, t)
     motion = None if motion is None else np.asarray(motion).astype(np.int32)
     classes = None
     if motion is not None:

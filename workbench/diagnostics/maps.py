@@ -136,23 +136,24 @@ class Diagnostics:
         return out
 
 
-def objective_for(variant: str, config: dict | None = None, has_mask: bool = True):
-    """The ObjectiveConfig a checkpoint of `variant` was trained with, or None for a variant this
-    version does not know. config: the run's config as saved (TrainConfig.to_dict()): its
-    resolved ``objective_config`` where it has one, else its ``objective`` KEY=VALUE overrides
-    (older checkpoints: a dict of overrides). A mask variant whose pose net has no mask is
-    scored without one (an imported SfmLearner-Pytorch pose net)."""
-    from workbench.errors import WorkbenchError
-    from workbench.training.config import TrainConfig
+def objective_for(variant: str, config: dict | None = None, has_mask: bool = True, source: str = ""):
+    """The ObjectiveConfig a checkpoint of `variant` was trained with. config: the run's config
+    as saved (TrainConfig.to_dict()): its resolved ``objective_config`` where it has one, else
+    its ``objective`` KEY=VALUE overrides (older checkpoints: a dict of overrides); loaded by
+    ``TrainConfig.from_stored``, so one that does not load raises WorkbenchError naming
+    `source` (the checkpoint) and the field, never the preset in its place. No config (empty):
+    the variant's preset, or None for a variant this version does not know. A mask variant
+    whose pose net has no mask is scored without one (an imported SfmLearner-Pytorch pose net)."""
+    from workbench.training.config import PRESETS, TrainConfig
 
-    stored = config if isinstance(config, dict) else {}
-    try:  # the one loader of a stored config (every stored form; typed)
-        cfg = TrainConfig.from_dict({**stored, "variant": variant}).objective_config
-    except (WorkbenchError, TypeError, ValueError):
-        try:  # written by another version: the variant's preset
-            cfg = TrainConfig.from_dict({"variant": variant}).objective_config
-        except (WorkbenchError, TypeError, ValueError):
-            return None
+    if config:
+        cfg = TrainConfig.from_stored(
+            {**config, "variant": variant}, source or "the stored config"
+        ).objective_config
+    elif variant in PRESETS:
+        cfg = PRESETS[variant].objective_config
+    else:
+        return None
     if cfg.weighting == "explainability" and not has_mask:
         cfg = dataclasses.replace(cfg, weighting="none")
     return cfg
@@ -284,8 +285,9 @@ def diagnose_snippet(
 ):
     """A loaded checkpoint (workbench.inference.LoadedModel) on one snippet: each network runs
     once. images, K, E, E_valid as :func:`snippet_batch`; ocfg: the objective to score with
-    (default: the checkpoint's own, :func:`objective_for`; a variant this version does not know
-    is scored as 'none', so its residual maps still exist); flow_residual: (S, H0, W0) from
+    (default: the checkpoint's own, :func:`objective_for`: a stored config that does not load is
+    a WorkbenchError naming the checkpoint; a variant this version does not know, saved without
+    a config, is scored as 'none', so its residual maps still exist); flow_residual: (S, H0, W0) from
     :func:`snippet_flow_residual` where the caller has it (an ours-flow objective needs it; without
     it DIS runs on the fly).
     -> (ModelOutputs of the batch of one, Diagnostics)."""
@@ -295,7 +297,7 @@ def diagnose_snippet(
     from workbench.training.step import forward
 
     if ocfg is None:
-        ocfg = objective_for(model.variant, model.config, model.has_explainability)
+        ocfg = objective_for(model.variant, model.config, model.has_explainability, source=str(model.path))
     batch = snippet_batch(images, K, E, E_valid, model.height, model.width)
     if ocfg is not None and ocfg.moving_evidence in ("flow", "flow+automask"):  # ours-flow
         batch["flow_residual"] = _flow_residual_batch(

@@ -26,6 +26,8 @@ from workbench.memo import BoundedCache
 
 __all__ = [
     "E_SOURCES",
+    "ESSENTIAL_CACHES",
+    "FLOW_CACHES",
     "FLOW_SOURCES",
     "MOTION_CLASSES",
     "snippet_essential",
@@ -51,7 +53,7 @@ def snippet_essential(
     S = len(sources)
     offsets = [s - target for s in sources]
     length, stride = S + 1, max(abs(o) for o in offsets) // max(S // 2, 1)
-    cache = _cache(scene, length, stride)
+    cache = _essential_cache(scene, length, stride)
     if cache is not None:
         try:
             E, ok = cache.for_snippet(target, sources)
@@ -80,12 +82,13 @@ def snippet_essential(
     return np.zeros((S, 3, 3), np.float32), np.zeros(S, bool), "none"
 
 
-# per file and modification time; shared by the app's threads (workbench.memo): bounded, since
-# the app goes through every scene of a dataset
-_CACHES = BoundedCache(32)
+ESSENTIAL_CACHES = BoundedCache(32)
+"""The five-point caches loaded, keyed by (file, modification time): shared by the app's threads
+(``workbench.memo``), and bounded, since a long-running app goes through every scene of a
+dataset (the least recently used goes first)."""
 
 
-def _cache(scene, length: int, stride: int):
+def _essential_cache(scene, length: int, stride: int):
     """The scene's five-point cache, or None where it has none that matches its frames
     (kept per file and modification time: loading checks every frame's content)."""
     from workbench.data import caches
@@ -102,7 +105,7 @@ def _cache(scene, length: int, stride: int):
         except WorkbenchError:
             return None
 
-    return _CACHES.get_or_make(key, load)
+    return ESSENTIAL_CACHES.get_or_make(key, load)
 
 
 def snippet_flow_residual(
@@ -151,12 +154,14 @@ def snippet_flow_residual(
     return res, np.isfinite(res), source
 
 
-_FLOW_CACHES = BoundedCache(1)  # one scene's flows at a time: they are the largest arrays here
+FLOW_CACHES = BoundedCache(1)
+"""The DIS flow caches loaded, keyed as :data:`ESSENTIAL_CACHES`: one scene's at a time, since
+they hold the largest arrays here."""
 
 
 def _flow_cache(scene, length: int, stride: int):
     """The scene's DIS flow cache, or None where it has none that matches its frames
-    (kept per file and modification time, like :func:`_cache`)."""
+    (kept per file and modification time, like the five-point cache)."""
     from workbench.data import caches
     from workbench.errors import WorkbenchError
 
@@ -171,7 +176,7 @@ def _flow_cache(scene, length: int, stride: int):
         except WorkbenchError:
             return None
 
-    return _FLOW_CACHES.get_or_make(key, load)
+    return FLOW_CACHES.get_or_make(key, load)
 
 
 def snippet_motion_classes(

@@ -7,9 +7,11 @@ moving-object ROC and AUC are the evidence package's (``workbench.diagnostics.mo
 Eigen depth metrics (``workbench.depth_metrics``) and a run's five-point E (``workbench.essentials``)
 are leaf modules below training, which the held-out score and the evidence use too.
 
-The runs behind ``sfmwb eval``: ``items`` (what is evaluated: depth images, pose sequences),
+The runs behind ``sfmwb eval``: ``config`` (the typed ``EvalDepthConfig`` / ``EvalPoseConfig``
+each run takes whole), ``items`` (what is evaluated: depth images, pose sequences),
 ``predictions`` (prediction files: SfMLearner's depth ``.npy`` with ``frames.txt``, snippet pose
-files), ``run_depth``,
-``run_pose``, ``run_moving`` (each one run, returning its report; ``run_moving``'s evidence maps,
-per motion class, come from ``workbench.diagnostics``).
+files), ``run_inputs`` (what the runs share: the output check, the checkpoint, a depth run's
+inputs read once, the recording's lifetime), ``run_depth``, ``run_pose``, ``run_moving`` (each
+``run_*(cfg)`` one run, returning its report; ``run_moving``'s evidence maps, per motion class,
+come from ``workbench.diagnostics``).
 """

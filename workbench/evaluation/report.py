@@ -9,7 +9,16 @@ from typing import Any
 
 from workbench.depth_metrics import METRIC_KEYS, METRIC_TITLES
 
-__all__ = ["clean_json", "write_report", "depth_table", "pose_table", "moving_table", "pointcloud_table"]
+__all__ = [
+    "clean_json",
+    "write_report",
+    "depth_table",
+    "depth_summary",
+    "pose_table",
+    "pose_summary",
+    "moving_table",
+    "pointcloud_table",
+]
 
 
 def clean_json(obj: Any) -> Any:
@@ -64,6 +73,24 @@ def depth_table(results: Mapping[str, Mapping[str, Any]]) -> str:
         for label, m in results.items()
     ]
     return _table(header, rows)
+
+
+def depth_summary(report: Mapping[str, Any]) -> str:
+    """The headline table of a depth report: a row per cap that scored an image."""
+    return depth_table({f"cap {k} m": v for k, v in report["caps"].items() if v})
+
+
+def pose_summary(report: Mapping[str, Any]) -> str:
+    """The tables of a pose report: the summary, ATDE by baseline, and the reference predictors."""
+    from workbench.evaluation.pose import baseline_table, reference_table
+
+    return "\n\n".join(
+        [
+            pose_table(report, report["length"]),
+            "ATDE by baseline (rad)\n" + baseline_table(report),
+            "Against poses that look at no image, same snippets\n" + reference_table(report),
+        ]
+    )
 
 
 def pose_table(summary: Mapping[str, Any], length: int | None) -> str:

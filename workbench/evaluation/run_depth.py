@@ -1,6 +1,10 @@
 """`sfmwb eval depth`: every image of a depth evaluation scored under each depth cap (the Eigen
-protocol of :mod:`workbench.depth_metrics`), with point clouds, PLY files and the recording
-where asked, into the report (DEVELOPERS.md, "Evaluation reports")."""
+protocol of :mod:`workbench.depth_metrics`), with the moving objects, point clouds, PLY files
+and the recording where asked, into the report (DEVELOPERS.md, "Reports").
+
+:func:`run_depth` takes the run's whole typed config (``workbench.evaluation.config.
+EvalDepthConfig``): it reads the inputs once, runs ``run_moving`` on them where ``moving`` is
+set, and scores them with :func:`depth_report`."""
 
 from __future__ import annotations
 
@@ -12,13 +16,55 @@ import numpy as np
 
 from workbench import depth_metrics as D
 from workbench.errors import WorkbenchError
+from workbench.evaluation.config import EvalDepthConfig
 from workbench.evaluation.items import DepthItem
 from workbench.evaluation.predictions import Predictions
 
-__all__ = ["run_depth"]
+__all__ = ["run_depth", "depth_report"]
 
 
-def run_depth(
+def run_depth(cfg: EvalDepthConfig) -> dict:
+    """The report of the depth evaluation `cfg` (keys: DEVELOPERS.md, "Reports"; ``moving``
+    where ``cfg.moving``, ``pointclouds`` where ``cfg.pointclouds``); the recording at
+    ``cfg.record`` and the PLY files under ``cfg.ply`` where asked. The JSON report is the
+    caller's to write (``report.write_report``). Raises WorkbenchError naming what is wrong
+    before any work where the outputs or the inputs do not fit."""
+    from workbench.evaluation.report import depth_summary
+    from workbench.evaluation.run_inputs import check_outputs, depth_inputs, progress_printer, recording
+    from workbench.evaluation.run_moving import run_moving
+
+    check_outputs(cfg)
+    inputs = depth_inputs(cfg)
+    with recording(cfg, "eval depth") as recorder:
+        moving_maps: dict = {}  # the evidence maps of the moving objects, for the recording
+        moving = (
+            run_moving(cfg, inputs, maps_out=moving_maps if recorder is not None else None)
+            if cfg.moving
+            else None
+        )
+        rep = depth_report(
+            inputs.items,
+            inputs.preds,
+            caps=cfg.max_depth,
+            crop=cfg.applied_crop,
+            median_scaling=cfg.median_scaling,
+            pointclouds=cfg.pointclouds,
+            ply_dir=Path(cfg.ply) if cfg.ply else None,
+            recorder=recorder,
+            moving=moving,
+            moving_maps=moving_maps,
+            progress=progress_printer(cfg),
+        )
+        rep["split"] = inputs.split_name
+        if cfg.kitti_raw:
+            rep["protocol"]["gt_pixel_offset"] = cfg.gt_pixel_offset
+            rep["protocol"]["gt_depth"] = cfg.gt_depth
+        if recorder is not None:
+            recorder.log_summary(depth_summary(rep))
+    return rep
+
+
+def depth_report(
     items: Sequence[DepthItem],
     preds: Predictions,
     caps: Sequence[float] = (80.0, 50.0),

@@ -25,6 +25,10 @@ the top level) against the static pixels, other movers left out; absent without 
 "computed on the fly for N frames", ...), ``e_sources`` ({``diagnostics.E_SOURCES`` name: frames}),
 ``flow`` ({``diagnostics.FLOW_SOURCES`` name: frames}). A damaged ``epipolar/`` file stops the
 run with a WorkbenchError naming it.
+
+:func:`run_moving` takes the depth run's typed config (``EvalDepthConfig``: the images, the
+checkpoint or predictions, the protocol of the holes) and, from ``run_depth``, the inputs it
+has already read; :func:`moving_report` is the computation on given images and predictions.
 """
 
 from __future__ import annotations
@@ -36,13 +40,38 @@ import numpy as np
 
 from workbench.depth_metrics import DepthEvalConfig
 from workbench.errors import WorkbenchError
+from workbench.evaluation.config import EvalDepthConfig
 from workbench.evaluation.holes import NO_CROP
 from workbench.evaluation.items import DepthItem
 
-__all__ = ["run_moving"]
+__all__ = ["run_moving", "moving_report"]
 
 
-def run_moving(
+def run_moving(cfg: EvalDepthConfig, inputs=None, maps_out: dict | None = None) -> dict:
+    """The moving-object report (keys: the module docstring) of the depth evaluation `cfg`: its
+    images, checkpoint or predictions (with a prediction folder's snippet poses), the holes
+    scored under its first cap, crop and scaling. inputs: the
+    ``workbench.evaluation.run_inputs.DepthInputs`` of `cfg` where the caller has read them
+    (``run_depth``), else read here; maps_out as :func:`moving_report`'s."""
+    if inputs is None:
+        from workbench.evaluation.run_inputs import depth_inputs
+
+        inputs = depth_inputs(cfg)
+    protocol = DepthEvalConfig(
+        max_depth=float(cfg.max_depth[0]), crop=cfg.applied_crop, median_scaling=cfg.median_scaling
+    )
+    return moving_report(
+        inputs.model,
+        inputs.items,
+        maps_out=maps_out,
+        preds=inputs.preds,
+        length=inputs.length,
+        pose_dir=inputs.pose_dir,
+        depth_cfg=protocol,
+    )
+
+
+def moving_report(
     model,
     items: Sequence[DepthItem],
     stride: int = 1,

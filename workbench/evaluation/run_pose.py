@@ -1,6 +1,8 @@
 """`sfmwb eval pose`: snippet ATE / ATDE (:mod:`workbench.evaluation.pose`) over every snippet of
 the sequences, the poses from a checkpoint, a folder of SfMLearner snippet files, or the
-five-point algorithm alone, into the report (DEVELOPERS.md, "Reports").
+five-point algorithm alone, into the report (DEVELOPERS.md, "Reports"). :func:`run_pose` takes
+the run's whole typed config (``workbench.evaluation.config.EvalPoseConfig``) and records it
+where asked; :func:`pose_report` is the computation on given sequences.
 
 The report's keys. Summary (``pose.summarize``; the app and the demo read these, keep them):
 ``ate_mean``, ``ate_std``, ``ate_rmse_mean``, ``ate_rmse_std``, ``atde_mean``, ``atde_std``,
@@ -39,9 +41,85 @@ from pathlib import Path
 import numpy as np
 
 from workbench.errors import WorkbenchError
+from workbench.evaluation.config import EvalPoseConfig
 from workbench.evaluation.items import PoseSequence
 
-__all__ = ["run_pose", "predict_snippet"]
+__all__ = ["run_pose", "pose_report", "predict_snippet"]
+
+
+def run_pose(cfg: EvalPoseConfig) -> dict:
+    """The report of the pose evaluation `cfg` (keys: the module docstring): the sequences of
+    ``kitti_odometry`` (one sequence, its ``frames``, camera ``cam``) or of ``data`` (its split),
+    the poses of ``checkpoint`` or ``predictions`` or the five-point algorithm alone; the
+    recording at ``cfg.record`` (the first scene's chained snippets against the ground truth,
+    and the tables) where asked. The JSON report is the caller's to write."""
+    from workbench.evaluation.items import folder_pose_sequences, odometry_pose_sequence, parse_frame_range
+    from workbench.evaluation.report import pose_summary
+    from workbench.evaluation.run_inputs import check_outputs, load_checkpoint, progress_printer, recording
+
+    check_outputs(cfg)
+    if cfg.kitti_odometry:
+        root = Path(cfg.kitti_odometry)
+        cam = cfg.cam if cfg.cam is not None else _odometry_cam(root, cfg.sequence)
+        seqs = [odometry_pose_sequence(root, cfg.sequence, parse_frame_range(cfg.frames), cam=cam)]
+    else:
+        seqs = folder_pose_sequences(Path(cfg.data), cfg.split)
+    model = load_checkpoint(cfg)
+    with recording(cfg, "eval pose") as recorder:
+        traj: list = []
+        rep = pose_report(
+            seqs,
+            model=model,
+            pred_dir=Path(cfg.predictions) if cfg.predictions else None,
+            length=cfg.length,
+            stride=cfg.stride,
+            five_point="on" if cfg.five_point else "auto",
+            progress=progress_printer(cfg),
+            trajectory_out=traj if recorder is not None else None,
+        )
+        if recorder is not None:
+            _record_trajectory(recorder, traj, cfg.stride)
+            recorder.log_summary(pose_summary(rep))
+    return rep
+
+
+def _odometry_cam(root: Path, sequence: str | None) -> int:
+    """The camera of an odometry sequence when --cam is not given: 2 (the left colour camera, the
+    benchmark's) where its folder exists, else the one image_N/ folder there (e.g. a grayscale-only
+    copy); several without image_2 ask for --cam."""
+    import re
+
+    seq_dir = root / "sequences" / sequence if (root / "sequences").is_dir() and sequence else root
+    if (seq_dir / "image_2").is_dir() or not seq_dir.is_dir():
+        return 2  # the loader says what is missing
+    cams = sorted(int(m.group(1)) for p in seq_dir.iterdir() if (m := re.fullmatch(r"image_(\d)", p.name)))
+    if len(cams) == 1:
+        return cams[0]
+    if cams:
+        raise WorkbenchError(
+            f"{seq_dir}: no image_2/; name the camera, one of --cam {', '.join(map(str, cams))}"
+        )
+    return 2
+
+
+def _record_trajectory(recorder, traj: list, stride: int) -> None:
+    """The first scene's snippets chained (each scaled by its ATE scale) against the ground truth."""
+    from workbench.evaluation.pose import chain_snippets
+
+    if not traj:
+        return
+    scene = traj[0][0]
+    run = [t for t in traj if t[0] == scene]
+    # consecutive snippets only: each starts `stride` frames after the previous one
+    keep = [run[0]]
+    for t in run[1:]:
+        if t[1][0] != keep[-1][1][0] + stride:
+            break
+        keep.append(t)
+    T0 = keep[0][2][0]
+    pred = chain_snippets([t[3] for t in keep], [t[4] for t in keep], T0)
+    gt = np.stack([t[2][0][:3, 3] for t in keep] + [keep[-1][2][1][:3, 3]])
+    recorder.log_trajectories(pred, gt)
 
 
 def _snippets(seq: PoseSequence, L: int, stride: int) -> list[list[int]]:
@@ -81,7 +159,7 @@ def predict_snippet(model, imgs: Sequence[np.ndarray]) -> np.ndarray:
     return np.stack(out)
 
 
-def run_pose(
+def pose_report(
     sequences: Sequence[PoseSequence],
     model=None,
     pred_dir: Path | None = None,

@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from workbench.geometry_np import backproject_pixels, fundamental_from_essential, invert_pose
+from workbench.geometry_np import backproject_pixels, invert_pose
 from workbench.recording import paths
 from workbench.recording.colormaps import (
     colorize,
@@ -56,6 +56,13 @@ from workbench.recording.colormaps import (
     encode_png,
     rgb_uint8,
     to_numpy,
+)
+from workbench.recording.training_geometry import (
+    epipolar_line_segments,
+    fit_scale,
+    grid_colors,
+    grid_pixels,
+    target_index_in_snippet,
 )
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -96,84 +103,6 @@ class TrainingRecorderConfig:
             raise ValueError(f"log_images_every must be >= 0, got {self.log_images_every}")
         if self.grid[0] < 1 or self.grid[1] < 1:
             raise ValueError(f"grid must be at least 1 x 1, got {self.grid}")
-
-
-# --------------------------------------------------------------------------------------------
-# Pure helpers (numpy)
-# --------------------------------------------------------------------------------------------
-
-
-def grid_pixels(height: int, width: int, rows: int, cols: int) -> np.ndarray:
-    """A regular grid of integer target pixels, away from the border.
-
-    -> (rows * cols, 2) int64 [u, v], row-major
-    """
-    vs = np.rint(np.linspace(0, height - 1, rows + 2)[1:-1]).astype(np.int64)
-    us = np.rint(np.linspace(0, width - 1, cols + 2)[1:-1]).astype(np.int64)
-    uu, vv = np.meshgrid(us, vs)
-    return np.stack([uu.ravel(), vv.ravel()], 1)
-
-
-def epipolar_line_segments(E: np.ndarray, K: np.ndarray, pix_t: np.ndarray, height: int, width: int) -> list:
-    """Epipolar lines in the source image of target pixels, clipped to the image.
-
-    E: (3, 3) with ``p~_s^T E p~_t = 0``; K: (3, 3) (same for both views); pix_t: (N, 2) [u, v]
-    -> list of N arrays, each (2, 2) [[u0, v0], [u1, v1]] or (0, 2) where the line misses the image.
-    In pixels the line of p_t is ``l = K^-T E K^-1 p_t``: ``l . [u, v, 1] = 0``.
-    """
-    F = fundamental_from_essential(E, K)
-    homog = np.concatenate([pix_t.astype(np.float64), np.ones((len(pix_t), 1))], 1)
-    lines = homog @ F.T  # (N, 3) [a, b, c]
-    x0, x1, y0, y1 = 0.0, float(width - 1), 0.0, float(height - 1)
-    out = []
-    for a, b, c in lines:
-        pts = []
-        if abs(b) > 1e-12:
-            for x in (x0, x1):
-                y = -(a * x + c) / b
-                if y0 - 1e-6 <= y <= y1 + 1e-6:
-                    pts.append((x, y))
-        if abs(a) > 1e-12:
-            for y in (y0, y1):
-                x = -(b * y + c) / a
-                if x0 - 1e-6 <= x <= x1 + 1e-6:
-                    pts.append((x, y))
-        if len(pts) < 2:
-            out.append(np.zeros((0, 2), np.float32))
-            continue
-        p = np.array(pts)
-        # the two intersections farthest apart (corners can appear twice)
-        d = ((p[:, None] - p[None]) ** 2).sum(-1)
-        i, j = np.unravel_index(np.argmax(d), d.shape)
-        out.append(p[[i, j]].astype(np.float32))
-    return out
-
-
-def target_index_in_snippet(num_sources: int) -> int:
-    """Position of the target among the snippet's frames in temporal order: sources
-    ``0..S//2-1`` come before it, ``S//2..S-1`` after (the centred snippets of SfMLearner)."""
-    return num_sources // 2
-
-
-def _fit_scale(pred_t: np.ndarray, gt_t: np.ndarray) -> float:
-    """Least-squares s with s * pred_t ~ gt_t. pred_t, gt_t: (S, 3) -> float (1 if degenerate)."""
-    from workbench.geometry_np import least_squares_scale
-
-    s = least_squares_scale(pred_t, gt_t, min_denominator=np.nextafter(1e-12, 0.0))  # den >= 1e-12
-    return s if s is not None and np.isfinite(s) and s > 1e-9 else 1.0
-
-
-_PALETTE = np.array(
-    [[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180],
-     [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212], [0, 128, 128], [220, 190, 255],
-     [170, 110, 40], [255, 250, 200], [128, 0, 0], [170, 255, 195], [128, 128, 0], [255, 215, 180],
-     [0, 0, 128], [128, 128, 128]],
-    np.uint8,
-)  # fmt: skip
-
-
-def _colors(n: int) -> np.ndarray:
-    return _PALETTE[np.arange(n) % len(_PALETTE)]
 
 
 def _as_dict(run_info: Any) -> Any:
@@ -242,16 +171,15 @@ class TrainingRecorder:
     # -- TrainObserver protocol ---------------------------------------------------------------
 
     def on_start(self, run_info: Any = None) -> None:
+        from workbench.training.observers import run_config
+
         rr = self._rr
         self._t0 = time.perf_counter()
         self.rec.log(paths.WORLD, rr.ViewCoordinates.RDF, static=True)
         self.rec.log(paths.TARGET, rr.Transform3D(translation=[0.0, 0.0, 0.0]), static=True)
         info = _as_dict(run_info)
-        if isinstance(info, dict) and info.get("variant"):
-            from workbench.diagnostics import objective_for
-
-            ocfg = objective_for(str(info["variant"]), info.get("config"))
-            self._weighting = ocfg.weighting if ocfg is not None else None
+        cfg = run_config(run_info)  # the run's typed config: its objective's weighting
+        self._weighting = cfg.objective_config.weighting if cfg is not None else None
         if info is not None:
             text = json.dumps(info, indent=2, default=str, sort_keys=True)
             self.rec.log(
@@ -377,7 +305,7 @@ class TrainingRecorder:
         T_world_src_gt = invert_pose(to_numpy(gt_T[b])) if gt_T is not None else None
         scale = 1.0
         if T_world_src_gt is not None:
-            scale = _fit_scale(T_world_src[:, :3, 3], T_world_src_gt[:, :3, 3])
+            scale = fit_scale(T_world_src[:, :3, 3], T_world_src_gt[:, :3, 3])
         T_world_src_scaled = T_world_src.copy()
         T_world_src_scaled[:, :3, 3] *= scale
 
@@ -425,7 +353,7 @@ class TrainingRecorder:
 
         # --- epipolar grid in the target
         grid = grid_pixels(H, W, *cfg.grid)  # (N, 2)
-        colors = _colors(len(grid))
+        colors = grid_colors(len(grid))
         rec.log(
             paths.TARGET_GRID,
             rr.Points2D(grid.astype(np.float32), colors=colors, radii=rr.Radius.ui_points(4.0)),

@@ -18,6 +18,15 @@ never drift apart.
 - config.json and a checkpoint's ``config`` are ``to_dict()``, a plain dump; ``from_dict``
   loads it back to an equal config, and also loads the dumps of older versions (the objective
   as ``KEY=VALUE`` overrides beside or without ``objective_config``; no ``flip``).
+  ``from_stored(d, source)`` is that load with each field checked first: a stored config that
+  does not fit raises WorkbenchError naming `source` (the checkpoint, the config.json) and the
+  field, never falls back to the preset.
+- A config file (``sfmwb train --config RUN.toml``, :mod:`workbench.config_files`): TOML or
+  JSON, the fields of ``to_dict()`` (any subset; ``[objective_config]`` a subset of the
+  objective's fields, which replace the variant's preset's), checked strictly (an unknown key,
+  a value of the wrong type or range is refused naming the file and the field).
+  ``config_file_values`` reads one; ``from_file`` makes its config; ``to_toml()`` writes the
+  whole config in that form (what ``--print-config`` prints), which reads back equal.
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ import dataclasses
 import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import InitVar, dataclass, field
+from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 from losses.config import ObjectiveConfig
@@ -43,6 +53,7 @@ __all__ = [
     "BatchNormChoice",
     "VARIANT_NAMES",
     "parse_override",
+    "config_file_values",
 ]
 
 VARIANT_NAMES = tuple(VARIANTS)  # losses.variants has no torch: the CLI parses without it
@@ -95,6 +106,7 @@ class TrainConfig:
         "ours",
         "the preset (workbench.training.config.PRESETS): the variant's objective (losses.variants) and "
         "the settings in which it differs; one of " + ", ".join(VARIANT_NAMES),
+        choices=VARIANT_NAMES,
     )
     objective: InitVar[Overrides] = ()
     """Construction only: fields of the preset's objective to replace (typed, or KEY=VALUE items);
@@ -235,6 +247,41 @@ class TrainConfig:
             overrides = ()
         return cls(**values, objective=overrides)
 
+    @classmethod
+    def from_stored(cls, d: Any, source: str | Path) -> TrainConfig:
+        """``from_dict`` of a stored config (a checkpoint's ``config``, a run's config.json) with
+        each field checked first (type and range; keys of other versions are left aside, an
+        objective field this version does not have is not). Raises WorkbenchError
+        ``SOURCE: field NAME: ...`` where it does not load."""
+        from workbench.config_files import check_fields
+
+        if not isinstance(d, Mapping):
+            raise WorkbenchError(f"{source}: its stored config is a dict, got {type(d).__name__}")
+        check_fields(cls, d, source, unknown="ignore", check_paths=False)
+        try:
+            return cls.from_dict(d)
+        except (WorkbenchError, TypeError, ValueError) as e:  # the legacy ``objective`` items
+            raise WorkbenchError(f"{source}: field objective: {e}") from None
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> TrainConfig:
+        """The config of a config file alone (as ``sfmwb train DATA --out RUN --config FILE`` with
+        no other option, but ``data`` and ``out`` as the file has them): the fields it leaves out
+        take their defaults, the objective is the variant's preset with the file's
+        ``[objective_config]`` fields. Raises WorkbenchError ``FILE: field NAME: ...``."""
+        values, objective = config_file_values(path)
+        return cls(**values, objective=objective)
+
+    def to_toml(self) -> str:
+        """The whole config as a TOML config file (``[objective_config]`` complete; the fields
+        that are None left out, as TOML has no null): ``from_file`` reads it back equal."""
+        from workbench.config_files import to_toml
+
+        return to_toml(
+            self.to_dict(),
+            header=f"sfmwb train config (workbench.training.config.TrainConfig), variant {self.variant}",
+        )
+
     def resolved_precision(self, device: Any) -> Literal["fp32", "bf16"]:
         """The precision a run on `device` (a torch.device) uses: --precision, with auto resolved."""
         if self.precision != "auto":
@@ -293,6 +340,18 @@ class VariantSpec(NamedTuple):
             ocfg.weighting == "epipolar" or needs_flow,  # the flow residual is measured against E's lines
             needs_flow,
         )
+
+
+def config_file_values(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A TrainConfig config file (TOML or JSON, :mod:`workbench.config_files`) -> (its fields
+    but the objective, its ``objective_config`` fields), each typed and checked. Raises
+    WorkbenchError ``FILE: ...`` where the file cannot be read, and ``FILE: field NAME: ...``
+    for an unknown field, a value of the wrong type or out of its range."""
+    from workbench.config_files import check_fields, read_config_file
+
+    values = check_fields(TrainConfig, read_config_file(path), path)
+    objective = values.pop("objective_config", None) or {}
+    return values, objective
 
 
 def _with_overrides(base: ObjectiveConfig, overrides: Overrides) -> ObjectiveConfig:

@@ -9,19 +9,27 @@ reported once and dropped; training goes on.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from typing import Any, Protocol, runtime_checkable
 
 import torch
 
-__all__ = ["RunInfo", "StepInfo", "ModelOutputs", "TrainObserver", "BaseObserver"]
+from workbench.training.config import TrainConfig
+
+__all__ = ["RunInfo", "StepInfo", "ModelOutputs", "TrainObserver", "BaseObserver", "run_config"]
 
 
 @dataclasses.dataclass(frozen=True)
 class RunInfo:
-    """What an observer learns at the start: the config (plain dict), where the run lives,
-    the first step (> 0 after --resume), the scene names of the training set, the precision."""
+    """What an observer learns at the start: the run's typed config (its objective is
+    ``config.objective_config``), where the run lives, the first step (> 0 after --resume),
+    the scene names of the training set, the precision.
 
-    config: dict[str, Any]
+    ``config`` given as a plain dump (``TrainConfig.to_dict()``'s form) is typed here, once, with
+    ``variant`` where the dump has none; one that does not load raises WorkbenchError naming
+    the field (``TrainConfig.from_stored``), never a preset in its place."""
+
+    config: TrainConfig
     out: str
     start_step: int
     total_steps: int
@@ -32,6 +40,27 @@ class RunInfo:
     """The precision the networks run in (--precision auto resolved for the device)."""
     channels_last: bool = False
     """Whether the fine layers run channels-last (set, or measured on the device: layout_choice)."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.config, Mapping):
+            typed = TrainConfig.from_stored({"variant": self.variant, **self.config}, "the run info's config")
+            object.__setattr__(self, "config", typed)
+        elif not isinstance(self.config, TrainConfig):
+            raise TypeError(f"RunInfo.config is a TrainConfig, got {type(self.config).__name__}")
+
+
+def run_config(run_info: Any) -> TrainConfig | None:
+    """The typed config an observer was started with: a RunInfo's, or that of a plain run-info
+    dict (``{"variant": ..., "config": {...}}``, as tools and tests pass), typed as RunInfo
+    types it; None for no run info or a dict without a variant."""
+    if isinstance(run_info, RunInfo):
+        return run_info.config
+    if isinstance(run_info, Mapping) and run_info.get("variant"):
+        stored = run_info.get("config") or {}
+        return TrainConfig.from_stored(
+            {"variant": str(run_info["variant"]), **stored}, "the run info's config"
+        )
+    return None
 
 
 @dataclasses.dataclass(frozen=True)

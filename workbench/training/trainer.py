@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import math
 import os
 import sys
@@ -32,27 +31,12 @@ import torch.nn as nn
 from workbench.errors import WorkbenchError
 from workbench.training.config import TrainConfig
 from workbench.training.observers import ModelOutputs, RunInfo, StepInfo
-from workbench.training.step import TrainStep, forward, score
+from workbench.training.run_data import make_run_data, to_device
+from workbench.training.start_checks import RESUME_MUST_MATCH, RUN_FILES, check_settings, check_start
+from workbench.training.step import TrainStep
+from workbench.training.validation import validation_scores
 
 __all__ = ["Networks", "TrainResult", "train", "make_networks", "make_optimizer", "RESUME_MUST_MATCH"]
-
-# Config fields a resumed run must share with its checkpoint (they define the data order and the nets).
-# what a run writes into its folder: a fresh run refuses a folder that already holds any of them
-RUN_FILES = ("last.pt", "best.pt", "config.json", "metrics.jsonl")
-
-RESUME_MUST_MATCH = (
-    "variant",
-    "height",
-    "width",
-    "length",
-    "stride",
-    "batch_size",
-    "seed",
-    "augment",
-    "scale_max",
-    "flip",
-    "objective_config",
-)
 
 
 class Networks(nn.Module):
@@ -84,28 +68,6 @@ class TrainResult:
     rank: int = 0
 
 
-def _essential_caches_present(data: str, split: str, length: int, stride: int) -> bool:
-    """Whether every scene of the split has its five-point cache: then E is loaded for the
-    diagnostics (residual maps, weight statistics) even where the loss does not use it."""
-    from workbench.data.folders import list_scenes
-    from workbench.fivepoint import cache_path, check_cache
-
-    try:
-        scenes = list_scenes(data, split)
-    except WorkbenchError:
-        return False
-    # a stale cache (another version of the frames) is refused where the loss needs E; for the
-    # diagnostics alone it is simply not used
-    return bool(scenes) and all(
-        cache_path(sc, length, stride).is_file() and check_cache(sc, length, stride) is None for sc in scenes
-    )
-
-
-def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
-    nb = device.type == "cuda"
-    return {k: v.to(device, non_blocking=nb) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
-
-
 def make_optimizer(params, cfg: TrainConfig) -> torch.optim.Optimizer:
     """Adam(lr, betas). The fused kernel (CPU and CUDA) is about 6x faster than the default
     per-parameter loop on this project's 33 M parameters on CPU (0.1 s against 0.65 s a step)."""
@@ -114,64 +76,6 @@ def make_optimizer(params, cfg: TrainConfig) -> torch.optim.Optimizer:
         return torch.optim.Adam(params, lr=cfg.lr, betas=(cfg.beta1, cfg.beta2), fused=True)
     except (RuntimeError, TypeError):
         return torch.optim.Adam(params, lr=cfg.lr, betas=(cfg.beta1, cfg.beta2))
-
-
-def _check_resume(path: Path, ckpt: dict, cfg: TrainConfig, arch: dict) -> None:
-    if ckpt["variant"] != cfg.variant:
-        raise WorkbenchError(
-            f"{path}: a checkpoint of variant {ckpt['variant']!r}, but --variant is {cfg.variant!r}; "
-            "nothing was written (resume with the same variant, or train into another --out)"
-        )
-    if ckpt["arch"] != arch:
-        diff = {
-            k: (ckpt["arch"].get(k), arch.get(k))
-            for k in set(arch) | set(ckpt["arch"])
-            if ckpt["arch"].get(k) != arch.get(k)
-        }
-        raise WorkbenchError(
-            f"{path}: architecture differs from this run (checkpoint, now): {diff}; nothing was written"
-        )
-    old = ckpt["config"]
-    try:  # a config of an older version too (TrainConfig.from_dict knows their forms)
-        stored = TrainConfig.from_dict(old)
-    except WorkbenchError as e:
-        raise WorkbenchError(f"{path}: its stored config does not load ({e}); nothing was written") from None
-    diff = [
-        _difference(k, getattr(stored, k), getattr(cfg, k))
-        for k in RESUME_MUST_MATCH
-        if getattr(stored, k) != getattr(cfg, k)
-    ]
-    if diff:
-        raise WorkbenchError(
-            f"{path}: cannot resume with other settings ({'; '.join(diff)}); nothing was written"
-        )
-    old_data = old.get("data")
-    if old_data and Path(old_data).resolve() != Path(cfg.data).resolve():
-        raise WorkbenchError(
-            f"{path}: trained on {old_data}, not {cfg.data}; resume with the same DATA (or train "
-            "into another --out); nothing was written"
-        )
-    if cfg.steps < int(ckpt["step"]):
-        raise WorkbenchError(
-            f"{path}: already at step {ckpt['step']}, beyond --steps {cfg.steps}; give --steps "
-            f"{ckpt['step']} or more to continue; nothing was written"
-        )
-    if ckpt.get("optimizer") is None or ckpt.get("data_order") is None:
-        raise WorkbenchError(
-            f"{path}: holds no optimiser state or data order (an imported checkpoint?); cannot resume"
-        )
-
-
-def _difference(name: str, old: Any, new: Any) -> str:
-    """'height 32 -> 40'; for the objective, each field that differs: 'objective smooth_weight 0.3 -> 0.1'."""
-    if dataclasses.is_dataclass(old) and dataclasses.is_dataclass(new):
-        a, b = dataclasses.asdict(old), dataclasses.asdict(new)
-        return "; ".join(f"objective {k} {a[k]!r} -> {b[k]!r}" for k in a if a[k] != b.get(k))
-    return f"{name} {old!r} -> {new!r}"
-
-
-def _objective_terms_photometric(obj: Any) -> float:
-    return float(sum(float(v) for k, v in obj.terms.items() if k.startswith("photometric/")))
 
 
 def train(
@@ -188,25 +92,16 @@ def train(
     if objective_fn is None:
         from losses.objective import compute_objective as objective_fn
 
-    if not cfg.data or not cfg.out:
-        raise WorkbenchError("train: a dataset (DATA) and a run folder (--out) are needed")
-    coarsest = (-(-cfg.height // 128)) * (-(-cfg.width // 128))  # pixels after 7 stride-2 convolutions
-    if cfg.use_batch_norm and cfg.batch_size * coarsest < 2:
-        raise WorkbenchError(
-            f"--batch-size {cfg.batch_size} at {cfg.height}x{cfg.width} leaves one value per channel at the "
-            "deepest layer, which batch norm cannot normalise; use --batch-size 2 or more"
-        )
+    check_settings(cfg)
     arch = cfg.arch().to_dict()
     out = Path(cfg.out)
-    if out.exists() and not out.is_dir():
-        raise WorkbenchError(f"{out}: exists and is not a folder (--out names the run folder)")
     # absolute, so that a --resume from another working directory compares the same dataset
     cfg = cfg.replace(data=str(Path(cfg.data).resolve()))
     rank0 = int(os.environ.get("RANK", "0")) == 0  # only rank 0 writes the run folder
     created = not out.exists()
     with output_lock(out, "sfmwb train") if rank0 else contextlib.nullcontext():
         try:
-            ckpt = _refusals(cfg, out, arch, resume)  # everything that can refuse, before any write
+            ckpt = check_start(cfg, out, arch, resume)  # everything that can refuse, before any write
             ctx = D.setup(cfg.device)
             try:
                 run = _Run(cfg, ctx, ckpt, arch, observers, objective_fn)
@@ -221,52 +116,6 @@ def train(
                 with contextlib.suppress(OSError):
                     out.rmdir()  # only if empty
             raise
-
-
-def _refusals(cfg: TrainConfig, out: Path, arch: dict, resume: bool) -> dict | None:
-    """The checkpoint to resume from (None for a fresh run), after every check that can refuse
-    the run: nothing is written before they pass."""
-    from workbench.training.checkpoint import load_checkpoint
-
-    last_path = out / "last.pt"
-    if resume:
-        if not last_path.is_file():
-            raise WorkbenchError(f"{last_path}: nothing to resume (no checkpoint in {out})")
-        ckpt = load_checkpoint(last_path)
-        _check_resume(last_path, ckpt, cfg, arch)
-        return ckpt
-    if last_path.exists():
-        raise WorkbenchError(
-            f"{last_path}: exists; pass --resume to continue that run, or choose another --out"
-        )
-    found = [name for name in RUN_FILES if (out / name).exists()]
-    if found and _stopped_before_first_checkpoint(out, cfg):
-        # this same run, killed before it saved a checkpoint: its log holds no weights to keep
-        for name in found:
-            (out / name).unlink()
-        print(
-            f"note: {out}: {', '.join(found)} of this same run stopped before its first checkpoint "
-            "removed; starting afresh",
-            file=sys.stderr,
-        )
-    elif found:  # another run's outputs: a fresh run would overwrite them
-        raise WorkbenchError(
-            f"{out}: holds {', '.join(found)} of another run but no last.pt to resume; choose another "
-            "--out (or remove them to start afresh); nothing was written"
-        )
-    return None
-
-
-def _stopped_before_first_checkpoint(out: Path, cfg: TrainConfig) -> bool:
-    """True when OUT holds no checkpoint and its config.json is this very run's config: what a
-    fresh `sfmwb train` killed before its first save leaves (config.json, metrics.jsonl)."""
-    if (out / "last.pt").exists() or (out / "best.pt").exists() or not (out / "config.json").is_file():
-        return False
-    try:
-        stored = TrainConfig.from_dict(json.loads((out / "config.json").read_text(encoding="utf-8")))
-    except (OSError, UnicodeDecodeError, ValueError, WorkbenchError):
-        return False
-    return stored.to_dict() == cfg.to_dict()
 
 
 def make_networks(
@@ -314,71 +163,9 @@ class _Run:
 
     # --- setup -----------------------------------------------------------------------------------
     def _setup_data(self) -> None:
-        from workbench.data.dataset import ResumableSampler, SnippetDataset
-
-        cfg, ctx = self.cfg, self.ctx
-        needs_E = cfg.variant_spec.needs_essential
-        want_gt = cfg.record is not None
-        snippet = (cfg.length, cfg.stride)
-        load_E = needs_E or _essential_caches_present(cfg.data, "train", *snippet)
-        self.train_ds = SnippetDataset(
-            cfg.data,
-            "train",
-            cfg.height,
-            cfg.width,
-            cfg.length,
-            cfg.stride,
-            augment=cfg.augment,
-            scale_max=cfg.scale_max,
-            flip=cfg.flip,
-            essential=load_E,
-            ground_truth=want_gt,
-            seed=cfg.seed,
-            # a recording shows every variant's residual: E from the GT poses where there is no cache
-            essential_from_poses=want_gt,
-            flow=cfg.variant_spec.needs_flow,
-        )
-        self.val_ds = None
-        if (Path(cfg.data) / "val.txt").is_file():
-            self.val_ds = SnippetDataset(
-                cfg.data,
-                "val",
-                cfg.height,
-                cfg.width,
-                cfg.length,
-                cfg.stride,
-                augment=False,
-                essential=load_E and (needs_E or _essential_caches_present(cfg.data, "val", *snippet)),
-                ground_truth=False,
-                seed=cfg.seed,
-                flow=cfg.variant_spec.needs_flow,
-            )
-        self.sampler = ResumableSampler(
-            len(self.train_ds), cfg.batch_size, cfg.seed, ctx.rank, ctx.world_size
-        )
-        self.depth_scenes = []
-        if self.val_ds is not None and cfg.val_depth_frames > 0:
-            from workbench.training.heldout import scenes_with_depth
-
-            self.depth_scenes = scenes_with_depth(self.val_ds.scenes)
-        self.loader = torch.utils.data.DataLoader(
-            self.train_ds,
-            batch_size=cfg.batch_size,
-            sampler=self.sampler,
-            num_workers=cfg.workers,
-            drop_last=True,
-            pin_memory=self.device.type == "cuda",
-            persistent_workers=False,
-        )
-        self.val_loader = None
-        if self.val_ds is not None:
-            self.val_loader = torch.utils.data.DataLoader(
-                self.val_ds,
-                batch_size=cfg.batch_size,
-                shuffle=False,
-                num_workers=min(cfg.workers, 1),
-                drop_last=False,
-            )
+        data = make_run_data(self.cfg, self.ctx)
+        self.train_ds, self.val_ds, self.sampler = data.train_ds, data.val_ds, data.sampler
+        self.loader, self.val_loader, self.depth_scenes = data.loader, data.val_loader, data.depth_scenes
 
     def _setup_model(self, ckpt: dict | None) -> None:
         from workbench.training.checkpoint import restore_rng
@@ -567,34 +354,15 @@ class _Run:
     # --- validation ------------------------------------------------------------------------------
     def validate(self) -> dict[str, float]:
         """Loss and photometric term over the val batches, and the held-out depth score."""
-        cfg, nets = self.cfg, self.nets
-        nets.eval()
-        total, photo, n = 0.0, 0.0, 0
-        with torch.no_grad():
-            for i, vb in enumerate(self.val_loader):
-                if cfg.val_batches and i >= cfg.val_batches:
-                    break
-                vb = _to(vb, self.device)
-                obj = score(self.ocfg, forward(nets, vb, self.autocast), vb, self.objective_fn)
-                bsz = vb["tgt_img"].shape[0]
-                total += float(obj.total) * bsz
-                photo += _objective_terms_photometric(obj) * bsz
-                n += bsz
-        result = {"loss": total / max(n, 1), "photometric": photo / max(n, 1)}
-        if self.depth_scenes:
-            from workbench.training.heldout import heldout_depth_score
-
-            scored = heldout_depth_score(
-                nets.depth_net,
-                self.depth_scenes,
-                cfg.height,
-                cfg.width,
-                self.device,
-                max_frames=cfg.val_depth_frames,
-            )
-            result.update({f"depth_{k}": v for k, v in scored.items()})
-        nets.train()
-        return result
+        return validation_scores(
+            self.nets,
+            self.val_loader,
+            self.cfg,
+            self.autocast,
+            self.objective_fn,
+            self.device,
+            self.depth_scenes,
+        )
 
     def validate_and_keep_best(self) -> None:
         from workbench.training import distributed as D
@@ -643,7 +411,7 @@ class _Run:
         self.notify(
             "on_start",
             RunInfo(
-                config=cfg.to_dict(),
+                config=cfg,
                 out=str(self.out),
                 start_step=self.step,
                 total_steps=cfg.steps,
@@ -691,7 +459,7 @@ class _Run:
                 with deferred(enabled=not ctx.distributed):
                     self.mid_step = True
                     t0 = time.perf_counter()
-                    batch = _to(batch, self.device)
+                    batch = to_device(batch, self.device)
                     result = train_step(batch)
                     self.step += 1
                     self.batch_in_epoch += 1

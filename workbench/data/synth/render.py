@@ -17,8 +17,9 @@ import threading
 
 import numpy as np
 
+from workbench.data.synth.shapes import Soup
 from workbench.data.synth.textures import MATERIAL_INDEX, MATERIALS, TextureAtlas, road_markings
-from workbench.data.synth.world import SceneLayout, Soup
+from workbench.data.synth.world import SceneLayout
 from workbench.geometry_np import invert_pose, relative_pose, to_normalized
 
 __all__ = ["Frame", "Hits", "Renderer", "intrinsics"]

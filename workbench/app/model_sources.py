@@ -1,26 +1,19 @@
-"""Which model source a ``--model NAME=PATH`` names: a predictions folder (holds depth.npy,
+"""Which model source the PATH of a ``--model NAME=PATH`` names (the split:
+``workbench.named_paths``): a predictions folder (holds depth.npy,
 :class:`~workbench.app.folder_source.PredictionsSource`), a bare predictions array ``.npy``
 (:class:`~workbench.app.folder_source.PredictionsArraySource`) or a checkpoint file
-(:class:`~workbench.app.checkpoint.CheckpointSource`)."""
+(:class:`~workbench.app.checkpoint_source.CheckpointSource`)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from workbench.app.checkpoint import CheckpointSource
+from workbench.app.checkpoint_source import CheckpointSource
 from workbench.app.folder_source import PredictionsArraySource, PredictionsSource
-from workbench.app.predictions import ModelSource
+from workbench.app.prediction_types import ModelSource
 from workbench.errors import WorkbenchError
 
-__all__ = ["parse_model_arg", "make_source"]
-
-
-def parse_model_arg(text: str, option: str = "--model") -> tuple[str, Path]:
-    """``NAME=PATH`` -> (name, path)."""
-    name, sep, path = text.partition("=")
-    if not sep or not name or not path:
-        raise WorkbenchError(f"{option} {text!r}: expected NAME=PATH")
-    return name, Path(path)
+__all__ = ["make_source"]
 
 
 def make_source(name: str, path: Path) -> ModelSource:

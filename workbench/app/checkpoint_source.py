@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.app.dataset import Dataset
+from workbench.app.dataset_root import Dataset
 from workbench.app.folder_source import file_print
-from workbench.app.maps import SceneMapsBuilder, read_motion, snippet_targets_of
-from workbench.app.predictions import Progress, RawPredictions
+from workbench.app.prediction_types import Progress, RawPredictions
+from workbench.app.scene_maps import SceneMapsBuilder, snippet_targets_of
 from workbench.data.folders import SceneData
 from workbench.errors import WorkbenchError
 
@@ -84,7 +84,7 @@ def predict_scene_with_checkpoint(
             f"{path}: the pose net takes snippets of {model.num_views} frames; the app was started with "
             f"{len(offsets) + 1} (use --snippet-length {model.num_views})"
         )
-    ocfg = objective_for(model.variant, model.config, model.has_explainability)
+    ocfg = objective_for(model.variant, model.config, model.has_explainability, source=str(model.path))
     n = len(scene)
     imgs = [scene.read_image(i) for i in range(n)]
     H, W = imgs[0].shape[:2]
@@ -103,11 +103,10 @@ def predict_scene_with_checkpoint(
             offsets,
             model=model,
             read_image=imgs.__getitem__,
-            motion=read_motion(scene, t),
             skip_damaged_epipolar=True,
         )
         disp = ev.outputs.disps[0][0, 0].cpu().numpy()
-        model._check_finite(disp, "depth")
+        model.check_finite(disp, "depth")
         depth[t] = _resize(1.0 / disp, H, W)
         T_all[t] = pose_vec_to_mat(ev.outputs.pose_vec[0].double()).cpu().numpy()  # float64 for chaining
         maps.add(ev)

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from workbench.app.dataset import Dataset
+    from workbench.app.dataset_root import Dataset
     from workbench.data.folders import SceneData
 
 __all__ = ["Progress", "tqdm_progress", "SceneMaps", "RawPredictions", "ScenePredictions", "ModelSource"]
@@ -91,7 +91,7 @@ class RawPredictions:
     depth: (N, H, W) float32 metres (up to scale), NaN rows where there is no prediction
     T_src_tgt: (N, S, 4, 4) float64, NaN where the frame is no snippet target or has no pose
     maps: the diagnostics maps where the source made them in the same pass (a checkpoint), else
-        None (made from depth and poses by ``workbench.app.maps.maps_of_predictions``)
+        None (made from depth and poses by ``workbench.app.scene_maps.maps_of_predictions``)
     """
 
     depth: np.ndarray

@@ -16,17 +16,16 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from workbench.app.predictions import Progress, RawPredictions, SceneMaps
+from workbench.app.prediction_types import Progress, RawPredictions, SceneMaps
 from workbench.data.folders import SceneData
 from workbench.data.resize import resize_nearest
-from workbench.diagnostics.moving import class_aucs
 
 __all__ = [
     "SceneMapsBuilder",
     "motion_at",
     "motion_classes_of",
-    "class_aucs",
     "maps_of_predictions",
+    "snippet_targets_of",
     "log_score",
 ]
 
@@ -162,10 +161,6 @@ def snippet_targets_of(n: int, offsets: Sequence[int]) -> list[int]:
     return [t for t in range(n) if 0 <= t + min(offsets) and t + max(offsets) < n]
 
 
-def read_motion(scene: SceneData, t: int) -> np.ndarray | None:
-    return scene.read_motion(t) if scene.has_motion and scene.motion_path(t).is_file() else None
-
-
 def maps_of_predictions(
     raw: RawPredictions,
     scene: SceneData,
@@ -194,7 +189,6 @@ def maps_of_predictions(
             offsets,
             prediction=Prediction(raw.depth[t], raw.T_src_tgt[t]),
             read_image=read_image,
-            motion=read_motion(scene, t),
             skip_damaged_epipolar=True,
         )
         b.add(ev)

@@ -1,7 +1,7 @@
 """One render of one view: the image montage, the point clouds, the frustums and the epipolar
 readout of the chosen pixel, all set in one ``server.atomic()`` update.
 
-Every per-pixel value shown comes from the model's stored maps (``workbench.app.maps``, made by
+Every per-pixel value shown comes from the model's stored maps (``workbench.app.scene_maps``, made by
 ``workbench.diagnostics``): the render reads them, it recomputes no warp or residual. Tiles say
 what each map is: the weight a model's variant *applies* (only variants that weight by the
 epipolar residual have one), and the weight ``ours`` would give that model's warp, the
@@ -10,21 +10,28 @@ epipolar residual have one), and the weight ``ours`` would give that model's war
 
 from __future__ import annotations
 
-from typing import Any
+import contextlib
+import dataclasses
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from workbench.app import images as im
+from workbench.app.cloud_metrics import CloudMetrics
+from workbench.app.dataset_root import Dataset
 from workbench.app.failure import DEPTH_CAP, NO_MOTION_MASKS
+from workbench.app.frames import FrameCache
 from workbench.app.gt_depth import NO_SCAN, frame_depth, spread_readings
-from workbench.app.panels import metrics_markdown, weight_histogram_figure
-from workbench.app.scene import GT_NAME, MAX_POINTS, CloudSpec, cloud_points, error_colors
-from workbench.app.scene_cache import log10_weight
+from workbench.app.inputs import AppModel
+from workbench.app.panels import EpipolarPanel, ImagePanel, metrics_markdown, weight_histogram_figure
+from workbench.app.scene import GT_NAME, MAX_POINTS, CloudSpec, SceneView, cloud_points, error_colors
+from workbench.app.scene_cache import SceneCaches, log10_weight
 from workbench.app.state import ViewState
 from workbench.data.folders import SceneData
+from workbench.diagnostics.evidence import motion_or_none
 from workbench.geometry_np import fundamental_from_essential, relative_pose, to_normalized, transform_points
 
-__all__ = ["FrameRenderer", "metrics_text", "ERROR_RANGE", "EXP_RANGE", "FLOW_RANGE"]
+__all__ = ["RenderView", "FrameRenderer", "metrics_text", "ERROR_RANGE", "EXP_RANGE", "FLOW_RANGE"]
 
 TILE_MAX_WIDTH = 320  # the panel shows about 220 px a tile: larger tiles only cost JPEG time
 TILE_MIN_WIDTH = 300
@@ -34,8 +41,43 @@ EXP_RANGE = im.Range(0.0, 1.0, "viridis")
 FLOW_RANGE = im.Range(0.0, 3.0, "inferno")  # Sampson px of the flow to the five-point lines
 
 
-def metrics_text(app: Any, view: ViewState) -> str:
-    """The metrics table of one frame; app: the running workbench.app.server.WorkbenchApp."""
+@dataclasses.dataclass(frozen=True)
+class RenderView:
+    """What a render reads of the running app (``workbench.app.server.WorkbenchApp`` builds it
+    once its panels exist), and the one thing it hands back (`set_pick`). A render reads nothing
+    else: the view state comes as its own argument.
+
+    dataset: the scenes shown (``scene(name)``, ``has_motion``); models: every model, in the
+        order of the panels (``name``, ``scene(name)``, ``metrics_from``); offsets: the source
+        offsets of a snippet (e.g. (-1, 1));
+    scene_caches: per scene its depth range, scale, trajectories and median scales;
+    frames: the decoded frames and their thumbnails; cloud_metrics: the point-cloud metrics
+        worker (its results read, new ones queued);
+    weight_range: the log10 weight colour range shared by every model's weight tiles;
+    scene_view: the 3D scene nodes (clouds, frustums, markers, colours of the models);
+    images: the image panel (montage, metrics, weight histogram); epipolar: the epipolar panel
+        (its readout);
+    atomic: ``server.atomic``, the context in which one render sets every handle and node;
+    set_pick: takes the points a click in the 3D view picks a pixel from: ((M, 3) world
+        points, (M, 2) int [u, v] pixels) of the frame shown.
+    """
+
+    dataset: Dataset
+    models: Sequence[AppModel]
+    offsets: Sequence[int]
+    scene_caches: SceneCaches
+    frames: FrameCache
+    cloud_metrics: CloudMetrics
+    weight_range: im.Range
+    scene_view: SceneView
+    images: ImagePanel
+    epipolar: EpipolarPanel
+    atomic: Callable[[], contextlib.AbstractContextManager]
+    set_pick: Callable[[tuple[np.ndarray, np.ndarray]], None]
+
+
+def metrics_text(app: RenderView, view: ViewState) -> str:
+    """The metrics table of one frame; app: what the running app shows (:class:`RenderView`)."""
     rows, sources = [], []
     for m in app.models:
         p = m.scene(view.scene)
@@ -73,7 +115,7 @@ def metrics_text(app: Any, view: ViewState) -> str:
 class FrameRenderer:
     """Builds and shows one view (call :meth:`run` under the app's render lock)."""
 
-    def __init__(self, app: Any, view: ViewState):  # app: the running WorkbenchApp
+    def __init__(self, app: RenderView, view: ViewState):
         self.app, self.view = app, view
         self.scene: SceneData = app.dataset.scene(view.scene)
         self.sc = app.scene_caches[view.scene]
@@ -85,7 +127,7 @@ class FrameRenderer:
         H, W = rgb.shape[:2]
         truth = frame_depth(scene, i)
         gt = truth.depth
-        motion = scene.read_motion(i) if scene.motion_path(i).is_file() else None
+        motion = motion_or_none(scene, i)
         T_gt = scene.poses[i] if scene.poses is not None else None
         T_wc = self._camera_pose(T_gt)  # every cloud of this frame: one camera, one pose
         f = (
@@ -206,7 +248,7 @@ class FrameRenderer:
         else:
             clouds[GT_NAME] = None
         if pick is not None:
-            app.pick = pick
+            app.set_pick(pick)
 
         # ---- epipolar inspection
         epi_text = "_no pixel chosen: move the u / v sliders or click a point in the 3D view_"
@@ -217,12 +259,12 @@ class FrameRenderer:
         mont = im.montage(wrap_rows(rows, TILES_PER_ROW))
 
         # ---- one atomic update of GUI and scene
-        with app.server.atomic():
+        with app.atomic():
             app.images.gui_image.image = mont
             app.images.gui_metrics.content = metrics_text(app, view)
             if app.images.gui_weight_hist is not None:
                 app.images.gui_weight_hist.figure = weight_histogram_figure(residuals)
-            app.epi.gui_info.content = epi_text
+            app.epipolar.gui_info.content = epi_text
             for name, spec in clouds.items():
                 app.scene_view.set_cloud(name, spec, view.is_visible(name), view.point_size * sc.scale)
             K = scene.K
@@ -306,7 +348,7 @@ class FrameRenderer:
         """The GT motion tile: the motion class of each mover (across / along / with-camera, by
         ``workbench.diagnostics.snippet_motion_classes``, with a legend) where the scene has
         ``epipolar/``, else one colour per object id."""
-        from workbench.app.maps import motion_classes_of
+        from workbench.app.scene_maps import motion_classes_of
 
         # None also for a damaged epipolar file: the ids still show
         classes = motion_classes_of(self.scene, self.i, [self.i + o for o in self.app.offsets], motion)
