@@ -34,11 +34,7 @@ from workbench.data.caches import (
     load_flow_cache,
 )
 from workbench.data.folders import SceneData, read_image
-
-# The kernels, re-exported for the callers that still import them from here (commands/flow.py,
-# diagnostics/maps.py, diagnostics/sources.py, benchmarks/flow_epipolar_auc.py); their home is
-# workbench.flow_kernels.
-from workbench.flow_kernels import FlowConfig, dis_flow, flow_epipolar_residual
+from workbench.flow_kernels import FlowConfig, dis_flow
 
 __all__ = [
     "CACHE_FORMAT",
@@ -50,9 +46,6 @@ __all__ = [
     "FlowCache",
     "load_flow_cache",
     "check_flow_cache",
-    "FlowConfig",
-    "dis_flow",
-    "flow_epipolar_residual",
 ]
 
 CACHE_FORMAT = FLOW_CACHE_FORMAT

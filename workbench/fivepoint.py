@@ -44,19 +44,13 @@ from workbench.data.folders import SceneData
 from workbench.data.originals import FrameSource, frame_source
 from workbench.errors import WorkbenchError
 
-# The kernels it runs; STATUS_NAMES, STATUS_OK, FivePointConfig and estimate_essential also
-# re-exported for the callers that still import them from here (commands/essential.py,
-# evaluation/run_pose.py, scripts/oxts_check.py, scripts/fivepoint_kitti.py): their home is
-# workbench.fivepoint_kernels.
+# The kernels it runs (their home: workbench.fivepoint_kernels).
 from workbench.fivepoint_kernels import (
-    STATUS_NAMES,
-    STATUS_OK,
     STATUS_UNREADABLE,
     EssentialEstimate,
     Features,
     FivePointConfig,
     detect_features,
-    estimate_essential,
     estimate_from_features,
 )
 
@@ -74,10 +68,6 @@ __all__ = [
     "frames_fingerprint",
     "image_size",
     "refuse_mismatch",
-    "STATUS_OK",
-    "STATUS_NAMES",
-    "FivePointConfig",
-    "estimate_essential",
 ]
 
 CACHE_FORMAT = ESSENTIAL_CACHE_FORMAT

@@ -23,6 +23,7 @@ from workbench.app.folder_source import file_print
 from workbench.app.prediction_types import Progress, RawPredictions
 from workbench.app.scene_maps import SceneMapsBuilder, snippet_targets_of
 from workbench.data.folders import SceneData
+from workbench.depth_metrics import resize_depth
 from workbench.errors import WorkbenchError
 
 __all__ = ["CheckpointSource", "predict_scene_with_checkpoint"]
@@ -63,15 +64,6 @@ def _model(path: str, mtime_ns: int):
     return load_model(path, device="cpu")
 
 
-def _resize(x: np.ndarray, H: int, W: int) -> np.ndarray:
-    """(h, w) -> (H, W) bilinear."""
-    import cv2
-
-    if x.shape == (H, W):
-        return x.astype(np.float32)
-    return cv2.resize(x.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)
-
-
 def predict_scene_with_checkpoint(
     path: Path, scene: SceneData, offsets: Sequence[int], progress: Progress
 ) -> RawPredictions:
@@ -107,7 +99,7 @@ def predict_scene_with_checkpoint(
         )
         disp = ev.outputs.disps[0][0, 0].cpu().numpy()
         model.check_finite(disp, "depth")
-        depth[t] = _resize(1.0 / disp, H, W)
+        depth[t] = resize_depth(1.0 / disp, (H, W))
         T_all[t] = pose_vec_to_mat(ev.outputs.pose_vec[0].double()).cpu().numpy()  # float64 for chaining
         maps.add(ev)
         bar.update(1)
@@ -116,7 +108,7 @@ def predict_scene_with_checkpoint(
         chunk = rest[i0 : i0 + BATCH]
         d = model.predict_depth([imgs[i] for i in chunk], batch_size=BATCH)
         for k, i in enumerate(chunk):
-            depth[i] = _resize(d[k], H, W)
+            depth[i] = resize_depth(d[k], (H, W))
         bar.update(len(chunk))
     bar.close()
     return RawPredictions(depth=depth, T_src_tgt=T_all, maps=maps.build() if targets else None)

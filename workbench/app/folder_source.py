@@ -17,6 +17,7 @@ import numpy as np
 from workbench.app.dataset_root import Dataset
 from workbench.app.prediction_types import Progress, RawPredictions
 from workbench.data.folders import SceneData, read_image
+from workbench.depth_metrics import resize_depth
 from workbench.errors import WorkbenchError
 from workbench.evaluation.predictions import read_snippet_file
 from workbench.geometry_np import src_tgt_from_snippet
@@ -123,7 +124,6 @@ class PredictionsSource:
     def predict_scene(
         self, scene: SceneData, offsets: Sequence[int], progress: Progress
     ) -> RawPredictions | None:
-        import cv2
 
         index = {scene.frame_stem(i): i for i in range(len(scene))}
         rows = [(r, index[st]) for r, (sc, st) in enumerate(self._rows) if sc == scene.name and st in index]
@@ -136,7 +136,7 @@ class PredictionsSource:
         for r, i in rows:
             d = np.asarray(self._depth[r], dtype=np.float32)
             if d.shape != (h, w):  # SfMLearner predicts at 128x416; show it at the image's size
-                d = cv2.resize(d, (w, h), interpolation=cv2.INTER_LINEAR)
+                d = resize_depth(d, (h, w))
             depth[i] = d
         T = np.full((n, s, 4, 4), np.nan)
         if pose_dir.is_dir():

@@ -19,6 +19,7 @@ import numpy as np
 from workbench.app.prediction_types import Progress, RawPredictions, SceneMaps
 from workbench.data.folders import SceneData
 from workbench.data.resize import resize_nearest
+from workbench.depth_metrics import resize_depth
 
 __all__ = [
     "SceneMapsBuilder",
@@ -82,7 +83,6 @@ class SceneMapsBuilder:
 
     def _show(self, x: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
         """(..., h, w) at the model's size -> (..., H, W) bilinear, NaN where `valid` (nearest) is False."""
-        import cv2
 
         lead, (h, w) = x.shape[:-2], x.shape[-2:]
         ok = np.isfinite(x) if valid is None else (np.asarray(valid, bool) & np.isfinite(x))
@@ -92,7 +92,7 @@ class SceneMapsBuilder:
         okf = ok.reshape(-1, h, w).astype(np.uint8)
         out = np.empty((len(flat), self.H, self.W), np.float32)
         for k in range(len(flat)):
-            v = cv2.resize(flat[k], (self.W, self.H), interpolation=cv2.INTER_LINEAR)
+            v = resize_depth(flat[k], (self.H, self.W))
             m = resize_nearest(okf[k], self.H, self.W).astype(bool)
             out[k] = np.where(m, v, np.nan)
         return out.reshape(*lead, self.H, self.W)

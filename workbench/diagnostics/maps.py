@@ -328,7 +328,7 @@ def _flow_residual_batch(
     import cv2
     import torch
 
-    from workbench import dense_flow
+    from workbench import flow_kernels
 
     mid = len(images) // 2
     W0 = images[0].shape[1]
@@ -339,8 +339,8 @@ def _flow_residual_batch(
         if E_valid[k]:
             f = full[k] if full is not None else None
             if f is None:
-                f = dense_flow.flow_epipolar_residual(
-                    dense_flow.dis_flow(images[mid], src), np.asarray(E[k]), K
+                f = flow_kernels.flow_epipolar_residual(
+                    flow_kernels.dis_flow(images[mid], src), np.asarray(E[k]), K
                 )
             r = cv2.resize(np.nan_to_num(f) * (width / W0), (width, height), interpolation=cv2.INTER_AREA)
         maps.append(r)

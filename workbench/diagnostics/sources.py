@@ -5,7 +5,7 @@ class of each pixel, each with its per-scene cache (read through ``workbench.dat
   five-point algorithm on the fly, else the ground-truth poses; ``e_source`` (one of
   :data:`E_SOURCES`) says which.
 - the flow-epipolar residual (:func:`snippet_flow_residual`): Sampson px of each pixel's DIS flow
-  correspondence under that E (``workbench.dense_flow``); flow from the scene's flow cache, else
+  correspondence under that E (``workbench.flow_kernels``); flow from the scene's flow cache, else
   DIS on the fly; ``flow_source`` (one of :data:`FLOW_SOURCES`) says which.
 - the motion class of each pixel of the target (:func:`snippet_motion_classes`, codes of
   ``workbench.data.epipolar_truth``, names :data:`MOTION_CLASSES`).
@@ -118,14 +118,14 @@ def snippet_flow_residual(
 ) -> tuple[np.ndarray, np.ndarray, str]:
     """The flow-epipolar residual of one snippet at the scene's image size: Sampson px of each
     pixel's DIS flow correspondence under the snippet's five-point E
-    (``workbench.dense_flow.flow_epipolar_residual``). Flow from the scene's flow cache
+    (``workbench.flow_kernels.flow_epipolar_residual``). Flow from the scene's flow cache
     (``sfmwb flow DATA``), else DIS on the fly (needs `images`: frame index -> (H, W, 3) uint8;
     a few ms a pair at 64x208), else none.
 
     E: (S, 3, 3), E_valid: (S,) as :func:`snippet_essential` ->
     (residual (S, H, W) float32, NaN where no flow or no E; valid (S, H, W) bool; flow_source in
     FLOW_SOURCES)."""
-    from workbench import dense_flow
+    from workbench import flow_kernels
     from workbench.errors import WorkbenchError
 
     S = len(sources)
@@ -144,13 +144,13 @@ def snippet_flow_residual(
             if images is None:
                 H, W = scene.read_image(target).shape[:2]
                 return np.full((S, H, W), np.nan, np.float32), np.zeros((S, H, W), bool), "none"
-            f = dense_flow.dis_flow(images[target], images[s])
+            f = flow_kernels.dis_flow(images[target], images[s])
             source = "DIS on the fly"
         flows.append(f)
     res = np.full((S, *flows[0].shape[:2]), np.nan, np.float32)
     for i, (f, e, ok) in enumerate(zip(flows, E, E_valid, strict=True)):
         if ok:
-            res[i] = dense_flow.flow_epipolar_residual(f, np.asarray(e, np.float64), scene.K)
+            res[i] = flow_kernels.flow_epipolar_residual(f, np.asarray(e, np.float64), scene.K)
     return res, np.isfinite(res), source
 
 

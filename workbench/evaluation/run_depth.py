@@ -133,15 +133,12 @@ def depth_report(
                 img = resize_rgb(img, *gt.shape)
             extra = {}
             if moving_maps and item.label in moving_maps:
-                import cv2
-
                 from workbench.data.resize import resize_nearest
 
-                size = (gt.shape[1], gt.shape[0])
                 for key, m in moving_maps[item.label].items():
                     # the weight is smooth; the motion ids and the maps with NaN holes are not
                     if key == "epipolar_weight":
-                        extra[key] = cv2.resize(m.astype(np.float32), size, interpolation=cv2.INTER_LINEAR)
+                        extra[key] = D.resize_depth(m, gt.shape[:2])
                     else:
                         extra[key] = resize_nearest(m.astype(np.float32), gt.shape[0], gt.shape[1])
                 extra["motion_mask"] = extra["motion_mask"].astype(np.int32)

@@ -291,7 +291,7 @@ def pose_report(
 def _five_point_t(seq, pos, target_index, mode, caches, status, imgs):
     """(S, 3) five-point T_src_tgt translations of a snippet (NaN rows where unusable), or None
     (mode 'auto' and no cache). status counts the pairs by five-point status."""
-    from workbench import fivepoint
+    from workbench import fivepoint_kernels as fivepoint
     from workbench.essentials import estimate_or_none
 
     tgt = pos[target_index]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from workbench.geometry_np import fundamental_from_essential
+from workbench.geometry_np import clip_lines_to_image, fundamental_from_essential
 
 __all__ = ["grid_pixels", "epipolar_line_segments", "target_index_in_snippet", "fit_scale", "grid_colors"]
 
@@ -36,29 +36,11 @@ def epipolar_line_segments(E: np.ndarray, K: np.ndarray, pix_t: np.ndarray, heig
     F = fundamental_from_essential(E, K)
     homog = np.concatenate([pix_t.astype(np.float64), np.ones((len(pix_t), 1))], 1)
     lines = homog @ F.T  # (N, 3) [a, b, c]
-    x0, x1, y0, y1 = 0.0, float(width - 1), 0.0, float(height - 1)
-    out = []
-    for a, b, c in lines:
-        pts = []
-        if abs(b) > 1e-12:
-            for x in (x0, x1):
-                y = -(a * x + c) / b
-                if y0 - 1e-6 <= y <= y1 + 1e-6:
-                    pts.append((x, y))
-        if abs(a) > 1e-12:
-            for y in (y0, y1):
-                x = -(b * y + c) / a
-                if x0 - 1e-6 <= x <= x1 + 1e-6:
-                    pts.append((x, y))
-        if len(pts) < 2:
-            out.append(np.zeros((0, 2), np.float32))
-            continue
-        p = np.array(pts)
-        # the two intersections farthest apart (corners can appear twice)
-        d = ((p[:, None] - p[None]) ** 2).sum(-1)
-        i, j = np.unravel_index(np.argmax(d), d.shape)
-        out.append(p[[i, j]].astype(np.float32))
-    return out
+    segments, hit = clip_lines_to_image(lines, height, width)
+    return [
+        seg.astype(np.float32) if ok else np.zeros((0, 2), np.float32)
+        for seg, ok in zip(segments, hit, strict=True)
+    ]
 
 
 def target_index_in_snippet(num_sources: int) -> int:

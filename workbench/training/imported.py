@@ -1,5 +1,5 @@
 """SfmLearner-Pytorch's checkpoint files as an sfmwb checkpoint (`sfmwb import-checkpoint`,
-scripts/study.py's reference runs): its networks, read and checked by
+workbench.study.reference's runs): its networks, read and checked by
 models.sfmlearner_import, wrapped in this project's checkpoint format with the config that
 evaluation needs (variant, views, the image size it was trained at)."""
 
