@@ -74,7 +74,7 @@ class DemoConfig:
     val_every: int | None = None
     """Validation (held-out abs rel in the log) every N steps; None: a third of the steps."""
     seed: int = 0
-    """Seed of the synthetic world, and of the demo's trainings (the ablation gives each run its own)."""
+    """Seed of the synthetic world, and of the demo's trainings (a TrainRun may give its own)."""
     checkpoint_every: int | None = None
     """last.pt every N steps (and at the end); None: half the steps. A run stopped between two
     checkpoints resumes from the earlier one, so parts of a long run want a small N."""
@@ -157,7 +157,7 @@ def _moving_auc(depth_report: dict, score: str) -> float | None:
 
 
 def _concurrent(n_variants: int) -> int:
-    """Trainings at a time: one per core at most (the ablation has more variants than cores)."""
+    """Trainings at a time: one per core at most (--variants may name more than there are cores)."""
     return max(1, min(n_variants, os.cpu_count() or 1))
 
 
@@ -236,11 +236,11 @@ def train_runs(
     deadline: float | None = None,
     prefix: str = "[demo]",
 ) -> dict[str, int]:
-    """Train `jobs` side by side, up to one `sfmwb train` process per core, each with
-    cores / n torch threads (two one-thread trainings make about twice the progress of one
-    two-thread training on 2 cores), each logging to RUN/train.log; the held-out scores are
-    echoed as they come. Raises WorkbenchError naming the log of any training that failed (the
-    others are stopped).
+    """Train `jobs` side by side as jobs of the project's runner (workbench.study.runner), up to
+    one `sfmwb train` process per core, each with cores / n torch threads (two one-thread
+    trainings make about twice the progress of one two-thread training on 2 cores), each logging
+    to RUN/train.log; the held-out scores are echoed as they come. Raises WorkbenchError naming
+    the log of the first training that failed (the others are stopped: ``on_failure="stop"``).
 
     A run folder from an earlier call is deleted (start afresh), unless `resume`: then a run
     whose last.pt has reached `cfg.steps` is not started again, and one with a last.pt continues
@@ -249,24 +249,45 @@ def train_runs(
     written atomically, so a killed run resumes from its last one) and the waiting ones are not
     started. Returns each job's step (by name): `cfg.steps` for a finished run, else the step of
     its last.pt (0: none)."""
-    import subprocess
-
-    from workbench.children import die_with_parent
+    from workbench.study.runner import Job, run_jobs, say
 
     for job in jobs:  # before anything starts: a folder holding the user's files is refused
         if not (resume and (job.run_dir / "last.pt").is_file()):
             _check_demo_run(job.run_dir)
     # the thread count depends on the jobs, not on how many are left, so every part of a run
     # trains with the same number of threads
-    concurrent = _concurrent(len(jobs))
     env = {**os.environ, "OMP_NUM_THREADS": str(_threads_each(len(jobs)))}
     steps = {job.name: checkpoint_step(job.run_dir) if resume else 0 for job in jobs}
-    waiting = [job for job in jobs if steps[job.name] < cfg.steps]
-    started = []  # (job, proc, log, log_path)
-    stopped: list[str] = []
-    shown: dict[str, int] = {}
+    todo = [
+        Job(j.name, _training_job(cfg, data, j, resume, env, prefix))
+        for j in jobs
+        if steps[j.name] < cfg.steps
+    ]
+    outcome = run_jobs(todo, _concurrent(len(jobs)), deadline, on_failure="stop")
+    outcome.raise_failures(named=False)  # the job's own message names its log
+    if outcome.stopped or outcome.not_started:
+        say(
+            f"{prefix} time budget reached: stopped {', '.join(outcome.stopped) or 'none'}; "
+            f"not started {', '.join(outcome.not_started) or 'none'}"
+        )
+    by_name = {job.name: job for job in jobs}
+    for name in outcome.results:
+        steps[name] = cfg.steps
+    for name in outcome.stopped:
+        steps[name] = checkpoint_step(by_name[name].run_dir)
+    return steps
 
-    def start(job: TrainRun) -> None:
+
+def _training_job(cfg: DemoConfig, data: Path, job: TrainRun, resume: bool, env: dict, prefix: str):
+    """The runner's job function of one training: (re)start or resume its `sfmwb train`, echo
+    its held-out scores, errors and warnings while it runs -> its exit status 0 (WorkbenchError
+    naming its log when it fails; Stopped at the deadline or when another training failed)."""
+    import subprocess
+
+    from workbench.children import die_with_parent
+    from workbench.study.runner import JobContext, say
+
+    def run(ctx: JobContext) -> int:
         run_dir = job.run_dir
         again = resume and (run_dir / "last.pt").is_file()
         if run_dir.exists() and not again:
@@ -275,68 +296,38 @@ def train_runs(
         argv = _train_argv(cfg, data, run_dir, job.record, job.variant, job.seed)
         if again:
             argv.append("--resume")
-        print(f"$ sfmwb {' '.join(argv)}", flush=True)
+        say(f"$ sfmwb {' '.join(argv)}")
         log_path = run_dir / "train.log"
-        shown[job.name] = len(log_path.read_text(errors="replace").splitlines()) if again else 0
-        log = open(log_path, "a" if again else "w")  # noqa: SIM115 (closed below, after the process ends)
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "workbench", *argv],
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            env=env,
-            preexec_fn=die_with_parent,  # a killed demo leaves no training running
-        )
-        started.append((job, proc, log, log_path))
+        shown = len(log_path.read_text(errors="replace").splitlines()) if again else 0
 
-    try:
-        while True:
-            if deadline is not None and time.monotonic() >= deadline:
-                for job, proc, _, _ in started:
-                    if proc.poll() is None:
-                        proc.terminate()
-                        proc.wait()
-                        stopped.append(job.name)
-                if stopped or waiting:
-                    print(
-                        f"{prefix} time budget reached: stopped {', '.join(stopped) or 'none'}; "
-                        f"not started {', '.join(job.name for job in waiting) or 'none'}",
-                        flush=True,
-                    )
-                waiting.clear()
-            while waiting and sum(p.poll() is None for _, p, _, _ in started) < concurrent:
-                start(waiting.pop(0))
-            for job, _, _, log_path in started:
-                lines = log_path.read_text(errors="replace").splitlines()
-                for line in lines[shown[job.name] :]:
-                    if "held-out depth abs rel" in line or line.startswith(("error", "warning")):
-                        print(f"{prefix}   {job.name}: {line}", flush=True)
-                shown[job.name] = len(lines)
-            failed = [
-                (job.name, lp, p.returncode)
-                for job, p, _, lp in started
-                if p.poll() not in (None, 0) and job.name not in stopped
-            ]
-            if failed:
-                name, lp, rc = failed[0]
-                raise WorkbenchError(f"{lp}: training {name} failed (exit {rc}); its log says why")
-            if not waiting and all(p.poll() is not None for _, p, _, _ in started):
-                break
-            time.sleep(1.0)
-    finally:
-        for _, proc, log, _ in started:
-            if proc.poll() is None:
-                proc.terminate()
-                proc.wait()
-            log.close()
-    for job, _, _, _ in started:
-        steps[job.name] = checkpoint_step(job.run_dir) if job.name in stopped else cfg.steps
-    return steps
+        def echo() -> None:
+            nonlocal shown
+            lines = log_path.read_text(errors="replace").splitlines()
+            for line in lines[shown:]:
+                if "held-out depth abs rel" in line or line.startswith(("error", "warning")):
+                    say(f"{prefix}   {job.name}: {line}")
+            shown = len(lines)
+
+        with open(log_path, "a" if again else "w") as log:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "workbench", *argv],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                env=env,
+                preexec_fn=die_with_parent,  # a killed demo leaves no training running
+            )
+            rc = ctx.wait(proc, echo)
+        if rc != 0:
+            raise WorkbenchError(f"{log_path}: training {job.name} failed (exit {rc}); its log says why")
+        return rc
+
+    return run
 
 
 def _foreign_files(run_dir: Path) -> list[str]:
     """What in `run_dir` neither `sfmwb train` nor the demo wrote (names, sorted)."""
     from workbench.atomic import is_own_temporary
-    from workbench.training.trainer import RUN_FILES
+    from workbench.training.start_checks import RUN_FILES
 
     ours = {*RUN_FILES, "train.log"}
     return sorted(p.name for p in run_dir.iterdir() if p.name not in ours and not is_own_temporary(p.name))
