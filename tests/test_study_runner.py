@@ -145,16 +145,27 @@ def test_an_interrupt_stops_the_children_and_is_raised_again():
     """Ctrl-C (or SIGTERM under sfmwb's handlers) in the main thread: every job's child is
     terminated, the threads end, and the interrupt goes on to the caller."""
     procs: dict[str, subprocess.Popen] = {}
+    give_up = threading.Event()
+
+    def interrupt_once_both_run() -> None:
+        # Not a fixed delay: on a loaded machine the jobs may not have started their children yet.
+        while len(procs) < 2 and not give_up.wait(0.05):
+            pass
+        if not give_up.is_set():
+            time.sleep(0.3)  # both in JobContext.wait
+            os.kill(os.getpid(), signal.SIGINT)
+
     old = signal.signal(signal.SIGINT, signal.default_int_handler)
-    timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT))
+    interrupter = threading.Thread(target=interrupt_once_both_run, daemon=True)
     try:
-        timer.start()
+        interrupter.start()
         t0 = time.monotonic()
         with pytest.raises(KeyboardInterrupt):
             run_jobs([_sleeper_job("a", procs), _sleeper_job("b", procs)], 2)
-        assert time.monotonic() - t0 < 20
+        assert time.monotonic() - t0 < 30
     finally:
-        timer.cancel()
+        give_up.set()
+        interrupter.join()
         signal.signal(signal.SIGINT, old)
         for p in procs.values():
             if p.poll() is None:

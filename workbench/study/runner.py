@@ -204,17 +204,30 @@ def run_jobs(
                 results[job.name] = value
             tell(JobEvent(job.name, "done", value))
 
-    threads = [threading.Thread(target=worker, daemon=True) for _ in range(max(1, min(parallel, len(jobs))))]
-    for t in threads:
-        t.start()
+    # Each thread sets its own event when it ends; the main thread waits on those, not on
+    # Thread.join: Python 3.11's join, interrupted by Ctrl-C, can mark a running thread as
+    # ended (bpo-45274), and the runner would return while a child still runs.
+    count = max(1, min(parallel, len(jobs)))
+    ended = [threading.Event() for _ in range(count)]
+
+    def thread_main(done: threading.Event) -> None:
+        try:
+            worker()
+        finally:
+            done.set()
+
+    threads = [threading.Thread(target=thread_main, args=(done,), daemon=True) for done in ended]
     try:
         for t in threads:
-            while t.is_alive():
-                t.join(timeout=0.2)  # a timed join: the main thread takes Ctrl-C / SIGTERM at once
+            t.start()  # inside the try: an interrupt while they start stops the ones started
+        for done in ended:
+            while not done.wait(timeout=0.2):  # timed: the main thread takes Ctrl-C / SIGTERM at once
+                pass
     except KeyboardInterrupt:
         cancel.set()  # every JobContext.wait terminates its process and raises Stopped
-        for t in threads:
-            t.join()
+        for t, done in zip(threads, ended, strict=True):
+            if t.ident is not None:  # it started, so it sets its event
+                done.wait()
         raise
     finished = {*results, *failures, *stopped}
     return RunOutcome(
