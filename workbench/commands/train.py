@@ -134,12 +134,9 @@ def run(args: argparse.Namespace) -> int:
     from workbench.training.trainer import train
 
     observers = []
-    if cfg.record:  # before the data and networks are set up: a bad target fails in seconds
-        from workbench.recording.stream import check_reachable, check_writable, is_live_target
+    if cfg.record:  # checked now, opened when training starts (after the run folder is locked)
         from workbench.recording.training import RecordingObserver
 
-        check_reachable(cfg.record) if is_live_target(cfg.record) else check_writable(cfg.record)
-        # opened when training starts, after the run folder is checked and locked
         observers.append(RecordingObserver.for_config(cfg))
     result = train(cfg, resume=args.resume, observers=observers)
     if result.rank != 0:

@@ -536,9 +536,15 @@ class RecordingObserver:
 
     @classmethod
     def for_config(cls, cfg: Any) -> RecordingObserver:
-        """The recording a TrainConfig asks for (cfg.record, its image cadence and sources)."""
+        """The recording a TrainConfig asks for (cfg.record, its image cadence and sources),
+        its target checked now (a viewer that answers, or a file that can be written: before
+        the data and networks are set up, so that a bad target fails in seconds) and opened
+        when training starts. Raises WorkbenchError naming the target."""
         from pathlib import Path
 
+        from workbench.recording.stream import check_reachable, check_writable, is_live_target
+
+        check_reachable(cfg.record) if is_live_target(cfg.record) else check_writable(cfg.record)
         return cls(
             cfg.record,
             run_name=Path(cfg.out).name or "train",
