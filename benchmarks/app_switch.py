@@ -11,8 +11,7 @@ Start-up: a 500-frame sequence (the synthetic frames repeated along a continuing
 three models whose predictions are already cached (a first start computes and caches them; that
 time is printed too): load the inputs and start the server, median of several starts.
 
-Run from the checkout, as a module (it uses the test suite's helpers, tests/support):
-.venv/bin/python -m benchmarks.app_switch [--frames 40] [--long-frames 500] [--switches 60]
+.venv/bin/python benchmarks/app_switch.py [--frames 40] [--long-frames 500] [--switches 60]
 """
 
 from __future__ import annotations
@@ -69,10 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     import cv2
 
     cv2.setNumThreads(1)  # as `sfmwb app` does
-    from tests.support.app import wait_idle, wait_rendered  # the test doubles
-    from tests.support.fake import write_predictions_from_gt
+    from workbench.app.headless import no_progress, wait_idle, wait_rendered
     from workbench.app.server import AppConfig, WorkbenchApp, load_inputs
     from workbench.data.synth import SynthConfig, generate
+    from workbench.evaluation.gt_predictions import write_predictions_from_gt
 
     quiet = lambda m: None  # noqa: E731
     work = Path(tempfile.mkdtemp(prefix="app_switch."))
@@ -146,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"start-up data: {args.long_frames} frames, 3 models ({time.perf_counter() - t:.1f} s to make)")
         cfg = AppConfig(data=long_root, models=long_models)
         t = time.perf_counter()
-        load_inputs(cfg, log=quiet, progress=_no_bar)
+        load_inputs(cfg, log=quiet, progress=no_progress)
         first = time.perf_counter() - t
         starts = []
         for _ in range(args.starts):
@@ -163,17 +162,6 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return 0
-
-
-def _no_bar(desc, total):
-    class Bar:
-        def update(self, n=1):
-            pass
-
-        def close(self):
-            pass
-
-    return Bar()
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ def main(argv: list[str]) -> int:
     for script in scripts:
         print(f"\n=== {script.name} ===", flush=True)
         t0 = time.perf_counter()
-        # as a module from the checkout: a benchmark may use the test suite's helpers (tests.support)
+        # each in its own process, run from the checkout
         rc = subprocess.call([sys.executable, "-m", f"{HERE.name}.{script.stem}"], cwd=HERE.parent)
         print(f"=== {script.name}: exit {rc}, {time.perf_counter() - t0:.0f} s ===", flush=True)
         if rc != 0:

@@ -17,12 +17,12 @@ refused with one line naming it, and nothing is written.
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import shlex
 import sys
 from pathlib import Path
+
+from workbench.atomic import figure_png
+from workbench.evaluation.report_figures import figure_main, read_named_report
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -36,23 +36,9 @@ METHODS = (  # pair key, label, dot marker, median line style
 )
 
 
-def _error(msg: str) -> int:
-    print(f"error: {msg}", file=sys.stderr)
-    return 2
-
-
 def load_report(spec: str) -> tuple[str, dict]:
     """'NAME=PATH' or 'PATH' -> (name, report); ValueError with one line naming the file otherwise."""
-    name, sep, path = spec.partition("=")
-    if not sep:
-        name, path = Path(spec).stem, spec
-    p = Path(path)
-    try:
-        report = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{p}: not a JSON report ({type(e).__name__})") from None
+    name, p, report = read_named_report(spec)
     if not isinstance(report, dict):
         raise ValueError(f"{p}: not a pose report (a JSON object with pairs and by_baseline)")
     pairs = report.get("pairs")
@@ -145,32 +131,19 @@ def plot(reports: list[tuple[str, dict]]) -> bytes:
     ax.grid(True, which="both", color="0.9", linewidth=0.6)
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
     fig.tight_layout()
-    from workbench.atomic import figure_png
-
     return figure_png(fig, dpi=100)
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("reports", nargs="+", help="NAME=REPORT.json (or REPORT.json: named by its stem)")
-    p.add_argument("--out", type=Path, default=ROOT / "docs" / "atde_baseline.png")
-    args = p.parse_args(argv)
-    print("$ " + shlex.join(["scripts/atde_baseline.py", *argv]), flush=True)
-    if len(args.reports) > len(COLOURS):
-        return _error(f"at most {len(COLOURS)} reports, got {len(args.reports)}")
-    try:
-        reports = [load_report(spec) for spec in args.reports]
-    except ValueError as e:
-        return _error(str(e))
-    from workbench.atomic import atomic_write_bytes
-    from workbench.errors import WorkbenchError
-
-    try:
-        atomic_write_bytes(args.out, plot(reports))
-    except WorkbenchError as e:
-        return _error(str(e))
-    print(f"wrote {args.out}")
-    return 0
+    return figure_main(
+        argv,
+        description=__doc__.splitlines()[0],
+        script="scripts/atde_baseline.py",
+        default_out=ROOT / "docs" / "atde_baseline.png",
+        max_reports=len(COLOURS),
+        load=load_report,
+        plot=plot,
+    )
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ code of commit 5190035 (before the motion mix existed) generated it. Its bytes d
 the files mean (images, depth, motion ids, flow, poses, K, the file list) within tolerances, not
 their bytes.
 
-    python -m scripts.default_world_reference [--code DIR]    # from the checkout (tests/support)
+    .venv/bin/python scripts/default_world_reference.py [--code DIR]
 
 --code DIR: a checkout of that commit (`git archive 5190035 | tar -x -C DIR`) to generate with;
 without it the current code generates (the test says that it must agree within tolerances).
@@ -21,6 +21,8 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from workbench.data.synth.world_reference import arrays_of_world, save_reference
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "tests" / "data" / "default_world_5190035.npz"
@@ -36,8 +38,6 @@ def main() -> int:
     p.add_argument("--code", default=str(ROOT), help="the checkout whose synth generates the world")
     p.add_argument("--out", default=str(OUT))
     args = p.parse_args()
-    from tests.support.world_reference import arrays_of_world, save_reference
-
     with tempfile.TemporaryDirectory() as tmp:
         world = Path(tmp) / "w"
         env = {**os.environ, "PYTHONPATH": str(Path(args.code).resolve())}

@@ -1,7 +1,7 @@
 """Where in the image a model's depth is wrong: median-scaled abs rel and the scaled depth's median
 ratio to the scan, in the left, centre and right third of every frame that has a depth file.
 
-    python scripts/depth_by_image_third.py DATA/SCENE RUN_A/last.pt [RUN_B/last.pt ...] [--json OUT]
+    python scripts/depth_by_image_third.py DATA/SCENE [RUN_A/last.pt ...] [--constant] [--json OUT]
 
 DATA/SCENE is a prepared scene folder with depth files (depth/NNNNNN.npy in metres, 0 = no
 reading). Each frame is median-scaled over all its readings under 80 m and clamped to the cap, as
@@ -21,57 +21,39 @@ import numpy as np
 
 from workbench.atomic import atomic_write_text
 from workbench.data.folders import load_scene
-from workbench.depth_metrics import DepthEvalConfig, compute_errors, resize_depth, valid_mask
 from workbench.errors import WorkbenchError
+from workbench.evaluation.image_thirds import THIRDS, third_errors
 from workbench.inference import load_model
-
-THIRDS = ("left", "centre", "right")
-# as `sfmwb eval depth` scores a frame (80 m cap, predictions clamped to it), without the crop
-EVAL = DepthEvalConfig(max_depth=80.0, crop="none")
-
-
-def third_errors(pred: np.ndarray, gt: np.ndarray) -> dict[str, dict[str, float]]:
-    """pred (h, w) depth, resized to gt (H, W) metres (0 = no reading) -> per third of the columns
-    {abs_rel, ratio (median of scaled pred / gt), n} after median scaling over the whole frame."""
-    valid = valid_mask(gt, EVAL)
-    if not valid.any():
-        raise WorkbenchError("a depth file with no reading up to 80 m")
-    pred = resize_depth(pred, gt.shape).astype(np.float64)
-    scaled = np.clip(pred * (np.median(gt[valid]) / np.median(pred[valid])), EVAL.min_depth, EVAL.max_depth)
-    W = gt.shape[1]
-    out = {}
-    for k, name in enumerate(THIRDS):
-        m = valid.copy()
-        m[:, : k * W // 3] = False
-        m[:, (k + 1) * W // 3 :] = False
-        if m.any():
-            out[name] = {
-                "abs_rel": compute_errors(gt[m], scaled[m])["abs_rel"],
-                "ratio": float(np.median(scaled[m] / gt[m])),
-                "n": int(m.sum()),
-            }
-    return out
 
 
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scene", type=Path)
-    ap.add_argument("checkpoints", type=Path, nargs="+")
+    ap.add_argument("checkpoints", type=Path, nargs="*")
+    ap.add_argument(
+        "--constant", action="store_true", help="a row for a constant depth too (a model that learns nothing)"
+    )
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
+    if not args.checkpoints and not args.constant:
+        ap.error("give a checkpoint or --constant")
     scene = load_scene(args.scene)
     if not scene.depth_frames:
         raise WorkbenchError(f"{args.scene / 'depth'}: no depth files (prepare the scene with depth first)")
     images = [scene.read_image(i) for i in scene.depth_frames]
     gts = [scene.read_depth(i).astype(np.float64) for i in scene.depth_frames]
     result = {}
-    for ckpt in args.checkpoints:
-        preds = load_model(ckpt, device="cpu").predict_depth(images)
+    rows = [("constant depth", None)] if args.constant else []
+    for name, ckpt in rows + [(str(c), c) for c in args.checkpoints]:
+        if ckpt is None:
+            preds = [np.ones(image.shape[:2]) for image in images]
+        else:
+            preds = load_model(ckpt, device="cpu").predict_depth(images)
         per_third: dict[str, list[dict]] = {t: [] for t in THIRDS}
         for gt, pred in zip(gts, preds, strict=True):
             for t, v in third_errors(pred, gt).items():
                 per_third[t].append(v)
-        result[str(ckpt)] = {
+        result[name] = {
             t: {
                 "abs_rel": float(np.mean([v["abs_rel"] for v in vs])),
                 "ratio": float(np.median([v["ratio"] for v in vs])),
@@ -81,9 +63,9 @@ def main(argv: list[str]) -> int:
             if vs
         }
         row = "  ".join(
-            f"{t}: abs rel {v['abs_rel']:.3f}, ratio {v['ratio']:.2f}" for t, v in result[str(ckpt)].items()
+            f"{t}: abs rel {v['abs_rel']:.3f}, ratio {v['ratio']:.2f}" for t, v in result[name].items()
         )
-        print(f"{ckpt}  ({len(images)} frames)\n    {row}")
+        print(f"{name}  ({len(images)} frames)\n    {row}")
     if args.json:
         atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
     return 0

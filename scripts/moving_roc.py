@@ -14,11 +14,11 @@ with a message naming it, and nothing is written.
 
 from __future__ import annotations
 
-import argparse
-import json
-import shlex
 import sys
 from pathlib import Path
+
+from workbench.atomic import figure_png
+from workbench.evaluation.report_figures import figure_main, read_named_report
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -39,23 +39,9 @@ STYLES = ("-", "--", ":", "-.")
 NETWORK_FREE = ("flow_residual",)  # evidence that does not depend on the checkpoint
 
 
-def _error(msg: str) -> int:
-    print(f"error: {msg}", file=sys.stderr)
-    return 2
-
-
 def load_report(spec: str) -> tuple[str, dict]:
     """'NAME=PATH' or 'PATH' -> (name, moving.by_class); ValueError naming the file otherwise."""
-    name, sep, path = spec.partition("=")
-    if not sep:
-        name, path = Path(spec).stem, spec
-    p = Path(path)
-    try:
-        report = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{p}: not a JSON report ({e})") from None
+    name, p, report = read_named_report(spec)
     by_class = report.get("moving", {}).get("by_class") if isinstance(report, dict) else None
     if not isinstance(by_class, dict):
         raise ValueError(
@@ -111,32 +97,19 @@ def plot(reports: list[tuple[str, dict]]) -> bytes:
     axes[0].set_ylabel("true-positive rate (movers of the class)")
     fig.suptitle("moving-object evidence per motion class (pooled pixels of the held-out frames; AUC)")
     fig.tight_layout(rect=(0, 0, 1, 0.95))
-    from workbench.atomic import figure_png
-
     return figure_png(fig, dpi=110)
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("reports", nargs="+", help="NAME=REPORT.json (or REPORT.json: named by its stem)")
-    p.add_argument("--out", type=Path, default=ROOT / "docs" / "moving_roc.png")
-    args = p.parse_args(argv)
-    print("$ " + shlex.join(["scripts/moving_roc.py", *argv]), flush=True)
-    if len(args.reports) > len(STYLES):
-        return _error(f"at most {len(STYLES)} reports, got {len(args.reports)}")
-    try:
-        reports = [load_report(spec) for spec in args.reports]
-    except ValueError as e:
-        return _error(str(e))
-    from workbench.atomic import atomic_write_bytes
-    from workbench.errors import WorkbenchError
-
-    try:
-        atomic_write_bytes(args.out, plot(reports))
-    except WorkbenchError as e:
-        return _error(str(e))
-    print(f"wrote {args.out}")
-    return 0
+    return figure_main(
+        argv,
+        description=__doc__.splitlines()[0],
+        script="scripts/moving_roc.py",
+        default_out=ROOT / "docs" / "moving_roc.png",
+        max_reports=len(STYLES),
+        load=load_report,
+        plot=plot,
+    )
 
 
 if __name__ == "__main__":

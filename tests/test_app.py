@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support.app import wait_idle, wait_rendered
+from support.app import no_progress, wait_idle, wait_rendered
 from support.fake import write_predictions_from_gt
 
 from workbench.app.cache import load_model_predictions
@@ -100,15 +100,7 @@ def test_predictions_are_cached_and_recomputed_when_changed(synth_root, tmp_path
 
     def progress(desc, total):
         calls.append(desc)
-
-        class Bar:
-            def update(self, n=1):
-                pass
-
-            def close(self):
-                pass
-
-        return Bar()
+        return no_progress(desc, total)
 
     first = load_model_predictions(PredictionsSource("m", pred), ds, progress=progress, log=lambda m: None)
     assert calls, "the first start computes weights and metrics"

@@ -137,17 +137,19 @@ def test_demo_models_in_browser(browser, make_synth, tmp_path):
     from test_diagnostics import _checkpoint
 
     from workbench.cli import main
-    from workbench.demo import VARIANTS
+    from workbench.demo import DEMO_VARIANTS
 
     demo = os.environ.get("SFMWB_APP_DEMO_OUT")  # an `sfmwb demo --out DIR` folder: its trained models
     if demo:
         data = Path(demo) / "data"
-        models = tuple((v, Path(demo) / "runs" / v / "last.pt") for v in VARIANTS)
-        evals = tuple((v, Path(demo) / "reports" / f"{v}-depth.json") for v in VARIANTS)
+        models = tuple((v, Path(demo) / "runs" / v / "last.pt") for v in DEMO_VARIANTS)
+        evals = tuple((v, Path(demo) / "reports" / f"{v}-depth.json") for v in DEMO_VARIANTS)
     else:
         data = make_synth(tmp_path / "data", scenes=1, frames=10, moving=3, seed=3)
         assert main(["essential", str(data), "--workers", "1", "--no-progress"]) == 0
-        models = tuple((v, _checkpoint(tmp_path / v / "best.pt", v, seed=k)) for k, v in enumerate(VARIANTS))
+        models = tuple(
+            (v, _checkpoint(tmp_path / v / "best.pt", v, seed=k)) for k, v in enumerate(DEMO_VARIANTS)
+        )
         evals = ()
     assert [n for n, _ in models] == ["ours", "sfmlearner-pytorch"]
     inputs = load_inputs(AppConfig(data=data, models=models, evals=evals), log=lambda m: None)

@@ -172,21 +172,17 @@ def test_weight_and_evidence_tiles_hold_real_maps(app):
 
 
 def test_epipolar_mask_figure_writes_a_png(drive, tmp_path):
+    import subprocess
     import sys
 
     import cv2
 
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        import epipolar_mask_figure
-    finally:
-        sys.path.remove(str(ROOT / "scripts"))
     data, ckpt = drive
     out = tmp_path / "fig.png"
-    assert (
-        epipolar_mask_figure.main([str(data), "--checkpoint", str(ckpt), "--count", "2", "--out", str(out)])
-        == 0
-    )
+    argv = [str(data), "--checkpoint", str(ckpt), "--count", "2", "--out", str(out)]
+    script = ROOT / "scripts" / "epipolar_mask_figure.py"  # as a user runs it
+    proc = subprocess.run([sys.executable, str(script), *argv], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
     img = cv2.imread(str(out))
     assert img is not None and img.shape[1] > 2 * img.shape[0] and img.std() > 10
 

@@ -65,6 +65,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "workbench.cli",
             "workbench.__main__",
             "workbench.demo",
+            "workbench.api",  # the Python face over the commands' runs
             "workbench.study.*",
         ),
     ),
@@ -80,10 +81,6 @@ UPWARD_ALLOWED: dict[tuple[str, str], str] = {
 HIDDEN_CYCLE_ALLOWED: dict[tuple[str, str], str] = {
     # (importer, imported): what should change so that the entry can go. (The CLI's subcommand
     # registry imports by computed name, which is not an edge here, so it needs no entry.)
-    ("workbench.evaluation.pose", "workbench.evaluation.report"): "move baseline_table and "
-    "reference_table from evaluation/pose.py into evaluation/report.py, the tables' home",
-    ("workbench.evaluation.report", "workbench.evaluation.pose"): "the same move: pose_summary "
-    "then finds both tables beside it",
 }
 
 

@@ -111,14 +111,18 @@ class TestReadOxtsFile:
         p = tmp_path / "0000000000.txt"
         oxts.write_oxts_file(p, packet)
         np.testing.assert_array_equal(oxts.read_oxts_file(p), packet)
-        assert len(oxts.OXTS_FIELDS) == 30 and oxts.OXTS_FIELDS[:6] == (
-            "lat",
-            "lon",
-            "alt",
-            "roll",
-            "pitch",
-            "yaw",
-        )
+        # the six values that make a pose lead the line, in dataformat.txt's order, and the
+        # indices the pose code reads them by point at them
+        by_name = {
+            "lat": oxts.LAT,
+            "lon": oxts.LON,
+            "alt": oxts.ALT,
+            "roll": oxts.ROLL,
+            "pitch": oxts.PITCH,
+            "yaw": oxts.YAW,
+        }
+        assert len(oxts.OXTS_FIELDS) == 30 and list(by_name.values()) == list(range(6))
+        assert [oxts.OXTS_FIELDS[i] for i in by_name.values()] == list(by_name)
 
     def test_missing_fields_are_named(self, tmp_path):
         p = self._write(tmp_path, " ".join(["1.0"] * 27) + "\n")

@@ -1,1 +1,2 @@
-"""Test doubles and hooks shared by the tests and the app benchmark (never imported by workbench/)."""
+"""Test doubles and hooks of the tests (never imported by workbench/, scripts/ or benchmarks/; what
+those share with the tests lives in the package and is imported here)."""

@@ -20,4 +20,5 @@ Parts, each one job:
   app through its typed ``RenderView``;
 - ``recordings``: training / evaluation .rrd files, scrubbed step by step;
 - ``server``: the running app, its callbacks and the render loop.
+- ``headless``: waiting on a running app without a browser (the tests and the app benchmark).
 """

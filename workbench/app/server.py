@@ -350,6 +350,11 @@ class WorkbenchApp:
         """Ask the render loop to show the newest state (returns at once)."""
         self._render_wanted.set()
 
+    @property
+    def shows_newest_state(self) -> bool:
+        """No render asked for is still to come, and the scene shows the state's newest version."""
+        return not self._render_wanted.is_set() and self.rendered_version == self.state.version
+
     def _render_loop(self) -> None:
         while not self._stop.is_set():
             if not self._render_wanted.wait(0.1):

@@ -13,8 +13,9 @@ the figure scripts read it here, and none of them assembles it.
 - :mod:`~workbench.diagnostics.moving`: ROC, AUC per frame, pooled and per motion class.
 """
 
+from workbench.diagnostics import maps
 from workbench.diagnostics.evidence import Prediction, SnippetEvidence, diagnose_scene_snippet
-from workbench.diagnostics.maps import (
+from workbench.diagnostics.maps import (  # noqa: F401 (re-exported: maps.__all__)
     EVIDENCE,
     MOVING_SCORES,
     Diagnostics,
@@ -40,27 +41,15 @@ from workbench.diagnostics.sources import (
 )
 
 __all__ = [
-    "E_SOURCES",
-    "Diagnostics",
-    "objective_for",
-    "ours_weight",
-    "from_objective",
-    "batch_e_source",
-    "diagnose",
-    "snippet_batch",
-    "ModelNetworks",
-    "diagnose_snippet",
-    "diagnose_prediction",
-    "snippet_score_maps",
-    "snippet_essential",
-    "frame_aucs",
-    "MOVING_SCORES",
-    "EVIDENCE",
-    "FLOW_SOURCES",
-    "MOTION_CLASSES",
-    "snippet_flow_residual",
-    "snippet_motion_classes",
+    *maps.__all__,  # the maps of a batch, every name of maps' own face
     "Prediction",
     "SnippetEvidence",
     "diagnose_scene_snippet",
+    "frame_aucs",
+    "E_SOURCES",
+    "FLOW_SOURCES",
+    "MOTION_CLASSES",
+    "snippet_essential",
+    "snippet_flow_residual",
+    "snippet_motion_classes",
 ]

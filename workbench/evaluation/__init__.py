@@ -13,5 +13,8 @@ each run takes whole), ``items`` (what is evaluated: depth images, pose sequence
 files), ``run_inputs`` (what the runs share: the output check, the checkpoint, a depth run's
 inputs read once, the recording's lifetime), ``run_depth``, ``run_pose``, ``run_moving`` (each
 ``run_*(cfg)`` one run, returning its report; ``run_moving``'s evidence maps, per motion class,
-come from ``workbench.diagnostics``).
+come from ``workbench.diagnostics``). ``report_figures``: the command line of the scripts that
+draw one PNG from such reports. ``image_thirds``: a frame's depth error per third of its columns;
+``gt_predictions``: predictions made from the ground truth, perturbed (the app's tests and
+benchmark).
 """

@@ -52,8 +52,6 @@ __all__ = [
     "summarize",
     "summarize_pairs",
     "pair_rows",
-    "baseline_table",
-    "reference_table",
     "chain_snippets",
 ]
 
@@ -402,56 +400,6 @@ def summarize_pairs(
             "atde_median": _nanmedian([a for r in refs for a in r.atde]),
         }
     return out
-
-
-def baseline_table(report: Mapping) -> str:
-    """The ``by_baseline`` bins of a report as a markdown table: per bin the pairs, the median
-    rotation, and the ATDE median / mean (pairs) of the five-point algorithm, the network and
-    the reference predictors that the report has."""
-    # the tables' one formatter (report.py); imported here so report.py stays the tables' home
-    from workbench.evaluation.report import _f, _table
-
-    bins = report.get("by_baseline", {}).get("bins", [])
-    names = [("atde_five_point", "five-point"), ("atde", "network")]
-    names += [(f"atde_{n}", n.replace("_", " ")) for n in report.get("reference_predictors", {})]
-    names = [(k, t) for k, t in names if any(b.get(f"n_{k}") for b in bins)]
-    header = ["baseline (m)", "pairs", "median rot (deg)"] + [f"ATDE {t} med / mean (n)" for _, t in names]
-    rows = []
-    for b in bins:
-        span = f"{b['lo']:g}-{b['hi']:g}" if b["hi"] is not None else f">= {b['lo']:g}"
-        rot = b.get("rotation_rad_median")
-        cells = [span, str(b["n_pairs"]), _f(None if rot is None else float(np.degrees(rot)), 2)]
-        for k, _ in names:
-            cells.append(f"{_f(b.get(f'{k}_median'))} / {_f(b.get(f'{k}_mean'))} ({b.get(f'n_{k}', 0)})")
-        rows.append(cells)
-    return _table(header, rows)
-
-
-def reference_table(report: Mapping) -> str:
-    """The report's ``reference_predictors`` beside its own ATE / ATDE, as a markdown table: what
-    poses that look at no image score on the same snippets."""
-    from workbench.evaluation.report import _f, _table
-
-    rows = []
-    if report.get("ate_mean") is not None or report.get("atde_mean") is not None:
-        rows.append(("evaluated", report))
-    rows += [
-        (name.replace("_", " ") + " (no image)", v)
-        for name, v in report.get("reference_predictors", {}).items()
-    ]
-    header = ["poses", "ATE sqrt(sum e^2)/n", "ATE true RMSE", "ATDE mean (rad)"]
-    return _table(
-        header,
-        [
-            [
-                name,
-                f"{_f(v.get('ate_mean'))} +- {_f(v.get('ate_std'))}",
-                _f(v.get("ate_rmse_mean")),
-                _f(v.get("atde_mean")),
-            ]
-            for name, v in rows
-        ],
-    )
 
 
 def chain_snippets(

@@ -16,6 +16,8 @@ __all__ = [
     "depth_summary",
     "pose_table",
     "pose_summary",
+    "baseline_table",
+    "reference_table",
     "moving_table",
     "pointcloud_table",
 ]
@@ -82,8 +84,6 @@ def depth_summary(report: Mapping[str, Any]) -> str:
 
 def pose_summary(report: Mapping[str, Any]) -> str:
     """The tables of a pose report: the summary, ATDE by baseline, and the reference predictors."""
-    from workbench.evaluation.pose import baseline_table, reference_table
-
     return "\n\n".join(
         [
             pose_table(report, report["length"]),
@@ -115,6 +115,51 @@ def pose_table(summary: Mapping[str, Any], length: int | None) -> str:
     )
     rows = [[n, ate, rmse, same, each]]
     return _table(header, rows)
+
+
+def baseline_table(report: Mapping) -> str:
+    """The ``by_baseline`` bins of a report as a markdown table: per bin the pairs, the median
+    rotation, and the ATDE median / mean (pairs) of the five-point algorithm, the network and
+    the reference predictors that the report has."""
+    bins = report.get("by_baseline", {}).get("bins", [])
+    names = [("atde_five_point", "five-point"), ("atde", "network")]
+    names += [(f"atde_{n}", n.replace("_", " ")) for n in report.get("reference_predictors", {})]
+    names = [(k, t) for k, t in names if any(b.get(f"n_{k}") for b in bins)]
+    header = ["baseline (m)", "pairs", "median rot (deg)"] + [f"ATDE {t} med / mean (n)" for _, t in names]
+    rows = []
+    for b in bins:
+        span = f"{b['lo']:g}-{b['hi']:g}" if b["hi"] is not None else f">= {b['lo']:g}"
+        rot = b.get("rotation_rad_median")
+        cells = [span, str(b["n_pairs"]), _f(None if rot is None else math.degrees(rot), 2)]
+        for k, _ in names:
+            cells.append(f"{_f(b.get(f'{k}_median'))} / {_f(b.get(f'{k}_mean'))} ({b.get(f'n_{k}', 0)})")
+        rows.append(cells)
+    return _table(header, rows)
+
+
+def reference_table(report: Mapping) -> str:
+    """The report's ``reference_predictors`` beside its own ATE / ATDE, as a markdown table: what
+    poses that look at no image score on the same snippets."""
+    rows = []
+    if report.get("ate_mean") is not None or report.get("atde_mean") is not None:
+        rows.append(("evaluated", report))
+    rows += [
+        (name.replace("_", " ") + " (no image)", v)
+        for name, v in report.get("reference_predictors", {}).items()
+    ]
+    header = ["poses", "ATE sqrt(sum e^2)/n", "ATE true RMSE", "ATDE mean (rad)"]
+    return _table(
+        header,
+        [
+            [
+                name,
+                f"{_f(v.get('ate_mean'))} +- {_f(v.get('ate_std'))}",
+                _f(v.get("ate_rmse_mean")),
+                _f(v.get("atde_mean")),
+            ]
+            for name, v in rows
+        ],
+    )
 
 
 def moving_table(summary: Mapping[str, Any]) -> str:

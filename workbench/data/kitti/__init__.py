@@ -29,7 +29,8 @@ finite values (naming the file and line), its rotations, a scan's size (16-byte 
 least one) and finite values.
 """
 
-from workbench.data.kitti.calibration import (
+from workbench.data.kitti import calibration, file_writers, odometry_sequences, raw_drives, velodyne
+from workbench.data.kitti.calibration import (  # noqa: F401 (re-exported: calibration.__all__)
     CalibFile,
     CamToCam,
     OdometryCalib,
@@ -40,20 +41,20 @@ from workbench.data.kitti.calibration import (
     read_odometry_calib,
     read_velo_to_cam,
 )
-from workbench.data.kitti.file_writers import (
+from workbench.data.kitti.file_writers import (  # noqa: F401 (re-exported: file_writers.__all__)
     write_calib_cam_to_cam,
     write_calib_imu_to_velo,
     write_calib_velo_to_cam,
     write_odometry_calib,
     write_velodyne,
 )
-from workbench.data.kitti.odometry_sequences import (
+from workbench.data.kitti.odometry_sequences import (  # noqa: F401 (re-exported: odometry_sequences.__all__)
     KITTI_ODOMETRY_K2,
     OdometrySequence,
     find_odometry_sequence,
     read_times,
 )
-from workbench.data.kitti.raw_drives import (
+from workbench.data.kitti.raw_drives import (  # noqa: F401 (re-exported: raw_drives.__all__)
     EigenEntry,
     RawDrive,
     list_raw_drives,
@@ -65,39 +66,17 @@ from workbench.data.kitti.raw_drives import (
     resolve_raw_image,
     splits_dir,
 )
-from workbench.data.kitti.velodyne import DEPTH_KINDS, raw_depth_map, read_velodyne, velodyne_depth_map
+from workbench.data.kitti.velodyne import (  # noqa: F401 (re-exported: velodyne.__all__)
+    DEPTH_KINDS,
+    raw_depth_map,
+    read_velodyne,
+    velodyne_depth_map,
+)
 
 __all__ = [
-    "CalibFile",
-    "read_calib_file",
-    "calib_values",
-    "CamToCam",
-    "read_cam_to_cam",
-    "read_velo_to_cam",
-    "read_imu_to_velo",
-    "read_velodyne",
-    "DEPTH_KINDS",
-    "velodyne_depth_map",
-    "raw_depth_map",
-    "OdometryCalib",
-    "read_odometry_calib",
-    "read_times",
-    "RawDrive",
-    "list_raw_drives",
-    "raw_frame_ids",
-    "splits_dir",
-    "EigenEntry",
-    "parse_eigen_file_line",
-    "read_eigen_files",
-    "read_test_scenes",
-    "read_static_frames",
-    "resolve_raw_image",
-    "OdometrySequence",
-    "find_odometry_sequence",
-    "KITTI_ODOMETRY_K2",
-    "write_calib_cam_to_cam",
-    "write_calib_velo_to_cam",
-    "write_calib_imu_to_velo",
-    "write_velodyne",
-    "write_odometry_calib",
+    *calibration.__all__,
+    *velodyne.__all__,
+    *odometry_sequences.__all__,
+    *raw_drives.__all__,
+    *file_writers.__all__,
 ]

@@ -15,7 +15,7 @@ from workbench.data.folders import read_matrix
 from workbench.data.static_frames import MotionConfig, thin_by_parallax
 from workbench.errors import WorkbenchError
 
-__all__ = ["PrepareConfig", "PrepareReport", "consecutive_runs", "intrinsics_from_values"]
+__all__ = ["PrepareConfig", "PrepareReport", "consecutive_runs", "strided_runs", "intrinsics_from_values"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,6 +75,18 @@ def consecutive_runs(ids: Iterable[int], step: int = 1) -> list[list[int]]:
         else:
             runs.append([i])
     return runs
+
+
+def strided_runs(
+    ids: Iterable[int], start: int, stride: int, min_run: int, stem: str
+) -> list[tuple[str, list[int]]]:
+    """The scenes of every `stride`-th frame: of the `ids` (original frame numbers) those with
+    ``(i - start) % stride == 0``, cut into runs where a frame of that step is missing, runs
+    shorter than `min_run` dropped -> [(scene name, run)], named `stem`, or ``stem_0``,
+    ``stem_1`` ... where there are several."""
+    runs = consecutive_runs([i for i in ids if (i - start) % stride == 0], step=stride)
+    runs = [r for r in runs if len(r) >= min_run]
+    return [(stem + (f"_{k}" if len(runs) > 1 else ""), r) for k, r in enumerate(runs)]
 
 
 def intrinsics_from_values(

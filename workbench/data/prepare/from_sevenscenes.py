@@ -19,7 +19,7 @@ from workbench.data.prepare.common import (
     PrepareConfig,
     PrepareReport,
     _thin,
-    consecutive_runs,
+    strided_runs,
 )
 from workbench.data.prepare.scene_writing import _check_kept_scene, _kept_existing, _write_scene
 from workbench.data.prepare.split_lists import _existing_scenes, _write_splits
@@ -98,10 +98,8 @@ def prepare_sevenscenes(
     # a gap in the numbering ends a run
     named_runs = []
     for phase in range(stride if phases else 1):
-        runs = consecutive_runs([f for f in frames if (f - lo) % stride == phase], step=stride)
-        runs = [r for r in runs if len(r) >= cfg.min_run]
         stem = f"{base}_p{phase}" if phases else base
-        named_runs += [(stem + (f"_{k}" if len(runs) > 1 else ""), r) for k, r in enumerate(runs)]
+        named_runs += strided_runs(frames, lo + phase, stride, cfg.min_run, stem)
     if not named_runs:
         raise WorkbenchError(f"{seq_dir}: fewer than {cfg.min_run} frames at stride {stride} in {lo}..{hi}")
     size = _check_sevenscenes_frames(seq, [at[f] for _, r in named_runs for f in r])

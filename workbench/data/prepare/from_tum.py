@@ -11,7 +11,7 @@ import numpy as np
 
 from workbench.data import tum
 from workbench.data.folders import read_image
-from workbench.data.prepare.common import DEFAULT_CONFIG_4_3, PrepareConfig, PrepareReport, consecutive_runs
+from workbench.data.prepare.common import DEFAULT_CONFIG_4_3, PrepareConfig, PrepareReport, strided_runs
 from workbench.data.prepare.scene_writing import _write_scene
 from workbench.data.prepare.split_lists import _existing_scenes, _write_splits
 from workbench.errors import WorkbenchError
@@ -48,15 +48,12 @@ def prepare_tum(
     if not usable:
         raise WorkbenchError(f"{root}: no frame has an associated ground-truth pose (groundtruth.txt)")
     # every `stride`-th frame of the original numbering, cut where a frame lacks ground truth
-    runs = consecutive_runs([i for i in usable if (i - usable[0]) % stride == 0], step=stride)
-    runs = [r for r in runs if len(r) >= cfg.min_run]
-    if not runs:
+    named_runs = strided_runs(usable, usable[0], stride, cfg.min_run, name or root.name)
+    if not named_runs:
         raise WorkbenchError(f"{root}: fewer than {cfg.min_run} usable frames at stride {stride}")
     report = PrepareReport(out=out)
     report.notes.append(f"{len(seq) - len(usable)} of {len(seq)} frames lack ground truth and were left out")
-    base = name or root.name
-    for k, run in enumerate(runs):
-        scene = base + (f"_{k}" if len(runs) > 1 else "")
+    for scene, run in named_runs:
 
         def load(i):
             d = tum.read_depth_png(seq.depth_paths[i]) if seq.depth_paths[i] is not None else None

@@ -35,7 +35,8 @@ What is written (see `writers` for the paths of each layout):
 Every scene is drawn from the seed sequence (seed, scene index): the same config gives the same
 bytes. Modules: ``config`` (SynthConfig), ``world`` (layout and trajectories), ``textures``
 (materials), ``render`` (ray casting, flow), ``lidar`` (the velodyne), ``writers`` (layouts),
-``generate`` (the driver).
+``generate`` (the driver), ``world_reference`` (a world's files as arrays, compared with a stored
+reference within tolerances).
 """
 
 from workbench.data.synth.config import LAYOUTS, SynthConfig

@@ -96,12 +96,59 @@ def _projection(K: np.ndarray, tx: float = 0.0) -> np.ndarray:
     return P
 
 
-class FoldersLayout:
-    """Sequence folders with ground truth, via workbench.data.folders.SceneWriter."""
+def _kitti_rig(K: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The KITTI rig of the rendered camera: T_cam0_velo (4, 4) (X_cam = R X_velo + T) and the
+    projections P0..P3 (3, 4): cameras 0 and 2 at the rendered one, 1 and 3 at the stereo
+    baseline to its right."""
+    from workbench.data.synth.lidar import velo_to_cam
+
+    R, T = velo_to_cam()
+    T_cam0_velo = np.eye(4)
+    T_cam0_velo[:3, :3], T_cam0_velo[:3, 3] = R, T
+    P = [_projection(K), _projection(K, -STEREO_BASELINE), _projection(K), _projection(K, -STEREO_BASELINE)]
+    return T_cam0_velo, P
+
+
+def _write_kitti_frame(f, stem: str, image: Path, velodyne: Path, depth: Path, motion: Path) -> None:
+    """One frame into a KITTI layout's folders: the RGB image, the scan (where the frame has
+    one), and our extensions, the depth (float32 .npy) and the moving-object ids (uint16 PNG)."""
+    _imwrite(image / f"{stem}.png", f.rgb)
+    if f.lidar is not None:
+        velodyne.mkdir(parents=True, exist_ok=True)
+        f.lidar.astype(np.float32).tofile(velodyne / f"{stem}.bin")
+    depth.mkdir(parents=True, exist_ok=True)
+    np.save(depth / f"{stem}.npy", f.depth.astype(np.float32))
+    _imwrite(motion / f"{stem}.png", f.motion.astype(np.uint16))
+
+
+class _Layout:
+    """What the layouts share: the names of the scenes written so far, the split files that
+    :meth:`finish` writes, and after an overwrite the removal of an earlier run's extra scenes
+    (:meth:`remove_stale`, per layout)."""
 
     def __init__(self, root: Path, K: np.ndarray, height: int, width: int, overwrite: bool):
         self.root, self.K, self.overwrite = root, K, overwrite
         self.names: list[str] = []
+
+    def finish(self, num_val: int) -> None:
+        """train.txt and val.txt (val: the last `num_val` scenes), the layout's own index of the
+        val scenes (:meth:`write_val_index`), then the stale scenes removed."""
+        n = len(self.names) - num_val
+        write_split(self.root, "train", self.names[:n])
+        write_split(self.root, "val", self.names[n:])
+        self.write_val_index(self.names[n:])
+        if self.overwrite:
+            self.remove_stale(self.root)
+
+    def write_val_index(self, val_names: list[str]) -> None:
+        """A layout's extra list of its val scenes' frames; none by default."""
+
+    def remove_stale(self, root: Path) -> None:
+        raise NotImplementedError
+
+
+class FoldersLayout(_Layout):
+    """Sequence folders with ground truth, via workbench.data.folders.SceneWriter."""
 
     def scene_path(self, k: int) -> Path:
         return self.root / f"synth_{k:03d}"
@@ -125,38 +172,20 @@ class FoldersLayout:
         self.names.append(final.name)
         return final
 
-    def finish(self, num_val: int) -> None:
-        n = len(self.names) - num_val
-        write_split(self.root, "train", self.names[:n])
-        write_split(self.root, "val", self.names[n:])
-        if self.overwrite:
-            self.remove_stale(self.root)
-
     def remove_stale(self, root: Path) -> None:
         _remove_stale(root, r"synth_\d{3}", set(self.names))
 
 
-class KittiRawLayout:
+class KittiRawLayout(_Layout):
     """KITTI raw: one date folder with the calibration, drives below it."""
 
     def __init__(self, root: Path, K: np.ndarray, height: int, width: int, overwrite: bool):
-        from workbench.data.synth.lidar import velo_to_cam
-
-        self.root, self.K, self.overwrite = root, K, overwrite
-        self.date_dir = root / KITTI_DATE
-        self.names: list[str] = []
         from workbench.data.kitti import write_calib_cam_to_cam, write_calib_velo_to_cam
 
-        R, T = velo_to_cam()
-        T_cam0_velo = np.eye(4)
-        T_cam0_velo[:3, :3], T_cam0_velo[:3, 3] = R, T
-        P = {
-            0: _projection(K),
-            1: _projection(K, -STEREO_BASELINE),
-            2: _projection(K),
-            3: _projection(K, -STEREO_BASELINE),
-        }
-        write_calib_cam_to_cam(self.date_dir / "calib_cam_to_cam.txt", P, (height, width))
+        super().__init__(root, K, height, width, overwrite)
+        self.date_dir = root / KITTI_DATE
+        T_cam0_velo, P = _kitti_rig(K)
+        write_calib_cam_to_cam(self.date_dir / "calib_cam_to_cam.txt", dict(enumerate(P)), (height, width))
         write_calib_velo_to_cam(self.date_dir / "calib_velo_to_cam.txt", T_cam0_velo)
         imu = ["calib_time: 01-Jan-2000 12:00:00", f"R: {_num(np.eye(3))}", f"T: {_num(np.zeros(3))}"]
         atomic_write_text(self.date_dir / "calib_imu_to_velo.txt", "\n".join(imu) + "\n")
@@ -177,19 +206,18 @@ class KittiRawLayout:
     def write_scene(self, k: int, frames) -> Path:
         final = self.scene_path(k)
         with atomic_directory(final, overwrite=self.overwrite) as tmp:
-            poses, n = [], 0
+            poses = []
             for i, f in enumerate(frames):
-                stem = f"{i:010d}"
-                _imwrite(tmp / "image_02" / "data" / f"{stem}.png", f.rgb)
-                if f.lidar is not None:
-                    (tmp / "velodyne_points" / "data").mkdir(parents=True, exist_ok=True)
-                    f.lidar.astype(np.float32).tofile(tmp / "velodyne_points" / "data" / f"{stem}.bin")
-                (tmp / "depth_02" / "data").mkdir(parents=True, exist_ok=True)
-                np.save(tmp / "depth_02" / "data" / f"{stem}.npy", f.depth.astype(np.float32))
-                _imwrite(tmp / "motion_02" / "data" / f"{stem}.png", f.motion.astype(np.uint16))
+                _write_kitti_frame(
+                    f,
+                    f"{i:010d}",
+                    tmp / "image_02" / "data",
+                    tmp / "velodyne_points" / "data",
+                    tmp / "depth_02" / "data",
+                    tmp / "motion_02" / "data",
+                )
                 poses.append(f.pose)
-                n += 1
-            stamps = self._timestamps(n)
+            stamps = self._timestamps(len(poses))
             (tmp / "image_02" / "timestamps.txt").write_text(stamps)
             if (tmp / "velodyne_points").is_dir():
                 (tmp / "velodyne_points" / "timestamps.txt").write_text(stamps)
@@ -197,39 +225,24 @@ class KittiRawLayout:
         self.names.append(final.name)
         return final
 
-    def finish(self, num_val: int) -> None:
-        n = len(self.names) - num_val
-        write_split(self.root, "train", self.names[:n])
-        write_split(self.root, "val", self.names[n:])
+    def write_val_index(self, val_names: list[str]) -> None:
+        """test_files.txt: the val drives' frames, as SfMLearner's test_files_eigen.txt."""
         lines = []
-        for name in self.names[n:]:
+        for name in val_names:
             images = sorted((self.date_dir / name / "image_02" / "data").glob("*.png"))
             lines += [f"{KITTI_DATE}/{name}/image_02/data/{p.name}\n" for p in images]
         atomic_write_text(self.root / "test_files.txt", "".join(lines))
-        if self.overwrite:
-            self.remove_stale(self.root)
 
     def remove_stale(self, root: Path) -> None:
         _remove_stale(root / KITTI_DATE, KITTI_DATE + r"_drive_\d{4}_sync", set(self.names))
 
 
-class KittiOdometryLayout:
+class KittiOdometryLayout(_Layout):
     """KITTI odometry: sequences/NN and poses/NN.txt."""
 
     def __init__(self, root: Path, K: np.ndarray, height: int, width: int, overwrite: bool):
-        from workbench.data.synth.lidar import velo_to_cam
-
-        self.root, self.K, self.overwrite = root, K, overwrite
-        self.names: list[str] = []
-        R, T = velo_to_cam()
-        self.Tr = np.eye(4)
-        self.Tr[:3, :3], self.Tr[:3, 3] = R, T
-        self.P = [
-            _projection(K),
-            _projection(K, -STEREO_BASELINE),
-            _projection(K),
-            _projection(K, -STEREO_BASELINE),
-        ]
+        super().__init__(root, K, height, width, overwrite)
+        self.Tr, self.P = _kitti_rig(K)
 
     def scene_path(self, k: int) -> Path:
         return self.root / "sequences" / f"{k:02d}"
@@ -241,27 +254,15 @@ class KittiOdometryLayout:
         poses = []
         with atomic_directory(final, overwrite=self.overwrite) as tmp:
             for i, f in enumerate(frames):
-                stem = f"{i:06d}"
-                _imwrite(tmp / "image_2" / f"{stem}.png", f.rgb)
-                if f.lidar is not None:
-                    (tmp / "velodyne").mkdir(exist_ok=True)
-                    f.lidar.astype(np.float32).tofile(tmp / "velodyne" / f"{stem}.bin")
-                (tmp / "depth_2").mkdir(exist_ok=True)
-                np.save(tmp / "depth_2" / f"{stem}.npy", f.depth.astype(np.float32))
-                _imwrite(tmp / "motion_2" / f"{stem}.png", f.motion.astype(np.uint16))
+                _write_kitti_frame(
+                    f, f"{i:06d}", tmp / "image_2", tmp / "velodyne", tmp / "depth_2", tmp / "motion_2"
+                )
                 poses.append(f.pose)
             write_odometry_calib(tmp / "calib.txt", self.P, self.Tr)
             (tmp / "times.txt").write_text("".join(f"{i * FRAME_DT:.6e}\n" for i in range(len(poses))))
         atomic_write_text(self.root / "poses" / f"{k:02d}.txt", format_poses(np.stack(poses)))
         self.names.append(final.name)
         return final
-
-    def finish(self, num_val: int) -> None:
-        n = len(self.names) - num_val
-        write_split(self.root, "train", self.names[:n])
-        write_split(self.root, "val", self.names[n:])
-        if self.overwrite:
-            self.remove_stale(self.root)
 
     def remove_stale(self, root: Path) -> None:
         _remove_stale(root / "sequences", r"\d{2}", set(self.names))
