@@ -2,7 +2,7 @@
 
 Public face: ``ObjectiveConfig``, ``ObjectiveOutput``, ``compute_objective(outputs, batch, cfg)``
 (``objective_of_tensors`` for the tensors themselves), ``Objective`` and the
-presets ``VARIANTS`` / ``variant_config``; the terms live in ``losses.photometric``,
+presets ``OBJECTIVE_PRESETS`` / ``variant_config``; the terms live in ``losses.photometric``,
 ``losses.epipolar``, ``losses.smoothness`` and ``losses.explainability``. The names are resolved
 on first use, so that ``losses.config`` and ``losses.variants`` (no torch) load without torch:
 ``sfmwb train --help`` builds its options from them.
@@ -16,7 +16,7 @@ _HOME = {
     "compute_objective": "losses.objective",
     "objective_of_tensors": "losses.objective",
     "ObjectiveConfig": "losses.config",
-    "VARIANTS": "losses.variants",
+    "OBJECTIVE_PRESETS": "losses.variants",
     "variant_config": "losses.variants",
     "variant_names": "losses.variants",
 }

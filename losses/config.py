@@ -1,9 +1,10 @@
 """The objective's typed configuration, without torch (``sfmwb train`` builds its options from it).
 
 ``ObjectiveConfig`` says what ``losses.objective.compute_objective`` computes; the presets by name
-are ``losses.variants.VARIANTS``. A run's is ``workbench.training.config.TrainConfig.objective_config``:
-complete, nested in the run's config (its variant's preset with the run's overrides, made once when
-the TrainConfig is), dumped with it to config.json and loaded back by ``TrainConfig.from_dict``.
+are ``losses.variants.OBJECTIVE_PRESETS``. A run's is
+``workbench.training.config.TrainConfig.objective_config``: complete, nested in the run's config
+(its variant's preset with the run's overrides, made once when the TrainConfig is), dumped with it
+to config.json and loaded back by ``TrainConfig.from_dict``.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ _POSITIVE = finite_float(0.0, min_inclusive=False)
 
 @dataclasses.dataclass(frozen=True)
 class ObjectiveConfig:
-    """What the objective computes; presets in ``losses.variants.VARIANTS``. Each field's help
+    """What the objective computes; presets in ``losses.variants.OBJECTIVE_PRESETS``. Each field's help
     (``metadata["help"]``) is also its ``sfmwb train`` option's help (``--max-residual``)."""
 
     weighting: Literal["epipolar", "explainability", "none"] = _f(

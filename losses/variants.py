@@ -47,9 +47,9 @@ import dataclasses
 from losses.config import ObjectiveConfig
 from workbench.errors import WorkbenchError
 
-__all__ = ["VARIANTS", "variant_config", "variant_names"]
+__all__ = ["OBJECTIVE_PRESETS", "variant_config", "variant_names"]
 
-VARIANTS: dict[str, ObjectiveConfig] = {
+OBJECTIVE_PRESETS: dict[str, ObjectiveConfig] = {
     "ours": ObjectiveConfig(
         weighting="epipolar", smoothness="edge_aware", smooth_weight=0.2, normalize_disp=True
     ),
@@ -94,15 +94,15 @@ VARIANTS: dict[str, ObjectiveConfig] = {
 
 
 def variant_names() -> list[str]:
-    return list(VARIANTS)
+    return list(OBJECTIVE_PRESETS)
 
 
 def variant_config(name: str, **overrides) -> ObjectiveConfig:
     """The preset `name`, with fields replaced by `overrides` (e.g. ``residual="sampson"``)."""
-    if name not in VARIANTS:
-        raise WorkbenchError(f"unknown variant {name!r}; choose one of {', '.join(VARIANTS)}")
+    if name not in OBJECTIVE_PRESETS:
+        raise WorkbenchError(f"unknown variant {name!r}; choose one of {', '.join(OBJECTIVE_PRESETS)}")
     fields = {f.name for f in dataclasses.fields(ObjectiveConfig)}
     unknown = sorted(set(overrides) - fields)
     if unknown:
         raise WorkbenchError(f"unknown objective option(s) {unknown}; known: {sorted(fields)}")
-    return dataclasses.replace(VARIANTS[name], **overrides)
+    return dataclasses.replace(OBJECTIVE_PRESETS[name], **overrides)

@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 
 from workbench.errors import WorkbenchError
+from workbench.study.scripts import exit_status
 
 
 def _mean(values: list) -> float | None:
@@ -87,27 +88,27 @@ def ablation_table(results: dict) -> str:
     return results_table({"variants": rows})
 
 
+def _report(study: Path, work: Path, json_out: str | None) -> None:
+    """Print the table of the study's runs (and write its numbers to `json_out` unless None)."""
+    results = collect(study, work)
+    print(f"[ablation] {results['study']}: held-out synthetic scenes (depth median-scaled, 80 m cap)")
+    print(ablation_table(results))
+    constant = results["constant_depth_abs_rel"]
+    if constant is not None:
+        print(f"\nconstant depth (the score of a model that has learned nothing): abs rel {constant:.4f}")
+    if json_out is not None:
+        from workbench.atomic import atomic_write_json
+
+        print(f"[ablation] wrote {atomic_write_json(Path(json_out), results)}")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("study", help="the study folder (docs/results/ablation)")
     p.add_argument("--work", required=True, help="the --work of its `sfmwb study run`")
     p.add_argument("--json", default=None, help="also write the table's numbers to this JSON file")
     args = p.parse_args(argv)
-    try:
-        results = collect(Path(args.study), Path(args.work))
-        print(f"[ablation] {results['study']}: held-out synthetic scenes (depth median-scaled, 80 m cap)")
-        print(ablation_table(results))
-        constant = results["constant_depth_abs_rel"]
-        if constant is not None:
-            print(f"\nconstant depth (the score of a model that has learned nothing): abs rel {constant:.4f}")
-        if args.json is not None:
-            from workbench.atomic import atomic_write_json
-
-            print(f"[ablation] wrote {atomic_write_json(Path(args.json), results)}")
-    except WorkbenchError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return 0
+    return exit_status(lambda: _report(Path(args.study), Path(args.work), args.json))
 
 
 if __name__ == "__main__":

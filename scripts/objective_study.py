@@ -33,6 +33,7 @@ import sys
 from pathlib import Path
 
 from workbench.errors import WorkbenchError
+from workbench.study.scripts import exit_status
 
 STUDIES = ("objective", "objective_seeds", "objective_world1")
 SEED_SETS = ("sfmlearner-pytorch", "ours")
@@ -247,6 +248,22 @@ def plot(runs: list[dict], path: Path, constant: float | None) -> Path:
     return atomic_write_bytes(path, figure_png(fig, dpi=100))
 
 
+def _report(results: str, work: Path | None, plot_path: Path) -> None:
+    """Print the table of the three studies' runs (with the gradient ratios where `work` is
+    given) and draw the figure at `plot_path`; WorkbenchError where there are no records."""
+    runs, constant = load_runs(Path(results))
+    if not runs:
+        raise WorkbenchError(
+            f"{results}: no run records of {', '.join(STUDIES)} (sfmwb study run them first)"
+        )
+    if work is not None:
+        add_gradient_ratios(runs, work)
+    if constant is not None:
+        print(f"constant depth: held-out abs rel {constant:.4f}\n")
+    print(table(runs))
+    print(f"\nplot: {plot(runs, plot_path, constant)}")
+
+
 def main(argv: list[str] | None = None) -> int:
     root = Path(__file__).resolve().parents[1]
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -258,22 +275,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--plot", default=str(root / "docs" / "objective_study.png"), help="the figure to write")
     args = p.parse_args(argv)
-    try:
-        runs, constant = load_runs(Path(args.results))
-        if not runs:
-            raise WorkbenchError(
-                f"{args.results}: no run records of {', '.join(STUDIES)} (sfmwb study run them first)"
-            )
-        if args.work is not None:
-            add_gradient_ratios(runs, Path(args.work))
-        if constant is not None:
-            print(f"constant depth: held-out abs rel {constant:.4f}\n")
-        print(table(runs))
-        print(f"\nplot: {plot(runs, Path(args.plot), constant)}")
-    except WorkbenchError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return 0
+    work = None if args.work is None else Path(args.work)
+    return exit_status(lambda: _report(args.results, work, Path(args.plot)))
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ import json
 import pytest
 
 from losses.config import ObjectiveConfig
-from losses.variants import VARIANTS
+from losses.variants import OBJECTIVE_PRESETS
 from workbench.errors import WorkbenchError
 from workbench.training.config import PRESETS, VARIANT_NAMES, TrainConfig
 
@@ -47,8 +47,8 @@ class TestPresets:
         for name, preset in PRESETS.items():
             assert isinstance(preset, TrainConfig) and preset.variant == name
             assert isinstance(preset.objective_config, ObjectiveConfig)
-            assert preset.objective_config == VARIANTS[name]
-            assert TrainConfig(variant=name).objective_config == VARIANTS[name]
+            assert preset.objective_config == OBJECTIVE_PRESETS[name]
+            assert TrainConfig(variant=name).objective_config == OBJECTIVE_PRESETS[name]
 
     def test_ours_paper_differs_from_ours_in_its_preset_only_by_batch_norm(self):
         ours, paper = PRESETS["ours"], PRESETS["ours-paper"]
@@ -70,7 +70,7 @@ class TestPresets:
         cfg = TrainConfig.preset("sfmlearner-pytorch", steps=7, objective={"weighting": "epipolar"})
         assert cfg.steps == 7 and cfg.variant == "sfmlearner-pytorch"
         assert cfg.objective_config == dataclasses.replace(
-            VARIANTS["sfmlearner-pytorch"], weighting="epipolar"
+            OBJECTIVE_PRESETS["sfmlearner-pytorch"], weighting="epipolar"
         )
         assert cfg.variant_spec.needs_essential and not cfg.variant_spec.explainability
         with pytest.raises(WorkbenchError, match="unknown variant 'nope'"):
@@ -178,7 +178,7 @@ class TestRoundTrip:
         assert isinstance(o.smooth_decay, float) and isinstance(o.max_residual, float)
         assert o.smoothness == "second_order" and o.smooth_weight == 0.1  # the rest is the preset's
         plain = _cli_config("--variant", "sfmlearner-pytorch")
-        assert plain.objective_config == VARIANTS["sfmlearner-pytorch"]
+        assert plain.objective_config == OBJECTIVE_PRESETS["sfmlearner-pytorch"]
         assert plain == TrainConfig.preset("sfmlearner-pytorch", data="DATA", out="RUN", batch_norm="auto")
 
 
@@ -226,8 +226,11 @@ class TestStoredByOlderVersions:
         for d in (items, as_dict, as_tuple):
             o = TrainConfig.from_dict(d).objective_config
             assert (o.residual, o.max_residual, o.weighting) == ("sampson", 3.0, "epipolar")
-        assert TrainConfig.from_dict({"variant": "sfmlearner"}).objective_config == VARIANTS["sfmlearner"]
-        assert TrainConfig.from_dict({}).objective_config == VARIANTS["ours"]
+        assert (
+            TrainConfig.from_dict({"variant": "sfmlearner"}).objective_config
+            == OBJECTIVE_PRESETS["sfmlearner"]
+        )
+        assert TrainConfig.from_dict({}).objective_config == OBJECTIVE_PRESETS["ours"]
 
     def test_an_option_a_dump_predates_reads_as_the_code_then_ran(self):
         d = TrainConfig(variant="norm-only").to_dict()

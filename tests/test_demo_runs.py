@@ -12,13 +12,13 @@ import time
 
 import pytest
 
-from workbench.demo import PRESETS, TrainRun, _concurrent, checkpoint_step, train_runs
+from workbench.demo import SCHEDULES, TrainRun, _concurrent, checkpoint_step, train_runs
 from workbench.errors import WorkbenchError
 
 # a world and schedule of seconds: 32x96, batch 2, a checkpoint every step
 TINY = dataclasses.replace(
-    PRESETS["quick"], scenes=2, val_scenes=1, frames=6, height=32, width=96, moving=1, steps=1, batch_size=2,
-    val_every=1, checkpoint_every=1,
+    SCHEDULES["quick"], scenes=2, val_scenes=1, frames=6, height=32, width=96, moving=1, steps=1,
+    batch_size=2, val_every=1, checkpoint_every=1,
 )  # fmt: skip
 
 

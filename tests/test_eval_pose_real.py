@@ -19,22 +19,13 @@ import pytest
 from support.checkpoints import random_checkpoint
 
 from workbench.cli import main
+from workbench.demo import POSE_KEYS
 from workbench.evaluation import pose as P
 
 FRAMES = range(60, 66)
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "atde_baseline.py"
-OLD_KEYS = (
-    "ate_mean",
-    "ate_std",
-    "ate_rmse_mean",
-    "atde_mean",
-    "atde_five_point_mean",
-    "atde_common_mean",
-    "atde_five_point_common_mean",
-    "n_pairs_common",
-    "n_snippets",
-    "snippets",
-)
+# the keys workbench.demo.results_entry reads, and the snippets
+OLD_KEYS = (*POSE_KEYS, "n_snippets", "snippets")
 
 
 # KITTI's poses have 7 significant digits, so their rotations are orthonormal to ~1e-7 only: the

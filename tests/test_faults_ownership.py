@@ -110,10 +110,10 @@ def test_demo_refuses_a_run_folder_holding_the_users_files(capsys, tmp_path):
     run_dir.mkdir(parents=True)
     (run_dir / "my-notes.txt").write_text("mine")
     (run_dir / "last.pt").write_bytes(b"x")  # not a resume: the demo would start afresh
-    from workbench.demo import PRESETS, TrainRun, train_runs
+    from workbench.demo import SCHEDULES, TrainRun, train_runs
     from workbench.errors import WorkbenchError
 
-    cfg = PRESETS["quick"]
+    cfg = SCHEDULES["quick"]
     with pytest.raises(WorkbenchError, match=r"my-notes\.txt.*nothing was changed") as e:
         train_runs(cfg, tmp_path / "data", [TrainRun(name="ours", variant="ours", run_dir=run_dir, seed=0)])
     assert str(run_dir) in str(e.value)

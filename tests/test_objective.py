@@ -8,7 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from losses import VARIANTS, ObjectiveConfig, objective_of_tensors, variant_config
+from losses import OBJECTIVE_PRESETS, ObjectiveConfig, objective_of_tensors, variant_config
 from losses.objective import MAP_KEYS, TERM_KEYS, Objective
 from workbench.errors import WorkbenchError
 from workbench.geometry import essential_from_pose, inverse_warp, pose_vec_to_mat
@@ -55,7 +55,7 @@ def random_inputs(seed=0, extreme=False):
     return tgt, src, disps, vec, E, E_valid, masks
 
 
-@pytest.mark.parametrize("name", list(VARIANTS))
+@pytest.mark.parametrize("name", list(OBJECTIVE_PRESETS))
 def test_keys_and_shapes(name):
     cfg = variant_config(name)
     tgt, src, disps, vec, E, E_valid, masks = random_inputs()
@@ -102,7 +102,7 @@ def test_keys_and_shapes(name):
 
 def test_total_is_the_documented_sum():
     tgt, src, disps, vec, E, E_valid, masks = random_inputs()
-    for name in VARIANTS:
+    for name in OBJECTIVE_PRESETS:
         cfg = variant_config(name)
         out = objective_of_tensors(
             cfg, tgt, src, disps, pose_vec_to_mat(vec), make_K(), E, E_valid, masks, **flow_kw(cfg, src)
@@ -117,7 +117,7 @@ def test_total_is_the_documented_sum():
         torch.testing.assert_close(out.total, want)
 
 
-@pytest.mark.parametrize("name", list(VARIANTS) + ["sampson"])
+@pytest.mark.parametrize("name", list(OBJECTIVE_PRESETS) + ["sampson"])
 @pytest.mark.parametrize("seed", [0, 1])
 def test_gradients_finite_for_random_and_extreme_inputs(name, seed):
     cfg = variant_config("ours", residual="sampson") if name == "sampson" else variant_config(name)
@@ -180,7 +180,7 @@ def test_mask_of_ones_reduces_sfmlearner_to_noexp():
 
 
 def test_variant_presets_follow_the_table():
-    v = VARIANTS
+    v = OBJECTIVE_PRESETS
     assert (v["ours"].weighting, v["ours"].smoothness, v["ours"].smooth_weight, v["ours"].normalize_disp) == (
         "epipolar",
         "edge_aware",
@@ -283,7 +283,7 @@ def gt_objective(name, depth, tgt, src, T, K, E, gt_depth=None):
     )
 
 
-@pytest.mark.parametrize("name", list(VARIANTS))
+@pytest.mark.parametrize("name", list(OBJECTIVE_PRESETS))
 def test_ground_truth_beats_perturbed_depth(name):
     tgt, src, depth, T, K, E = static_scene()
     g = torch.Generator().manual_seed(3)

@@ -9,7 +9,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from losses import VARIANTS, objective_of_tensors, variant_config
+from losses import OBJECTIVE_PRESETS, objective_of_tensors, variant_config
 from workbench.data.folders import load_scene
 from workbench.fivepoint_kernels import estimate_essential
 
@@ -82,7 +82,7 @@ def test_five_point_e_usable(batch):
     assert batch["E_valid"].all()
 
 
-@pytest.mark.parametrize("name", list(VARIANTS))
+@pytest.mark.parametrize("name", list(OBJECTIVE_PRESETS))
 def test_ground_truth_depth_and_pose_beat_perturbed_depth(batch, name):
     depth = batch["depth"]
     g = torch.Generator().manual_seed(0)

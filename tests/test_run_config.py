@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from support.cli_faults import cli, error_line
 
-from losses.variants import VARIANTS
+from losses.variants import OBJECTIVE_PRESETS
 from workbench.errors import WorkbenchError
 from workbench.training.config import VARIANT_NAMES, TrainConfig
 
@@ -114,7 +114,7 @@ class TestPrecedence:
             1e-3,
         )
         assert cfg.width == TrainConfig.width and cfg.batch_norm == "auto"  # not in the file: the default
-        expected = {**VARIANTS["sfmlearner"].as_dict(), "residual": "sampson", "smooth_weight": 0.3}
+        expected = {**OBJECTIVE_PRESETS["sfmlearner"].as_dict(), "residual": "sampson", "smooth_weight": 0.3}
         assert cfg.objective_config.as_dict() == expected
         assert (cfg.data, cfg.out) == ("DATA", "RUN")
 
@@ -131,7 +131,7 @@ class TestPrecedence:
 
     def test_another_variant_on_the_command_line_takes_its_preset_and_the_files_fields(self, run_toml):
         cfg = _resolved("--config", run_toml, "--variant", "ours")
-        expected = {**VARIANTS["ours"].as_dict(), "residual": "sampson", "smooth_weight": 0.3}
+        expected = {**OBJECTIVE_PRESETS["ours"].as_dict(), "residual": "sampson", "smooth_weight": 0.3}
         assert cfg.variant == "ours" and cfg.objective_config.as_dict() == expected
         assert cfg.steps == 5
 
@@ -223,8 +223,12 @@ class TestObserversGetTheTypedConfig:
         info = RunInfo(config=cfg.to_dict(), out="RUN", start_step=0, total_steps=3, variant="ours")
         assert info.config == cfg and run_config(info) is info.config
         info = RunInfo(config={}, out="RUN", start_step=0, total_steps=1, variant="sfmlearner")
-        assert info.config.objective_config == VARIANTS["sfmlearner"]  # no variant in the dump: the run's
-        assert run_config({"variant": "sfmlearner-noexp"}).objective_config == VARIANTS["sfmlearner-noexp"]
+        # no variant in the dump: the run's
+        assert info.config.objective_config == OBJECTIVE_PRESETS["sfmlearner"]
+        assert (
+            run_config({"variant": "sfmlearner-noexp"}).objective_config
+            == OBJECTIVE_PRESETS["sfmlearner-noexp"]
+        )
         assert run_config(None) is None
 
     def test_run_info_refuses_a_config_that_does_not_load(self):

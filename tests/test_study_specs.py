@@ -94,7 +94,7 @@ def data(tmp_path_factory) -> Path:
 
 
 def test_the_ablation_is_every_preset_over_two_seeds_on_the_demos_world(data):
-    from workbench.demo import PRESETS, world_stages
+    from workbench.demo import SCHEDULES, world_stages
     from workbench.training.config import VARIANT_NAMES
 
     study = load_study(RESULTS / "ablation")
@@ -105,7 +105,7 @@ def test_the_ablation_is_every_preset_over_two_seeds_on_the_demos_world(data):
     )
     assert (study.schedule.steps, study.schedule.val_every, study.schedule.precision) == (6000, 200, "fp32")
     # the world `sfmwb demo` makes on its full schedule, with its caches (the flow: ours-flow's)
-    full = PRESETS["full"]
+    full = SCHEDULES["full"]
     demo = [argv for _, _, argv in world_stages(full, Path("{data}"), VARIANT_NAMES)]
     assert [list(st) for st in study.stages] == [[a for a in argv if a != "--overwrite"] for argv in demo]
     assert (study.schedule.height, study.schedule.width, study.schedule.batch_size) == (
@@ -172,12 +172,8 @@ def test_the_seed_and_world_studies_are_the_two_recipes_with_and_without_flips(d
 # --------------------------------------------------------------------------------------------
 
 PACKAGE = {"workbench", "models", "losses"}
-TEST_HELPERS_ALLOWED = {
+TEST_HELPERS_ALLOWED: dict[str, str] = {
     # file: why it imports tests.support (it runs as a module from the checkout, `python -m`)
-    "benchmarks/app_switch.py": "the app's test doubles (fake predictions from the ground truth, "
-    "waits on the render loop); moving them into the package would let the entry go",
-    "scripts/default_world_reference.py": "writes the reference tests/support/world_reference.py "
-    "compares against, with that module's own reader and writer",
 }
 
 

@@ -24,7 +24,7 @@ from workbench.errors import WorkbenchError
 
 __all__ = [
     "DemoConfig",
-    "PRESETS",
+    "SCHEDULES",
     "TrainRun",
     "checkpoint_step",
     "evaluate_run",
@@ -40,7 +40,7 @@ __all__ = [
 
 # The baseline is SfmLearner-Pytorch's recipe: SfMLearner-TF's (`sfmlearner`, what the paper
 # compared against) collapses to a constant depth on this world (docs/results.md section 1).
-VARIANTS = ("ours", "sfmlearner-pytorch")
+DEMO_VARIANTS = ("ours", "sfmlearner-pytorch")
 DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 POSE_KEYS = (
     "ate_mean",
@@ -88,7 +88,7 @@ class DemoConfig:
 _FULL = DemoConfig(
     scenes=8, val_scenes=2, frames=40, height=64, width=208, moving=3, steps=1000, log_images_every=100
 )
-PRESETS = {
+SCHEDULES = {
     "full": dataclasses.replace(_FULL, val_every=250),
     # Under 3 minutes: what the test suite runs. Not smaller than 64x208: below that SIFT finds
     # too few matches for the five-point step.
@@ -450,51 +450,16 @@ def evaluate_run(
     eval_depth_NAME and eval_pose_NAME (seconds)."""
     depth_json, pose_json = report_paths(reports, name)
     record = [] if eval_rrd is None else ["--record", str(eval_rrd)]
-    _timed(
-        timings,
-        f"eval_depth_{name}",
-        [
-            "eval",
-            "depth",
-            "--data",
-            str(data),
-            "--split",
-            "val",
-            "--checkpoint",
-            str(ckpt),
-            "--moving",
-            "--pointclouds",
-            "--json",
-            str(depth_json),
-            *record,
-            "--device",
-            "cpu",
-        ],
-    )
-    _timed(
-        timings,
-        f"eval_pose_{name}",
-        [
-            "eval",
-            "pose",
-            "--data",
-            str(data),
-            "--split",
-            "val",
-            "--checkpoint",
-            str(ckpt),
-            "--five-point",
-            "--json",
-            str(pose_json),
-            "--device",
-            "cpu",
-        ],
-    )
+    held_out = ["--data", str(data), "--split", "val", "--checkpoint", str(ckpt)]
+    depth = [*held_out, "--moving", "--pointclouds", "--json", str(depth_json), *record, "--device", "cpu"]
+    pose = [*held_out, "--five-point", "--json", str(pose_json), "--device", "cpu"]
+    _timed(timings, f"eval_depth_{name}", ["eval", "depth", *depth])
+    _timed(timings, f"eval_pose_{name}", ["eval", "pose", *pose])
     return results_entry(ckpt, depth_json, pose_json)
 
 
 def run_demo(
-    cfg: DemoConfig, out: Path, recordings: Path, tag: str = "demo", variants: tuple[str, ...] = VARIANTS
+    cfg: DemoConfig, out: Path, recordings: Path, tag: str = "demo", variants: tuple[str, ...] = DEMO_VARIANTS
 ) -> dict:
     """Run the demo for `variants` (same data, schedule and seed for each); returns the results
     dict also written to `out/results.json`."""

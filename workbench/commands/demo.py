@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from workbench.cli_types import int_range, output_dir, text
-from workbench.demo import VARIANTS as DEFAULT_VARIANTS  # imports no torch: --help stays fast
+from workbench.demo import DEMO_VARIANTS  # imports no torch: --help stays fast
 
 NAME = "demo"
 HELP = (
@@ -36,7 +36,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--variants",
         type=text("comma-separated variant names"),
-        default=",".join(DEFAULT_VARIANTS),
+        default=",".join(DEMO_VARIANTS),
         help="comma-separated variants to train side by side and compare (default: %(default)s; e.g. "
         "add ours-flow: one training per core, so a third variant on 2 cores adds about half the "
         "training time)",
@@ -47,10 +47,10 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
     from pathlib import Path
 
-    from workbench.demo import PRESETS, run_demo
+    from workbench.demo import SCHEDULES, run_demo
     from workbench.errors import WorkbenchError
 
-    cfg = PRESETS["quick" if args.quick else "full"]
+    cfg = SCHEDULES["quick" if args.quick else "full"]
     if args.steps is not None:
         if args.steps < 1:
             raise WorkbenchError(f"--steps must be at least 1, got {args.steps}")

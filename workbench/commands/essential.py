@@ -9,6 +9,7 @@ writes one record per pair: scene, target, source, status, inliers, E, R, t.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
 from workbench.cli_types import existing_dir, finite_float, int_range, output_file, parsed
 
@@ -18,12 +19,18 @@ HELP = "Five-point essential matrices (SIFT + RANSAC) for every snippet pair, ca
 _CHUNK_TARGETS = 48  # targets per work unit: big enough to share SIFT between pairs, small for balance
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
+def add_snippet_arguments(p: argparse.ArgumentParser) -> None:
+    """DATA, --length and --stride: the dataset and the snippets whose pairs a cache command
+    (essential, flow) computes."""
     p.add_argument(
         "data", metavar="DATA", type=existing_dir, help="sequence-folder dataset root (or one scene folder)"
     )
     p.add_argument("--length", type=int_range(3), default=3, help="snippet length (odd, default 3)")
     p.add_argument("--stride", type=int_range(1), default=1, help="frame stride inside a snippet (default 1)")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_snippet_arguments(p)
     p.add_argument(
         "--workers", type=int_range(1), default=2, help="worker processes (default 2; 1 = in this process)"
     )
@@ -190,16 +197,52 @@ def _status_name(code: int) -> str:
     return STATUS_NAMES.get(code, "unknown")
 
 
-def run(args) -> int:
+def checked_scenes(root) -> list:
+    """:func:`find_scenes` of `root`, each checked by :func:`check_frame_sizes`, before any work."""
+    scenes = find_scenes(root)
+    for scene in scenes:
+        check_frame_sizes(scene)
+    return scenes
+
+
+def pair_progress(total: int, desc: str, disabled: bool):
+    """The progress bar on stderr of a cache command, counting `total` pairs (none for 0)."""
+    import sys
+
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        unit="pair",
+        desc=desc,
+        disable=disabled or total == 0,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
+
+
+def run_on_dataset(args, command: str, body: Callable[[argparse.Namespace], int]) -> int:
+    """`body(args)` of `sfmwb COMMAND DATA` after the snippet options' check, holding DATA's lock
+    of that command (DATA/.sfmwb-COMMAND.lock): one writer of the dataset's COMMAND caches at a
+    time, a second would interleave them. A DATA that is not a folder gets no lock: the body's own
+    one-line error names it."""
     from pathlib import Path
 
+    from workbench.data.snippets import check_snippet_options
     from workbench.locks import output_lock
 
+    def checked() -> int:
+        check_snippet_options(args.length, args.stride)
+        return body(args)
+
     if not Path(args.data).is_dir():
-        return _run(args)  # its own one-line error names the folder
-    # one writer of the dataset's essential caches at a time (a second would interleave them)
-    with output_lock(args.data, "sfmwb essential", lock_name=".sfmwb-essential.lock"):
-        return _run(args)
+        return checked()
+    with output_lock(args.data, f"sfmwb {command}", lock_name=f".sfmwb-{command}.lock"):
+        return checked()
+
+
+def run(args) -> int:
+    return run_on_dataset(args, NAME, _run)
 
 
 def _run(args) -> int:
@@ -213,12 +256,11 @@ def _run(args) -> int:
 
     from workbench.atomic import atomic_write_json
     from workbench.data.originals import frame_source
-    from workbench.data.snippets import check_snippet_options, snippet_pairs
+    from workbench.data.snippets import snippet_pairs
     from workbench.errors import WorkbenchError
     from workbench.fivepoint import load_essential_cache, write_essential_cache
     from workbench.fivepoint_kernels import STATUS_NAMES, FivePointConfig
 
-    check_snippet_options(args.length, args.stride)
     if args.workers < 1:
         raise WorkbenchError(f"--workers must be at least 1, got {args.workers}")
     if args.json:
@@ -226,10 +268,7 @@ def _run(args) -> int:
 
         check_file_target(args.json)  # before the work, not after it
     config = FivePointConfig(ratio=args.ratio, ransac_threshold_px=args.threshold)
-    scenes = find_scenes(args.data)
-
-    for scene in scenes:
-        check_frame_sizes(scene)
+    scenes = checked_scenes(args.data)
     # where each scene's frames are read (originals by default), checked before any work
     frames = {scene.path: frame_source(scene, args.size) for scene in scenes}
     todo, skipped = [], []
@@ -274,14 +313,7 @@ def _run(args) -> int:
             finish(si)
 
     total = sum(len(u[2]) for u in units)
-    bar = tqdm(
-        total=total,
-        unit="pair",
-        desc="five-point",
-        disable=args.no_progress or total == 0,
-        file=sys.stderr,
-        dynamic_ncols=True,
-    )
+    bar = pair_progress(total, "five-point", args.no_progress)
 
     def accept(si, k, pairs, out):
         estimates, warnings = out

@@ -45,47 +45,42 @@ NAME = "eval"
 HELP = "Evaluate depth (Eigen protocol, moving-object AUC, point clouds) or pose (snippet ATE, ATDE)."
 
 
+def _option(p, flag: str, help: str, type=None, *, metavar: str | None = None, default=None, **more) -> None:
+    """Add the option `flag` taking a value (``config_files.Store``: it notes that the option was
+    typed, so that it replaces --config's value); `more` are argparse's other keywords (``nargs``,
+    ``choices``)."""
+    p.add_argument(flag, action=Store, metavar=metavar, type=type, default=default, help=help, **more)
+
+
+def _sources(p: argparse.ArgumentParser, flag: str, metavar: str, help: str, data_help: str) -> None:
+    """The two mutually exclusive sources of both subcommands: a KITTI root `flag` or --data."""
+    src = p.add_mutually_exclusive_group()  # one of them: the config checks it (or --config has it)
+    _option(src, flag, help, existing_dir, metavar=metavar)
+    _option(src, "--data", data_help, existing_dir, metavar="DATA")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--checkpoint",
-        action=Store,
-        metavar="CKPT",
-        type=existing_file,
-        default=None,
-        help="an sfmwb (or imported) checkpoint",
-    )
-    p.add_argument(
-        "--json",
-        action=Store,
-        metavar="OUT",
-        type=output_file(),
-        default=None,
-        help="write the report as JSON (atomically)",
-    )
-    p.add_argument(
+    """The options that end both subcommands: the model, the outputs, the device and the config."""
+    _option(p, "--checkpoint", "an sfmwb (or imported) checkpoint", existing_file, metavar="CKPT")
+    _option(p, "--json", "write the report as JSON (atomically)", output_file(), metavar="OUT")
+    _option(
+        p,
         "--record",
-        action=Store,
+        "record the evaluation to Rerun (.rrd file or grpc:// URL)",
+        recording_target,
         metavar="PATH",
-        type=recording_target,
-        default=None,
-        help="record the evaluation to Rerun (.rrd file or grpc:// URL)",
     )
-    p.add_argument(
-        "--device",
-        action=Store,
-        type=text("a torch device"),
-        default=None,
-        help="torch device for --checkpoint (default: cuda if available)",
+    _option(
+        p, "--device", "torch device for --checkpoint (default: cuda if available)", text("a torch device")
     )
     p.add_argument("--no-progress", action=StoreTrue, help="no progress output")
-    p.add_argument(
+    _option(
+        p,
         "--config",
-        action=Store,
-        metavar="FILE",
-        type=existing_file,
-        default=None,
-        help="this evaluation's settings from a TOML (.toml) or JSON (.json) file, as --print-config "
+        "this evaluation's settings from a TOML (.toml) or JSON (.json) file, as --print-config "
         "prints them; the options given here replace its values",
+        existing_file,
+        metavar="FILE",
     )
     p.add_argument(
         "--print-config",
@@ -99,80 +94,66 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="what", metavar="WHAT")
     sub.required = True
     p = sub.add_parser("depth", help="depth metrics (abs rel, sq rel, RMSE, RMSE log, d<1.25^k)")
-    src = p.add_mutually_exclusive_group()  # one of them: the config checks it (or --config has it)
-    src.add_argument(
+    _sources(
+        p,
         "--kitti-raw",
-        action=Store,
-        metavar="RAW",
-        type=existing_dir,
-        default=None,
-        help="KITTI raw root (GT from velodyne + calib)",
+        "RAW",
+        "KITTI raw root (GT from velodyne + calib)",
+        "sequence folders with depth/ (synthetic, TUM)",
     )
-    src.add_argument(
-        "--data",
-        action=Store,
-        metavar="DATA",
-        type=existing_dir,
-        default=None,
-        help="sequence folders with depth/ (synthetic, TUM)",
-    )
-    p.add_argument(
+    _option(
+        p,
         "--split",
-        action=Store,
-        type=text("an image list or a split name"),
-        default=None,
-        help="--kitti-raw: the image list (default: shipped test_files_eigen.txt); "
+        "--kitti-raw: the image list (default: shipped test_files_eigen.txt); "
         "--data: test, val, train or all (default test.txt, else val.txt, else all)",
+        text("an image list or a split name"),
     )
-    p.add_argument(
+    _option(
+        p,
         "--predictions",
-        action=Store,
+        "(N, H, W) depth .npy in SfMLearner's format (rows in split order, or named by frames.txt beside it)",
+        existing_file,
         metavar="NPY",
-        type=existing_file,
-        default=None,
-        help="(N, H, W) depth .npy in SfMLearner's format "
-        "(rows in split order, or named by frames.txt beside it)",
     )
-    p.add_argument(
+    _option(
+        p,
         "--frames",
-        action=Store,
+        "frames.txt naming the rows (default: beside --predictions)",
+        existing_file,
         metavar="TXT",
-        type=existing_file,
-        default=None,
-        help="frames.txt naming the rows (default: beside --predictions)",
     )
-    p.add_argument(
+    _option(
+        p,
         "--max-depth",
-        action=Store,
-        type=finite_float(0.0, min_inclusive=False),
+        "caps in metres; the first is the headline (default 80 50)",
+        finite_float(0.0, min_inclusive=False),
         nargs="+",
         default=[80.0, 50.0],
-        help="caps in metres; the first is the headline (default 80 50)",
     )
-    p.add_argument(
+    _option(
+        p,
         "--crop",
-        action=Store,
+        "valid-pixel crop (default: eigen for --kitti-raw, none for --data)",
         choices=("eigen", "none", "auto"),
         default="auto",
-        help="valid-pixel crop (default: eigen for --kitti-raw, none for --data)",
     )
-    p.add_argument(
+    _option(
+        p,
         "--gt-pixel-offset",
-        action=Store,
-        type=int_range(0, 1),
+        "--kitti-raw: velodyne pixel = round(u) - 1 as the KITTI devkit, SfMLearner and monodepth2 "
+        "(1, default), or round(u) (0: exact for integer pixel centres, e.g. synthetic data)",
+        int_range(0, 1),
         choices=(1, 0),
         default=1,
-        help="--kitti-raw: velodyne pixel = round(u) - 1 as the KITTI devkit, SfMLearner and monodepth2 "
-        "(1, default), or round(u) (0: exact for integer pixel centres, e.g. synthetic data)",
     )
-    p.add_argument(
+    _option(
+        p,
         "--gt-depth",
-        action=Store,
-        choices=("velodyne-x", "camera-z"),
-        default="velodyne-x",
-        help="--kitti-raw: the depth of a velodyne point is its forward distance x, as SfMLearner's "
+        "--kitti-raw: the depth of a velodyne point is its forward distance x, as SfMLearner's "
         "eval_depth and monodepth2's export_gt_depth (generate_depth_map vel_depth=True; default), or "
         "the camera z of its projection",
+        choices=("velodyne-x", "camera-z"),
+        default="velodyne-x",
     )
     p.add_argument("--no-median-scaling", action=StoreTrue, help="score the raw predicted scale")
     p.add_argument(
@@ -184,100 +165,55 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "prediction folders get the flow residual and the depth keys)",
     )
     p.add_argument("--pointclouds", action=StoreTrue, help="chamfer distance and ICP RMSE/fitness per frame")
-    p.add_argument(
-        "--ply",
-        action=Store,
-        metavar="DIR",
-        type=output_dir,
-        default=None,
-        help="export predicted and GT point clouds as PLY",
-    )
-    p.add_argument(
-        "--limit",
-        action=Store,
-        type=int_range(1),
-        default=None,
-        help="only the first N images (quick checks)",
-    )
+    _option(p, "--ply", "export predicted and GT point clouds as PLY", output_dir, metavar="DIR")
+    _option(p, "--limit", "only the first N images (quick checks)", int_range(1))
     _common(p)
 
     p = sub.add_parser("pose", help="snippet ATE (SfMLearner's formula and true RMSE), ATDE vs five-point")
-    src = p.add_mutually_exclusive_group()  # one of them: the config checks it (or --config has it)
-    src.add_argument(
+    _sources(
+        p,
         "--kitti-odometry",
-        action=Store,
-        metavar="ROOT",
-        type=existing_dir,
-        default=None,
-        help="odometry root (sequences/, poses/) or one sequence folder (image_2/)",
+        "ROOT",
+        "odometry root (sequences/, poses/) or one sequence folder (image_2/)",
+        "sequence folders with poses.txt (synthetic, TUM)",
     )
-    src.add_argument(
-        "--data",
-        action=Store,
-        metavar="DATA",
-        type=existing_dir,
-        default=None,
-        help="sequence folders with poses.txt (synthetic, TUM)",
-    )
-    p.add_argument(
-        "--sequence",
-        action=Store,
-        type=text("a sequence name"),
-        default=None,
-        help="--kitti-odometry: sequence name, e.g. 09",
-    )
-    p.add_argument(
+    _option(p, "--sequence", "--kitti-odometry: sequence name, e.g. 09", text("a sequence name"))
+    _option(
+        p,
         "--cam",
-        action=Store,
-        type=int_range(0),
-        default=None,
-        help="--kitti-odometry: camera, e.g. 0 for the left grayscale one (default: 2 where image_2/ "
+        "--kitti-odometry: camera, e.g. 0 for the left grayscale one (default: 2 where image_2/ "
         "exists, else the only image_N/ folder)",
+        int_range(0),
     )
-    p.add_argument(
+    _option(
+        p,
         "--frames",
-        action=Store,
-        type=text("FIRST-LAST"),
-        default=None,
+        "--kitti-odometry: only these frames, e.g. 12-14",
+        text("FIRST-LAST"),
         metavar="FIRST-LAST",
-        help="--kitti-odometry: only these frames, e.g. 12-14",
     )
-    p.add_argument(
-        "--split",
-        action=Store,
-        type=text("a split name"),
-        default=None,
-        help="--data: test, val, train or all",
-    )
-    p.add_argument(
+    _option(p, "--split", "--data: test, val, train or all", text("a split name"))
+    _option(
+        p,
         "--predictions",
-        action=Store,
-        metavar="DIR",
-        type=existing_dir,
-        default=None,
-        help="SfMLearner snippet files: DIR/<scene>/%%06d.txt or DIR/%%06d.txt "
+        "SfMLearner snippet files: DIR/<scene>/%%06d.txt or DIR/%%06d.txt "
         "(or sfmwb predict's OUT, with OUT/poses/)",
+        existing_dir,
+        metavar="DIR",
     )
     p.add_argument(
         "--five-point",
         action=StoreTrue,
         help="five-point ATDE (the scene's cache, or computed on the fly); alone: five-point only",
     )
-    p.add_argument(
+    _option(
+        p,
         "--length",
-        action=Store,
-        type=int_range(3),
-        default=None,
-        help="snippet length (default: the model's, the files', or 3); with --checkpoint a longer one "
+        "snippet length (default: the model's, the files', or 3); with --checkpoint a longer one "
         "(5 for a 3-frame net) chains the net's windows",
+        int_range(3),
     )
-    p.add_argument(
-        "--stride",
-        action=Store,
-        type=int_range(1),
-        default=1,
-        help="frame stride inside a snippet (default 1)",
-    )
+    _option(p, "--stride", "frame stride inside a snippet (default 1)", int_range(1), default=1)
     _common(p)
 
 

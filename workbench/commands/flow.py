@@ -10,18 +10,15 @@ from __future__ import annotations
 
 import argparse
 
-from workbench.cli_types import existing_dir, int_range
+from workbench.cli_types import int_range
+from workbench.commands.essential import add_snippet_arguments, checked_scenes, pair_progress, run_on_dataset
 
 NAME = "flow"
 HELP = "Dense DIS optical flow (OpenCV) for every snippet pair, cached per scene beside the five-point cache."
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "data", metavar="DATA", type=existing_dir, help="sequence-folder dataset root (or one scene folder)"
-    )
-    p.add_argument("--length", type=int_range(3), default=3, help="snippet length (odd, default 3)")
-    p.add_argument("--stride", type=int_range(1), default=1, help="frame stride inside a snippet (default 1)")
+    add_snippet_arguments(p)
     p.add_argument(
         "--preset",
         choices=["ultrafast", "fast", "medium"],
@@ -45,49 +42,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from pathlib import Path
-
-    from workbench.locks import output_lock
-
-    if not Path(args.data).is_dir():
-        return _run(args)  # its own one-line error names the folder
-    # one writer of the dataset's flow caches at a time (a second would interleave them)
-    with output_lock(args.data, "sfmwb flow", lock_name=".sfmwb-flow.lock"):
-        return _run(args)
+    return run_on_dataset(args, NAME, _run)
 
 
 def _run(args) -> int:
-    import sys
-
-    from tqdm import tqdm
-
-    from workbench.commands.essential import check_frame_sizes, find_scenes
-    from workbench.data.snippets import check_snippet_options, snippet_pairs
+    from workbench.data.snippets import snippet_pairs
     from workbench.dense_flow import check_flow_cache, compute_flows, write_flow_cache
     from workbench.flow_kernels import FlowConfig
 
-    check_snippet_options(args.length, args.stride)
     config = FlowConfig(
         preset=args.preset,
         finest_scale=None if args.finest_scale == -1 else args.finest_scale,
         variational_iterations=args.refine_iterations,
     )
     config.validate("sfmwb flow")
-    scenes = find_scenes(args.data)
-    for scene in scenes:
-        check_frame_sizes(scene)
+    scenes = checked_scenes(args.data)
     todo = [
         s for s in scenes if args.force or check_flow_cache(s, args.length, args.stride, config) is not None
     ]
     total = sum(len(snippet_pairs(len(s), args.length, args.stride)) for s in todo)
-    bar = tqdm(
-        total=total,
-        unit="pair",
-        desc="DIS flow",
-        disable=args.no_progress or total == 0,
-        file=sys.stderr,
-        dynamic_ncols=True,
-    )
+    bar = pair_progress(total, "DIS flow", args.no_progress)
     try:
         for scene in todo:
             pairs = snippet_pairs(len(scene), args.length, args.stride)

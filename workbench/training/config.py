@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 from losses.config import ObjectiveConfig
-from losses.variants import VARIANTS
+from losses.variants import OBJECTIVE_PRESETS
 from workbench.cli_types import Number, existing_file, finite_float, int_range, recording_target
 from workbench.data.sizes import MIN_SIZE, MULTIPLE
 from workbench.errors import WorkbenchError
@@ -56,7 +56,7 @@ __all__ = [
     "config_file_values",
 ]
 
-VARIANT_NAMES = tuple(VARIANTS)  # losses.variants has no torch: the CLI parses without it
+VARIANT_NAMES = tuple(OBJECTIVE_PRESETS)  # losses.variants has no torch: the CLI parses without it
 
 Precision = Literal["auto", "fp32", "bf16"]
 BatchNormChoice = Literal["auto", "on", "off"]
@@ -203,11 +203,13 @@ class TrainConfig:
             raise WorkbenchError(f"--batch-norm must be one of {typing.get_args(BatchNormChoice)}")
         if self.device not in DEVICES:
             raise WorkbenchError(f"--device must be auto, cpu or cuda, got {self.device!r}")
-        if self.variant not in VARIANTS:
-            raise WorkbenchError(f"unknown variant {self.variant!r}; choose one of {', '.join(VARIANTS)}")
+        if self.variant not in OBJECTIVE_PRESETS:
+            raise WorkbenchError(
+                f"unknown variant {self.variant!r}; choose one of {', '.join(OBJECTIVE_PRESETS)}"
+            )
         # THE place a run's objective is made: the preset's (or the given one) with the overrides.
         # Frozen: set once here; `replace` passes it on (and applies a new `objective` to it).
-        base = self.objective_config if self.objective_config is not None else VARIANTS[self.variant]
+        base = self.objective_config if self.objective_config is not None else OBJECTIVE_PRESETS[self.variant]
         if not isinstance(base, ObjectiveConfig):
             raise WorkbenchError(f"objective_config must be an ObjectiveConfig, got {type(base).__name__}")
         object.__setattr__(self, "objective_config", _with_overrides(base, objective))
@@ -412,7 +414,9 @@ def _as_read(raw: str) -> Any:
 
 
 def _preset(variant: str, **fields: Any) -> TrainConfig:
-    return TrainConfig(variant=variant, objective_config=VARIANTS[variant], **{"batch_norm": "off", **fields})
+    return TrainConfig(
+        variant=variant, objective_config=OBJECTIVE_PRESETS[variant], **{"batch_norm": "off", **fields}
+    )
 
 
 PRESETS: dict[str, TrainConfig] = {
@@ -427,7 +431,7 @@ PRESETS: dict[str, TrainConfig] = {
     "sfmlearner-pytorch": _preset("sfmlearner-pytorch"),
     "ours-flow": _preset("ours-flow"),
 }
-"""Variant name -> its complete typed config: the objective (``losses.variants.VARIANTS``) and
+"""Variant name -> its complete typed config: the objective (``losses.variants.OBJECTIVE_PRESETS``) and
 the TrainConfig fields in which the variant differs from the defaults (``batch_norm``, the value
 ``--batch-norm auto`` takes)."""
 assert tuple(PRESETS) == VARIANT_NAMES, "every objective preset is a variant, in the same order"
