@@ -55,6 +55,44 @@ def test_deferred_holds_the_signal_to_the_end_of_the_block():
         assert done == ["the rest of the step"]
 
 
+_HAND_OVER = """
+import multiprocessing.connection as mpc, os, signal, sys, time, torch
+from workbench import interrupts
+real_client = mpc.Client
+def client_then_interrupt(*args, **kwargs):  # the worker has accepted; the fd is not asked for yet
+    conn = real_client(*args, **kwargs)
+    os.kill(os.getpid(), signal.SIGINT)
+    time.sleep(0.01)
+    return conn
+mpc.Client = client_then_interrupt
+ds = torch.utils.data.TensorDataset(torch.arange(64.0).reshape(8, 8))
+loader = torch.utils.data.DataLoader(ds, batch_size=2, num_workers=1)
+got = []
+try:
+    with interrupts.handle_signals():
+        for b in (interrupts.deferred_batches(loader) if sys.argv[1] == "deferred" else loader):
+            got.append(b)
+except interrupts.Interrupted:
+    print("interrupted after", len(got), "batches", file=sys.stderr)
+"""
+
+
+@pytest.mark.parametrize("how", ["deferred", "plain"])
+def test_an_interrupt_in_a_batch_hand_over_waits_for_the_batch(how):
+    """A DataLoader worker hands a batch over through a socket (torch's fd sharing). A signal in
+    the middle of it (here: right after the connection is made, the exact window of a CI
+    failure) left the worker printing a traceback; held by deferred_batches it is raised once
+    the batch is in. The plain loop shows that the test reaches that window."""
+    proc = subprocess.run(
+        [sys.executable, "-c", _HAND_OVER, how], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert "interrupted after 0 batches" in proc.stderr, proc.stderr
+    if how == "deferred":
+        assert "Traceback" not in proc.stderr, proc.stderr
+    else:
+        assert "Traceback" in proc.stderr and "resource_sharer" in proc.stderr, proc.stderr
+
+
 def test_deferred_is_a_no_op_without_the_handlers():
     with pytest.raises(KeyboardInterrupt), interrupts.deferred():
         raise KeyboardInterrupt  # e.g. pytest's own handler: nothing is held

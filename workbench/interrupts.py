@@ -22,9 +22,12 @@ import contextlib
 import os
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
+from typing import TypeVar
 
-__all__ = ["Interrupted", "handle_signals", "deferred", "exit_status"]
+T = TypeVar("T")
+
+__all__ = ["Interrupted", "handle_signals", "deferred", "deferred_batches", "exit_status"]
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -107,3 +110,18 @@ def deferred(enabled: bool = True) -> Iterator[None]:
         if _depth == 0 and _pending is not None:
             signum, _pending = _pending, None
             raise Interrupted(signum)
+
+
+def deferred_batches(loader: Iterable[T], enabled: bool = True) -> Iterator[T]:
+    """`loader`'s items, each fetched inside :func:`deferred`. A DataLoader worker hands a batch
+    over through a socket (torch's file-descriptor sharing): an interrupt raised in the middle of
+    that hand-over leaves the worker's sharing thread printing a traceback. Held to the fetch's
+    end, the interrupt is raised between two batches instead."""
+    batches = iter(loader)
+    while True:
+        with deferred(enabled):
+            try:
+                item = next(batches)
+            except StopIteration:
+                return
+        yield item

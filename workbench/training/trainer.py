@@ -445,14 +445,14 @@ class _Run:
             raise
 
     def _steps(self, train_step: TrainStep) -> TrainResult:
-        from workbench.interrupts import deferred
+        from workbench.interrupts import deferred, deferred_batches
 
         cfg, ctx = self.cfg, self.ctx
         nonfinite_run, first_bad, last_loss = 0, None, float("nan")
         t_prev = time.perf_counter()
         while self.step < cfg.steps:
             self.sampler.set_epoch(self.epoch, self.batch_in_epoch)
-            for batch in self.loader:
+            for batch in deferred_batches(self.loader):
                 # the weights, Adam's state, the step counter and the step's metrics line change
                 # together: an interrupt waits for the step's end, so the last.pt it saves has its
                 # step logged (under DDP it does not wait: the other ranks might not)

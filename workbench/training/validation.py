@@ -9,6 +9,7 @@ from typing import Any
 
 import torch
 
+from workbench.interrupts import deferred_batches
 from workbench.training.config import TrainConfig
 from workbench.training.run_data import to_device
 from workbench.training.step import forward, score
@@ -36,7 +37,7 @@ def validation_scores(
     nets.eval()
     total, photo, n = 0.0, 0.0, 0
     with torch.no_grad():
-        for i, vb in enumerate(val_loader):
+        for i, vb in enumerate(deferred_batches(val_loader)):
             if cfg.val_batches and i >= cfg.val_batches:
                 break
             vb = to_device(vb, device)
