@@ -179,7 +179,7 @@ class TestRoundTrip:
         assert o.smoothness == "second_order" and o.smooth_weight == 0.1  # the rest is the preset's
         plain = _cli_config("--variant", "sfmlearner-pytorch")
         assert plain.objective_config == OBJECTIVE_PRESETS["sfmlearner-pytorch"]
-        assert plain == TrainConfig.preset("sfmlearner-pytorch", data="DATA", out="RUN", batch_norm="auto")
+        assert plain == TrainConfig.preset("sfmlearner-pytorch", data="DATA", out="RUN")  # the API's
 
 
 # What the version before this typed tree wrote (config.json and a checkpoint's config): the
@@ -236,7 +236,7 @@ class TestStoredByOlderVersions:
         d = TrainConfig(variant="norm-only").to_dict()
         del d["flip"]  # written before --flip existed: no flips
         assert TrainConfig.from_dict(d).flip is False
-        del d["val_depth_frames"]  # any other missing option: its default
+        del d["val_depth_frames"]  # any other missing option: the preset's (the default here)
         assert TrainConfig.from_dict(d).val_depth_frames == 200
         d["a_key_of_another_version"] = 1
         assert TrainConfig.from_dict(d).variant == "norm-only"

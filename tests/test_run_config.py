@@ -20,7 +20,7 @@ from support.cli_faults import cli, error_line
 
 from losses.variants import OBJECTIVE_PRESETS
 from workbench.errors import WorkbenchError
-from workbench.training.config import VARIANT_NAMES, TrainConfig
+from workbench.training.config import PRESETS, VARIANT_NAMES, TrainConfig
 
 tomllib = pytest.importorskip("tomllib")  # Python >= 3.11 (3.10 reads TOML with tomli only)
 
@@ -71,6 +71,13 @@ class TestRoundTrip:
         assert tomllib.loads(first)["objective_config"] == cfg.objective_config.as_dict()
         assert not (here / "RUN").exists()  # --print-config trains nothing, writes nothing
 
+    @pytest.mark.parametrize("variant", VARIANT_NAMES)
+    def test_the_cli_and_the_api_give_the_preset_the_same_way(self, here, variant):
+        """An option left at its default leaves the preset's value (batch_norm was "auto" from the
+        CLI and the preset's "on"/"off" from the API); a typed one wins."""
+        assert _resolved("--variant", variant) == TrainConfig.preset(variant, data="DATA", out="RUN")
+        assert _resolved("--variant", variant, "--batch-norm", "auto").batch_norm == "auto"
+
     def test_an_init_checkpoint_is_stored_absolute_and_round_trips(self, capsys, here):
         (here / "init.pt").write_bytes(b"not read when printing")
         first = _printed(capsys, "--init", "init.pt")
@@ -113,7 +120,9 @@ class TestPrecedence:
             True,
             1e-3,
         )
-        assert cfg.width == TrainConfig.width and cfg.batch_norm == "auto"  # not in the file: the default
+        # not in the file: the preset's (the same for the file alone)
+        assert cfg.width == TrainConfig.width and cfg.batch_norm == PRESETS["sfmlearner"].batch_norm == "off"
+        assert TrainConfig.from_file(run_toml).replace(data="DATA", out="RUN") == cfg
         expected = {**OBJECTIVE_PRESETS["sfmlearner"].as_dict(), "residual": "sampson", "smooth_weight": 0.3}
         assert cfg.objective_config.as_dict() == expected
         assert (cfg.data, cfg.out) == ("DATA", "RUN")

@@ -110,10 +110,12 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     overrides, typed here once (the file's ``objective_config`` fields, then --objective
     KEY=VALUE items by their field's type, then the named options such as --residual, which win).
     Raises WorkbenchError ``FILE: field NAME: ...`` for a config file that does not load."""
-    values = {f.name: getattr(args, f.name) for f, _ in _fields(TrainConfig) if hasattr(args, f.name)}
+    # only what was typed: an option left at its default must not override the preset's value
+    # (the presets set batch_norm; "auto" resolves to it, but the stored config says which)
+    typed = given_options(args)
+    values = {f.name: getattr(args, f.name) for f, _ in _fields(TrainConfig) if f.name in typed}
     overrides: dict = {}
     if getattr(args, "config", None):
-        typed = given_options(args)
         from_file, overrides = config_file_values(args.config)
         values.update({k: v for k, v in from_file.items() if k not in typed})
     values["data"], values["out"] = str(args.data), str(args.out)

@@ -232,7 +232,7 @@ class TrainConfig:
         of this version loads back equal; older dumps load too: the objective as ``objective``
         KEY=VALUE items (or a dict of overrides) on the variant's preset where ``objective_config``
         is absent, and the options a dump predates as the code then ran (``flip``: off). Missing
-        keys take their defaults. Raises WorkbenchError naming what does not fit (an unknown
+        keys take the variant's preset values. Raises WorkbenchError naming what does not fit (an unknown
         variant, an objective field of another version)."""
         if not isinstance(d, Mapping):
             raise WorkbenchError(f"a stored training config is a dict, got {type(d).__name__}")
@@ -247,7 +247,7 @@ class TrainConfig:
             overrides = tuple(str(item) for item in legacy)
         else:
             overrides = ()
-        return cls(**values, objective=overrides)
+        return cls._on_preset(values, overrides)
 
     @classmethod
     def from_stored(cls, d: Any, source: str | Path) -> TrainConfig:
@@ -269,9 +269,18 @@ class TrainConfig:
     def from_file(cls, path: str | Path) -> TrainConfig:
         """The config of a config file alone (as ``sfmwb train DATA --out RUN --config FILE`` with
         no other option, but ``data`` and ``out`` as the file has them): the fields it leaves out
-        take their defaults, the objective is the variant's preset with the file's
+        take the variant's preset values, the objective is the variant's preset with the file's
         ``[objective_config]`` fields. Raises WorkbenchError ``FILE: field NAME: ...``."""
         values, objective = config_file_values(path)
+        return cls._on_preset(values, objective)
+
+    @classmethod
+    def _on_preset(cls, values: Mapping[str, Any], objective: Overrides) -> TrainConfig:
+        """`values` over their variant's preset (a field left out is the preset's, as on the
+        command line); an unknown variant goes to the constructor, which names it."""
+        variant = values.get("variant", cls.variant)
+        if variant in PRESETS:
+            return PRESETS[variant].replace(**values, objective=objective)
         return cls(**values, objective=objective)
 
     def to_toml(self) -> str:
