@@ -30,7 +30,8 @@ COMMAND_ORDER = [
 
 
 def _command_modules():
-    present = {m.name for m in pkgutil.iter_modules(commands.__path__)}
+    # a module named _NAME holds what several commands share: not a subcommand
+    present = {m.name for m in pkgutil.iter_modules(commands.__path__) if not m.name.startswith("_")}
     names = [n for n in COMMAND_ORDER if n in present] + sorted(present - set(COMMAND_ORDER))
     return [importlib.import_module(f"workbench.commands.{n}") for n in names]
 

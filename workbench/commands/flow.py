@@ -11,7 +11,12 @@ from __future__ import annotations
 import argparse
 
 from workbench.cli_types import int_range
-from workbench.commands.essential import add_snippet_arguments, checked_scenes, pair_progress, run_on_dataset
+from workbench.commands._cache_commands import (
+    add_snippet_arguments,
+    checked_scenes,
+    pair_progress,
+    run_on_dataset,
+)
 
 NAME = "flow"
 HELP = "Dense DIS optical flow (OpenCV) for every snippet pair, cached per scene beside the five-point cache."
