@@ -83,15 +83,13 @@ def load_train_config(
     path: str | Path, *, data: str | Path | None = None, out: str | Path | None = None
 ) -> TrainConfig:
     """The TrainConfig of a TOML or JSON config file, as ``sfmwb train DATA --out RUN --config
-    FILE`` resolves it with no other option: the file's fields over the defaults, its
+    FILE`` resolves it with no other option: the file's fields over the variant's preset, its
     ``[objective_config]`` over the variant's objective, ``init`` made absolute. `data`, `out`:
     the command line's DATA and RUN (None keeps the file's). Raises WorkbenchError
     ``FILE: ...`` where the file cannot be read or a field does not fit."""
     cfg = _from_file(path, lambda: TrainConfig.from_file(path))
     changes = {name: str(v) for name, v in (("data", data), ("out", out)) if v is not None}
-    if cfg.init:
-        changes["init"] = str(Path(cfg.init).resolve())  # as sfmwb train stores it
-    return cfg.replace(**changes) if changes else cfg
+    return cfg.replace(**changes).with_absolute_init()
 
 
 def load_eval_config(

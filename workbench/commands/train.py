@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import typing
-from pathlib import Path
 
 # neither imports torch: parsing (and --help) answers at once
 from losses.config import ObjectiveConfig
@@ -119,13 +118,12 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         from_file, overrides = config_file_values(args.config)
         values.update({k: v for k, v in from_file.items() if k not in typed})
     values["data"], values["out"] = str(args.data), str(args.out)
-    if values.get("init"):  # stored absolute: a resume from another folder finds the same file
-        values["init"] = str(Path(values["init"]).resolve())
     overrides.update(parse_override(item) for item in getattr(args, "objective", ()))
     for f, _ in _fields(ObjectiveConfig):
         if (v := getattr(args, f.name, None)) is not None:
             overrides[f.name] = v
-    return TrainConfig.preset(values.pop("variant", TrainConfig.variant), objective=overrides, **values)
+    cfg = TrainConfig.preset(values.pop("variant", TrainConfig.variant), objective=overrides, **values)
+    return cfg.with_absolute_init()
 
 
 def run(args: argparse.Namespace) -> int:

@@ -302,6 +302,11 @@ class TrainConfig:
     def replace(self, **changes: Any) -> TrainConfig:
         return dataclasses.replace(self, **changes)
 
+    def with_absolute_init(self) -> TrainConfig:
+        """`init` made absolute, as ``sfmwb train`` stores it: a resume from another working
+        folder finds the same checkpoint."""
+        return self.replace(init=str(Path(self.init).resolve())) if self.init else self
+
     @property
     def use_batch_norm(self) -> bool:
         if self.batch_norm == "auto":
