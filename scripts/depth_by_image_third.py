@@ -24,6 +24,7 @@ from workbench.data.folders import load_scene
 from workbench.errors import WorkbenchError
 from workbench.evaluation.image_thirds import THIRDS, third_errors
 from workbench.inference import load_model
+from workbench.study.scripts import exit_status
 
 
 def main(argv: list[str]) -> int:
@@ -37,6 +38,10 @@ def main(argv: list[str]) -> int:
     args = ap.parse_args(argv)
     if not args.checkpoints and not args.constant:
         ap.error("give a checkpoint or --constant")
+    return exit_status(lambda: _print_thirds(args))
+
+
+def _print_thirds(args: argparse.Namespace) -> None:
     scene = load_scene(args.scene)
     if not scene.depth_frames:
         raise WorkbenchError(f"{args.scene / 'depth'}: no depth files (prepare the scene with depth first)")
@@ -68,12 +73,7 @@ def main(argv: list[str]) -> int:
         print(f"{name}  ({len(images)} frames)\n    {row}")
     if args.json:
         atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
-    return 0
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main(sys.argv[1:]))
-    except WorkbenchError as e:
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(1)
+    sys.exit(main(sys.argv[1:]))

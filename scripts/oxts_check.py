@@ -125,34 +125,33 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--every", type=int, default=1, help="frame step of a pair (default 1)")
     ap.add_argument("--no-icp", action="store_true", help="leave out the velodyne ICP")
     args = ap.parse_args(argv)
+    from workbench.study.scripts import exit_status
+
+    return exit_status(lambda: _check(args))
+
+
+def _check(args: argparse.Namespace) -> None:
     from workbench.errors import WorkbenchError
 
-    try:
-        frames = kitti.raw_frame_ids(args.drive, args.cam)
-        if len(frames) <= args.every:
-            raise WorkbenchError(f"{args.drive}: {len(frames)} frames, too few for a step of {args.every}")
-        ref, calib = oxts_steps(args.drive, args.cam, frames, args.every)
-        print(
-            f"{args.drive}: {len(frames)} frames of image_{args.cam:02d}, {len(ref)} pairs, step {args.every}"
-        )
-        step_m = np.linalg.norm(ref[:, :3, 3], axis=1)
-        step_deg = np.degrees(rotation_angle(ref[:, :3, :3]))
-        print(
-            f"       OXTS: step median {np.median(step_m):.3f} m (min {step_m.min():.3f}, max "
-            f"{step_m.max():.3f}), rotation median {np.median(step_deg):.3f} deg (max {step_deg.max():.3f})"
-        )
-        fp = five_point_steps(args.drive, args.cam, frames, args.every, calib["K"])
-        print(compare("five-point", fp, ref))
-        if not args.no_icp:
-            icp = icp_steps(args.drive, frames, args.every, calib["T_cam_velo"])
-            print(compare("ICP", icp, ref))
-            # the image and the scan estimates against each other: they share no OXTS value
-            both = [k for k in range(len(ref)) if fp[k] is not None]
-            print(compare("5pt vs ICP", [fp[k] for k in both], np.stack([icp[k] for k in both])))
-    except WorkbenchError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return 0
+    frames = kitti.raw_frame_ids(args.drive, args.cam)
+    if len(frames) <= args.every:
+        raise WorkbenchError(f"{args.drive}: {len(frames)} frames, too few for a step of {args.every}")
+    ref, calib = oxts_steps(args.drive, args.cam, frames, args.every)
+    print(f"{args.drive}: {len(frames)} frames of image_{args.cam:02d}, {len(ref)} pairs, step {args.every}")
+    step_m = np.linalg.norm(ref[:, :3, 3], axis=1)
+    step_deg = np.degrees(rotation_angle(ref[:, :3, :3]))
+    print(
+        f"       OXTS: step median {np.median(step_m):.3f} m (min {step_m.min():.3f}, max "
+        f"{step_m.max():.3f}), rotation median {np.median(step_deg):.3f} deg (max {step_deg.max():.3f})"
+    )
+    fp = five_point_steps(args.drive, args.cam, frames, args.every, calib["K"])
+    print(compare("five-point", fp, ref))
+    if not args.no_icp:
+        icp = icp_steps(args.drive, frames, args.every, calib["T_cam_velo"])
+        print(compare("ICP", icp, ref))
+        # the image and the scan estimates against each other: they share no OXTS value
+        both = [k for k in range(len(ref)) if fp[k] is not None]
+        print(compare("5pt vs ICP", [fp[k] for k in both], np.stack([icp[k] for k in both])))
 
 
 if __name__ == "__main__":

@@ -45,7 +45,7 @@ def test_a_scene_without_depth_is_refused_naming_the_folder(tmp_path):
          str(tmp_path / "x.pt"), "--json", str(tmp_path / "out.json")],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
-    assert proc.returncode == 1
+    assert proc.returncode == 2  # a user's fault, as sfmwb exits on one
     assert (
         proc.stderr.strip().splitlines()[-1]
         == f"error: {scene / 'depth'}: no depth files (prepare the scene with depth first)"
