@@ -496,7 +496,7 @@ def test_prepare_video_keeps_a_users_empty_val_list(capsys, tmp_path):
 
 
 def test_the_other_prepares_keep_a_users_empty_val_list(tmp_path):
-    """_write_splits is what prepare kitti-raw / kitti-odometry / tum / 7scenes end with: an empty
+    """write_splits is what prepare kitti-raw / kitti-odometry / tum / 7scenes end with: an empty
     val.txt of the user's once made them take both lists for their own and rewrite them."""
     from workbench.data.prepare import split_lists as P
 
@@ -507,13 +507,13 @@ def test_the_other_prepares_keep_a_users_empty_val_list(tmp_path):
     (out / "train.txt").write_bytes(b"a\n")
     (out / "val.txt").write_bytes(b"")
     report = P.PrepareReport(out=out, scenes=["b"], skipped_existing=["a"])
-    P._write_splits(out, P._existing_scenes(out), P.PrepareConfig(), report=report)
+    P.write_splits(out, P.existing_scenes(out), P.PrepareConfig(), report=report)
     assert (out / "train.txt").read_bytes() == b"a\nb\n" and (out / "val.txt").read_bytes() == b""
     # an explicit validation request (prepare kitti-odometry --val) adds to val.txt instead
     (out / "c").mkdir()
     (out / "c" / "cam.txt").write_text("50 0 31.5\n0 50 15.5\n0 0 1\n")
     report = P.PrepareReport(out=out, scenes=["c"])
-    P._write_splits(out, P._existing_scenes(out), P.PrepareConfig(), val=["c"], report=report)
+    P.write_splits(out, P.existing_scenes(out), P.PrepareConfig(), val=["c"], report=report)
     assert (out / "train.txt").read_bytes() == b"a\nb\n" and (out / "val.txt").read_bytes() == b"c\n"
 
 

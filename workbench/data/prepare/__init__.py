@@ -18,9 +18,9 @@ and what they share: :mod:`~workbench.data.prepare.common` (:class:`PrepareConfi
 Every scene is written into a temporary folder and renamed when complete
 (:func:`workbench.atomic.atomic_directory`), so a killed run leaves whole scenes or none; a scene
 that already exists is kept (a rerun resumes) unless ``overwrite`` is set, and then only a scene
-sfmwb wrote is replaced (``scene_writing._scene_target``: a scene name is one folder name inside
+sfmwb wrote is replaced (``scene_writing.write_prepared_scene``: a scene name is one folder name inside
 ``out``). train.txt / val.txt are recomputed while they are prepare's own; lists of the user's
-are only added to (``split_lists._write_splits``).
+are only added to (``split_lists.write_splits``).
 
 Static and slow frames (KITTI raw's training split, KITTI odometry, 7-Scenes, own frames): with
 a ``motion`` config (:class:`workbench.data.static_frames.MotionConfig`, ``--min-parallax``)

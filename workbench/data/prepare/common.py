@@ -15,7 +15,14 @@ from workbench.data.folders import read_matrix
 from workbench.data.static_frames import MotionConfig, thin_by_parallax
 from workbench.errors import WorkbenchError
 
-__all__ = ["PrepareConfig", "PrepareReport", "consecutive_runs", "strided_runs", "intrinsics_from_values"]
+__all__ = [
+    "PrepareConfig",
+    "PrepareReport",
+    "consecutive_runs",
+    "strided_runs",
+    "intrinsics_from_values",
+    "thin_frames",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,7 +123,7 @@ def intrinsics_from_values(
     return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dtype=np.float64)
 
 
-def _thin(
+def thin_frames(
     frames: Sequence,
     load_rgb: Callable,
     K: np.ndarray,

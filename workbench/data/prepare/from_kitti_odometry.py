@@ -16,11 +16,11 @@ from workbench.data.prepare.common import (
     DEFAULT_CONFIG,
     PrepareConfig,
     PrepareReport,
-    _thin,
     consecutive_runs,
+    thin_frames,
 )
-from workbench.data.prepare.scene_writing import _check_kept_scene, _kept_existing, _write_scene
-from workbench.data.prepare.split_lists import _existing_scenes, _write_splits
+from workbench.data.prepare.scene_writing import check_kept_scene, kept_existing, write_prepared_scene
+from workbench.data.prepare.split_lists import existing_scenes, write_splits
 from workbench.data.static_frames import MotionConfig
 
 __all__ = ["prepare_kitti_odometry"]
@@ -66,17 +66,19 @@ def prepare_kitti_odometry(
         runs = [r for r in consecutive_runs(seq.frames) if len(r) >= cfg.min_run]
         for k, run in enumerate(runs):
             name = seq.name + (f"_{k}" if len(runs) > 1 else "")
-            if _kept_existing(out, name, cfg, report):
-                _check_kept_scene(out / name, seq.K, check_image_file(by_frame[run[0]]), cfg)
+            if kept_existing(out, name, cfg, report):
+                check_kept_scene(out / name, seq.K, check_image_file(by_frame[run[0]]), cfg)
                 continue
-            run = _thin(run, lambda fid, b=by_frame: read_image(b[fid]), seq.K, motion, name, cfg, report)
+            run = thin_frames(
+                run, lambda fid, b=by_frame: read_image(b[fid]), seq.K, motion, name, cfg, report
+            )
             if not run:
                 continue
 
             def load(fid, by_frame=by_frame, poses=poses):
                 return read_image(by_frame[fid]), (None if poses is None else poses[fid]), None
 
-            _write_scene(
+            write_prepared_scene(
                 out,
                 name,
                 seq.K,
@@ -92,5 +94,5 @@ def prepare_kitti_odometry(
                 val_scenes.append(name)
         if not runs:
             report.notes.append(f"sequence {seq.name}: no run of {cfg.min_run} consecutive frames")
-    _write_splits(out, _existing_scenes(out), cfg, val=val_scenes or None, report=report)
+    write_splits(out, existing_scenes(out), cfg, val=val_scenes or None, report=report)
     return report

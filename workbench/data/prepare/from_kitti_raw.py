@@ -40,11 +40,11 @@ from workbench.data.prepare.common import (
     DEFAULT_CONFIG,
     PrepareConfig,
     PrepareReport,
-    _thin,
     consecutive_runs,
+    thin_frames,
 )
-from workbench.data.prepare.scene_writing import _check_kept_scene, _kept_existing, _write_scene
-from workbench.data.prepare.split_lists import _existing_scenes, _write_splits
+from workbench.data.prepare.scene_writing import check_kept_scene, kept_existing, write_prepared_scene
+from workbench.data.prepare.split_lists import existing_scenes, write_splits
 from workbench.data.resize import scaled_K
 from workbench.data.static_frames import MotionConfig
 from workbench.errors import WorkbenchError
@@ -163,8 +163,8 @@ def prepare_kitti_raw(
             runs = _raw_runs(drive, cam, static, cfg)
             for k, run in enumerate(runs):
                 name = f"{drive.name}_{cam:02d}" + (f"_{k}" if len(runs) > 1 else "")
-                if _kept_existing(out, name, cfg, report):
-                    _check_kept_scene(out / name, cal.K, check_image_file(image_path(run[0])), cfg)
+                if kept_existing(out, name, cfg, report):
+                    check_kept_scene(out / name, cal.K, check_image_file(image_path(run[0])), cfg)
                     continue
                 key_run = (drive.name, tuple(run))
                 if key_run not in thinned:
@@ -172,7 +172,7 @@ def prepare_kitti_raw(
                     def rgb_of(fid, image_path=image_path):
                         return read_image(image_path(fid))
 
-                    thinned[key_run] = (name, _thin(run, rgb_of, cal.K, motion, name, cfg, report))
+                    thinned[key_run] = (name, thin_frames(run, rgb_of, cal.K, motion, name, cfg, report))
                 elif motion is not None:
                     report.notes.append(f"{name}: the frames kept in {thinned[key_run][0]} (same rig motion)")
                 run = thinned[key_run][1]
@@ -214,7 +214,7 @@ def prepare_kitti_raw(
                     return rgb, pose, depth  # already at the output size: written as it is
 
                 src_names = [f"{f:010d}" for f in run]
-                written = _write_scene(
+                written = write_prepared_scene(
                     out,
                     name,
                     cal.K,
@@ -234,7 +234,7 @@ def prepare_kitti_raw(
                     report.notes.append(f"{name}: poses.txt from OXTS, relative to frame {run[0]:010d}")
                 if progress:
                     progress(name)
-    _write_splits(out, _existing_scenes(out), cfg, report=report)
+    write_splits(out, existing_scenes(out), cfg, report=report)
     return report
 
 
@@ -263,7 +263,7 @@ def prepare_kitti_raw_test(
         def load(fid, dpath=dpath, cam=cam):
             return read_image(kitti.resolve_raw_image(dpath, cam, fid)), None, None
 
-        _write_scene(
+        write_prepared_scene(
             out,
             f"{drive}_{cam:02d}",
             K,

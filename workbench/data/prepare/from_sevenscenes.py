@@ -18,11 +18,11 @@ from workbench.data.prepare.common import (
     DEFAULT_CONFIG_4_3,
     PrepareConfig,
     PrepareReport,
-    _thin,
     strided_runs,
+    thin_frames,
 )
-from workbench.data.prepare.scene_writing import _check_kept_scene, _kept_existing, _write_scene
-from workbench.data.prepare.split_lists import _existing_scenes, _write_splits
+from workbench.data.prepare.scene_writing import check_kept_scene, kept_existing, write_prepared_scene
+from workbench.data.prepare.split_lists import existing_scenes, write_splits
 from workbench.data.static_frames import MotionConfig
 from workbench.errors import WorkbenchError
 
@@ -105,10 +105,10 @@ def prepare_sevenscenes(
     size = _check_sevenscenes_frames(seq, [at[f] for _, r in named_runs for f in r])
     report = PrepareReport(out=out)
     for scene, run in named_runs:
-        if _kept_existing(out, scene, cfg, report):
-            _check_kept_scene(out / scene, K, size, cfg)
+        if kept_existing(out, scene, cfg, report):
+            check_kept_scene(out / scene, K, size, cfg)
             continue
-        run = _thin(run, lambda f: read_image(seq.color_paths[at[f]]), K, motion, scene, cfg, report)
+        run = thin_frames(run, lambda f: read_image(seq.color_paths[at[f]]), K, motion, scene, cfg, report)
         if not run:
             continue
 
@@ -119,7 +119,7 @@ def prepare_sevenscenes(
             return read_image(seq.color_paths[i]), sevenscenes.read_pose(seq.pose_paths[i]), depth
 
         originals = [seq.color_paths[at[f]] for f in run]
-        if _write_scene(
+        if write_prepared_scene(
             out,
             scene,
             K,
@@ -136,5 +136,5 @@ def prepare_sevenscenes(
                 f"{scene}: depth for {n_depth} of {len(run)} frames (the frames with a depth PNG; "
                 "not registered to the colour images)"
             )
-    _write_splits(out, _existing_scenes(out), cfg, report=report)
+    write_splits(out, existing_scenes(out), cfg, report=report)
     return report

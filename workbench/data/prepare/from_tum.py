@@ -12,8 +12,8 @@ import numpy as np
 from workbench.data import tum
 from workbench.data.folders import read_image
 from workbench.data.prepare.common import DEFAULT_CONFIG_4_3, PrepareConfig, PrepareReport, strided_runs
-from workbench.data.prepare.scene_writing import _write_scene
-from workbench.data.prepare.split_lists import _existing_scenes, _write_splits
+from workbench.data.prepare.scene_writing import write_prepared_scene
+from workbench.data.prepare.split_lists import existing_scenes, write_splits
 from workbench.errors import WorkbenchError
 
 __all__ = ["prepare_tum"]
@@ -59,7 +59,7 @@ def prepare_tum(
             d = tum.read_depth_png(seq.depth_paths[i]) if seq.depth_paths[i] is not None else None
             return read_image(seq.rgb_paths[i]), seq.poses[i], d
 
-        _write_scene(
+        write_prepared_scene(
             out,
             scene,
             K,
@@ -71,5 +71,5 @@ def prepare_tum(
             originals=[seq.rgb_paths[i] for i in run],
             frame_path=seq.rgb_paths.__getitem__,
         )
-    _write_splits(out, _existing_scenes(out), cfg)
+    write_splits(out, existing_scenes(out), cfg)
     return report

@@ -9,14 +9,14 @@ from pathlib import Path
 import numpy as np
 
 from workbench.data.folders import IMAGE_SUFFIXES, read_image
-from workbench.data.prepare.common import PrepareConfig, PrepareReport, _thin, intrinsics_from_values
+from workbench.data.prepare.common import PrepareConfig, PrepareReport, intrinsics_from_values, thin_frames
 from workbench.data.prepare.scene_writing import (
-    _check_kept_scene,
-    _kept_existing,
     _scene_target,
-    _write_scene,
+    check_kept_scene,
+    kept_existing,
+    write_prepared_scene,
 )
-from workbench.data.prepare.split_lists import _existing_scenes, _users_splits, _write_splits
+from workbench.data.prepare.split_lists import existing_scenes, users_splits, write_splits
 from workbench.data.static_frames import MotionConfig
 from workbench.errors import WorkbenchError
 
@@ -94,17 +94,17 @@ def prepare_video(
     # before any work: the scene's folder (a plain name inside --out; with --force one of
     # sfmwb's scenes) and the split lists there (the user's entries must be readable)
     _scene_target(out, scene, cfg, what="--name" if name else "scene name (the source's name)")
-    _users_splits(out)
-    if _kept_existing(out, scene, cfg, report):
-        _check_kept_scene(out / scene, K, first.shape[:2], cfg)  # same size and --fx, or refused
+    users_splits(out)
+    if kept_existing(out, scene, cfg, report):
+        check_kept_scene(out / scene, K, first.shape[:2], cfg)  # same size and --fx, or refused
     else:
-        frames = _thin(frames, lambda f: load(f)[0], K, motion, scene, cfg, report)
+        frames = thin_frames(frames, lambda f: load(f)[0], K, motion, scene, cfg, report)
         if not frames:
             raise WorkbenchError(f"{source}: {report.notes[-1]}")
         names = [f.name if isinstance(f, Path) else str(f * stride) for f in frames]
         # a folder of frames is its own original; a video file's frames exist only decoded
         originals = list(frames) if source.is_dir() else None
-        _write_scene(out, scene, K, frames, load, cfg, report, sources=names, originals=originals)
+        write_prepared_scene(out, scene, K, frames, load, cfg, report, sources=names, originals=originals)
     # one own video is its own validation scene too; the user's lists are only added to
-    _write_splits(out, _existing_scenes(out), cfg, report=report, every_scene_in_val=True)
+    write_splits(out, existing_scenes(out), cfg, report=report, every_scene_in_val=True)
     return report

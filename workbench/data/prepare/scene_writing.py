@@ -3,7 +3,7 @@ size, cam.txt (K scaled to match), poses.txt, depth/, source_frames.txt and orig
 temporary folder renamed when complete (:func:`workbench.atomic.atomic_directory`).
 
 A scene that already exists is kept (a rerun resumes) unless ``overwrite`` (--force) is set,
-and a kept one must match what this preparation would write (:func:`_check_kept_scene`). The
+and a kept one must match what this preparation would write (:func:`check_kept_scene`). The
 scene name is one plain folder name inside ``out``, and --force replaces only a scene sfmwb
 wrote (:func:`_scene_target`)."""
 
@@ -21,13 +21,15 @@ from workbench.data.prepare.common import PrepareConfig, PrepareReport
 from workbench.data.resize import resize_depth_nearest, resize_rgb, scaled_K
 from workbench.errors import WorkbenchError
 
+__all__ = ["check_kept_scene", "kept_existing", "write_prepared_scene"]
 
-def _check_kept_scene(final: Path, K_src: np.ndarray, src_size: tuple[int, int], cfg: PrepareConfig) -> None:
+
+def check_kept_scene(final: Path, K_src: np.ndarray, src_size: tuple[int, int], cfg: PrepareConfig) -> None:
     """A scene kept from an earlier prepare (no --force) must be what this one would write: frames
     of the output size and the cam.txt of K_src (K at the original size `src_size`, (H, W))
     scaled to it. Otherwise the dataset would mix resolutions or intrinsics without a word.
-    Every preparer calls it when it keeps a scene (``if _kept_existing(...): _check_kept_scene(out
-    / name, K_src, src_size, cfg)``, and _write_scene); a folder that is not a whole scene,
+    Every preparer calls it when it keeps a scene (``if kept_existing(...): check_kept_scene(out
+    / name, K_src, src_size, cfg)``, and write_prepared_scene); a folder that is not a whole scene,
     without frames or cam.txt, is left to the split files."""
     from workbench.data.folders import IMAGE_SUFFIXES, load_scene
 
@@ -52,7 +54,7 @@ def _check_kept_scene(final: Path, K_src: np.ndarray, src_size: tuple[int, int],
         )
 
 
-def _write_scene(
+def write_prepared_scene(
     out: Path,
     name: str,
     K_src: np.ndarray,
@@ -81,7 +83,7 @@ def _write_scene(
     final = _scene_target(out, name, cfg)  # a plain name; --force replaces only sfmwb's scenes
     remove_stale_temporaries(out, {name})  # the half-written copy of a killed prepare
     if final.exists() and not cfg.overwrite:
-        _check_kept_scene(final, K_src, load(frames[0])[0].shape[:2], cfg)
+        check_kept_scene(final, K_src, load(frames[0])[0].shape[:2], cfg)
         report.skipped_existing.append(name)
         return False
     H, W = cfg.height, cfg.width
@@ -121,7 +123,7 @@ def _write_scene(
     return True
 
 
-def _kept_existing(out: Path, name: str, cfg: PrepareConfig, report: PrepareReport) -> bool:
+def kept_existing(out: Path, name: str, cfg: PrepareConfig, report: PrepareReport) -> bool:
     """True (and recorded) when scene `name` exists and is kept: nothing to measure or write.
     The name is checked first (:func:`_scene_target`), and a folder ``--force`` would replace
     must be a scene sfmwb wrote."""
@@ -133,7 +135,7 @@ def _kept_existing(out: Path, name: str, cfg: PrepareConfig, report: PrepareRepo
 
 
 # What a scene folder holds when sfmwb wrote it: prepare's frames and files (SceneWriter,
-# _write_scene; synth's times.txt), the ground-truth subfolders with their per-frame files, and
+# write_prepared_scene; synth's times.txt), the ground-truth subfolders with their per-frame files, and
 # the caches `sfmwb essential` / `sfmwb flow` add later.
 _SCENE_FILE = re.compile(
     r"\d+\.(?:png|jpg)|cam\.txt|poses\.txt|source_frames\.txt|times\.txt|"

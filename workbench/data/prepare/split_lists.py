@@ -1,6 +1,6 @@
 """train.txt / val.txt of a prepared dataset. Lists prepare wrote itself (the record
 :data:`SPLITS_RECORD` holds exactly them) are recomputed over every scene folder there; lists of
-the user's are never rewritten, only added to (:func:`_write_splits`)."""
+the user's are never rewritten, only added to (:func:`write_splits`)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,10 @@ from workbench.data.folders import read_split, write_split
 from workbench.data.prepare.common import PrepareConfig, PrepareReport
 from workbench.errors import WorkbenchError
 
+__all__ = ["existing_scenes", "users_splits", "write_splits"]
 
-def _write_splits(
+
+def write_splits(
     out: Path,
     scenes: Sequence[str],
     cfg: PrepareConfig,
@@ -34,7 +36,7 @@ def _write_splits(
         # the report's last note says why the last candidate scene was not written
         why = f"; {report.notes[-1]}" if report is not None and report.notes else ""
         raise WorkbenchError(f"{out}: nothing was prepared (no usable scenes){why}")
-    users = _users_splits(out)
+    users = users_splits(out)
     if users is not None:
         _add_to_users_splits(out, users, scenes, val, report)
         return
@@ -104,7 +106,7 @@ def _write_split_lists(out: Path, train: Sequence[str], val: Sequence[str]) -> N
     atomic_write_json(out / SPLITS_RECORD, {"train": list(train), "val": list(val)})
 
 
-def _users_splits(out: Path) -> dict[str, list[str]] | None:
+def users_splits(out: Path) -> dict[str, list[str]] | None:
     """{split: names} of the train.txt / val.txt in `out` when they are the user's, None when
     there are none or they are exactly what prepare last wrote (both files there, equal to the
     record). The user's: made or edited by hand, one of the two missing, an empty one, or lists
@@ -127,7 +129,7 @@ def _users_splits(out: Path) -> dict[str, list[str]] | None:
     return present
 
 
-def _existing_scenes(out: Path) -> list[str]:
+def existing_scenes(out: Path) -> list[str]:
     from workbench.data.folders import scene_folder_names
 
     return scene_folder_names(out)  # never a dot-named temporary of a killed writer
