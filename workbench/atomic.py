@@ -47,6 +47,7 @@ __all__ = [
     "atomic_directory",
     "load_torch_file",
     "write_error",
+    "process_umask",
     "check_file_target",
     "remove_stale_temporaries",
     "removed_if_left_empty",
@@ -59,7 +60,7 @@ __all__ = [
 _TEMP_RE = re.compile(r"^\.(?P<name>.+?)\.(?:(?P<pid>\d+)\.)?(?:[a-z0-9_]{8}|old)\.(?P<kind>tmp|partial)$")
 
 
-def _umask() -> int:
+def process_umask() -> int:
     """The process umask, read without changing it where /proc allows."""
     with contextlib.suppress(OSError, ValueError):
         for line in Path("/proc/self/status").read_text().splitlines():
@@ -161,7 +162,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
         _clear_stale(path)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
         with os.fdopen(fd, "wb") as f:
-            os.fchmod(f.fileno(), 0o666 & ~_umask())
+            os.fchmod(f.fileno(), 0o666 & ~process_umask())
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
@@ -281,7 +282,7 @@ def atomic_directory(final: str | os.PathLike, overwrite: bool = False) -> Itera
         tmp = Path(
             tempfile.mkdtemp(prefix=f".{final.name}.{os.getpid()}.", suffix=".partial", dir=final.parent)
         )
-        os.chmod(tmp, 0o777 & ~_umask())
+        os.chmod(tmp, 0o777 & ~process_umask())
     except OSError as e:
         raise write_error(final, e) from None
     try:

@@ -115,7 +115,7 @@ class EvaluationRecorder:
         cannot be written: call it before the evaluation starts."""
         import tempfile
 
-        from workbench.atomic import _umask, remove_stale_temporaries, write_error
+        from workbench.atomic import process_umask, remove_stale_temporaries, write_error
         from workbench.recording.stream import check_writable, is_live_target, open_stream
 
         if is_live_target(target):
@@ -129,7 +129,7 @@ class EvaluationRecorder:
                 prefix=f".{final.name}.{os.getpid()}.", suffix=".tmp", dir=final.parent
             )
             os.close(fd)
-            os.chmod(partial, 0o666 & ~_umask())  # an ordinary file's mode, not mkstemp's 0600
+            os.chmod(partial, 0o666 & ~process_umask())  # an ordinary file's mode, not mkstemp's 0600
         except OSError as e:
             raise write_error(final, e) from None
         try:
