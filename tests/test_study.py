@@ -215,6 +215,27 @@ def test_named_runs_and_evaluation_commands_are_read_from_the_study(tmp_path):
         load_study(twice)
 
 
+def test_a_run_entry_may_have_its_own_seeds(tmp_path):
+    """One seed of an extra form in a two-seed study: its seed-1 run is no run of the study (not
+    listed as still to come), the others keep the study's seeds; bad seeds name study.json."""
+    st = load_study(
+        _study(tmp_path / "s", seeds=[0, 1], runs=[
+            {"name": "ours-minrep", "variant": "ours", "train_args": [], "seeds": [0]},
+            {"name": "ours-late", "variant": "ours", "seeds": [2]},
+        ])
+    )  # fmt: skip
+    assert st.run_names() == [
+        "sfmlearner-pytorch-s0", "ours-minrep-s0", "sfmlearner-pytorch-s1", "ours-late-s2",
+    ]  # fmt: skip
+    assert st.seeds_of("sfmlearner-pytorch") == (0, 1) and st.seeds_of("ours-minrep") == (0,)
+    cases = [([], "non-empty list"), ([0, 0], "named twice"), ([-1], ">= 0"), (["0"], ">= 0")]
+    for seeds, why in [*cases, ([True], ">= 0"), (0, "non-empty list")]:
+        bad = _study(tmp_path / "b", runs=[{"name": "x", "variant": "ours", "seeds": seeds}])
+        with pytest.raises(WorkbenchError, match=rf"study.json: run 'x': .*{why}") as e:
+            load_study(bad)
+        assert str(bad / "study.json") in str(e.value)
+
+
 def test_only_runs_in_the_order_given_and_skips_recorded_ones(tmp_path):
     st = load_study(_study(tmp_path / "s", variants=["sfmlearner-pytorch", "ours", "sfmlearner"]))
     assert runs_to_do(st, {}, None) == ["sfmlearner-pytorch-s0", "ours-s0", "sfmlearner-s0"]

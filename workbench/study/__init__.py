@@ -14,7 +14,8 @@ A study is a folder STUDY holding study.json (what is compared, written by hand 
      "schedule": {"steps", "batch_size", "height", "width", "val_every", "checkpoint_every", "precision"},
      "train_args": [extra `sfmwb train` arguments of every run],
      "variants": [...],                      # runs named after their preset, or, for other runs:
-     "runs": [{"name": ..., "variant": ..., "train_args": [...]}, ...],   # e.g. a fine-tune
+     "runs": [{"name": ..., "variant": ..., "train_args": [...],    # e.g. a fine-tune
+               "seeds": [...]}, ...],        # optional: the run's own seeds, else the study's
      "seeds": [...],
      "evaluate": {"depth": [argv], "pose": [argv] or null,       # optional; {checkpoint}, {json}, ...
                   "depth_columns": {"column": [argv], ...}},     # optional: more depth columns

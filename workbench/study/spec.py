@@ -77,6 +77,8 @@ class Study:
     seeds: tuple[int, ...]
     reference_seeds: tuple[int, ...]
     reference_args: tuple[str, ...]
+    run_seeds: dict[str, tuple[int, ...]] = dataclasses.field(default_factory=dict)
+    """group name -> its own seeds, where a "runs" entry gives them (the others: `seeds`)."""
     evaluate: dict[str, tuple[str, ...] | None] | None = None
     """{"depth": argv, "pose": argv or None (data without poses)}, or None: the default evaluation."""
     depth_columns: dict[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
@@ -97,12 +99,20 @@ class Study:
         """Seed by seed (the first seed of everything is complete first); the reference of a
         seed beside that seed's runs."""
         names = []
-        for seed in sorted(set(self.seeds) | set(self.reference_seeds)):
+        own = {seed for seeds in self.run_seeds.values() for seed in seeds}
+        for seed in sorted(set(self.seeds) | set(self.reference_seeds) | own):
             if seed in self.reference_seeds:
                 names.append(f"{REFERENCE}-s{seed}")
-            if seed in self.seeds:
-                names += [f"{v}-s{seed}" for v in self.variants]
+            names += [f"{v}-s{seed}" for v in self.variants if seed in self.seeds_of(v)]
         return names
+
+    def seeds_of(self, group: str) -> tuple[int, ...]:
+        """The seeds of run group `group`: its "runs" entry's own, else the study's."""
+        return self.run_seeds.get(group, self.seeds)
+
+
+def _is_seed(x: object) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool) and x >= 0
 
 
 def split_name(name: str) -> tuple[str, int]:
@@ -141,11 +151,19 @@ def load_study(folder: str | Path) -> Study:
         schedule = Schedule(**{k: sched[k] for k in SCHEDULE_KEYS if k in sched})
         variants = tuple(spec.get("variants", ()))
         run_specs = {v: (v, ()) for v in variants}
+        run_seeds: dict[str, tuple[int, ...]] = {}
         for r in spec.get("runs", ()):
             name = str(r["name"])
             if name in run_specs:
                 raise bad(f"run {name!r} is named twice")
             run_specs[name] = (str(r["variant"]), tuple(str(a) for a in r.get("train_args", ())))
+            if "seeds" in r:  # a run of its own seeds (e.g. one seed of an extra form)
+                own = r["seeds"]
+                if not isinstance(own, list) or not own or not all(_is_seed(x) for x in own):
+                    raise bad(f"run {name!r}: seeds must be a non-empty list of integers >= 0, got {own!r}")
+                if len(set(own)) != len(own):
+                    raise bad(f"run {name!r}: a seed is named twice")
+                run_seeds[name] = tuple(int(x) for x in own)
         evaluate = spec.get("evaluate")
         if evaluate is not None:
             # "pose": null for data without poses (a KITTI raw drive without OXTS)
@@ -201,6 +219,7 @@ def load_study(folder: str | Path) -> Study:
         seeds=seeds,
         reference_seeds=ref_seeds,
         reference_args=ref_args,
+        run_seeds=run_seeds,
         evaluate=evaluate,
         depth_columns=columns,
         predictions=predictions,
