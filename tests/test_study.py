@@ -130,7 +130,9 @@ def test_runs_recorded_continued_and_reported_from_json_alone(tmp_path):
     report = (copy / "report.md").read_text()
     assert "| `sfmlearner-pytorch` | 0 |" in report and f"{rec['depth']['abs_rel']:.3f}" in report
     assert "constant depth" in report and (copy / "curves.png").stat().st_size > 1000
-    assert f"Built by `sfmwb study report {copy}` from 1 run records." in report
+    # a folder outside the working one is named without this machine's path
+    assert "Built by `sfmwb study report STUDY (elsewhere)` from 1 run records." in report
+    assert str(tmp_path) not in report
 
     # a study whose data was made from other stages is refused, naming the mark file
     changed = json.loads((study / "study.json").read_text())
@@ -332,9 +334,12 @@ def test_baseline_rows_are_scored_by_the_studys_own_evaluation(tmp_path):
     assert own["curve_constant_abs_rel"] == default["curve_constant_abs_rel"] == default["constant_abs_rel"]
     assert 0 < own["untrained_abs_rel"] < 1 and own["untrained_abs_rel"] != own["constant_abs_rel"]
     assert (tmp_path / "w1" / "baselines" / "untrained.json").is_file()
-    # cached: a second call reads WORK/baselines.json
-    again = baselines(data, load_study(_study(tmp_path / "s1")), tmp_path / "w1", places)
+    # cached: a second call of the same study reads WORK/baselines.json; another evaluation
+    # command is scored again (tests/test_study_faults.py has the other inputs)
+    again = baselines(data, load_study(tmp_path / "s1"), tmp_path / "w1", places)
     assert again == own
+    other = baselines(data, load_study(tmp_path / "s2"), tmp_path / "w1", places)
+    assert other["constant_abs_rel"] == default["constant_abs_rel"] != own["constant_abs_rel"]
 
 
 def test_a_small_export_is_listed_again_until_an_epoch_holds_val_every_batches(tmp_path):

@@ -6,8 +6,9 @@ evaluation where it has one, e.g. the Eigen protocol on KITTI scans, and each of
 columns); ``curve_constant_abs_rel`` as the held-out curve is (the trainer's score at the
 study's size). A predictions row is scored by every depth command: its array has a row per line
 of evaluate.depth's ``--split FILE``, and a column's split takes the rows of its own lines.
-Cached in WORK/baselines.json (``version`` :data:`BASELINES_VERSION`); every run record carries
-a copy.
+Cached in WORK/baselines.json (``version`` :data:`BASELINES_VERSION`, with what the rows were
+made of: scored again when the data, the size, an evaluation command or a predictions row
+changes); every run record carries a copy.
 """
 
 from __future__ import annotations
@@ -69,12 +70,12 @@ def check_prediction_rows(study: Study, data: Path, places: dict, data_made: boo
     if not study.predictions:
         return {}
     main = study.evaluate["depth"]
-    if not data_made and _needs_data(main):
-        return {}
-    main_lines = split_lines(main, data, places)
-    index = {line: i for i, line in enumerate(main_lines)}
+    # before the data exist a split inside them cannot be read: the files are checked now,
+    # their lengths against the split at the call that has made the data
+    main_lines = split_lines(main, data, places) if data_made or not _needs_data(main) else None
+    index = {line: i for i, line in enumerate(main_lines or ())}
     for column, command in study.depth_columns.items():
-        if not data_made and _needs_data(command):
+        if main_lines is None or (not data_made and _needs_data(command)):
             continue
         missing = [line for line in split_lines(command, data, places) if line not in index]
         if missing:
@@ -95,7 +96,7 @@ def check_prediction_rows(study: Study, data: Path, places: dict, data_made: boo
             raise WorkbenchError(f"{path}: not a .npy array ({e})") from None
         if len(shape) != 3:
             raise WorkbenchError(f"{path}: shape {shape}; a predictions array is (N, H, W)")
-        if shape[0] != len(main_lines):
+        if main_lines is not None and shape[0] != len(main_lines):
             raise WorkbenchError(
                 f"{path}: {shape[0]} predictions for the {len(main_lines)} lines of evaluate.depth's --split"
             )
@@ -109,17 +110,35 @@ def baselines(data: Path, study: Study, work: Path, places: dict) -> dict:
     from workbench.atomic import atomic_write_json
 
     cache = work / "baselines.json"
+    made_of = _made_of(data, study)
     if cache.is_file():
-        cached = json.loads(cache.read_text())
-        if cached.get("version") == BASELINES_VERSION:
-            return cached
+        try:
+            cached = json.loads(cache.read_text())
+        except (OSError, UnicodeDecodeError, ValueError):
+            cached = None  # a cache: scored again (it is written whole, so only a hand edit gets here)
+        if isinstance(cached, dict) and cached.get("version") == BASELINES_VERSION:
+            if cached.get("made_of") == made_of:
+                return {k: v for k, v in cached.items() if k != "made_of"}
     rows = check_prediction_rows(study, data, places)  # before anything is scored
     nets = _untrained(study)
     out = _trainer_scored(data, study, nets)
     if study.evaluate is not None:
         out.update(_study_scored(data, study, work, places, rows, nets))
-    atomic_write_json(cache, out)
+    atomic_write_json(cache, {**out, "made_of": made_of})
     return out
+
+
+def _made_of(data: Path, study: Study) -> dict:
+    """What the baseline rows depend on: they are scored again when any of it changes (another
+    --data, image size, evaluation command or predictions row). As JSON reads it back."""
+    made_of = {
+        "data": str(data),
+        "size": [study.schedule.height, study.schedule.width],
+        "evaluate": study.evaluate,
+        "depth_columns": study.depth_columns,
+        "predictions": study.predictions,
+    }
+    return json.loads(json.dumps(made_of))
 
 
 def _untrained(study: Study):

@@ -17,11 +17,11 @@ from pathlib import Path
 
 from workbench.errors import WorkbenchError
 from workbench.study.evaluate import evaluate, one_thread_env
-from workbench.study.records import make_record
+from workbench.study.records import git_commit, make_record
 from workbench.study.runner import JobContext, WallClock
 from workbench.study.spec import Study, expand, split_name, unexpand
 
-__all__ = ["WEIGHT_KEYS", "WALL_FILE", "train_argv", "weight_stats", "train_ours"]
+__all__ = ["WEIGHT_KEYS", "WALL_FILE", "START_FILE", "train_argv", "weight_stats", "train_ours"]
 
 WEIGHT_KEYS = (
     "epipolar_weight_p50",
@@ -31,6 +31,8 @@ WEIGHT_KEYS = (
     "epipolar_residual_p99",
 )
 WALL_FILE = "study-wall.json"
+START_FILE = "study-run.json"
+"""In WORK/runs/NAME: the train_argv (placeholders) and commit the run was started with."""
 
 
 def train_argv(study: Study, name: str, data: Path, run_dir: Path, places: dict) -> list[str]:
@@ -76,8 +78,15 @@ def train_ours(ctx: JobContext, study: Study, name: str, data: Path, work: Path,
     run_dir.mkdir(parents=True, exist_ok=True)
     resume = (run_dir / "last.pt").is_file()
     argv = train_argv(study, name, data, run_dir, places)
+    recorded = [unexpand(a, data, places) for a in argv[3:]]  # the record's: no machine folder
+    started = _started_as(run_dir, study, name, recorded) if resume else None
     if resume:
         argv.append("--resume")
+    else:
+        from workbench.atomic import atomic_write_json
+
+        started = {"train_argv": recorded, "commit": git_commit()}
+        atomic_write_json(run_dir / START_FILE, started)
     clock = WallClock(run_dir / WALL_FILE, resume)  # wall time of the parts before, for the record
     with open(run_dir / "train.log", "a" if resume else "w") as log:
         log.write(f"$ sfmwb {shlex.join(argv)}\n")
@@ -99,6 +108,36 @@ def train_ours(ctx: JobContext, study: Study, name: str, data: Path, work: Path,
     curve = [(step, v) for step, v, _ in curve_from_metrics(run_dir / "metrics.jsonl")]
     extra = {
         "weight_stats_last100": weight_stats(run_dir / "metrics.jsonl", study.schedule.steps),
-        "train_argv": [unexpand(a, data, places) for a in argv[3:]],
+        "train_argv": recorded,  # the command of the run, whether or not a part resumed
+        "resumed": resume,  # trained in more than one call (each part resumed exactly)
     }
+    if started is not None and started.get("commit") and started["commit"] != git_commit():
+        # the code that trained it first; the evaluation (and any resumed part) ran at the other
+        extra.update(commit=started["commit"], resumed_at_commit=git_commit())
     return make_record(study, name, clock.total(), curve, final, extra)
+
+
+def _started_as(run_dir: Path, study: Study, name: str, recorded: list[str]) -> dict | None:
+    """What run `name` in `run_dir` was started with (None: a folder of an older runner, which
+    kept no record of it); WorkbenchError where study.json now gives it another command, so a
+    resume would continue another run than the one asked for."""
+    path = run_dir / START_FILE
+    if not path.is_file():
+        return None
+    try:
+        started = json.loads(path.read_text(encoding="utf-8"))
+        before = [str(a) for a in started["train_argv"]]
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
+        raise WorkbenchError(
+            f"{path}: not a run start file ({e}); remove {run_dir} to start {name} again"
+        ) from None
+    if before != recorded:
+        first = next(
+            (f"{a!r} -> {b!r}" for a, b in zip(before, recorded, strict=False) if a != b),
+            f"{len(before)} -> {len(recorded)} arguments",
+        )
+        raise WorkbenchError(
+            f"{run_dir}: started with another command than {study.spec_path} gives {name} now "
+            f"({first}); remove the folder to start the run again"
+        )
+    return started

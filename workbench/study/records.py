@@ -37,16 +37,21 @@ def finished_runs(study: Study) -> dict[str, dict]:
         try:
             rec = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, ValueError) as e:
-            raise WorkbenchError(f"{path}: not readable as JSON ({e}); remove it to run it again") from None
+            raise WorkbenchError(f"{path}: not readable as JSON ({e}); {_again(name)}") from None
         if not isinstance(rec, dict) or rec.get("format") != RUN_FORMAT:
-            raise WorkbenchError(f"{path}: not a study run record; remove it to run it again")
+            raise WorkbenchError(f"{path}: not a study run record; {_again(name)}")
         if rec.get("schedule") != dataclasses.asdict(study.schedule):
             raise WorkbenchError(
-                f"{path}: made with another schedule than {study.folder / SPEC_FILE}'s; remove it to run "
-                "it again"
+                f"{path}: made with another schedule than {study.folder / SPEC_FILE}'s; {_again(name)}"
             )
         out[name] = rec
     return out
+
+
+def _again(name: str) -> str:
+    # without the record the runner resumes WORK/runs/NAME: a finished last.pt would only be
+    # evaluated again
+    return f"remove it, and WORK/runs/{name} to train it afresh, to run it again"
 
 
 def machine_line() -> str:
@@ -107,6 +112,10 @@ def status_lines(study: Study) -> list[str]:
         rec = runs.get(name)
         lines.append(
             f"{name:<28} "
-            + ("-" if rec is None else f"abs rel {rec['depth']['abs_rel']:.4f}  ({rec['machine']})")
+            + ("-" if rec is None else f"abs rel {_score(rec['depth'].get('abs_rel'))}  ({rec['machine']})")
         )
     return lines
+
+
+def _score(value) -> str:
+    return "none (not finite)" if value is None else f"{value:.4f}"

@@ -170,8 +170,18 @@ def write_report(folder: str | Path) -> tuple[Study, str, list[str]]:
         f"# {study.name}\n\n{study.description}\n\n{table}\n\n"
         + (f"Not yet run: {', '.join(missing)}.\n\n" if missing else "")
         + "![held-out curves](curves.png)\n\n"
-        + f"Built by `sfmwb study report {study.folder}` from {len(runs)} run records.\n"
+        + f"Built by `sfmwb study report {_shown(study.folder)}` from {len(runs)} run records.\n"
     )
     write_curves(study, runs)
     atomic_write_text(study.folder / "report.md", text)
     return study, table, missing
+
+
+def _shown(folder: Path) -> str:
+    """The study folder as the committed report names it: relative to the working folder when
+    inside it (docs/results/NAME from the checkout), else its name: never this machine's path."""
+    import os
+
+    absolute = Path(folder).absolute()
+    here = Path.cwd()
+    return os.path.relpath(absolute, here) if absolute.is_relative_to(here) else f"STUDY ({absolute.name})"

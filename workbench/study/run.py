@@ -72,7 +72,9 @@ def run_study(folder: str | Path, opts: RunOptions) -> int:
     deadline = None if opts.budget_min is None else t_start + 60.0 * opts.budget_min
     done = finished_runs(study)
     todo = runs_to_do(study, done, None if opts.only is None else list(opts.only))
-    checkout = Path(opts.reference_checkout) if opts.reference_checkout else None
+    # absolute: the reference's train.py runs with its run folder as the working folder
+    checkout = Path(opts.reference_checkout).absolute() if opts.reference_checkout else None
+    reference_python = opts.reference_python
     if any(is_reference(n) for n in todo):
         if checkout is None:
             say("[study] no --reference-checkout: the reference runs are left out")
@@ -81,14 +83,17 @@ def run_study(folder: str | Path, opts: RunOptions) -> int:
             raise WorkbenchError(
                 f"{checkout / 'train.py'}: missing (--reference-checkout is SfmLearner-Pytorch's checkout)"
             )
+        else:
+            reference_python = _interpreter(opts.reference_python)
     say(f"[study] {study.name}: {len(done)} runs finished, {len(todo)} to run: {' '.join(todo) or '-'}")
     if not todo:
         return 0
     # relative --work / --data mean what they mean where the user runs the command: the data
     # stages run with the checkout as their working folder, where a relative path would land
-    work = Path(opts.work).absolute()
+    # resolved once: the run folders are built from it, and a record's {work} must match them
+    work = Path(opts.work).resolve()
     shared = Path(opts.shared) if opts.shared is not None else default_shared()
-    places: dict = {"shared": shared.resolve(), "work": work.resolve(), "study": study.folder.resolve()}
+    places: dict = {"shared": shared.resolve(), "work": work, "study": study.folder.resolve()}
     places.update(parse_inputs(opts.inputs, study, places))
     check_placeholders(study, places)
     if work.resolve().is_relative_to(places["study"]):
@@ -96,13 +101,15 @@ def run_study(folder: str | Path, opts: RunOptions) -> int:
             f"--work {opts.work}: inside the study folder {study.folder}, which holds only what is "
             "committed (study.json, the run records, the report); give a folder outside it"
         )
-    given = Path(opts.data).absolute() if opts.data is not None else None
+    given = Path(opts.data).resolve() if opts.data is not None else None
     check_prediction_rows(study, given or work / "data", places, data_made=given is not None)
     with output_lock(work, "sfmwb study run"):
         data = given if given is not None else make_data(study, work, places)
         base = baselines(data, study, work, places)
         study.runs_dir.mkdir(parents=True, exist_ok=True)
-        jobs = [Job(n, _study_job(study, n, data, work, places, base, checkout, opts)) for n in todo]
+        jobs = [
+            Job(n, _study_job(study, n, data, work, places, base, checkout, reference_python)) for n in todo
+        ]
         outcome = run_jobs(jobs, opts.jobs, deadline, on_event=_teller(deadline))
     outcome.raise_failures()
     left = [n for n in study.run_names() if n not in finished_runs(study)]
@@ -119,7 +126,7 @@ def _study_job(
     places: dict,
     base: dict,
     checkout: Path | None,
-    opts: RunOptions,
+    reference_python: str,
 ):
     """The job function of run `name`: train it, evaluate it, write its record -> the record."""
 
@@ -127,7 +134,7 @@ def _study_job(
         if is_reference(name):
             from workbench.study.reference import train_reference
 
-            rec = train_reference(ctx, study, name, data, work, checkout, opts.reference_python, places)
+            rec = train_reference(ctx, study, name, data, work, checkout, reference_python, places)
         else:
             from workbench.study.ours import train_ours
 
@@ -137,6 +144,24 @@ def _study_job(
         return rec
 
     return job
+
+
+def _interpreter(python: str) -> str:
+    """--reference-python as a path that works from any folder: a path made absolute (not
+    resolved: a virtual environment's python is a link whose target is another environment),
+    a bare name looked up on PATH now. WorkbenchError where there is none."""
+    import os
+    import shutil
+
+    if os.sep in python:
+        path = os.path.abspath(python)
+        if not (os.path.isfile(path) and os.access(path, os.X_OK)):
+            raise WorkbenchError(f"--reference-python {python}: no executable file there")
+        return path
+    found = shutil.which(python)
+    if found is None:
+        raise WorkbenchError(f"--reference-python {python}: not found on PATH")
+    return found
 
 
 def _teller(deadline: float | None):
@@ -155,6 +180,11 @@ def _tell(event: JobEvent, deadline: float | None) -> None:
     else:
         rec = event.value
         say(
-            f"[study] done {event.name}: abs rel {rec['depth']['abs_rel']:.4f}, "
-            f"ATE {rec['pose']['ate_mean']}, {rec['wall_s'] / 60:.1f} min"
+            f"[study] done {event.name}: abs rel {_number(rec['depth'].get('abs_rel'))}, "
+            f"ATE {_number((rec.get('pose') or {}).get('ate_mean'))}, {rec['wall_s'] / 60:.1f} min"
         )
+
+
+def _number(value) -> str:
+    """A record's score as a progress line shows it (a non-finite one is stored as null)."""
+    return "none" if value is None else f"{value:.4f}"

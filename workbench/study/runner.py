@@ -174,8 +174,14 @@ def run_jobs(
     stopped: list[str] = []
 
     def tell(event: JobEvent) -> None:
-        if on_event is not None:
+        if on_event is None:
+            return
+        try:
             on_event(event)
+        except Exception as e:  # noqa: BLE001 (a listener's fault must not end the worker)
+            say(
+                f"[runner] the progress listener failed on {event.name} {event.kind}: {type(e).__name__}: {e}"
+            )
 
     def worker() -> None:
         while True:

@@ -121,9 +121,13 @@ def split_name(name: str) -> tuple[str, int]:
     return variant, int(seed)
 
 
+_REFERENCE_RUN = re.compile(re.escape(REFERENCE) + r"-s[0-9]+")
+
+
 def is_reference(name: str) -> bool:
-    """Whether run `name` is one of SfmLearner-Pytorch's own train.py."""
-    return name.startswith(REFERENCE + "-s")
+    """Whether run `name` is one of SfmLearner-Pytorch's own train.py (``reference-sSEED``; a run
+    group may not be named ``reference``, so no other run's name has that form)."""
+    return _REFERENCE_RUN.fullmatch(name) is not None
 
 
 def load_study(folder: str | Path) -> Study:
@@ -145,45 +149,62 @@ def load_study(folder: str | Path) -> Study:
 
     if not isinstance(spec, dict) or spec.get("format") != SPEC_FORMAT:
         raise bad(f"not a study file (format must be {SPEC_FORMAT!r})")
+
+    def seed_list(value: object, where: str) -> tuple[int, ...]:
+        if not isinstance(value, list) or not all(_is_seed(x) for x in value):
+            raise bad(f"{where} must be a list of integers >= 0, got {value!r}")
+        if len(set(value)) != len(value):
+            raise bad(f"{where}: a seed is named twice")
+        return tuple(int(x) for x in value)
+
+    def strings(value: object, where: str) -> tuple[str, ...]:
+        """A list of strings (a plain string would be read one character an entry)."""
+        if not isinstance(value, list) or not all(isinstance(a, (str, int, float)) for a in value):
+            raise bad(f"{where} must be a list of strings, got {value!r}")
+        return tuple(str(a) for a in value)
+
     try:
         data, sched = spec["data"], spec["schedule"]
-        stages = tuple(tuple(str(a) for a in st) for st in data["stages"])
+        if not isinstance(data.get("stages"), list):
+            raise bad(f"data.stages must be a list of sfmwb argv lists, got {data.get('stages')!r}")
+        stages = tuple(strings(st, f"data.stages[{i}]") for i, st in enumerate(data["stages"]))
         schedule = Schedule(**{k: sched[k] for k in SCHEDULE_KEYS if k in sched})
-        variants = tuple(spec.get("variants", ()))
+        variants = strings(spec.get("variants", []), "variants")
         run_specs = {v: (v, ()) for v in variants}
         run_seeds: dict[str, tuple[int, ...]] = {}
         for r in spec.get("runs", ()):
             name = str(r["name"])
             if name in run_specs:
                 raise bad(f"run {name!r} is named twice")
-            run_specs[name] = (str(r["variant"]), tuple(str(a) for a in r.get("train_args", ())))
+            run_specs[name] = (str(r["variant"]), strings(r.get("train_args", []), f"runs.{name}.train_args"))
             if "seeds" in r:  # a run of its own seeds (e.g. one seed of an extra form)
-                own = r["seeds"]
-                if not isinstance(own, list) or not own or not all(_is_seed(x) for x in own):
-                    raise bad(f"run {name!r}: seeds must be a non-empty list of integers >= 0, got {own!r}")
-                if len(set(own)) != len(own):
-                    raise bad(f"run {name!r}: a seed is named twice")
-                run_seeds[name] = tuple(int(x) for x in own)
+                if r["seeds"] == [] or not isinstance(r["seeds"], list):
+                    raise bad(
+                        f"run {name!r}: seeds must be a non-empty list of integers >= 0, got {r['seeds']!r}"
+                    )
+                run_seeds[name] = seed_list(r["seeds"], f"run {name!r}: seeds")
         evaluate = spec.get("evaluate")
         if evaluate is not None:
             # "pose": null for data without poses (a KITTI raw drive without OXTS)
             evaluate = {
-                k: None if evaluate.get(k) is None else tuple(str(a) for a in evaluate[k])
+                k: None if evaluate.get(k) is None else strings(evaluate[k], f"evaluate.{k}")
                 for k in ("depth", "pose")
             }
             if evaluate["depth"] is None:
                 raise bad("evaluate.depth: a depth evaluation command is needed")
             extra = spec["evaluate"].get("depth_columns") or {}
-            columns = {str(k): tuple(str(a) for a in v) for k, v in extra.items()}
+            columns = {str(k): strings(v, f"evaluate.depth_columns.{k}") for k, v in extra.items()}
         else:
             columns = {}
         predictions = {str(k): str(v) for k, v in (spec.get("predictions") or {}).items()}
         if predictions and evaluate is None:
             raise bad("predictions: rows of predictions need an evaluate.depth command with --split")
-        seeds = tuple(int(s) for s in spec.get("seeds", ()))
+        seeds = seed_list(spec.get("seeds", []), "seeds")
         ref = spec.get("reference") or {}
-        ref_seeds = tuple(int(s) for s in ref.get("seeds", ()))
-        ref_args = tuple(str(a) for a in ref.get("args", ()))
+        ref_seeds = seed_list(ref.get("seeds", []), "reference.seeds")
+        ref_args = strings(ref.get("args", []), "reference.args")
+        train_args = strings(spec.get("train_args", []), "train_args")
+        splits = {k: (strings(data[k], f"data.{k}") if data.get(k) else None) for k in ("train", "val")}
     except (KeyError, TypeError, ValueError, AttributeError) as e:
         raise bad(f"incomplete or mistyped ({type(e).__name__}: {e})") from None
     for name, (v, _) in run_specs.items():
@@ -191,10 +212,12 @@ def load_study(folder: str | Path) -> Study:
             raise bad(f"unknown variant {v!r} (one of {', '.join(VARIANT_NAMES)})")
         if not name or "/" in name or name == REFERENCE:
             raise bad(f"run name {name!r}: not a usable name")
-    if len(set(variants)) != len(variants) or len(set(seeds)) != len(seeds):
-        raise bad("a variant or a seed is named twice")
-    if not run_specs and not ref_seeds:
-        raise bad("nothing to run: no variants and no reference seeds")
+        if _REFERENCE_RUN.match(name):
+            raise bad(f"run name {name!r}: names of the form reference-sN are SfmLearner-Pytorch's own runs")
+    if len(set(variants)) != len(variants):
+        raise bad("a variant is named twice")
+    if not ref_seeds and not any(run_seeds.get(group, seeds) for group in run_specs):
+        raise bad('nothing to run: no run has a seed ("seeds": [...]) and no reference seeds')
     for k in SCHEDULE_KEYS[:-1]:
         v = getattr(schedule, k)
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -204,7 +227,6 @@ def load_study(folder: str | Path) -> Study:
     if ref_seeds and schedule.steps % schedule.val_every:
         raise bad("schedule.steps must be a multiple of val_every (the reference's epoch size)")
     check_image_size(schedule.height, schedule.width, f"{path}: schedule height/width")
-    splits = {k: (tuple(data[k]) if data.get(k) else None) for k in ("train", "val")}
     return Study(
         folder=folder,
         name=str(spec.get("name", folder.name)),
@@ -213,7 +235,7 @@ def load_study(folder: str | Path) -> Study:
         train_scenes=splits["train"],
         val_scenes=splits["val"],
         schedule=schedule,
-        train_args=tuple(str(a) for a in spec.get("train_args", ())),
+        train_args=train_args,
         variants=tuple(run_specs),
         run_specs=run_specs,
         seeds=seeds,
@@ -301,14 +323,20 @@ def _study_args(study: Study) -> Iterator[tuple[str, str]]:
     for name, (_, own) in study.run_specs.items():
         for a in own:
             yield f"runs[{name}].train_args", a
-    for kind, argv in (study.evaluate or {}).items():
-        for a in argv or ():
-            yield f"evaluate.{kind}", a
-    for column, argv in study.depth_columns.items():
+    for where, argv in _evaluate_commands(study):
         for a in argv:
-            yield f"evaluate.depth_columns[{column}]", a
+            yield where, a
     for label, file in study.predictions.items():
         yield f"predictions[{label}]", file
+
+
+def _evaluate_commands(study: Study) -> Iterator[tuple[str, tuple[str, ...]]]:
+    """(where in study.json, argv) of every evaluation command."""
+    for kind, argv in (study.evaluate or {}).items():
+        if argv:
+            yield f"evaluate.{kind}", argv
+    for column, argv in study.depth_columns.items():
+        yield f"evaluate.depth_columns[{column}]", argv
 
 
 def check_placeholders(study: Study, names: Iterable[str]) -> None:
@@ -316,6 +344,12 @@ def check_placeholders(study: Study, names: Iterable[str]) -> None:
     (the folders and --input names of this call, besides {data}; {checkpoint} and {json} only
     in the evaluation commands): found before anything is made, not halfway through a run."""
     known = {"data", *names}
+    for where, argv in _evaluate_commands(study):
+        if not any("{json}" in a for a in argv):
+            raise WorkbenchError(
+                f"{study.spec_path}: {where}: no {{json}}: the runner reads the command's scores from "
+                "the JSON file it fills in there (e.g. --json {json})"
+            )
     for where, arg in _study_args(study):
         allowed = known | set(EVAL_PLACES) if where.startswith("evaluate.") else known
         for name in _PLACEHOLDER.findall(arg):
