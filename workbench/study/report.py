@@ -168,6 +168,7 @@ def write_report(folder: str | Path) -> tuple[Study, str, list[str]]:
     missing = [n for n in study.run_names() if n not in runs]
     text = (
         f"# {study.name}\n\n{study.description}\n\n{table}\n\n"
+        + (WALL_NOTE + "\n\n" if study.reference_seeds else "")
         + (f"Not yet run: {', '.join(missing)}.\n\n" if missing else "")
         + "![held-out curves](curves.png)\n\n"
         + f"Built by `sfmwb study report {_shown(study.folder)}` from {len(runs)} run records.\n"
@@ -175,6 +176,12 @@ def write_report(folder: str | Path) -> tuple[Study, str, list[str]]:
     write_curves(study, runs)
     atomic_write_text(study.folder / "report.md", text)
     return study, table, missing
+
+
+WALL_NOTE = (
+    "wall: for our runs, the training with its validations and the evaluation; for the reference, "
+    "its train.py alone (its curve and evaluation are scored after it ends)."
+)
 
 
 def _shown(folder: Path) -> str:
