@@ -108,6 +108,7 @@ class TestRoundTrip:
             stride=2,
             augment=False,
             scale_max=1.3,
+            scale_per_axis=True,
             flip=False,
             batch_norm="on",
             checkpoint_every=2,

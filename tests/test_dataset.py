@@ -79,10 +79,13 @@ def test_batch_keys_and_shapes(tmp_path):
     assert batch["scene_index"].dtype == torch.int64 and batch["tgt_index"].tolist() == [1, 2, 3]
 
 
-@pytest.mark.parametrize("augment", [False, True])
-def test_pixels_agree_with_K_after_resize_and_crop(tmp_path, augment):
-    """The original pixel each output pixel shows (decoded from the ramp) is K0 K_aug^-1 p'."""
-    ds = SnippetDataset(make_dataset(tmp_path), "train", 32, 96, augment=augment, scale_max=1.15)
+@pytest.mark.parametrize("augment, per_axis", [(False, False), (True, False), (True, True)])
+def test_pixels_agree_with_K_after_resize_and_crop(tmp_path, augment, per_axis):
+    """The original pixel each output pixel shows (decoded from the ramp) is K0 K_aug^-1 p',
+    with one scale for both axes or (per_axis, SfmLearner-Pytorch's) one for each."""
+    ds = SnippetDataset(
+        make_dataset(tmp_path), "train", 32, 96, augment=augment, scale_max=1.15, scale_per_axis=per_axis
+    )
     Ks = []
     for key in [(0, 0), (3, 1), (5, 7)]:
         item = ds[key]
@@ -264,3 +267,17 @@ def test_resize_nearest_keeps_labels_and_dtype():
     mask = np.eye(4, dtype=bool)
     assert resize_nearest(mask, 2, 2).dtype == bool and resize_nearest(mask, 4, 4) is mask
     assert resize_nearest(np.full((3, 3), 2.5), 6, 6).dtype == np.float64
+
+
+def test_a_per_axis_scale_changes_the_aspect_ratio_and_one_scale_keeps_it():
+    from workbench.data.dataset import draw_augmentation
+
+    def aspects(per_axis: bool) -> list[float]:
+        rng = np.random.default_rng(0)
+        drawn = [draw_augmentation(rng, 128, 416, 1.15, flip=True, per_axis=per_axis) for _ in range(200)]
+        return [(p.scaled_w / 416) / (p.scaled_h / 128) for p in drawn]
+
+    one = aspects(False)
+    assert max(abs(a - 1) for a in one) < 0.01  # rounding only
+    both = aspects(True)
+    assert np.std(both) > 0.03 and min(both) < 0.95 < 1.05 < max(both)  # about +-10%, as the reference's

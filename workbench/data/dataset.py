@@ -7,7 +7,8 @@ moving-object ids and relative poses.
 
 Images are resized to the network size (``height x width``) and K with them. With ``augment``
 the whole snippet is scaled by one random factor in ``[1, scale_max]`` and cropped back to
-``height x width`` at one random offset (SfMLearner's scale-and-crop), K updated with
+``height x width`` at one random offset (SfMLearner's scale-and-crop; with ``scale_per_axis``
+one factor for x and one for y, as SfmLearner-Pytorch draws them), K updated with
 ``scale_intrinsics`` / ``crop_intrinsics``. Normalised coordinates ``K^-1 p`` of a scene point do
 not change under that, so a five-point E (and a ground-truth E) stays valid as it is. With
 ``flip`` as well, half the snippets are mirrored left-right (SfmLearner-Pytorch's augmentation):
@@ -75,17 +76,27 @@ class AugmentParams:
 
 
 def draw_augmentation(
-    rng: np.random.Generator | None, height: int, width: int, scale_max: float, flip: bool = False
+    rng: np.random.Generator | None,
+    height: int,
+    width: int,
+    scale_max: float,
+    flip: bool = False,
+    per_axis: bool = False,
 ) -> AugmentParams:
-    """One random scale in [1, scale_max] and a crop offset, then (with `flip`) a coin for the
-    mirror; rng None: no augmentation. The flip is drawn last so that the crops of a run without
-    it stay what they were."""
+    """One random scale in [1, scale_max] (with `per_axis`: one for x, then one for y, as
+    SfmLearner-Pytorch's RandomScaleCrop draws them, so the aspect ratio changes too) and a crop
+    offset, then (with `flip`) a coin for the mirror; rng None: no augmentation. The flip is
+    drawn last, and one scale is one draw, so that the crops of a run without them stay what
+    they were."""
     if rng is None:
         return AugmentParams(height, width, 0, 0)
     sh, sw, x0, y0 = height, width, 0, 0
     if scale_max > 1.0:
-        s = float(rng.uniform(1.0, scale_max))
-        sh, sw = int(round(height * s)), int(round(width * s))
+        if per_axis:
+            sx, sy = (float(v) for v in rng.uniform(1.0, scale_max, 2))
+        else:
+            sx = sy = float(rng.uniform(1.0, scale_max))
+        sh, sw = int(round(height * sy)), int(round(width * sx))
         x0 = int(rng.integers(0, sw - width + 1))
         y0 = int(rng.integers(0, sh - height + 1))
     mirror = bool(flip and rng.random() < 0.5)
@@ -134,6 +145,7 @@ class SnippetDataset(torch.utils.data.Dataset):
         stride: int = 1,
         augment: bool = False,
         scale_max: float = 1.15,
+        scale_per_axis: bool = False,
         flip: bool = False,
         essential: bool = False,
         ground_truth: bool = True,
@@ -149,6 +161,7 @@ class SnippetDataset(torch.utils.data.Dataset):
         self.length, self.stride = length, stride
         self.offsets = source_offsets(length, stride)
         self.augment, self.scale_max, self.flip = augment, float(scale_max), bool(flip)
+        self.scale_per_axis = bool(scale_per_axis)
         self.seed = int(seed)
         self.scenes: list[SceneData] = list(scenes) if scenes is not None else list_scenes(self.root, split)
         self.sizes: list[tuple[int, int]] = []
@@ -225,7 +238,7 @@ class SnippetDataset(torch.utils.data.Dataset):
         scene = self.scenes[si]
         h0, w0 = self.sizes[si]
         rng = np.random.default_rng([self.seed, epoch, index]) if self.augment else None
-        p = draw_augmentation(rng, self.height, self.width, self.scale_max, self.flip)
+        p = draw_augmentation(rng, self.height, self.width, self.scale_max, self.flip, self.scale_per_axis)
         sources = [t + o for o in self.offsets]
 
         def image(i: int) -> torch.Tensor:

@@ -122,6 +122,11 @@ class TrainConfig:
     stride: int = _f(1, "frame stride inside a snippet", type=_POSITIVE)
     augment: bool = _f(True, "random scale 1..scale_max and crop back, K updated")
     scale_max: float = _f(1.15, "largest random scale factor of the augmentation", type=finite_float(1.0))
+    scale_per_axis: bool = _f(
+        False,
+        "draw the augmentation's scale for x and for y apart (the aspect ratio changes, K with it), "
+        "as SfmLearner-Pytorch's RandomScaleCrop does",
+    )
     flip: bool = _f(
         True,
         "with --augment, mirror half the snippets left-right (K, poses and E mirrored with them), "

@@ -70,6 +70,7 @@ def make_run_data(cfg: TrainConfig, ctx: Any) -> RunData:
         cfg.stride,
         augment=cfg.augment,
         scale_max=cfg.scale_max,
+        scale_per_axis=cfg.scale_per_axis,
         flip=cfg.flip,
         essential=load_E,
         ground_truth=want_gt,

@@ -33,6 +33,7 @@ RESUME_MUST_MATCH = (
     "seed",
     "augment",
     "scale_max",
+    "scale_per_axis",
     "flip",
     "objective_config",
 )
