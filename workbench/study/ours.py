@@ -79,13 +79,14 @@ def train_ours(ctx: JobContext, study: Study, name: str, data: Path, work: Path,
     resume = (run_dir / "last.pt").is_file()
     argv = train_argv(study, name, data, run_dir, places)
     recorded = [unexpand(a, data, places) for a in argv[3:]]  # the record's: no machine folder
+    commit = git_commit()
     started = _started_as(run_dir, study, name, recorded) if resume else None
     if resume:
         argv.append("--resume")
     else:
         from workbench.atomic import atomic_write_json
 
-        started = {"train_argv": recorded, "commit": git_commit()}
+        started = {"train_argv": recorded, "commit": commit}
         atomic_write_json(run_dir / START_FILE, started)
     clock = WallClock(run_dir / WALL_FILE, resume)  # wall time of the parts before, for the record
     with open(run_dir / "train.log", "a" if resume else "w") as log:
@@ -111,9 +112,9 @@ def train_ours(ctx: JobContext, study: Study, name: str, data: Path, work: Path,
         "train_argv": recorded,  # the command of the run, whether or not a part resumed
         "resumed": resume,  # trained in more than one call (each part resumed exactly)
     }
-    if started is not None and started.get("commit") and started["commit"] != git_commit():
+    if started is not None and started.get("commit") and started["commit"] != commit:
         # the code that trained it first; the evaluation (and any resumed part) ran at the other
-        extra.update(commit=started["commit"], resumed_at_commit=git_commit())
+        extra.update(commit=started["commit"], resumed_at_commit=commit)
     return make_record(study, name, clock.total(), curve, final, extra)
 
 

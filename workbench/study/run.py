@@ -96,7 +96,7 @@ def run_study(folder: str | Path, opts: RunOptions) -> int:
     places: dict = {"shared": shared.resolve(), "work": work, "study": study.folder.resolve()}
     places.update(parse_inputs(opts.inputs, study, places))
     check_placeholders(study, places)
-    if work.resolve().is_relative_to(places["study"]):
+    if work.is_relative_to(places["study"]):
         raise WorkbenchError(
             f"--work {opts.work}: inside the study folder {study.folder}, which holds only what is "
             "committed (study.json, the run records, the report); give a folder outside it"

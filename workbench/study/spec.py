@@ -150,9 +150,10 @@ def load_study(folder: str | Path) -> Study:
     if not isinstance(spec, dict) or spec.get("format") != SPEC_FORMAT:
         raise bad(f"not a study file (format must be {SPEC_FORMAT!r})")
 
-    def seed_list(value: object, where: str) -> tuple[int, ...]:
-        if not isinstance(value, list) or not all(_is_seed(x) for x in value):
-            raise bad(f"{where} must be a list of integers >= 0, got {value!r}")
+    def seed_list(value: object, where: str, nonempty: bool = False) -> tuple[int, ...]:
+        if not isinstance(value, list) or not all(_is_seed(x) for x in value) or (nonempty and not value):
+            kind = "a non-empty list" if nonempty else "a list"
+            raise bad(f"{where} must be {kind} of integers >= 0, got {value!r}")
         if len(set(value)) != len(value):
             raise bad(f"{where}: a seed is named twice")
         return tuple(int(x) for x in value)
@@ -178,11 +179,7 @@ def load_study(folder: str | Path) -> Study:
                 raise bad(f"run {name!r} is named twice")
             run_specs[name] = (str(r["variant"]), strings(r.get("train_args", []), f"runs.{name}.train_args"))
             if "seeds" in r:  # a run of its own seeds (e.g. one seed of an extra form)
-                if r["seeds"] == [] or not isinstance(r["seeds"], list):
-                    raise bad(
-                        f"run {name!r}: seeds must be a non-empty list of integers >= 0, got {r['seeds']!r}"
-                    )
-                run_seeds[name] = seed_list(r["seeds"], f"run {name!r}: seeds")
+                run_seeds[name] = seed_list(r["seeds"], f"run {name!r}: seeds", nonempty=True)
         evaluate = spec.get("evaluate")
         if evaluate is not None:
             # "pose": null for data without poses (a KITTI raw drive without OXTS)
@@ -216,8 +213,6 @@ def load_study(folder: str | Path) -> Study:
             raise bad(f"run name {name!r}: names of the form reference-sN are SfmLearner-Pytorch's own runs")
     if len(set(variants)) != len(variants):
         raise bad("a variant is named twice")
-    if not ref_seeds and not any(run_seeds.get(group, seeds) for group in run_specs):
-        raise bad('nothing to run: no run has a seed ("seeds": [...]) and no reference seeds')
     for k in SCHEDULE_KEYS[:-1]:
         v = getattr(schedule, k)
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -227,7 +222,7 @@ def load_study(folder: str | Path) -> Study:
     if ref_seeds and schedule.steps % schedule.val_every:
         raise bad("schedule.steps must be a multiple of val_every (the reference's epoch size)")
     check_image_size(schedule.height, schedule.width, f"{path}: schedule height/width")
-    return Study(
+    study = Study(
         folder=folder,
         name=str(spec.get("name", folder.name)),
         description=str(spec.get("description", "")),
@@ -246,6 +241,9 @@ def load_study(folder: str | Path) -> Study:
         depth_columns=columns,
         predictions=predictions,
     )
+    if not study.run_names():
+        raise bad('nothing to run: no run has a seed ("seeds": [...]) and no reference seeds')
+    return study
 
 
 def runs_to_do(study: Study, done: Iterable[str], only: list[str] | None) -> list[str]:
