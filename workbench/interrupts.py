@@ -112,14 +112,14 @@ def deferred(enabled: bool = True) -> Iterator[None]:
             raise Interrupted(signum)
 
 
-def deferred_batches(loader: Iterable[T], enabled: bool = True) -> Iterator[T]:
+def deferred_batches(loader: Iterable[T]) -> Iterator[T]:
     """`loader`'s items, each fetched inside :func:`deferred`. A DataLoader worker hands a batch
     over through a socket (torch's file-descriptor sharing): an interrupt raised in the middle of
     that hand-over leaves the worker's sharing thread printing a traceback. Held to the fetch's
     end, the interrupt is raised between two batches instead."""
     batches = iter(loader)
     while True:
-        with deferred(enabled):
+        with deferred():
             try:
                 item = next(batches)
             except StopIteration:
