@@ -118,6 +118,12 @@ class ObjectiveConfig:
         _POSITIVE,
     )
     num_scales: int = _f(4, "Scales of the disparity pyramid the objective expects.", int_range(1, 6))
+    coarse_intrinsics: Literal["half_pixel", "scaled"] = _f(
+        "half_pixel",
+        "K of the coarse loss scales: 'half_pixel' is the K of the area-downsampled images (cx' = "
+        "(cx + 0.5) / 2^l - 0.5); 'scaled' divides K's first two rows by 2^l, principal point "
+        "included, as SfmLearner-Pytorch does (off by up to 0.44 px of scale 3).",
+    )
     padding_mode: Literal["zeros", "border"] = _f(
         "zeros", "grid_sample padding for the warp (invalid pixels are excluded either way)."
     )

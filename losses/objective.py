@@ -197,7 +197,7 @@ def objective_of_tensors(
         flow_factor = flow_factor.reshape(B * S, 1, H, W)
 
     N = B * S
-    Ks = intrinsics_pyramid(K, cfg.num_scales)
+    Ks = intrinsics_pyramid(K, cfg.num_scales, half_pixel=cfg.coarse_intrinsics == "half_pixel")
     T = T_src_tgt.reshape(N, 4, 4)
     E = E_ts.reshape(N, 3, 3).to(tgt_img.dtype)
     E_ok = E_valid.reshape(N).bool()

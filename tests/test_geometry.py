@@ -202,6 +202,18 @@ class TestIntrinsics:
         assert len(Ks) == 4
         torch.testing.assert_close(Ks[0], K)
         torch.testing.assert_close(Ks[3][:, 0, 0], K[:, 0, 0] / 8)
+        torch.testing.assert_close(Ks[2][:, 0, 2], (K[:, 0, 2] + 0.5) / 4 - 0.5)
+
+    def test_pyramid_scaled_divides_the_principal_point_too(self):
+        # SfmLearner-Pytorch's coarse K: the first two rows divided by 2^l, no half-pixel shift.
+        K = make_K(2)
+        Ks = g.intrinsics_pyramid(K, 4, half_pixel=False)
+        torch.testing.assert_close(Ks[0], K)
+        for lvl in range(4):
+            torch.testing.assert_close(Ks[lvl][:, :2, :], K[:, :2, :] / 2**lvl)
+            torch.testing.assert_close(Ks[lvl][:, 2, :], K[:, 2, :])
+        shift = Ks[3][:, 0, 2] - g.intrinsics_pyramid(K, 4)[3][:, 0, 2]
+        torch.testing.assert_close(shift, torch.full_like(shift, 0.5 - 0.5 / 8))
 
 
 def test_check_shape_names_the_tensor():

@@ -328,3 +328,24 @@ def test_gradcheck_float64():
             return objective_of_tensors(cfg, tgt, src, disps, pose_vec_to_mat(v), K, E, E_valid).total
 
         assert torch.autograd.gradcheck(f, (disp0, vec), eps=1e-6, atol=1e-4)
+
+
+def test_coarse_intrinsics_scaled_changes_only_the_coarse_scales():
+    # The ground truth fits the area-downsampled images under their own K ('half_pixel') better
+    # than under SfmLearner-Pytorch's K (principal point divided too); scale 0 is the same K.
+    tgt, src, depth, T, K, E = static_scene()
+    masks = [torch.full((1, S, H >> lvl, W >> lvl), 0.9) for lvl in range(4)]
+    out = {}
+    for mode in ("half_pixel", "scaled"):
+        cfg = dataclasses.replace(variant_config("sfmlearner-noexp"), coarse_intrinsics=mode)
+        out[mode] = objective_of_tensors(
+            cfg, tgt, src, disp_pyramid(1.0 / depth), T, K, E, torch.ones(1, S, dtype=torch.bool), masks
+        ).terms
+    torch.testing.assert_close(out["scaled"]["photometric/0"], out["half_pixel"]["photometric/0"])
+    for lvl in (2, 3):
+        assert out["half_pixel"][f"photometric/{lvl}"] < out["scaled"][f"photometric/{lvl}"], lvl
+
+
+def test_coarse_intrinsics_rejects_an_unknown_mode():
+    with pytest.raises(ValueError, match="coarse_intrinsics"):
+        ObjectiveConfig(coarse_intrinsics="corner")

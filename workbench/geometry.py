@@ -364,7 +364,19 @@ def mirror_essential_x(E: torch.Tensor) -> torch.Tensor:
     return -(E * f[:, None] * f[None, :])
 
 
-def intrinsics_pyramid(K: torch.Tensor, num_scales: int) -> list[torch.Tensor]:
-    """K at scales 0..num_scales-1, image size divided by 2^l (half-pixel-aligned downsampling).
+def intrinsics_pyramid(K: torch.Tensor, num_scales: int, half_pixel: bool = True) -> list[torch.Tensor]:
+    """K at scales 0..num_scales-1, image size divided by 2^l.
+
+    ``half_pixel`` (the default) is the K of a half-pixel-aligned downsampling (area pooling,
+    ``F.interpolate(mode="area")``): ``cx' = (cx + 0.5) / 2^l - 0.5``. False divides the first two
+    rows of K by 2^l, principal point included, as SfmLearner-Pytorch does (its principal point
+    is then 0.25 / 0.375 / 0.4375 px of its scale off at scales 1 / 2 / 3).
     K: (..., 3, 3) -> list of (..., 3, 3)"""
-    return [scale_intrinsics(K, 0.5**s, 0.5**s) for s in range(num_scales)]
+    if half_pixel:
+        return [scale_intrinsics(K, 0.5**s, 0.5**s) for s in range(num_scales)]
+    out = []
+    for s in range(num_scales):
+        Ks = K.clone()
+        Ks[..., :2, :] = K[..., :2, :] * 0.5**s
+        out.append(Ks)
+    return out
