@@ -134,6 +134,18 @@ def test_runs_recorded_continued_and_reported_from_json_alone(tmp_path):
     assert "Built by `sfmwb study report STUDY (elsewhere)` from 1 run records." in report
     assert str(tmp_path) not in report
 
+    # `status`: one line a run, the score column aligned however long a run's name
+    spec = json.loads((copy / "study.json").read_text())
+    long_name = "a-run-name-longer-than-any-column-width"
+    spec["runs"] = [{"name": long_name, "variant": "sfmlearner-pytorch"}]
+    (copy / "study.json").write_text(json.dumps(spec))
+    proc = _run("status", str(copy))
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert [ln.split()[0] for ln in lines] == ["sfmlearner-pytorch-s0", f"{long_name}-s0"]
+    assert lines[0].split()[1:3] == ["abs", "rel"] and lines[1].split()[1:] == ["-"]
+    assert lines[0].index("abs rel") == lines[1].rindex("-") == len(f"{long_name}-s0") + 2
+
     # a study whose data was made from other stages is refused, naming the mark file
     changed = json.loads((study / "study.json").read_text())
     changed["data"]["stages"][0][3] = "4"

@@ -107,11 +107,13 @@ def write_record(study: Study, record: dict) -> Path:
 def status_lines(study: Study) -> list[str]:
     """One line per run of the study: its name, and its abs rel and machine once recorded."""
     runs = finished_runs(study)
+    names = study.run_names()
+    width = max((len(n) for n in names), default=0)  # one column however long a run's name
     lines = []
-    for name in study.run_names():
+    for name in names:
         rec = runs.get(name)
         lines.append(
-            f"{name:<28} "
+            f"{name:<{width}}  "
             + ("-" if rec is None else f"abs rel {_score(rec['depth'].get('abs_rel'))}  ({rec['machine']})")
         )
     return lines
