@@ -38,7 +38,7 @@ def timed_calls(depth_net, pose_net, autocast, x, srcs, frame, snippet) -> list:
     """(name, call) pairs to time: each network alone on ready tensors, and from uint8 frames."""
     import torch
 
-    from models.inputs import images_to_tensor
+    from models.image_tensors import images_to_tensor
 
     def depth_only():
         with torch.inference_mode(), autocast:

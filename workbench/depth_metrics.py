@@ -30,6 +30,7 @@ __all__ = [
     "valid_mask",
     "resize_depth",
     "compute_errors",
+    "median_scale",
     "ImageDepthResult",
     "evaluate_image",
     "mean_metrics",
@@ -125,6 +126,12 @@ def check_prediction(pred: np.ndarray, where: str) -> None:
         )
 
 
+def median_scale(gt: np.ndarray, pred: np.ndarray) -> float:
+    """gt, pred: (N,) depths of the same valid pixels -> ``median(gt) / median(pred)``, the one
+    scale a monocular prediction is given before it is scored."""
+    return float(np.median(gt) / np.median(pred))
+
+
 def evaluate_image(
     gt: np.ndarray, pred: np.ndarray, cfg: DepthEvalConfig = DepthEvalConfig()
 ) -> ImageDepthResult | None:
@@ -142,7 +149,7 @@ def evaluate_image(
     p = pred_full[mask].astype(np.float64)
     scale = 1.0
     if cfg.median_scaling:
-        scale = float(np.median(g) / np.median(p))
+        scale = median_scale(g, p)
         p = p * scale
     p = np.clip(p, cfg.min_depth, cfg.max_depth)
     return ImageDepthResult(metrics=compute_errors(g, p), scale=scale, n_valid=n)

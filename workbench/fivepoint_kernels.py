@@ -35,6 +35,7 @@ no data or cache code), so the worker processes of ``sfmwb essential`` start fas
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import cv2
 import numpy as np
@@ -187,16 +188,17 @@ def _check_K(K: np.ndarray) -> np.ndarray:
     return K
 
 
-_SIFT_CACHE: dict[int, cv2.SIFT] = {}
+@functools.lru_cache(maxsize=4)
+def _sift(max_features: int) -> cv2.SIFT:
+    """One detector per feature count (creating one costs more than a small image's detection);
+    bounded, as an app's long life may see several counts."""
+    return cv2.SIFT_create(nfeatures=max_features)
 
 
 def detect_features(img: np.ndarray, config: FivePointConfig = FivePointConfig()) -> Features:
     """SIFT keypoints and descriptors of an (H, W, 3) uint8 RGB (or (H, W) grey) image."""
     gray = _check_image("image", img)
-    sift = _SIFT_CACHE.get(config.max_features)
-    if sift is None:
-        sift = _SIFT_CACHE[config.max_features] = cv2.SIFT_create(nfeatures=config.max_features)
-    kps, desc = sift.detectAndCompute(gray, None)
+    kps, desc = _sift(config.max_features).detectAndCompute(gray, None)
     if desc is None or not kps:
         return Features(np.zeros((0, 2), np.float32), np.zeros((0, 128), np.float32))
     xy = np.array([k.pt for k in kps], dtype=np.float32)

@@ -29,13 +29,13 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 import torch.utils.data
 
 from workbench.data.caches import E_SOURCES, load_essential_cache, load_flow_cache
 from workbench.data.folders import SceneData, check_scene_images, list_scenes, read_image
+from workbench.data.resize import resize_image, resize_nearest
 from workbench.data.snippets import check_snippet_options, snippet_targets, source_offsets
 from workbench.errors import WorkbenchError
 from workbench.flow_kernels import flow_epipolar_residual
@@ -111,12 +111,8 @@ def _intrinsics_after(K: np.ndarray, h0: int, w0: int, p: AugmentParams, width: 
 
 def _apply(img: np.ndarray, p: AugmentParams, height: int, width: int, nearest: bool = False) -> np.ndarray:
     """Resize (half-pixel aligned, as scale_intrinsics assumes), crop, mirror."""
-    if img.shape[:2] != (p.scaled_h, p.scaled_w):
-        if nearest:
-            interp = cv2.INTER_NEAREST
-        else:
-            interp = cv2.INTER_AREA if p.scaled_h < img.shape[0] else cv2.INTER_LINEAR
-        img = cv2.resize(img, (p.scaled_w, p.scaled_h), interpolation=interp)
+    resize = resize_nearest if nearest else resize_image
+    img = resize(img, p.scaled_h, p.scaled_w)
     img = img[p.y0 : p.y0 + height, p.x0 : p.x0 + width]
     return img[:, ::-1] if p.flip else img
 

@@ -80,11 +80,11 @@ class FrameSource:
 
     def read(self, i: int) -> np.ndarray:
         """Frame i as (H, W, 3) uint8 RGB at `size`; WorkbenchError naming the file if unreadable."""
-        from workbench.data.resize import resize_rgb
+        from workbench.data.resize import resize_image
 
         img = read_image(self.paths[i])
         if self.resize_to is not None:
-            return resize_rgb(img, *self.resize_to)
+            return resize_image(img, *self.resize_to)
         if img.shape[:2] != self.size:
             raise WorkbenchError(
                 f"{self.paths[i]}: image size {img.shape[1]}x{img.shape[0]} differs from the "

@@ -9,18 +9,20 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["resize_rgb", "resize_depth_nearest", "scaled_K"]
+__all__ = ["resize_image", "resize_nearest", "resize_depth_nearest", "scaled_K"]
 
 
-def resize_rgb(rgb: np.ndarray, height: int, width: int) -> np.ndarray:
-    """(H0, W0, 3) uint8 -> (height, width, 3); area averaging when shrinking, bilinear when
-    growing (both half-pixel aligned, matching :func:`workbench.geometry.scale_intrinsics`)."""
+def resize_image(img: np.ndarray, height: int, width: int) -> np.ndarray:
+    """An image (H0, W0, 3) uint8, or a smooth map (H0, W0) float -> (height, width[, 3]) in its
+    dtype; area averaging when shrinking, bilinear otherwise (both half-pixel aligned, matching
+    :func:`workbench.geometry.scale_intrinsics`); the same array when the size is already right.
+    The one smooth resize of images (labels and depths: :func:`resize_nearest`)."""
     import cv2
 
-    if rgb.shape[:2] == (height, width):
-        return rgb
-    shrink = height < rgb.shape[0] and width < rgb.shape[1]
-    return cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+    if img.shape[:2] == (height, width):
+        return img
+    shrink = height < img.shape[0] and width < img.shape[1]
+    return cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
 
 
 def resize_nearest(a: np.ndarray, height: int, width: int) -> np.ndarray:

@@ -35,7 +35,7 @@ from collections.abc import Callable, Sequence
 import cv2
 import numpy as np
 
-from workbench.data.resize import resize_rgb, scaled_K
+from workbench.data.resize import resize_image, scaled_K
 from workbench.errors import WorkbenchError
 from workbench.flow_kernels import FlowConfig, dis_flow
 
@@ -179,7 +179,7 @@ class Thinning:
 
 def _work_image(rgb: np.ndarray, width: int) -> np.ndarray:
     h = max(8, int(round(rgb.shape[0] * width / rgb.shape[1])))
-    return resize_rgb(rgb, h, width)
+    return resize_image(rgb, h, width)
 
 
 def _textureless(rgb: np.ndarray) -> bool:

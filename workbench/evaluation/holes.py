@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from workbench.depth_metrics import DepthEvalConfig, resize_depth, valid_mask
+from workbench.depth_metrics import DepthEvalConfig, median_scale, resize_depth, valid_mask
 
 __all__ = ["HOLE_RATIO", "NO_CROP", "MovingDepthResult", "moving_depth_errors", "pool_moving_depth"]
 
@@ -71,7 +71,7 @@ def moving_depth_errors(
     p = pred_full.astype(np.float64)
     scale = 1.0
     if cfg.median_scaling and valid.any():
-        scale = float(np.median(g[valid]) / np.median(p[valid]))
+        scale = median_scale(g[valid], p[valid])
     p = p * scale
     rel = np.abs(np.clip(p, cfg.min_depth, cfg.max_depth) - g) / np.where(valid, g, 1.0)
     mov, sta = valid & moving, valid & ~moving

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from workbench.depth_metrics import DepthEvalConfig, compute_errors, resize_depth, valid_mask
+from workbench.depth_metrics import DepthEvalConfig, compute_errors, median_scale, resize_depth, valid_mask
 from workbench.errors import WorkbenchError
 
 __all__ = ["THIRDS", "EVAL", "third_errors"]
@@ -28,7 +28,7 @@ def third_errors(pred: np.ndarray, gt: np.ndarray) -> dict[str, dict[str, float]
     if not valid.any():
         raise WorkbenchError("a depth file with no reading up to 80 m")
     pred = resize_depth(pred, gt.shape).astype(np.float64)
-    scaled = np.clip(pred * (np.median(gt[valid]) / np.median(pred[valid])), EVAL.min_depth, EVAL.max_depth)
+    scaled = np.clip(pred * median_scale(gt[valid], pred[valid]), EVAL.min_depth, EVAL.max_depth)
     W = gt.shape[1]
     out = {}
     for k, name in enumerate(THIRDS):

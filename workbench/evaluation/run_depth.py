@@ -80,7 +80,7 @@ def depth_report(
     """Score every item under each cap. Returns the report (means of the first cap at top level,
     every cap under 'caps', per-image metrics under 'images'). Nothing is written here except
     PLY files under ply_dir (each atomic)."""
-    from workbench.data.resize import resize_rgb
+    from workbench.data.resize import resize_image
 
     cfgs = [D.DepthEvalConfig(max_depth=float(c), crop=crop, median_scaling=median_scaling) for c in caps]
     per_cap: list[list[D.ImageDepthResult]] = [[] for _ in cfgs]
@@ -117,7 +117,7 @@ def depth_report(
             scaled = np.clip(D.resize_depth(pred, gt.shape) * results[0].scale, c0.min_depth, c0.max_depth)
         if pointclouds or ply_dir:
             region = D.eigen_crop_mask(*gt.shape) if crop == "eigen" else np.ones(gt.shape, bool)
-            img = resize_rgb(item.load_image(), *gt.shape) if ply_dir else None
+            img = resize_image(item.load_image(), *gt.shape) if ply_dir else None
             p_pts, p_col = PC.backproject_depth(scaled, item.K, region & (scaled < c0.max_depth), img)
             g_pts, g_col = PC.backproject_depth(gt, item.K, D.valid_mask(gt, c0), img)
             if pointclouds:
@@ -130,7 +130,7 @@ def depth_report(
         if recorder is not None:
             img = item.load_image()
             if img.shape[:2] != gt.shape:
-                img = resize_rgb(img, *gt.shape)
+                img = resize_image(img, *gt.shape)
             extra = {}
             if moving_maps and item.label in moving_maps:
                 from workbench.data.resize import resize_nearest

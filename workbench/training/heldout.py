@@ -50,7 +50,7 @@ def heldout_depth_score(
     "disp_max"} (disparity range of the raw scale-0 output over the frames); {} when no frame
     has a valid ground-truth pixel.
     """
-    from models.inputs import images_to_tensor
+    from models.image_tensors import images_to_tensor
     from workbench.depth_metrics import DepthEvalConfig, evaluate_image, mean_metrics
 
     cfg = DepthEvalConfig(crop="none", max_depth=80.0)

@@ -11,9 +11,9 @@ import numpy as np
 from workbench.data.folders import IMAGE_SUFFIXES, read_image
 from workbench.data.prepare.common import PrepareConfig, PrepareReport, intrinsics_from_values, thin_frames
 from workbench.data.prepare.scene_writing import (
-    _scene_target,
     check_kept_scene,
     kept_existing,
+    scene_target,
     write_prepared_scene,
 )
 from workbench.data.prepare.split_lists import existing_scenes, users_splits, write_splits
@@ -93,7 +93,7 @@ def prepare_video(
     scene = name or source.resolve().stem
     # before any work: the scene's folder (a plain name inside --out; with --force one of
     # sfmwb's scenes) and the split lists there (the user's entries must be readable)
-    _scene_target(out, scene, cfg, what="--name" if name else "scene name (the source's name)")
+    scene_target(out, scene, cfg, what="--name" if name else "scene name (the source's name)")
     users_splits(out)
     if kept_existing(out, scene, cfg, report):
         check_kept_scene(out / scene, K, first.shape[:2], cfg)  # same size and --fx, or refused

@@ -5,7 +5,7 @@ temporary folder renamed when complete (:func:`workbench.atomic.atomic_directory
 A scene that already exists is kept (a rerun resumes) unless ``overwrite`` (--force) is set,
 and a kept one must match what this preparation would write (:func:`check_kept_scene`). The
 scene name is one plain folder name inside ``out``, and --force replaces only a scene sfmwb
-wrote (:func:`_scene_target`)."""
+wrote (:func:`scene_target`)."""
 
 from __future__ import annotations
 
@@ -18,10 +18,10 @@ import numpy as np
 from workbench.data.folders import IMAGE_SUFFIXES, SceneWriter
 from workbench.data.originals import ORIGINALS_FILE, originals_payload
 from workbench.data.prepare.common import PrepareConfig, PrepareReport
-from workbench.data.resize import resize_depth_nearest, resize_rgb, scaled_K
+from workbench.data.resize import resize_depth_nearest, resize_image, scaled_K
 from workbench.errors import WorkbenchError
 
-__all__ = ["check_kept_scene", "kept_existing", "write_prepared_scene"]
+__all__ = ["check_kept_scene", "kept_existing", "scene_target", "write_prepared_scene"]
 
 
 def check_kept_scene(final: Path, K_src: np.ndarray, src_size: tuple[int, int], cfg: PrepareConfig) -> None:
@@ -80,7 +80,7 @@ def write_prepared_scene(
 
     name_of = frame_path or (lambda frame: frame)
 
-    final = _scene_target(out, name, cfg)  # a plain name; --force replaces only sfmwb's scenes
+    final = scene_target(out, name, cfg)  # a plain name; --force replaces only sfmwb's scenes
     remove_stale_temporaries(out, {name})  # the half-written copy of a killed prepare
     if final.exists() and not cfg.overwrite:
         check_kept_scene(final, K_src, load(frames[0])[0].shape[:2], cfg)
@@ -101,7 +101,7 @@ def write_prepared_scene(
                     f"scene's first frame {name_of(frames[0])} ({src_size[1]}x{src_size[0]}); a "
                     "scene's frames share one size and K"
                 )
-            small = resize_rgb(rgb, H, W)
+            small = resize_image(rgb, H, W)
             if names is not None:
                 import cv2
 
@@ -125,9 +125,9 @@ def write_prepared_scene(
 
 def kept_existing(out: Path, name: str, cfg: PrepareConfig, report: PrepareReport) -> bool:
     """True (and recorded) when scene `name` exists and is kept: nothing to measure or write.
-    The name is checked first (:func:`_scene_target`), and a folder ``--force`` would replace
+    The name is checked first (:func:`scene_target`), and a folder ``--force`` would replace
     must be a scene sfmwb wrote."""
-    final = _scene_target(out, name, cfg)
+    final = scene_target(out, name, cfg)
     if final.exists() and not cfg.overwrite:
         report.skipped_existing.append(name)
         return True
@@ -173,7 +173,7 @@ def _not_written_by_sfmwb(folder: Path) -> list[str]:
     return foreign
 
 
-def _scene_target(out: Path, name: str, cfg: PrepareConfig, what: str = "scene name") -> Path:
+def scene_target(out: Path, name: str, cfg: PrepareConfig, what: str = "scene name") -> Path:
     """``out / name``, the folder a scene `name` is written to, after two checks: the name is one
     plain folder name inside `out` (no ``/``, ``..``, absolute path or symbolic link out of it:
     workbench.output_paths.resolve_under); and, when cfg.overwrite (--force) would replace an

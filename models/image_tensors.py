@@ -8,24 +8,23 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import cv2
 import numpy as np
 import torch
 
+from workbench.data.resize import resize_image
 from workbench.errors import WorkbenchError
 
 __all__ = ["images_to_tensor"]
 
 
 def images_to_tensor(images: Sequence[np.ndarray], height: int, width: int) -> torch.Tensor:
-    """List of (H, W, 3) uint8 RGB -> (N, 3, height, width) float32 in [-1, 1] (area resize)."""
+    """List of (H, W, 3) uint8 RGB -> (N, 3, height, width) float32 in [-1, 1] (resize_image: area when
+    shrinking, bilinear otherwise)."""
     out = []
     for i, img in enumerate(images):
         img = np.asarray(img)
         if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
             raise WorkbenchError(f"image {i}: expected (H, W, 3) uint8 RGB, got {img.shape} {img.dtype}")
-        if img.shape[:2] != (height, width):
-            interp = cv2.INTER_AREA if img.shape[0] >= height else cv2.INTER_LINEAR
-            img = cv2.resize(img, (width, height), interpolation=interp)
+        img = resize_image(img, height, width)
         out.append(torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1))
     return torch.stack(out).float() / 127.5 - 1.0
