@@ -266,6 +266,27 @@ class TestObserversGetTheTypedConfig:
         with pytest.raises(WorkbenchError, match=r"^x: field objective: --objective takes KEY=VALUE"):
             objective_for("ours", {"objective": ["residual"]}, source="x")
 
+    def test_load_model_types_the_stored_config_or_refuses_it(self, tmp_path):
+        """The network's input size comes from the stored config: a checkpoint whose config does
+        not load is refused naming the file and the field, never run at a default size."""
+        import torch
+        from support.checkpoints import random_checkpoint
+
+        from workbench.inference import load_model
+
+        path = random_checkpoint(tmp_path / "best.pt", 64, 208, "PoseExpNet", "sfmlearner")
+        model = load_model(path, device="cpu")
+        assert (model.height, model.width) == (64, 208)
+        assert model.config["variant"] == "sfmlearner"  # the checkpoint's variant, not the default's
+        assert TrainConfig.from_dict(model.config).objective_config == OBJECTIVE_PRESETS["sfmlearner"]
+        ckpt = torch.load(path, weights_only=True)
+        for field, value, why in (("height", "big", "must be an integer"), ("width", -8, "must be")):
+            bad = tmp_path / f"bad-{field}.pt"
+            torch.save({**ckpt, "config": {**ckpt["config"], field: value}}, bad)
+            with pytest.raises(WorkbenchError) as e:
+                load_model(bad, device="cpu")
+            assert str(e.value).startswith(f"{bad}: field {field}: {why}"), str(e.value)
+
     def test_the_recorder_scores_with_the_runs_own_objective(self, tmp_path):
         pytest.importorskip("rerun")
         from workbench.recording.training import TrainingRecorder

@@ -263,6 +263,21 @@ def test_resume_refuses_another_variant_or_architecture(data, tmp_path):
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
+def test_resume_refuses_a_checkpoint_whose_stored_config_does_not_load(data, tmp_path):
+    """A damaged stored config is named with its field, and nothing in the run is touched."""
+    out = tmp_path / "r"
+    train(cfg_for(data, out, steps=1))
+    ckpt = load_checkpoint(out / "last.pt")
+    save_checkpoint(out / "last.pt", {**ckpt, "config": {**ckpt["config"], "lr": "fast"}})
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(WorkbenchError) as e:
+        train(cfg_for(data, out, steps=2), resume=True)
+    stored = f"{out / 'last.pt'} (its stored config)"
+    assert str(e.value).startswith(f"{stored}: field lr: must be a number, got 'fast'")
+    assert str(e.value).endswith("; nothing was written")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
 def test_a_run_stored_in_the_previous_config_format_resumes_and_loads(data, tmp_path):
     """Users' runs hold the config as the version before the typed tree wrote it: the objective as
     KEY=VALUE items (values guessed: smooth_decay 2 an int) beside the resolved objective_config.

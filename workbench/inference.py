@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from models.inputs import images_to_tensor
+from models.image_tensors import images_to_tensor
 from workbench.errors import WorkbenchError
 
 # rotation_to_quaternion is re-exported: predict writes SfMLearner's quaternions
@@ -72,11 +72,12 @@ class LoadedModel:
 
     @property
     def height(self) -> int:
-        return int(self.config.get("height", 128))
+        """The network's input height, from the run's config (checked when loaded)."""
+        return int(self.config["height"])
 
     @property
     def width(self) -> int:
-        return int(self.config.get("width", 416))
+        return int(self.config["width"])
 
     @property
     def num_views(self) -> int:
@@ -150,6 +151,7 @@ def load_model(path: str | Path, device: str | torch.device | None = None) -> Lo
     """Rebuild the networks of an sfmwb checkpoint (trained or imported), in eval mode."""
     from models.arch import build_networks
     from workbench.training.checkpoint import load_checkpoint
+    from workbench.training.config import TrainConfig
 
     path = Path(path)
     dev = _pick_device(device)  # a bad --device fails before the file is read
@@ -163,8 +165,11 @@ def load_model(path: str | Path, device: str | torch.device | None = None) -> Lo
             net.load_state_dict(ckpt[name])
         except RuntimeError as e:
             raise WorkbenchError(f"{path}: {name} does not fit its architecture: {str(e)[:300]}") from None
+    # the stored config must load (its size is the network's input): no default stands in for it
+    stored = ckpt["config"]
+    if isinstance(stored, dict):  # the checkpoint's own variant (an imported one's config may omit it)
+        stored = {**stored, "variant": ckpt["variant"]}
+    config = TrainConfig.from_stored(stored, path).to_dict()
     depth.to(dev).eval()
     pose.to(dev).eval()
-    return LoadedModel(
-        depth, pose, ckpt["variant"], dict(ckpt["arch"]), dict(ckpt["config"]), int(ckpt["step"]), path, dev
-    )
+    return LoadedModel(depth, pose, ckpt["variant"], dict(ckpt["arch"]), config, int(ckpt["step"]), path, dev)

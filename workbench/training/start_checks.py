@@ -96,7 +96,8 @@ def _stopped_before_first_checkpoint(out: Path, cfg: TrainConfig) -> bool:
     if (out / "last.pt").exists() or (out / "best.pt").exists() or not (out / "config.json").is_file():
         return False
     try:
-        stored = TrainConfig.from_dict(json.loads((out / "config.json").read_text(encoding="utf-8")))
+        path = out / "config.json"
+        stored = TrainConfig.from_stored(json.loads(path.read_text(encoding="utf-8")), path)
     except (OSError, UnicodeDecodeError, ValueError, WorkbenchError):
         return False
     return stored.to_dict() == cfg.to_dict()
@@ -122,9 +123,9 @@ def check_resume(path: Path, ckpt: dict, cfg: TrainConfig, arch: dict) -> None:
         )
     old = ckpt["config"]
     try:  # a config of an older version too (TrainConfig.from_dict knows their forms)
-        stored = TrainConfig.from_dict(old)
+        stored = TrainConfig.from_stored(old, f"{path} (its stored config)")
     except WorkbenchError as e:
-        raise WorkbenchError(f"{path}: its stored config does not load ({e}); nothing was written") from None
+        raise WorkbenchError(f"{e}; nothing was written") from None
     diff = [
         _difference(k, getattr(stored, k), getattr(cfg, k))
         for k in RESUME_MUST_MATCH
