@@ -1,4 +1,4 @@
-"""`sfmwb eval depth --moving` per motion class: evidence AUCs and depth on movers (issue 15), on a
+"""`sfmwb eval depth --moving` per motion class: evidence AUCs and depth on movers, on a
 small synthetic world with movers that cross the epipolar lines."""
 
 from __future__ import annotations

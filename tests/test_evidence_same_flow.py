@@ -1,4 +1,4 @@
-"""One owner for a snippet's evidence (issue 22): `sfmwb eval depth --moving` and the app get E,
+"""One owner for a snippet's evidence: `sfmwb eval depth --moving` and the app get E,
 flow and the model's maps of a snippet from ``workbench.diagnostics.diagnose_scene_snippet``, so
 an ``ours-flow`` objective weighs with the same flow in both: the scene's flow cache, not a second
 DIS run with the default settings."""

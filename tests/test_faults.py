@@ -1,4 +1,4 @@
-"""Fault cases of issue 14: bad input and faults thrown at `sfmwb` as a new user would.
+"""Fault cases: bad input and faults thrown at `sfmwb` as a new user would.
 
 Every case asserts the exit code, the one-line message on stderr (it names the file and what is
 wrong; no traceback) and what is, or is not, left on disk. Data: a tiny synthetic world (two
@@ -49,7 +49,7 @@ def dead_pid() -> int:
 
 def write_nan_checkpoint(path: Path) -> Path:
     """A real sfmwb checkpoint whose batch-norm running variance is NaN, written past the guard
-    of save_checkpoint (as the trainer of issue 14 did)."""
+    of save_checkpoint (as a trainer without the non-finite check once wrote)."""
     from models.arch import build_networks
     from workbench.atomic import atomic_save_torch
     from workbench.training.checkpoint import make_checkpoint
@@ -119,7 +119,7 @@ def run3(data, module_tmp, tiny_train_argv) -> Path:
 
 @pytest.fixture(scope="module")
 def diverged(data, module_tmp, tiny_train_argv):
-    """The run of issue 14 (batch norm on): --lr 1e30 --max-nonfinite 2 --checkpoint-every 1.
+    """A diverging run (batch norm on): --lr 1e30 --max-nonfinite 2 --checkpoint-every 1.
     -> (code, err, out)."""
     import contextlib
     import io

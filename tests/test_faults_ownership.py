@@ -1,4 +1,4 @@
-"""Fault cases of issue 23 (reliability, round two), each as a user would meet it: nothing the
+"""Fault cases of ownership, each as a user would meet it: nothing the
 user owns is destroyed, one writer per output, no silently wrong input, a line instead of a
 traceback or a hang, no orphans, and a refusal of an unsafe checkpoint that says why.
 

@@ -10,6 +10,9 @@ Parts, each one job:
   ``workbench.diagnostics``) at display size;
 - ``cache``: the on-disk prediction cache and loading every scene of a model;
 - ``failure``: per-frame depth metrics, point-cloud metrics and the failure-case rankings;
+- ``eval_report``: the per-frame metrics of a model's ``sfmwb eval depth --json`` report, shown
+  and ranked instead of recomputed; ``gt_depth``: a frame's ground-truth depth as the app shows it
+  (dense, sparse LiDAR, or absent for this frame);
 - ``inputs``: what `sfmwb app` was given and loading it before the server starts;
 - ``state``: the view state, guarded by a lock;
 - ``images``: colour maps with fixed ranges and the image montage;
