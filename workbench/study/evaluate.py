@@ -36,19 +36,32 @@ def one_thread_env() -> dict[str, str]:
     return {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def sfmwb(argv: list[str], log: IO[str]) -> None:
-    """Run `sfmwb ARGV` to its end, its output into `log`; WorkbenchError naming the log when it
-    fails."""
+def start_sfmwb(argv: list[str], log: IO[str], **popen) -> subprocess.Popen:
+    """Start `sfmwb ARGV` with one torch thread, its command line and its output into `log`
+    (`popen`: more keyword arguments of subprocess.Popen)."""
     log.write(f"$ sfmwb {shlex.join(argv)}\n")
     log.flush()
-    proc = subprocess.run(
+    return subprocess.Popen(
         [sys.executable, "-m", "workbench", *argv],
         stdout=log,
         stderr=subprocess.STDOUT,
         env=one_thread_env(),
+        **popen,
     )
-    if proc.returncode:
-        raise WorkbenchError(f"{log.name}: `sfmwb {argv[0]} {argv[1]}` failed (exit {proc.returncode})")
+
+
+def sfmwb(argv: list[str], log: IO[str]) -> None:
+    """Run `sfmwb ARGV` to its end, its output into `log`; WorkbenchError naming the log when it
+    fails."""
+    proc = start_sfmwb(argv, log)
+    try:
+        code = proc.wait()
+    except BaseException:  # an interrupt: the child goes with us
+        proc.kill()
+        proc.wait()
+        raise
+    if code:
+        raise WorkbenchError(f"{log.name}: `sfmwb {argv[0]} {argv[1]}` failed (exit {code})")
 
 
 def evaluate(study: Study, data: Path, ckpt: Path, reports: Path, log: IO[str], places: dict) -> dict:

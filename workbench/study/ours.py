@@ -10,13 +10,10 @@ from __future__ import annotations
 
 import json
 import math
-import shlex
-import subprocess
-import sys
 from pathlib import Path
 
 from workbench.errors import WorkbenchError
-from workbench.study.evaluate import evaluate, one_thread_env
+from workbench.study.evaluate import evaluate, start_sfmwb
 from workbench.study.records import git_commit, make_record
 from workbench.study.runner import JobContext, WallClock
 from workbench.study.spec import Study, expand, split_name, unexpand
@@ -90,15 +87,7 @@ def train_ours(ctx: JobContext, study: Study, name: str, data: Path, work: Path,
         atomic_write_json(run_dir / START_FILE, started)
     clock = WallClock(run_dir / WALL_FILE, resume)  # wall time of the parts before, for the record
     with open(run_dir / "train.log", "a" if resume else "w") as log:
-        log.write(f"$ sfmwb {shlex.join(argv)}\n")
-        log.flush()
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "workbench", *argv],
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            env=one_thread_env(),
-            preexec_fn=die_with_parent,
-        )
+        proc = start_sfmwb(argv, log, preexec_fn=die_with_parent)
         try:
             code = ctx.wait(proc, clock.poll)
         finally:
