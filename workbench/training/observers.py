@@ -80,7 +80,7 @@ class StepInfo:
 
 @dataclasses.dataclass(frozen=True)
 class ModelOutputs:
-    """The networks' outputs of a step (detached).
+    """The networks' outputs of a step (the training step's with their graph; what observers get: detached).
 
     disps: list of 4 (B, 1, H/2^l, W/2^l); pose_vec: (B, S, 6); T_src_tgt: (B, S, 4, 4);
     exp_masks: list of 4 (B, S, H/2^l, W/2^l) or None (no explainability decoder).
