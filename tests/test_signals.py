@@ -67,13 +67,15 @@ def client_then_interrupt(*args, **kwargs):  # the worker has accepted; the fd i
 mpc.Client = client_then_interrupt
 ds = torch.utils.data.TensorDataset(torch.arange(64.0).reshape(8, 8))
 loader = torch.utils.data.DataLoader(ds, batch_size=2, num_workers=1)
+it = iter(loader)  # held, so the worker lives on after the interrupt
 got = []
 try:
     with interrupts.handle_signals():
-        for b in (interrupts.deferred_batches(loader) if sys.argv[1] == "deferred" else loader):
+        for b in (interrupts.deferred_batches(it) if sys.argv[1] == "deferred" else it):
             got.append(b)
 except interrupts.Interrupted:
-    print("interrupted after", len(got), "batches", file=sys.stderr)
+    print("interrupted after", len(got), "batches", file=sys.stderr, flush=True)
+    time.sleep(1.0)  # time for the worker's sharing thread to print what it has to say, whole
 """
 
 
