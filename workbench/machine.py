@@ -13,20 +13,40 @@ import platform
 from functools import lru_cache
 from importlib import metadata
 
-__all__ = ["cpu_model", "describe_machine", "machine_line"]
+__all__ = ["cpu_model", "cpu_model_from_cpuinfo", "describe_machine", "machine_line"]
 
 # distribution names of the libraries whose versions a figure depends on
 LIBRARIES = ("torch", "numpy", "opencv-python-headless", "open3d-cpu", "open3d", "rerun-sdk", "viser")
 
 
+def cpu_model_from_cpuinfo(text: str) -> str | None:
+    """The first processor's model in a /proc/cpuinfo text, with its x86 family and model numbers
+    where it has them ('AMD EPYC (family 26, model 2)'): a virtual machine's plain 'AMD EPYC'
+    names several generations, whose float rounding (and so a training's numbers) and speed
+    differ. None where the text names no model."""
+    fields: dict[str, str] = {}
+    for line in text.splitlines():
+        key, sep, value = line.partition(":")
+        if sep:  # the first processor's value of each key (ARM puts "Hardware" after the blocks)
+            fields.setdefault(key.strip().lower(), value.strip())
+    name = fields.get("model name") or fields.get("hardware") or fields.get("cpu model")
+    if not name:
+        return None
+    family, model = fields.get("cpu family"), fields.get("model")
+    if family and model and model.isdigit():
+        name = f"{name} (family {family}, model {model})"
+    return name
+
+
 @lru_cache(maxsize=1)
 def cpu_model() -> str:
-    """The CPU's model name (/proc/cpuinfo on Linux, else platform.processor())."""
+    """The CPU's model (:func:`cpu_model_from_cpuinfo` of /proc/cpuinfo on Linux, else
+    platform.processor())."""
     try:
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
-            for line in f:
-                if line.lower().startswith(("model name", "hardware", "cpu model")):
-                    return line.split(":", 1)[1].strip()
+            name = cpu_model_from_cpuinfo(f.read())
+        if name:
+            return name
     except OSError:
         pass
     return platform.processor() or platform.machine() or "unknown"
