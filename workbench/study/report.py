@@ -122,14 +122,16 @@ def write_curves(study: Study, runs: dict[str, dict]) -> Path:
         if not recs:
             continue
         colour = "black" if g == REFERENCE else f"C{k % 10}"
+        # ten colours: past ten groups the line and marker tell apart two groups of one colour
+        marker, line = (("o", "-"), ("s", "--"), ("^", ":"))[(k // 10) % 3]
         curves = [dict((int(s), v) for s, v in r["curve"]) for r in recs]
         for c in curves:
             pts = sorted(c.items())
-            ax.plot([p[0] for p in pts], [p[1] for p in pts], color=colour, alpha=0.25, linewidth=0.8)
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], line, color=colour, alpha=0.25, linewidth=0.8)
         common = sorted(set.intersection(*(set(c) for c in curves)))
         mean = [sum(c[s] for c in curves) / len(curves) for s in common]
         label = ("SfmLearner-Pytorch" if g == REFERENCE else g) + (f" ({mean[-1]:.3f})" if mean else "")
-        ax.plot(common, mean, "o-", color=colour, markersize=2, label=label)
+        ax.plot(common, mean, marker + line, color=colour, markersize=2, label=label)
     base = next(iter(runs.values()), {}).get("baselines")
     title = f"{study.name}: mean over seeds (line), each seed (faint)"
     points = [(int(s), v) for r in runs.values() for s, v in r["curve"]]
