@@ -52,7 +52,7 @@ def _long_sequence(src_root: Path, out: Path, frames: int) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--frames", type=int, default=40, help="frames of the 128x416 sequence for switching")
     p.add_argument("--long-frames", type=int, default=500, help="frames of the start-up sequence")
     p.add_argument("--switches", type=int, default=60)

@@ -79,7 +79,7 @@ def synth_dataset(root: Path, scenes: int, frames: int) -> None:
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--scenes", type=int, default=4)
     p.add_argument("--frames", type=int, default=40)

@@ -70,7 +70,7 @@ def timed_calls(depth_net, pose_net, autocast, x, srcs, frame, snippet) -> list:
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--variants", default="ours,sfmlearner")
     p.add_argument("--precisions", default="fp32,bf16")
     p.add_argument("--height", type=int, default=128)

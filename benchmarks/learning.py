@@ -57,7 +57,7 @@ def plot_curve(
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--work", required=True, help="folder for the data and the run (reused by later calls)")
     p.add_argument(
         "--steps", type=int, default=6000, help="training steps (6000: about an hour on 2 free cores)"

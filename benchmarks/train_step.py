@@ -202,7 +202,7 @@ def peak_memory(variant: str, precision: str, layout: str, args) -> float | None
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--variants", default="all", help="comma-separated, or all (every preset)")
     p.add_argument("--precisions", default="fp32,bf16")
     p.add_argument(

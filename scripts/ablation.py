@@ -103,7 +103,7 @@ def _report(study: Path, work: Path, json_out: str | None) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("study", help="the study folder (docs/results/ablation)")
     p.add_argument("--work", required=True, help="the --work of its `sfmwb study run`")
     p.add_argument("--json", default=None, help="also write the table's numbers to this JSON file")

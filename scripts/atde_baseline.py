@@ -137,7 +137,7 @@ def plot(reports: list[tuple[str, dict]]) -> bytes:
 def main(argv: list[str]) -> int:
     return figure_main(
         argv,
-        description=__doc__.splitlines()[0],
+        description=__doc__.split("\n\n")[0],
         script="scripts/atde_baseline.py",
         default_out=ROOT / "docs" / "atde_baseline.png",
         max_reports=len(COLOURS),

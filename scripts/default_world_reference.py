@@ -34,7 +34,7 @@ GENERATE = (  # run with the checkout to generate with on PYTHONPATH
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--code", default=str(ROOT), help="the checkout whose synth generates the world")
     p.add_argument("--out", default=str(OUT))
     args = p.parse_args()

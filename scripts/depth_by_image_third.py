@@ -28,7 +28,7 @@ from workbench.study.scripts import exit_status
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("scene", type=Path)
     ap.add_argument("checkpoints", type=Path, nargs="*")
     ap.add_argument(

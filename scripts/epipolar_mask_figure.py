@@ -165,7 +165,7 @@ def plot(rows: list[dict], title: str) -> bytes:
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("data", type=Path, help="a dataset of sequence folders (sfmwb prepare ...)")
     p.add_argument("--checkpoint", type=Path, required=True, help="an sfmwb checkpoint (best.pt)")
     p.add_argument("--scene", default=None, help="scene folder name (default: the first)")

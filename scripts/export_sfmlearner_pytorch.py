@@ -18,7 +18,7 @@ from workbench.study.reference_export import export
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("data", help="sequence-folder dataset (train.txt, val.txt, scene folders)")
     p.add_argument("out", help="folder to create, in SfmLearner-Pytorch's layout")
     p.add_argument("--jpeg-quality", type=int, default=95, help="JPEG quality of the frames (default 95)")

@@ -182,7 +182,7 @@ def plot(maps: dict, title: str) -> bytes:
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("data", type=Path, help="a dataset of sequence folders (the synthetic world)")
     p.add_argument("--scene", required=True)
     p.add_argument(

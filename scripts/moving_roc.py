@@ -103,7 +103,7 @@ def plot(reports: list[tuple[str, dict]]) -> bytes:
 def main(argv: list[str]) -> int:
     return figure_main(
         argv,
-        description=__doc__.splitlines()[0],
+        description=__doc__.split("\n\n")[0],
         script="scripts/moving_roc.py",
         default_out=ROOT / "docs" / "moving_roc.png",
         max_reports=len(STYLES),

@@ -266,7 +266,7 @@ def _report(results: str, work: Path | None, plot_path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     root = Path(__file__).resolve().parents[1]
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument(
         "--results", default=str(root / "docs" / "results"), help="the folder holding the three studies"
     )

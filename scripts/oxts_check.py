@@ -119,7 +119,7 @@ def compare(name: str, est: list, ref: np.ndarray) -> str:
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("drive", type=Path, help="<date>/<date>_drive_<nnnn>_sync folder of a KITTI raw tree")
     ap.add_argument("--cam", type=int, default=2, help="rectified camera (default 2)")
     ap.add_argument("--every", type=int, default=1, help="frame step of a pair (default 1)")

@@ -38,7 +38,7 @@ def sfmwb(*args: str) -> None:
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--work", required=True, help="folder for the data, the run and the reports")
     p.add_argument("--tum", default=str(TUM), help="TUM sequence folder (default: ../shared/data)")
     p.add_argument("--steps", type=int, default=300)
